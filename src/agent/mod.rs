@@ -1,0 +1,95 @@
+//! One interface, three methods: the paper's on-line EM agent and its baselines.
+//!
+//! Every agent follows the SARSA-shaped loop of Algorithm 1: [`Agent::begin_episode`]
+//! sees the first observation and returns the first action; each
+//! [`Agent::step`] sees the reward and the next observation (with the episode's
+//! `terminated` / `truncated` flags), learns, and returns the next action, or
+//! `None` when the episode has ended. Agents own their random stream (seeded at
+//! construction) and are `Send`, so trials run in parallel.
+//!
+//! Policy evaluation uses the same interface: the evaluated policy is folded into
+//! the environment, which then has a single action, and `V(s) = Q(s, 0)`.
+
+use thiserror::Error;
+
+/// Errors raised while an agent runs.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum AgentError {
+    /// A NaN or infinity appeared: the trial stops instead of propagating it.
+    #[error("non-finite {quantity} at episode {episode}, step {step}")]
+    NonFinite { quantity: String, episode: usize, step: usize },
+    /// The observation does not have the dimension the agent was built for.
+    #[error("observation has {found} dimensions, the agent expects {expected}")]
+    ObservationDim { found: usize, expected: usize },
+    /// `step` was called before `begin_episode`, or after the episode ended.
+    #[error("step called outside an episode; call begin_episode first")]
+    NotInEpisode,
+}
+
+/// What an agent reports about itself for the experiment records.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Diagnostics {
+    /// Clusters (online-EM) or features (the baselines) in use.
+    pub basis_size: usize,
+    /// Relative residual of the last solve, if the method solves a system.
+    pub residual: Option<f64>,
+    /// The largest |Q| seen at a greedy choice so far, if recorded.
+    pub max_abs_q: Option<f64>,
+    /// Solves that were singular or ill-conditioned and rescued by the ridge.
+    pub ill_conditioned_solves: u64,
+    /// Steps taken in all.
+    pub total_steps: u64,
+}
+
+/// The agent contract shared by `online-em`, `lstd` and `online-lspi`.
+pub trait Agent: Send {
+    /// The method's name as experiment files spell it (`online-em`, `lstd`, `online-lspi`).
+    fn method(&self) -> &str;
+
+    /// Starts an episode at `observation` and returns the first action.
+    fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError>;
+
+    /// Learns from the reward of the last action and the next observation.
+    /// Returns the next action, or `None` when `terminated || truncated`.
+    fn step(&mut self, reward: f64, observation: &[f64], terminated: bool, truncated: bool)
+        -> Result<Option<usize>, AgentError>;
+
+    /// `Q(s, a)` for every action, written to `out` (length `num_actions()`).
+    fn q_values(&self, observation: &[f64], out: &mut [f64]);
+
+    /// The number of actions.
+    fn num_actions(&self) -> usize;
+
+    /// The greedy action at `observation` (ties to the lowest index; deterministic).
+    fn greedy_action(&self, observation: &[f64]) -> usize {
+        let mut q = vec![0.0; self.num_actions()];
+        self.q_values(observation, &mut q);
+        argmax_first(&q)
+    }
+
+    /// Diagnostics for the records.
+    fn diagnostics(&self) -> Diagnostics;
+}
+
+/// Index of the largest value, the first on ties; NaN values are never chosen.
+pub fn argmax_first(values: &[f64]) -> usize {
+    let mut best = 0;
+    for (i, v) in values.iter().enumerate() {
+        if *v > values[best] || values[best].is_nan() {
+            best = i;
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn argmax_first_breaks_ties_low_and_skips_nan() {
+        assert_eq!(argmax_first(&[1.0, 3.0, 3.0]), 1);
+        assert_eq!(argmax_first(&[f64::NAN, -1.0]), 1);
+        assert_eq!(argmax_first(&[-2.0]), 0);
+    }
+}

@@ -1,0 +1,1 @@
+//! Experiments: files that describe a figure, seeded parallel trials, results.

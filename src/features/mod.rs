@@ -1,0 +1,1 @@
+//! Feature maps for the baselines: Gaussian RBF grids, replicated per action.

@@ -1,0 +1,33 @@
+//! # emrl — model-based reinforcement learning by on-line clustering
+//!
+//! A Rust implementation of Tziortziotis & Blekas, "Model-based reinforcement
+//! learning using on-line clustering": an agent that clusters state-action pairs
+//! on-line with EM (Gaussian × multinomial clusters, a kernel rule that creates
+//! clusters), counts the transitions between clusters as a semi-MDP, and
+//! recomputes a least-squares value function over the clusters at every step.
+//! Its baselines (LSTD and online LSPI over Gaussian RBF grids), the paper's
+//! domains and its experiments are here too.
+//!
+//! The data flow runs one way, and the modules follow it:
+//!
+//! * [`env`] — the environment contract (Gymnasium's `reset` / `step`) and the domains;
+//! * [`features`] — Gaussian RBF grids for the baselines;
+//! * [`cluster`] — the paper's Section III: the on-line mixture, the cluster
+//!   transition model and the least-squares evaluation (Eqs. 11–25);
+//! * [`agent`] — one interface, three methods (`online-em`, `lstd`, `online-lspi`);
+//! * [`schedule`] — ε and λ schedules;
+//! * [`experiment`] — experiment files, seeded parallel trials, results;
+//! * [`plot`] — learning curves and policy maps, read from results.
+//!
+//! Randomness is always explicit: see [`seed`]. Parameters are plain serde structs
+//! validated once into checked values: see [`params`].
+
+pub mod agent;
+pub mod cluster;
+pub mod env;
+pub mod experiment;
+pub mod features;
+pub mod params;
+pub mod plot;
+pub mod schedule;
+pub mod seed;

@@ -1,0 +1,31 @@
+//! The `emrl` command: a thin shell over the library.
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+mod cli;
+
+/// Model-based reinforcement learning by on-line clustering.
+#[derive(Parser)]
+#[command(name = "emrl", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Step one domain with a given action sequence and print the trajectory as JSON Lines.
+    Rollout(cli::rollout::RolloutArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result: Result<()> = match cli.command {
+        Command::Rollout(args) => cli::rollout::run(args),
+    };
+    if let Err(e) = result {
+        eprintln!("emrl: {e:#}");
+        std::process::exit(2);
+    }
+}

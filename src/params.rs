@@ -1,0 +1,115 @@
+//! Parameter validation shared by every module.
+//!
+//! Parameters are plain serde structs (what a TOML file or `--set` holds); each
+//! is validated once into a checked value, so an invalid configuration cannot
+//! start running (the linfa pattern). A failure is a [`ParamError`] that names
+//! the field, what was found and what is allowed.
+
+use std::fmt;
+
+/// A parameter value that is not allowed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: found {found}, allowed {allowed}")]
+pub struct ParamError {
+    /// Dotted path of the field, e.g. `puddle_world.noise`.
+    pub field: String,
+    /// The value found, as the user wrote it (or a description of it).
+    pub found: String,
+    /// What is allowed, in words: `a number in [0, 1]`, `one of 13, 98`.
+    pub allowed: String,
+}
+
+impl ParamError {
+    pub fn new(field: impl Into<String>, found: impl fmt::Display, allowed: impl Into<String>) -> Self {
+        ParamError { field: field.into(), found: found.to_string(), allowed: allowed.into() }
+    }
+
+    /// Prefix the field path with a section name (`section.field`).
+    pub fn within(mut self, section: &str) -> Self {
+        self.field = format!("{section}.{}", self.field);
+        self
+    }
+}
+
+/// Checks that `value` is finite and inside `[lo, hi]`.
+pub fn check_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<f64, ParamError> {
+    if value.is_finite() && value >= lo && value <= hi {
+        Ok(value)
+    } else {
+        Err(ParamError::new(field, value, format!("a finite number in [{lo}, {hi}]")))
+    }
+}
+
+/// Checks that `value` is finite and strictly positive.
+pub fn check_positive(field: &str, value: f64) -> Result<f64, ParamError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(ParamError::new(field, value, "a finite number > 0"))
+    }
+}
+
+/// Checks that `value` is finite and not negative.
+pub fn check_non_negative(field: &str, value: f64) -> Result<f64, ParamError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(value)
+    } else {
+        Err(ParamError::new(field, value, "a finite number >= 0"))
+    }
+}
+
+/// Checks that an integer is at least `min`.
+pub fn check_at_least(field: &str, value: usize, min: usize) -> Result<usize, ParamError> {
+    if value >= min {
+        Ok(value)
+    } else {
+        Err(ParamError::new(field, value, format!("an integer >= {min}")))
+    }
+}
+
+/// The closest of `candidates` to `word` by edit distance, if it is close enough
+/// to be a plausible typo ("did you mean …").
+pub fn did_you_mean<'a>(word: &str, candidates: &[&'a str]) -> Option<&'a str> {
+    candidates
+        .iter()
+        .map(|c| (levenshtein(word, c), *c))
+        .filter(|(d, c)| *d <= (c.len().max(word.len()) / 3).max(2))
+        .min_by_key(|(d, _)| *d)
+        .map(|(_, c)| c)
+}
+
+fn levenshtein(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut cur = vec![i + 1; b.len() + 1];
+        for (j, cb) in b.iter().enumerate() {
+            let cost = usize::from(ca != *cb);
+            cur[j + 1] = (prev[j] + cost).min(prev[j + 1] + 1).min(cur[j] + 1);
+        }
+        prev = cur;
+    }
+    prev[b.len()]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn range_checks_name_the_field() {
+        let e = check_range("noise", -1.0, 0.0, 1.0).unwrap_err();
+        assert_eq!(e.field, "noise");
+        assert!(e.to_string().contains("[0, 1]"));
+        assert!(check_range("noise", f64::NAN, 0.0, 1.0).is_err());
+        assert_eq!(check_range("noise", 0.5, 0.0, 1.0), Ok(0.5));
+        assert!(check_positive("x", 0.0).is_err());
+        assert!(check_at_least("n", 2, 3).is_err());
+    }
+
+    #[test]
+    fn suggestions_for_typos() {
+        assert_eq!(did_you_mean("nosie", &["noise", "time_limit"]), Some("noise"));
+        assert_eq!(did_you_mean("zzzzzzzz", &["noise", "n"]), None);
+    }
+}

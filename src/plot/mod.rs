@@ -1,0 +1,1 @@
+//! Plots read from results files: learning curves and policy maps.
