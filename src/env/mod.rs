@@ -129,3 +129,11 @@ impl<E: Environment + ?Sized> Environment for Box<E> {
         (**self).name()
     }
 }
+
+pub mod boyan_chain;
+pub mod mountain_car;
+pub mod puddle_world;
+
+pub use boyan_chain::{BoyanChain, BoyanChainParams};
+pub use mountain_car::{MountainCar, MountainCarParams};
+pub use puddle_world::{PuddleWorld, PuddleWorldParams};
