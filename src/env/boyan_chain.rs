@@ -138,7 +138,7 @@ impl Environment for BoyanChain {
     }
 
     /// Accepts an integer state in `1..=n` (0 is terminal). Makes the chain
-    /// steppable again; the step count is kept.
+    /// steppable again, as at the start of an episode (the step count restarts at 0).
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
         let bad = |reason: String| EnvError::InvalidState { state: state.to_vec(), reason };
         if state.len() != 1 {
@@ -150,6 +150,7 @@ impl Environment for BoyanChain {
         }
         self.obs = [s];
         self.done = false;
+        self.steps = 0;
         Ok(())
     }
 
@@ -291,5 +292,10 @@ mod tests {
         let o = env.step(0).unwrap();
         assert!(o.truncated && !o.terminated);
         assert_eq!(env.step(0), Err(EnvError::NeedsReset));
+        // set_state starts an episode afresh: three more steps before truncation.
+        env.set_state(&[13.0]).unwrap();
+        assert!(!env.step(0).unwrap().truncated);
+        assert!(!env.step(0).unwrap().truncated);
+        assert!(env.step(0).unwrap().truncated);
     }
 }

@@ -132,8 +132,14 @@ impl<E: Environment + ?Sized> Environment for Box<E> {
 
 pub mod boyan_chain;
 pub mod mountain_car;
+pub mod policy;
 pub mod puddle_world;
+pub mod registry;
+pub mod rollout;
 
 pub use boyan_chain::{BoyanChain, BoyanChainParams};
 pub use mountain_car::{MountainCar, MountainCarParams};
 pub use puddle_world::{PuddleWorld, PuddleWorldParams};
+pub use policy::UniformPolicy;
+pub use registry::{DomainError, DomainSpec, ENV_NAMES};
+pub use rollout::{rollout, RolloutError, StepRecord};

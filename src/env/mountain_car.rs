@@ -180,7 +180,7 @@ impl Environment for MountainCar {
     }
 
     /// Accepts `(x, v)` inside the bounds and not already at the goal. Makes the
-    /// domain steppable again; the step count is kept.
+    /// domain steppable again, as at the start of an episode (the step count restarts at 0).
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
         if !self.bounds.contains(state) {
             return Err(EnvError::InvalidState {
@@ -196,6 +196,7 @@ impl Environment for MountainCar {
         }
         self.state = [state[0], state[1]];
         self.done = false;
+        self.steps = 0;
         Ok(())
     }
 

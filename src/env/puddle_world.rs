@@ -201,7 +201,7 @@ impl Environment for PuddleWorld {
     }
 
     /// Accepts a point of `[0, 1]²` outside the goal. Makes the domain steppable
-    /// again; the step count is kept.
+    /// again, as at the start of an episode (the step count restarts at 0).
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
         if !self.bounds.contains(state) {
             return Err(EnvError::InvalidState {
@@ -217,6 +217,7 @@ impl Environment for PuddleWorld {
         }
         self.pos = [state[0], state[1]];
         self.done = false;
+        self.steps = 0;
         Ok(())
     }
 

@@ -1,0 +1,289 @@
+//! The domain registry: a domain named by its `env` string plus its parameter table.
+//!
+//! [`DomainSpec`] is what an experiment file's `[domain]` table holds
+//! (`env = "puddle-world"` and the domain's parameters) and what
+//! `emrl rollout --env … --set KEY=VALUE` builds. Parsing goes through
+//! [`DomainSpec::from_table`], which rejects an unknown env or key with a
+//! "did you mean", names the key whose value has the wrong type, and validates
+//! the parameters once; [`DomainSpec::build`] makes the environment.
+//!
+//! Adding a domain: one line in the `registry!` invocation below (variant,
+//! parameter type, env name) and one arm in [`DomainSpec::build`].
+
+use super::{BoyanChain, BoyanChainParams, Environment, MountainCar, MountainCarParams, PuddleWorld, PuddleWorldParams};
+use crate::params::{did_you_mean, ParamError};
+use serde::de::{self, DeserializeOwned, Visitor};
+use serde::{Deserialize, Deserializer, Serialize};
+use std::fmt;
+use thiserror::Error;
+
+/// Errors of the registry: a bad `env`, key or value.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum DomainError {
+    #[error("unknown env '{found}'{}; the envs are: {}", hint(suggestion), ENV_NAMES.join(", "))]
+    UnknownEnv { found: String, suggestion: Option<String> },
+    #[error("the domain table has no 'env' key (a string, one of: {})", ENV_NAMES.join(", "))]
+    MissingEnv,
+    #[error("{env}: unknown key '{key}'{}; the keys are: {}", hint(suggestion), allowed.join(", "))]
+    UnknownKey { env: String, key: String, suggestion: Option<String>, allowed: Vec<String> },
+    #[error("{env}.{key}: {message}")]
+    BadValue { env: String, key: String, message: String },
+    #[error("{env}: {error}")]
+    Invalid { env: String, error: ParamError },
+}
+
+fn hint(suggestion: &Option<String>) -> String {
+    suggestion.as_ref().map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default()
+}
+
+/// Declares the domains once: the enum, the list of names and the per-domain
+/// parameter parsing all come from this table.
+macro_rules! registry {
+    ($( $(#[$doc:meta])* $variant:ident($params:ty) = $name:literal ),+ $(,)?) => {
+        /// A domain and its parameters (internally tagged by `env`, e.g.
+        /// `{ env = "mountain-car", variant = "gymnasium" }`).
+        ///
+        /// Deserializing goes through [`DomainSpec::from_domain_table`], so an
+        /// experiment file gets the same checks and messages as `rollout --set`.
+        #[derive(Debug, Clone, PartialEq, Serialize)]
+        #[serde(tag = "env", rename_all = "kebab-case")]
+        pub enum DomainSpec {
+            $( $(#[$doc])* $variant($params), )+
+        }
+
+        /// The env names, as experiment files and `--env` spell them.
+        pub const ENV_NAMES: &[&str] = &[$($name),+];
+
+        impl DomainSpec {
+            /// The env name (`puddle-world`, …).
+            pub fn env_name(&self) -> &'static str {
+                match self {
+                    $( DomainSpec::$variant(_) => $name, )+
+                }
+            }
+
+            /// Parses the parameter table (without the `env` key) of the named domain.
+            pub fn from_table(env: &str, table: &toml::Table) -> Result<DomainSpec, DomainError> {
+                match env {
+                    $( $name => {
+                        let params: $params = parse_params($name, table)?;
+                        params.check().map_err(|error| DomainError::Invalid { env: $name.into(), error })?;
+                        Ok(DomainSpec::$variant(params))
+                    } )+
+                    _ => Err(DomainError::UnknownEnv {
+                        found: env.into(),
+                        suggestion: did_you_mean(env, ENV_NAMES).map(str::to_owned),
+                    }),
+                }
+            }
+
+            /// The parameter keys the named domain accepts.
+            pub fn keys(env: &str) -> Option<&'static [&'static str]> {
+                match env {
+                    $( $name => Some(field_names::<$params>()), )+
+                    _ => None,
+                }
+            }
+        }
+    };
+}
+
+registry! {
+    /// Boyan's chain ([`BoyanChain`]).
+    BoyanChain(BoyanChainParams) = "boyan-chain",
+    /// Puddle World ([`PuddleWorld`]).
+    PuddleWorld(PuddleWorldParams) = "puddle-world",
+    /// Mountain Car ([`MountainCar`]).
+    MountainCar(MountainCarParams) = "mountain-car",
+}
+
+impl DomainSpec {
+    /// Parses a whole `[domain]` table: its `env` key names the domain, the
+    /// other keys are the domain's parameters.
+    pub fn from_domain_table(table: &toml::Table) -> Result<DomainSpec, DomainError> {
+        let env = match table.get("env") {
+            Some(toml::Value::String(s)) => s.clone(),
+            _ => return Err(DomainError::MissingEnv),
+        };
+        let mut rest = table.clone();
+        rest.remove("env");
+        DomainSpec::from_table(&env, &rest)
+    }
+
+    /// Builds the environment (its random stream starts at seed 0; reset with a
+    /// seed to choose one).
+    pub fn build(&self) -> Result<Box<dyn Environment>, DomainError> {
+        let env = self.env_name();
+        let invalid = |error: ParamError| DomainError::Invalid { env: env.into(), error };
+        Ok(match self {
+            DomainSpec::BoyanChain(p) => Box::new(BoyanChain::new(p).map_err(invalid)?),
+            DomainSpec::PuddleWorld(p) => Box::new(PuddleWorld::new(p).map_err(invalid)?),
+            DomainSpec::MountainCar(p) => Box::new(MountainCar::new(p).map_err(invalid)?),
+        })
+    }
+}
+
+impl<'de> Deserialize<'de> for DomainSpec {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let table = toml::Table::deserialize(deserializer)?;
+        DomainSpec::from_domain_table(&table).map_err(de::Error::custom)
+    }
+}
+
+/// Deserializes a parameter struct (every field has a default) from `table`,
+/// rejecting unknown keys with a suggestion and naming the key of a bad value.
+fn parse_params<T: DeserializeOwned>(env: &str, table: &toml::Table) -> Result<T, DomainError> {
+    let allowed = field_names::<T>();
+    for key in table.keys() {
+        if !allowed.contains(&key.as_str()) {
+            return Err(DomainError::UnknownKey {
+                env: env.into(),
+                key: key.clone(),
+                suggestion: did_you_mean(key, allowed).map(str::to_owned),
+                allowed: allowed.iter().map(|s| s.to_string()).collect(),
+            });
+        }
+    }
+    match toml::Value::Table(table.clone()).try_into::<T>() {
+        Ok(params) => Ok(params),
+        Err(whole) => {
+            // Find the key at fault: every field has a default, so each key can be
+            // tried on its own.
+            for (key, value) in table {
+                let mut one = toml::Table::new();
+                one.insert(key.clone(), value.clone());
+                if let Err(e) = toml::Value::Table(one).try_into::<T>() {
+                    let message = one_line(&e);
+                    // toml ends its message with " in `key`"; the key leads ours already.
+                    let message = message.strip_suffix(&format!(" in `{key}`")).unwrap_or(&message).to_owned();
+                    return Err(DomainError::BadValue { env: env.into(), key: key.clone(), message });
+                }
+            }
+            Err(DomainError::BadValue { env: env.into(), key: "(table)".into(), message: one_line(&whole) })
+        }
+    }
+}
+
+fn one_line(e: &impl fmt::Display) -> String {
+    e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// The field names of a struct with derived `Deserialize`, read from the
+/// derive's own list (so it cannot drift from the struct). Empty for types that
+/// do not deserialize as a struct.
+pub fn field_names<T: DeserializeOwned>() -> &'static [&'static str] {
+    struct Probe<'a>(&'a mut &'static [&'static str]);
+    #[derive(Debug)]
+    struct Stop;
+    impl fmt::Display for Stop {
+        fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("field-name probe")
+        }
+    }
+    impl std::error::Error for Stop {}
+    impl de::Error for Stop {
+        fn custom<M: fmt::Display>(_: M) -> Self {
+            Stop
+        }
+    }
+    impl<'de> Deserializer<'de> for Probe<'_> {
+        type Error = Stop;
+        fn deserialize_any<V: Visitor<'de>>(self, _: V) -> Result<V::Value, Stop> {
+            Err(Stop)
+        }
+        fn deserialize_struct<V: Visitor<'de>>(
+            self,
+            _name: &'static str,
+            fields: &'static [&'static str],
+            _: V,
+        ) -> Result<V::Value, Stop> {
+            *self.0 = fields;
+            Err(Stop)
+        }
+        serde::forward_to_deserialize_any! {
+            bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 f64 char str string bytes byte_buf
+            option unit unit_struct newtype_struct seq tuple tuple_struct map enum identifier ignored_any
+        }
+    }
+    let mut fields: &'static [&'static str] = &[];
+    let _ = T::deserialize(Probe(&mut fields));
+    fields
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::mountain_car::Variant;
+
+    fn table(src: &str) -> toml::Table {
+        src.parse().unwrap()
+    }
+
+    #[test]
+    fn every_name_parses_with_defaults_and_builds() {
+        for &name in ENV_NAMES {
+            let spec = DomainSpec::from_table(name, &toml::Table::new()).unwrap();
+            assert_eq!(spec.env_name(), name);
+            let mut env = spec.build().unwrap();
+            assert_eq!(env.name(), name);
+            let s = env.reset(Some(1));
+            assert!(env.bounds().contains(&s), "{name}: {s:?}");
+            assert!(!DomainSpec::keys(name).unwrap().is_empty());
+        }
+        assert_eq!(DomainSpec::keys("puddle-world").unwrap(), &["noise", "time_limit", "start"]);
+    }
+
+    #[test]
+    fn domain_tables_parse_and_round_trip() {
+        let spec = DomainSpec::from_domain_table(&table("env = 'mountain-car'\nvariant = 'gymnasium'")).unwrap();
+        assert_eq!(spec, DomainSpec::MountainCar(MountainCarParams { variant: Variant::Gymnasium, time_limit: None }));
+        assert_eq!(spec.build().unwrap().time_limit(), Some(200));
+        let spec = DomainSpec::from_domain_table(&table("env = 'puddle-world'\nnoise = 0\nstart = [0.2, 0.5]")).unwrap();
+        assert_eq!(spec, DomainSpec::PuddleWorld(PuddleWorldParams { noise: 0.0, time_limit: 1000, start: Some([0.2, 0.5]) }));
+        // Serialize (tagged by env) and read back through Deserialize.
+        let text = toml::to_string(&spec).unwrap();
+        assert!(text.contains("env = \"puddle-world\""), "{text}");
+        let back: DomainSpec = toml::from_str(&text).unwrap();
+        assert_eq!(back, spec);
+        // Embedded in a larger struct, as experiment files do.
+        #[derive(Deserialize)]
+        struct File {
+            domain: DomainSpec,
+        }
+        let f: File = toml::from_str("[domain]\nenv = 'boyan-chain'\nn = 98").unwrap();
+        assert_eq!(f.domain, DomainSpec::BoyanChain(BoyanChainParams { n: 98, time_limit: 1000 }));
+        let err = toml::from_str::<File>("[domain]\nenv = 'boyan-chain'\nsize = 98").err().unwrap();
+        assert!(err.to_string().contains("unknown key 'size'"), "{err}");
+    }
+
+    #[test]
+    fn errors_name_the_problem() {
+        let e = DomainSpec::from_table("puddle-wrld", &toml::Table::new()).unwrap_err();
+        assert_eq!(e, DomainError::UnknownEnv { found: "puddle-wrld".into(), suggestion: Some("puddle-world".into()) });
+        assert!(e.to_string().contains("did you mean 'puddle-world'"));
+        let e = DomainSpec::from_table("puddle-world", &table("nosie = 0.1")).unwrap_err();
+        assert!(matches!(&e, DomainError::UnknownKey { key, suggestion: Some(s), .. } if key == "nosie" && s == "noise"));
+        assert!(e.to_string().contains("did you mean 'noise'"), "{e}");
+        let e = DomainSpec::from_table("mountain-car", &table("variant = 'gym'")).unwrap_err();
+        assert!(matches!(&e, DomainError::BadValue { key, .. } if key == "variant"), "{e}");
+        assert!(e.to_string().contains("rl-glue") && e.to_string().contains("gymnasium"), "{e}");
+        let e = DomainSpec::from_table("boyan-chain", &table("n = -1\ntime_limit = 5")).unwrap_err();
+        assert!(matches!(&e, DomainError::BadValue { key, .. } if key == "n"), "{e}");
+        let e = DomainSpec::from_table("boyan-chain", &table("n = 2")).unwrap_err();
+        assert!(matches!(&e, DomainError::Invalid { error, .. } if error.field == "n"), "{e}");
+        let e = DomainSpec::from_table("puddle-world", &table("noise = -0.5")).unwrap_err();
+        assert_eq!(e.to_string(), "puddle-world: noise: found -0.5, allowed a finite number >= 0");
+        assert_eq!(DomainSpec::from_domain_table(&table("noise = 1")), Err(DomainError::MissingEnv));
+    }
+
+    #[test]
+    fn built_domains_are_send() {
+        fn send<T: Send>(_: &T) {}
+        fn clone_send<T: Send + Clone>() {}
+        clone_send::<BoyanChain>();
+        clone_send::<PuddleWorld>();
+        clone_send::<MountainCar>();
+        clone_send::<DomainSpec>();
+        send(&DomainSpec::from_table("boyan-chain", &toml::Table::new()).unwrap().build().unwrap());
+    }
+}
