@@ -8,7 +8,9 @@
 //! the parameters once; [`DomainSpec::build`] makes the environment.
 //!
 //! Adding a domain: one line in the `registry!` invocation below (variant,
-//! parameter type, env name) and one arm in [`DomainSpec::build`].
+//! parameter type, env name) and one arm in [`DomainSpec::build`]. The
+//! parameter type derives `Serialize` + `Deserialize` (`deny_unknown_fields`)
+//! and has `fn check(&self) -> Result<_, ParamError>`.
 
 use super::{BoyanChain, BoyanChainParams, Environment, MountainCar, MountainCarParams, PuddleWorld, PuddleWorldParams};
 use crate::params::{did_you_mean, ParamError};
@@ -28,6 +30,8 @@ pub enum DomainError {
     UnknownKey { env: String, key: String, suggestion: Option<String>, allowed: Vec<String> },
     #[error("{env}.{key}: {message}")]
     BadValue { env: String, key: String, message: String },
+    #[error("{env}: {message}")]
+    BadTable { env: String, message: String },
     #[error("{env}: {error}")]
     Invalid { env: String, error: ParamError },
 }
@@ -147,19 +151,22 @@ fn parse_params<T: DeserializeOwned>(env: &str, table: &toml::Table) -> Result<T
     match toml::Value::Table(table.clone()).try_into::<T>() {
         Ok(params) => Ok(params),
         Err(whole) => {
-            // Find the key at fault: every field has a default, so each key can be
-            // tried on its own.
+            // Find the key at fault by trying each key on its own (a probe that
+            // fails only for lack of a required field says nothing about its key).
             for (key, value) in table {
                 let mut one = toml::Table::new();
                 one.insert(key.clone(), value.clone());
                 if let Err(e) = toml::Value::Table(one).try_into::<T>() {
                     let message = one_line(&e);
+                    if message.starts_with("missing field") {
+                        continue;
+                    }
                     // toml ends its message with " in `key`"; the key leads ours already.
                     let message = message.strip_suffix(&format!(" in `{key}`")).unwrap_or(&message).to_owned();
                     return Err(DomainError::BadValue { env: env.into(), key: key.clone(), message });
                 }
             }
-            Err(DomainError::BadValue { env: env.into(), key: "(table)".into(), message: one_line(&whole) })
+            Err(DomainError::BadTable { env: env.into(), message: one_line(&whole) })
         }
     }
 }
