@@ -370,6 +370,60 @@ mod tests {
         assert!(matches!(env.step(4), Err(EnvError::InvalidAction { action: 4, num_actions: 4 })));
     }
 
+    /// The noise-free optimal return from (0.2, 0.5), by dynamic programming over
+    /// the domain's own moves: from (0.2, 0.5) the reachable points are the grid
+    /// of spacing 0.05 (clamping lands on the walls, which are grid lines).
+    /// domains.md gives about −31 (computed independently).
+    #[test]
+    fn noise_free_optimal_return_from_the_reference_start() {
+        let mut env = world(0.0);
+        let k = 21; // grid points per axis: 0, 0.05, …, 1
+        let index = |v: f64| {
+            let i = (v / STEP).round();
+            assert!((v - i * STEP).abs() < 1e-9, "{v} is off the grid");
+            i as usize
+        };
+        // model[i][j][a] = (next i, next j, reward, terminated)
+        let mut model = vec![vec![[(0usize, 0usize, 0.0f64, false); 4]; k]; k];
+        for (i, col) in model.iter_mut().enumerate() {
+            for (j, cell) in col.iter_mut().enumerate() {
+                let p = [i as f64 * STEP, j as f64 * STEP];
+                if in_goal(p[0], p[1]) {
+                    continue;
+                }
+                for (a, entry) in cell.iter_mut().enumerate() {
+                    env.set_state(&p).unwrap();
+                    let o = env.step(a).unwrap();
+                    *entry = (index(o.observation[0]), index(o.observation[1]), o.reward, o.terminated);
+                }
+            }
+        }
+        let mut v = vec![vec![0.0f64; k]; k];
+        for _sweep in 0..10_000 {
+            let mut delta: f64 = 0.0;
+            for i in 0..k {
+                for j in 0..k {
+                    if in_goal(i as f64 * STEP, j as f64 * STEP) {
+                        continue;
+                    }
+                    let best = model[i][j]
+                        .iter()
+                        .map(|&(ni, nj, r, term)| r + if term { 0.0 } else { v[ni][nj] })
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    delta = delta.max((best - v[i][j]).abs());
+                    v[i][j] = best;
+                }
+            }
+            if delta < 1e-12 {
+                break;
+            }
+        }
+        let ret = v[4][10];
+        // The DP gives exactly −31 (a 32-step detour round the puddles; a plain-Python
+        // DP with the spec's formulas gives −31 too).
+        assert!((ret + 31.0).abs() < 0.5, "optimal return from (0.2, 0.5): {ret}");
+    }
+
     #[test]
     fn time_limit_truncates() {
         let mut env = PuddleWorld::new(&PuddleWorldParams { noise: 0.0, time_limit: 2, start: Some([0.1, 0.1]) })
