@@ -9,6 +9,8 @@
 //!
 //! Implement [`Environment`] for your own domain and every agent of emrl runs on it.
 
+pub mod robot_nav;
+
 use thiserror::Error;
 
 /// Box-shaped observation bounds, per dimension (`low[i] <= s[i] <= high[i]`).
