@@ -412,11 +412,17 @@ fn starts_are_never_in_obstacles_or_the_target_and_are_uniform() {
     let mut env = room_env(dir.path(), |_| {});
     let n = 20000;
     let mut left = 0usize;
+    let (mut fx, mut fy) = (0.0, 0.0);
     for _ in 0..n {
         let s = env.reset(None);
         assert!(!env.target().contains(s[0], s[1]));
         left += usize::from(s[0] < 5.0);
+        // The position within its 0.1 m cell is uniform too (mean 1/2, sd 1/√12).
+        fx += (s[0] / 0.1).fract();
+        fy += (s[1] / 0.1).fract();
     }
+    let tol = 4.0 / (12.0 * n as f64).sqrt();
+    assert!((fx / n as f64 - 0.5).abs() < tol && (fy / n as f64 - 0.5).abs() < tol, "in-cell means {fx}, {fy}");
     // Reference: the valid area left of x = 5 over the whole valid area, on a fine lattice.
     let g = env.grid().clone();
     let t = env.target();
