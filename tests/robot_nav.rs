@@ -205,14 +205,27 @@ fn raw_and_scale_modes_follow_ros() {
     let g = load_map(&yaml).unwrap().grid;
     assert_eq!((0..4).map(|ix| g.is_occupied(ix, 0)).collect::<Vec<_>>(), [false, false, true, true]);
     // scale with alpha: a transparent pixel is unknown even if white.
-    let mut img = image::RgbaImage::new(2, 1);
+    // An opaque mid-grey (p ≈ 0.5, an intermediate occupancy in ROS) is an obstacle.
+    let mut img = image::RgbaImage::new(3, 1);
     img.put_pixel(0, 0, image::Rgba([255, 255, 255, 255]));
     img.put_pixel(1, 0, image::Rgba([255, 255, 255, 0]));
+    img.put_pixel(2, 0, image::Rgba([128, 128, 128, 255]));
     img.save(dir.path().join("scale.png")).unwrap();
     let yaml = dir.path().join("scale.yaml");
     write_yaml(&yaml, "scale.png", "mode: scale\n");
     let g = load_map(&yaml).unwrap().grid;
-    assert!(!g.is_occupied(0, 0) && g.is_occupied(1, 0));
+    assert_eq!((0..3).map(|ix| g.is_occupied(ix, 0)).collect::<Vec<_>>(), [false, true, true]);
+    // trinary with alpha: the alpha channel is averaged in (ROS), so opaque white
+    // is free, opaque black occupied, and transparent white (shade 3/4) unknown.
+    let mut img = image::RgbaImage::new(3, 1);
+    img.put_pixel(0, 0, image::Rgba([255, 255, 255, 255]));
+    img.put_pixel(1, 0, image::Rgba([0, 0, 0, 255]));
+    img.put_pixel(2, 0, image::Rgba([255, 255, 255, 0]));
+    img.save(dir.path().join("rgba.png")).unwrap();
+    let yaml = dir.path().join("rgba.yaml");
+    write_yaml(&yaml, "rgba.png", "mode: trinary\n");
+    let g = load_map(&yaml).unwrap().grid;
+    assert_eq!((0..3).map(|ix| g.is_occupied(ix, 0)).collect::<Vec<_>>(), [false, true, true]);
 }
 
 /// A 4 m × 4 m free grid at 0.1 m with the given blocked cells.

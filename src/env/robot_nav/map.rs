@@ -6,16 +6,16 @@
 //! and optionally `mode` (`trinary`, the default, `scale` or `raw`). The pixel
 //! semantics are ROS's (nav2 `map_io`): a pixel's shade is the mean of its
 //! colour channels in [0, 1] (in `trinary` mode an alpha channel is averaged in
-//! as `1 − alpha`); its occupancy is `p = 1 − shade` — i.e. `(255 − v)/255` for an
-//! 8-bit grey value `v` — or `p = shade` when `negate` is 1. The top image row is
-//! the map's largest y.
+//! with them, as ROS does: an opaque white pixel stays white); its occupancy is
+//! `p = 1 − shade` — i.e. `(255 − v)/255` for an 8-bit grey value `v` — or
+//! `p = shade` when `negate` is 1. The top image row is the map's largest y.
 //!
 //! emrl's robot needs a binary map, so a cell is **free only if `p <
 //! free_thresh`**; occupied cells (`p > occupied_thresh`), unknown cells
 //! (between the thresholds), `scale`-mode cells that are not opaque, and `raw`
 //! values outside 0..=100 all count as obstacles: a robot must not plan through
 //! space nobody has seen. In `raw` mode the grey value `v` itself is the
-//! occupancy in percent (`p = v / 100`, no negation), as in ROS.
+//! occupancy in percent (`p = v / 100`, no negation), as in ROS 2's nav2.
 //!
 //! emrl adds one key ROS ignores: `target: [xmin, ymin, xmax, ymax]` in metres,
 //! the navigation target (the paper's green box). Rotated maps (yaw ≠ 0) are
@@ -313,7 +313,7 @@ pub fn load_map_from_parts(
     let mut blocked = vec![true; width * height];
     for (px, py, pixel) in rgba.enumerate_pixels() {
         let [r, g, b, a] = pixel.0.map(|c| f64::from(c) / 65535.0);
-        let shade = if mode == MapMode::Trinary && has_alpha { (r + g + b + (1.0 - a)) / 4.0 } else { (r + g + b) / 3.0 };
+        let shade = if mode == MapMode::Trinary && has_alpha { (r + g + b + a) / 4.0 } else { (r + g + b) / 3.0 };
         let free = match mode {
             MapMode::Trinary | MapMode::Scale => {
                 let p = if negate { shade } else { 1.0 - shade };
