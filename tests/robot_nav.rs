@@ -760,3 +760,12 @@ fn bad_targets_and_parameters_give_errors() {
     // Unused import guard: Rect round-trips.
     assert_eq!(Rect::from_array([1.0, 2.0, 3.0, 4.0]).to_array(), [1.0, 2.0, 3.0, 4.0]);
 }
+
+#[test]
+fn the_environment_is_send_and_clone_and_boxable() {
+    fn assert_send_clone<T: Send + Clone + 'static>() {}
+    assert_send_clone::<RobotNav>();
+    let mut boxed: Box<dyn Environment> = Box::new(RobotNavParams::default().build(0).unwrap());
+    let s = boxed.reset(Some(0));
+    assert!(boxed.bounds().contains(&s));
+}
