@@ -9,6 +9,8 @@
 //!
 //! Implement [`Environment`] for your own domain and every agent of emrl runs on it.
 
+
+
 use thiserror::Error;
 
 /// Box-shaped observation bounds, per dimension (`low[i] <= s[i] <= high[i]`).
@@ -134,6 +136,7 @@ pub mod boyan_chain;
 pub mod mountain_car;
 pub mod policy;
 pub mod puddle_world;
+pub mod robot_nav;
 pub mod registry;
 pub mod rollout;
 

@@ -12,6 +12,7 @@
 //! parameter type derives `Serialize` + `Deserialize` (`deny_unknown_fields`)
 //! and has `fn check(&self) -> Result<_, ParamError>`.
 
+use super::robot_nav::{RobotNavError, RobotNavParams};
 use super::{BoyanChain, BoyanChainParams, Environment, MountainCar, MountainCarParams, PuddleWorld, PuddleWorldParams};
 use crate::params::{did_you_mean, ParamError};
 use serde::de::{self, DeserializeOwned, Visitor};
@@ -34,6 +35,29 @@ pub enum DomainError {
     BadTable { env: String, message: String },
     #[error("{env}: {error}")]
     Invalid { env: String, error: ParamError },
+    /// A robot-nav map that cannot be loaded (the message names the file and field).
+    #[error("{env}: {message}")]
+    Map { env: String, message: String },
+}
+
+/// The error a parameter type's `check()` gives, turned into a [`DomainError`].
+trait IntoDomainError {
+    fn into_domain_error(self, env: &str) -> DomainError;
+}
+
+impl IntoDomainError for ParamError {
+    fn into_domain_error(self, env: &str) -> DomainError {
+        DomainError::Invalid { env: env.into(), error: self }
+    }
+}
+
+impl IntoDomainError for RobotNavError {
+    fn into_domain_error(self, env: &str) -> DomainError {
+        match self {
+            RobotNavError::Param(error) => DomainError::Invalid { env: env.into(), error },
+            RobotNavError::Map(e) => DomainError::Map { env: env.into(), message: e.to_string() },
+        }
+    }
 }
 
 fn hint(suggestion: &Option<String>) -> String {
@@ -71,7 +95,7 @@ macro_rules! registry {
                 match env {
                     $( $name => {
                         let params: $params = parse_params($name, table)?;
-                        params.check().map_err(|error| DomainError::Invalid { env: $name.into(), error })?;
+                        params.check().map_err(|e| e.into_domain_error($name))?;
                         Ok(DomainSpec::$variant(params))
                     } )+
                     _ => Err(DomainError::UnknownEnv {
@@ -99,6 +123,8 @@ registry! {
     PuddleWorld(PuddleWorldParams) = "puddle-world",
     /// Mountain Car ([`MountainCar`]).
     MountainCar(MountainCarParams) = "mountain-car",
+    /// Robot navigation on an occupancy-grid map ([`super::robot_nav::RobotNav`]).
+    RobotNav(RobotNavParams) = "robot-nav",
 }
 
 impl DomainSpec {
@@ -123,6 +149,7 @@ impl DomainSpec {
             DomainSpec::BoyanChain(p) => Box::new(BoyanChain::new(p).map_err(invalid)?),
             DomainSpec::PuddleWorld(p) => Box::new(PuddleWorld::new(p).map_err(invalid)?),
             DomainSpec::MountainCar(p) => Box::new(MountainCar::new(p).map_err(invalid)?),
+            DomainSpec::RobotNav(p) => Box::new(p.build(0).map_err(|e| e.into_domain_error(env))?),
         })
     }
 }
@@ -261,6 +288,19 @@ mod tests {
         assert_eq!(f.domain, DomainSpec::BoyanChain(BoyanChainParams { n: 98, time_limit: 1000 }));
         let err = toml::from_str::<File>("[domain]\nenv = 'boyan-chain'\nsize = 98").err().unwrap();
         assert!(err.to_string().contains("unknown key 'size'"), "{err}");
+    }
+
+    #[test]
+    fn robot_nav_is_registered_and_map_errors_name_the_file() {
+        let spec = DomainSpec::from_table("robot-nav", &table("map = \"s2\"\nradius = 0.3")).unwrap();
+        let env = spec.build().unwrap();
+        assert_eq!(env.num_actions(), 8);
+        assert_eq!(env.bounds().high, vec![20.0, 15.0]);
+        let e = DomainSpec::from_table("robot-nav", &table("map = \"/nonexistent/m.yaml\"")).unwrap_err();
+        assert!(matches!(&e, DomainError::Map { .. }), "{e}");
+        assert!(e.to_string().contains("/nonexistent/m.yaml"), "{e}");
+        let e = DomainSpec::from_table("robot-nav", &table("radius = -1")).unwrap_err();
+        assert!(matches!(&e, DomainError::Invalid { error, .. } if error.field == "radius"), "{e}");
     }
 
     #[test]
