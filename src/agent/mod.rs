@@ -12,6 +12,11 @@
 
 use thiserror::Error;
 
+mod linalg;
+pub mod lstd;
+
+pub use lstd::{LstdAgent, LstdParams};
+
 /// Errors raised while an agent runs.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum AgentError {

@@ -1,0 +1,330 @@
+//! LSTD(0) policy evaluation (Boyan 2002; the paper's Eq. 10) over an RBF grid.
+//!
+//! The evaluated policy is folded into the environment, which has one action, so the
+//! features are `φ(s)` (one block) and `V(s) = Q(s, 0) = φ(s)ᵀ w`. Every transition adds
+//! `A += φ(s) (φ(s) − γ φ(s'))ᵀ` and `b += φ(s) r`, with `φ(s') = 0` when `s'` is terminal
+//! (a time-limit truncation bootstraps from `s'` as usual). The weights
+//! `w = (A + δI)⁻¹ b` are recomputed after every episode (option: after every step);
+//! the small ridge `δ` keeps the system solvable before every feature has been seen.
+
+use crate::agent::linalg::DenseLu;
+use crate::agent::{Agent, AgentError, Diagnostics};
+use crate::env::Bounds;
+use crate::features::{RbfGrid, RbfGridParams, SparseVec};
+use crate::params::{check_positive, check_range, ParamError};
+use serde::{Deserialize, Serialize};
+
+/// When LSTD recomputes its weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum SolveEvery {
+    /// After every episode (the default).
+    #[default]
+    Episode,
+    /// After every step.
+    Step,
+}
+
+/// Parameters of the LSTD agent (serde; validated by [`LstdAgent::new`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LstdParams {
+    /// The feature map (one block).
+    #[serde(default)]
+    pub rbf: RbfGridParams,
+    /// Discount factor (the paper's chain: 1).
+    #[serde(default = "default_gamma")]
+    pub gamma: f64,
+    /// Ridge δ added to the diagonal of `A`.
+    #[serde(default = "default_ridge")]
+    pub ridge: f64,
+    /// `episode` or `step`.
+    #[serde(default)]
+    pub solve_every: SolveEvery,
+}
+
+fn default_gamma() -> f64 {
+    1.0
+}
+fn default_ridge() -> f64 {
+    1e-3
+}
+
+impl Default for LstdParams {
+    fn default() -> Self {
+        LstdParams { rbf: RbfGridParams::default(), gamma: default_gamma(), ridge: default_ridge(), solve_every: SolveEvery::Episode }
+    }
+}
+
+/// LSTD(0) over Gaussian RBFs; method name `lstd`.
+#[derive(Debug, Clone)]
+pub struct LstdAgent {
+    grid: RbfGrid,
+    gamma: f64,
+    ridge: f64,
+    solve_every: SolveEvery,
+    n: usize,
+    /// `A` (row-major, without the ridge).
+    a: Vec<f64>,
+    b: Vec<f64>,
+    w: Vec<f64>,
+    cur: SparseVec,
+    nxt: SparseVec,
+    in_episode: bool,
+    lu: DenseLu,
+    scratch: Vec<f64>,
+    episode: usize,
+    step_in_episode: usize,
+    total_steps: u64,
+    residual: Option<f64>,
+    ill_conditioned: u64,
+}
+
+impl LstdAgent {
+    /// Validates the parameters and builds the agent for an environment with the given
+    /// bounds and `num_actions` (which must be 1: the policy is folded into the
+    /// environment). LSTD is deterministic; `seed` is accepted for the common constructor.
+    pub fn new(params: &LstdParams, bounds: &Bounds, num_actions: usize, seed: u64) -> Result<LstdAgent, ParamError> {
+        let _ = seed;
+        if num_actions != 1 {
+            return Err(ParamError::new(
+                "num_actions",
+                num_actions,
+                "1 (LSTD evaluates a policy folded into the environment, which then has one action)",
+            ));
+        }
+        let grid = RbfGrid::new(&params.rbf, bounds, 1).map_err(|e| e.within("rbf"))?;
+        let gamma = check_range("gamma", params.gamma, 0.0, 1.0)?;
+        let ridge = check_positive("ridge", params.ridge)?;
+        let n = grid.num_features();
+        Ok(LstdAgent {
+            grid,
+            gamma,
+            ridge,
+            solve_every: params.solve_every,
+            n,
+            a: vec![0.0; n * n],
+            b: vec![0.0; n],
+            w: vec![0.0; n],
+            cur: SparseVec::with_capacity(n),
+            nxt: SparseVec::with_capacity(n),
+            in_episode: false,
+            lu: DenseLu::default(),
+            scratch: vec![0.0; n],
+            episode: 0,
+            step_in_episode: 0,
+            total_steps: 0,
+            residual: None,
+            ill_conditioned: 0,
+        })
+    }
+
+    /// The weights `w` (V(s) = φ(s)ᵀ w).
+    pub fn weights(&self) -> &[f64] {
+        &self.w
+    }
+    /// The feature map.
+    pub fn grid(&self) -> &RbfGrid {
+        &self.grid
+    }
+    /// `V(s)`.
+    pub fn value(&self, s: &[f64]) -> f64 {
+        let mut v = 0.0;
+        self.grid.for_each_active(s, 0, |i, x| v += x * self.w[i]);
+        v
+    }
+
+    fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
+        if obs.len() != self.grid.dim() {
+            return Err(AgentError::ObservationDim { found: obs.len(), expected: self.grid.dim() });
+        }
+        if obs.iter().any(|v| !v.is_finite()) {
+            return Err(self.non_finite("observation"));
+        }
+        Ok(())
+    }
+
+    fn non_finite(&self, quantity: &str) -> AgentError {
+        AgentError::NonFinite { quantity: quantity.to_string(), episode: self.episode, step: self.step_in_episode }
+    }
+
+    /// Recomputes `w = (A + δI)⁻¹ b` (Eq. 10 with the ridge).
+    fn solve(&mut self) -> Result<(), AgentError> {
+        let n = self.n;
+        self.scratch.clear();
+        self.scratch.extend_from_slice(&self.a);
+        // Re-use `scratch` as the ridged matrix (n² entries).
+        let mut m = std::mem::take(&mut self.scratch);
+        for i in 0..n {
+            m[i * n + i] += self.ridge;
+        }
+        let ok = self.lu.factor(&m, n);
+        if !ok {
+            // Singular to working precision even with the ridge: keep the previous weights.
+            self.ill_conditioned += 1;
+            self.scratch = m;
+            return Ok(());
+        }
+        let mut w = std::mem::take(&mut self.w);
+        w.copy_from_slice(&self.b);
+        self.lu.solve(&mut w);
+        if w.iter().any(|v| !v.is_finite()) {
+            self.w = w;
+            self.scratch = m;
+            return Err(self.non_finite("weights"));
+        }
+        // Relative residual ‖(A + δI) w − b‖ / ‖b‖.
+        let (mut r2, mut b2) = (0.0, 0.0);
+        for i in 0..n {
+            let row = &m[i * n..i * n + n];
+            let r: f64 = row.iter().zip(&w).map(|(x, y)| x * y).sum::<f64>() - self.b[i];
+            r2 += r * r;
+            b2 += self.b[i] * self.b[i];
+        }
+        self.residual = Some(if b2 > 0.0 { (r2 / b2).sqrt() } else { r2.sqrt() });
+        self.w = w;
+        self.scratch = m;
+        Ok(())
+    }
+}
+
+impl Agent for LstdAgent {
+    fn method(&self) -> &str {
+        "lstd"
+    }
+
+    fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
+        self.check_obs(observation)?;
+        self.grid.eval_sparse(observation, 0, &mut self.cur);
+        self.in_episode = true;
+        self.step_in_episode = 0;
+        Ok(0)
+    }
+
+    fn step(&mut self, reward: f64, observation: &[f64], terminated: bool, truncated: bool) -> Result<Option<usize>, AgentError> {
+        if !self.in_episode {
+            return Err(AgentError::NotInEpisode);
+        }
+        self.check_obs(observation)?;
+        if !reward.is_finite() {
+            return Err(self.non_finite("reward"));
+        }
+        if terminated {
+            self.nxt.clear(); // φ of the terminal state is 0
+        } else {
+            self.grid.eval_sparse(observation, 0, &mut self.nxt);
+        }
+        let n = self.n;
+        // A += φ φᵀ − γ φ φ'ᵀ ; b += φ r.
+        for (i, ui) in self.cur.iter() {
+            let row = &mut self.a[i * n..i * n + n];
+            for (j, vj) in self.cur.iter() {
+                row[j] += ui * vj;
+            }
+            for (j, vj) in self.nxt.iter() {
+                row[j] -= self.gamma * ui * vj;
+            }
+            self.b[i] += ui * reward;
+        }
+        self.total_steps += 1;
+        self.step_in_episode += 1;
+        std::mem::swap(&mut self.cur, &mut self.nxt);
+        let done = terminated || truncated;
+        if self.solve_every == SolveEvery::Step || done {
+            self.solve()?;
+        }
+        if done {
+            self.in_episode = false;
+            self.episode += 1;
+            Ok(None)
+        } else {
+            Ok(Some(0))
+        }
+    }
+
+    fn q_values(&self, observation: &[f64], out: &mut [f64]) {
+        out[0] = if observation.len() == self.grid.dim() { self.value(observation) } else { f64::NAN };
+    }
+
+    fn num_actions(&self) -> usize {
+        1
+    }
+
+    fn diagnostics(&self) -> Diagnostics {
+        Diagnostics {
+            basis_size: self.n,
+            residual: self.residual,
+            max_abs_q: None,
+            ill_conditioned_solves: self.ill_conditioned,
+            total_steps: self.total_steps,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parameters_are_checked() {
+        let b = Bounds::new(vec![0.0], vec![13.0]);
+        assert_eq!(LstdAgent::new(&LstdParams::default(), &b, 2, 0).unwrap_err().field, "num_actions");
+        let p = LstdParams { gamma: 1.5, ..Default::default() };
+        assert_eq!(LstdAgent::new(&p, &b, 1, 0).unwrap_err().field, "gamma");
+        let p = LstdParams { ridge: 0.0, ..Default::default() };
+        assert_eq!(LstdAgent::new(&p, &b, 1, 0).unwrap_err().field, "ridge");
+        let p = LstdParams { rbf: RbfGridParams { width: -1.0, ..Default::default() }, ..Default::default() };
+        assert_eq!(LstdAgent::new(&p, &b, 1, 0).unwrap_err().field, "rbf.width");
+        let p: LstdParams = toml::from_str("gamma = 1.0\nsolve_every = \"step\"\n[rbf]\ncounts = [13]").unwrap();
+        assert_eq!(p.solve_every, SolveEvery::Step);
+        assert!(toml::from_str::<LstdParams>("gama = 1.0").is_err());
+    }
+
+    /// A two-state chain 2 → 1 → end with rewards −1, −2 and tabular features:
+    /// LSTD must give V(2) = −3, V(1) = −2 (up to the ridge).
+    #[test]
+    fn tabular_chain_is_solved_exactly() {
+        let b = Bounds::new(vec![0.0], vec![3.0]);
+        // width 0.01 spacing: the kernels do not overlap at integer states.
+        let p = LstdParams {
+            rbf: RbfGridParams { threshold: 0.0, ..RbfGridParams::explicit_1d(vec![1.0, 2.0], 0.01) },
+            ridge: 1e-9,
+            ..Default::default()
+        };
+        let mut agent = LstdAgent::new(&p, &b, 1, 0).unwrap();
+        for _ in 0..3 {
+            assert_eq!(agent.begin_episode(&[2.0]).unwrap(), 0);
+            assert_eq!(agent.step(-1.0, &[1.0], false, false).unwrap(), Some(0));
+            assert_eq!(agent.step(-2.0, &[0.0], true, false).unwrap(), None);
+        }
+        assert!((agent.value(&[2.0]) + 3.0).abs() < 1e-6, "{}", agent.value(&[2.0]));
+        assert!((agent.value(&[1.0]) + 2.0).abs() < 1e-6);
+        assert_eq!(agent.step(0.0, &[1.0], false, false), Err(AgentError::NotInEpisode));
+        assert!(matches!(agent.begin_episode(&[1.0, 2.0]), Err(AgentError::ObservationDim { .. })));
+        let d = agent.diagnostics();
+        assert_eq!((d.basis_size, d.total_steps), (2, 6));
+        assert!(d.residual.unwrap() < 1e-12);
+    }
+
+    /// A truncated episode bootstraps from its last state instead of treating it as terminal.
+    #[test]
+    fn truncation_bootstraps() {
+        let b = Bounds::new(vec![0.0], vec![3.0]);
+        let p = LstdParams {
+            rbf: RbfGridParams { threshold: 0.0, ..RbfGridParams::explicit_1d(vec![1.0, 2.0], 0.01) },
+            ridge: 1e-9,
+            gamma: 0.5,
+            ..Default::default()
+        };
+        let mut agent = LstdAgent::new(&p, &b, 1, 0).unwrap();
+        // State 1 always gives −2 and ends; state 2 gives −1 and moves to 1, but the
+        // episode is truncated there: V(2) = −1 + 0.5 · V(1) = −2, not −1.
+        for _ in 0..2 {
+            agent.begin_episode(&[1.0]).unwrap();
+            agent.step(-2.0, &[0.0], true, false).unwrap();
+            agent.begin_episode(&[2.0]).unwrap();
+            assert_eq!(agent.step(-1.0, &[1.0], false, true).unwrap(), None);
+        }
+        assert!((agent.value(&[2.0]) + 2.0).abs() < 1e-6, "{}", agent.value(&[2.0]));
+    }
+}
