@@ -14,8 +14,10 @@ use thiserror::Error;
 
 mod linalg;
 pub mod lstd;
+pub mod online_lspi;
 
 pub use lstd::{LstdAgent, LstdParams};
+pub use online_lspi::{LspiSolver, OnlineLspiAgent, OnlineLspiParams};
 
 /// Errors raised while an agent runs.
 #[derive(Debug, Clone, PartialEq, Error)]

@@ -1,0 +1,677 @@
+//! Online LSPI (Buşoniu, Ernst, De Schutter & Babuška, ACC 2010) over Gaussian RBF grids.
+//!
+//! `Q(s, a) = φ(s, a)ᵀ θ` with one RBF block per action ([`RbfGrid`]). Every step adds the
+//! transition `(s, a, r, s')` to the never-reset statistics
+//! `Γ += φ φᵀ`, `Λ += φ φ(s', h(s'))ᵀ`, `z += φ r`, where `h` is the current greedy policy
+//! (ties to the lowest action) and `φ(s', ·) = 0` when `s'` is terminal — an absorbing state
+//! is never bootstrapped from; a time-limit truncation is not terminal and bootstraps as
+//! usual. Every `K_θ` steps (`update_every`, paper: 10) the agent solves
+//! `(Γ − γΛ + δI) θ = z` and so makes `h` greedy in the new `θ`. Behaviour is ε-greedy with
+//! `ε_k = ε₀ · ε_dᵏ` (paper: ε₀ = 1, ε_d = 0.9962 per step), greedy ties broken at random
+//! from the agent's seeded stream.
+//!
+//! **The fast solve.** `M = Γ − γΛ + δI` receives one rank-1 update `φ vᵀ` per step, with
+//! `v = φ − γ φ(s', h(s'))`, both sparse. The default solver (`woodbury`) keeps an explicit
+//! inverse `B = M_ref⁻¹` of the matrix at the last refresh and the updates since,
+//! `M = M_ref + U Vᵀ` (rank `r`): per step it appends the column `B u` of `W = B U` (a sum
+//! of `nnz(φ)` columns of `B`) and one row and column of the `r × r` capacitance matrix
+//! `C = I + Vᵀ W`, and keeps `g = B z` current. A solve is then Woodbury's identity,
+//! `θ = g − W C⁻¹ (Vᵀ g)`, at `O(n r + r³)`. Once `r` reaches `refresh_rank` the updates are
+//! folded into `B ← B − W C⁻¹ (Vᵀ B)` (one rank-`r` matrix product, `O(n² r)`, so `O(n²)`
+//! amortised per step at near-peak flop rate instead of a memory-bound Sherman–Morrison
+//! pass every step). At every refresh the residual `‖Mθ − z‖/‖z‖` is checked against the
+//! dense `M`; above `residual_tolerance` the agent re-inverts `M` densely (LU) and counts
+//! the event in [`Diagnostics::ill_conditioned_solves`]. The `dense` solver (an LU solve of
+//! `M` every `K_θ` steps) is the reference.
+
+use crate::agent::linalg::DenseLu;
+use crate::agent::{argmax_first, Agent, AgentError, Diagnostics};
+use crate::env::Bounds;
+use crate::features::{RbfGrid, RbfGridParams, SparseVec};
+use crate::params::{check_at_least, check_positive, check_range, ParamError};
+use crate::schedule::Geometric;
+use crate::seed::{rng_from_seed, Rng};
+use faer::linalg::matmul::matmul;
+use faer::linalg::solvers::{DenseSolveCore, Solve};
+use faer::{Accum, Mat, MatRef, Par};
+use rand::Rng as _;
+use serde::{Deserialize, Serialize};
+
+/// How the agent solves `(Γ − γΛ + δI) θ = z`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum LspiSolver {
+    /// Explicit inverse with low-rank (Woodbury) updates and periodic refreshes (fast).
+    #[default]
+    Woodbury,
+    /// A dense LU solve every `update_every` steps (the reference; slow for large grids).
+    Dense,
+}
+
+/// Parameters of online LSPI (serde; validated by [`OnlineLspiAgent::new`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OnlineLspiParams {
+    /// The RBF grid (replicated per action).
+    #[serde(default)]
+    pub rbf: RbfGridParams,
+    /// Discount factor: 0.99 by default for control; the paper's value is 1.
+    #[serde(default = "default_gamma")]
+    pub gamma: f64,
+    /// Ridge δ on the diagonal of `Γ − γΛ`.
+    #[serde(default = "default_ridge")]
+    pub ridge: f64,
+    /// `K_θ`: steps between solves (policy improvements).
+    #[serde(default = "default_update_every")]
+    pub update_every: usize,
+    /// ε-greedy schedule per step.
+    #[serde(default = "default_epsilon")]
+    pub epsilon: Geometric,
+    /// `woodbury` (default) or `dense`.
+    #[serde(default)]
+    pub solver: LspiSolver,
+    /// Woodbury: steps of low-rank updates folded into the inverse at a time.
+    #[serde(default = "default_refresh_rank")]
+    pub refresh_rank: usize,
+    /// Relative residual above which the inverse is rebuilt densely.
+    #[serde(default = "default_residual_tolerance")]
+    pub residual_tolerance: f64,
+}
+
+fn default_gamma() -> f64 {
+    0.99
+}
+fn default_ridge() -> f64 {
+    1e-3
+}
+fn default_update_every() -> usize {
+    10
+}
+fn default_epsilon() -> Geometric {
+    Geometric { initial: 1.0, decay: 0.9962, min: 0.0 }
+}
+fn default_refresh_rank() -> usize {
+    100
+}
+fn default_residual_tolerance() -> f64 {
+    1e-9
+}
+
+impl Default for OnlineLspiParams {
+    fn default() -> Self {
+        OnlineLspiParams {
+            rbf: RbfGridParams::default(),
+            gamma: default_gamma(),
+            ridge: default_ridge(),
+            update_every: default_update_every(),
+            epsilon: default_epsilon(),
+            solver: LspiSolver::Woodbury,
+            refresh_rank: default_refresh_rank(),
+            residual_tolerance: default_residual_tolerance(),
+        }
+    }
+}
+
+/// The Woodbury state: `B = M_ref⁻¹`, `W = B U`, `C = I + Vᵀ W`, `g = B z`.
+#[derive(Debug, Clone)]
+struct Woodbury {
+    b: Mat<f64>,
+    w: Mat<f64>,
+    /// `C`, row-major with stride `cap`.
+    c: Vec<f64>,
+    cap: usize,
+    us: Vec<SparseVec>,
+    vs: Vec<SparseVec>,
+    rank: usize,
+    g: Vec<f64>,
+    lu: DenseLu,
+    ccompact: Vec<f64>,
+    y: Vec<f64>,
+    // Refresh buffers (grow-only).
+    h: Mat<f64>,
+    mark: Vec<usize>,
+    stamp: usize,
+    support: Vec<usize>,
+    vc: Vec<f64>,
+    bs: Vec<f64>,
+    resid: Mat<f64>,
+}
+
+/// Online LSPI over Gaussian RBFs; method name `online-lspi`.
+#[derive(Debug, Clone)]
+pub struct OnlineLspiAgent {
+    grid: RbfGrid,
+    n: usize,
+    block: usize,
+    num_actions: usize,
+    gamma: f64,
+    ridge: f64,
+    update_every: usize,
+    epsilon: Geometric,
+    solver: LspiSolver,
+    refresh_rank: usize,
+    tol: f64,
+    /// `M = Γ − γΛ + δI` (dense, column-major).
+    m: Mat<f64>,
+    z: Vec<f64>,
+    theta: Vec<f64>,
+    wb: Option<Box<Woodbury>>,
+    rng: Rng,
+    /// Kernels at the current state (block-0 indices) and the current action.
+    cur: SparseVec,
+    nxt: SparseVec,
+    action: usize,
+    u: SparseVec,
+    v: SparseVec,
+    q: Vec<f64>,
+    in_episode: bool,
+    episode: usize,
+    step_in_episode: usize,
+    total_steps: u64,
+    solves: u64,
+    residual: Option<f64>,
+    max_abs_q: f64,
+    ill_conditioned: u64,
+}
+
+impl OnlineLspiAgent {
+    /// Validates the parameters and builds the agent; `seed` drives exploration and tie-breaking.
+    pub fn new(params: &OnlineLspiParams, bounds: &Bounds, num_actions: usize, seed: u64) -> Result<OnlineLspiAgent, ParamError> {
+        check_at_least("num_actions", num_actions, 1)?;
+        let grid = RbfGrid::new(&params.rbf, bounds, num_actions).map_err(|e| e.within("rbf"))?;
+        let gamma = check_range("gamma", params.gamma, 0.0, 1.0)?;
+        let ridge = check_positive("ridge", params.ridge)?;
+        let update_every = check_at_least("update_every", params.update_every, 1)?;
+        let epsilon = params.epsilon.check("epsilon")?;
+        let refresh_rank = check_at_least("refresh_rank", params.refresh_rank, 1)?;
+        let tol = check_positive("residual_tolerance", params.residual_tolerance)?;
+        let n = grid.num_features();
+        let block = grid.block_len();
+        let m = Mat::from_fn(n, n, |i, j| if i == j { ridge } else { 0.0 });
+        let wb = match params.solver {
+            LspiSolver::Dense => None,
+            LspiSolver::Woodbury => {
+                let cap = refresh_rank.div_ceil(update_every) * update_every;
+                Some(Box::new(Woodbury {
+                    b: Mat::from_fn(n, n, |i, j| if i == j { 1.0 / ridge } else { 0.0 }),
+                    w: Mat::zeros(n, cap),
+                    c: vec![0.0; cap * cap],
+                    cap,
+                    us: vec![SparseVec::default(); cap],
+                    vs: vec![SparseVec::default(); cap],
+                    rank: 0,
+                    g: vec![0.0; n],
+                    lu: DenseLu::default(),
+                    ccompact: Vec::with_capacity(cap * cap),
+                    y: Vec::with_capacity(cap),
+                    h: Mat::zeros(cap, n),
+                    mark: vec![usize::MAX; n],
+                    stamp: 0,
+                    support: Vec::with_capacity(n),
+                    vc: Vec::new(),
+                    bs: Vec::new(),
+                    resid: Mat::zeros(n, 1),
+                }))
+            }
+        };
+        Ok(OnlineLspiAgent {
+            n,
+            block,
+            num_actions,
+            gamma,
+            ridge,
+            update_every,
+            epsilon,
+            solver: params.solver,
+            refresh_rank,
+            tol,
+            m,
+            z: vec![0.0; n],
+            theta: vec![0.0; n],
+            wb,
+            rng: rng_from_seed(seed),
+            cur: SparseVec::with_capacity(grid.num_kernels()),
+            nxt: SparseVec::with_capacity(grid.num_kernels()),
+            action: 0,
+            u: SparseVec::with_capacity(block),
+            v: SparseVec::with_capacity(2 * block),
+            q: vec![0.0; num_actions],
+            in_episode: false,
+            episode: 0,
+            step_in_episode: 0,
+            total_steps: 0,
+            solves: 0,
+            residual: None,
+            max_abs_q: 0.0,
+            ill_conditioned: 0,
+            grid,
+        })
+    }
+
+    /// The weights θ.
+    pub fn theta(&self) -> &[f64] {
+        &self.theta
+    }
+    /// The accumulated matrix `M = Γ − γΛ + δI` (dense).
+    pub fn system_matrix(&self) -> MatRef<'_, f64> {
+        self.m.as_ref()
+    }
+    /// The accumulated right-hand side `z`.
+    pub fn rhs(&self) -> &[f64] {
+        &self.z
+    }
+    /// The feature map.
+    pub fn grid(&self) -> &RbfGrid {
+        &self.grid
+    }
+    /// The ridge δ.
+    pub fn ridge(&self) -> f64 {
+        self.ridge
+    }
+    /// Solves done so far.
+    pub fn solves(&self) -> u64 {
+        self.solves
+    }
+    /// The current exploration probability.
+    pub fn epsilon(&self) -> f64 {
+        self.epsilon.at(self.total_steps)
+    }
+
+    fn non_finite(&self, quantity: &str) -> AgentError {
+        AgentError::NonFinite { quantity: quantity.to_string(), episode: self.episode, step: self.step_in_episode }
+    }
+
+    fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
+        if obs.len() != self.grid.dim() {
+            return Err(AgentError::ObservationDim { found: obs.len(), expected: self.grid.dim() });
+        }
+        if obs.iter().any(|v| !v.is_finite()) {
+            return Err(self.non_finite("observation"));
+        }
+        Ok(())
+    }
+
+    /// `Q(s, b)` for every `b` from the kernels at `s` (block-0 indices), into `q`.
+    fn fill_q(theta: &[f64], kernels: &SparseVec, block: usize, q: &mut [f64]) {
+        for (b, qb) in q.iter_mut().enumerate() {
+            let off = b * block;
+            *qb = kernels.iter().map(|(i, v)| v * theta[off + i]).sum();
+        }
+    }
+
+    /// ε-greedy at the state whose kernels are `self.nxt`/`self.cur` (given), ties at random.
+    fn behaviour(&mut self, use_cur: bool) -> usize {
+        let kernels = if use_cur { &self.cur } else { &self.nxt };
+        Self::fill_q(&self.theta, kernels, self.block, &mut self.q);
+        let eps = self.epsilon.at(self.total_steps);
+        if eps > 0.0 && self.rng.gen::<f64>() < eps {
+            return self.rng.gen_range(0..self.num_actions);
+        }
+        let best = self.q.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        self.max_abs_q = self.max_abs_q.max(best.abs());
+        let ties = self.q.iter().filter(|v| **v == best).count();
+        let mut pick = if ties > 1 { self.rng.gen_range(0..ties) } else { 0 };
+        for (a, v) in self.q.iter().enumerate() {
+            if *v == best {
+                if pick == 0 {
+                    return a;
+                }
+                pick -= 1;
+            }
+        }
+        argmax_first(&self.q)
+    }
+
+    /// Adds one transition to `M`, `z` and the Woodbury state (u = φ(s,a), v = u − γ φ').
+    fn accumulate(&mut self, reward: f64) {
+        // M += u vᵀ (column-major: one column per entry of v).
+        for (j, vj) in self.v.iter() {
+            let col = self.m.col_as_slice_mut(j);
+            for (i, ui) in self.u.iter() {
+                col[i] += ui * vj;
+            }
+        }
+        for (i, ui) in self.u.iter() {
+            self.z[i] += ui * reward;
+        }
+        if let Some(wb) = self.wb.as_deref_mut() {
+            let j = wb.rank;
+            debug_assert!(j < wb.cap);
+            wb.us[j].clone_from(&self.u);
+            wb.vs[j].clone_from(&self.v);
+            // W[:, j] = B u.
+            {
+                let (b, w) = (&wb.b, &mut wb.w);
+                let wcol = w.col_as_slice_mut(j);
+                wcol.fill(0.0);
+                for (i, ui) in self.u.iter() {
+                    let bcol = b.col_as_slice(i);
+                    for (x, y) in wcol.iter_mut().zip(bcol) {
+                        *x += ui * y;
+                    }
+                }
+                // g = B z: z gained r u, so g gains r W[:, j].
+                for (gk, wk) in wb.g.iter_mut().zip(wcol.iter()) {
+                    *gk += reward * wk;
+                }
+            }
+            // C = I + Vᵀ W: new row j and column j.
+            let cap = wb.cap;
+            for l in 0..=j {
+                let wl = wb.w.col_as_slice(l);
+                let row = wb.vs[j].dot(wl);
+                wb.c[j * cap + l] = row + if l == j { 1.0 } else { 0.0 };
+            }
+            let wj = wb.w.col_as_slice(j);
+            for l in 0..j {
+                wb.c[l * cap + j] = wb.vs[l].dot(wj);
+            }
+            wb.rank += 1;
+        }
+    }
+
+    /// Solves `M θ = z` (and refreshes the inverse when due).
+    fn solve(&mut self) -> Result<(), AgentError> {
+        self.solves += 1;
+        match self.solver {
+            LspiSolver::Dense => {
+                let lu = self.m.partial_piv_lu();
+                let mut rhs = Mat::from_fn(self.n, 1, |i, _| self.z[i]);
+                lu.solve_in_place(rhs.as_mut());
+                self.theta.copy_from_slice(rhs.col_as_slice(0));
+                self.residual = Some(self.relative_residual_alloc());
+            }
+            LspiSolver::Woodbury => {
+                let ok = self.woodbury_solve();
+                let refresh_due = self.wb.as_ref().is_some_and(|wb| wb.rank >= self.refresh_rank);
+                if !ok {
+                    self.rebuild_inverse();
+                } else if refresh_due {
+                    self.refresh();
+                    let res = self.relative_residual();
+                    self.residual = Some(res);
+                    if !(res <= self.tol) {
+                        self.rebuild_inverse();
+                    }
+                }
+            }
+        }
+        if self.theta.iter().any(|v| !v.is_finite()) {
+            return Err(self.non_finite("theta"));
+        }
+        Ok(())
+    }
+
+    /// `θ = g − W C⁻¹ (Vᵀ g)`. Returns `false` if `C` is singular.
+    fn woodbury_solve(&mut self) -> bool {
+        let wb = self.wb.as_deref_mut().expect("woodbury state");
+        let r = wb.rank;
+        self.theta.copy_from_slice(&wb.g);
+        if r == 0 {
+            return true;
+        }
+        wb.ccompact.clear();
+        for i in 0..r {
+            wb.ccompact.extend_from_slice(&wb.c[i * wb.cap..i * wb.cap + r]);
+        }
+        if !wb.lu.factor(&wb.ccompact, r) {
+            return false;
+        }
+        wb.y.clear();
+        wb.y.extend((0..r).map(|l| wb.vs[l].dot(&wb.g)));
+        wb.lu.solve(&mut wb.y);
+        for l in 0..r {
+            let yl = wb.y[l];
+            for (t, w) in self.theta.iter_mut().zip(wb.w.col_as_slice(l)) {
+                *t -= yl * w;
+            }
+        }
+        true
+    }
+
+    /// Folds the rank-`r` correction into the inverse: `B ← B − W C⁻¹ (Vᵀ B)`.
+    fn refresh(&mut self) {
+        let n = self.n;
+        let wb = self.wb.as_deref_mut().expect("woodbury state");
+        let r = wb.rank;
+        // The rows of B that Vᵀ touches: S = ∪ supp(v_l).
+        wb.stamp = wb.stamp.wrapping_add(1);
+        wb.support.clear();
+        for l in 0..r {
+            for &j in &wb.vs[l].idx {
+                if wb.mark[j] != wb.stamp {
+                    wb.mark[j] = wb.stamp;
+                    wb.support.push(j);
+                }
+            }
+        }
+        wb.support.sort_unstable();
+        let s = wb.support.len();
+        // Vᵀ restricted to the columns S (positions by binary search in the sorted S).
+        wb.vc.clear();
+        wb.vc.resize(r * s, 0.0); // r × s, column-major
+        for l in 0..r {
+            for (j, val) in wb.vs[l].iter() {
+                let t = wb.support.binary_search(&j).expect("in support");
+                wb.vc[t * r + l] = val;
+            }
+        }
+        wb.bs.clear();
+        wb.bs.resize(s * n, 0.0); // s × n, column-major: rows S of B
+        for k in 0..n {
+            let col = wb.b.col_as_slice(k);
+            let dst = &mut wb.bs[k * s..k * s + s];
+            for (d, &j) in dst.iter_mut().zip(&wb.support) {
+                *d = col[j];
+            }
+        }
+        let vc = MatRef::from_column_major_slice(&wb.vc, r, s);
+        let bs = MatRef::from_column_major_slice(&wb.bs, s, n);
+        let mut h = wb.h.as_mut().submatrix_mut(0, 0, r, n);
+        matmul(h.as_mut(), Accum::Replace, vc, bs, 1.0, Par::Seq);
+        // X = C⁻¹ H (in place in H).
+        let cmat = Mat::from_fn(r, r, |i, j| wb.c[i * wb.cap + j]);
+        let lu = cmat.partial_piv_lu();
+        lu.solve_in_place(h.as_mut());
+        let w = wb.w.as_ref().submatrix(0, 0, n, r);
+        matmul(wb.b.as_mut(), Accum::Add, w, h.as_ref(), -1.0, Par::Seq);
+        // g = B_new z = θ.
+        wb.g.copy_from_slice(&self.theta);
+        wb.rank = 0;
+    }
+
+    /// Rebuilds `B = M⁻¹` densely (the fallback), re-solves θ, counts the event.
+    fn rebuild_inverse(&mut self) {
+        self.ill_conditioned += 1;
+        let lu = self.m.partial_piv_lu();
+        let mut rhs = Mat::from_fn(self.n, 1, |i, _| self.z[i]);
+        lu.solve_in_place(rhs.as_mut());
+        self.theta.copy_from_slice(rhs.col_as_slice(0));
+        if let Some(wb) = self.wb.as_deref_mut() {
+            wb.b = lu.inverse();
+            wb.g.copy_from_slice(&self.theta);
+            wb.rank = 0;
+        }
+        self.residual = Some(self.relative_residual());
+    }
+
+    /// `‖M θ − z‖ / ‖z‖` (‖M θ − z‖ when z = 0), using the Woodbury buffer.
+    fn relative_residual(&mut self) -> f64 {
+        match self.wb.as_deref_mut() {
+            Some(wb) => {
+                let theta = MatRef::from_column_major_slice(&self.theta, self.n, 1);
+                matmul(wb.resid.as_mut(), Accum::Replace, self.m.as_ref(), theta, 1.0, Par::Seq);
+                rel(wb.resid.col_as_slice(0), &self.z)
+            }
+            None => self.relative_residual_alloc(),
+        }
+    }
+
+    fn relative_residual_alloc(&self) -> f64 {
+        let theta = MatRef::from_column_major_slice(&self.theta, self.n, 1);
+        let mt = &self.m * theta;
+        rel(mt.col_as_slice(0), &self.z)
+    }
+}
+
+fn rel(mt: &[f64], z: &[f64]) -> f64 {
+    let (mut r2, mut z2) = (0.0, 0.0);
+    for (a, b) in mt.iter().zip(z) {
+        r2 += (a - b) * (a - b);
+        z2 += b * b;
+    }
+    if z2 > 0.0 {
+        (r2 / z2).sqrt()
+    } else {
+        r2.sqrt()
+    }
+}
+
+impl Agent for OnlineLspiAgent {
+    fn method(&self) -> &str {
+        "online-lspi"
+    }
+
+    fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
+        self.check_obs(observation)?;
+        self.grid.eval_sparse(observation, 0, &mut self.cur);
+        self.in_episode = true;
+        self.step_in_episode = 0;
+        self.action = self.behaviour(true);
+        Ok(self.action)
+    }
+
+    fn step(&mut self, reward: f64, observation: &[f64], terminated: bool, truncated: bool) -> Result<Option<usize>, AgentError> {
+        if !self.in_episode {
+            return Err(AgentError::NotInEpisode);
+        }
+        self.check_obs(observation)?;
+        if !reward.is_finite() {
+            return Err(self.non_finite("reward"));
+        }
+        // u = φ(s, a).
+        let off_a = self.action * self.block;
+        self.u.clear();
+        for (i, x) in self.cur.iter() {
+            self.u.push(off_a + i, x);
+        }
+        // v = u − γ φ(s', h(s')), with φ(s', ·) = 0 at a terminal.
+        self.v.clear();
+        if terminated {
+            self.nxt.clear();
+            self.v.clone_from(&self.u);
+        } else {
+            self.grid.eval_sparse(observation, 0, &mut self.nxt);
+            Self::fill_q(&self.theta, &self.nxt, self.block, &mut self.q);
+            let h = argmax_first(&self.q);
+            let off_h = h * self.block;
+            let g = self.gamma;
+            if h != self.action {
+                // Different blocks: concatenate in index order.
+                if self.action < h {
+                    for (i, x) in self.u.iter() {
+                        self.v.push(i, x);
+                    }
+                    for (i, x) in self.nxt.iter() {
+                        self.v.push(off_h + i, -g * x);
+                    }
+                } else {
+                    for (i, x) in self.nxt.iter() {
+                        self.v.push(off_h + i, -g * x);
+                    }
+                    for (i, x) in self.u.iter() {
+                        self.v.push(i, x);
+                    }
+                }
+            } else {
+                // Same block: merge two sorted kernel lists.
+                let (cu, cn) = (&self.cur, &self.nxt);
+                let (mut p, mut q) = (0, 0);
+                while p < cu.len() || q < cn.len() {
+                    let ip = cu.idx.get(p).copied().unwrap_or(usize::MAX);
+                    let iq = cn.idx.get(q).copied().unwrap_or(usize::MAX);
+                    if ip < iq {
+                        self.v.push(off_h + ip, cu.val[p]);
+                        p += 1;
+                    } else if iq < ip {
+                        self.v.push(off_h + iq, -g * cn.val[q]);
+                        q += 1;
+                    } else {
+                        self.v.push(off_h + ip, cu.val[p] - g * cn.val[q]);
+                        p += 1;
+                        q += 1;
+                    }
+                }
+            }
+        }
+        self.accumulate(reward);
+        self.total_steps += 1;
+        self.step_in_episode += 1;
+        if self.total_steps % self.update_every as u64 == 0 {
+            self.solve()?;
+        }
+        if terminated || truncated {
+            self.in_episode = false;
+            self.episode += 1;
+            return Ok(None);
+        }
+        std::mem::swap(&mut self.cur, &mut self.nxt);
+        self.action = self.behaviour(true);
+        Ok(Some(self.action))
+    }
+
+    fn q_values(&self, observation: &[f64], out: &mut [f64]) {
+        if observation.len() != self.grid.dim() {
+            out.fill(f64::NAN);
+            return;
+        }
+        out.fill(0.0);
+        let block = self.block;
+        let theta = &self.theta;
+        self.grid.for_each_active(observation, 0, |i, x| {
+            for (b, o) in out.iter_mut().enumerate() {
+                *o += x * theta[b * block + i];
+            }
+        });
+    }
+
+    fn num_actions(&self) -> usize {
+        self.num_actions
+    }
+
+    fn diagnostics(&self) -> Diagnostics {
+        Diagnostics {
+            basis_size: self.n,
+            residual: self.residual,
+            max_abs_q: Some(self.max_abs_q),
+            ill_conditioned_solves: self.ill_conditioned,
+            total_steps: self.total_steps,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parameters_are_checked() {
+        let b = Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0]);
+        let ok = OnlineLspiParams { rbf: RbfGridParams::grid(4, 1.0), ..Default::default() };
+        assert!(OnlineLspiAgent::new(&ok, &b, 4, 0).is_ok());
+        let e = OnlineLspiAgent::new(&OnlineLspiParams { gamma: 1.01, ..ok.clone() }, &b, 4, 0).unwrap_err();
+        assert_eq!(e.field, "gamma");
+        let e = OnlineLspiAgent::new(&OnlineLspiParams { update_every: 0, ..ok.clone() }, &b, 4, 0).unwrap_err();
+        assert_eq!(e.field, "update_every");
+        let e = OnlineLspiAgent::new(&OnlineLspiParams { ridge: -1.0, ..ok.clone() }, &b, 4, 0).unwrap_err();
+        assert_eq!(e.field, "ridge");
+        let eps = Geometric { initial: 1.0, decay: 1.2, min: 0.0 };
+        let e = OnlineLspiAgent::new(&OnlineLspiParams { epsilon: eps, ..ok.clone() }, &b, 4, 0).unwrap_err();
+        assert_eq!(e.field, "epsilon.decay");
+        assert_eq!(OnlineLspiAgent::new(&ok, &b, 0, 0).unwrap_err().field, "num_actions");
+        let p: OnlineLspiParams = toml::from_str("gamma = 1.0\nsolver = \"dense\"\n[rbf]\ncounts = [20]\nwidth = 0.8").unwrap();
+        assert_eq!((p.gamma, p.solver, p.update_every), (1.0, LspiSolver::Dense, 10));
+        assert_eq!(p.epsilon, Geometric { initial: 1.0, decay: 0.9962, min: 0.0 });
+        assert!(toml::from_str::<OnlineLspiParams>("update_evry = 3").is_err());
+    }
+}
