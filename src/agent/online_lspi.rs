@@ -73,7 +73,11 @@ pub struct OnlineLspiParams {
     /// Woodbury: steps of low-rank updates folded into the inverse at a time.
     #[serde(default = "default_refresh_rank")]
     pub refresh_rank: usize,
-    /// Relative residual above which the inverse is rebuilt densely.
+    /// Woodbury: check the residual (one dense product with `M`) at every solve, not only
+    /// at refreshes; refinement then keeps every θ within the tolerance.
+    #[serde(default = "default_true")]
+    pub check_every_solve: bool,
+    /// Relative residual above which θ is refined, then the inverse rebuilt densely.
     #[serde(default = "default_residual_tolerance")]
     pub residual_tolerance: f64,
 }
@@ -89,6 +93,9 @@ fn default_update_every() -> usize {
 }
 fn default_epsilon() -> Geometric {
     Geometric { initial: 1.0, decay: 0.9962, min: 0.0 }
+}
+fn default_true() -> bool {
+    true
 }
 fn default_refresh_rank() -> usize {
     100
@@ -107,6 +114,7 @@ impl Default for OnlineLspiParams {
             epsilon: default_epsilon(),
             solver: LspiSolver::Woodbury,
             refresh_rank: default_refresh_rank(),
+            check_every_solve: true,
             residual_tolerance: default_residual_tolerance(),
         }
     }
@@ -135,6 +143,7 @@ struct Woodbury {
     vc: Vec<f64>,
     bs: Vec<f64>,
     resid: Mat<f64>,
+    tmp: Vec<f64>,
 }
 
 /// Online LSPI over Gaussian RBFs; method name `online-lspi`.
@@ -172,6 +181,8 @@ pub struct OnlineLspiAgent {
     residual: Option<f64>,
     max_abs_q: f64,
     ill_conditioned: u64,
+    refinements: u64,
+    check_every_solve: bool,
 }
 
 impl OnlineLspiAgent {
@@ -211,6 +222,7 @@ impl OnlineLspiAgent {
                     vc: Vec::new(),
                     bs: Vec::new(),
                     resid: Mat::zeros(n, 1),
+                    tmp: vec![0.0; n],
                 }))
             }
         };
@@ -244,6 +256,8 @@ impl OnlineLspiAgent {
             residual: None,
             max_abs_q: 0.0,
             ill_conditioned: 0,
+            refinements: 0,
+            check_every_solve: params.check_every_solve,
             grid,
         })
     }
@@ -267,6 +281,14 @@ impl OnlineLspiAgent {
     /// The ridge δ.
     pub fn ridge(&self) -> f64 {
         self.ridge
+    }
+    /// Refinement steps taken so far (Woodbury).
+    pub fn refinements(&self) -> u64 {
+        self.refinements
+    }
+    /// Steps taken so far.
+    pub fn total_steps(&self) -> u64 {
+        self.total_steps
     }
     /// Solves done so far.
     pub fn solves(&self) -> u64 {
@@ -382,20 +404,36 @@ impl OnlineLspiAgent {
                 self.residual = Some(self.relative_residual_alloc());
             }
             LspiSolver::Woodbury => {
-                let ok = self.woodbury_solve();
                 let refresh_due = self.wb.as_ref().is_some_and(|wb| wb.rank >= self.refresh_rank);
-                if !ok {
+                if !self.woodbury_solve() {
                     self.rebuild_inverse();
-                } else if refresh_due {
-                    self.refresh();
-                    let res = self.relative_residual();
-                    self.residual = Some(res);
-                    if !(res <= self.tol) {
-                        self.rebuild_inverse();
+                } else {
+                    if self.check_every_solve || refresh_due {
+                        // Check ‖Mθ − z‖/‖z‖; refine with the current inverse
+                        // (θ += M_W⁻¹ (z − Mθ)) up to twice; rebuild densely if still above.
+                        let mut res = self.relative_residual();
+                        let mut k = 0;
+                        while !(res <= self.tol) && res.is_finite() && k < 2 {
+                            self.refine();
+                            res = self.relative_residual();
+                            k += 1;
+                        }
+                        self.residual = Some(res);
+                        if !(res <= self.tol) {
+                            self.rebuild_inverse();
+                            return self.check_theta();
+                        }
+                    }
+                    if refresh_due {
+                        self.refresh();
                     }
                 }
             }
         }
+        self.check_theta()
+    }
+
+    fn check_theta(&self) -> Result<(), AgentError> {
         if self.theta.iter().any(|v| !v.is_finite()) {
             return Err(self.non_finite("theta"));
         }
@@ -478,6 +516,40 @@ impl OnlineLspiAgent {
         // g = B_new z = θ.
         wb.g.copy_from_slice(&self.theta);
         wb.rank = 0;
+    }
+
+    /// `θ += M_W⁻¹ (z − M θ)` with the current Woodbury inverse
+    /// `M_W⁻¹ = B − W C⁻¹ Vᵀ B` (C's factors are those of the last solve), `M θ`
+    /// being already in the residual buffer.
+    fn refine(&mut self) {
+        self.refinements += 1;
+        let n = self.n;
+        let wb = self.wb.as_deref_mut().expect("woodbury state");
+        {
+            let r = wb.resid.col_as_slice_mut(0);
+            for (ri, zi) in r.iter_mut().zip(&self.z) {
+                *ri = zi - *ri;
+            }
+        }
+        let r = MatRef::from_column_major_slice(wb.resid.col_as_slice(0), n, 1);
+        let t = faer::MatMut::from_column_major_slice_mut(&mut wb.tmp, n, 1);
+        matmul(t, Accum::Replace, wb.b.as_ref(), r, 1.0, Par::Seq);
+        let rank = wb.rank;
+        if rank > 0 {
+            wb.y.clear();
+            wb.y.extend((0..rank).map(|l| wb.vs[l].dot(&wb.tmp)));
+            wb.lu.solve(&mut wb.y);
+            for l in 0..rank {
+                let yl = wb.y[l];
+                for (t, w) in wb.tmp.iter_mut().zip(wb.w.col_as_slice(l)) {
+                    *t -= yl * w;
+                }
+            }
+        }
+        for (t, c) in self.theta.iter_mut().zip(&wb.tmp) {
+            *t += c;
+        }
+        // g = B z changes only with z; θ's correction does not touch it.
     }
 
     /// Rebuilds `B = M⁻¹` densely (the fallback), re-solves θ, counts the event.
