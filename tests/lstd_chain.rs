@@ -90,3 +90,52 @@ fn lstd_chain_curves_full() {
         assert!(curve.windows(2).all(|w| w[1] < w[0]));
     }
 }
+
+/// The same measurement through the project's domain and the uniform-policy wrapper
+/// (the path the experiments take): a 1-action environment, V(s) = Q(s, 0).
+#[test]
+fn lstd_through_the_uniform_policy_wrapper() {
+    use emrl::env::boyan_chain::random_policy_value;
+    use emrl::env::{BoyanChain, BoyanChainParams, Environment, UniformPolicy};
+    let n = 13;
+    let mut rmse_at = Vec::new();
+    let trials = 20u64;
+    let checkpoints = [1usize, 10, 100];
+    let mut sums = vec![0.0; checkpoints.len()];
+    for t in 0..trials {
+        let mut env = UniformPolicy::new(BoyanChain::new(&BoyanChainParams { n, time_limit: 1000 }).unwrap(), t);
+        assert_eq!(env.num_actions(), 1);
+        let mut agent = chain_agent(n, t);
+        let truth = random_policy_value(n);
+        let mut first = Some(t);
+        let mut done = 0;
+        for (k, &c) in checkpoints.iter().enumerate() {
+            while done < c {
+                let s = env.reset(first.take());
+                let mut a = agent.begin_episode(&s).unwrap();
+                loop {
+                    let out = env.step(a).unwrap();
+                    match agent.step(out.reward, &out.observation, out.terminated, out.truncated).unwrap() {
+                        Some(x) => a = x,
+                        None => break,
+                    }
+                }
+                done += 1;
+            }
+            let mut q = [0.0];
+            let se: f64 = (1..=n)
+                .map(|s| {
+                    agent.q_values(&[s as f64], &mut q);
+                    (q[0] - truth[s]).powi(2)
+                })
+                .sum();
+            sums[k] += (se / n as f64).sqrt();
+        }
+    }
+    for s in &sums {
+        rmse_at.push(s / trials as f64);
+    }
+    eprintln!("13-state chain via UniformPolicy, mean RMSE over {trials} trials after {checkpoints:?} episodes: {rmse_at:?}");
+    assert!(rmse_at.windows(2).all(|w| w[1] < w[0]), "{rmse_at:?}");
+    assert!(rmse_at[2] < 0.5, "{rmse_at:?}");
+}

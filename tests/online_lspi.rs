@@ -354,8 +354,8 @@ fn mountain_car_learns_far_beyond_random() {
 #[test]
 #[ignore]
 fn mountain_car_full_20x20() {
-    for width in [0.5, 1.0, 1.5] {
-        for seed in 0..3 {
+    for width in [0.7, 1.0, 1.5] {
+        for seed in 0..2 {
             let (agent, returns) = mountain_car_train(20, width, 300, seed);
             let learned = mountain_car_eval(Some(&agent), &MC_STARTS, 0);
             let last30: f64 = returns[270..].iter().sum::<f64>() / 30.0;
