@@ -30,7 +30,7 @@ use crate::env::Bounds;
 use crate::features::{RbfGrid, RbfGridParams, SparseVec};
 use crate::params::{check_at_least, check_positive, check_range, ParamError};
 use crate::schedule::Geometric;
-use crate::seed::{rng_from_seed, Rng};
+use crate::seed::{derive_seed, rng_from_seed, Rng};
 use faer::linalg::matmul::matmul;
 use faer::linalg::solvers::{DenseSolveCore, Solve};
 use faer::{Accum, Mat, MatRef, Par};
@@ -73,8 +73,9 @@ pub struct OnlineLspiParams {
     /// Woodbury: steps of low-rank updates folded into the inverse at a time.
     #[serde(default = "default_refresh_rank")]
     pub refresh_rank: usize,
-    /// Woodbury: check the residual (one dense product with `M`) at every solve, not only
-    /// at refreshes; refinement then keeps every θ within the tolerance.
+    /// Woodbury: estimate the residual at every solve from 8 random probes kept current
+    /// per step (O(n) per solve), and compute it exactly (one dense product with `M`) and
+    /// refine when the estimate exceeds the tolerance; otherwise only at refreshes.
     #[serde(default = "default_true")]
     pub check_every_solve: bool,
     /// Relative residual above which θ is refined, then the inverse rebuilt densely.
@@ -144,7 +145,16 @@ struct Woodbury {
     bs: Vec<f64>,
     resid: Mat<f64>,
     tmp: Vec<f64>,
+    /// Residual probes: `PROBES` Rademacher vectors `w_p` (row-major n × PROBES),
+    /// `pm = Mᵀ W` (row-major n × PROBES) and `pz = Wᵀ z`, kept current per step.
+    probes: Vec<f64>,
+    pm: Vec<f64>,
+    pz: [f64; PROBES],
+    refreshes: u64,
 }
+
+/// Random probes of the residual per solve.
+const PROBES: usize = 8;
 
 /// Online LSPI over Gaussian RBFs; method name `online-lspi`.
 #[derive(Debug, Clone)]
@@ -199,6 +209,10 @@ impl OnlineLspiAgent {
         let n = grid.num_features();
         let block = grid.block_len();
         let m = Mat::from_fn(n, n, |i, j| if i == j { ridge } else { 0.0 });
+        let probes: Vec<f64> = {
+            let mut prng = rng_from_seed(derive_seed(seed, &["online-lspi".into(), "residual-probes".into()]));
+            (0..n * PROBES).map(|_| if prng.gen::<bool>() { 1.0 } else { -1.0 }).collect()
+        };
         let wb = match params.solver {
             LspiSolver::Dense => None,
             LspiSolver::Woodbury => {
@@ -223,6 +237,10 @@ impl OnlineLspiAgent {
                     bs: Vec::new(),
                     resid: Mat::zeros(n, 1),
                     tmp: vec![0.0; n],
+                    probes: probes.clone(),
+                    pm: probes.iter().map(|w| w * ridge).collect(),
+                    pz: [0.0; PROBES],
+                    refreshes: 0,
                 }))
             }
         };
@@ -389,6 +407,23 @@ impl OnlineLspiAgent {
                 wb.c[l * cap + j] = wb.vs[l].dot(wj);
             }
             wb.rank += 1;
+            // Probes: Mᵀ W gains v (uᵀ W), Wᵀ z gains r (uᵀ W).
+            let mut cu = [0.0; PROBES];
+            for (i, ui) in self.u.iter() {
+                let w = &wb.probes[i * PROBES..(i + 1) * PROBES];
+                for p in 0..PROBES {
+                    cu[p] += ui * w[p];
+                }
+            }
+            for (j, vj) in self.v.iter() {
+                let row = &mut wb.pm[j * PROBES..(j + 1) * PROBES];
+                for p in 0..PROBES {
+                    row[p] += vj * cu[p];
+                }
+            }
+            for p in 0..PROBES {
+                wb.pz[p] += reward * cu[p];
+            }
         }
     }
 
@@ -408,9 +443,17 @@ impl OnlineLspiAgent {
                 if !self.woodbury_solve() {
                     self.rebuild_inverse();
                 } else {
-                    if self.check_every_solve || refresh_due {
-                        // Check ‖Mθ − z‖/‖z‖; refine with the current inverse
-                        // (θ += M_W⁻¹ (z − Mθ)) up to twice; rebuild densely if still above.
+                    // Every solve: a probe estimate of ‖Mθ − z‖/‖z‖ (O(n)); at a refresh,
+                    // or when the estimate is above the tolerance, the exact residual.
+                    let mut exact = refresh_due;
+                    if self.check_every_solve && !refresh_due {
+                        let est = self.probe_residual();
+                        self.residual = Some(est);
+                        exact = !(est <= self.tol);
+                    }
+                    if exact {
+                        // Refine with the current inverse (θ += M_W⁻¹ (z − Mθ)) up to
+                        // twice; rebuild densely if still above the tolerance.
                         let mut res = self.relative_residual();
                         let mut k = 0;
                         while !(res <= self.tol) && res.is_finite() && k < 2 {
@@ -516,6 +559,42 @@ impl OnlineLspiAgent {
         // g = B_new z = θ.
         wb.g.copy_from_slice(&self.theta);
         wb.rank = 0;
+        wb.refreshes += 1;
+        if wb.refreshes % 10 == 0 {
+            self.reset_probes();
+        }
+    }
+
+    /// `sqrt(mean_p (w_pᵀ z − (Mᵀ w_p)ᵀ θ)²) / ‖z‖`: an unbiased estimate of the relative
+    /// residual's square (`E[(wᵀr)²] = ‖r‖²` for Rademacher `w`) from `PROBES` probes.
+    fn probe_residual(&self) -> f64 {
+        let wb = self.wb.as_deref().expect("woodbury state");
+        let mut acc = [0.0; PROBES];
+        for (j, t) in self.theta.iter().enumerate() {
+            let row = &wb.pm[j * PROBES..(j + 1) * PROBES];
+            for p in 0..PROBES {
+                acc[p] += row[p] * t;
+            }
+        }
+        let ms: f64 = (0..PROBES).map(|p| (wb.pz[p] - acc[p]).powi(2)).sum::<f64>() / PROBES as f64;
+        let z2: f64 = self.z.iter().map(|v| v * v).sum();
+        if z2 > 0.0 {
+            (ms / z2).sqrt()
+        } else {
+            ms.sqrt()
+        }
+    }
+
+    /// Recomputes the probes' `Mᵀ W` and `Wᵀ z` exactly (removes accumulated rounding).
+    fn reset_probes(&mut self) {
+        let n = self.n;
+        let wb = self.wb.as_deref_mut().expect("woodbury state");
+        let w = MatRef::from_row_major_slice(&wb.probes, n, PROBES);
+        let pm = faer::MatMut::from_row_major_slice_mut(&mut wb.pm, n, PROBES);
+        matmul(pm, Accum::Replace, self.m.as_ref().transpose(), w, 1.0, Par::Seq);
+        for p in 0..PROBES {
+            wb.pz[p] = (0..n).map(|i| wb.probes[i * PROBES + p] * self.z[i]).sum();
+        }
     }
 
     /// `θ += M_W⁻¹ (z − M θ)` with the current Woodbury inverse
@@ -563,6 +642,9 @@ impl OnlineLspiAgent {
             wb.b = lu.inverse();
             wb.g.copy_from_slice(&self.theta);
             wb.rank = 0;
+        }
+        if self.wb.is_some() {
+            self.reset_probes();
         }
         self.residual = Some(self.relative_residual());
     }
