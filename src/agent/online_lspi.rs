@@ -19,10 +19,16 @@
 //! `θ = g − W C⁻¹ (Vᵀ g)`, at `O(n r + r³)`. Once `r` reaches `refresh_rank` the updates are
 //! folded into `B ← B − W C⁻¹ (Vᵀ B)` (one rank-`r` matrix product, `O(n² r)`, so `O(n²)`
 //! amortised per step at near-peak flop rate instead of a memory-bound Sherman–Morrison
-//! pass every step). At every refresh the residual `‖Mθ − z‖/‖z‖` is checked against the
-//! dense `M`; above `residual_tolerance` the agent re-inverts `M` densely (LU) and counts
-//! the event in [`Diagnostics::ill_conditioned_solves`]. The `dense` solver (an LU solve of
-//! `M` every `K_θ` steps) is the reference.
+//! pass every step).
+//!
+//! **Accuracy.** Every solve estimates the relative residual `‖Mθ − z‖/‖z‖` in `O(n)` from
+//! 8 Rademacher probes `w_p` whose `Mᵀ w_p` and `w_pᵀ z` are kept current per step
+//! (`E[(w_pᵀ r)²] = ‖r‖²`). When the estimate exceeds `residual_tolerance`, and at every
+//! refresh, the residual is computed exactly against the dense `M` and θ is refined
+//! (`θ += M_W⁻¹ (z − Mθ)`, at most twice); if it is still above the tolerance the agent
+//! re-inverts `M` densely (LU) and counts the event in
+//! [`Diagnostics::ill_conditioned_solves`]. The `dense` solver (an LU solve of `M` every
+//! `K_θ` steps, allocating) is the reference.
 
 use crate::agent::linalg::DenseLu;
 use crate::agent::{argmax_first, Agent, AgentError, Diagnostics};
@@ -807,6 +813,24 @@ impl Agent for OnlineLspiAgent {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn greedy_ties_are_broken_at_random_from_the_seed() {
+        // θ = 0: every action ties. With ε = 0 the behaviour is greedy, so the first
+        // action is a seeded random pick among all four; `greedy_action` stays lowest-index.
+        let b = Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0]);
+        let p = OnlineLspiParams { rbf: RbfGridParams::grid(3, 1.0), epsilon: Geometric::constant(0.0), ..Default::default() };
+        let mut seen = [0usize; 4];
+        for seed in 0..64 {
+            let mut a = OnlineLspiAgent::new(&p, &b, 4, seed).unwrap();
+            let first = a.begin_episode(&[0.3, 0.3]).unwrap();
+            let mut again = OnlineLspiAgent::new(&p, &b, 4, seed).unwrap();
+            assert_eq!(again.begin_episode(&[0.3, 0.3]).unwrap(), first, "reproducible");
+            assert_eq!(a.greedy_action(&[0.3, 0.3]), 0);
+            seen[first] += 1;
+        }
+        assert!(seen.iter().all(|c| *c >= 5), "{seen:?}");
+    }
 
     #[test]
     fn parameters_are_checked() {
