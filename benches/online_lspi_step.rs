@@ -49,6 +49,29 @@ impl<E: Environment> Runner<E> {
     }
 }
 
+/// This process's CPU time (user + system) from `/proc/self/stat`, Linux only (ticks of 10 ms).
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+/// Wall and CPU time per step over `steps` steps (the machine is shared: CPU time
+/// excludes time spent waiting for a core).
+fn report_cpu<E: Environment>(label: &str, r: &mut Runner<E>, steps: u64) {
+    let (t0, c0) = (std::time::Instant::now(), cpu_seconds());
+    black_box(r.run(steps));
+    let wall = t0.elapsed().as_secs_f64();
+    let cpu = c0.and_then(|c0| cpu_seconds().map(|c1| c1 - c0));
+    eprintln!(
+        "{label}: {steps} steps, wall {:.1} µs/step, CPU {} µs/step",
+        wall / steps as f64 * 1e6,
+        cpu.map_or("n/a".to_string(), |c| format!("{:.1}", c / steps as f64 * 1e6))
+    );
+}
+
 fn bench_lspi(c: &mut Criterion) {
     let mut group = c.benchmark_group("online_lspi_step");
     group.throughput(Throughput::Elements(STEPS));
@@ -58,6 +81,7 @@ fn bench_lspi(c: &mut Criterion) {
         let params = OnlineLspiParams { rbf: RbfGridParams::grid(20, 1.0), check_every_solve, ..Default::default() };
         let mut pw = Runner::new(PuddleWorld::new(&PuddleWorldParams::default()).unwrap(), &params);
         group.bench_function(format!("puddle-world 20x20x4 (1600) {tag}"), |b| b.iter(|| black_box(pw.run(STEPS))));
+        report_cpu(&format!("puddle-world {tag}"), &mut pw, 20_000);
         let d = pw.agent.diagnostics();
         eprintln!(
             "puddle-world {tag}: {} steps, {} dense rebuilds, {} refinements, last residual {:?}",
@@ -65,6 +89,7 @@ fn bench_lspi(c: &mut Criterion) {
         );
         let mut mc = Runner::new(MountainCar::new(&MountainCarParams::default()).unwrap(), &params);
         group.bench_function(format!("mountain-car 20x20x3 (1200) {tag}"), |b| b.iter(|| black_box(mc.run(STEPS))));
+        report_cpu(&format!("mountain-car {tag}"), &mut mc, 20_000);
         let d = mc.agent.diagnostics();
         eprintln!(
             "mountain-car {tag}: {} steps, {} dense rebuilds, {} refinements, last residual {:?}",
