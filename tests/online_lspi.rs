@@ -113,24 +113,45 @@ fn check_system(agent: &OnlineLspiAgent, records: &[Record], gamma: f64) {
     assert!(rel_diff(agent.rhs(), &z) < 1e-12);
 }
 
+/// Worst relative θ difference over the solves of 2000 Puddle World steps, and the
+/// condition number of the final M (2-norm).
+fn puddle_case(bias: bool, refresh_rank: usize, gamma: f64, tol: f64, seed: u64) -> (f64, f64) {
+    let tol = std::env::var("LSPI_TOL").ok().and_then(|s| s.parse().ok()).unwrap_or(tol);
+    let mut env = PuddleWorld::new(&PuddleWorldParams { time_limit: 60, ..Default::default() }).unwrap();
+    let params = OnlineLspiParams {
+        rbf: RbfGridParams { counts: Some(vec![6]), bias, ..Default::default() },
+        gamma,
+        refresh_rank,
+        residual_tolerance: tol,
+        epsilon: Geometric { initial: 1.0, decay: 0.999, min: 0.05 },
+        ..Default::default()
+    };
+    let mut agent = OnlineLspiAgent::new(&params, env.bounds(), 4, seed).unwrap();
+    let (records, worst) = run_and_check(&mut env, &mut agent, 2000);
+    assert_eq!(agent.solves(), 200);
+    assert!(records.iter().filter(|r| !r.terminated).count() > 1900);
+    check_system(&agent, &records, gamma);
+    let sv = agent.system_matrix().to_owned().singular_values().unwrap();
+    let cond = sv[0] / sv[sv.len() - 1];
+    eprintln!(
+        "puddle world 6x6{} x4, refresh {refresh_rank}, gamma {gamma}, tol {tol:e}, seed {seed}: worst relative θ difference {worst:e}, cond(M) {cond:.1e}, fallbacks {}, refinements {}",
+        if bias { "+bias" } else { "" },
+        agent.diagnostics().ill_conditioned_solves,
+        agent.refinements()
+    );
+    (worst, cond)
+}
+
 #[test]
 fn theta_matches_a_dense_solve_puddle_world_with_truncations() {
-    let mut env = PuddleWorld::new(&PuddleWorldParams { time_limit: 60, ..Default::default() }).unwrap();
-    for (refresh_rank, gamma) in [(30, 0.99), (100, 1.0)] {
-        let params = OnlineLspiParams {
-            rbf: RbfGridParams { counts: Some(vec![6]), bias: true, ..Default::default() },
-            gamma,
-            refresh_rank,
-            epsilon: Geometric { initial: 1.0, decay: 0.999, min: 0.05 },
-            ..Default::default()
-        };
-        let mut agent = OnlineLspiAgent::new(&params, env.bounds(), 4, 5).unwrap();
-        let (records, worst) = run_and_check(&mut env, &mut agent, 2000);
-        eprintln!("puddle world 6x6+bias x4, refresh {refresh_rank}, gamma {gamma}: worst relative θ difference {worst:e}, fallbacks {}, refinements {}", agent.diagnostics().ill_conditioned_solves, agent.refinements());
-        assert!(worst < 1e-8, "θ differs from the dense solve by {worst:e}");
-        assert_eq!(agent.solves(), 200);
-        assert!(records.iter().filter(|r| !r.terminated).count() > 1900);
-        check_system(&agent, &records, gamma);
+    // Default residual tolerance (1e-10). With a bias and γ = 1, cond(M) reaches 1e8–1e9
+    // during learning; a tolerance of 1e-9 then gives only ~1e-8–3e-8 agreement.
+    let tol = OnlineLspiParams::default().residual_tolerance;
+    for seed in [1, 2, 3] {
+        for (bias, refresh_rank, gamma) in [(false, 30, 0.99), (false, 100, 1.0), (true, 100, 1.0)] {
+            let (worst, _) = puddle_case(bias, refresh_rank, gamma, tol, seed);
+            assert!(worst < 1e-8, "θ differs from the dense solve by {worst:e}");
+        }
     }
 }
 

@@ -108,7 +108,7 @@ fn default_refresh_rank() -> usize {
     100
 }
 fn default_residual_tolerance() -> f64 {
-    1e-9
+    1e-10
 }
 
 impl Default for OnlineLspiParams {
