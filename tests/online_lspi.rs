@@ -47,13 +47,6 @@ fn run_and_check(env: &mut dyn Environment, agent: &mut OnlineLspiAgent, steps: 
             let z = Mat::from_fn(m.nrows(), 1, |i, _| agent.rhs()[i]);
             let theta = m.partial_piv_lu().solve(&z);
             let d = rel_diff(agent.theta(), theta.col_as_slice(0));
-            if std::env::var("LSPI_DEBUG").is_ok() && d > 1e-9 {
-                let ta = Mat::from_fn(m.nrows(), 1, |i, _| agent.theta()[i]);
-                let ra = &m * &ta - &z;
-                let rd = &m * &theta - &z;
-                let svd = m.singular_values().unwrap();
-                eprintln!("solve {solves}: diff {d:e}, residual agent {:e} dense {:e}, cond {:e}", ra.norm_l2() / z.norm_l2(), rd.norm_l2() / z.norm_l2(), svd[0] / svd[svd.len() - 1]);
-            }
             worst = worst.max(d);
         }
         match next {
@@ -116,7 +109,6 @@ fn check_system(agent: &OnlineLspiAgent, records: &[Record], gamma: f64) {
 /// Worst relative θ difference over the solves of 2000 Puddle World steps, and the
 /// condition number of the final M (2-norm).
 fn puddle_case(bias: bool, refresh_rank: usize, gamma: f64, tol: f64, seed: u64) -> (f64, f64) {
-    let tol = std::env::var("LSPI_TOL").ok().and_then(|s| s.parse().ok()).unwrap_or(tol);
     let mut env = PuddleWorld::new(&PuddleWorldParams { time_limit: 60, ..Default::default() }).unwrap();
     let params = OnlineLspiParams {
         rbf: RbfGridParams { counts: Some(vec![6]), bias, ..Default::default() },
