@@ -27,7 +27,8 @@
 //! refresh, the residual is computed exactly against the dense `M` and θ is refined
 //! (`θ += M_W⁻¹ (z − Mθ)`, at most twice); if it is still above the tolerance the agent
 //! re-inverts `M` densely (LU) and counts the event in
-//! [`Diagnostics::ill_conditioned_solves`]. The `dense` solver (an LU solve of `M` every
+//! [`Diagnostics::ill_conditioned_solves`]; [`Diagnostics::residual`] holds the last exact
+//! residual or, between exact checks, the last probe estimate. The `dense` solver (an LU solve of `M` every
 //! `K_θ` steps, allocating) is the reference.
 
 use crate::agent::linalg::DenseLu;
@@ -813,6 +814,13 @@ impl Agent for OnlineLspiAgent {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn agents_are_send() {
+        fn is_send<T: Send>() {}
+        is_send::<OnlineLspiAgent>();
+        is_send::<crate::agent::LstdAgent>();
+    }
 
     #[test]
     fn greedy_ties_are_broken_at_random_from_the_seed() {
