@@ -1,0 +1,823 @@
+//! Least-squares evaluation over the clusters (Eqs. 21–25, `method.md` §4).
+//!
+//! The weights of Eq. 24, `w = (ΦᵀHΦ + βI)⁻¹ ΦᵀR̄`, are recomputed at every
+//! step. Per step only a few things change — the winner's row and column of Φ
+//! (Eq. 23), the departing cluster's row of H and its R̄, and sometimes a new
+//! cluster that borders the system — so the change of `A = ΦᵀHΦ + βI` has rank
+//! ≤ 6. [`Evaluation`] keeps an explicit inverse of A up to date with the
+//! Woodbury identity (O(k²·r) per step instead of O(k³)), warm-starts from the
+//! previous weights, checks the residual of the **true** current system (A is
+//! applied through Φ and the sparse H, never from a drifting copy), refines
+//! iteratively when needed, and refactorises densely (faer LU) when the
+//! residual, a counter, the size of the pending update or the ridge scale says so.
+//!
+//! **The ridge.** β = `beta` × the mean absolute diagonal of ΦᵀHΦ *measured at
+//! the last dense refactorisation* ([`Evaluation::beta_in_use`]); a refactor is
+//! forced whenever the current mean diagonal (tracked incrementally) leaves
+//! [½, 2]× the scale in use. Recomputing the scale at every step would be a
+//! full-rank change of A at every step. The dense reference solve must use the
+//! same β, which is why it is exposed.
+//!
+//! [`dense_reference`] is an honest fresh solve of the same system: Φ from the
+//! clusters, H and R̄ from the model, ΦᵀHΦ formed by a dense product, faer LU.
+
+use super::mixture::Mixture;
+use super::model::ClusterModel;
+use faer::linalg::solvers::{DenseSolveCore, Solve};
+use faer::{Accum, Mat, Par};
+
+/// How the weights are computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Solver {
+    /// Woodbury updates of an explicit inverse, with residual checks (default).
+    Incremental,
+    /// A dense refactorisation at every solve (the reference; O(k³) per step).
+    Dense,
+}
+
+/// Checked configuration of the evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalConfig {
+    /// Ridge β relative to the mean absolute diagonal of ΦᵀHΦ (default 1e-6).
+    pub beta: f64,
+    pub solver: Solver,
+    /// Incremental solves between forced dense refactorisations.
+    pub refactor_every: usize,
+    /// Normwise backward error `‖b−Aw‖/(‖A‖_F‖w‖+‖b‖)` above which a solve is refined.
+    pub tolerance: f64,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig { beta: 1e-6, solver: Solver::Incremental, refactor_every: 2000, tolerance: 1e-14 }
+    }
+}
+
+/// Up to this many clusters every solve is dense (cheap, and robust while k is tiny).
+const SMALL_K: usize = 12;
+/// Pending Woodbury columns before a dense refactorisation is preferred.
+const MAX_RANK: usize = 48;
+/// Refinement sweeps before giving up and refactorising.
+const MAX_REFINE: usize = 3;
+/// Backward error above which a refined incremental solve is rejected.
+const REJECT: f64 = 1e-12;
+
+/// Counters and the last solve's quality.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SolveStats {
+    /// `‖b − Aw‖ / ‖b‖` of the last solve (0 when b = 0).
+    pub residual: f64,
+    /// `‖b − Aw‖ / (‖A‖_F ‖w‖ + ‖b‖)` of the last solve.
+    pub backward_error: f64,
+    pub solves: u64,
+    pub refactors: u64,
+    pub refinements: u64,
+    /// Incremental solves rejected (residual or singular capacitance) and redone densely.
+    pub rejected: u64,
+    /// Dense solves whose result was not finite.
+    pub ill_conditioned: u64,
+}
+
+/// Error of a solve that produced non-finite weights.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("the weights of Eq. 24 are not finite (k = {k})")]
+pub struct NonFiniteWeights {
+    pub k: usize,
+}
+
+/// Φ, H, R̄ and the weights of Eq. 24, kept up to date incrementally.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    cfg: EvalConfig,
+    k: usize,
+    cap: usize,
+    /// Φ, row-major with stride `cap`: `phi[j*cap + j'] = [Φ]_{j j'}`.
+    phi: Vec<f64>,
+    hrows: Vec<Vec<(usize, f64)>>,
+    rbar: Vec<f64>,
+    /// Approximate A⁻¹, row-major with stride `cap`.
+    ainv: Vec<f64>,
+    w: Vec<f64>,
+    /// `A w` of the last solve.
+    q: Vec<f64>,
+    b: Vec<f64>,
+    /// Diagonal of A as represented (updated with the pending columns at solve time).
+    diag_a: Vec<f64>,
+    beta_in_use: f64,
+    scale_in_use: f64,
+    anorm: f64,
+    /// Pending Woodbury columns: `A_now = A_last + Σ_l U_l V_lᵀ`, column l at `l*cap`.
+    ucol: Vec<f64>,
+    vcol: Vec<f64>,
+    m: usize,
+    need_refactor: bool,
+    b_fresh: bool,
+    dirty: bool,
+    since_refactor: usize,
+    stats: SolveStats,
+    // scratch
+    old_row: Vec<f64>,
+    old_col: Vec<f64>,
+    su: Vec<f64>,
+    sv: Vec<f64>,
+    hv: Vec<f64>,
+    htv: Vec<f64>,
+    t1: Vec<f64>,
+    t2: Vec<f64>,
+    t3: Vec<f64>,
+    hbuf: Vec<(usize, f64)>,
+    xs: Vec<f64>,
+    zs: Vec<f64>,
+    yt: Vec<f64>,
+    smat: Vec<f64>,
+    sinv: Vec<f64>,
+    small: Vec<f64>,
+}
+
+impl Evaluation {
+    pub fn new(cfg: EvalConfig) -> Self {
+        Evaluation {
+            cfg,
+            k: 0,
+            cap: 0,
+            phi: Vec::new(),
+            hrows: Vec::new(),
+            rbar: Vec::new(),
+            ainv: Vec::new(),
+            w: Vec::new(),
+            q: Vec::new(),
+            b: Vec::new(),
+            diag_a: Vec::new(),
+            beta_in_use: cfg.beta,
+            scale_in_use: 1.0,
+            anorm: 1.0,
+            ucol: Vec::new(),
+            vcol: Vec::new(),
+            m: 0,
+            need_refactor: true,
+            b_fresh: false,
+            dirty: false,
+            since_refactor: 0,
+            stats: SolveStats::default(),
+            old_row: Vec::new(),
+            old_col: Vec::new(),
+            su: Vec::new(),
+            sv: Vec::new(),
+            hv: Vec::new(),
+            htv: Vec::new(),
+            t1: Vec::new(),
+            t2: Vec::new(),
+            t3: Vec::new(),
+            hbuf: Vec::new(),
+            xs: Vec::new(),
+            zs: Vec::new(),
+            yt: Vec::new(),
+            smat: vec![0.0; MAX_RANK * MAX_RANK],
+            sinv: vec![0.0; MAX_RANK * MAX_RANK],
+            small: vec![0.0; 2 * MAX_RANK],
+        }
+    }
+
+    pub fn config(&self) -> &EvalConfig {
+        &self.cfg
+    }
+    /// Number of clusters k.
+    pub fn len(&self) -> usize {
+        self.k
+    }
+    pub fn is_empty(&self) -> bool {
+        self.k == 0
+    }
+    /// The weights w of Eq. 24 (as of the last [`Evaluation::solve`]).
+    pub fn weights(&self) -> &[f64] {
+        &self.w[..self.k]
+    }
+    /// The ridge β actually added to the diagonal (see the module docs).
+    pub fn beta_in_use(&self) -> f64 {
+        self.beta_in_use
+    }
+    pub fn stats(&self) -> &SolveStats {
+        &self.stats
+    }
+    /// `[Φ]_{j j'}` as maintained.
+    pub fn phi(&self, j: usize, jp: usize) -> f64 {
+        self.phi[j * self.cap + jp]
+    }
+    /// Row j of H as maintained.
+    pub fn h_row(&self, j: usize) -> &[(usize, f64)] {
+        &self.hrows[j]
+    }
+    pub fn rbar(&self) -> &[f64] {
+        &self.rbar[..self.k]
+    }
+
+    /// The Bellman residual of the cluster model, `‖HΦw − R̄‖ / ‖R̄‖` (O(k²), on demand).
+    pub fn bellman_residual(&self) -> f64 {
+        let k = self.k;
+        let mut y = vec![0.0; k];
+        for (i, yi) in y.iter_mut().enumerate() {
+            *yi = dot(&self.phi[i * self.cap..i * self.cap + k], &self.w[..k]);
+        }
+        let mut num = 0.0;
+        let mut den = 0.0;
+        for i in 0..k {
+            let hy: f64 = self.hrows[i].iter().map(|&(c, h)| h * y[c]).sum();
+            num += (hy - self.rbar[i]).powi(2);
+            den += self.rbar[i].powi(2);
+        }
+        if den == 0.0 {
+            num.sqrt()
+        } else {
+            (num / den).sqrt()
+        }
+    }
+
+    fn ensure_capacity(&mut self, need: usize) {
+        if need <= self.cap {
+            return;
+        }
+        let new_cap = need.max(2 * self.cap).max(16);
+        let old = self.cap;
+        let k = self.k;
+        let relayout = |v: &Vec<f64>, rows: usize| {
+            let mut out = vec![0.0; new_cap * new_cap.max(rows)];
+            for i in 0..rows {
+                out[i * new_cap..i * new_cap + k].copy_from_slice(&v[i * old..i * old + k]);
+            }
+            out
+        };
+        self.phi = relayout(&self.phi, k);
+        self.ainv = relayout(&self.ainv, k);
+        let mut u = vec![0.0; MAX_RANK * new_cap];
+        let mut v = vec![0.0; MAX_RANK * new_cap];
+        for l in 0..self.m {
+            u[l * new_cap..l * new_cap + k].copy_from_slice(&self.ucol[l * old..l * old + k]);
+            v[l * new_cap..l * new_cap + k].copy_from_slice(&self.vcol[l * old..l * old + k]);
+        }
+        self.ucol = u;
+        self.vcol = v;
+        for buf in [
+            &mut self.w, &mut self.q, &mut self.b, &mut self.diag_a, &mut self.rbar, &mut self.old_row,
+            &mut self.old_col, &mut self.su, &mut self.sv, &mut self.hv, &mut self.htv, &mut self.t1,
+            &mut self.t2, &mut self.t3,
+        ] {
+            buf.resize(new_cap, 0.0);
+        }
+        self.xs.resize(new_cap * MAX_RANK, 0.0);
+        self.zs.resize(new_cap * MAX_RANK, 0.0);
+        self.yt.resize(new_cap * MAX_RANK, 0.0);
+        self.cap = new_cap;
+    }
+
+    fn pairs_enabled(&self) -> bool {
+        self.cfg.solver == Solver::Incremental && !self.need_refactor
+    }
+
+    /// Appends a Woodbury pair from the scratch buffers `u`, `v` (length k).
+    fn push_pair(&mut self, u: &[f64], v: &[f64]) {
+        if self.m >= MAX_RANK {
+            self.need_refactor = true;
+            return;
+        }
+        let (k, cap, l) = (self.k, self.cap, self.m);
+        self.ucol[l * cap..l * cap + k].copy_from_slice(&u[..k]);
+        self.vcol[l * cap..l * cap + k].copy_from_slice(&v[..k]);
+        self.m += 1;
+    }
+
+    fn push_unit_pair(&mut self, c: usize, alpha: f64, v_is_unit: bool, other: &[f64]) {
+        // helper for pairs with one unit side; `other` has length k
+        let k = self.k;
+        let mut e = std::mem::take(&mut self.t3);
+        e[..k].iter_mut().for_each(|x| *x = 0.0);
+        e[c] = alpha;
+        if v_is_unit {
+            self.push_pair(other, &e);
+        } else {
+            self.push_pair(&e, other);
+        }
+        self.t3 = e;
+    }
+
+    /// A new cluster (index k) joins the system with a zero row and column of Φ,
+    /// the row `e_k` of H and R̄ = 0; call [`Evaluation::cluster_changed`] for it
+    /// next (after any [`Evaluation::h_row_changed`] of the same step).
+    pub fn grow(&mut self) {
+        let c = self.k;
+        self.ensure_capacity(c + 1);
+        self.k += 1;
+        let (k, cap) = (self.k, self.cap);
+        for j in 0..k {
+            self.phi[c * cap + j] = 0.0;
+            self.phi[j * cap + c] = 0.0;
+            self.ainv[c * cap + j] = 0.0;
+            self.ainv[j * cap + c] = 0.0;
+        }
+        if self.hrows.len() < k {
+            self.hrows.push(Vec::with_capacity(8));
+        }
+        self.hrows[c].clear();
+        self.hrows[c].push((c, 1.0));
+        self.rbar[c] = 0.0;
+        self.w[c] = 0.0;
+        self.q[c] = 0.0;
+        self.b[c] = 0.0;
+        for l in 0..self.m {
+            self.ucol[l * cap + c] = 0.0;
+            self.vcol[l * cap + c] = 0.0;
+        }
+        self.dirty = true;
+        // Represented: diag(A, s) with inverse diag(A⁻¹, 1/s); the true new diagonal
+        // (zero Φ row and column) is β, so push the pair ((β − s) e_c, e_c).
+        let s = self.scale_in_use.max(f64::MIN_POSITIVE);
+        self.ainv[c * cap + c] = 1.0 / s;
+        self.diag_a[c] = s;
+        if self.pairs_enabled() {
+            let mut e = std::mem::take(&mut self.t2);
+            e[..k].iter_mut().for_each(|x| *x = 0.0);
+            e[c] = 1.0;
+            let mut f = std::mem::take(&mut self.t1);
+            f[..k].iter_mut().for_each(|x| *x = 0.0);
+            f[c] = self.beta_in_use - s;
+            self.push_pair(&f, &e);
+            self.t1 = f;
+            self.t2 = e;
+        }
+    }
+
+    /// Cluster `p`'s departures changed in the model: refresh its row of H and R̄(p).
+    pub fn h_row_changed(&mut self, p: usize, model: &ClusterModel) {
+        let k = self.k;
+        let cap = self.cap;
+        let mut buf = std::mem::take(&mut self.hbuf);
+        model.h_row(p, &mut buf);
+        if self.pairs_enabled() {
+            // ΔA = Φᵀ e_p hᵀ Φ with h = new row − old row: the pair (Φ[p,:], Φᵀh).
+            let t = &mut self.t1;
+            t[..k].iter_mut().for_each(|x| *x = 0.0);
+            for &(col, coef) in &buf {
+                axpy(coef, &self.phi[col * cap..col * cap + k], &mut t[..k]);
+            }
+            for &(col, coef) in &self.hrows[p] {
+                axpy(-coef, &self.phi[col * cap..col * cap + k], &mut t[..k]);
+            }
+            self.su[..k].copy_from_slice(&self.phi[p * cap..p * cap + k]);
+            let (su, t1) = (std::mem::take(&mut self.su), std::mem::take(&mut self.t1));
+            self.push_pair(&su, &t1);
+            self.su = su;
+            self.t1 = t1;
+        }
+        std::mem::swap(&mut self.hrows[p], &mut buf);
+        self.hbuf = buf;
+        self.rbar[p] = model.rbar(p);
+        self.b_fresh = false;
+        self.dirty = true;
+    }
+
+    /// Cluster `c`'s μ, Σ or ρ changed: recompute its row and column of Φ (Eq. 23)
+    /// and push the rank-4 change of A.
+    pub fn cluster_changed(&mut self, c: usize, mix: &Mixture) {
+        let k = self.k;
+        let cap = self.cap;
+        debug_assert_eq!(mix.len(), k);
+        for j in 0..k {
+            self.old_row[j] = self.phi[c * cap + j];
+            self.old_col[j] = self.phi[j * cap + c];
+        }
+        for j in 0..k {
+            self.phi[c * cap + j] = mix.phi_entry(c, j);
+        }
+        for j in 0..k {
+            self.phi[j * cap + c] = mix.phi_entry(j, c);
+        }
+        self.dirty = true;
+        if !self.pairs_enabled() {
+            self.b_fresh = false;
+            return;
+        }
+        // Φ_new = Φ_old + e_c uᵀ + v e_cᵀ (v_c = 0).
+        for j in 0..k {
+            self.su[j] = self.phi[c * cap + j] - self.old_row[j];
+            self.sv[j] = self.phi[j * cap + c] - self.old_col[j];
+        }
+        self.sv[c] = 0.0;
+        // hv = H v, htv = Hᵀ v
+        self.htv[..k].iter_mut().for_each(|x| *x = 0.0);
+        for i in 0..k {
+            let mut acc = 0.0;
+            let vi = self.sv[i];
+            for &(col, coef) in &self.hrows[i] {
+                acc += coef * self.sv[col];
+                self.htv[col] += coef * vi;
+            }
+            self.hv[i] = acc;
+        }
+        // One pass over Φ_new: t1 = Φᵀ htv, t2 = Φᵀ hv, b = Φᵀ R̄.
+        {
+            let (t1, t2, b) = (&mut self.t1[..k], &mut self.t2[..k], &mut self.b[..k]);
+            t1.iter_mut().chain(t2.iter_mut()).chain(b.iter_mut()).for_each(|x| *x = 0.0);
+            for i in 0..k {
+                let row = &self.phi[i * cap..i * cap + k];
+                axpy3(self.htv[i], self.hv[i], self.rbar[i], row, t1, t2, b);
+            }
+        }
+        self.b_fresh = true;
+        let hvc = self.hv[c];
+        let vhv = dot(&self.sv[..k], &self.hv[..k]);
+        let htvc = self.htv[c];
+        // p2 = Φ_oldᵀ H v = Φ_newᵀ hv − u hv_c − e_c (v·hv)   (into t2)
+        for j in 0..k {
+            self.t2[j] -= self.su[j] * hvc;
+        }
+        self.t2[c] -= vhv;
+        // rowc = Φ_newᵀ Hᵀ e_c = Σ_{j'} H[c,j'] Φ_new[j',:]   (into hv, no longer needed)
+        self.hv[..k].iter_mut().for_each(|x| *x = 0.0);
+        for &(col, coef) in &self.hrows[c] {
+            axpy(coef, &self.phi[col * cap..col * cap + k], &mut self.hv[..k]);
+        }
+        // colc = Φ_oldᵀ H e_c = Σ_j H[j,c] Φ_new[j,:] − H[c,c] u − (Hᵀv)_c e_c   (into htv)
+        self.htv[..k].iter_mut().for_each(|x| *x = 0.0);
+        let mut hcc = 0.0;
+        for i in 0..k {
+            for &(col, coef) in &self.hrows[i] {
+                if col == c {
+                    axpy(coef, &self.phi[i * cap..i * cap + k], &mut self.htv[..k]);
+                    if i == c {
+                        hcc += coef;
+                    }
+                }
+            }
+        }
+        for j in 0..k {
+            self.htv[j] -= hcc * self.su[j];
+        }
+        self.htv[c] -= htvc;
+        // ΔA = u rowcᵀ + e_c p1ᵀ + colc uᵀ + p2 e_cᵀ
+        let (su, hv, t1, t2, htv) = (
+            std::mem::take(&mut self.su),
+            std::mem::take(&mut self.hv),
+            std::mem::take(&mut self.t1),
+            std::mem::take(&mut self.t2),
+            std::mem::take(&mut self.htv),
+        );
+        self.push_pair(&su, &hv);
+        self.push_unit_pair(c, 1.0, false, &t1);
+        self.push_pair(&htv, &su);
+        self.push_unit_pair(c, 1.0, true, &t2);
+        self.su = su;
+        self.hv = hv;
+        self.t1 = t1;
+        self.t2 = t2;
+        self.htv = htv;
+    }
+
+    /// Recomputes the weights of Eq. 24 for the current Φ, H and R̄.
+    pub fn solve(&mut self) -> Result<(), NonFiniteWeights> {
+        if !self.dirty {
+            return Ok(());
+        }
+        self.stats.solves += 1;
+        let forced = self.cfg.solver == Solver::Dense
+            || self.need_refactor
+            || self.k <= SMALL_K
+            || self.since_refactor >= self.cfg.refactor_every;
+        if forced || !self.incremental() {
+            if !forced {
+                self.stats.rejected += 1;
+            }
+            self.refactor()?;
+        }
+        self.m = 0;
+        self.dirty = false;
+        Ok(())
+    }
+
+    /// The Woodbury update; false when it must be redone densely.
+    fn incremental(&mut self) -> bool {
+        let (k, cap, m) = (self.k, self.cap, self.m);
+        if !self.b_fresh {
+            self.refresh_b();
+        }
+        // diagonal of A as now, and the ridge-scale check
+        for l in 0..m {
+            let (u, v) = (&self.ucol[l * cap..l * cap + k], &self.vcol[l * cap..l * cap + k]);
+            for j in 0..k {
+                self.diag_a[j] += u[j] * v[j];
+            }
+        }
+        let scale = self.diag_a[..k].iter().map(|d| (d - self.beta_in_use).abs()).sum::<f64>() / k as f64;
+        if !(scale <= 2.0 * self.scale_in_use && scale >= 0.5 * self.scale_in_use) {
+            return false;
+        }
+        // r0 = b − A_now w = b − q − U (Vᵀ w)
+        let r0 = &mut self.t1;
+        r0[..k].copy_from_slice(&self.b[..k]);
+        for j in 0..k {
+            r0[j] -= self.q[j];
+        }
+        for l in 0..m {
+            let vw = dot(&self.vcol[l * cap..l * cap + k], &self.w[..k]);
+            axpy(-vw, &self.ucol[l * cap..l * cap + k], &mut r0[..k]);
+        }
+        // Pass over A⁻¹: X = A⁻¹U (row-major k×m), z = A⁻¹ r0, Yᵀ = Vᵀ A⁻¹ (m×k).
+        let yt = &mut self.yt[..m * cap];
+        yt.iter_mut().for_each(|x| *x = 0.0);
+        for i in 0..k {
+            let row = &self.ainv[i * cap..i * cap + k];
+            for l in 0..m {
+                self.xs[i * MAX_RANK + l] = dot(row, &self.ucol[l * cap..l * cap + k]);
+                axpy(self.vcol[l * cap + i], row, &mut yt[l * cap..l * cap + k]);
+            }
+            self.t2[i] = dot(row, &r0[..k]);
+        }
+        // S = I + Vᵀ X, inverted (Gauss–Jordan, partial pivoting)
+        for l in 0..m {
+            for l2 in 0..m {
+                let mut acc = if l == l2 { 1.0 } else { 0.0 };
+                let v = &self.vcol[l * cap..l * cap + k];
+                for i in 0..k {
+                    acc += v[i] * self.xs[i * MAX_RANK + l2];
+                }
+                self.smat[l * m + l2] = acc;
+            }
+        }
+        if !invert_small(&mut self.smat[..m * m], &mut self.sinv[..m * m], m) {
+            return false;
+        }
+        // Z = X S⁻¹
+        for i in 0..k {
+            for l2 in 0..m {
+                let mut acc = 0.0;
+                for l in 0..m {
+                    acc += self.xs[i * MAX_RANK + l] * self.sinv[l * m + l2];
+                }
+                self.zs[i * MAX_RANK + l2] = acc;
+            }
+        }
+        // w += z − Z (Vᵀ z)
+        for l in 0..m {
+            self.small[l] = dot(&self.vcol[l * cap..l * cap + k], &self.t2[..k]);
+        }
+        for i in 0..k {
+            let mut acc = self.t2[i];
+            for l in 0..m {
+                acc -= self.zs[i * MAX_RANK + l] * self.small[l];
+            }
+            self.w[i] += acc;
+        }
+        // A⁻¹ ← A⁻¹ − Z Yᵀ
+        for i in 0..k {
+            let row = &mut self.ainv[i * cap..i * cap + k];
+            for l in 0..m {
+                axpy(-self.zs[i * MAX_RANK + l], &self.yt[l * cap..l * cap + k], row);
+            }
+        }
+        // residual of the true system, refinement
+        let mut bwd = self.residual();
+        let mut sweeps = 0;
+        while bwd > self.cfg.tolerance && sweeps < MAX_REFINE {
+            self.refine();
+            bwd = self.residual();
+            sweeps += 1;
+            self.stats.refinements += 1;
+        }
+        self.since_refactor += 1;
+        bwd.is_finite() && bwd <= REJECT && self.w[..k].iter().all(|x| x.is_finite())
+    }
+
+    fn refresh_b(&mut self) {
+        let (k, cap) = (self.k, self.cap);
+        let b = &mut self.b[..k];
+        b.iter_mut().for_each(|x| *x = 0.0);
+        for i in 0..k {
+            axpy(self.rbar[i], &self.phi[i * cap..i * cap + k], b);
+        }
+        self.b_fresh = true;
+    }
+
+    /// q = A w through Φ and H, r = b − q (in t1); returns the backward error and
+    /// records the residuals.
+    fn residual(&mut self) -> f64 {
+        let (k, cap) = (self.k, self.cap);
+        for i in 0..k {
+            self.t3[i] = dot(&self.phi[i * cap..i * cap + k], &self.w[..k]);
+        }
+        for i in 0..k {
+            let hy: f64 = self.hrows[i].iter().map(|&(c, h)| h * self.t3[c]).sum();
+            self.t2[i] = hy - self.rbar[i];
+        }
+        let q = &mut self.q[..k];
+        for j in 0..k {
+            q[j] = self.beta_in_use * self.w[j];
+        }
+        for i in 0..k {
+            axpy(self.t2[i], &self.phi[i * cap..i * cap + k], q);
+        }
+        let mut rr = 0.0;
+        let mut bb = 0.0;
+        let mut ww = 0.0;
+        for j in 0..k {
+            let r = self.b[j] - q[j];
+            self.t1[j] = r;
+            rr += r * r;
+            bb += self.b[j] * self.b[j];
+            ww += self.w[j] * self.w[j];
+        }
+        let (rn, bn, wn) = (rr.sqrt(), bb.sqrt(), ww.sqrt());
+        self.stats.residual = if bn > 0.0 { rn / bn } else { rn };
+        let den = self.anorm * wn + bn;
+        self.stats.backward_error = if den > 0.0 { rn / den } else { rn };
+        if !rn.is_finite() {
+            self.stats.backward_error = f64::INFINITY;
+        }
+        self.stats.backward_error
+    }
+
+    /// w += A⁻¹ r with r in t1.
+    fn refine(&mut self) {
+        let (k, cap) = (self.k, self.cap);
+        for i in 0..k {
+            self.t2[i] = dot(&self.ainv[i * cap..i * cap + k], &self.t1[..k]);
+        }
+        for i in 0..k {
+            self.w[i] += self.t2[i];
+        }
+    }
+
+    /// Dense refactorisation: A formed from Φ and H, faer LU, explicit inverse.
+    fn refactor(&mut self) -> Result<(), NonFiniteWeights> {
+        let (k, cap) = (self.k, self.cap);
+        self.stats.refactors += 1;
+        self.since_refactor = 0;
+        self.need_refactor = false;
+        self.m = 0;
+        let phi = Mat::from_fn(k, k, |i, j| self.phi[i * cap + j]);
+        let hphi = Mat::from_fn(k, k, |i, j| self.hrows[i].iter().map(|&(c, h)| h * self.phi[c * cap + j]).sum::<f64>());
+        let mut a = Mat::<f64>::zeros(k, k);
+        faer::linalg::matmul::matmul(&mut a, Accum::Replace, phi.transpose(), &hphi, 1.0, Par::Seq);
+        let mut scale = (0..k).map(|i| a[(i, i)].abs()).sum::<f64>() / k as f64;
+        if !(scale.is_finite() && scale > 0.0) {
+            scale = 1.0;
+        }
+        self.scale_in_use = scale;
+        self.beta_in_use = self.cfg.beta * scale;
+        for i in 0..k {
+            a[(i, i)] += self.beta_in_use;
+            self.diag_a[i] = a[(i, i)];
+        }
+        self.anorm = a.norm_l2().max(f64::MIN_POSITIVE);
+        self.refresh_b();
+        let lu = a.partial_piv_lu();
+        let inv = lu.inverse();
+        for i in 0..k {
+            for j in 0..k {
+                self.ainv[i * cap + j] = inv[(i, j)];
+            }
+        }
+        let mut rhs = Mat::from_fn(k, 1, |i, _| self.b[i]);
+        lu.solve_in_place(&mut rhs);
+        for i in 0..k {
+            self.w[i] = rhs[(i, 0)];
+        }
+        let mut bwd = self.residual();
+        let mut sweeps = 0;
+        while bwd > self.cfg.tolerance && sweeps < 1 && bwd.is_finite() {
+            self.refine();
+            bwd = self.residual();
+            sweeps += 1;
+        }
+        if !(bwd.is_finite() && self.w[..k].iter().all(|x| x.is_finite())) {
+            self.stats.ill_conditioned += 1;
+            self.need_refactor = true;
+            return Err(NonFiniteWeights { k });
+        }
+        Ok(())
+    }
+}
+
+/// The dense system `A = ΦᵀHΦ + βI`, `b = ΦᵀR̄` built afresh from the clusters and the model.
+pub fn dense_system(mix: &Mixture, model: &ClusterModel, beta: f64) -> (Mat<f64>, Vec<f64>) {
+    let k = mix.len();
+    let phi = Mat::from_fn(k, k, |i, j| mix.phi_entry(i, j));
+    let mut h = Mat::<f64>::zeros(k, k);
+    let mut row = Vec::new();
+    let mut rbar = vec![0.0; k];
+    for i in 0..k {
+        model.h_row(i, &mut row);
+        for &(c, v) in &row {
+            h[(i, c)] += v;
+        }
+        rbar[i] = model.rbar(i);
+    }
+    let mut hphi = Mat::<f64>::zeros(k, k);
+    faer::linalg::matmul::matmul(&mut hphi, Accum::Replace, &h, &phi, 1.0, Par::Seq);
+    let mut a = Mat::<f64>::zeros(k, k);
+    faer::linalg::matmul::matmul(&mut a, Accum::Replace, phi.transpose(), &hphi, 1.0, Par::Seq);
+    for i in 0..k {
+        a[(i, i)] += beta;
+    }
+    let b = (0..k).map(|j| (0..k).map(|i| phi[(i, j)] * rbar[i]).sum()).collect();
+    (a, b)
+}
+
+/// The weights of Eq. 24 by a fresh dense solve (faer LU) of [`dense_system`].
+pub fn dense_reference(mix: &Mixture, model: &ClusterModel, beta: f64) -> Vec<f64> {
+    let (a, b) = dense_system(mix, model, beta);
+    let k = b.len();
+    let mut rhs = Mat::from_fn(k, 1, |i, _| b[i]);
+    a.partial_piv_lu().solve_in_place(&mut rhs);
+    (0..k).map(|i| rhs[(i, 0)]).collect()
+}
+
+/// Inverts a small m×m matrix by Gauss–Jordan with partial pivoting; false if singular.
+fn invert_small(a: &mut [f64], inv: &mut [f64], m: usize) -> bool {
+    let amax = a.iter().fold(0.0f64, |acc, x| acc.max(x.abs()));
+    if !(amax.is_finite() && amax > 0.0) {
+        return false;
+    }
+    for i in 0..m {
+        for j in 0..m {
+            inv[i * m + j] = if i == j { 1.0 } else { 0.0 };
+        }
+    }
+    for col in 0..m {
+        let mut piv = col;
+        for r in col + 1..m {
+            if a[r * m + col].abs() > a[piv * m + col].abs() {
+                piv = r;
+            }
+        }
+        let p = a[piv * m + col];
+        if !(p.abs() > 1e-13 * amax) {
+            return false;
+        }
+        if piv != col {
+            for j in 0..m {
+                a.swap(piv * m + j, col * m + j);
+                inv.swap(piv * m + j, col * m + j);
+            }
+        }
+        let ip = 1.0 / p;
+        for j in 0..m {
+            a[col * m + j] *= ip;
+            inv[col * m + j] *= ip;
+        }
+        for r in 0..m {
+            if r != col {
+                let f = a[r * m + col];
+                if f != 0.0 {
+                    for j in 0..m {
+                        a[r * m + j] -= f * a[col * m + j];
+                        inv[r * m + j] -= f * inv[col * m + j];
+                    }
+                }
+            }
+        }
+    }
+    true
+}
+
+/// Dot product with eight accumulators (vectorises).
+#[inline]
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 8];
+    let ca = a.chunks_exact(8);
+    let cb = b.chunks_exact(8);
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
+}
+
+/// `y += alpha x`.
+#[inline]
+pub(crate) fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+    if alpha == 0.0 {
+        return;
+    }
+    for (yi, xi) in y.iter_mut().zip(x) {
+        *yi += alpha * xi;
+    }
+}
+
+#[inline]
+fn axpy3(a1: f64, a2: f64, a3: f64, x: &[f64], y1: &mut [f64], y2: &mut [f64], y3: &mut [f64]) {
+    let n = x.len();
+    let (y1, y2, y3) = (&mut y1[..n], &mut y2[..n], &mut y3[..n]);
+    for i in 0..n {
+        let xi = x[i];
+        y1[i] += a1 * xi;
+        y2[i] += a2 * xi;
+        y3[i] += a3 * xi;
+    }
+}

@@ -1,0 +1,189 @@
+//! The on-line mixture (method.md §1–2): invariants after thousands of random
+//! samples, the creation rule at the K_min boundary, the new cluster's Σ and ρ,
+//! M = 1, and kernels / Φ entries against hand-computed values.
+
+use emrl::cluster::mixture::{Mixture, MixtureConfig, UpdateMode};
+use emrl::seed::rng_from_seed;
+use rand::Rng;
+
+fn cfg(dim: usize, m: usize, floor: f64) -> MixtureConfig {
+    MixtureConfig {
+        dim,
+        num_actions: m,
+        k_min: 0.7,
+        xi: 0.9,
+        pseudo_count: 1.0,
+        sigma0: vec![floor; dim],
+        floor: vec![floor; dim],
+        max_clusters: None,
+        update: UpdateMode::Winner,
+        soft_threshold: 1e-3,
+        estep_uses_pi: false,
+    }
+}
+
+/// Σ − F is positive semi-definite (2×2), Σ symmetric positive definite.
+fn check_cluster_2d(mix: &Mixture, j: usize, floor: f64) {
+    let s = mix.sigma(j);
+    assert!(s.iter().all(|x| x.is_finite()), "cluster {j}: Σ not finite {s:?}");
+    assert_eq!(s[1], s[2], "cluster {j}: Σ not symmetric");
+    let (a, b, c) = (s[0] - floor, s[1], s[3] - floor);
+    let tol = 1e-12 * floor;
+    assert!(a >= -tol && c >= -tol && a * c - b * b >= -tol * floor, "cluster {j}: Σ below the floor: {s:?}");
+    assert!(s[0] > 0.0 && s[0] * s[3] - s[1] * s[1] > 0.0, "cluster {j}: Σ not positive definite");
+    let rho = mix.rho(j);
+    assert!(rho.iter().all(|r| *r >= 0.0 && r.is_finite()));
+    assert!((rho.iter().sum::<f64>() - 1.0).abs() < 1e-12, "cluster {j}: ρ does not sum to 1");
+}
+
+#[test]
+fn invariants_hold_after_thousands_of_random_samples() {
+    for (mode, seed) in [(UpdateMode::Winner, 1u64), (UpdateMode::Soft, 2), (UpdateMode::Stepwise, 3)] {
+        let floor = 0.05f64.powi(2);
+        let mut c = cfg(2, 4, floor);
+        c.update = mode;
+        let mut mix = Mixture::new(c).unwrap();
+        let mut rng = rng_from_seed(seed);
+        // a random walk with jumps, so that both creation and updates happen
+        let mut s = [0.5, 0.5];
+        for t in 0..5000 {
+            if t % 97 == 0 {
+                s = [rng.gen::<f64>(), rng.gen::<f64>()];
+            }
+            s[0] = (s[0] + rng.gen_range(-0.02..0.02f64)).clamp(0.0, 1.0);
+            s[1] = (s[1] + rng.gen_range(-0.02..0.02f64)).clamp(0.0, 1.0);
+            let a = rng.gen_range(0..4);
+            let step = mix.observe(&s, a, 0.09);
+            assert!(step.winner < mix.len());
+            if t % 500 == 499 {
+                let total: f64 = mix.pi().iter().sum();
+                assert!((total - 1.0).abs() < 1e-9, "{mode:?}: Σπ = {total}");
+                assert!(mix.pi().iter().all(|p| *p > 0.0 && p.is_finite()));
+                for j in 0..mix.len() {
+                    check_cluster_2d(&mix, j, floor);
+                }
+            }
+        }
+        assert!(mix.len() > 10, "{mode:?}: only {} clusters", mix.len());
+        // a sample far from every cluster: no NaN, it creates a cluster
+        let k = mix.len();
+        let step = mix.observe(&[1e6, -1e6], 2, 0.09);
+        assert!(step.created && mix.len() == k + 1);
+        assert!(mix.posteriors().iter().all(|z| z.is_finite()));
+        assert!((mix.posteriors().iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        check_cluster_2d(&mix, k, floor);
+        assert!(mix.pi().iter().all(|p| p.is_finite()));
+    }
+}
+
+#[test]
+fn creation_rule_at_the_k_min_boundary() {
+    // d = 1, Σ₀ = floor = σ² = 0.01, ρ_a = ξ = 0.9 for the first action.
+    // K = exp(−δ²/(2σ²)) · 0.9; K = K_min at δ* = σ sqrt(−2 ln(0.7/0.9)).
+    let sigma2 = 0.01f64;
+    let delta_star = (sigma2 * -2.0 * (0.7f64 / 0.9).ln()).sqrt();
+    for (offset, expect_create) in [(-1e-9, false), (1e-9, true)] {
+        let mut mix = Mixture::new(cfg(1, 3, sigma2)).unwrap();
+        let first = mix.observe(&[0.0], 1, 0.09);
+        assert!(first.created);
+        assert_eq!(mix.sigma(0), &[sigma2]);
+        let s = delta_star + offset;
+        let k = mix.kernel(&[s], 1, 0);
+        assert_eq!(k < 0.7, expect_create, "K = {k}");
+        let step = mix.observe(&[s], 1, 0.09);
+        assert_eq!(step.created, expect_create);
+        assert_eq!(mix.len(), if expect_create { 2 } else { 1 });
+        let total: f64 = mix.pi().iter().sum();
+        assert!((total - 1.0).abs() < 1e-15);
+    }
+}
+
+#[test]
+fn new_cluster_gets_half_the_winner_sigma_floored_and_xi_rho() {
+    // Σ₀ = 0.04 above a floor 0.01: the new cluster gets ½ Σ_{j*} = 0.02 (above the floor).
+    let mut c = cfg(1, 4, 0.01);
+    c.sigma0 = vec![0.04];
+    let mut mix = Mixture::new(c).unwrap();
+    mix.observe(&[0.0], 0, 0.09);
+    let step = mix.observe(&[1.0], 2, 0.09);
+    assert!(step.created && step.winner == 1);
+    assert_eq!(mix.mu(1), &[1.0]);
+    assert!((mix.sigma(1)[0] - 0.02).abs() < 1e-15);
+    let x = 0.1 / 3.0;
+    for (i, r) in mix.rho(1).iter().enumerate() {
+        let want = if i == 2 { 0.9 } else { x };
+        assert!((r - want).abs() < 1e-15, "ρ = {:?}", mix.rho(1));
+    }
+    // pseudo-counts c₀ ρ, weights: λ for the new one, renormalised
+    assert!((mix.counts(1).iter().sum::<f64>() - 1.0).abs() < 1e-15);
+    assert!((mix.pi()[1] - 0.09 / 1.09).abs() < 1e-15 && (mix.pi()[0] - 1.0 / 1.09).abs() < 1e-15);
+    // a third, created from cluster 1: ½·0.02 = 0.01 = floor; from it, ½·0.01 is clipped to 0.01
+    mix.observe(&[2.0], 2, 0.09);
+    assert!((mix.sigma(2)[0] - 0.01).abs() < 1e-15);
+    mix.observe(&[3.0], 2, 0.09);
+    assert!((mix.sigma(3)[0] - 0.01).abs() < 1e-15);
+}
+
+#[test]
+fn one_action_gives_rho_one_and_state_only_clusters() {
+    let mut mix = Mixture::new(cfg(1, 1, 0.25)).unwrap();
+    mix.observe(&[3.0], 0, 0.09);
+    mix.observe(&[9.0], 0, 0.09);
+    assert_eq!(mix.rho(0), &[1.0]);
+    assert_eq!(mix.rho(1), &[1.0]);
+    // K = exp(−½ δ²/σ²) · 1
+    let k = mix.kernel(&[3.5], 0, 0);
+    assert!((k - (-0.5f64 * 0.25 / 0.25).exp()).abs() < 1e-15);
+}
+
+#[test]
+fn kernel_and_phi_match_hand_computed_values() {
+    // Two clusters in 2-D with known μ, Σ, ρ (created from Σ₀ = diag(0.04, 0.09), no updates).
+    let mut c = cfg(2, 2, 0.01);
+    c.sigma0 = vec![0.04, 0.09];
+    let mut mix = Mixture::new(c).unwrap();
+    mix.observe(&[0.0, 0.0], 0, 0.09);
+    mix.observe(&[1.0, 1.0], 1, 0.09); // far away: created, Σ = ½ Σ₀ = diag(0.02, 0.045)
+    assert_eq!(mix.len(), 2);
+    // K((s,a), 0) at s = (0.1, −0.2), a = 0: exp(−½(0.01/0.04 + 0.04/0.09)) · 0.9
+    let want = (-0.5f64 * (0.01 / 0.04 + 0.04 / 0.09)).exp() * 0.9;
+    assert!((mix.kernel(&[0.1, -0.2], 0, 0) - want).abs() < 1e-15);
+    assert!((mix.kernel(&[0.1, -0.2], 1, 0) - want / 0.9 * 0.1).abs() < 1e-15);
+    // Φ_{01} = exp(−½ (μ0−μ1)ᵀ Σ1⁻¹ (μ0−μ1)) ρ0ᵀρ1 with Σ1 = diag(0.02, 0.045)
+    let rho_dot = 0.9 * 0.1 + 0.1 * 0.9;
+    let want01 = (-0.5f64 * (1.0 / 0.02 + 1.0 / 0.045)).exp() * rho_dot;
+    let want10 = (-0.5f64 * (1.0 / 0.04 + 1.0 / 0.09)).exp() * rho_dot;
+    assert!((mix.phi_entry(0, 1) - want01).abs() <= 1e-15 * want01.max(1e-300) + 1e-300);
+    assert!(((mix.phi_entry(1, 0) - want10) / want10).abs() < 1e-13);
+    assert!((mix.phi_entry(0, 0) - (0.81 + 0.01)).abs() < 1e-15);
+    // correlated Σ: Mahalanobis distance by hand
+    let mut c = cfg(2, 1, 0.001);
+    c.sigma0 = vec![0.04, 0.04];
+    let mut mix = Mixture::new(c).unwrap();
+    mix.observe(&[0.0, 0.0], 0, 0.5);
+    // accept a sample along (1,1): Σ ← (1−η)(Σ + η δδᵀ), η = λ z = 0.5
+    let s = [0.05, 0.05];
+    let step = mix.observe(&s, 0, 0.5);
+    assert!(!step.created);
+    let eta = 0.5;
+    let mu = [eta * 0.05, eta * 0.05];
+    assert!((mix.mu(0)[0] - mu[0]).abs() < 1e-15);
+    let sig = [(1.0 - eta) * (0.04 + eta * 0.0025), (1.0 - eta) * eta * 0.0025];
+    assert!((mix.sigma(0)[0] - sig[0]).abs() < 1e-15 && (mix.sigma(0)[1] - sig[1]).abs() < 1e-15);
+    let x = [0.2 - mu[0], -0.1 - mu[1]];
+    let det = sig[0] * sig[0] - sig[1] * sig[1];
+    let maha = (sig[0] * x[0] * x[0] - 2.0 * sig[1] * x[0] * x[1] + sig[0] * x[1] * x[1]) / det;
+    assert!((mix.mahalanobis(&[0.2, -0.1], 0) - maha).abs() < 1e-12 * maha);
+}
+
+#[test]
+fn cap_stops_creation_and_updates_the_winner() {
+    let mut c = cfg(1, 1, 0.01);
+    c.max_clusters = Some(2);
+    let mut mix = Mixture::new(c).unwrap();
+    mix.observe(&[0.0], 0, 0.09);
+    mix.observe(&[5.0], 0, 0.09);
+    let step = mix.observe(&[10.0], 0, 0.09);
+    assert!(!step.created && mix.len() == 2 && step.winner == 1);
+    assert!(mix.mu(1)[0] > 5.0);
+}
