@@ -50,7 +50,7 @@ pub struct EvalConfig {
 
 impl Default for EvalConfig {
     fn default() -> Self {
-        EvalConfig { beta: 1e-6, solver: Solver::Incremental, refactor_every: 2000, tolerance: 1e-14 }
+        EvalConfig { beta: 1e-6, solver: Solver::Incremental, refactor_every: 2000, tolerance: 1e-15 }
     }
 }
 
@@ -605,7 +605,7 @@ impl Evaluation {
         }
         for i in 0..k {
             let hy: f64 = self.hrows[i].iter().map(|&(c, h)| h * self.t3[c]).sum();
-            self.t2[i] = hy - self.rbar[i];
+            self.t2[i] = hy;
         }
         let q = &mut self.q[..k];
         for j in 0..k {

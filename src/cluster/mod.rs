@@ -3,5 +3,6 @@
 //! over the clusters (Eqs. 21–25).
 
 pub mod evaluation;
+pub mod learner;
 pub mod mixture;
 pub mod model;

@@ -1,0 +1,101 @@
+//! The incremental solve of Eq. 24 against an honest dense solve (Φ from the
+//! clusters, H and R̄ from the model, ΦᵀHΦ formed densely, faer LU) of the same
+//! system, at every step: relative difference ≤ 1e-8.
+
+use emrl::cluster::evaluation::{dense_reference, dense_system, EvalConfig};
+use emrl::cluster::learner::ClusterLearner;
+use emrl::cluster::mixture::{MixtureConfig, UpdateMode};
+use emrl::seed::rng_from_seed;
+use rand::Rng;
+
+fn mix_cfg(dim: usize, m: usize, floor: f64) -> MixtureConfig {
+    MixtureConfig {
+        dim,
+        num_actions: m,
+        k_min: 0.7,
+        xi: 0.9,
+        pseudo_count: 1.0,
+        sigma0: vec![floor; dim],
+        floor: vec![floor; dim],
+        max_clusters: None,
+        update: UpdateMode::Winner,
+        soft_threshold: 1e-3,
+        estep_uses_pi: false,
+    }
+}
+
+fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
+    let num: f64 = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt();
+    let den: f64 = b.iter().map(|y| y * y).sum::<f64>().sqrt();
+    if den == 0.0 {
+        num
+    } else {
+        num / den
+    }
+}
+
+/// 2-norm condition number from the singular values.
+fn cond(l: &ClusterLearner) -> f64 {
+    let (a, _) = dense_system(&l.mixture, &l.model, l.eval.beta_in_use());
+    let sv = a.singular_values().unwrap();
+    sv.iter().cloned().fold(0.0, f64::max) / sv.iter().cloned().fold(f64::INFINITY, f64::min)
+}
+
+/// A synthetic 2-D stream: a random walk with drift towards a goal corner,
+/// reward −1 per step, terminal at the goal, truncation after 300 steps.
+fn run_synthetic(mode: UpdateMode, gamma: f64, seed: u64, steps: usize) -> (usize, f64, f64) {
+    let mut cfg = mix_cfg(2, 4, 0.1f64.powi(2));
+    cfg.update = mode;
+    let mut l = ClusterLearner::new(cfg, gamma, false, EvalConfig::default(), 1).unwrap();
+    let mut rng = rng_from_seed(seed);
+    let mut worst: f64 = 0.0;
+    let mut worst_cond: f64 = 0.0;
+    let mut t = 0;
+    while t < steps {
+        let mut s = [rng.gen::<f64>() * 0.5, rng.gen::<f64>() * 0.5];
+        l.begin(&s, rng.gen_range(0..4), 0.09).unwrap();
+        let mut len = 0;
+        loop {
+            t += 1;
+            len += 1;
+            let a = rng.gen_range(0..4);
+            let (dx, dy) = [(0.05, 0.0), (-0.05, 0.0), (0.0, 0.05), (0.0, -0.05)][a];
+            s = [(s[0] + dx + rng.gen_range(-0.01..0.01)).clamp(0.0, 1.0), (s[1] + dy + rng.gen_range(-0.01..0.01)).clamp(0.0, 1.0)];
+            let terminal = s[0] + s[1] > 1.7;
+            let r = -1.0 - 2.0 * f64::from(u8::from(s[0] > 0.4 && s[0] < 0.6));
+            if terminal || len >= 300 || t >= steps {
+                l.end(r, terminal).unwrap();
+            } else {
+                l.next(r, &s, rng.gen_range(0..4), 0.09).unwrap();
+            }
+            let w_ref = dense_reference(&l.mixture, &l.model, l.eval.beta_in_use());
+            let d = rel_diff(l.eval.weights(), &w_ref);
+            assert!(d <= 1e-8, "{mode:?} step {t}: k = {}, relative difference {d:e}, stats {:?}", l.mixture.len(), l.eval.stats());
+            worst = worst.max(d);
+            if t % 250 == 0 {
+                worst_cond = worst_cond.max(cond(&l));
+            }
+            if terminal || len >= 300 || t >= steps {
+                break;
+            }
+        }
+    }
+    eprintln!(
+        "{mode:?} γ={gamma}: k = {}, worst relative difference {worst:e}, largest cond(A) {worst_cond:e}, stats {:?}",
+        l.mixture.len(),
+        l.eval.stats()
+    );
+    (l.mixture.len(), worst, worst_cond)
+}
+
+#[test]
+fn incremental_matches_dense_on_a_synthetic_stream() {
+    let (k, _, _) = run_synthetic(UpdateMode::Winner, 0.99, 11, 2000);
+    assert!(k > 30, "too few clusters ({k}) to exercise the incremental path");
+}
+
+#[test]
+fn incremental_matches_dense_with_soft_and_stepwise_updates() {
+    run_synthetic(UpdateMode::Soft, 0.99, 12, 1000);
+    run_synthetic(UpdateMode::Stepwise, 0.99, 13, 1000);
+}
