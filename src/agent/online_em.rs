@@ -1,0 +1,521 @@
+//! The paper's agent (`online-em`, Algorithm 1, `method.md` §5).
+//!
+//! Each step: observe `s'`, choose `a' = argmax_l Q(s', l)` ε-greedily (ties at
+//! random), cluster `x' = (s', a')` (create or update, Eqs. 14–20), update the
+//! cluster transition statistics (Section III-A) and recompute the weights of
+//! Eq. 24; `Q(s, a) = φ(s, a)ᵀ w` (Eq. 25) with `φ_j(s, a) = K((s, a), j)`.
+//! Policy evaluation runs the same loop on a 1-action environment (the policy
+//! folded in), and `V(s) = Q(s, 0)`.
+//!
+//! All parameters live in [`OnlineEmParams`] (serde, the spec's defaults),
+//! validated once by [`OnlineEmParams::check`].
+
+use super::{Agent, AgentError, Diagnostics};
+use crate::cluster::evaluation::{EvalConfig, Solver};
+use crate::cluster::learner::ClusterLearner;
+use crate::cluster::mixture::{MixtureConfig, UpdateMode};
+use crate::env::Bounds;
+use crate::params::{check_at_least, check_positive, check_range, ParamError};
+use crate::schedule::Geometric;
+use crate::seed::{rng_from_seed, Rng};
+use rand::Rng as _;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// A per-dimension value: one number for every dimension, or one per dimension.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum PerDim {
+    All(f64),
+    Each(Vec<f64>),
+}
+
+impl PerDim {
+    fn resolve(&self, field: &str, dim: usize) -> Result<Vec<f64>, ParamError> {
+        let v = match self {
+            PerDim::All(x) => vec![*x; dim],
+            PerDim::Each(v) if v.len() == dim => v.clone(),
+            PerDim::Each(v) => {
+                return Err(ParamError::new(field, format!("{} values", v.len()), format!("one number, or {dim} (one per state dimension)")))
+            }
+        };
+        for x in &v {
+            check_positive(field, *x)?;
+        }
+        Ok(v)
+    }
+}
+
+/// How transitions between clusters are counted (`method.md` §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Transitions {
+    /// The semi-MDP rule: a transition when the winner changes (default).
+    Segments,
+    /// Every step is a transition, self-loops included.
+    EveryStep,
+}
+
+/// Parameters of the online-EM agent (the `[online_em]` table of an experiment file).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OnlineEmParams {
+    /// Kernel threshold for creating a cluster (Eq. 16), default 0.7.
+    pub k_min: f64,
+    /// ρ of a new cluster's action, default 0.9.
+    pub xi: f64,
+    /// Pseudo-count mass of a new cluster's action counts, default 1.
+    pub pseudo_count: f64,
+    /// Step size λ per episode, `max(min, initial · decay^episode)`; default constant 0.09.
+    pub lambda: Geometric,
+    /// Σ₀ per dimension as a fraction of the state range (std. dev.), default 0.1.
+    pub sigma0: PerDim,
+    /// Covariance floor per dimension as a fraction of the state range (std. dev.), default 0.1.
+    pub floor: PerDim,
+    /// Cap on the number of clusters, default none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_clusters: Option<usize>,
+    /// `winner` (default), `soft` or `stepwise`.
+    pub update: UpdateMode,
+    /// Posterior threshold of the soft and stepwise updates, default 1e-3.
+    pub soft_threshold: f64,
+    /// Include π in the E-step (default false, `method.md` §2.1).
+    pub estep_uses_pi: bool,
+    /// `segments` (default) or `every-step`.
+    pub transitions: Transitions,
+    /// Ridge β relative to the mean absolute diagonal of ΦᵀHΦ, default 1e-6.
+    pub beta: f64,
+    /// ε per step, default `max(0.001, 0.1 · 0.999^t)`.
+    pub epsilon: Geometric,
+    /// Discount γ, default 0.99 (control; the chain evaluation sets 1).
+    pub gamma: f64,
+    /// Solve Eq. 24 every this many steps (default 1: every step).
+    pub solve_every: usize,
+    /// `incremental` (default) or `dense` (a fresh factorisation each solve).
+    pub solver: Solver,
+    /// Incremental solves between dense refactorisations, default 2000.
+    pub refactor_every: usize,
+    /// Backward error above which an incremental solve is refined, default 1e-15.
+    pub tolerance: f64,
+}
+
+impl Default for OnlineEmParams {
+    fn default() -> Self {
+        OnlineEmParams {
+            k_min: 0.7,
+            xi: 0.9,
+            pseudo_count: 1.0,
+            lambda: Geometric::constant(0.09),
+            sigma0: PerDim::All(0.1),
+            floor: PerDim::All(0.1),
+            max_clusters: None,
+            update: UpdateMode::Winner,
+            soft_threshold: 1e-3,
+            estep_uses_pi: false,
+            transitions: Transitions::Segments,
+            beta: 1e-6,
+            epsilon: Geometric { initial: 0.1, decay: 0.999, min: 0.001 },
+            gamma: 0.99,
+            solve_every: 1,
+            solver: Solver::Incremental,
+            refactor_every: 2000,
+            tolerance: 1e-15,
+        }
+    }
+}
+
+/// Validated parameters for one environment (bounds and action count resolved).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckedOnlineEm {
+    pub mixture: MixtureConfig,
+    pub eval: EvalConfig,
+    pub lambda: Geometric,
+    pub epsilon: Geometric,
+    pub gamma: f64,
+    pub every_step: bool,
+    pub solve_every: usize,
+}
+
+impl OnlineEmParams {
+    /// Validates the parameters against the environment's bounds and actions.
+    pub fn check(&self, bounds: &Bounds, num_actions: usize) -> Result<CheckedOnlineEm, ParamError> {
+        let dim = bounds.dim();
+        if dim == 0 || dim > 16 {
+            return Err(ParamError::new("bounds", format!("{dim} dimensions"), "1 to 16 state dimensions"));
+        }
+        let mut range = Vec::with_capacity(dim);
+        for i in 0..dim {
+            let r = bounds.range(i);
+            if !(r.is_finite() && r > 0.0) {
+                return Err(ParamError::new("bounds", format!("range {r} in dimension {i}"), "finite bounds with high > low"));
+            }
+            range.push(r);
+        }
+        check_at_least("num_actions", num_actions, 1)?;
+        let lambda = self.lambda.check("lambda")?;
+        if lambda.initial <= 0.0 {
+            return Err(ParamError::new("lambda.initial", lambda.initial, "a number in (0, 1]"));
+        }
+        let epsilon = self.epsilon.check("epsilon")?;
+        let gamma = check_range("gamma", self.gamma, 0.0, 1.0)?;
+        if gamma == 0.0 {
+            return Err(ParamError::new("gamma", gamma, "a number in (0, 1]"));
+        }
+        let beta = check_positive("beta", self.beta)?;
+        let tolerance = check_positive("tolerance", self.tolerance)?;
+        let solve_every = check_at_least("solve_every", self.solve_every, 1)?;
+        let refactor_every = check_at_least("refactor_every", self.refactor_every, 1)?;
+        let var = |v: Vec<f64>| v.iter().zip(&range).map(|(f, r)| (f * r) * (f * r)).collect::<Vec<_>>();
+        let sigma0 = var(self.sigma0.resolve("sigma0", dim)?);
+        let floor = var(self.floor.resolve("floor", dim)?);
+        let mixture = MixtureConfig {
+            dim,
+            num_actions,
+            k_min: self.k_min,
+            xi: self.xi,
+            pseudo_count: self.pseudo_count,
+            sigma0,
+            floor,
+            max_clusters: self.max_clusters,
+            update: self.update,
+            soft_threshold: self.soft_threshold,
+            estep_uses_pi: self.estep_uses_pi,
+        }
+        .check()?;
+        Ok(CheckedOnlineEm {
+            mixture,
+            eval: EvalConfig { beta, solver: self.solver, refactor_every, tolerance },
+            lambda,
+            epsilon,
+            gamma,
+            every_step: self.transitions == Transitions::EveryStep,
+            solve_every,
+        })
+    }
+}
+
+/// One cluster as the plots read it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClusterSnapshot {
+    pub mu: Vec<f64>,
+    /// Row-major d×d.
+    pub sigma: Vec<f64>,
+    pub rho: Vec<f64>,
+    pub pi: f64,
+    /// Action counts (Eq. 20).
+    pub counts: Vec<f64>,
+    /// `n_j`: recorded departures (Section III-A).
+    pub departures: u64,
+    /// The weight `w_j`.
+    pub weight: f64,
+}
+
+/// Wall-clock time spent in `begin_episode` / `step`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepTiming {
+    pub steps: u64,
+    pub total_seconds: f64,
+    pub last_seconds: f64,
+    pub max_seconds: f64,
+}
+
+impl StepTiming {
+    pub fn mean_seconds(&self) -> f64 {
+        if self.steps == 0 {
+            0.0
+        } else {
+            self.total_seconds / self.steps as f64
+        }
+    }
+}
+
+/// The on-line EM agent.
+#[derive(Debug, Clone)]
+pub struct OnlineEmAgent {
+    p: CheckedOnlineEm,
+    learner: ClusterLearner,
+    num_actions: usize,
+    rng: Rng,
+    episode: usize,
+    step_in_episode: usize,
+    total_steps: u64,
+    in_episode: bool,
+    lambda_now: f64,
+    q: Vec<f64>,
+    max_abs_q: f64,
+    timing: StepTiming,
+}
+
+impl OnlineEmAgent {
+    /// Builds the agent for an environment with `bounds` and `num_actions`;
+    /// `seed` seeds its own random stream (ε-greedy and ties).
+    pub fn new(params: &OnlineEmParams, bounds: &Bounds, num_actions: usize, seed: u64) -> Result<OnlineEmAgent, ParamError> {
+        let p = params.check(bounds, num_actions)?;
+        let learner = ClusterLearner::new(p.mixture.clone(), p.gamma, p.every_step, p.eval, p.solve_every)?;
+        Ok(OnlineEmAgent {
+            lambda_now: p.lambda.at(0),
+            p,
+            learner,
+            num_actions,
+            rng: rng_from_seed(seed),
+            episode: 0,
+            step_in_episode: 0,
+            total_steps: 0,
+            in_episode: false,
+            q: vec![0.0; num_actions],
+            max_abs_q: 0.0,
+            timing: StepTiming::default(),
+        })
+    }
+
+    /// The mixture, model and evaluation (read-only).
+    pub fn learner(&self) -> &ClusterLearner {
+        &self.learner
+    }
+    /// The weights of Eq. 24.
+    pub fn weights(&self) -> &[f64] {
+        self.learner.eval.weights()
+    }
+    /// The ridge β in use (for a dense reference solve of the same system).
+    pub fn beta_in_use(&self) -> f64 {
+        self.learner.eval.beta_in_use()
+    }
+    /// Number of clusters.
+    pub fn num_clusters(&self) -> usize {
+        self.learner.mixture.len()
+    }
+    /// Wall-clock time per step.
+    pub fn timing(&self) -> StepTiming {
+        self.timing
+    }
+    /// `V(s) = Q(s, 0)` (policy evaluation on a 1-action environment).
+    pub fn value(&self, observation: &[f64]) -> f64 {
+        let mut q = [0.0];
+        self.q_into(observation, &mut q);
+        q[0]
+    }
+    /// The clusters (μ, Σ, ρ, π, counts, departures, weight) for plots.
+    pub fn clusters(&self) -> Vec<ClusterSnapshot> {
+        let mix = &self.learner.mixture;
+        let w = self.learner.eval.weights();
+        (0..mix.len())
+            .map(|j| ClusterSnapshot {
+                mu: mix.mu(j).to_vec(),
+                sigma: mix.sigma(j).to_vec(),
+                rho: mix.rho(j).to_vec(),
+                pi: mix.pi()[j],
+                counts: mix.counts(j).to_vec(),
+                departures: self.learner.model.n(j),
+                weight: w.get(j).copied().unwrap_or(0.0),
+            })
+            .collect()
+    }
+
+    /// Eq. 25: `Q(s, a) = Σ_j exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a} w_j`.
+    fn q_into(&self, s: &[f64], out: &mut [f64]) {
+        out.iter_mut().for_each(|x| *x = 0.0);
+        let mix = &self.learner.mixture;
+        let w = self.learner.eval.weights();
+        let m = self.num_actions;
+        for (j, &wj) in w.iter().enumerate().take(mix.len()) {
+            if wj == 0.0 {
+                continue;
+            }
+            let g = mix.gauss_kernel(s, j) * wj;
+            if g == 0.0 {
+                continue;
+            }
+            let rho = mix.rho(j);
+            for a in 0..m {
+                out[a] += g * rho[a];
+            }
+        }
+    }
+
+    fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
+        let d = self.p.mixture.dim;
+        if obs.len() != d {
+            return Err(AgentError::ObservationDim { found: obs.len(), expected: d });
+        }
+        if obs.iter().any(|x| !x.is_finite()) {
+            return Err(self.non_finite("observation"));
+        }
+        Ok(())
+    }
+
+    fn non_finite(&self, quantity: &str) -> AgentError {
+        AgentError::NonFinite { quantity: quantity.to_string(), episode: self.episode, step: self.step_in_episode }
+    }
+
+    /// ε-greedy argmax of Q(s, ·), ties broken at random.
+    fn choose(&mut self, s: &[f64]) -> Result<usize, AgentError> {
+        let mut q = std::mem::take(&mut self.q);
+        self.q_into(s, &mut q);
+        if q.iter().any(|x| !x.is_finite()) {
+            self.q = q;
+            return Err(self.non_finite("Q"));
+        }
+        let eps = self.p.epsilon.at(self.total_steps);
+        let a = if self.num_actions > 1 && self.rng.gen::<f64>() < eps {
+            self.rng.gen_range(0..self.num_actions)
+        } else {
+            let best = q.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            self.max_abs_q = self.max_abs_q.max(best.abs());
+            let ties = q.iter().filter(|&&x| x == best).count();
+            let mut pick = if ties > 1 { self.rng.gen_range(0..ties) } else { 0 };
+            let mut chosen = 0;
+            for (i, &x) in q.iter().enumerate() {
+                if x == best {
+                    if pick == 0 {
+                        chosen = i;
+                        break;
+                    }
+                    pick -= 1;
+                }
+            }
+            chosen
+        };
+        self.q = q;
+        Ok(a)
+    }
+
+    fn record_time(&mut self, start: Instant) {
+        let dt = start.elapsed().as_secs_f64();
+        self.timing.steps += 1;
+        self.timing.total_seconds += dt;
+        self.timing.last_seconds = dt;
+        self.timing.max_seconds = self.timing.max_seconds.max(dt);
+    }
+
+    fn weights_error(&self) -> AgentError {
+        self.non_finite("weights")
+    }
+}
+
+impl Agent for OnlineEmAgent {
+    fn method(&self) -> &str {
+        "online-em"
+    }
+
+    fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
+        let start = Instant::now();
+        self.check_obs(observation)?;
+        if self.in_episode {
+            // the previous episode was abandoned: its open segment is dropped
+            self.episode += 1;
+        }
+        self.step_in_episode = 0;
+        self.lambda_now = self.p.lambda.at(self.episode as u64);
+        let a = self.choose(observation)?;
+        self.learner.begin(observation, a, self.lambda_now).map_err(|_| self.weights_error())?;
+        self.in_episode = true;
+        self.record_time(start);
+        Ok(a)
+    }
+
+    fn step(&mut self, reward: f64, observation: &[f64], terminated: bool, truncated: bool) -> Result<Option<usize>, AgentError> {
+        if !self.in_episode {
+            return Err(AgentError::NotInEpisode);
+        }
+        let start = Instant::now();
+        self.step_in_episode += 1;
+        if !reward.is_finite() {
+            return Err(self.non_finite("reward"));
+        }
+        self.total_steps += 1;
+        if terminated || truncated {
+            self.learner.end(reward, terminated).map_err(|_| self.weights_error())?;
+            self.in_episode = false;
+            self.episode += 1;
+            self.record_time(start);
+            return Ok(None);
+        }
+        self.check_obs(observation)?;
+        let a = self.choose(observation)?;
+        self.learner.next(reward, observation, a, self.lambda_now).map_err(|_| self.weights_error())?;
+        self.record_time(start);
+        Ok(Some(a))
+    }
+
+    fn q_values(&self, observation: &[f64], out: &mut [f64]) {
+        if observation.len() != self.p.mixture.dim {
+            out.iter_mut().for_each(|x| *x = f64::NAN);
+            return;
+        }
+        self.q_into(observation, out);
+    }
+
+    fn num_actions(&self) -> usize {
+        self.num_actions
+    }
+
+    fn diagnostics(&self) -> Diagnostics {
+        let st = self.learner.eval.stats();
+        Diagnostics {
+            basis_size: self.learner.mixture.len(),
+            residual: if st.solves > 0 { Some(st.residual) } else { None },
+            max_abs_q: Some(self.max_abs_q),
+            ill_conditioned_solves: st.ill_conditioned,
+            total_steps: self.total_steps,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unit_box() -> Bounds {
+        Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0])
+    }
+
+    #[test]
+    fn params_default_to_the_spec_and_reject_unknown_fields() {
+        let p: OnlineEmParams = toml::from_str("").unwrap();
+        assert_eq!(p, OnlineEmParams::default());
+        assert_eq!(p.k_min, 0.7);
+        assert_eq!(p.gamma, 0.99);
+        let p: OnlineEmParams = toml::from_str("floor = [0.05, 0.1]\nsigma0 = 0.05\nmax_clusters = 26\nupdate = \"soft\"").unwrap();
+        let c = p.check(&unit_box(), 4).unwrap();
+        assert!((c.mixture.floor[0] - 0.0025).abs() < 1e-15 && (c.mixture.floor[1] - 0.01).abs() < 1e-15);
+        assert_eq!(c.mixture.max_clusters, Some(26));
+        let e = toml::from_str::<OnlineEmParams>("k_minn = 0.5").unwrap_err();
+        assert!(e.to_string().contains("k_minn"));
+    }
+
+    #[test]
+    fn invalid_params_name_the_field() {
+        let b = unit_box();
+        let bad = |f: fn(&mut OnlineEmParams)| {
+            let mut p = OnlineEmParams::default();
+            f(&mut p);
+            OnlineEmAgent::new(&p, &b, 4, 0).unwrap_err().field
+        };
+        assert_eq!(bad(|p| p.gamma = 1.5), "gamma");
+        assert_eq!(bad(|p| p.k_min = 0.0), "k_min");
+        assert_eq!(bad(|p| p.floor = PerDim::Each(vec![0.1])), "floor");
+        assert_eq!(bad(|p| p.sigma0 = PerDim::All(-1.0)), "sigma0");
+        assert_eq!(bad(|p| p.solve_every = 0), "solve_every");
+        assert_eq!(bad(|p| p.beta = f64::NAN), "beta");
+        assert_eq!(bad(|p| p.epsilon.decay = 2.0), "epsilon.decay");
+        assert_eq!(bad(|p| p.max_clusters = Some(0)), "max_clusters");
+    }
+
+    #[test]
+    fn bad_input_gives_errors_not_panics() {
+        let mut a = OnlineEmAgent::new(&OnlineEmParams::default(), &unit_box(), 4, 1).unwrap();
+        assert_eq!(a.step(0.0, &[0.5, 0.5], false, false), Err(AgentError::NotInEpisode));
+        assert_eq!(a.begin_episode(&[0.5]), Err(AgentError::ObservationDim { found: 1, expected: 2 }));
+        assert!(matches!(a.begin_episode(&[f64::NAN, 0.5]), Err(AgentError::NonFinite { .. })));
+        a.begin_episode(&[0.5, 0.5]).unwrap();
+        assert!(matches!(a.step(f64::INFINITY, &[0.5, 0.5], false, false), Err(AgentError::NonFinite { .. })));
+        assert!(matches!(a.step(-1.0, &[0.5, f64::NAN], false, false), Err(AgentError::NonFinite { .. })));
+        // an observation far outside the bounds is fine
+        assert!(a.step(-1.0, &[1e6, -1e6], false, false).unwrap().is_some());
+        assert_eq!(a.step(-1.0, &[0.0, 0.0], true, false).unwrap(), None);
+        assert_eq!(a.method(), "online-em");
+        let d = a.diagnostics();
+        assert_eq!(d.basis_size, 2);
+        assert!(d.residual.is_some());
+    }
+}
