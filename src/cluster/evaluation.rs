@@ -116,6 +116,8 @@ pub struct Evaluation {
     dirty: bool,
     since_refactor: usize,
     stats: SolveStats,
+    /// AVX2 + FMA kernels (detected at run time).
+    simd: bool,
     // scratch
     old_row: Vec<f64>,
     old_col: Vec<f64>,
@@ -160,6 +162,7 @@ impl Evaluation {
             dirty: false,
             since_refactor: 0,
             stats: SolveStats::default(),
+            simd: simd_available(),
             old_row: Vec::new(),
             old_col: Vec::new(),
             su: Vec::new(),
@@ -217,7 +220,7 @@ impl Evaluation {
         let k = self.k;
         let mut y = vec![0.0; k];
         for (i, yi) in y.iter_mut().enumerate() {
-            *yi = dot(&self.phi[i * self.cap..i * self.cap + k], &self.w[..k]);
+            *yi = dot::<Plain>(&self.phi[i * self.cap..i * self.cap + k], &self.w[..k]);
         }
         let mut num = 0.0;
         let mut den = 0.0;
@@ -348,6 +351,22 @@ impl Evaluation {
 
     /// Cluster `p`'s departures changed in the model: refresh its row of H and R̄(p).
     pub fn h_row_changed(&mut self, p: usize, model: &ClusterModel) {
+        #[cfg(target_arch = "x86_64")]
+        if self.simd {
+            // SAFETY: `simd` is set only when the CPU has AVX2 and FMA.
+            return unsafe { self.h_row_changed_fma(p, model) };
+        }
+        self.h_row_changed_impl::<Plain>(p, model)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn h_row_changed_fma(&mut self, p: usize, model: &ClusterModel) {
+        self.h_row_changed_impl::<Fused>(p, model)
+    }
+
+    #[inline(always)]
+    fn h_row_changed_impl<M: Madd>(&mut self, p: usize, model: &ClusterModel) {
         let k = self.k;
         let cap = self.cap;
         let mut buf = std::mem::take(&mut self.hbuf);
@@ -357,10 +376,10 @@ impl Evaluation {
             let t = &mut self.t1;
             t[..k].iter_mut().for_each(|x| *x = 0.0);
             for &(col, coef) in &buf {
-                axpy(coef, &self.phi[col * cap..col * cap + k], &mut t[..k]);
+                axpy::<M>(coef, &self.phi[col * cap..col * cap + k], &mut t[..k]);
             }
             for &(col, coef) in &self.hrows[p] {
-                axpy(-coef, &self.phi[col * cap..col * cap + k], &mut t[..k]);
+                axpy::<M>(-coef, &self.phi[col * cap..col * cap + k], &mut t[..k]);
             }
             self.su[..k].copy_from_slice(&self.phi[p * cap..p * cap + k]);
             let (su, t1) = (std::mem::take(&mut self.su), std::mem::take(&mut self.t1));
@@ -378,6 +397,22 @@ impl Evaluation {
     /// Cluster `c`'s μ, Σ or ρ changed: recompute its row and column of Φ (Eq. 23)
     /// and push the rank-4 change of A.
     pub fn cluster_changed(&mut self, c: usize, mix: &Mixture) {
+        #[cfg(target_arch = "x86_64")]
+        if self.simd {
+            // SAFETY: `simd` is set only when the CPU has AVX2 and FMA.
+            return unsafe { self.cluster_changed_fma(c, mix) };
+        }
+        self.cluster_changed_impl::<Plain>(c, mix)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn cluster_changed_fma(&mut self, c: usize, mix: &Mixture) {
+        self.cluster_changed_impl::<Fused>(c, mix)
+    }
+
+    #[inline(always)]
+    fn cluster_changed_impl<M: Madd>(&mut self, c: usize, mix: &Mixture) {
         let k = self.k;
         let cap = self.cap;
         debug_assert_eq!(mix.len(), k);
@@ -419,12 +454,12 @@ impl Evaluation {
             t1.iter_mut().chain(t2.iter_mut()).chain(b.iter_mut()).for_each(|x| *x = 0.0);
             for i in 0..k {
                 let row = &self.phi[i * cap..i * cap + k];
-                axpy3(self.htv[i], self.hv[i], self.rbar[i], row, t1, t2, b);
+                axpy3::<M>(self.htv[i], self.hv[i], self.rbar[i], row, t1, t2, b);
             }
         }
         self.b_fresh = true;
         let hvc = self.hv[c];
-        let vhv = dot(&self.sv[..k], &self.hv[..k]);
+        let vhv = dot::<M>(&self.sv[..k], &self.hv[..k]);
         let htvc = self.htv[c];
         // p2 = Φ_oldᵀ H v = Φ_newᵀ hv − u hv_c − e_c (v·hv)   (into t2)
         for j in 0..k {
@@ -434,7 +469,7 @@ impl Evaluation {
         // rowc = Φ_newᵀ Hᵀ e_c = Σ_{j'} H[c,j'] Φ_new[j',:]   (into hv, no longer needed)
         self.hv[..k].iter_mut().for_each(|x| *x = 0.0);
         for &(col, coef) in &self.hrows[c] {
-            axpy(coef, &self.phi[col * cap..col * cap + k], &mut self.hv[..k]);
+            axpy::<M>(coef, &self.phi[col * cap..col * cap + k], &mut self.hv[..k]);
         }
         // colc = Φ_oldᵀ H e_c = Σ_j H[j,c] Φ_new[j,:] − H[c,c] u − (Hᵀv)_c e_c   (into htv)
         self.htv[..k].iter_mut().for_each(|x| *x = 0.0);
@@ -442,7 +477,7 @@ impl Evaluation {
         for i in 0..k {
             for &(col, coef) in &self.hrows[i] {
                 if col == c {
-                    axpy(coef, &self.phi[i * cap..i * cap + k], &mut self.htv[..k]);
+                    axpy::<M>(coef, &self.phi[i * cap..i * cap + k], &mut self.htv[..k]);
                     if i == c {
                         hcc += coef;
                     }
@@ -474,6 +509,22 @@ impl Evaluation {
 
     /// Recomputes the weights of Eq. 24 for the current Φ, H and R̄.
     pub fn solve(&mut self) -> Result<(), NonFiniteWeights> {
+        #[cfg(target_arch = "x86_64")]
+        if self.simd {
+            // SAFETY: `simd` is set only when the CPU has AVX2 and FMA.
+            return unsafe { self.solve_fma() };
+        }
+        self.solve_impl::<Plain>()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn solve_fma(&mut self) -> Result<(), NonFiniteWeights> {
+        self.solve_impl::<Fused>()
+    }
+
+    #[inline(always)]
+    fn solve_impl<M: Madd>(&mut self) -> Result<(), NonFiniteWeights> {
         if !self.dirty {
             return Ok(());
         }
@@ -482,7 +533,7 @@ impl Evaluation {
             || self.need_refactor
             || self.k <= SMALL_K
             || self.since_refactor >= self.cfg.refactor_every;
-        if forced || !self.incremental() {
+        if forced || !self.incremental::<M>() {
             if !forced {
                 self.stats.rejected += 1;
             }
@@ -494,10 +545,11 @@ impl Evaluation {
     }
 
     /// The Woodbury update; false when it must be redone densely.
-    fn incremental(&mut self) -> bool {
+    #[inline(always)]
+    fn incremental<M: Madd>(&mut self) -> bool {
         let (k, cap, m) = (self.k, self.cap, self.m);
         if !self.b_fresh {
-            self.refresh_b();
+            self.refresh_b::<M>();
         }
         // diagonal of A as now, and the ridge-scale check
         for l in 0..m {
@@ -517,8 +569,8 @@ impl Evaluation {
             r0[j] -= self.q[j];
         }
         for l in 0..m {
-            let vw = dot(&self.vcol[l * cap..l * cap + k], &self.w[..k]);
-            axpy(-vw, &self.ucol[l * cap..l * cap + k], &mut r0[..k]);
+            let vw = dot::<M>(&self.vcol[l * cap..l * cap + k], &self.w[..k]);
+            axpy::<M>(-vw, &self.ucol[l * cap..l * cap + k], &mut r0[..k]);
         }
         // Pass over A⁻¹: X = A⁻¹U (row-major k×m), z = A⁻¹ r0, Yᵀ = Vᵀ A⁻¹ (m×k).
         let yt = &mut self.yt[..m * cap];
@@ -526,10 +578,10 @@ impl Evaluation {
         for i in 0..k {
             let row = &self.ainv[i * cap..i * cap + k];
             for l in 0..m {
-                self.xs[i * MAX_RANK + l] = dot(row, &self.ucol[l * cap..l * cap + k]);
-                axpy(self.vcol[l * cap + i], row, &mut yt[l * cap..l * cap + k]);
+                self.xs[i * MAX_RANK + l] = dot::<M>(row, &self.ucol[l * cap..l * cap + k]);
+                axpy::<M>(self.vcol[l * cap + i], row, &mut yt[l * cap..l * cap + k]);
             }
-            self.t2[i] = dot(row, &r0[..k]);
+            self.t2[i] = dot::<M>(row, &r0[..k]);
         }
         // S = I + Vᵀ X, inverted (Gauss–Jordan, partial pivoting)
         for l in 0..m {
@@ -557,7 +609,7 @@ impl Evaluation {
         }
         // w += z − Z (Vᵀ z)
         for l in 0..m {
-            self.small[l] = dot(&self.vcol[l * cap..l * cap + k], &self.t2[..k]);
+            self.small[l] = dot::<M>(&self.vcol[l * cap..l * cap + k], &self.t2[..k]);
         }
         for i in 0..k {
             let mut acc = self.t2[i];
@@ -570,15 +622,15 @@ impl Evaluation {
         for i in 0..k {
             let row = &mut self.ainv[i * cap..i * cap + k];
             for l in 0..m {
-                axpy(-self.zs[i * MAX_RANK + l], &self.yt[l * cap..l * cap + k], row);
+                axpy::<M>(-self.zs[i * MAX_RANK + l], &self.yt[l * cap..l * cap + k], row);
             }
         }
         // residual of the true system, refinement
-        let mut bwd = self.residual();
+        let mut bwd = self.residual::<M>();
         let mut sweeps = 0;
         while bwd > self.cfg.tolerance && sweeps < MAX_REFINE {
-            self.refine();
-            bwd = self.residual();
+            self.refine::<M>();
+            bwd = self.residual::<M>();
             sweeps += 1;
             self.stats.refinements += 1;
         }
@@ -586,22 +638,24 @@ impl Evaluation {
         bwd.is_finite() && bwd <= REJECT && self.w[..k].iter().all(|x| x.is_finite())
     }
 
-    fn refresh_b(&mut self) {
+    #[inline(always)]
+    fn refresh_b<M: Madd>(&mut self) {
         let (k, cap) = (self.k, self.cap);
         let b = &mut self.b[..k];
         b.iter_mut().for_each(|x| *x = 0.0);
         for i in 0..k {
-            axpy(self.rbar[i], &self.phi[i * cap..i * cap + k], b);
+            axpy::<M>(self.rbar[i], &self.phi[i * cap..i * cap + k], b);
         }
         self.b_fresh = true;
     }
 
     /// q = A w through Φ and H, r = b − q (in t1); returns the backward error and
     /// records the residuals.
-    fn residual(&mut self) -> f64 {
+    #[inline(always)]
+    fn residual<M: Madd>(&mut self) -> f64 {
         let (k, cap) = (self.k, self.cap);
         for i in 0..k {
-            self.t3[i] = dot(&self.phi[i * cap..i * cap + k], &self.w[..k]);
+            self.t3[i] = dot::<M>(&self.phi[i * cap..i * cap + k], &self.w[..k]);
         }
         for i in 0..k {
             let hy: f64 = self.hrows[i].iter().map(|&(c, h)| h * self.t3[c]).sum();
@@ -612,7 +666,7 @@ impl Evaluation {
             q[j] = self.beta_in_use * self.w[j];
         }
         for i in 0..k {
-            axpy(self.t2[i], &self.phi[i * cap..i * cap + k], q);
+            axpy::<M>(self.t2[i], &self.phi[i * cap..i * cap + k], q);
         }
         let mut rr = 0.0;
         let mut bb = 0.0;
@@ -635,10 +689,11 @@ impl Evaluation {
     }
 
     /// w += A⁻¹ r with r in t1.
-    fn refine(&mut self) {
+    #[inline(always)]
+    fn refine<M: Madd>(&mut self) {
         let (k, cap) = (self.k, self.cap);
         for i in 0..k {
-            self.t2[i] = dot(&self.ainv[i * cap..i * cap + k], &self.t1[..k]);
+            self.t2[i] = dot::<M>(&self.ainv[i * cap..i * cap + k], &self.t1[..k]);
         }
         for i in 0..k {
             self.w[i] += self.t2[i];
@@ -667,12 +722,14 @@ impl Evaluation {
             self.diag_a[i] = a[(i, i)];
         }
         self.anorm = a.norm_l2().max(f64::MIN_POSITIVE);
-        self.refresh_b();
+        self.refresh_b::<Plain>();
         let lu = a.partial_piv_lu();
-        let inv = lu.inverse();
-        for i in 0..k {
-            for j in 0..k {
-                self.ainv[i * cap + j] = inv[(i, j)];
+        if self.cfg.solver == Solver::Incremental {
+            let inv = lu.inverse();
+            for i in 0..k {
+                for j in 0..k {
+                    self.ainv[i * cap + j] = inv[(i, j)];
+                }
             }
         }
         let mut rhs = Mat::from_fn(k, 1, |i, _| self.b[i]);
@@ -680,11 +737,11 @@ impl Evaluation {
         for i in 0..k {
             self.w[i] = rhs[(i, 0)];
         }
-        let mut bwd = self.residual();
+        let mut bwd = self.residual::<Plain>();
         let mut sweeps = 0;
-        while bwd > self.cfg.tolerance && sweeps < 1 && bwd.is_finite() {
-            self.refine();
-            bwd = self.residual();
+        while self.cfg.solver == Solver::Incremental && bwd > self.cfg.tolerance && sweeps < 1 && bwd.is_finite() {
+            self.refine::<Plain>();
+            bwd = self.residual::<Plain>();
             sweeps += 1;
         }
         if !(bwd.is_finite() && self.w[..k].iter().all(|x| x.is_finite())) {
@@ -778,46 +835,156 @@ fn invert_small(a: &mut [f64], inv: &mut [f64], m: usize) -> bool {
     true
 }
 
-/// Dot product with eight accumulators (vectorises).
-#[inline]
-pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [0.0f64; 8];
-    let ca = a.chunks_exact(8);
-    let cb = b.chunks_exact(8);
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for l in 0..8 {
-            acc[l] += x[l] * y[l];
+/// The vector kernels, in two instantiations: portable scalar loops, and AVX2 +
+/// FMA intrinsics (chosen at run time; the callers are compiled with the features).
+pub(crate) trait Madd {
+    fn madd(a: f64, b: f64, c: f64) -> f64;
+    fn dot(a: &[f64], b: &[f64]) -> f64;
+    fn axpy(alpha: f64, x: &[f64], y: &mut [f64]);
+}
+pub(crate) struct Plain;
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+pub(crate) struct Fused;
+impl Madd for Plain {
+    #[inline(always)]
+    fn madd(a: f64, b: f64, c: f64) -> f64 {
+        a * b + c
+    }
+    #[inline(always)]
+    fn dot(a: &[f64], b: &[f64]) -> f64 {
+        let n = a.len().min(b.len());
+        let (a, b) = (&a[..n], &b[..n]);
+        let mut acc = [0.0f64; 4];
+        let ca = a.chunks_exact(4);
+        let cb = b.chunks_exact(4);
+        let (ra, rb) = (ca.remainder(), cb.remainder());
+        for (x, y) in ca.zip(cb) {
+            for l in 0..4 {
+                acc[l] += x[l] * y[l];
+            }
+        }
+        let mut s = (acc[0] + acc[2]) + (acc[1] + acc[3]);
+        for (x, y) in ra.iter().zip(rb) {
+            s += x * y;
+        }
+        s
+    }
+    #[inline(always)]
+    fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+        for (yi, xi) in y.iter_mut().zip(x) {
+            *yi += alpha * xi;
         }
     }
-    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
-    for (x, y) in ra.iter().zip(rb) {
-        s += x * y;
+}
+#[cfg(target_arch = "x86_64")]
+impl Madd for Fused {
+    #[inline(always)]
+    fn madd(a: f64, b: f64, c: f64) -> f64 {
+        a.mul_add(b, c)
     }
-    s
+    #[inline(always)]
+    fn dot(a: &[f64], b: &[f64]) -> f64 {
+        // SAFETY: only reached from functions compiled with AVX2 + FMA, which
+        // are called only after run-time detection.
+        unsafe { simd::dot(a, b) }
+    }
+    #[inline(always)]
+    fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+        // SAFETY: as above.
+        unsafe { simd::axpy(alpha, x, y) }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use std::arch::x86_64::*;
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn dot(a: &[f64], b: &[f64]) -> f64 {
+        let n = a.len().min(b.len());
+        let (pa, pb) = (a.as_ptr(), b.as_ptr());
+        let mut acc0 = _mm256_setzero_pd();
+        let mut acc1 = _mm256_setzero_pd();
+        let mut acc2 = _mm256_setzero_pd();
+        let mut acc3 = _mm256_setzero_pd();
+        let mut i = 0;
+        while i + 16 <= n {
+            acc0 = _mm256_fmadd_pd(_mm256_loadu_pd(pa.add(i)), _mm256_loadu_pd(pb.add(i)), acc0);
+            acc1 = _mm256_fmadd_pd(_mm256_loadu_pd(pa.add(i + 4)), _mm256_loadu_pd(pb.add(i + 4)), acc1);
+            acc2 = _mm256_fmadd_pd(_mm256_loadu_pd(pa.add(i + 8)), _mm256_loadu_pd(pb.add(i + 8)), acc2);
+            acc3 = _mm256_fmadd_pd(_mm256_loadu_pd(pa.add(i + 12)), _mm256_loadu_pd(pb.add(i + 12)), acc3);
+            i += 16;
+        }
+        while i + 4 <= n {
+            acc0 = _mm256_fmadd_pd(_mm256_loadu_pd(pa.add(i)), _mm256_loadu_pd(pb.add(i)), acc0);
+            i += 4;
+        }
+        let acc = _mm256_add_pd(_mm256_add_pd(acc0, acc1), _mm256_add_pd(acc2, acc3));
+        let mut lanes = [0.0f64; 4];
+        _mm256_storeu_pd(lanes.as_mut_ptr(), acc);
+        let mut s = (lanes[0] + lanes[2]) + (lanes[1] + lanes[3]);
+        while i < n {
+            s = (*pa.add(i)).mul_add(*pb.add(i), s);
+            i += 1;
+        }
+        s
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+        let n = x.len().min(y.len());
+        let (px, py) = (x.as_ptr(), y.as_mut_ptr());
+        let va = _mm256_set1_pd(alpha);
+        let mut i = 0;
+        while i + 8 <= n {
+            let y0 = _mm256_fmadd_pd(va, _mm256_loadu_pd(px.add(i)), _mm256_loadu_pd(py.add(i)));
+            let y1 = _mm256_fmadd_pd(va, _mm256_loadu_pd(px.add(i + 4)), _mm256_loadu_pd(py.add(i + 4)));
+            _mm256_storeu_pd(py.add(i), y0);
+            _mm256_storeu_pd(py.add(i + 4), y1);
+            i += 8;
+        }
+        while i < n {
+            *py.add(i) = alpha.mul_add(*px.add(i), *py.add(i));
+            i += 1;
+        }
+    }
+}
+
+fn simd_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+#[inline(always)]
+pub(crate) fn dot<M: Madd>(a: &[f64], b: &[f64]) -> f64 {
+    M::dot(a, b)
 }
 
 /// `y += alpha x`.
-#[inline]
-pub(crate) fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+#[inline(always)]
+pub(crate) fn axpy<M: Madd>(alpha: f64, x: &[f64], y: &mut [f64]) {
     if alpha == 0.0 {
         return;
     }
-    for (yi, xi) in y.iter_mut().zip(x) {
-        *yi += alpha * xi;
-    }
+    M::axpy(alpha, x, y)
 }
 
-#[inline]
-fn axpy3(a1: f64, a2: f64, a3: f64, x: &[f64], y1: &mut [f64], y2: &mut [f64], y3: &mut [f64]) {
+#[inline(always)]
+fn axpy3<M: Madd>(a1: f64, a2: f64, a3: f64, x: &[f64], y1: &mut [f64], y2: &mut [f64], y3: &mut [f64]) {
     let n = x.len();
     let (y1, y2, y3) = (&mut y1[..n], &mut y2[..n], &mut y3[..n]);
     for i in 0..n {
         let xi = x[i];
-        y1[i] += a1 * xi;
-        y2[i] += a2 * xi;
-        y3[i] += a3 * xi;
+        y1[i] = M::madd(a1, xi, y1[i]);
+        y2[i] = M::madd(a2, xi, y2[i]);
+        y3[i] = M::madd(a3, xi, y3[i]);
     }
 }

@@ -1,0 +1,131 @@
+//! Time per step of the online-EM agent (`OnlineEmAgent::step`) on a recorded
+//! Puddle World stream, at k ≈ 100 and k ≈ 400 clusters, with 4 and 8 actions,
+//! for the incremental solve of Eq. 24 (exact, every step) and for a dense
+//! re-solve at every step, so that the ratio is measured in one run.
+//!
+//! The stream (observations, rewards, ends) is recorded once from the uniformly
+//! random policy; the agent's own action choices are clustered but do not steer
+//! the replay. The agent is warmed up on the stream until it holds `k` clusters
+//! (the cap), then each measured iteration is one further step.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, PerDim};
+use emrl::agent::Agent;
+use emrl::cluster::evaluation::Solver;
+use emrl::env::puddle_world::{PuddleWorld, PuddleWorldParams};
+use emrl::env::Environment;
+use emrl::seed::rng_from_seed;
+use rand::Rng;
+use std::time::{Duration, Instant};
+
+struct Stream {
+    /// (observation, reward of the step that led to it, terminated, truncated); an
+    /// entry with `start = true` begins an episode.
+    steps: Vec<(Vec<f64>, f64, bool, bool, bool)>,
+}
+
+fn record(n: usize) -> Stream {
+    let mut env = PuddleWorld::new(&PuddleWorldParams { time_limit: 400, ..PuddleWorldParams::default() }).unwrap();
+    let mut rng = rng_from_seed(2024);
+    let mut steps = Vec::with_capacity(n);
+    let mut ep = 0;
+    while steps.len() < n {
+        let obs = env.reset(Some(ep));
+        ep += 1;
+        steps.push((obs, 0.0, false, false, true));
+        loop {
+            let o = env.step(rng.gen_range(0..4)).unwrap();
+            let end = o.terminated || o.truncated;
+            steps.push((o.observation, o.reward, o.terminated, o.truncated, false));
+            if end {
+                break;
+            }
+        }
+    }
+    Stream { steps }
+}
+
+struct Replay<'a> {
+    stream: &'a Stream,
+    pos: usize,
+}
+
+impl Replay<'_> {
+    /// Feeds one entry of the stream to the agent.
+    fn step(&mut self, agent: &mut OnlineEmAgent) {
+        let (obs, r, term, trunc, start) = &self.stream.steps[self.pos];
+        self.pos = (self.pos + 1) % self.stream.steps.len();
+        if *start {
+            agent.begin_episode(obs).unwrap();
+        } else {
+            agent.step(*r, obs, *term, *trunc).unwrap();
+        }
+    }
+}
+
+fn warmed(stream: &Stream, k: usize, actions: usize, solver: Solver) -> (OnlineEmAgent, usize) {
+    let floor = if k <= 100 { 0.1 } else { 0.05 };
+    let p = OnlineEmParams {
+        sigma0: PerDim::All(floor),
+        floor: PerDim::All(floor),
+        max_clusters: Some(k),
+        solver,
+        ..OnlineEmParams::default()
+    };
+    let env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
+    let mut agent = OnlineEmAgent::new(&p, env.bounds(), actions, 1).unwrap();
+    let mut replay = Replay { stream, pos: 0 };
+    // warm up to the cap (and a bit further, so the cluster statistics settle)
+    let mut extra = 0;
+    while extra < 2000 {
+        replay.step(&mut agent);
+        if agent.num_clusters() >= k {
+            extra += 1;
+        }
+        assert!(replay.pos != 0, "stream too short to reach k = {k}");
+    }
+    // continue from an episode start
+    while !stream.steps[replay.pos].4 {
+        replay.step(&mut agent);
+    }
+    (agent, replay.pos)
+}
+
+fn bench(c: &mut Criterion) {
+    let stream = record(200_000);
+    let mut group = c.benchmark_group("online_em_step");
+    group.warm_up_time(Duration::from_secs(1));
+    for &(k, actions) in &[(100usize, 4usize), (100, 8), (400, 4), (400, 8)] {
+        for solver in [Solver::Incremental, Solver::Dense] {
+            let (agent, pos) = warmed(&stream, k, actions, solver);
+            let name = match solver {
+                Solver::Incremental => "incremental",
+                Solver::Dense => "dense",
+            };
+            if solver == Solver::Dense {
+                group.sample_size(10).measurement_time(Duration::from_secs(8));
+            } else {
+                group.sample_size(30).measurement_time(Duration::from_secs(5));
+            }
+            group.bench_function(BenchmarkId::new(name, format!("k{k}_a{actions}")), |b| {
+                b.iter_custom(|iters| {
+                    let mut ag = agent.clone();
+                    let mut replay = Replay { stream: &stream, pos };
+                    let start = Instant::now();
+                    for _ in 0..iters {
+                        replay.step(&mut ag);
+                    }
+                    let dt = start.elapsed();
+                    assert_eq!(ag.num_clusters(), k);
+                    dt
+                })
+            });
+            let st = agent.learner().eval.stats();
+            eprintln!("  [{name} k{k}_a{actions}] after warm-up: k = {}, solves {}, refactors {}, refinements {}, rejected {}", agent.num_clusters(), st.solves, st.refactors, st.refinements, st.rejected);
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
