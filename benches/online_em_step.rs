@@ -63,13 +63,12 @@ impl Replay<'_> {
     }
 }
 
-fn warmed(stream: &Stream, k: usize, actions: usize, solver: Solver) -> (OnlineEmAgent, usize) {
+fn warmed(stream: &Stream, k: usize, actions: usize) -> (OnlineEmAgent, usize) {
     let floor = if k <= 100 { 0.1 } else { 0.05 };
     let p = OnlineEmParams {
         sigma0: PerDim::All(floor),
         floor: PerDim::All(floor),
         max_clusters: Some(k),
-        solver,
         ..OnlineEmParams::default()
     };
     let env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
@@ -96,8 +95,10 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("online_em_step");
     group.warm_up_time(Duration::from_secs(1));
     for &(k, actions) in &[(100usize, 4usize), (100, 8), (400, 4), (400, 8)] {
+        let (warm, pos) = warmed(&stream, k, actions);
         for solver in [Solver::Incremental, Solver::Dense] {
-            let (agent, pos) = warmed(&stream, k, actions, solver);
+            let mut agent = warm.clone();
+            agent.set_solver(solver);
             let name = match solver {
                 Solver::Incremental => "incremental",
                 Solver::Dense => "dense",

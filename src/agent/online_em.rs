@@ -280,6 +280,11 @@ impl OnlineEmAgent {
     pub fn beta_in_use(&self) -> f64 {
         self.learner.eval.beta_in_use()
     }
+    /// Switches the solver of Eq. 24 (`incremental` / `dense`), e.g. to time a
+    /// dense re-solve from the same state.
+    pub fn set_solver(&mut self, solver: Solver) {
+        self.learner.set_solver(solver);
+    }
     /// Number of clusters.
     pub fn num_clusters(&self) -> usize {
         self.learner.mixture.len()

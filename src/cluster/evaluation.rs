@@ -116,8 +116,8 @@ pub struct Evaluation {
     dirty: bool,
     since_refactor: usize,
     stats: SolveStats,
-    /// AVX2 + FMA kernels (detected at run time).
-    simd: bool,
+    /// Vector kernels detected at run time.
+    simd: Simd,
     // scratch
     old_row: Vec<f64>,
     old_col: Vec<f64>,
@@ -185,6 +185,13 @@ impl Evaluation {
     pub fn config(&self) -> &EvalConfig {
         &self.cfg
     }
+    /// Switches the solver (the next solve refactorises densely).
+    pub fn set_solver(&mut self, solver: Solver) {
+        if solver != self.cfg.solver {
+            self.cfg.solver = solver;
+            self.need_refactor = true;
+        }
+    }
     /// Number of clusters k.
     pub fn len(&self) -> usize {
         self.k
@@ -240,7 +247,8 @@ impl Evaluation {
         if need <= self.cap {
             return;
         }
-        let new_cap = need.max(2 * self.cap).max(16);
+        // the row stride is kept off multiples of 4 KiB (4K aliasing between rows)
+        let new_cap = need.max(2 * self.cap).max(16) + 12;
         let old = self.cap;
         let k = self.k;
         let relayout = |v: &Vec<f64>, rows: usize| {
@@ -352,11 +360,19 @@ impl Evaluation {
     /// Cluster `p`'s departures changed in the model: refresh its row of H and R̄(p).
     pub fn h_row_changed(&mut self, p: usize, model: &ClusterModel) {
         #[cfg(target_arch = "x86_64")]
-        if self.simd {
-            // SAFETY: `simd` is set only when the CPU has AVX2 and FMA.
-            return unsafe { self.h_row_changed_fma(p, model) };
+        match self.simd {
+            // SAFETY: `simd` is set only when the CPU has the features.
+            Simd::Avx512 => return unsafe { self.h_row_changed_avx512(p, model) },
+            Simd::Avx2 => return unsafe { self.h_row_changed_fma(p, model) },
+            Simd::None => {}
         }
         self.h_row_changed_impl::<Plain>(p, model)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn h_row_changed_avx512(&mut self, p: usize, model: &ClusterModel) {
+        self.h_row_changed_impl::<Fused512>(p, model)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -398,11 +414,19 @@ impl Evaluation {
     /// and push the rank-4 change of A.
     pub fn cluster_changed(&mut self, c: usize, mix: &Mixture) {
         #[cfg(target_arch = "x86_64")]
-        if self.simd {
-            // SAFETY: `simd` is set only when the CPU has AVX2 and FMA.
-            return unsafe { self.cluster_changed_fma(c, mix) };
+        match self.simd {
+            // SAFETY: `simd` is set only when the CPU has the features.
+            Simd::Avx512 => return unsafe { self.cluster_changed_avx512(c, mix) },
+            Simd::Avx2 => return unsafe { self.cluster_changed_fma(c, mix) },
+            Simd::None => {}
         }
         self.cluster_changed_impl::<Plain>(c, mix)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn cluster_changed_avx512(&mut self, c: usize, mix: &Mixture) {
+        self.cluster_changed_impl::<Fused512>(c, mix)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -510,11 +534,19 @@ impl Evaluation {
     /// Recomputes the weights of Eq. 24 for the current Φ, H and R̄.
     pub fn solve(&mut self) -> Result<(), NonFiniteWeights> {
         #[cfg(target_arch = "x86_64")]
-        if self.simd {
-            // SAFETY: `simd` is set only when the CPU has AVX2 and FMA.
-            return unsafe { self.solve_fma() };
+        match self.simd {
+            // SAFETY: `simd` is set only when the CPU has the features.
+            Simd::Avx512 => return unsafe { self.solve_avx512() },
+            Simd::Avx2 => return unsafe { self.solve_fma() },
+            Simd::None => {}
         }
         self.solve_impl::<Plain>()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn solve_avx512(&mut self) -> Result<(), NonFiniteWeights> {
+        self.solve_impl::<Fused512>()
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -575,13 +607,36 @@ impl Evaluation {
         // Pass over A⁻¹: X = A⁻¹U (row-major k×m), z = A⁻¹ r0, Yᵀ = Vᵀ A⁻¹ (m×k).
         let yt = &mut self.yt[..m * cap];
         yt.iter_mut().for_each(|x| *x = 0.0);
-        for i in 0..k {
-            let row = &self.ainv[i * cap..i * cap + k];
+        let ainv = &self.ainv;
+        let mut i = 0;
+        // four rows at a time: each column of U and each row of Yᵀ is loaded once per block
+        while i + 4 <= k {
+            let rows = [
+                &ainv[i * cap..i * cap + k],
+                &ainv[(i + 1) * cap..(i + 1) * cap + k],
+                &ainv[(i + 2) * cap..(i + 2) * cap + k],
+                &ainv[(i + 3) * cap..(i + 3) * cap + k],
+            ];
+            for l in 0..m {
+                let x4 = M::dot4(rows, &self.ucol[l * cap..l * cap + k]);
+                for r in 0..4 {
+                    self.xs[(i + r) * MAX_RANK + l] = x4[r];
+                }
+                let v = &self.vcol[l * cap + i..l * cap + i + 4];
+                M::axpy4([v[0], v[1], v[2], v[3]], rows, &mut yt[l * cap..l * cap + k]);
+            }
+            let z4 = M::dot4(rows, &r0[..k]);
+            self.t2[i..i + 4].copy_from_slice(&z4);
+            i += 4;
+        }
+        while i < k {
+            let row = &ainv[i * cap..i * cap + k];
             for l in 0..m {
                 self.xs[i * MAX_RANK + l] = dot::<M>(row, &self.ucol[l * cap..l * cap + k]);
                 axpy::<M>(self.vcol[l * cap + i], row, &mut yt[l * cap..l * cap + k]);
             }
             self.t2[i] = dot::<M>(row, &r0[..k]);
+            i += 1;
         }
         // S = I + Vᵀ X, inverted (Gauss–Jordan, partial pivoting)
         for l in 0..m {
@@ -621,9 +676,7 @@ impl Evaluation {
         // A⁻¹ ← A⁻¹ − Z Yᵀ
         for i in 0..k {
             let row = &mut self.ainv[i * cap..i * cap + k];
-            for l in 0..m {
-                axpy::<M>(-self.zs[i * MAX_RANK + l], &self.yt[l * cap..l * cap + k], row);
-            }
+            M::sub_combination(row, &self.zs[i * MAX_RANK..i * MAX_RANK + m], &self.yt, cap);
         }
         // residual of the true system, refinement
         let mut bwd = self.residual::<M>();
@@ -841,6 +894,30 @@ pub(crate) trait Madd {
     fn madd(a: f64, b: f64, c: f64) -> f64;
     fn dot(a: &[f64], b: &[f64]) -> f64;
     fn axpy(alpha: f64, x: &[f64], y: &mut [f64]);
+    /// The dot products of four rows with `u`.
+    #[inline(always)]
+    fn dot4(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
+        [Self::dot(rows[0], u), Self::dot(rows[1], u), Self::dot(rows[2], u), Self::dot(rows[3], u)]
+    }
+    /// `y += Σ_r alpha_r rows_r`.
+    #[inline(always)]
+    fn axpy4(alpha: [f64; 4], rows: [&[f64]; 4], y: &mut [f64]) {
+        for r in 0..4 {
+            if alpha[r] != 0.0 {
+                Self::axpy(alpha[r], rows[r], y);
+            }
+        }
+    }
+    /// `row −= Σ_l coef_l ys[l·stride ..]`.
+    #[inline(always)]
+    fn sub_combination(row: &mut [f64], coef: &[f64], ys: &[f64], stride: usize) {
+        let k = row.len();
+        for (l, &c) in coef.iter().enumerate() {
+            if c != 0.0 {
+                Self::axpy(-c, &ys[l * stride..l * stride + k], row);
+            }
+        }
+    }
 }
 pub(crate) struct Plain;
 #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
@@ -895,6 +972,42 @@ impl Madd for Fused {
     }
 }
 
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+pub(crate) struct Fused512;
+#[cfg(target_arch = "x86_64")]
+impl Madd for Fused512 {
+    #[inline(always)]
+    fn madd(a: f64, b: f64, c: f64) -> f64 {
+        a.mul_add(b, c)
+    }
+    #[inline(always)]
+    fn dot(a: &[f64], b: &[f64]) -> f64 {
+        // SAFETY: only reached from functions compiled with AVX-512F, which are
+        // called only after run-time detection.
+        unsafe { simd::dot512(a, b) }
+    }
+    #[inline(always)]
+    fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+        // SAFETY: as above.
+        unsafe { simd::axpy512(alpha, x, y) }
+    }
+    #[inline(always)]
+    fn dot4(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
+        // SAFETY: as above.
+        unsafe { simd::dot4_512(rows, u) }
+    }
+    #[inline(always)]
+    fn axpy4(alpha: [f64; 4], rows: [&[f64]; 4], y: &mut [f64]) {
+        // SAFETY: as above.
+        unsafe { simd::axpy4_512(alpha, rows, y) }
+    }
+    #[inline(always)]
+    fn sub_combination(row: &mut [f64], coef: &[f64], ys: &[f64], stride: usize) {
+        // SAFETY: as above.
+        unsafe { simd::sub_combination512(row, coef, ys, stride) }
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 mod simd {
     use std::arch::x86_64::*;
@@ -931,6 +1044,141 @@ mod simd {
         s
     }
 
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn dot512(a: &[f64], b: &[f64]) -> f64 {
+        let n = a.len().min(b.len());
+        let (pa, pb) = (a.as_ptr(), b.as_ptr());
+        let mut acc0 = _mm512_setzero_pd();
+        let mut acc1 = _mm512_setzero_pd();
+        let mut acc2 = _mm512_setzero_pd();
+        let mut acc3 = _mm512_setzero_pd();
+        let mut i = 0;
+        while i + 32 <= n {
+            acc0 = _mm512_fmadd_pd(_mm512_loadu_pd(pa.add(i)), _mm512_loadu_pd(pb.add(i)), acc0);
+            acc1 = _mm512_fmadd_pd(_mm512_loadu_pd(pa.add(i + 8)), _mm512_loadu_pd(pb.add(i + 8)), acc1);
+            acc2 = _mm512_fmadd_pd(_mm512_loadu_pd(pa.add(i + 16)), _mm512_loadu_pd(pb.add(i + 16)), acc2);
+            acc3 = _mm512_fmadd_pd(_mm512_loadu_pd(pa.add(i + 24)), _mm512_loadu_pd(pb.add(i + 24)), acc3);
+            i += 32;
+        }
+        while i + 8 <= n {
+            acc0 = _mm512_fmadd_pd(_mm512_loadu_pd(pa.add(i)), _mm512_loadu_pd(pb.add(i)), acc0);
+            i += 8;
+        }
+        if i < n {
+            let mask: __mmask8 = ((1u32 << (n - i)) - 1) as __mmask8;
+            let x = _mm512_maskz_loadu_pd(mask, pa.add(i));
+            let y = _mm512_maskz_loadu_pd(mask, pb.add(i));
+            acc1 = _mm512_fmadd_pd(x, y, acc1);
+        }
+        let acc = _mm512_add_pd(_mm512_add_pd(acc0, acc1), _mm512_add_pd(acc2, acc3));
+        _mm512_reduce_add_pd(acc)
+    }
+
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn axpy512(alpha: f64, x: &[f64], y: &mut [f64]) {
+        let n = x.len().min(y.len());
+        let (px, py) = (x.as_ptr(), y.as_mut_ptr());
+        let va = _mm512_set1_pd(alpha);
+        let mut i = 0;
+        while i + 16 <= n {
+            let y0 = _mm512_fmadd_pd(va, _mm512_loadu_pd(px.add(i)), _mm512_loadu_pd(py.add(i)));
+            let y1 = _mm512_fmadd_pd(va, _mm512_loadu_pd(px.add(i + 8)), _mm512_loadu_pd(py.add(i + 8)));
+            _mm512_storeu_pd(py.add(i), y0);
+            _mm512_storeu_pd(py.add(i + 8), y1);
+            i += 16;
+        }
+        while i + 8 <= n {
+            let y0 = _mm512_fmadd_pd(va, _mm512_loadu_pd(px.add(i)), _mm512_loadu_pd(py.add(i)));
+            _mm512_storeu_pd(py.add(i), y0);
+            i += 8;
+        }
+        if i < n {
+            let mask: __mmask8 = ((1u32 << (n - i)) - 1) as __mmask8;
+            let y0 = _mm512_fmadd_pd(va, _mm512_maskz_loadu_pd(mask, px.add(i)), _mm512_maskz_loadu_pd(mask, py.add(i)));
+            _mm512_mask_storeu_pd(py.add(i), mask, y0);
+        }
+    }
+
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn dot4_512(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
+        let n = u.len().min(rows[0].len()).min(rows[1].len()).min(rows[2].len()).min(rows[3].len());
+        let pu = u.as_ptr();
+        let p = [rows[0].as_ptr(), rows[1].as_ptr(), rows[2].as_ptr(), rows[3].as_ptr()];
+        let mut acc = [_mm512_setzero_pd(); 4];
+        let mut i = 0;
+        while i + 8 <= n {
+            let x = _mm512_loadu_pd(pu.add(i));
+            for r in 0..4 {
+                acc[r] = _mm512_fmadd_pd(_mm512_loadu_pd(p[r].add(i)), x, acc[r]);
+            }
+            i += 8;
+        }
+        if i < n {
+            let mask: __mmask8 = ((1u32 << (n - i)) - 1) as __mmask8;
+            let x = _mm512_maskz_loadu_pd(mask, pu.add(i));
+            for r in 0..4 {
+                acc[r] = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(mask, p[r].add(i)), x, acc[r]);
+            }
+        }
+        [_mm512_reduce_add_pd(acc[0]), _mm512_reduce_add_pd(acc[1]), _mm512_reduce_add_pd(acc[2]), _mm512_reduce_add_pd(acc[3])]
+    }
+
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn axpy4_512(alpha: [f64; 4], rows: [&[f64]; 4], y: &mut [f64]) {
+        let n = y.len().min(rows[0].len()).min(rows[1].len()).min(rows[2].len()).min(rows[3].len());
+        let py = y.as_mut_ptr();
+        let p = [rows[0].as_ptr(), rows[1].as_ptr(), rows[2].as_ptr(), rows[3].as_ptr()];
+        let a = [_mm512_set1_pd(alpha[0]), _mm512_set1_pd(alpha[1]), _mm512_set1_pd(alpha[2]), _mm512_set1_pd(alpha[3])];
+        let mut i = 0;
+        while i + 8 <= n {
+            let mut acc = _mm512_loadu_pd(py.add(i));
+            for r in 0..4 {
+                acc = _mm512_fmadd_pd(a[r], _mm512_loadu_pd(p[r].add(i)), acc);
+            }
+            _mm512_storeu_pd(py.add(i), acc);
+            i += 8;
+        }
+        if i < n {
+            let mask: __mmask8 = ((1u32 << (n - i)) - 1) as __mmask8;
+            let mut acc = _mm512_maskz_loadu_pd(mask, py.add(i));
+            for r in 0..4 {
+                acc = _mm512_fmadd_pd(a[r], _mm512_maskz_loadu_pd(mask, p[r].add(i)), acc);
+            }
+            _mm512_mask_storeu_pd(py.add(i), mask, acc);
+        }
+    }
+
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn sub_combination512(row: &mut [f64], coef: &[f64], ys: &[f64], stride: usize) {
+        let n = row.len();
+        let m = coef.len();
+        assert!(m == 0 || ys.len() >= (m - 1) * stride + n);
+        let pr = row.as_mut_ptr();
+        let py = ys.as_ptr();
+        let mut i = 0;
+        while i + 8 <= n {
+            let mut acc = _mm512_loadu_pd(pr.add(i));
+            for l in 0..m {
+                acc = _mm512_fnmadd_pd(_mm512_set1_pd(coef[l]), _mm512_loadu_pd(py.add(l * stride + i)), acc);
+            }
+            _mm512_storeu_pd(pr.add(i), acc);
+            i += 8;
+        }
+        if i < n {
+            let mask: __mmask8 = ((1u32 << (n - i)) - 1) as __mmask8;
+            let mut acc = _mm512_maskz_loadu_pd(mask, pr.add(i));
+            for l in 0..m {
+                acc = _mm512_fnmadd_pd(_mm512_set1_pd(coef[l]), _mm512_maskz_loadu_pd(mask, py.add(l * stride + i)), acc);
+            }
+            _mm512_mask_storeu_pd(pr.add(i), mask, acc);
+        }
+    }
+
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     pub(super) unsafe fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
@@ -952,14 +1200,28 @@ mod simd {
     }
 }
 
-fn simd_available() -> bool {
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+enum Simd {
+    None,
+    Avx2,
+    Avx512,
+}
+
+fn simd_available() -> Simd {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        if std::env::var_os("EMRL_NO_AVX512").is_none() && std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma") {
+            return Simd::Avx512;
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            return Simd::Avx2;
+        }
+        Simd::None
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        false
+        Simd::None
     }
 }
 

@@ -84,6 +84,11 @@ impl ClusterLearner {
         Ok(())
     }
 
+    /// Switches the evaluation's solver (e.g. to compare with a dense re-solve).
+    pub fn set_solver(&mut self, solver: super::evaluation::Solver) {
+        self.eval.set_solver(solver);
+    }
+
     /// Forces a solve of everything pending.
     pub fn solve_now(&mut self) -> Result<(), NonFiniteWeights> {
         self.since_solve = 0;
