@@ -108,21 +108,31 @@ fn bench(c: &mut Criterion) {
             } else {
                 group.sample_size(30).measurement_time(Duration::from_secs(5));
             }
+            // One agent runs on through the stream across all samples, so that the
+            // periodic dense refactorisations are amortised at their real rate.
+            let mut replay = Replay { stream: &stream, pos };
+            let before = *agent.learner().eval.stats();
+            let mut steps = 0u64;
             group.bench_function(BenchmarkId::new(name, format!("k{k}_a{actions}")), |b| {
                 b.iter_custom(|iters| {
-                    let mut ag = agent.clone();
-                    let mut replay = Replay { stream: &stream, pos };
                     let start = Instant::now();
                     for _ in 0..iters {
-                        replay.step(&mut ag);
+                        replay.step(&mut agent);
                     }
                     let dt = start.elapsed();
-                    assert_eq!(ag.num_clusters(), k);
+                    steps += iters;
+                    assert_eq!(agent.num_clusters(), k);
                     dt
                 })
             });
-            let st = agent.learner().eval.stats();
-            eprintln!("  [{name} k{k}_a{actions}] after warm-up: k = {}, solves {}, refactors {}, refinements {}, rejected {}", agent.num_clusters(), st.solves, st.refactors, st.refinements, st.rejected);
+            let after = *agent.learner().eval.stats();
+            eprintln!(
+                "  [{name} k{k}_a{actions}] measured {steps} steps: solves {}, refactors {}, refinements {}, rejected {}",
+                after.solves - before.solves,
+                after.refactors - before.refactors,
+                after.refinements - before.refinements,
+                after.rejected - before.rejected
+            );
         }
     }
     group.finish();

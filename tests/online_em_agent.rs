@@ -190,16 +190,24 @@ fn mountain_car_run(seed: u64, episodes: usize) -> (Vec<f64>, usize) {
     (returns, agent.num_clusters())
 }
 
+/// The smaller claim that fits in a test: within 40 episodes the mean return of
+/// episodes 21–40 beats the random policy by 300 on at least 3 of 4 seeds (seed
+/// noise is large: in our runs one seed in five never reached the goal).
 #[test]
-#[ignore]
 fn mountain_car_improves_over_random_within_a_few_dozen_episodes() {
     let random = random_mountain_car(30, 77);
-    for seed in 0..2u64 {
-        let (returns, k) = mountain_car_run(seed, 60);
+    let mut good = 0;
+    let mut report = Vec::new();
+    for seed in 0..4u64 {
+        let (returns, k) = mountain_car_run(seed, 40);
         let last: f64 = returns.iter().rev().take(20).sum::<f64>() / 20.0;
-        eprintln!("mountain car seed {seed}: k = {k}, mean of the last 20 of 60 episodes {last:.1}, random policy {random:.1}");
-        assert!(last > random + 200.0, "seed {seed}: last-20 mean {last} vs random {random}");
+        report.push(format!("seed {seed}: k = {k}, mean of episodes 21-40 {last:.1}"));
+        if last > random + 300.0 {
+            good += 1;
+        }
     }
+    eprintln!("mountain car (random policy {random:.1}): {}", report.join("; "));
+    assert!(good >= 3, "only {good} of 4 seeds improved (random {random:.1}): {report:?}");
 }
 
 /// The full claim (a few hundred episodes); run with `cargo test --release -- --ignored`.

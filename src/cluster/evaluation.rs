@@ -1209,6 +1209,10 @@ enum Simd {
 }
 
 fn simd_available() -> Simd {
+    // EMRL_NO_SIMD / EMRL_NO_AVX512 force the portable / AVX2 kernels (for testing them).
+    if std::env::var_os("EMRL_NO_SIMD").is_some() {
+        return Simd::None;
+    }
     #[cfg(target_arch = "x86_64")]
     {
         if std::env::var_os("EMRL_NO_AVX512").is_none() && std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma") {

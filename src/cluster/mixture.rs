@@ -139,6 +139,7 @@ pub struct Mixture {
     tmp_d: Vec<f64>,
     tmp_dd: Vec<f64>,
     tmp_eig: Vec<f64>,
+    tmp_new: Vec<f64>,
     inv_sqrt_floor: Vec<f64>,
 }
 
@@ -167,6 +168,7 @@ impl Mixture {
             tmp_d: vec![0.0; d],
             tmp_dd: vec![0.0; d * d],
             tmp_eig: vec![0.0; d * d + d],
+            tmp_new: Vec::with_capacity(d * d),
             inv_sqrt_floor,
             cfg,
         })
@@ -353,14 +355,15 @@ impl Mixture {
         let kern = self.kernel(s, a, winner);
         let capped = self.cfg.max_clusters.is_some_and(|c| k >= c);
         if !(kern >= self.cfg.k_min) && !capped {
-            let d = self.cfg.dim;
-            let mut sig = self.sigma(winner).to_vec();
-            sig.iter_mut().for_each(|v| *v *= 0.5);
+            let dd = self.cfg.dim * self.cfg.dim;
+            let mut sig = std::mem::take(&mut self.tmp_new);
+            sig.clear();
+            sig.extend(self.sigma[winner * dd..(winner + 1) * dd].iter().map(|v| 0.5 * v));
             // weights: the new one starts at λ, then renormalise
             let total = 1.0 + lambda;
             self.pi.iter_mut().for_each(|p| *p /= total);
             self.push_cluster(s, a, &sig, lambda / total);
-            let _ = d;
+            self.tmp_new = sig;
             self.changed.push(k);
             return ClusterStep { winner: k, created: true };
         }
@@ -415,7 +418,8 @@ impl Mixture {
         // stepwise statistics start from the cluster itself with mass `weight`
         let w0 = weight.max(1e-12);
         self.s0.push(w0 / self.stat_scale);
-        for x in self.mu[j * d..(j + 1) * d].to_vec() {
+        for p in 0..d {
+            let x = self.mu[j * d + p];
             self.s1.push(w0 * x / self.stat_scale);
         }
         for p in 0..d {

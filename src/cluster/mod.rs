@@ -1,6 +1,11 @@
 //! The paper's Section III: on-line EM clustering of state-action pairs, the
 //! cluster transition model (Section III-A) and the least-squares evaluation
 //! over the clusters (Eqs. 21–25).
+//!
+//! * [`mixture`] — the on-line mixture (Eqs. 11–20): E-step, winner, creation rule, updates, floor;
+//! * [`model`] — transition statistics between clusters (n, t̄, R̄; P and R̄(j); rows of H);
+//! * [`evaluation`] — Φ (Eq. 23), H, R̄ and the weights of Eq. 24, incrementally, plus a dense reference;
+//! * [`learner`] — the three wired in the order of Algorithm 1 (the agent adds action selection).
 
 pub mod evaluation;
 pub mod learner;
