@@ -10,6 +10,12 @@ use emrl::seed::rng_from_seed;
 use rand::Rng;
 use std::time::Instant;
 
+/// CPU time this thread has run, in seconds (Linux `/proc/thread-self/schedstat`).
+fn thread_cpu_seconds() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    Some(s.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let k: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(400);
@@ -24,6 +30,8 @@ fn main() {
     let mut measured = 0;
     let mut ep = 0;
     let mut stats0 = None;
+    let mut cpu0 = None;
+    let mut wall0: Option<Instant> = None;
     while measured < steps {
         let obs = env.reset(Some(ep));
         ep += 1;
@@ -36,6 +44,8 @@ fn main() {
             if agent.num_clusters() >= k {
                 if stats0.is_none() {
                     stats0 = Some(*agent.learner().eval.stats());
+                    cpu0 = thread_cpu_seconds();
+                    wall0 = Some(Instant::now());
                 }
                 times.push(dt);
                 measured += 1;
@@ -45,6 +55,12 @@ fn main() {
             }
         }
     }
+    let cpu = match (cpu0, thread_cpu_seconds()) {
+        (Some(a), Some(b)) => (b - a) / times.len() as f64 * 1e6,
+        _ => f64::NAN,
+    };
+    let wall = wall0.map_or(f64::NAN, |w| w.elapsed().as_secs_f64() / times.len() as f64 * 1e6);
+    println!("window: {:.1} µs of CPU per step (env step included), {:.1} µs of wall time per step", cpu, wall);
     times.sort_by(f64::total_cmp);
     let q = |f: f64| times[((times.len() - 1) as f64 * f) as usize] * 1e6;
     let s0 = stats0.unwrap();

@@ -362,17 +362,10 @@ impl Evaluation {
         #[cfg(target_arch = "x86_64")]
         match self.simd {
             // SAFETY: `simd` is set only when the CPU has the features.
-            Simd::Avx512 => return unsafe { self.h_row_changed_avx512(p, model) },
             Simd::Avx2 => return unsafe { self.h_row_changed_fma(p, model) },
             Simd::None => {}
         }
         self.h_row_changed_impl::<Plain>(p, model)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn h_row_changed_avx512(&mut self, p: usize, model: &ClusterModel) {
-        self.h_row_changed_impl::<Fused512>(p, model)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -416,17 +409,10 @@ impl Evaluation {
         #[cfg(target_arch = "x86_64")]
         match self.simd {
             // SAFETY: `simd` is set only when the CPU has the features.
-            Simd::Avx512 => return unsafe { self.cluster_changed_avx512(c, mix) },
             Simd::Avx2 => return unsafe { self.cluster_changed_fma(c, mix) },
             Simd::None => {}
         }
         self.cluster_changed_impl::<Plain>(c, mix)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn cluster_changed_avx512(&mut self, c: usize, mix: &Mixture) {
-        self.cluster_changed_impl::<Fused512>(c, mix)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -536,17 +522,10 @@ impl Evaluation {
         #[cfg(target_arch = "x86_64")]
         match self.simd {
             // SAFETY: `simd` is set only when the CPU has the features.
-            Simd::Avx512 => return unsafe { self.solve_avx512() },
             Simd::Avx2 => return unsafe { self.solve_fma() },
             Simd::None => {}
         }
         self.solve_impl::<Plain>()
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn solve_avx512(&mut self) -> Result<(), NonFiniteWeights> {
-        self.solve_impl::<Fused512>()
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -970,41 +949,20 @@ impl Madd for Fused {
         // SAFETY: as above.
         unsafe { simd::axpy(alpha, x, y) }
     }
-}
-
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
-pub(crate) struct Fused512;
-#[cfg(target_arch = "x86_64")]
-impl Madd for Fused512 {
-    #[inline(always)]
-    fn madd(a: f64, b: f64, c: f64) -> f64 {
-        a.mul_add(b, c)
-    }
-    #[inline(always)]
-    fn dot(a: &[f64], b: &[f64]) -> f64 {
-        // SAFETY: only reached from functions compiled with AVX-512F, which are
-        // called only after run-time detection.
-        unsafe { simd::dot512(a, b) }
-    }
-    #[inline(always)]
-    fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
-        // SAFETY: as above.
-        unsafe { simd::axpy512(alpha, x, y) }
-    }
     #[inline(always)]
     fn dot4(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
         // SAFETY: as above.
-        unsafe { simd::dot4_512(rows, u) }
+        unsafe { simd::dot4(rows, u) }
     }
     #[inline(always)]
     fn axpy4(alpha: [f64; 4], rows: [&[f64]; 4], y: &mut [f64]) {
         // SAFETY: as above.
-        unsafe { simd::axpy4_512(alpha, rows, y) }
+        unsafe { simd::axpy4(alpha, rows, y) }
     }
     #[inline(always)]
     fn sub_combination(row: &mut [f64], coef: &[f64], ys: &[f64], stride: usize) {
         // SAFETY: as above.
-        unsafe { simd::sub_combination512(row, coef, ys, stride) }
+        unsafe { simd::sub_combination(row, coef, ys, stride) }
     }
 }
 
@@ -1044,117 +1002,63 @@ mod simd {
         s
     }
 
-    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[target_feature(enable = "avx2,fma")]
     #[inline]
-    pub(super) unsafe fn dot512(a: &[f64], b: &[f64]) -> f64 {
-        let n = a.len().min(b.len());
-        let (pa, pb) = (a.as_ptr(), b.as_ptr());
-        let mut acc0 = _mm512_setzero_pd();
-        let mut acc1 = _mm512_setzero_pd();
-        let mut acc2 = _mm512_setzero_pd();
-        let mut acc3 = _mm512_setzero_pd();
-        let mut i = 0;
-        while i + 32 <= n {
-            acc0 = _mm512_fmadd_pd(_mm512_loadu_pd(pa.add(i)), _mm512_loadu_pd(pb.add(i)), acc0);
-            acc1 = _mm512_fmadd_pd(_mm512_loadu_pd(pa.add(i + 8)), _mm512_loadu_pd(pb.add(i + 8)), acc1);
-            acc2 = _mm512_fmadd_pd(_mm512_loadu_pd(pa.add(i + 16)), _mm512_loadu_pd(pb.add(i + 16)), acc2);
-            acc3 = _mm512_fmadd_pd(_mm512_loadu_pd(pa.add(i + 24)), _mm512_loadu_pd(pb.add(i + 24)), acc3);
-            i += 32;
-        }
-        while i + 8 <= n {
-            acc0 = _mm512_fmadd_pd(_mm512_loadu_pd(pa.add(i)), _mm512_loadu_pd(pb.add(i)), acc0);
-            i += 8;
-        }
-        if i < n {
-            let mask: __mmask8 = ((1u32 << (n - i)) - 1) as __mmask8;
-            let x = _mm512_maskz_loadu_pd(mask, pa.add(i));
-            let y = _mm512_maskz_loadu_pd(mask, pb.add(i));
-            acc1 = _mm512_fmadd_pd(x, y, acc1);
-        }
-        let acc = _mm512_add_pd(_mm512_add_pd(acc0, acc1), _mm512_add_pd(acc2, acc3));
-        _mm512_reduce_add_pd(acc)
-    }
-
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    #[inline]
-    pub(super) unsafe fn axpy512(alpha: f64, x: &[f64], y: &mut [f64]) {
-        let n = x.len().min(y.len());
-        let (px, py) = (x.as_ptr(), y.as_mut_ptr());
-        let va = _mm512_set1_pd(alpha);
-        let mut i = 0;
-        while i + 16 <= n {
-            let y0 = _mm512_fmadd_pd(va, _mm512_loadu_pd(px.add(i)), _mm512_loadu_pd(py.add(i)));
-            let y1 = _mm512_fmadd_pd(va, _mm512_loadu_pd(px.add(i + 8)), _mm512_loadu_pd(py.add(i + 8)));
-            _mm512_storeu_pd(py.add(i), y0);
-            _mm512_storeu_pd(py.add(i + 8), y1);
-            i += 16;
-        }
-        while i + 8 <= n {
-            let y0 = _mm512_fmadd_pd(va, _mm512_loadu_pd(px.add(i)), _mm512_loadu_pd(py.add(i)));
-            _mm512_storeu_pd(py.add(i), y0);
-            i += 8;
-        }
-        if i < n {
-            let mask: __mmask8 = ((1u32 << (n - i)) - 1) as __mmask8;
-            let y0 = _mm512_fmadd_pd(va, _mm512_maskz_loadu_pd(mask, px.add(i)), _mm512_maskz_loadu_pd(mask, py.add(i)));
-            _mm512_mask_storeu_pd(py.add(i), mask, y0);
-        }
-    }
-
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    #[inline]
-    pub(super) unsafe fn dot4_512(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
+    pub(super) unsafe fn dot4(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
         let n = u.len().min(rows[0].len()).min(rows[1].len()).min(rows[2].len()).min(rows[3].len());
         let pu = u.as_ptr();
         let p = [rows[0].as_ptr(), rows[1].as_ptr(), rows[2].as_ptr(), rows[3].as_ptr()];
-        let mut acc = [_mm512_setzero_pd(); 4];
+        let mut acc = [_mm256_setzero_pd(); 4];
         let mut i = 0;
-        while i + 8 <= n {
-            let x = _mm512_loadu_pd(pu.add(i));
+        while i + 4 <= n {
+            let x = _mm256_loadu_pd(pu.add(i));
             for r in 0..4 {
-                acc[r] = _mm512_fmadd_pd(_mm512_loadu_pd(p[r].add(i)), x, acc[r]);
+                acc[r] = _mm256_fmadd_pd(_mm256_loadu_pd(p[r].add(i)), x, acc[r]);
             }
-            i += 8;
+            i += 4;
         }
-        if i < n {
-            let mask: __mmask8 = ((1u32 << (n - i)) - 1) as __mmask8;
-            let x = _mm512_maskz_loadu_pd(mask, pu.add(i));
-            for r in 0..4 {
-                acc[r] = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(mask, p[r].add(i)), x, acc[r]);
+        let mut out = [0.0f64; 4];
+        for r in 0..4 {
+            let mut lanes = [0.0f64; 4];
+            _mm256_storeu_pd(lanes.as_mut_ptr(), acc[r]);
+            let mut t = (lanes[0] + lanes[2]) + (lanes[1] + lanes[3]);
+            for j in i..n {
+                t = (*p[r].add(j)).mul_add(*pu.add(j), t);
             }
+            out[r] = t;
         }
-        [_mm512_reduce_add_pd(acc[0]), _mm512_reduce_add_pd(acc[1]), _mm512_reduce_add_pd(acc[2]), _mm512_reduce_add_pd(acc[3])]
+        out
     }
 
-    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[target_feature(enable = "avx2,fma")]
     #[inline]
-    pub(super) unsafe fn axpy4_512(alpha: [f64; 4], rows: [&[f64]; 4], y: &mut [f64]) {
+    pub(super) unsafe fn axpy4(alpha: [f64; 4], rows: [&[f64]; 4], y: &mut [f64]) {
         let n = y.len().min(rows[0].len()).min(rows[1].len()).min(rows[2].len()).min(rows[3].len());
         let py = y.as_mut_ptr();
         let p = [rows[0].as_ptr(), rows[1].as_ptr(), rows[2].as_ptr(), rows[3].as_ptr()];
-        let a = [_mm512_set1_pd(alpha[0]), _mm512_set1_pd(alpha[1]), _mm512_set1_pd(alpha[2]), _mm512_set1_pd(alpha[3])];
+        let a = [_mm256_set1_pd(alpha[0]), _mm256_set1_pd(alpha[1]), _mm256_set1_pd(alpha[2]), _mm256_set1_pd(alpha[3])];
         let mut i = 0;
-        while i + 8 <= n {
-            let mut acc = _mm512_loadu_pd(py.add(i));
+        while i + 4 <= n {
+            let mut acc = _mm256_loadu_pd(py.add(i));
             for r in 0..4 {
-                acc = _mm512_fmadd_pd(a[r], _mm512_loadu_pd(p[r].add(i)), acc);
+                acc = _mm256_fmadd_pd(a[r], _mm256_loadu_pd(p[r].add(i)), acc);
             }
-            _mm512_storeu_pd(py.add(i), acc);
-            i += 8;
+            _mm256_storeu_pd(py.add(i), acc);
+            i += 4;
         }
-        if i < n {
-            let mask: __mmask8 = ((1u32 << (n - i)) - 1) as __mmask8;
-            let mut acc = _mm512_maskz_loadu_pd(mask, py.add(i));
+        while i < n {
+            let mut t = *py.add(i);
             for r in 0..4 {
-                acc = _mm512_fmadd_pd(a[r], _mm512_maskz_loadu_pd(mask, p[r].add(i)), acc);
+                t = alpha[r].mul_add(*p[r].add(i), t);
             }
-            _mm512_mask_storeu_pd(py.add(i), mask, acc);
+            *py.add(i) = t;
+            i += 1;
         }
     }
 
-    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[target_feature(enable = "avx2,fma")]
     #[inline]
-    pub(super) unsafe fn sub_combination512(row: &mut [f64], coef: &[f64], ys: &[f64], stride: usize) {
+    pub(super) unsafe fn sub_combination(row: &mut [f64], coef: &[f64], ys: &[f64], stride: usize) {
         let n = row.len();
         let m = coef.len();
         assert!(m == 0 || ys.len() >= (m - 1) * stride + n);
@@ -1162,20 +1066,24 @@ mod simd {
         let py = ys.as_ptr();
         let mut i = 0;
         while i + 8 <= n {
-            let mut acc = _mm512_loadu_pd(pr.add(i));
+            let mut acc0 = _mm256_loadu_pd(pr.add(i));
+            let mut acc1 = _mm256_loadu_pd(pr.add(i + 4));
             for l in 0..m {
-                acc = _mm512_fnmadd_pd(_mm512_set1_pd(coef[l]), _mm512_loadu_pd(py.add(l * stride + i)), acc);
+                let c = _mm256_set1_pd(coef[l]);
+                acc0 = _mm256_fnmadd_pd(c, _mm256_loadu_pd(py.add(l * stride + i)), acc0);
+                acc1 = _mm256_fnmadd_pd(c, _mm256_loadu_pd(py.add(l * stride + i + 4)), acc1);
             }
-            _mm512_storeu_pd(pr.add(i), acc);
+            _mm256_storeu_pd(pr.add(i), acc0);
+            _mm256_storeu_pd(pr.add(i + 4), acc1);
             i += 8;
         }
-        if i < n {
-            let mask: __mmask8 = ((1u32 << (n - i)) - 1) as __mmask8;
-            let mut acc = _mm512_maskz_loadu_pd(mask, pr.add(i));
+        while i < n {
+            let mut t = *pr.add(i);
             for l in 0..m {
-                acc = _mm512_fnmadd_pd(_mm512_set1_pd(coef[l]), _mm512_maskz_loadu_pd(mask, py.add(l * stride + i)), acc);
+                t = (-coef[l]).mul_add(*py.add(l * stride + i), t);
             }
-            _mm512_mask_storeu_pd(pr.add(i), mask, acc);
+            *pr.add(i) = t;
+            i += 1;
         }
     }
 
@@ -1205,19 +1113,15 @@ mod simd {
 enum Simd {
     None,
     Avx2,
-    Avx512,
 }
 
 fn simd_available() -> Simd {
-    // EMRL_NO_SIMD / EMRL_NO_AVX512 force the portable / AVX2 kernels (for testing them).
+    // EMRL_NO_SIMD forces the portable kernels (for testing them).
     if std::env::var_os("EMRL_NO_SIMD").is_some() {
         return Simd::None;
     }
     #[cfg(target_arch = "x86_64")]
     {
-        if std::env::var_os("EMRL_NO_AVX512").is_none() && std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma") {
-            return Simd::Avx512;
-        }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
             return Simd::Avx2;
         }
