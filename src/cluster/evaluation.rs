@@ -132,6 +132,11 @@ pub struct Evaluation {
     xs: Vec<f64>,
     zs: Vec<f64>,
     yt: Vec<f64>,
+    /// The last Woodbury update `A⁻¹ ← A⁻¹ − Z Yᵀ`, not yet applied to `ainv`
+    /// (it is applied row by row inside the next pass over A⁻¹).
+    zs_pend: Vec<f64>,
+    yt_pend: Vec<f64>,
+    m_pend: usize,
     smat: Vec<f64>,
     sinv: Vec<f64>,
     small: Vec<f64>,
@@ -176,6 +181,9 @@ impl Evaluation {
             xs: Vec::new(),
             zs: Vec::new(),
             yt: Vec::new(),
+            zs_pend: Vec::new(),
+            yt_pend: Vec::new(),
+            m_pend: 0,
             smat: vec![0.0; MAX_RANK * MAX_RANK],
             sinv: vec![0.0; MAX_RANK * MAX_RANK],
             small: vec![0.0; 2 * MAX_RANK],
@@ -277,7 +285,13 @@ impl Evaluation {
         }
         self.xs.resize(new_cap * MAX_RANK, 0.0);
         self.zs.resize(new_cap * MAX_RANK, 0.0);
+        self.zs_pend.resize(new_cap * MAX_RANK, 0.0);
         self.yt.resize(new_cap * MAX_RANK, 0.0);
+        let mut yp = vec![0.0; MAX_RANK * new_cap];
+        for l in 0..self.m_pend {
+            yp[l * new_cap..l * new_cap + k].copy_from_slice(&self.yt_pend[l * old..l * old + k]);
+        }
+        self.yt_pend = yp;
         self.cap = new_cap;
     }
 
@@ -337,6 +351,10 @@ impl Evaluation {
         for l in 0..self.m {
             self.ucol[l * cap + c] = 0.0;
             self.vcol[l * cap + c] = 0.0;
+        }
+        for l in 0..self.m_pend {
+            self.zs_pend[c * MAX_RANK + l] = 0.0;
+            self.yt_pend[l * cap + c] = 0.0;
         }
         self.dirty = true;
         // Represented: diag(A, s) with inverse diag(A⁻¹, 1/s); the true new diagonal
@@ -586,10 +604,17 @@ impl Evaluation {
         // Pass over A⁻¹: X = A⁻¹U (row-major k×m), z = A⁻¹ r0, Yᵀ = Vᵀ A⁻¹ (m×k).
         let yt = &mut self.yt[..m * cap];
         yt.iter_mut().for_each(|x| *x = 0.0);
-        let ainv = &self.ainv;
+        let ainv = &mut self.ainv;
+        let mp = self.m_pend;
         let mut i = 0;
-        // four rows at a time: each column of U and each row of Yᵀ is loaded once per block
+        // four rows at a time: each column of U and each row of Yᵀ is loaded once per block;
+        // the previous step's update is applied to each row first
         while i + 4 <= k {
+            if mp > 0 {
+                for r in i..i + 4 {
+                    M::sub_combination(&mut ainv[r * cap..r * cap + k], &self.zs_pend[r * MAX_RANK..r * MAX_RANK + mp], &self.yt_pend, cap);
+                }
+            }
             let rows = [
                 &ainv[i * cap..i * cap + k],
                 &ainv[(i + 1) * cap..(i + 1) * cap + k],
@@ -609,6 +634,9 @@ impl Evaluation {
             i += 4;
         }
         while i < k {
+            if mp > 0 {
+                M::sub_combination(&mut ainv[i * cap..i * cap + k], &self.zs_pend[i * MAX_RANK..i * MAX_RANK + mp], &self.yt_pend, cap);
+            }
             let row = &ainv[i * cap..i * cap + k];
             for l in 0..m {
                 self.xs[i * MAX_RANK + l] = dot::<M>(row, &self.ucol[l * cap..l * cap + k]);
@@ -652,11 +680,10 @@ impl Evaluation {
             }
             self.w[i] += acc;
         }
-        // A⁻¹ ← A⁻¹ − Z Yᵀ
-        for i in 0..k {
-            let row = &mut self.ainv[i * cap..i * cap + k];
-            M::sub_combination(row, &self.zs[i * MAX_RANK..i * MAX_RANK + m], &self.yt, cap);
-        }
+        // A⁻¹ ← A⁻¹ − Z Yᵀ, deferred to the next pass over A⁻¹
+        std::mem::swap(&mut self.zs, &mut self.zs_pend);
+        std::mem::swap(&mut self.yt, &mut self.yt_pend);
+        self.m_pend = m;
         // residual of the true system, refinement
         let mut bwd = self.residual::<M>();
         let mut sweeps = 0;
@@ -723,9 +750,17 @@ impl Evaluation {
     /// w += A⁻¹ r with r in t1.
     #[inline(always)]
     fn refine<M: Madd>(&mut self) {
-        let (k, cap) = (self.k, self.cap);
+        let (k, cap, mp) = (self.k, self.cap, self.m_pend);
+        // (A⁻¹ − Z Yᵀ) r with the pending update
+        for l in 0..mp {
+            self.small[MAX_RANK + l] = dot::<M>(&self.yt_pend[l * cap..l * cap + k], &self.t1[..k]);
+        }
         for i in 0..k {
-            self.t2[i] = dot::<M>(&self.ainv[i * cap..i * cap + k], &self.t1[..k]);
+            let mut acc = dot::<M>(&self.ainv[i * cap..i * cap + k], &self.t1[..k]);
+            for l in 0..mp {
+                acc -= self.zs_pend[i * MAX_RANK + l] * self.small[MAX_RANK + l];
+            }
+            self.t2[i] = acc;
         }
         for i in 0..k {
             self.w[i] += self.t2[i];
@@ -739,6 +774,7 @@ impl Evaluation {
         self.since_refactor = 0;
         self.need_refactor = false;
         self.m = 0;
+        self.m_pend = 0;
         let phi = Mat::from_fn(k, k, |i, j| self.phi[i * cap + j]);
         let hphi = Mat::from_fn(k, k, |i, j| self.hrows[i].iter().map(|&(c, h)| h * self.phi[c * cap + j]).sum::<f64>());
         let mut a = Mat::<f64>::zeros(k, k);
