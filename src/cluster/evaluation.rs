@@ -20,6 +20,16 @@
 //!
 //! [`dense_reference`] is an honest fresh solve of the same system: Φ from the
 //! clusters, H and R̄ from the model, ΦᵀHΦ formed by a dense product, faer LU.
+//!
+//! **Cost per step** (k clusters, r ≈ 5 pending columns): one pass over Φ for
+//! the products of the Φ change, one pass over A⁻¹ (4 rows at a time) that
+//! applies the previous step's deferred update `A⁻¹ −= Z Yᵀ` and computes
+//! `X = A⁻¹U`, `Yᵀ = VᵀA⁻¹` and `A⁻¹r`, and two passes over Φ for the residual
+//! of the true system — about 20 k² multiply-adds, AVX2 + FMA kernels chosen at
+//! run time (`EMRL_NO_SIMD` forces the portable ones). A dense refactorisation
+//! (O(k³)) happens every `refactor_every` solves, when the ridge scale drifts,
+//! when more than 48 columns are pending, when a refined residual stays above
+//! 1e-12, and for k ≤ 12; it allocates, the per-step path does not.
 
 use super::mixture::Mixture;
 use super::model::ClusterModel;
