@@ -121,6 +121,10 @@ pub struct Evaluation {
     ucol: Vec<f64>,
     vcol: Vec<f64>,
     m: usize,
+    /// Pending columns that are multiples of a unit vector (`U_l = a e_c`, `V_l = e_c`):
+    /// their products with A⁻¹ are a column or a row of it, no multiply-adds.
+    uunit: [Option<(usize, f64)>; MAX_RANK],
+    vunit: [Option<usize>; MAX_RANK],
     need_refactor: bool,
     b_fresh: bool,
     dirty: bool,
@@ -172,6 +176,8 @@ impl Evaluation {
             ucol: Vec::new(),
             vcol: Vec::new(),
             m: 0,
+            uunit: [None; MAX_RANK],
+            vunit: [None; MAX_RANK],
             need_refactor: true,
             b_fresh: false,
             dirty: false,
@@ -318,6 +324,8 @@ impl Evaluation {
         let (k, cap, l) = (self.k, self.cap, self.m);
         self.ucol[l * cap..l * cap + k].copy_from_slice(&u[..k]);
         self.vcol[l * cap..l * cap + k].copy_from_slice(&v[..k]);
+        self.uunit[l] = None;
+        self.vunit[l] = None;
         self.m += 1;
     }
 
@@ -327,10 +335,18 @@ impl Evaluation {
         let mut e = std::mem::take(&mut self.t3);
         e[..k].iter_mut().for_each(|x| *x = 0.0);
         e[c] = alpha;
+        let l = self.m;
         if v_is_unit {
             self.push_pair(other, &e);
         } else {
             self.push_pair(&e, other);
+        }
+        if self.m > l {
+            if v_is_unit {
+                self.vunit[l] = Some(c);
+            } else {
+                self.uunit[l] = Some((c, alpha));
+            }
         }
         self.t3 = e;
     }
@@ -379,7 +395,12 @@ impl Evaluation {
             let mut f = std::mem::take(&mut self.t1);
             f[..k].iter_mut().for_each(|x| *x = 0.0);
             f[c] = self.beta_in_use - s;
+            let l = self.m;
             self.push_pair(&f, &e);
+            if self.m > l {
+                self.uunit[l] = Some((c, self.beta_in_use - s));
+                self.vunit[l] = Some(c);
+            }
             self.t1 = f;
             self.t2 = e;
         }
@@ -632,12 +653,17 @@ impl Evaluation {
                 &ainv[(i + 3) * cap..(i + 3) * cap + k],
             ];
             for l in 0..m {
-                let x4 = M::dot4(rows, &self.ucol[l * cap..l * cap + k]);
+                let x4 = match self.uunit[l] {
+                    Some((c, a)) => [a * rows[0][c], a * rows[1][c], a * rows[2][c], a * rows[3][c]],
+                    None => M::dot4(rows, &self.ucol[l * cap..l * cap + k]),
+                };
                 for r in 0..4 {
                     self.xs[(i + r) * MAX_RANK + l] = x4[r];
                 }
-                let v = &self.vcol[l * cap + i..l * cap + i + 4];
-                M::axpy4([v[0], v[1], v[2], v[3]], rows, &mut yt[l * cap..l * cap + k]);
+                if self.vunit[l].is_none() {
+                    let v = &self.vcol[l * cap + i..l * cap + i + 4];
+                    M::axpy4([v[0], v[1], v[2], v[3]], rows, &mut yt[l * cap..l * cap + k]);
+                }
             }
             let z4 = M::dot4(rows, &r0[..k]);
             self.t2[i..i + 4].copy_from_slice(&z4);
@@ -649,11 +675,22 @@ impl Evaluation {
             }
             let row = &ainv[i * cap..i * cap + k];
             for l in 0..m {
-                self.xs[i * MAX_RANK + l] = dot::<M>(row, &self.ucol[l * cap..l * cap + k]);
-                axpy::<M>(self.vcol[l * cap + i], row, &mut yt[l * cap..l * cap + k]);
+                self.xs[i * MAX_RANK + l] = match self.uunit[l] {
+                    Some((c, a)) => a * row[c],
+                    None => dot::<M>(row, &self.ucol[l * cap..l * cap + k]),
+                };
+                if self.vunit[l].is_none() {
+                    axpy::<M>(self.vcol[l * cap + i], row, &mut yt[l * cap..l * cap + k]);
+                }
             }
             self.t2[i] = dot::<M>(row, &r0[..k]);
             i += 1;
+        }
+        // Yᵀ rows of unit V columns: rows of the (now current) A⁻¹
+        for l in 0..m {
+            if let Some(c) = self.vunit[l] {
+                yt[l * cap..l * cap + k].copy_from_slice(&ainv[c * cap..c * cap + k]);
+            }
         }
         // S = I + Vᵀ X, inverted (Gauss–Jordan, partial pivoting)
         for l in 0..m {
