@@ -48,6 +48,20 @@ fn main() {
             );
         }
     }
+    // the greedy Q over a grid of the state box: its range (positive values are spurious)
+    let b = env.bounds().clone();
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut q = vec![0.0; env.num_actions()];
+    for i in 0..=40 {
+        for j in 0..=40 {
+            let s = [b.low[0] + b.range(0) * i as f64 / 40.0, b.low[1] + b.range(1) * j as f64 / 40.0];
+            agent.q_values(&s, &mut q);
+            let m = q.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            lo = lo.min(m);
+            hi = hi.max(m);
+        }
+    }
+    println!("greedy Q over a 41×41 grid: from {lo:.1} to {hi:.1}");
     let n = returns.len().min(30);
     println!("mean return of the last {n}: {:.1}, clusters {}", returns.iter().rev().take(n).sum::<f64>() / n as f64, agent.num_clusters());
 }

@@ -321,7 +321,7 @@ impl OnlineEmAgent {
         out.iter_mut().for_each(|x| *x = 0.0);
         let mix = &self.learner.mixture;
         let w = self.learner.eval.weights();
-        let m = self.num_actions;
+        let m = self.num_actions.min(out.len());
         for (j, &wj) in w.iter().enumerate().take(mix.len()) {
             if wj == 0.0 {
                 continue;
