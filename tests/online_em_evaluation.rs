@@ -99,3 +99,38 @@ fn incremental_matches_dense_with_soft_and_stepwise_updates() {
     run_synthetic(UpdateMode::Soft, 0.99, 12, 1000);
     run_synthetic(UpdateMode::Stepwise, 0.99, 13, 1000);
 }
+
+/// `solve_every = 4`: the pending changes of four steps are folded into one
+/// Woodbury update, and the weights then agree with the dense solve again.
+#[test]
+fn solve_every_four_steps_catches_up_with_the_dense_solve() {
+    let mut l = ClusterLearner::new(mix_cfg(2, 4, 0.1f64.powi(2)), 0.99, false, EvalConfig::default(), 4).unwrap();
+    let mut rng = rng_from_seed(21);
+    let mut checked = 0;
+    let mut calls = 0usize;
+    for _episode in 0..8 {
+        let mut s = [rng.gen::<f64>() * 0.3, rng.gen::<f64>() * 0.3];
+        l.begin(&s, rng.gen_range(0..4), 0.09).unwrap();
+        calls += 1;
+        for t in 0..150 {
+            s = [(s[0] + rng.gen_range(-0.02..0.05f64)).clamp(0.0, 1.0), (s[1] + rng.gen_range(-0.02..0.05f64)).clamp(0.0, 1.0)];
+            let end = t == 149 || s[0] + s[1] > 1.8;
+            if end {
+                l.end(-1.0, s[0] + s[1] > 1.8).unwrap();
+            } else {
+                l.next(-1.0, &s, rng.gen_range(0..4), 0.09).unwrap();
+            }
+            calls += 1;
+            if calls % 4 == 0 {
+                let w_ref = dense_reference(&l.mixture, &l.model, l.eval.beta_in_use());
+                let d = rel_diff(l.eval.weights(), &w_ref);
+                assert!(d <= 1e-8, "call {calls}: relative difference {d:e}");
+                checked += 1;
+            }
+            if end {
+                break;
+            }
+        }
+    }
+    assert!(checked > 100 && l.mixture.len() > 20, "checked {checked}, k = {}", l.mixture.len());
+}
