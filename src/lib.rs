@@ -31,3 +31,4 @@ pub mod params;
 pub mod plot;
 pub mod schedule;
 pub mod seed;
+pub mod settings;

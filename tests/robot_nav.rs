@@ -161,7 +161,7 @@ fn user_maps_load_from_pgm_and_png_with_negate_0_and_1() {
         std::fs::write(
             &yaml,
             format!(
-                "image: {image}\nresolution: 0.25\norigin: [-1.5, 2.0, 0.0]\nnegate: {negate}\noccupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\nsome_ros_key: ignored\n"
+                "image: {image}\nresolution: 0.25\norigin: [-1.5, 2.0, 0.0]\nnegate: {negate}\noccupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n"
             ),
         )
         .unwrap();
@@ -641,7 +641,7 @@ fn bad_maps_give_errors_naming_the_file_and_field() {
     let y = d.join("missing.yaml");
     write_yaml(&y, "gone.pgm", "");
     let e = map_err(build_yaml(&y));
-    assert!(matches!(&e, MapError::Read { file, .. } if file.ends_with("gone.pgm")), "{e}");
+    assert!(matches!(&e, MapError::ImageRead { file, image, message } if file.ends_with("missing.yaml") && image == "gone.pgm" && message.contains("gone.pgm")), "{e}");
     // An image that is not an image, and one in a format other than PGM/PNG.
     std::fs::write(d.join("text.pgm"), b"this is not an image").unwrap();
     let y = d.join("text.yaml");
@@ -698,7 +698,7 @@ fn bad_maps_give_errors_naming_the_file_and_field() {
     let y = d.join("nores.yaml");
     std::fs::write(&y, "image: ok.pgm\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n").unwrap();
     let e = map_err(build_yaml(&y));
-    assert!(matches!(&e, MapError::Yaml { .. }) && e.to_string().contains("resolution") && e.to_string().contains("nores.yaml"), "{e}");
+    assert!(matches!(&e, MapError::Field { field, .. } if field == "resolution") && e.to_string().contains("nores.yaml"), "{e}");
 
     // No free cell: all black, and all unknown.
     for (name, v) in [("black", 0u8), ("grey", 205u8)] {

@@ -1,7 +1,7 @@
 //! `emrl rollout`: step one domain with a given action sequence and print the
 //! trajectory as JSON Lines (one [`StepRecord`](emrl::env::StepRecord) per line).
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use emrl::env::{rollout, DomainSpec};
 use std::io::Write;
 
@@ -24,31 +24,9 @@ pub struct RolloutArgs {
     pub actions: String,
 }
 
-/// Builds the parameter table from `KEY=VALUE` pairs.
+/// Builds the parameter table from `KEY=VALUE` pairs ([`emrl::settings::settings_table`]).
 pub fn settings_table(settings: &[String]) -> Result<toml::Table> {
-    let mut table = toml::Table::new();
-    for item in settings {
-        let Some((key, raw)) = item.split_once('=') else {
-            bail!("--set {item}: expected KEY=VALUE");
-        };
-        let key = key.trim();
-        if key.is_empty() {
-            bail!("--set {item}: the key is empty");
-        }
-        if table.insert(key.to_owned(), toml_value(raw.trim())).is_some() {
-            bail!("--set {key} is given twice");
-        }
-    }
-    Ok(table)
-}
-
-/// A TOML value (number, bool, array, quoted string…), or the raw text as a string.
-fn toml_value(raw: &str) -> toml::Value {
-    format!("v = {raw}")
-        .parse::<toml::Table>()
-        .ok()
-        .and_then(|mut t| t.remove("v"))
-        .unwrap_or_else(|| toml::Value::String(raw.to_owned()))
+    Ok(emrl::settings::settings_table(settings)?)
 }
 
 /// Parses a comma-separated list, naming the option and the item at fault.
@@ -62,6 +40,9 @@ fn parse_list<T: std::str::FromStr>(option: &str, text: &str, what: &str) -> Res
 }
 
 pub fn run(args: RolloutArgs) -> Result<()> {
+    if args.actions.trim().is_empty() {
+        anyhow::bail!("--actions: the list is empty; give at least one action number (e.g. --actions 0,1)");
+    }
     let actions: Vec<usize> = parse_list("actions", &args.actions, "an action number (an integer >= 0)")?;
     let start: Option<Vec<f64>> =
         args.start.as_deref().map(|s| parse_list("start", s, "a number")).transpose()?;

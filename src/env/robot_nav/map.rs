@@ -17,14 +17,18 @@
 //! space nobody has seen. In `raw` mode the grey value `v` itself is the
 //! occupancy in percent (`p = v / 100`, no negation), as in ROS 2's nav2.
 //!
-//! emrl adds one key ROS ignores: `target: [xmin, ymin, xmax, ymax]` in metres,
-//! the navigation target (the paper's green box). Rotated maps (yaw ≠ 0) are
-//! rejected: ROS itself ignores yaw in most places, and silently ignoring it would
-//! misplace every obstacle.
+//! emrl adds keys ROS ignores: `target: [xmin, ymin, xmax, ymax]` in metres,
+//! the navigation target (the paper's green box), and optional `width` /
+//! `height` in cells (if given, the image must have that size). Any other key is
+//! refused with a "did you mean" (a misspelt `mode` would otherwise be silently
+//! dropped). Rotated maps (yaw ≠ 0) are rejected: ROS itself ignores yaw in most
+//! places, and silently ignoring it would misplace every obstacle. Every bad
+//! value is a [`MapError`] naming the file and the field; files larger than
+//! [`MAX_YAML_BYTES`] / [`MAX_IMAGE_BYTES`] and maps of more than [`MAX_CELLS`]
+//! cells are refused before they are read or decoded.
 
 use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
 use thiserror::Error;
 
 /// Errors of map loading. Each names the file and, where there is one, the field.
@@ -36,8 +40,14 @@ pub enum MapError {
     Yaml { file: String, message: String },
     #[error("{file}: field `{field}`: found {found}, allowed {allowed}")]
     Field { file: String, field: String, found: String, allowed: String },
+    #[error("{file}: unknown key `{key}`{}; the keys are: {}", suggestion.as_ref().map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default(), MAP_KEYS.join(", "))]
+    UnknownKey { file: String, key: String, suggestion: Option<String> },
+    #[error("{file}: field `image`: cannot read the image `{image}`: {message}")]
+    ImageRead { file: String, image: String, message: String },
     #[error("{file}: image `{image}` cannot be decoded as a PGM or PNG image: {message}")]
     Image { file: String, image: String, message: String },
+    #[error("{file}: field `{field}`: the image `{image}` is {width}×{height} cells, the YAML says {field}: {said}")]
+    SizeMismatch { file: String, field: String, image: String, width: usize, height: usize, said: u64 },
     #[error("{file}: the map has no free cell (every cell is occupied or unknown)")]
     NoFreeCell { file: String },
 }
@@ -48,6 +58,18 @@ impl MapError {
     }
 }
 
+/// The keys a map YAML may hold: ROS map_server's, emrl's `target`, and the
+/// optional `width` / `height` (in cells; if given, the image must have that size).
+pub const MAP_KEYS: &[&str] =
+    &["image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode", "target", "width", "height"];
+
+/// The largest map YAML file read (bytes); anything larger is not a map.
+pub const MAX_YAML_BYTES: u64 = 1 << 20;
+/// The largest image file read (bytes).
+pub const MAX_IMAGE_BYTES: u64 = 256 << 20;
+/// The largest map, in cells (4096 × 4096: 205 m square at 5 cm).
+pub const MAX_CELLS: u64 = 1 << 24;
+
 /// How pixel values turn into occupancy (ROS map_server's `mode`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MapMode {
@@ -56,19 +78,144 @@ pub enum MapMode {
     Raw,
 }
 
-/// The YAML file as written (unknown keys are ignored, as ROS does).
-#[derive(Debug, Deserialize)]
+/// The YAML file, its fields checked for type and presence.
+#[derive(Debug)]
 struct MapYaml {
     image: String,
     resolution: f64,
     origin: Vec<f64>,
     occupied_thresh: f64,
     free_thresh: f64,
-    negate: serde_yaml_ng::Value,
-    #[serde(default)]
+    negate: bool,
     mode: Option<String>,
-    #[serde(default)]
     target: Option<Vec<f64>>,
+    width: Option<u64>,
+    height: Option<u64>,
+}
+
+/// A YAML value as it reads in a message (one line, at most about 60 characters).
+fn describe(v: &serde_yaml_ng::Value) -> String {
+    use serde_yaml_ng::Value;
+    let kind = match v {
+        Value::Null => return "null (no value)".into(),
+        Value::Bool(_) => "the boolean",
+        Value::Number(_) => "the number",
+        Value::String(_) => "the string",
+        Value::Sequence(_) => "the list",
+        Value::Mapping(_) => "the mapping",
+        Value::Tagged(_) => "the tagged value",
+    };
+    let text = match v {
+        Value::String(s) => format!("{s:?}"),
+        other => serde_yaml_ng::to_string(other).unwrap_or_default(),
+    };
+    let mut text = text.split_whitespace().collect::<Vec<_>>().join(" ");
+    if text.chars().count() > 60 {
+        text = text.chars().take(57).collect::<String>() + "...";
+    }
+    format!("{kind} {text}")
+}
+
+impl MapYaml {
+    /// Reads the fields from the YAML text, rejecting unknown keys, missing
+    /// required keys and values of the wrong type by name.
+    fn parse(file: &str, yaml: &str) -> Result<MapYaml, MapError> {
+        use serde_yaml_ng::Value;
+        let value: Value = serde_yaml_ng::from_str(yaml)
+            .map_err(|e| MapError::Yaml { file: file.to_string(), message: e.to_string() })?;
+        let Value::Mapping(map) = value else {
+            return Err(MapError::Yaml {
+                file: file.to_string(),
+                message: format!("found {}, expected a mapping of keys ({})", describe(&value), MAP_KEYS.join(", ")),
+            });
+        };
+        for key in map.keys() {
+            let name = match key {
+                Value::String(s) => s.clone(),
+                other => describe(other),
+            };
+            if !MAP_KEYS.contains(&name.as_str()) {
+                let suggestion = crate::params::did_you_mean(&name, MAP_KEYS).map(str::to_owned);
+                return Err(MapError::UnknownKey { file: file.to_string(), key: name, suggestion });
+            }
+        }
+        let get = |key: &str| map.get(key).filter(|v| !v.is_null());
+        let missing = |key: &str, allowed: &str| MapError::field(file, key, "nothing (the key is missing)", allowed);
+        let wrong = |key: &str, v: &Value, allowed: &str| MapError::field(file, key, describe(v), allowed);
+        let number = |key: &str, allowed: &str| -> Result<Option<f64>, MapError> {
+            match get(key) {
+                None => Ok(None),
+                Some(Value::Number(n)) => Ok(n.as_f64()),
+                Some(v) => Err(wrong(key, v, allowed)),
+            }
+        };
+        let numbers = |key: &str, len: usize, allowed: &str| -> Result<Option<Vec<f64>>, MapError> {
+            match get(key) {
+                None => Ok(None),
+                Some(Value::Sequence(items)) if items.len() == len => items
+                    .iter()
+                    .map(|item| match item {
+                        Value::Number(n) => n.as_f64().ok_or_else(|| wrong(key, item, allowed)),
+                        _ => Err(wrong(key, item, allowed)),
+                    })
+                    .collect::<Result<Vec<f64>, _>>()
+                    .map(Some),
+                Some(v) => Err(wrong(key, v, allowed)),
+            }
+        };
+        let cells = |key: &str| -> Result<Option<u64>, MapError> {
+            const ALLOWED: &str = "an integer >= 1 (the image's size in cells)";
+            match get(key) {
+                None => Ok(None),
+                Some(v @ Value::Number(n)) => match n.as_u64() {
+                    Some(c) if c >= 1 => Ok(Some(c)),
+                    _ => Err(wrong(key, v, ALLOWED)),
+                },
+                Some(v) => Err(wrong(key, v, ALLOWED)),
+            }
+        };
+        const IMAGE: &str = "the path of a PGM or PNG image (relative to the YAML file)";
+        let image = match get("image") {
+            None => return Err(missing("image", IMAGE)),
+            Some(Value::String(s)) => s.clone(),
+            Some(v) => return Err(wrong("image", v, IMAGE)),
+        };
+        const RES: &str = "a finite number > 0 (metres per pixel)";
+        let resolution = number("resolution", RES)?.ok_or_else(|| missing("resolution", RES))?;
+        const ORIGIN: &str = "[x, y, yaw], three finite numbers";
+        let origin = numbers("origin", 3, ORIGIN)?.ok_or_else(|| missing("origin", ORIGIN))?;
+        const THRESH: &str = "a number in [0, 1]";
+        let occupied_thresh = number("occupied_thresh", THRESH)?.ok_or_else(|| missing("occupied_thresh", THRESH))?;
+        let free_thresh = number("free_thresh", THRESH)?.ok_or_else(|| missing("free_thresh", THRESH))?;
+        // `negate` is an integer 0/1 in ROS files; `true`/`false` is accepted too.
+        const NEGATE: &str = "0 or 1";
+        let negate = match get("negate") {
+            None => return Err(missing("negate", NEGATE)),
+            Some(Value::Bool(b)) => *b,
+            Some(Value::Number(n)) if n.as_f64() == Some(0.0) => false,
+            Some(Value::Number(n)) if n.as_f64() == Some(1.0) => true,
+            Some(v) => return Err(wrong("negate", v, NEGATE)),
+        };
+        const MODE: &str = "one of trinary, scale, raw";
+        let mode = match get("mode") {
+            None => None,
+            Some(Value::String(s)) => Some(s.clone()),
+            Some(v) => return Err(wrong("mode", v, MODE)),
+        };
+        let target = numbers("target", 4, "[xmin, ymin, xmax, ymax], four numbers in metres")?;
+        Ok(MapYaml {
+            image,
+            resolution,
+            origin,
+            occupied_thresh,
+            free_thresh,
+            negate,
+            mode,
+            target,
+            width: cells("width")?,
+            height: cells("height")?,
+        })
+    }
 }
 
 /// An axis-aligned rectangle `[xmin, ymin, xmax, ymax]` in metres (closed).
@@ -216,15 +363,41 @@ pub fn resolve_map(name_or_path: &str, base: Option<&Path>) -> Result<Map, MapEr
     }
 }
 
+/// Reads a whole file of at most `max` bytes (a device such as `/dev/zero`, a
+/// folder or a huge file is refused rather than read without end).
+fn read_capped(path: &Path, max: u64) -> Result<Vec<u8>, String> {
+    use std::io::Read;
+    let f = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let meta = f.metadata().map_err(|e| e.to_string())?;
+    if !meta.is_file() {
+        return Err("not a regular file".into());
+    }
+    if meta.len() > max {
+        return Err(format!("{} bytes, more than the {max} allowed", meta.len()));
+    }
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    f.take(max + 1).read_to_end(&mut bytes).map_err(|e| e.to_string())?;
+    if bytes.len() as u64 > max {
+        return Err(format!("more than the {max} bytes allowed"));
+    }
+    Ok(bytes)
+}
+
 /// Loads a map YAML file and the image it names (relative to the YAML's folder).
 pub fn load_map(yaml_path: &Path) -> Result<Map, MapError> {
     let file = yaml_path.display().to_string();
-    let text = std::fs::read_to_string(yaml_path).map_err(|e| MapError::Read { file: file.clone(), message: e.to_string() })?;
+    let read_err = |message: String| MapError::Read { file: file.clone(), message };
+    let bytes = read_capped(yaml_path, MAX_YAML_BYTES).map_err(read_err)?;
+    let text = String::from_utf8(bytes).map_err(|e| MapError::Read { file: file.clone(), message: format!("not UTF-8 text: {e}") })?;
     let dir: PathBuf = yaml_path.parent().map(Path::to_path_buf).unwrap_or_default();
     load_map_from_parts(&file, &text, |image: &str| {
         let ip = Path::new(image);
         let ip = if ip.is_relative() { dir.join(ip) } else { ip.to_path_buf() };
-        std::fs::read(&ip).map_err(|e| MapError::Read { file: ip.display().to_string(), message: e.to_string() })
+        read_capped(&ip, MAX_IMAGE_BYTES).map_err(|message| MapError::ImageRead {
+            file: file.clone(),
+            image: image.to_string(),
+            message: format!("{}: {message}", ip.display()),
+        })
     })
 }
 
@@ -235,9 +408,10 @@ pub fn load_map_from_parts(
     yaml: &str,
     read_image: impl FnOnce(&str) -> Result<Vec<u8>, MapError>,
 ) -> Result<Map, MapError> {
-    let y: MapYaml = serde_yaml_ng::from_str(yaml).map_err(|e| MapError::Yaml { file: file.to_string(), message: e.to_string() })?;
+    let y = MapYaml::parse(file, yaml)?;
 
-    if !(y.resolution.is_finite() && y.resolution > 0.0) {
+    // A normal (not subnormal) resolution: a cell's quarter must still be > 0.
+    if !(y.resolution.is_finite() && y.resolution.is_normal() && y.resolution > 0.0) {
         return Err(MapError::field(file, "resolution", y.resolution, "a finite number > 0 (metres per pixel)"));
     }
     if y.origin.len() != 3 || y.origin.iter().any(|v| !v.is_finite()) {
@@ -259,21 +433,12 @@ pub fn load_map_from_parts(
             &format!("a number <= occupied_thresh ({})", y.occupied_thresh),
         ));
     }
-    // `negate` is an integer 0/1 in ROS files; `true`/`false` is accepted too.
-    let negate = match &y.negate {
-        serde_yaml_ng::Value::Bool(b) => *b,
-        serde_yaml_ng::Value::Number(n) if n.as_f64() == Some(0.0) => false,
-        serde_yaml_ng::Value::Number(n) if n.as_f64() == Some(1.0) => true,
-        other => {
-            let found = serde_yaml_ng::to_string(other).unwrap_or_default();
-            return Err(MapError::field(file, "negate", found.trim(), "0 or 1"));
-        }
-    };
+    let negate = y.negate;
     let mode = match y.mode.as_deref() {
         None | Some("trinary") => MapMode::Trinary,
         Some("scale") => MapMode::Scale,
         Some("raw") => MapMode::Raw,
-        Some(m) => return Err(MapError::field(file, "mode", m, "one of trinary, scale, raw")),
+        Some(m) => return Err(MapError::field(file, "mode", format!("{m:?}"), "one of trinary, scale, raw")),
     };
     let target = match &y.target {
         None => None,
@@ -302,10 +467,33 @@ pub fn load_map_from_parts(
     if !matches!(format, image::ImageFormat::Png | image::ImageFormat::Pnm) {
         return Err(img_err(format!("the data is {format:?}; only PGM/PNM and PNG are supported")));
     }
-    let img = image::load_from_memory_with_format(&bytes, format).map_err(|e| img_err(e.to_string()))?;
-    let (width, height) = (img.width() as usize, img.height() as usize);
+    let reader = || image::ImageReader::with_format(std::io::Cursor::new(&bytes), format);
+    // The size first (from the header), so a wrong or huge image is refused before decoding.
+    let (w, h) = reader().into_dimensions().map_err(|e| img_err(e.to_string()))?;
+    let (width, height) = (w as usize, h as usize);
     if width == 0 || height == 0 {
         return Err(img_err("the image is empty".into()));
+    }
+    for (field, said, actual) in [("width", y.width, w), ("height", y.height, h)] {
+        match said {
+            Some(said) if said != u64::from(actual) => {
+                return Err(MapError::SizeMismatch { file: file.to_string(), field: field.into(), image: y.image.clone(), width, height, said });
+            }
+            _ => {}
+        }
+    }
+    if u64::from(w) * u64::from(h) > MAX_CELLS {
+        return Err(img_err(format!("the image is {width}×{height} pixels; at most {MAX_CELLS} cells are supported")));
+    }
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(w);
+    limits.max_image_height = Some(h);
+    limits.max_alloc = Some(MAX_CELLS * 8);
+    let mut r = reader();
+    r.limits(limits);
+    let img = r.decode().map_err(|e| img_err(e.to_string()))?;
+    if (img.width(), img.height()) != (w, h) {
+        return Err(img_err(format!("the header says {w}×{h}, the data {}×{}", img.width(), img.height())));
     }
     let has_alpha = img.color().has_alpha();
     let rgba = img.to_rgba16();
@@ -332,16 +520,25 @@ pub fn load_map_from_parts(
         blocked[iy * width + px as usize] = !free;
     }
     let grid = OccupancyGrid { width, height, resolution: y.resolution, origin: [y.origin[0], y.origin[1]], blocked };
+    let extent = grid.extent();
+    if !(extent.xmax.is_finite() && extent.ymax.is_finite()) {
+        return Err(MapError::field(
+            file,
+            "resolution",
+            y.resolution,
+            &format!("a resolution for which the map's extent is finite (origin {:?}, {width}×{height} cells)", grid.origin),
+        ));
+    }
     if grid.free_cells() == 0 {
         return Err(MapError::NoFreeCell { file: file.to_string() });
     }
     if let Some(t) = target {
-        if !grid.extent().contains_rect(&t) {
+        if !extent.contains_rect(&t) {
             return Err(MapError::field(
                 file,
                 "target",
-                format!("{:?}", t.to_array()),
-                &format!("a rectangle inside the map's extent {:?}", grid.extent().to_array()),
+                format!("{:?} (off the map)", t.to_array()),
+                &format!("a rectangle inside the map's extent {:?}", extent.to_array()),
             ));
         }
     }

@@ -183,8 +183,10 @@ impl RobotNavParams {
         // Somewhere in the target the robot must fit, or the target lies in an
         // obstacle (probed on a lattice of a quarter cell).
         let step = grid.resolution() / 4.0;
-        let nx = ((target.xmax - target.xmin) / step).ceil() as usize;
-        let ny = ((target.ymax - target.ymin) / step).ceil() as usize;
+        // (The target lies in the map, so at most 4 probes per cell; the cap
+        // only guards against rounding.)
+        let nx = ((target.xmax - target.xmin) / step).ceil().min(4.0 * grid.width() as f64 + 4.0) as usize;
+        let ny = ((target.ymax - target.ymin) / step).ceil().min(4.0 * grid.height() as f64 + 4.0) as usize;
         let fits_in_target = (0..=ny).any(|j| {
             (0..=nx).any(|i| {
                 let x = (target.xmin + i as f64 * step).min(target.xmax);
