@@ -1,0 +1,542 @@
+//! Fuzz targets and their input generators (shared by `examples/fuzz` and the
+//! small-case test `tests/fuzz_small.rs`).
+//!
+//! Each target draws one input from a seeded ChaCha8 stream and runs it through
+//! the library; it must never panic. A built domain must also never produce a
+//! non-finite observation or reward — that is reported as a panic too.
+//!
+//! * `yaml`: arbitrary bytes (random, YAML-ish token soup, mutated good files)
+//!   as the map YAML, with a good image.
+//! * `maps`: a valid map YAML with mutated fields (random / NaN / huge /
+//!   negative numbers, wrong types, odd paths, dropped and unknown keys) and
+//!   arbitrary bytes or random small PGM / PNG images as the image; a map that
+//!   loads is written out and built into `robot-nav` with a random radius and
+//!   target, then stepped.
+//! * `domains`: arbitrary TOML tables for each domain through
+//!   `DomainSpec::from_table` / `from_domain_table` and `build`, then a reset,
+//!   maybe a random `set_state`, and random steps.
+//! * `set`: arbitrary `KEY=VALUE` strings through `settings_table`, then as
+//!   `domains`.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+use emrl::env::robot_nav::map::load_map_from_parts;
+use emrl::env::{DomainSpec, Environment, ENV_NAMES};
+use emrl::seed::Rng;
+use rand::Rng as _;
+
+pub const TARGETS: &[&str] = &["yaml", "maps", "domains", "set"];
+
+/// A small good map: 12 × 10 cells of 0.5 m, free inside a black border, a block.
+pub fn good_pgm() -> Vec<u8> {
+    let (w, h) = (12, 10);
+    let mut bytes = format!("P5\n{w} {h}\n255\n").into_bytes();
+    for row in 0..h {
+        for col in 0..w {
+            let border = row == 0 || col == 0 || row == h - 1 || col == w - 1;
+            let block = (4..6).contains(&col) && (3..6).contains(&row);
+            bytes.push(if border || block { 0 } else { 254 });
+        }
+    }
+    bytes
+}
+
+pub const GOOD_YAML: &str = "image: map.pgm\nresolution: 0.5\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\ntarget: [4.0, 3.0, 5.0, 4.0]\nwidth: 12\nheight: 10\n";
+
+/// Per-run state: a scratch folder with a good map for `robot-nav` inputs.
+pub struct Fuzz {
+    pub dir: tempfile::TempDir,
+    pub good_map: PathBuf,
+    scratch: usize,
+    /// How far inputs got: accepted (a map loaded / a table parsed), built, steps taken.
+    pub accepted: u64,
+    pub built: u64,
+    pub steps: u64,
+    /// Rejections by kind (the error's variant, and the field for field errors).
+    pub rejected: std::collections::BTreeMap<String, u64>,
+}
+
+impl Fuzz {
+    pub fn new() -> Fuzz {
+        let dir = tempfile::tempdir().expect("a scratch folder");
+        std::fs::write(dir.path().join("map.pgm"), good_pgm()).unwrap();
+        let good_map = dir.path().join("good.yaml");
+        std::fs::write(&good_map, GOOD_YAML).unwrap();
+        Fuzz { dir, good_map, scratch: 0, accepted: 0, built: 0, steps: 0, rejected: Default::default() }
+    }
+
+    fn reject(&mut self, e: &emrl::env::robot_nav::MapError) {
+        let kind = match e {
+            emrl::env::robot_nav::MapError::Field { field, .. } => format!("Field({field})"),
+            other => format!("{other:?}").split([' ', '{', '(']).next().unwrap_or_default().to_string(),
+        };
+        *self.rejected.entry(kind).or_default() += 1;
+    }
+
+    /// Runs one input of `target`.
+    pub fn run(&mut self, target: &str, rng: &mut Rng) {
+        match target {
+            "yaml" => self.yaml(rng),
+            "maps" => self.maps(rng),
+            "domains" => self.domains(rng),
+            "set" => self.set(rng),
+            other => panic!("unknown target {other}"),
+        }
+    }
+
+    // ---------- (a) arbitrary bytes as the YAML ----------
+
+    fn yaml(&mut self, rng: &mut Rng) {
+        let bytes = yaml_bytes(rng);
+        let text = String::from_utf8_lossy(&bytes);
+        let image = good_pgm();
+        match load_map_from_parts("fuzz.yaml", &text, |_| Ok(image)) {
+            Ok(_) => self.accepted += 1,
+            Err(e) => self.reject(&e),
+        }
+    }
+
+    // ---------- (b) mutated fields and random images ----------
+
+    fn maps(&mut self, rng: &mut Rng) {
+        let yaml = mutated_yaml(rng);
+        let image = random_image(rng);
+        let loaded = load_map_from_parts("fuzz.yaml", &yaml, |_| Ok(image.clone()));
+        // Maps that load go through the file path and robot-nav too (a fraction of
+        // them: the file writes are the slow part).
+        match &loaded {
+            Ok(_) => self.accepted += 1,
+            Err(e) => self.reject(e),
+        }
+        if loaded.is_ok() && rng.gen_bool(0.5) {
+            self.scratch += 1;
+            let d = self.dir.path();
+            let img_name = format!("img{}.bin", self.scratch % 8);
+            std::fs::write(d.join(&img_name), &image).unwrap();
+            let yaml = yaml.replace(&format!("image: {}", image_field(&yaml).unwrap_or_default()), &format!("image: {img_name}"));
+            let y = d.join(format!("m{}.yaml", self.scratch % 8));
+            std::fs::write(&y, yaml).unwrap();
+            let mut table = toml::Table::new();
+            table.insert("map".into(), toml::Value::String(y.display().to_string()));
+            if rng.gen_bool(0.5) {
+                table.insert("radius".into(), toml::Value::Float(pick_f64(rng).abs()));
+            }
+            if rng.gen_bool(0.5) {
+                let t: Vec<toml::Value> = (0..4).map(|_| toml::Value::Float(pick_f64(rng))).collect();
+                table.insert("target".into(), toml::Value::Array(t));
+            }
+            if let Ok(spec) = DomainSpec::from_table("robot-nav", &table) {
+                if let Ok(mut env) = spec.build() {
+                    self.built += 1;
+                    self.steps += exercise(env.as_mut(), rng);
+                }
+            }
+        }
+    }
+
+    // ---------- (c) arbitrary tables for each domain ----------
+
+    fn domains(&mut self, rng: &mut Rng) {
+        let env = env_name(rng);
+        let table = random_table(rng, &env, &self.good_map);
+        let spec = if rng.gen_bool(0.2) {
+            let mut t = table.clone();
+            if rng.gen_bool(0.9) {
+                t.insert("env".into(), toml::Value::String(env.clone()));
+            }
+            DomainSpec::from_domain_table(&t)
+        } else {
+            DomainSpec::from_table(&env, &table)
+        };
+        if let Ok(spec) = spec {
+            // What the registry accepted builds, and round-trips through TOML.
+            let text = toml::to_string(&spec).expect("a parsed spec serializes");
+            let back: Result<DomainSpec, _> = toml::from_str(&text);
+            assert!(back.as_ref() == Ok(&spec), "round trip of {spec:?}: {back:?}");
+            self.accepted += 1;
+            let mut env = spec.build().unwrap_or_else(|e| panic!("{spec:?} parsed but does not build: {e}"));
+            self.built += 1;
+            self.steps += exercise(env.as_mut(), rng);
+        }
+    }
+
+    // ---------- (d) KEY=VALUE strings ----------
+
+    fn set(&mut self, rng: &mut Rng) {
+        let env = env_name(rng);
+        let n = rng.gen_range(0..4);
+        let items: Vec<String> = (0..n).map(|_| set_item(rng, &env, &self.good_map)).collect();
+        let Ok(table) = emrl::settings::settings_table(&items) else { return };
+        if let Ok(spec) = DomainSpec::from_table(&env, &table) {
+            self.accepted += 1;
+            let mut env = spec.build().unwrap_or_else(|e| panic!("{spec:?} parsed but does not build: {e}"));
+            self.built += 1;
+            self.steps += exercise(env.as_mut(), rng);
+        }
+    }
+}
+
+impl Default for Fuzz {
+    fn default() -> Self {
+        Fuzz::new()
+    }
+}
+
+/// Resets, maybe sets a random state, and takes random steps (some with invalid
+/// actions); every observation and reward must be finite. Returns the steps taken.
+pub fn exercise(env: &mut dyn Environment, rng: &mut Rng) -> u64 {
+    let mut steps = 0;
+    let n = env.num_actions();
+    assert!(n > 0, "{}: no actions", env.name());
+    let seed = if rng.gen_bool(0.8) { Some(rng.gen()) } else { None };
+    let s = env.reset(seed);
+    check_finite(env.name(), "reset observation", &s);
+    assert!(env.bounds().contains(&s), "{}: reset gives {s:?} outside the bounds {:?}", env.name(), env.bounds());
+    if rng.gen_bool(0.3) {
+        let dim = if rng.gen_bool(0.9) { env.bounds().dim() } else { rng.gen_range(0..4) };
+        let state: Vec<f64> = (0..dim)
+            .map(|i| {
+                if rng.gen_bool(0.7) && i < env.bounds().dim() {
+                    let (lo, hi) = (env.bounds().low[i], env.bounds().high[i]);
+                    lo + rng.gen::<f64>() * (hi - lo)
+                } else {
+                    pick_f64(rng)
+                }
+            })
+            .collect();
+        if env.set_state(&state).is_ok() {
+            check_finite(env.name(), "set state", env.state());
+        }
+    }
+    for _ in 0..rng.gen_range(1..12) {
+        let a = if rng.gen_bool(0.95) { rng.gen_range(0..n) } else { rng.gen_range(0..usize::MAX) };
+        match env.step(a) {
+            Ok(o) => {
+                steps += 1;
+                check_finite(env.name(), "observation", &o.observation);
+                assert!(o.reward.is_finite(), "{}: reward {}", env.name(), o.reward);
+                if o.terminated || o.truncated {
+                    if rng.gen_bool(0.5) {
+                        let s = env.reset(None);
+                        check_finite(env.name(), "reset observation", &s);
+                    } else {
+                        break;
+                    }
+                }
+            }
+            Err(_) => {
+                if rng.gen_bool(0.5) {
+                    break;
+                }
+            }
+        }
+    }
+    steps
+}
+
+fn check_finite(env: &str, what: &str, v: &[f64]) {
+    assert!(v.iter().all(|x| x.is_finite()), "{env}: non-finite {what} {v:?}");
+}
+
+// ---------- generators ----------
+
+fn choose<'a, T>(rng: &mut Rng, items: &'a [T]) -> &'a T {
+    &items[rng.gen_range(0..items.len())]
+}
+
+/// A number from the nasty pool or a random magnitude.
+pub fn pick_f64(rng: &mut Rng) -> f64 {
+    const POOL: &[f64] = &[
+        0.0, -0.0, 1.0, -1.0, 0.5, 0.1, 0.2, 2.0, 10.0, 100.0, 1e6, 1e300, -1e300, f64::MAX, f64::MIN, f64::MIN_POSITIVE,
+        5e-324, -5e-324, 1e-300, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, f64::EPSILON, 0.196, 0.65, 20.0, 15.0,
+    ];
+    match rng.gen_range(0..4) {
+        0 => *choose(rng, POOL),
+        1 => rng.gen_range(-2.0..25.0),
+        2 => rng.gen_range(-1.0..1.0) * 10f64.powi(rng.gen_range(-320..309)),
+        _ => f64::from_bits(rng.gen()),
+    }
+}
+
+pub fn pick_i64(rng: &mut Rng) -> i64 {
+    const POOL: &[i64] = &[0, 1, 2, 3, 4, 13, 98, 100, 1000, -1, -2, i64::MAX, i64::MIN, 1 << 40, u32::MAX as i64];
+    if rng.gen_bool(0.6) {
+        *choose(rng, POOL)
+    } else if rng.gen_bool(0.5) {
+        rng.gen_range(-10..2000)
+    } else {
+        rng.gen()
+    }
+}
+
+/// Text of a random YAML scalar or structure.
+fn yaml_value(rng: &mut Rng, depth: u32) -> String {
+    const WORDS: &[&str] = &[
+        ".nan", ".NaN", ".inf", "-.inf", "1e400", "-1e400", "5e-324", "99999999999999999999", "-0", "0x10", "0o7", "1_000",
+        "true", "false", "yes", "no", "~", "null", "\"\"", "''", "\"0.1\"", "map.pgm", "/dev/zero", "/", "..", "../map.pgm",
+        "map.pgm\0", "\"\\u0000\"", "trinary", "scale", "raw", "fancy", "!!binary aGVsbG8=", "!!float 1", "!!str 1", "&a 1",
+        "*a", "*nope", "{}", "[]", "[1, 2, 3]", "[0, 0, 0]", "[0, 0, 0, 0]", "{x: 1}", "|\n  text", ">-\n  x", "\"é\"",
+        "2001-12-14", "12:30", "= ", "<<: {a: 1}", "0.", ".5", "+1", "1e", "[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[",
+    ];
+    match rng.gen_range(0..6) {
+        0 => choose(rng, WORDS).to_string(),
+        1 => format!("{:?}", pick_f64(rng)),
+        2 => pick_i64(rng).to_string(),
+        3 if depth < 3 => {
+            let n = rng.gen_range(0..6);
+            let items: Vec<String> = (0..n).map(|_| yaml_value(rng, depth + 1)).collect();
+            format!("[{}]", items.join(", "))
+        }
+        4 if depth < 3 => {
+            let n = rng.gen_range(0..3);
+            let items: Vec<String> = (0..n).map(|i| format!("k{i}: {}", yaml_value(rng, depth + 1))).collect();
+            format!("{{{}}}", items.join(", "))
+        }
+        _ => format!("{}", pick_f64(rng)),
+    }
+}
+
+/// Arbitrary bytes for the YAML file: random, token soup, or a mutated good file.
+pub fn yaml_bytes(rng: &mut Rng) -> Vec<u8> {
+    match rng.gen_range(0..4) {
+        0 => {
+            let n = rng.gen_range(0..300);
+            (0..n).map(|_| rng.gen()).collect()
+        }
+        1 => {
+            const TOKENS: &[&str] = &[
+                "image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode", "target", "width",
+                "height", ":", ": ", "\n", "  ", "- ", "[", "]", "{", "}", ",", "'", "\"", "&a ", "*a", "!!", "? ", "#", "|",
+                ">", "%YAML 1.2\n", "---\n", "...\n", "\t", "0.1", "1", "-1", ".nan", "map.pgm", "\\", "\r", "@", "`",
+            ];
+            let n = rng.gen_range(0..60);
+            (0..n).flat_map(|_| choose(rng, TOKENS).bytes().collect::<Vec<u8>>()).collect()
+        }
+        _ => {
+            let mut b = GOOD_YAML.as_bytes().to_vec();
+            for _ in 0..rng.gen_range(1..8) {
+                let i = if b.is_empty() { 0 } else { rng.gen_range(0..b.len()) };
+                match rng.gen_range(0..4) {
+                    0 if !b.is_empty() => b[i] = rng.gen(),
+                    1 if !b.is_empty() => {
+                        b.remove(i);
+                    }
+                    2 => b.insert(i, *choose(rng, b": []{},-\n\"'&*!#.0123456789e")),
+                    _ => {
+                        // Duplicate a slice (repeats keys, nests brackets).
+                        let j = rng.gen_range(i..=b.len());
+                        let piece = b[i..j].to_vec();
+                        let at = rng.gen_range(0..=b.len());
+                        b.splice(at..at, piece);
+                    }
+                }
+            }
+            b
+        }
+    }
+}
+
+/// A map YAML whose fields are kept, dropped, duplicated or replaced.
+pub fn mutated_yaml(rng: &mut Rng) -> String {
+    let mut out = String::new();
+    let lines: Vec<&str> = GOOD_YAML.lines().collect();
+    for line in &lines {
+        let (key, value) = line.split_once(": ").unwrap();
+        // Most fields stay (about one mutation per file); width/height are often left out.
+        let choice = if matches!(key, "width" | "height") && rng.gen_bool(0.6) {
+            if rng.gen_bool(0.7) { 0 } else { 11 }
+        } else if rng.gen_bool(0.88) {
+            11
+        } else {
+            rng.gen_range(0..5)
+        };
+        match choice {
+            0 => {} // dropped
+            1 | 2 => out.push_str(&format!("{key}: {}\n", yaml_value(rng, 0))),
+            3 => {
+                // A plausible value: a random number in the field's shape.
+                let v = match key {
+                    "origin" => format!("[{:?}, {:?}, {}]", pick_f64(rng), pick_f64(rng), if rng.gen_bool(0.8) { "0.0".into() } else { format!("{:?}", pick_f64(rng)) }),
+                    "target" => format!("[{:?}, {:?}, {:?}, {:?}]", pick_f64(rng), pick_f64(rng), pick_f64(rng), pick_f64(rng)),
+                    "width" | "height" | "negate" => pick_i64(rng).to_string(),
+                    "image" => choose(rng, &["map.pgm", "", " ", "/", "/dev/zero", "../x", "a\u{0}b", "ü.png", "map.pgm\n  x"]).to_string(),
+                    "mode" => choose(rng, &["trinary", "scale", "raw", "Trinary", ""]).to_string(),
+                    _ => format!("{:?}", pick_f64(rng)),
+                };
+                out.push_str(&format!("{key}: {v}\n"));
+            }
+            4 if rng.gen_bool(0.3) => {
+                out.push_str(&format!("{line}\n{key}: {value}\n")); // duplicate key
+            }
+            _ => {
+                out.push_str(line);
+                out.push('\n');
+            }
+        }
+    }
+    if rng.gen_bool(0.05) {
+        out.push_str(&format!("{}: 1\n", choose(rng, &["mdoe", "size", "colour", "free_tresh", "3", "[a]"])));
+    }
+    out
+}
+
+fn image_field(yaml: &str) -> Option<String> {
+    yaml.lines().find_map(|l| l.strip_prefix("image: ").map(str::to_owned))
+}
+
+/// Arbitrary bytes, or a random small PGM / PPM / PBM / PNG (maybe corrupted).
+pub fn random_image(rng: &mut Rng) -> Vec<u8> {
+    let mut bytes = match rng.gen_range(0..12) {
+        0 => {
+            let n = rng.gen_range(0..200);
+            (0..n).map(|_| rng.gen()).collect()
+        }
+        1..=3 => good_pgm(),
+        4..=7 => {
+            // PNM with a possibly lying header.
+            let magic = *choose(rng, &["P5", "P5", "P5", "P2", "P2", "P6", "P3", "P4", "P1", "P7", "P0"]);
+            let (w, h): (i64, i64) = match rng.gen_range(0..10) {
+                0..=4 => (12, 10),
+                5..=8 => (rng.gen_range(0..14), rng.gen_range(0..12)),
+                _ => (pick_i64(rng), pick_i64(rng)),
+            };
+            let maxval: i64 = *choose(rng, &[255, 255, 1, 65535, 0, 70000, 15]);
+            let header = if matches!(magic, "P4" | "P1") { format!("{magic}\n{w} {h}\n") } else { format!("{magic}\n{w} {h}\n{maxval}\n") };
+            let mut b = header.into_bytes();
+            let want = (w.clamp(0, 64) * h.clamp(0, 64)) as usize * if magic == "P6" { 3 } else { 1 } * if maxval > 255 { 2 } else { 1 };
+            let n = if rng.gen_bool(0.8) { want } else { rng.gen_range(0..(want + 10)) };
+            if magic == "P2" || magic == "P3" || magic == "P1" {
+                for _ in 0..n {
+                    b.extend(format!("{} ", rng.gen_range(0..=(maxval.max(1) as u32 + 2))).bytes());
+                }
+            } else {
+                let bright = rng.gen_bool(0.7);
+                b.extend((0..n).map(|_| if bright && rng.gen_bool(0.8) { 254 } else { rng.gen() }));
+            }
+            b
+        }
+        _ => {
+            let (w, h) = if rng.gen_bool(0.5) { (12, 10) } else { (rng.gen_range(1..14u32), rng.gen_range(1..12u32)) };
+            let ct = *choose(
+                rng,
+                &[
+                    image::ExtendedColorType::L8,
+                    image::ExtendedColorType::La8,
+                    image::ExtendedColorType::Rgb8,
+                    image::ExtendedColorType::Rgba8,
+                    image::ExtendedColorType::L16,
+                    image::ExtendedColorType::Rgba16,
+                ],
+            );
+            let n = (w * h) as usize * ct.bits_per_pixel() as usize / 8;
+            let bright = rng.gen_bool(0.7);
+            let data: Vec<u8> = (0..n).map(|_| if bright && rng.gen_bool(0.9) { 255 } else { rng.gen() }).collect();
+            let mut out = Vec::new();
+            use image::ImageEncoder;
+            image::codecs::png::PngEncoder::new(&mut out).write_image(&data, w, h, ct).expect("encoding a PNG");
+            out
+        }
+    };
+    // Corrupt a few bytes sometimes.
+    if !bytes.is_empty() && rng.gen_bool(0.1) {
+        for _ in 0..rng.gen_range(1..4) {
+            let i = rng.gen_range(0..bytes.len());
+            bytes[i] = rng.gen();
+        }
+    }
+    if !bytes.is_empty() && rng.gen_bool(0.05) {
+        let cut = rng.gen_range(0..bytes.len());
+        bytes.truncate(cut);
+    }
+    bytes
+}
+
+pub fn env_name(rng: &mut Rng) -> String {
+    if rng.gen_bool(0.95) {
+        choose(rng, ENV_NAMES).to_string()
+    } else {
+        choose(rng, &["", "puddle-wrld", "Boyan-Chain", "robot", "x\u{0}"]).to_string()
+    }
+}
+
+/// A random TOML value; `key` steers it toward the field's type some of the time.
+pub fn toml_value(rng: &mut Rng, key: &str, good_map: &Path, depth: u32) -> toml::Value {
+    use toml::Value;
+    if key == "map" && rng.gen_bool(0.8) {
+        let m = good_map.display().to_string();
+        let choices = [
+            "s1", "s2", "s1", "s2", m.as_str(), m.as_str(), m.as_str(), "", " ", "/dev/zero", "/", "/nonexistent/m.yaml", "s3", ".",
+        ];
+        return Value::String(choose(rng, &choices).to_string());
+    }
+    match rng.gen_range(0..8) {
+        0 => Value::Integer(pick_i64(rng)),
+        1 | 2 => Value::Float(pick_f64(rng)),
+        3 => Value::Boolean(rng.gen()),
+        4 => Value::String(choose(rng, &["rl-glue", "gymnasium", "", "x", "s1", "1", "nan", "RL-Glue"]).to_string()),
+        5 if depth < 2 => {
+            let n = *choose(rng, &[0usize, 1, 2, 2, 2, 3, 4, 4, 4, 5]);
+            Value::Array((0..n).map(|_| toml_value(rng, key, good_map, depth + 1)).collect())
+        }
+        6 if depth < 2 => {
+            let mut t = toml::Table::new();
+            t.insert("a".into(), toml_value(rng, "", good_map, depth + 1));
+            Value::Table(t)
+        }
+        _ => Value::Float(rng.gen_range(-1.0..25.0)),
+    }
+}
+
+pub fn random_table(rng: &mut Rng, env: &str, good_map: &Path) -> toml::Table {
+    let keys = DomainSpec::keys(env).unwrap_or(&[]);
+    let mut t = toml::Table::new();
+    for _ in 0..rng.gen_range(0..5) {
+        let key = if !keys.is_empty() && rng.gen_bool(0.9) {
+            choose(rng, keys).to_string()
+        } else {
+            choose(rng, &["nosie", "size", "", "env", "n ", "radius", "start"]).to_string()
+        };
+        let v = toml_value(rng, &key, good_map, 0);
+        t.insert(key, v);
+    }
+    t
+}
+
+/// A `KEY=VALUE` string (sometimes without `=`, with an empty key, or odd text).
+pub fn set_item(rng: &mut Rng, env: &str, good_map: &Path) -> String {
+    let keys = DomainSpec::keys(env).unwrap_or(&[]);
+    let key = if !keys.is_empty() && rng.gen_bool(0.85) {
+        choose(rng, keys).to_string()
+    } else {
+        choose(rng, &["", " ", "nosie", "a.b", "\"n\"", "[x]", "=", "env", "n\n"]).to_string()
+    };
+    let value = match rng.gen_range(0..6) {
+        0 => toml_value(rng, &key, good_map, 0).to_string(),
+        1 => choose(
+            rng,
+            &[
+                "1e400", "-1e400", "nan", "+inf", "-inf", "-0", "[1,2", "{a=1}", "\"str", "1\nn=2", "[0.2, 0.5]", "[.5, 1]",
+                "0x10", "1_0", "98", "3", "2", "true", "gymnasium", "'rl-glue'", "", " ", "=", "==", "1979-05-27", "[[]]",
+                "[nan, 0.5]", "[1e400, 0]", "18446744073709551616", "9223372036854775807",
+            ],
+        )
+        .to_string(),
+        2 => format!("{:?}", pick_f64(rng)),
+        3 => pick_i64(rng).to_string(),
+        4 => {
+            let n = rng.gen_range(0..12);
+            (0..n).map(|_| *choose(rng, &['0', '1', '.', 'e', '-', '+', '[', ']', ',', '"', '\'', 'a', ' ', '=', '\n', 'é', '\u{0}'])).collect()
+        }
+        _ => {
+            let n = rng.gen_range(0..8);
+            (0..n).map(|_| char::from_u32(rng.gen_range(0..0x11000)).unwrap_or('?')).collect()
+        }
+    };
+    match rng.gen_range(0..20) {
+        0 => format!("{key}{value}"),
+        1 => format!("={value}"),
+        _ => format!("{key}={value}"),
+    }
+}
