@@ -90,3 +90,57 @@ fn bad_input_exits_non_zero_with_one_line() {
         }
     }
 }
+
+#[test]
+fn hostile_input_exits_non_zero_with_one_line_and_no_panic() {
+    // A huge action list (one argument holds at most 128 KiB) with a bad action at its end.
+    let mut huge = vec!["0"; 60_000];
+    huge.push("7");
+    let huge = huge.join(",");
+    let map_file = std::env::temp_dir().join(format!("emrl-hostile-{}.yaml", std::process::id()));
+    std::fs::write(&map_file, "image: x.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\nmdoe: raw\n").unwrap();
+    let map_set = format!("map={}", map_file.display());
+    let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
+        (vec!["--env", "mountain-car", "--actions", &huge], vec!["action 7", "number 60001", "3 actions"]),
+        (vec!["--env", "puddle-world", "--start=nan,0.5", "--actions", "0"], vec!["start", "NaN"]),
+        (vec!["--env", "puddle-world", "--start=1e400,0.5", "--actions", "0"], vec!["start", "inf"]),
+        (vec!["--env", "boyan-chain", "--start=1e400", "--actions", "0"], vec!["start", "inf"]),
+        (vec!["--env", "mountain-car", "--start=0.1", "--actions", "0"], vec!["start"]),
+        (vec!["--env", "boyan-chain", "--start=", "--actions", "0"], vec!["--start", "''"]),
+        (vec!["--env", "mountain-car", "--actions="], vec!["--actions", "empty"]),
+        (vec!["--env", "mountain-car", "--actions", " "], vec!["--actions", "empty"]),
+        (vec!["--env", "mountain-car", "--actions", "0,,1"], vec!["--actions", "''"]),
+        (vec!["--env", "mountain-car", "--actions", "99999999999999999999999"], vec!["--actions", "99999999999999999999999"]),
+        (vec!["--env", "mountain-car", "--actions", "18446744073709551615"], vec!["action 18446744073709551615", "3 actions"]),
+        (vec!["--env", "puddle-world", "--set", "noise=nan", "--actions", "0"], vec!["noise", "NaN"]),
+        (vec!["--env", "puddle-world", "--set", "noise=1e400", "--actions", "0"], vec!["noise", "1e400"]),
+        (vec!["--env", "boyan-chain", "--set", "n=18446744073709551616", "--actions", "0"], vec!["boyan-chain.n"]),
+        (vec!["--env", "boyan-chain", "--set", "n=98\ntime_limit=5", "--actions", "0"], vec!["boyan-chain.n"]),
+        (vec!["--env", "boyan-chain", "--set", "n=3", "--set", "n=4", "--actions", "0"], vec!["--set n", "twice"]),
+        (vec!["--env", "boyan-chain", "--set", "=3", "--actions", "0"], vec!["--set =3", "key is empty"]),
+        (vec!["--env", "robot-nav", "--set", "map=/dev/zero", "--actions", "0"], vec!["/dev/zero", "not a regular file"]),
+        (vec!["--env", "robot-nav", "--set", "map=/", "--actions", "0"], vec!["not a regular file"]),
+        (vec!["--env", "robot-nav", "--set", &map_set, "--actions", "0"], vec!["unknown key `mdoe`", "did you mean `mode`"]),
+        (vec!["--env", "robot-nav", "--set", "target=[nan,0,1,1]", "--actions", "0"], vec!["target", "NaN"]),
+        (vec!["--env", "robot-nav", "--set", "radius=1e308", "--actions", "0"], vec!["radius"]),
+        (vec!["--env", "robot-nav", "--start=1e400,3", "--actions", "0"], vec!["start", "inf"]),
+    ];
+    for (args, needles) in &cases {
+        let out = emrl(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        let shown: Vec<String> = args.iter().map(|a| a.chars().take(40).collect()).collect();
+        assert_eq!(out.status.code(), Some(2), "emrl {shown:?}: {err}");
+        assert!(out.stdout.is_empty(), "emrl {shown:?} printed a trajectory");
+        assert!(!err.contains("panicked"), "emrl {shown:?} panicked: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "emrl {shown:?}: not one line: {err}");
+        for needle in needles {
+            assert!(err.contains(needle), "emrl {shown:?}: '{needle}' missing from: {err}");
+        }
+    }
+    let _ = std::fs::remove_file(&map_file);
+    // A huge valid list runs and stops at the episode's end (the time limit).
+    let long = vec!["1"; 60_000].join(",");
+    let r = cli_records(&["--env", "mountain-car", "--set", "variant=gymnasium", "--seed", "3", "--actions", &long]);
+    assert_eq!(r.len(), 200);
+    assert!(r[199].truncated);
+}
