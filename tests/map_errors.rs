@@ -202,3 +202,16 @@ fn targets_off_the_map_or_in_an_obstacle_and_maps_without_free_cells() {
     assert_eq!(e, MapError::NoFreeCell { file: y.display().to_string() });
     assert!(e.to_string().contains("black.yaml") && e.to_string().contains("no free cell"));
 }
+
+#[test]
+fn messages_stay_on_one_line_for_names_with_newlines() {
+    // Found by the `maps` fuzz target: a block scalar as the image name.
+    let d = Dir::new();
+    let (_, e) = d.load("nl_image", &format!("{}width: 12\n", with("image", "image: |\n  ok.pgm")));
+    assert!(matches!(&e, MapError::ImageRead { .. }), "{e:?}");
+    assert_eq!(e.to_string().lines().count(), 1, "{e}");
+    assert!(e.to_string().contains("ok.pgm\\n"), "{e}");
+    let (_, e) = d.load("nl_key", &format!("{GOOD}\"a\\nb\": 1\n"));
+    assert!(matches!(&e, MapError::UnknownKey { .. }), "{e:?}");
+    assert_eq!(e.to_string().lines().count(), 1, "{e}");
+}

@@ -68,6 +68,8 @@ impl Fuzz {
     }
 
     fn reject(&mut self, e: &emrl::env::robot_nav::MapError) {
+        let msg = e.to_string();
+        assert!(msg.starts_with("fuzz.yaml: ") && msg.lines().count() == 1, "a map error is one line naming the file: {msg:?}");
         let kind = match e {
             emrl::env::robot_nav::MapError::Field { field, .. } => format!("Field({field})"),
             other => format!("{other:?}").split([' ', '{', '(']).next().unwrap_or_default().to_string(),

@@ -31,7 +31,8 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-/// Errors of map loading. Each names the file and, where there is one, the field.
+/// Errors of map loading. Each names the file and, where there is one, the
+/// field; each message is one line (names from the file are shown escaped).
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum MapError {
     #[error("{file}: cannot read the file: {message}")]
@@ -40,13 +41,13 @@ pub enum MapError {
     Yaml { file: String, message: String },
     #[error("{file}: field `{field}`: found {found}, allowed {allowed}")]
     Field { file: String, field: String, found: String, allowed: String },
-    #[error("{file}: unknown key `{key}`{}; the keys are: {}", suggestion.as_ref().map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default(), MAP_KEYS.join(", "))]
+    #[error("{file}: unknown key `{}`{}; the keys are: {}", key.escape_debug(), suggestion.as_ref().map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default(), MAP_KEYS.join(", "))]
     UnknownKey { file: String, key: String, suggestion: Option<String> },
-    #[error("{file}: field `image`: cannot read the image `{image}`: {message}")]
+    #[error("{file}: field `image`: cannot read the image `{}`: {message}", image.escape_debug())]
     ImageRead { file: String, image: String, message: String },
-    #[error("{file}: image `{image}` cannot be decoded as a PGM or PNG image: {message}")]
+    #[error("{file}: image `{}` cannot be decoded as a PGM or PNG image: {message}", image.escape_debug())]
     Image { file: String, image: String, message: String },
-    #[error("{file}: field `{field}`: the image `{image}` is {width}×{height} cells, the YAML says {field}: {said}")]
+    #[error("{file}: field `{field}`: the image `{}` is {width}×{height} cells, the YAML says {field}: {said}", image.escape_debug())]
     SizeMismatch { file: String, field: String, image: String, width: usize, height: usize, said: u64 },
     #[error("{file}: the map has no free cell (every cell is occupied or unknown)")]
     NoFreeCell { file: String },
@@ -396,7 +397,7 @@ pub fn load_map(yaml_path: &Path) -> Result<Map, MapError> {
         read_capped(&ip, MAX_IMAGE_BYTES).map_err(|message| MapError::ImageRead {
             file: file.clone(),
             image: image.to_string(),
-            message: format!("{}: {message}", ip.display()),
+            message: format!("{}: {message}", ip.display().to_string().escape_debug()),
         })
     })
 }
