@@ -8,14 +8,15 @@
 
 use thiserror::Error;
 
-/// A `--set` item that is not `KEY=VALUE`.
+/// A `--set` item that is not `KEY=VALUE` (the message is one line: the item is
+/// shown escaped).
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum SettingError {
-    #[error("--set {item}: expected KEY=VALUE")]
+    #[error("--set {}: expected KEY=VALUE", item.escape_debug())]
     NoEquals { item: String },
-    #[error("--set {item}: the key is empty")]
+    #[error("--set {}: the key is empty", item.escape_debug())]
     EmptyKey { item: String },
-    #[error("--set {key} is given twice")]
+    #[error("--set {} is given twice", key.escape_debug())]
     Duplicate { key: String },
 }
 
@@ -76,5 +77,7 @@ mod tests {
         assert_eq!(settings_table(&items(&[" =3"])), Err(SettingError::EmptyKey { item: " =3".into() }));
         assert_eq!(settings_table(&items(&["n=1", "n =2"])), Err(SettingError::Duplicate { key: "n".into() }));
         assert!(settings_table(&items(&["n=1", "n =2"])).unwrap_err().to_string().contains("given twice"));
+        // Line breaks in an item stay escaped: the CLI prints errors on one line.
+        assert_eq!(settings_table(&items(&["n\n2"])).unwrap_err().to_string(), "--set n\\n2: expected KEY=VALUE");
     }
 }

@@ -124,6 +124,11 @@ fn hostile_input_exits_non_zero_with_one_line_and_no_panic() {
         (vec!["--env", "robot-nav", "--set", "target=[nan,0,1,1]", "--actions", "0"], vec!["target", "NaN"]),
         (vec!["--env", "robot-nav", "--set", "radius=1e308", "--actions", "0"], vec!["radius"]),
         (vec!["--env", "robot-nav", "--start=1e400,3", "--actions", "0"], vec!["start", "inf"]),
+        // Line breaks in names stay escaped (found by the `set` fuzz target).
+        (vec!["--env", "boyan-chain", "--set", "n\n2", "--actions", "0"], vec!["--set n\\n2", "KEY=VALUE"]),
+        (vec!["--env", "boyan-chain", "--set", "n\nx=2", "--actions", "0"], vec!["unknown key 'n\\nx'"]),
+        (vec!["--env", "boyan\nchain", "--actions", "0"], vec!["unknown env 'boyan\\nchain'"]),
+        (vec!["--env", "robot-nav", "--set", "map=/no/such\nmap.yaml", "--actions", "0"], vec!["/no/such\\nmap.yaml"]),
     ];
     for (args, needles) in &cases {
         let out = emrl(args);

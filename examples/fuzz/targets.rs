@@ -152,6 +152,9 @@ impl Fuzz {
         } else {
             DomainSpec::from_table(&env, &table)
         };
+        if let Err(e) = &spec {
+            one_line(&e.to_string());
+        }
         if let Ok(spec) = spec {
             // What the registry accepted builds, and round-trips through TOML.
             let text = toml::to_string(&spec).expect("a parsed spec serializes");
@@ -170,8 +173,15 @@ impl Fuzz {
         let env = env_name(rng);
         let n = rng.gen_range(0..4);
         let items: Vec<String> = (0..n).map(|_| set_item(rng, &env, &self.good_map)).collect();
-        let Ok(table) = emrl::settings::settings_table(&items) else { return };
-        if let Ok(spec) = DomainSpec::from_table(&env, &table) {
+        let table = match emrl::settings::settings_table(&items) {
+            Ok(t) => t,
+            Err(e) => return one_line(&e.to_string()),
+        };
+        let spec = DomainSpec::from_table(&env, &table);
+        if let Err(e) = &spec {
+            one_line(&e.to_string());
+        }
+        if let Ok(spec) = spec {
             self.accepted += 1;
             let mut env = spec.build().unwrap_or_else(|e| panic!("{spec:?} parsed but does not build: {e}"));
             self.built += 1;
@@ -236,6 +246,11 @@ pub fn exercise(env: &mut dyn Environment, rng: &mut Rng) -> u64 {
         }
     }
     steps
+}
+
+/// The CLI prints an error on one line: a message must not hold a line break.
+fn one_line(msg: &str) {
+    assert!(msg.lines().count() <= 1 && !msg.contains('\r'), "an error message spans lines: {msg:?}");
 }
 
 fn check_finite(env: &str, what: &str, v: &[f64]) {

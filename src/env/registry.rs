@@ -20,14 +20,15 @@ use serde::{Deserialize, Deserializer, Serialize};
 use std::fmt;
 use thiserror::Error;
 
-/// Errors of the registry: a bad `env`, key or value.
+/// Errors of the registry: a bad `env`, key or value (one line each: names
+/// from the input are shown escaped).
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum DomainError {
-    #[error("unknown env '{found}'{}; the envs are: {}", hint(suggestion), ENV_NAMES.join(", "))]
+    #[error("unknown env '{}'{}; the envs are: {}", found.escape_debug(), hint(suggestion), ENV_NAMES.join(", "))]
     UnknownEnv { found: String, suggestion: Option<String> },
     #[error("the domain table has no 'env' key (a string, one of: {})", ENV_NAMES.join(", "))]
     MissingEnv,
-    #[error("{env}: unknown key '{key}'{}; the keys are: {}", hint(suggestion), allowed.join(", "))]
+    #[error("{env}: unknown key '{}'{}; the keys are: {}", key.escape_debug(), hint(suggestion), allowed.join(", "))]
     UnknownKey { env: String, key: String, suggestion: Option<String>, allowed: Vec<String> },
     #[error("{env}.{key}: {message}")]
     BadValue { env: String, key: String, message: String },

@@ -386,7 +386,8 @@ fn read_capped(path: &Path, max: u64) -> Result<Vec<u8>, String> {
 
 /// Loads a map YAML file and the image it names (relative to the YAML's folder).
 pub fn load_map(yaml_path: &Path) -> Result<Map, MapError> {
-    let file = yaml_path.display().to_string();
+    // Escaped, so that every message naming the file stays on one line.
+    let file = yaml_path.display().to_string().escape_debug().to_string();
     let read_err = |message: String| MapError::Read { file: file.clone(), message };
     let bytes = read_capped(yaml_path, MAX_YAML_BYTES).map_err(read_err)?;
     let text = String::from_utf8(bytes).map_err(|e| MapError::Read { file: file.clone(), message: format!("not UTF-8 text: {e}") })?;
