@@ -9,7 +9,7 @@ const GOOD: &str = "image: ok.pgm\nresolution: 0.1\norigin: [0.0, 0.0, 0.0]\nneg
 
 fn write_pgm(path: &Path, w: usize, h: usize, value: u8) {
     let mut bytes = format!("P5\n{w} {h}\n255\n").into_bytes();
-    bytes.extend(std::iter::repeat(value).take(w * h));
+    bytes.extend(std::iter::repeat_n(value, w * h));
     std::fs::write(path, bytes).unwrap();
 }
 
@@ -183,8 +183,8 @@ fn targets_off_the_map_or_in_an_obstacle_and_maps_without_free_cells() {
     // In an obstacle: a map with a black left half, the target inside it.
     let mut bytes = b"P5\n40 30\n255\n".to_vec();
     for _ in 0..30 {
-        bytes.extend(std::iter::repeat(0u8).take(20));
-        bytes.extend(std::iter::repeat(254u8).take(20));
+        bytes.extend(std::iter::repeat_n(0u8, 20));
+        bytes.extend(std::iter::repeat_n(254u8, 20));
     }
     std::fs::write(d.0.path().join("half.pgm"), bytes).unwrap();
     let y = d.0.path().join("t_obst.yaml");
