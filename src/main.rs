@@ -17,12 +17,18 @@ struct Cli {
 enum Command {
     /// Step one domain with a given action sequence and print the trajectory as JSON Lines.
     Rollout(cli::rollout::RolloutArgs),
+    /// Run a shipped experiment (a figure of the paper), or `all` of them and write REPORT.md.
+    Reproduce(cli::experiment::ReproduceArgs),
+    /// Run an experiment file (TOML) of your own.
+    Run(cli::experiment::RunArgs),
 }
 
 fn main() {
     let cli = Cli::parse();
     let result: Result<()> = match cli.command {
         Command::Rollout(args) => cli::rollout::run(args),
+        Command::Reproduce(args) => cli::experiment::reproduce(args),
+        Command::Run(args) => cli::experiment::run(args),
     };
     if let Err(e) = result {
         eprintln!("emrl: {e:#}");

@@ -10,6 +10,8 @@
 //! Policy evaluation uses the same interface: the evaluated policy is folded into
 //! the environment, which then has a single action, and `V(s) = Q(s, 0)`.
 
+pub mod random;
+
 use thiserror::Error;
 
 /// Errors raised while an agent runs.

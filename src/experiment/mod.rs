@@ -1,1 +1,20 @@
 //! Experiments: files that describe a figure, seeded parallel trials, results.
+//!
+//! * [`spec`] — experiment files (TOML) and the shipped ones;
+//! * [`registry`] — method and domain names → agents and environments;
+//! * [`runner`] — seeded parallel trials writing per-trial files;
+//! * [`results`] — records, curves, confidence intervals, `summary.json`, claim checks;
+//! * [`report`] — `REPORT.md` over a set of finished experiments.
+//!
+//! Plots read from results files: see [`crate::plot`].
+
+pub mod registry;
+pub mod report;
+pub mod results;
+pub mod runner;
+pub mod spec;
+
+pub use registry::{build_agent, setup, validate};
+pub use results::{EpisodeRecord, Summary};
+pub use runner::{run_experiment, RunOptions, RunOutcome, Setup};
+pub use spec::{ExperimentError, ExperimentSpec, Measure, MethodEntry};

@@ -1,0 +1,132 @@
+//! `emrl reproduce <ID>|all` and `emrl run FILE.toml`: run experiments, write
+//! results and plots, and (for `reproduce all`) `REPORT.md`.
+
+use anyhow::{Context, Result};
+use emrl::experiment::report::{self, Entry};
+use emrl::experiment::{registry, run_experiment, ExperimentSpec, RunOptions};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Options shared by `reproduce` and `run`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct CommonArgs {
+    /// Trials per method (overrides the file and --quick).
+    #[arg(long)]
+    pub trials: Option<usize>,
+    /// Episodes per trial (overrides the file and --quick).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Base seed (overrides the file).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Results root; each experiment writes to <out>/<id>/.
+    #[arg(long, default_value = "results")]
+    pub out: PathBuf,
+    /// Smoke scale: the files' [quick] trials and episodes (all experiments in about a minute).
+    #[arg(long)]
+    pub quick: bool,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct ReproduceArgs {
+    /// An experiment id (e.g. fig4-puddle), or `all`.
+    pub id: String,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct RunArgs {
+    /// An experiment file (TOML).
+    pub file: PathBuf,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+fn options(c: &CommonArgs) -> Result<RunOptions> {
+    if c.jobs == Some(0) {
+        anyhow::bail!("--jobs: found 0, allowed an integer >= 1");
+    }
+    if c.trials == Some(0) || c.episodes == Some(0) {
+        anyhow::bail!("--trials and --episodes must be >= 1");
+    }
+    Ok(RunOptions {
+        trials: c.trials,
+        episodes: c.episodes,
+        seed: c.seed,
+        jobs: c.jobs,
+        quick: c.quick,
+        out: c.out.clone(),
+        progress: true,
+    })
+}
+
+/// Runs one experiment, plots it and prints its one-line summary.
+fn run_one(spec: &ExperimentSpec, file: &str, opts: &RunOptions) -> Result<emrl::experiment::Summary> {
+    let setup = registry::validate(spec, file)?;
+    let out = run_experiment(spec, &setup, opts)?;
+    emrl::plot::plot_results(&out.dir).with_context(|| format!("plotting {}", out.dir.display()))?;
+    let s = &out.summary;
+    let parts: Vec<String> = s
+        .method_order
+        .iter()
+        .filter_map(|l| s.methods.get(l).map(|m| format!("{l} {:.3}", m.final_mean)))
+        .collect();
+    let verdict = s.check.as_ref().map(|c| format!("; claim {}", c.verdict.text())).unwrap_or_default();
+    eprintln!(
+        "{}: {} trials x {} episodes in {:.1} s; final {}: {}{verdict} -> {}",
+        s.experiment,
+        s.trials,
+        s.episodes,
+        s.wall_s,
+        s.measure.label(),
+        parts.join(", "),
+        out.dir.display()
+    );
+    Ok(out.summary)
+}
+
+pub fn reproduce(args: ReproduceArgs) -> Result<()> {
+    let opts = options(&args.common)?;
+    if args.id != "all" {
+        let spec = emrl::experiment::spec::shipped_spec(&args.id)?;
+        run_one(&spec, &format!("experiments/{}.toml", args.id), &opts)?;
+        return Ok(());
+    }
+    let started = Instant::now();
+    let mut entries = Vec::new();
+    let mut failures = 0;
+    for id in emrl::experiment::spec::all_ids() {
+        let file = format!("experiments/{id}.toml");
+        let result = emrl::experiment::spec::shipped_spec(id).map_err(anyhow::Error::from).and_then(|spec| run_one(&spec, &file, &opts));
+        match result {
+            Ok(s) => entries.push(Entry::Done(Box::new(s))),
+            Err(e) => {
+                failures += 1;
+                eprintln!("{id}: failed: {e:#}");
+                entries.push(Entry::Failed { id: id.to_string(), error: format!("{e:#}") });
+            }
+        }
+    }
+    let total = started.elapsed().as_secs_f64();
+    std::fs::create_dir_all(&opts.out).with_context(|| opts.out.display().to_string())?;
+    let path = opts.out.join("REPORT.md");
+    report::write(&path, &entries, total, opts.quick)?;
+    eprintln!("all: {} experiments in {total:.1} s ({failures} failed); report: {}", entries.len(), path.display());
+    if failures > 0 {
+        anyhow::bail!("{failures} experiment(s) failed; see {}", path.display());
+    }
+    Ok(())
+}
+
+pub fn run(args: RunArgs) -> Result<()> {
+    let opts = options(&args.common)?;
+    let file = args.file.display().to_string();
+    let text = std::fs::read_to_string(Path::new(&args.file)).with_context(|| format!("reading {file}"))?;
+    let spec = ExperimentSpec::parse(&file, &text)?;
+    run_one(&spec, &file, &opts)?;
+    Ok(())
+}

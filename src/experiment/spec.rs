@@ -1,0 +1,348 @@
+//! Experiment files: one TOML file per figure of the paper (or a user's own).
+//!
+//! A file names the domain and its parameters, the methods and theirs, the number
+//! of trials and episodes, the measure and the seed. The shipped files are
+//! embedded in the binary ([`shipped`]), so `emrl reproduce <ID>` works from any
+//! directory. Every table is parsed with `deny_unknown_fields`; errors name the
+//! file and the field.
+//!
+//! ```toml
+//! id = "my-chain"
+//! title = "LSTD on a 13-state chain"
+//! claim = "…"                     # the paper's claim, for the report
+//! trials = 30
+//! episodes = 100
+//! seed = 1
+//! policy = "uniform-random"        # optional: policy evaluation
+//! [measure]
+//! kind = "rmse"                    # or kind = "return", window = 100
+//! [domain]
+//! env = "boyan-chain"
+//! n = 13
+//! [[methods]]
+//! method = "lstd"
+//! label = "lstd"
+//! [methods.params]
+//! …                                # the method's params struct
+//! [quick]                          # smoke-scale overrides for --quick
+//! trials = 2
+//! episodes = 10
+//! ```
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeSet;
+use thiserror::Error;
+
+/// Errors of loading, validating and running experiments.
+#[derive(Debug, Error)]
+pub enum ExperimentError {
+    #[error("{file}: {message}")]
+    Parse { file: String, message: String },
+    #[error("{file}: field `{field}`: {message}")]
+    Invalid { file: String, field: String, message: String },
+    #[error("unknown experiment '{id}'{hint}; shipped experiments: {known}")]
+    UnknownId { id: String, hint: String, known: String },
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("experiment {experiment}, method {label}, trial {trial}: {message}")]
+    Trial { experiment: String, label: String, trial: usize, message: String },
+    #[error("{0}")]
+    Other(String),
+}
+
+impl ExperimentError {
+    pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
+        ExperimentError::Io { path: path.display().to_string(), source }
+    }
+}
+
+/// What the experiment measures per episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Measure {
+    /// Per episode `e`, the mean undiscounted return of episodes `e−window+1..e`
+    /// (of `1..e` while `e < window`): the paper's "mean return of the last N episodes".
+    Return { window: usize },
+    /// RMSE of `V(s) = Q(s, 0)` against the domain's true `V` over its reference
+    /// states (the chain's states 1..N), measured after each episode.
+    Rmse,
+}
+
+impl Measure {
+    /// Whether a larger value is better (returns) or a smaller one (errors).
+    pub fn higher_is_better(&self) -> bool {
+        matches!(self, Measure::Return { .. })
+    }
+    /// A short label for axes and reports.
+    pub fn label(&self) -> String {
+        match self {
+            Measure::Return { window } => format!("mean return of the last {window} episodes"),
+            Measure::Rmse => "RMSE of V against the true V".to_string(),
+        }
+    }
+}
+
+/// One method of an experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MethodEntry {
+    /// The method's name: `random`, `online-em`, `lstd`, `online-lspi`.
+    pub method: String,
+    /// The name in results (defaults to `method`); unique within the experiment.
+    #[serde(default)]
+    pub label: Option<String>,
+    /// The method's parameters (its params struct, as TOML).
+    #[serde(default)]
+    pub params: toml::Table,
+}
+
+impl MethodEntry {
+    pub fn label(&self) -> &str {
+        self.label.as_deref().unwrap_or(&self.method)
+    }
+}
+
+/// Smoke-scale overrides applied by `--quick`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Quick {
+    #[serde(default)]
+    pub trials: Option<usize>,
+    #[serde(default)]
+    pub episodes: Option<usize>,
+}
+
+/// Which statistic the claim check compares.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CheckOn {
+    /// The measure at the last episode.
+    #[default]
+    Final,
+    /// The measure averaged over all episodes (area under the curve: "converges faster").
+    Mean,
+}
+
+/// The explicit check of the paper's claim: `better` beats `than` on the measure.
+/// Non-overlapping 95% CIs in the claimed direction → holds; overlapping → not
+/// resolved; non-overlapping the other way → does not hold.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClaimCheck {
+    pub better: String,
+    pub than: String,
+    #[serde(default)]
+    pub on: CheckOn,
+}
+
+/// Record the greedy policy of one trial on a grid of free positions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyMapSpec {
+    /// Grid points per dimension (x, y).
+    pub grid: [usize; 2],
+    /// Which trial's agent is recorded (default 0).
+    #[serde(default)]
+    pub trial: usize,
+}
+
+/// An experiment file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentSpec {
+    pub id: String,
+    pub title: String,
+    /// The paper's claim, quoted in the report.
+    #[serde(default)]
+    pub claim: String,
+    /// Settings the paper does not give and what this file chose (for the report).
+    #[serde(default)]
+    pub notes: Vec<String>,
+    pub trials: usize,
+    pub episodes: usize,
+    pub seed: u64,
+    pub measure: Measure,
+    /// The domain (a `DomainSpec` table, tagged by `env`).
+    pub domain: toml::Table,
+    /// A policy folded into the domain for policy evaluation (`uniform-random`).
+    #[serde(default)]
+    pub policy: Option<String>,
+    pub methods: Vec<MethodEntry>,
+    #[serde(default)]
+    pub quick: Option<Quick>,
+    #[serde(default)]
+    pub check: Option<ClaimCheck>,
+    #[serde(default)]
+    pub policy_map: Option<PolicyMapSpec>,
+}
+
+impl ExperimentSpec {
+    /// Parses and checks an experiment file; `file` names it in errors.
+    pub fn parse(file: &str, text: &str) -> Result<Self, ExperimentError> {
+        let spec: ExperimentSpec =
+            toml::from_str(text).map_err(|e| ExperimentError::Parse { file: file.to_string(), message: e.to_string() })?;
+        spec.check_fields(file)?;
+        Ok(spec)
+    }
+
+    /// Structural checks (the domain and methods are checked by building them: see
+    /// [`super::registry::validate`]).
+    pub fn check_fields(&self, file: &str) -> Result<(), ExperimentError> {
+        let bad = |field: &str, message: String| ExperimentError::Invalid {
+            file: file.to_string(),
+            field: field.to_string(),
+            message,
+        };
+        if self.id.is_empty() || !self.id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+            return Err(bad("id", format!("found '{}', allowed letters, digits, '-' and '_' (it names the results directory)", self.id)));
+        }
+        if self.trials == 0 {
+            return Err(bad("trials", "found 0, allowed an integer >= 1".into()));
+        }
+        if self.episodes == 0 {
+            return Err(bad("episodes", "found 0, allowed an integer >= 1".into()));
+        }
+        if let Measure::Return { window } = self.measure {
+            if window == 0 {
+                return Err(bad("measure.window", "found 0, allowed an integer >= 1".into()));
+            }
+        }
+        if let Some(q) = &self.quick {
+            if q.trials == Some(0) || q.episodes == Some(0) {
+                return Err(bad("quick", "trials and episodes must be >= 1".into()));
+            }
+        }
+        if self.methods.is_empty() {
+            return Err(bad("methods", "no [[methods]] entry; add at least one".into()));
+        }
+        let mut labels = BTreeSet::new();
+        for (i, m) in self.methods.iter().enumerate() {
+            let l = m.label();
+            if l.is_empty() || !l.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
+                return Err(bad(&format!("methods[{i}].label"), format!("found '{l}', allowed letters, digits, '-', '_', '.'")));
+            }
+            if !labels.insert(l.to_string()) {
+                return Err(bad(&format!("methods[{i}].label"), format!("'{l}' is used twice; labels must be unique")));
+            }
+        }
+        if let Some(c) = &self.check {
+            for (field, l) in [("check.better", &c.better), ("check.than", &c.than)] {
+                if !labels.contains(l.as_str()) {
+                    let known: Vec<&str> = labels.iter().map(|s| s.as_str()).collect();
+                    return Err(bad(field, format!("'{l}' is not a method label; labels: {}", known.join(", "))));
+                }
+            }
+        }
+        if let Some(p) = &self.policy_map {
+            if p.grid[0] < 2 || p.grid[1] < 2 {
+                return Err(bad("policy_map.grid", format!("found {:?}, allowed two integers >= 2", p.grid)));
+            }
+            if p.trial >= self.trials {
+                return Err(bad("policy_map.trial", format!("found {}, allowed < trials ({})", p.trial, self.trials)));
+            }
+        }
+        Ok(())
+    }
+
+    /// The trials and episodes to run: the file's, then `--quick`'s, then explicit options.
+    pub fn scale(&self, quick: bool, trials: Option<usize>, episodes: Option<usize>) -> (usize, usize) {
+        let (mut t, mut e) = (self.trials, self.episodes);
+        if quick {
+            let q = self.quick.clone().unwrap_or_default();
+            t = q.trials.unwrap_or(2.min(t));
+            e = q.episodes.unwrap_or(10.min(e));
+        }
+        (trials.unwrap_or(t), episodes.unwrap_or(e))
+    }
+}
+
+/// The experiment files shipped with emrl, embedded: `(id, text)`.
+pub fn shipped() -> &'static [(&'static str, &'static str)] {
+    macro_rules! ship {
+        ($($id:literal),* $(,)?) => {
+            &[$(($id, include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/", $id, ".toml")))),*]
+        };
+    }
+    ship!(
+        "fig3-eval-13",
+        "fig3-control-13",
+        "fig3-eval-98",
+        "fig3-control-98",
+        "fig4-puddle",
+        "fig4-mountain-car",
+        "fig5-s1",
+        "fig5-s2",
+        "fig6-s1",
+        "fig7-s2",
+        "sweep-lspi-width-puddle",
+        "sweep-lspi-width-mountain-car",
+    )
+}
+
+/// The ids `reproduce all` runs, in order (the figures, then the sweeps).
+pub fn all_ids() -> Vec<&'static str> {
+    shipped().iter().map(|(id, _)| *id).collect()
+}
+
+/// The shipped experiment `id`, parsed.
+pub fn shipped_spec(id: &str) -> Result<ExperimentSpec, ExperimentError> {
+    match shipped().iter().find(|(i, _)| *i == id) {
+        Some((i, text)) => ExperimentSpec::parse(&format!("experiments/{i}.toml"), text),
+        None => {
+            let ids = all_ids();
+            let hint = crate::params::did_you_mean(id, &ids).map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default();
+            Err(ExperimentError::UnknownId { id: id.to_string(), hint, known: ids.join(", ") })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MIN: &str = r#"
+id = "t"
+title = "t"
+trials = 3
+episodes = 5
+seed = 1
+[measure]
+kind = "return"
+window = 2
+[domain]
+env = "x"
+[[methods]]
+method = "random"
+"#;
+
+    #[test]
+    fn parses_a_minimal_file_and_applies_scales() {
+        let s = ExperimentSpec::parse("t.toml", MIN).unwrap();
+        assert_eq!(s.methods[0].label(), "random");
+        assert_eq!(s.measure, Measure::Return { window: 2 });
+        assert_eq!(s.scale(false, None, None), (3, 5));
+        assert_eq!(s.scale(true, None, None), (2, 5));
+        assert_eq!(s.scale(true, Some(7), Some(1)), (7, 1));
+    }
+
+    #[test]
+    fn unknown_fields_and_bad_values_name_file_and_field() {
+        let e = ExperimentSpec::parse("a.toml", &MIN.replace("seed = 1", "seed = 1\nsede = 2")).unwrap_err().to_string();
+        assert!(e.contains("a.toml") && e.contains("sede"), "{e}");
+        let e = ExperimentSpec::parse("a.toml", &MIN.replace("window = 2", "window = 2\nwidth = 3")).unwrap_err().to_string();
+        assert!(e.contains("width"), "{e}");
+        let e = ExperimentSpec::parse("a.toml", &MIN.replace("trials = 3", "trials = 0")).unwrap_err().to_string();
+        assert!(e.contains("a.toml") && e.contains("`trials`"), "{e}");
+        let dup = format!("{MIN}\n[[methods]]\nmethod = \"random\"\n");
+        let e = ExperimentSpec::parse("a.toml", &dup).unwrap_err().to_string();
+        assert!(e.contains("methods[1].label") && e.contains("twice"), "{e}");
+        let e = ExperimentSpec::parse("a.toml", &format!("{MIN}\n[check]\nbetter = \"random\"\nthan = \"lstd\"\n")).unwrap_err().to_string();
+        assert!(e.contains("check.than"), "{e}");
+    }
+
+    #[test]
+    fn unknown_id_suggests_the_closest() {
+        let e = shipped_spec("fig4-pudle").unwrap_err().to_string();
+        assert!(e.contains("did you mean 'fig4-puddle'"), "{e}");
+    }
+}
