@@ -6,7 +6,11 @@
 //! their own factories (see [`super::runner::Setup`]).
 
 use super::runner::{AgentFactory, Setup, ValueReference};
-use super::spec::{ExperimentError, ExperimentSpec, MethodEntry};
+use super::runner::MapRaster;
+use super::spec::{ExperimentError, ExperimentSpec, Measure, MethodEntry};
+use crate::env::boyan_chain::random_policy_value;
+use crate::env::robot_nav::{action_heading, RobotNav, RobotNavConfig, RobotNavParams, ACTION_NAMES};
+use crate::env::{DomainSpec, UniformPolicy};
 use crate::agent::random::{RandomAgent, RandomParams};
 use crate::agent::Agent;
 use crate::env::{Bounds, Environment};
@@ -40,12 +44,88 @@ pub fn build_agent(method: &str, table: &toml::Table, bounds: &Bounds, num_actio
     }
 }
 
+/// Policies that can be folded into a domain for policy evaluation.
+pub const POLICIES: &[&str] = &["uniform-random"];
+
+/// A parsed `[domain]`: one of the registry's domains, or `robot-nav`.
+#[derive(Clone)]
+enum Domain {
+    Spec(DomainSpec),
+    Robot(RobotNavConfig),
+}
+
+impl Domain {
+    fn build(&self, seed: u64) -> Result<Box<dyn Environment>, String> {
+        match self {
+            Domain::Spec(d) => d.build().map_err(|e| e.to_string()),
+            Domain::Robot(c) => Ok(Box::new(RobotNav::new(c.clone(), seed))),
+        }
+    }
+}
+
 /// The factories, value reference and map data of an experiment's domain.
+/// `file` names the experiment file in errors; a relative robot map path is
+/// relative to the file's folder when the file exists on disk.
 pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError> {
     let bad = |field: &str, message: String| ExperimentError::Invalid { file: file.to_string(), field: field.to_string(), message };
-    let _ = &spec.policy;
-    let env = spec.domain.get("env").and_then(|v| v.as_str()).unwrap_or("");
-    Err(bad("domain.env", format!("domain '{env}' is not built into this version of emrl (the domains branch has not been merged)")))
+    let env_name = spec.domain.get("env").and_then(|v| v.as_str()).unwrap_or("");
+    let domain = if env_name == "robot-nav" {
+        let mut rest = spec.domain.clone();
+        rest.remove("env");
+        let p: RobotNavParams = toml::Value::Table(rest).try_into().map_err(|e| bad("domain", format!("robot-nav: {}", e.to_string().trim())))?;
+        let base = std::path::Path::new(file).parent().filter(|d| d.is_dir() && std::path::Path::new(file).is_file());
+        Domain::Robot(p.check_relative_to(base).map_err(|e| bad("domain", e.to_string()))?)
+    } else {
+        let d = DomainSpec::from_domain_table(&spec.domain).map_err(|e| {
+            let mut msg = e.to_string();
+            if matches!(e, crate::env::DomainError::UnknownEnv { .. }) {
+                msg += ", robot-nav";
+            }
+            bad("domain", msg)
+        })?;
+        Domain::Spec(d)
+    };
+    let policy = match spec.policy.as_deref() {
+        None => None,
+        Some("uniform-random") => Some("uniform-random"),
+        Some(other) => return Err(bad("policy", format!("found '{other}', allowed one of: {}", POLICIES.join(", ")))),
+    };
+    let reference = match (&spec.measure, &domain, policy) {
+        (Measure::Rmse, Domain::Spec(DomainSpec::BoyanChain(p)), Some("uniform-random")) => {
+            let v = random_policy_value(p.n);
+            Some(ValueReference { states: (1..=p.n).map(|s| vec![s as f64]).collect(), values: v[1..].to_vec() })
+        }
+        (Measure::Rmse, _, _) => {
+            return Err(bad(
+                "measure.kind",
+                "\"rmse\" needs the true value function: it is known for env = \"boyan-chain\" with policy = \"uniform-random\"".into(),
+            ))
+        }
+        _ => None,
+    };
+    let (directions, map) = match &domain {
+        Domain::Robot(c) => {
+            let g = c.grid();
+            let ext = g.extent();
+            let blocked = (0..g.height()).map(|iy| (0..g.width()).map(|ix| g.is_occupied(ix, iy)).collect()).collect();
+            let dirs = (0..ACTION_NAMES.len()).map(|a| [action_heading(a).cos(), action_heading(a).sin()]).collect();
+            let map = MapRaster { bounds: Bounds::new(vec![ext.xmin, ext.ymin], vec![ext.xmax, ext.ymax]), blocked, target: Some(c.target().to_array()) };
+            (Some(dirs), Some(map))
+        }
+        Domain::Spec(DomainSpec::PuddleWorld(_)) => (Some(vec![[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]), None),
+        Domain::Spec(_) => (None, None),
+    };
+    if spec.policy_map.is_some() && policy.is_some() {
+        return Err(bad("policy_map", "a policy map needs a control experiment (no `policy`)".into()));
+    }
+    let make_env: super::runner::EnvFactory = Box::new(move |seed: u64| {
+        let env = domain.build(seed)?;
+        Ok(match policy {
+            Some(_) => Box::new(UniformPolicy::new(env, seed)) as Box<dyn Environment>,
+            None => env,
+        })
+    });
+    Ok(Setup { make_env, make_agent: agent_factory(), reference, directions, map })
 }
 
 /// Checks an experiment fully before it runs: builds its domain once and every
@@ -64,9 +144,6 @@ pub fn validate(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentEr
 pub fn agent_factory() -> AgentFactory {
     Box::new(|m: &MethodEntry, b: &Bounds, n: usize, seed: u64| build_agent(&m.method, &m.params, b, n, seed))
 }
-
-#[allow(dead_code)]
-fn _types(_: &dyn Environment, _: ValueReference) {}
 
 #[cfg(test)]
 mod tests {
