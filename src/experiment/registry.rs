@@ -11,6 +11,7 @@ use super::spec::{ExperimentError, ExperimentSpec, Measure, MethodEntry};
 use crate::env::boyan_chain::random_policy_value;
 use crate::env::robot_nav::{action_heading, RobotNav, RobotNavConfig, RobotNavParams, ACTION_NAMES};
 use crate::env::{DomainSpec, UniformPolicy};
+use crate::agent::lstd::{LstdAgent, LstdParams};
 use crate::agent::random::{RandomAgent, RandomParams};
 use crate::agent::Agent;
 use crate::env::{Bounds, Environment};
@@ -34,7 +35,11 @@ pub fn build_agent(method: &str, table: &toml::Table, bounds: &Bounds, num_actio
             let p: RandomParams = params(method, table)?;
             Ok(Box::new(RandomAgent::new(&p, bounds, num_actions, seed)))
         }
-        "online-em" | "lstd" | "online-lspi" => {
+        "lstd" => {
+            let p: LstdParams = params(method, table)?;
+            Ok(Box::new(LstdAgent::new(&p, bounds, num_actions, seed).map_err(|e| format!("[methods.params] of 'lstd': {e}"))?))
+        }
+        "online-em" | "online-lspi" => {
             Err(format!("method '{method}' is not built into this version of emrl (its branch has not been merged)"))
         }
         other => {

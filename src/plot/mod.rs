@@ -50,24 +50,26 @@ const PALETTE: [RGBColor; 8] = [
 ];
 
 /// Draws learning curves to `<stem>.png` and `<stem>.svg`.
-pub fn plot_curves(stem: &Path, title: &str, y_label: &str, curves: &[Curve]) -> Result<(), PlotError> {
+/// The legend goes to the upper right when `legend_upper` (curves that fall, like
+/// errors), else to the lower right (curves that rise, like returns).
+pub fn plot_curves(stem: &Path, title: &str, y_label: &str, curves: &[Curve], legend_upper: bool) -> Result<(), PlotError> {
     register_fonts();
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
     {
         let root = BitMapBackend::new(&png, (900, 560)).into_drawing_area();
-        draw_curves(&root, title, y_label, curves).map_err(|e| err(&png, e))?;
+        draw_curves(&root, title, y_label, curves, legend_upper).map_err(|e| err(&png, e))?;
         root.present().map_err(|e| err(&png, e))?;
     }
     {
         let root = SVGBackend::new(&svg, (900, 560)).into_drawing_area();
-        draw_curves(&root, title, y_label, curves).map_err(|e| err(&svg, e))?;
+        draw_curves(&root, title, y_label, curves, legend_upper).map_err(|e| err(&svg, e))?;
         root.present().map_err(|e| err(&svg, e))?;
     }
     Ok(())
 }
 
-fn draw_curves<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, y_label: &str, curves: &[Curve]) -> Result<(), String>
+fn draw_curves<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, y_label: &str, curves: &[Curve], legend_upper: bool) -> Result<(), String>
 where
     DB::ErrorType: 'static,
 {
@@ -100,6 +102,7 @@ where
         .configure_mesh()
         .x_desc("episode")
         .y_desc(y_label)
+        .x_label_formatter(&|x| format!("{x:.0}"))
         .label_style((FAMILY, 14))
         .axis_desc_style((FAMILY, 15))
         .light_line_style(RGBColor(235, 235, 235))
@@ -126,7 +129,7 @@ where
         .label_font((FAMILY, 14))
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
-        .position(SeriesLabelPosition::LowerRight)
+        .position(if legend_upper { SeriesLabelPosition::UpperRight } else { SeriesLabelPosition::LowerRight })
         .draw()
         .map_err(|e| e.to_string())?;
     Ok(())
@@ -263,7 +266,7 @@ pub fn plot_results(dir: &Path) -> Result<Vec<std::path::PathBuf>, crate::experi
     let curves = results::curves(&records, &summary.method_order, &summary.measure);
     let title = format!("{}: {}", summary.experiment, summary.title);
     let to_err = |e: PlotError| ExperimentError::Other(e.to_string());
-    plot_curves(&dir.join("curve"), &title, &summary.measure.label(), &curves).map_err(to_err)?;
+    plot_curves(&dir.join("curve"), &title, &summary.measure.label(), &curves, !summary.measure.higher_is_better()).map_err(to_err)?;
     let mut written = vec![dir.join("curve.png"), dir.join("curve.svg")];
     let map_path = dir.join("map.csv");
     let map = if map_path.exists() { Some(runner::read_map(&map_path)?) } else { None };
@@ -289,7 +292,7 @@ mod tests {
     fn curves_and_policy_render_valid_png_and_svg() {
         let dir = tempfile::tempdir().unwrap();
         let c = Curve { label: "a".into(), mean: vec![1.0, 2.0, 3.0], lo: vec![0.5, 1.5, 2.5], hi: vec![1.5, 2.5, 3.5] };
-        plot_curves(&dir.path().join("curve"), "t", "y", &[c]).unwrap();
+        plot_curves(&dir.path().join("curve"), "t", "y", &[c], false).unwrap();
         let png = std::fs::read(dir.path().join("curve.png")).unwrap();
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
         image::load_from_memory(&png).unwrap();

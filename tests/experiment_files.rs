@@ -1,0 +1,31 @@
+//! The shipped experiment files parse, and their domains and the methods built
+//! into this version validate.
+
+use emrl::experiment::spec::{all_ids, shipped_spec};
+
+#[test]
+fn every_shipped_file_parses_with_its_id_and_paper_scale() {
+    let ids = all_ids();
+    for id in ["fig3-eval-13", "fig3-control-13", "fig3-eval-98", "fig3-control-98", "fig4-puddle", "fig4-mountain-car", "fig5-s1", "fig5-s2", "fig6-s1", "fig7-s2"] {
+        assert!(ids.contains(&id), "{id} is not shipped");
+        let s = shipped_spec(id).unwrap();
+        assert_eq!(s.id, id);
+        assert_eq!(s.trials, 30, "{id}: the paper averages 30 trials");
+        assert!(!s.claim.is_empty(), "{id}: no claim");
+        assert!(s.quick.is_some(), "{id}: no [quick] scale");
+    }
+    for id in ids {
+        let s = shipped_spec(id).unwrap();
+        let setup = emrl::experiment::registry::setup(&s, &format!("experiments/{id}.toml"));
+        assert!(setup.is_ok(), "{id}: {}", setup.err().unwrap());
+    }
+}
+
+#[test]
+fn robot_experiments_run_500_episodes_and_record_policies() {
+    for id in ["fig5-s1", "fig5-s2", "fig6-s1", "fig7-s2"] {
+        assert_eq!(shipped_spec(id).unwrap().episodes, 500);
+    }
+    assert!(shipped_spec("fig6-s1").unwrap().policy_map.is_some());
+    assert!(shipped_spec("fig7-s2").unwrap().policy_map.is_some());
+}
