@@ -10,6 +10,7 @@
 //! Policy evaluation uses the same interface: the evaluated policy is folded into
 //! the environment, which then has a single action, and `V(s) = Q(s, 0)`.
 
+pub mod online_em;
 pub mod random;
 
 use thiserror::Error;
