@@ -16,7 +16,7 @@ fn every_shipped_file_parses_with_its_id_and_paper_scale() {
     }
     for id in ids {
         let s = shipped_spec(id).unwrap();
-        let setup = emrl::experiment::registry::setup(&s, &format!("experiments/{id}.toml"));
+        let setup = emrl::experiment::registry::validate(&s, &format!("experiments/{id}.toml"));
         assert!(setup.is_ok(), "{id}: {}", setup.err().unwrap());
     }
 }

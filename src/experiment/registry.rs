@@ -12,6 +12,8 @@ use crate::env::boyan_chain::random_policy_value;
 use crate::env::robot_nav::{action_heading, RobotNav, RobotNavConfig, RobotNavParams, ACTION_NAMES};
 use crate::env::{DomainSpec, UniformPolicy};
 use crate::agent::lstd::{LstdAgent, LstdParams};
+use crate::agent::online_em::{OnlineEmAgent, OnlineEmParams};
+use crate::agent::online_lspi::{OnlineLspiAgent, OnlineLspiParams};
 use crate::agent::random::{RandomAgent, RandomParams};
 use crate::agent::Agent;
 use crate::env::{Bounds, Environment};
@@ -39,8 +41,13 @@ pub fn build_agent(method: &str, table: &toml::Table, bounds: &Bounds, num_actio
             let p: LstdParams = params(method, table)?;
             Ok(Box::new(LstdAgent::new(&p, bounds, num_actions, seed).map_err(|e| format!("[methods.params] of 'lstd': {e}"))?))
         }
-        "online-em" | "online-lspi" => {
-            Err(format!("method '{method}' is not built into this version of emrl (its branch has not been merged)"))
+        "online-em" => {
+            let p: OnlineEmParams = params(method, table)?;
+            Ok(Box::new(OnlineEmAgent::new(&p, bounds, num_actions, seed).map_err(|e| format!("[methods.params] of 'online-em': {e}"))?))
+        }
+        "online-lspi" => {
+            let p: OnlineLspiParams = params(method, table)?;
+            Ok(Box::new(OnlineLspiAgent::new(&p, bounds, num_actions, seed).map_err(|e| format!("[methods.params] of 'online-lspi': {e}"))?))
         }
         other => {
             let hint = crate::params::did_you_mean(other, METHODS).map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default();
