@@ -97,9 +97,11 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
         return Ok(());
     }
     let started = Instant::now();
+    let ids = emrl::experiment::spec::all_ids();
     let mut entries = Vec::new();
     let mut failures = 0;
-    for id in emrl::experiment::spec::all_ids() {
+    std::fs::create_dir_all(&opts.out).with_context(|| opts.out.display().to_string())?;
+    for (i, id) in ids.iter().enumerate() {
         let file = format!("experiments/{id}.toml");
         let result = emrl::experiment::spec::shipped_spec(id).map_err(anyhow::Error::from).and_then(|spec| run_one(&spec, &file, &opts));
         match result {
@@ -110,11 +112,14 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
                 entries.push(Entry::Failed { id: id.to_string(), error: format!("{e:#}") });
             }
         }
+        // The report is rewritten after every experiment, so an interrupted run still has one.
+        let mut shown: Vec<Entry> = entries.iter().map(Entry::clone_entry).collect();
+        shown.extend(ids[i + 1..].iter().map(|id| Entry::Pending { id: id.to_string() }));
+        report::write(&opts.out, &shown, started.elapsed().as_secs_f64(), opts.quick)?;
     }
     let total = started.elapsed().as_secs_f64();
-    std::fs::create_dir_all(&opts.out).with_context(|| opts.out.display().to_string())?;
     let path = opts.out.join("REPORT.md");
-    report::write(&path, &entries, total, opts.quick)?;
+    report::write(&opts.out, &entries, total, opts.quick)?;
     eprintln!("all: {} experiments in {total:.1} s ({failures} failed); report: {}", entries.len(), path.display());
     if failures > 0 {
         anyhow::bail!("{failures} experiment(s) failed; see {}", path.display());

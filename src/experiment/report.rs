@@ -11,6 +11,18 @@ use std::path::Path;
 pub enum Entry {
     Done(Box<Summary>),
     Failed { id: String, error: String },
+    /// Not run yet (an interrupted or running `reproduce all`).
+    Pending { id: String },
+}
+
+impl Entry {
+    pub fn clone_entry(&self) -> Entry {
+        match self {
+            Entry::Done(s) => Entry::Done(s.clone()),
+            Entry::Failed { id, error } => Entry::Failed { id: id.clone(), error: error.clone() },
+            Entry::Pending { id } => Entry::Pending { id: id.clone() },
+        }
+    }
 }
 
 fn ci(c: Option<[f64; 2]>) -> String {
@@ -18,14 +30,16 @@ fn ci(c: Option<[f64; 2]>) -> String {
 }
 
 /// Renders the report (`out` is the results root the plots are relative to).
-pub fn render(entries: &[Entry], total_wall_s: f64, quick: bool) -> String {
+/// `out` is the results root (plots are linked relative to it and only when they exist).
+pub fn render(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# emrl: reproduction report\n");
     let _ = writeln!(
         s,
-        "emrl {} — {} experiments, total run time {:.1} s{}.\n",
+        "emrl {} — {} experiments ({} finished), total run time {:.1} s{}.\n",
         env!("CARGO_PKG_VERSION"),
         entries.len(),
+        entries.iter().filter(|e| matches!(e, Entry::Done(_))).count(),
         total_wall_s,
         if quick { " (**--quick smoke scale: too few trials and episodes to test any claim**)" } else { "" }
     );
@@ -48,6 +62,9 @@ pub fn render(entries: &[Entry], total_wall_s: f64, quick: bool) -> String {
             Entry::Failed { id, .. } => {
                 let _ = writeln!(s, "| {id} | — | **failed** |");
             }
+            Entry::Pending { id } => {
+                let _ = writeln!(s, "| {id} | — | not run yet |");
+            }
         }
     }
     s.push('\n');
@@ -56,13 +73,14 @@ pub fn render(entries: &[Entry], total_wall_s: f64, quick: bool) -> String {
             Entry::Failed { id, error } => {
                 let _ = writeln!(s, "## {id}\n\n**The run failed:** {error}\n");
             }
-            Entry::Done(sm) => section(&mut s, sm),
+            Entry::Done(sm) => section(&mut s, sm, out),
+            Entry::Pending { .. } => {}
         }
     }
     s
 }
 
-fn section(s: &mut String, sm: &Summary) {
+fn section(s: &mut String, sm: &Summary, out: &Path) {
     let _ = writeln!(s, "## {}\n\n{}\n", sm.experiment, sm.title);
     if !sm.claim.is_empty() {
         let _ = writeln!(s, "**Paper's claim.** {}\n", sm.claim);
@@ -99,10 +117,20 @@ fn section(s: &mut String, sm: &Summary) {
         }
     }
     let _ = writeln!(s, "\n![{0}]({0}/curve.png)\n", sm.experiment);
+    if sm.check.is_none() {
+        if let Some((label, m)) = best(sm) {
+            let _ = writeln!(
+                s,
+                "**Best:** `{label}` (mean over episodes of the measure {:.3}, final {:.3}); without a claim check, \
+                 \"best\" is the highest mean over episodes, CIs in the table.\n",
+                m.mean_over_episodes, m.final_mean
+            );
+        }
+    }
     for l in &sm.method_order {
         let p = format!("{}/policy-{l}.png", sm.experiment);
-        if sm.methods.contains_key(l) && sm.experiment.starts_with("fig") && sm.domain.get("env").and_then(|v| v.as_str()) == Some("robot-nav") {
-            let _ = writeln!(s, "![policy {l}]({p})\n");
+        if out.join(&p).exists() {
+            let _ = writeln!(s, "Greedy policy of `{l}` (trial 0):\n\n![policy {l}]({p})\n");
         }
     }
     let _ = writeln!(
@@ -130,7 +158,18 @@ fn section(s: &mut String, sm: &Summary) {
     s.push('\n');
 }
 
-/// Writes `REPORT.md` to `path`.
-pub fn write(path: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> Result<(), ExperimentError> {
-    std::fs::write(path, render(entries, total_wall_s, quick)).map_err(|e| ExperimentError::io(path, e))
+/// The method with the best mean over episodes (by the measure's direction).
+pub fn best(sm: &Summary) -> Option<(&str, &super::results::MethodSummary)> {
+    let sign = if sm.measure.higher_is_better() { 1.0 } else { -1.0 };
+    sm.method_order
+        .iter()
+        .filter_map(|l| sm.methods.get(l).map(|m| (l.as_str(), m)))
+        .filter(|(_, m)| m.mean_over_episodes.is_finite())
+        .max_by(|a, b| (sign * a.1.mean_over_episodes).total_cmp(&(sign * b.1.mean_over_episodes)))
+}
+
+/// Writes `<out>/REPORT.md`.
+pub fn write(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> Result<(), ExperimentError> {
+    let path = out.join("REPORT.md");
+    std::fs::write(&path, render(out, entries, total_wall_s, quick)).map_err(|e| ExperimentError::io(&path, e))
 }
