@@ -21,6 +21,8 @@ enum Command {
     Reproduce(cli::experiment::ReproduceArgs),
     /// Run an experiment file (TOML) of your own.
     Run(cli::experiment::RunArgs),
+    /// Rewrite <out>/REPORT.md from the experiments' summary.json files already written.
+    Report(cli::experiment::ReportArgs),
 }
 
 fn main() {
@@ -29,6 +31,7 @@ fn main() {
         Command::Rollout(args) => cli::rollout::run(args),
         Command::Reproduce(args) => cli::experiment::reproduce(args),
         Command::Run(args) => cli::experiment::run(args),
+        Command::Report(args) => cli::experiment::report(args),
     };
     if let Err(e) = result {
         eprintln!("emrl: {e:#}");

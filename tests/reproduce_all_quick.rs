@@ -40,4 +40,11 @@ fn reproduce_all_quick_writes_every_experiment_and_the_report() {
             assert!(d.join("map.csv").exists());
         }
     }
+    // `emrl report` rebuilds the report from the summaries alone.
+    std::fs::remove_file(out.join("REPORT.md")).unwrap();
+    std::fs::remove_dir_all(out.join("fig5-s2")).unwrap();
+    let r = Command::new(env!("CARGO_BIN_EXE_emrl")).args(["report", "--out", out.to_str().unwrap()]).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let rebuilt = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
+    assert!(rebuilt.contains("## fig4-puddle") && rebuilt.contains("| fig5-s2 | — | not run yet |"), "{rebuilt}");
 }

@@ -127,6 +127,35 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
     Ok(())
 }
 
+#[derive(clap::Args, Debug)]
+pub struct ReportArgs {
+    /// Results root holding <id>/summary.json of the shipped experiments.
+    #[arg(long, default_value = "results")]
+    pub out: PathBuf,
+}
+
+/// Rewrites `<out>/REPORT.md` from the summaries already on disk (experiments run one by
+/// one, or an interrupted `reproduce all`); missing experiments are listed as not run.
+pub fn report(args: ReportArgs) -> Result<()> {
+    let mut entries = Vec::new();
+    let mut total = 0.0;
+    let mut quick = false;
+    for id in emrl::experiment::spec::all_ids() {
+        let p = args.out.join(id).join("summary.json");
+        if p.exists() {
+            let s = emrl::experiment::Summary::read(&p)?;
+            total += s.wall_s;
+            quick |= s.quick;
+            entries.push(Entry::Done(Box::new(s)));
+        } else {
+            entries.push(Entry::Pending { id: id.to_string() });
+        }
+    }
+    report::write(&args.out, &entries, total, quick)?;
+    eprintln!("report: {} (run time = the sum of the experiments' run times)", args.out.join("REPORT.md").display());
+    Ok(())
+}
+
 pub fn run(args: RunArgs) -> Result<()> {
     let opts = options(&args.common)?;
     let file = args.file.display().to_string();
