@@ -173,3 +173,67 @@ pub fn write(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> R
     let path = out.join("REPORT.md");
     std::fs::write(&path, render(out, entries, total_wall_s, quick)).map_err(|e| ExperimentError::io(&path, e))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::results::{CheckResult, MethodSummary};
+    use crate::experiment::spec::{CheckOn, Measure};
+    use std::collections::BTreeMap;
+
+    fn summary() -> Summary {
+        let m = |mean: f64| MethodSummary {
+            method: "random".into(),
+            params: serde_json::json!({}),
+            trials: 3,
+            final_mean: mean,
+            final_ci95: Some([mean - 1.0, mean + 1.0]),
+            final_sd: Some(1.0),
+            mean_over_episodes: mean,
+            mean_over_episodes_ci95: Some([mean - 1.0, mean + 1.0]),
+            mean_basis_size: 0.0,
+            terminated_fraction: 0.5,
+            mean_steps_last: 10.0,
+            wall_s: 1.0,
+        };
+        let mut methods = BTreeMap::new();
+        methods.insert("a".to_string(), m(-5.0));
+        methods.insert("b".to_string(), m(-9.0));
+        Summary {
+            experiment: "x".into(),
+            title: "X".into(),
+            claim: "a beats b".into(),
+            notes: vec!["episodes chosen".into()],
+            measure: Measure::Return { window: 2 },
+            trials: 3,
+            episodes: 4,
+            seed: 1,
+            quick: false,
+            version: "0".into(),
+            domain: serde_json::json!({"env": "boyan-chain"}),
+            policy: None,
+            method_order: vec!["a".into(), "b".into()],
+            methods,
+            check: Some(CheckResult { better: "a".into(), than: "b".into(), on: CheckOn::Final, verdict: Verdict::Holds, explanation: "e".into() }),
+            wall_s: 2.5,
+        }
+    }
+
+    #[test]
+    fn report_states_claims_verdicts_settings_and_pending_runs() {
+        let entries = vec![
+            Entry::Done(Box::new(summary())),
+            Entry::Failed { id: "y".into(), error: "boom".into() },
+            Entry::Pending { id: "z".into() },
+        ];
+        let r = render(Path::new("/nonexistent"), &entries, 12.0, false);
+        assert!(r.contains("| [x](#x) | a vs b | holds |"), "{r}");
+        assert!(r.contains("| y | — | **failed** |") && r.contains("boom"));
+        assert!(r.contains("| z | — | not run yet |"));
+        assert!(r.contains("**Paper's claim.** a beats b"));
+        assert!(r.contains("| a (random) | -5.000 | [-6.000, -4.000] |"), "{r}");
+        assert!(r.contains("3 trials × 4 episodes, seed 1") && r.contains("- episodes chosen"));
+        assert!(r.contains("total run time 12.0 s") && r.contains("![x](x/curve.png)"));
+        assert!(!r.contains("policy-a.png"), "policy plots are linked only when they exist");
+    }
+}
