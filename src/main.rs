@@ -21,7 +21,7 @@ enum Command {
     Reproduce(cli::experiment::ReproduceArgs),
     /// Run an experiment file (TOML) of your own.
     Run(cli::experiment::RunArgs),
-    /// Rewrite <out>/REPORT.md from the experiments' summary.json files already written.
+    /// Rewrite <out>/REPORT.md and the plots from the results files already written.
     Report(cli::experiment::ReportArgs),
 }
 

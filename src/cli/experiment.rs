@@ -134,8 +134,9 @@ pub struct ReportArgs {
     pub out: PathBuf,
 }
 
-/// Rewrites `<out>/REPORT.md` from the summaries already on disk (experiments run one by
-/// one, or an interrupted `reproduce all`); missing experiments are listed as not run.
+/// Rewrites `<out>/REPORT.md` and every plot from the results already on disk
+/// (experiments run one by one, or an interrupted `reproduce all`); missing experiments
+/// are listed as not run.
 pub fn report(args: ReportArgs) -> Result<()> {
     let mut entries = Vec::new();
     let mut total = 0.0;
@@ -144,6 +145,7 @@ pub fn report(args: ReportArgs) -> Result<()> {
         let p = args.out.join(id).join("summary.json");
         if p.exists() {
             let s = emrl::experiment::Summary::read(&p)?;
+            emrl::plot::plot_results(&args.out.join(id)).with_context(|| format!("plotting {id}"))?;
             total += s.wall_s;
             quick |= s.quick;
             entries.push(Entry::Done(Box::new(s)));

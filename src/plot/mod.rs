@@ -91,6 +91,13 @@ where
         (lo, hi) = (lo - 1.0, hi + 1.0);
     }
     let pad = 0.05 * (hi - lo);
+    // Tick labels with as many decimals as the range needs.
+    let prec = match hi - lo {
+        r if r >= 50.0 => 0,
+        r if r >= 5.0 => 1,
+        r if r >= 0.5 => 2,
+        _ => 3,
+    };
     let mut chart = ChartBuilder::on(root)
         .caption(title, (FAMILY, 20))
         .margin(12)
@@ -103,6 +110,7 @@ where
         .x_desc("episode")
         .y_desc(y_label)
         .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| format!("{y:.prec$}"))
         .label_style((FAMILY, 14))
         .axis_desc_style((FAMILY, 15))
         .light_line_style(RGBColor(235, 235, 235))
