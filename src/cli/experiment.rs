@@ -144,7 +144,12 @@ pub fn report(args: ReportArgs) -> Result<()> {
     for id in emrl::experiment::spec::all_ids() {
         let p = args.out.join(id).join("summary.json");
         if p.exists() {
-            let s = emrl::experiment::Summary::read(&p)?;
+            let mut s = emrl::experiment::Summary::read(&p)?;
+            // Re-derive the check from the methods' statistics (summaries of older versions lack parts of it).
+            if let Some(c) = &s.check {
+                let spec = emrl::experiment::spec::ClaimCheck { better: c.better.clone(), than: c.than.clone(), on: c.on };
+                s.check = emrl::experiment::results::check_claim(&spec, &s.methods, &s.measure);
+            }
             emrl::plot::plot_results(&args.out.join(id)).with_context(|| format!("plotting {id}"))?;
             total += s.wall_s;
             quick |= s.quick;

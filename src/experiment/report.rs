@@ -3,6 +3,7 @@
 //! the run time. Written from the `summary.json` files, never from live agents.
 
 use super::results::{Summary, Verdict};
+use super::spec::CheckOn;
 use super::spec::ExperimentError;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -54,7 +55,11 @@ pub fn render(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> 
         match e {
             Entry::Done(sm) => {
                 let (c, v) = match &sm.check {
-                    Some(c) => (format!("{} vs {}", c.better, c.than), c.verdict.text().to_string()),
+                    Some(c) => {
+                        let on = |o: CheckOn| if o == CheckOn::Final { "final" } else { "mean over episodes" };
+                        let other = c.other.map(|(o, v)| format!(" ({}: {})", on(o), v.text())).unwrap_or_default();
+                        (format!("{} vs {}", c.better, c.than), format!("{} ({}){other}", c.verdict.text(), on(c.on)))
+                    }
                     None => ("—".into(), "—".into()),
                 };
                 let _ = writeln!(s, "| [{}](#{}) | {c} | {v} |", sm.experiment, sm.experiment);
@@ -91,7 +96,12 @@ fn section(s: &mut String, sm: &Summary, out: &Path) {
             Verdict::NotResolved => "**not resolved**",
             Verdict::DoesNotHold => "**does not hold**",
         };
-        let _ = writeln!(s, "**Check:** {} better than {} — {word} in this run: {}.\n", c.better, c.than, c.explanation);
+        let other = match c.other {
+            Some((CheckOn::Final, v)) => format!(" On the final value instead: {}.", v.text()),
+            Some((CheckOn::Mean, v)) => format!(" On the mean over episodes instead: {}.", v.text()),
+            None => String::new(),
+        };
+        let _ = writeln!(s, "**Check:** {} better than {} — {word} in this run: {}.{other}\n", c.better, c.than, c.explanation);
     }
     let _ = writeln!(
         s,
@@ -178,7 +188,7 @@ pub fn write(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> R
 mod tests {
     use super::*;
     use crate::experiment::results::{CheckResult, MethodSummary};
-    use crate::experiment::spec::{CheckOn, Measure};
+    use crate::experiment::spec::Measure;
     use std::collections::BTreeMap;
 
     fn summary() -> Summary {
@@ -214,7 +224,14 @@ mod tests {
             policy: None,
             method_order: vec!["a".into(), "b".into()],
             methods,
-            check: Some(CheckResult { better: "a".into(), than: "b".into(), on: CheckOn::Final, verdict: Verdict::Holds, explanation: "e".into() }),
+            check: Some(CheckResult {
+                better: "a".into(),
+                than: "b".into(),
+                on: CheckOn::Final,
+                verdict: Verdict::Holds,
+                explanation: "e".into(),
+                other: Some((CheckOn::Mean, Verdict::NotResolved)),
+            }),
             wall_s: 2.5,
         }
     }
@@ -227,7 +244,8 @@ mod tests {
             Entry::Pending { id: "z".into() },
         ];
         let r = render(Path::new("/nonexistent"), &entries, 12.0, false);
-        assert!(r.contains("| [x](#x) | a vs b | holds |"), "{r}");
+        assert!(r.contains("| [x](#x) | a vs b | holds (final) (mean over episodes: not resolved) |"), "{r}");
+        assert!(r.contains("On the mean over episodes instead: not resolved."), "{r}");
         assert!(r.contains("| y | — | **failed** |") && r.contains("boom"));
         assert!(r.contains("| z | — | not run yet |"));
         assert!(r.contains("**Paper's claim.** a beats b"));

@@ -251,10 +251,24 @@ pub struct CheckResult {
     pub on: CheckOn,
     pub verdict: Verdict,
     pub explanation: String,
+    /// The same comparison on the other statistic (final ↔ mean over episodes), for the record.
+    #[serde(default)]
+    pub other: Option<(CheckOn, Verdict)>,
 }
 
 /// Compares two methods' statistics with their CIs (see [`super::spec::ClaimCheck`]).
 pub fn check_claim(check: &ClaimCheck, methods: &BTreeMap<String, MethodSummary>, measure: &Measure) -> Option<CheckResult> {
+    let mut r = check_on(check, methods, measure)?;
+    let other_on = match check.on {
+        CheckOn::Final => CheckOn::Mean,
+        CheckOn::Mean => CheckOn::Final,
+    };
+    let o = check_on(&ClaimCheck { on: other_on, ..check.clone() }, methods, measure)?;
+    r.other = Some((other_on, o.verdict));
+    Some(r)
+}
+
+fn check_on(check: &ClaimCheck, methods: &BTreeMap<String, MethodSummary>, measure: &Measure) -> Option<CheckResult> {
     let a = methods.get(&check.better)?;
     let b = methods.get(&check.than)?;
     let ((ma, ca), (mb, cb)) = (a.on(check.on), b.on(check.on));
@@ -291,7 +305,7 @@ pub fn check_claim(check: &ClaimCheck, methods: &BTreeMap<String, MethodSummary>
             Verdict::DoesNotHold => "CIs do not overlap, against the claim",
         }
     );
-    Some(CheckResult { better: check.better.clone(), than: check.than.clone(), on: check.on, verdict, explanation })
+    Some(CheckResult { better: check.better.clone(), than: check.than.clone(), on: check.on, verdict, explanation, other: None })
 }
 
 /// `summary.json`.
@@ -422,7 +436,9 @@ mod tests {
         ms.insert("b".to_string(), mk(-20.0, -22.0, -18.0));
         let c = ClaimCheck { better: "a".into(), than: "b".into(), on: CheckOn::Final };
         let ret = Measure::Return { window: 30 };
-        assert_eq!(check_claim(&c, &ms, &ret).unwrap().verdict, Verdict::Holds);
+        let r = check_claim(&c, &ms, &ret).unwrap();
+        assert_eq!(r.verdict, Verdict::Holds);
+        assert_eq!(r.other, Some((CheckOn::Mean, Verdict::Holds)));
         assert_eq!(check_claim(&c, &ms, &Measure::Rmse).unwrap().verdict, Verdict::DoesNotHold);
         ms.insert("b".to_string(), mk(-11.0, -13.0, -9.0));
         assert_eq!(check_claim(&c, &ms, &ret).unwrap().verdict, Verdict::NotResolved);
