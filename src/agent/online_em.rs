@@ -280,6 +280,11 @@ impl OnlineEmAgent {
     pub fn beta_in_use(&self) -> f64 {
         self.learner.eval.beta_in_use()
     }
+    /// Switches the solver of Eq. 24 (`incremental` / `dense`), e.g. to time a
+    /// dense re-solve from the same state.
+    pub fn set_solver(&mut self, solver: Solver) {
+        self.learner.set_solver(solver);
+    }
     /// Number of clusters.
     pub fn num_clusters(&self) -> usize {
         self.learner.mixture.len()
@@ -316,7 +321,7 @@ impl OnlineEmAgent {
         out.iter_mut().for_each(|x| *x = 0.0);
         let mix = &self.learner.mixture;
         let w = self.learner.eval.weights();
-        let m = self.num_actions;
+        let m = self.num_actions.min(out.len());
         for (j, &wj) in w.iter().enumerate().take(mix.len()) {
             if wj == 0.0 {
                 continue;

@@ -20,6 +20,16 @@
 //!
 //! [`dense_reference`] is an honest fresh solve of the same system: Φ from the
 //! clusters, H and R̄ from the model, ΦᵀHΦ formed by a dense product, faer LU.
+//!
+//! **Cost per step** (k clusters, r ≈ 5 pending columns): one pass over Φ for
+//! the products of the Φ change, one pass over A⁻¹ (4 rows at a time) that
+//! applies the previous step's deferred update `A⁻¹ −= Z Yᵀ` and computes
+//! `X = A⁻¹U`, `Yᵀ = VᵀA⁻¹` and `A⁻¹r`, and two passes over Φ for the residual
+//! of the true system — about 20 k² multiply-adds, AVX2 + FMA kernels chosen at
+//! run time (`EMRL_NO_SIMD` forces the portable ones). A dense refactorisation
+//! (O(k³)) happens every `refactor_every` solves, when the ridge scale drifts,
+//! when more than 48 columns are pending, when a refined residual stays above
+//! 1e-12, and for k ≤ 12; it allocates, the per-step path does not.
 
 use super::mixture::Mixture;
 use super::model::ClusterModel;
@@ -111,11 +121,17 @@ pub struct Evaluation {
     ucol: Vec<f64>,
     vcol: Vec<f64>,
     m: usize,
+    /// Pending columns that are multiples of a unit vector (`U_l = a e_c`, `V_l = e_c`):
+    /// their products with A⁻¹ are a column or a row of it, no multiply-adds.
+    uunit: [Option<(usize, f64)>; MAX_RANK],
+    vunit: [Option<usize>; MAX_RANK],
     need_refactor: bool,
     b_fresh: bool,
     dirty: bool,
     since_refactor: usize,
     stats: SolveStats,
+    /// Vector kernels detected at run time.
+    simd: Simd,
     // scratch
     old_row: Vec<f64>,
     old_col: Vec<f64>,
@@ -130,6 +146,11 @@ pub struct Evaluation {
     xs: Vec<f64>,
     zs: Vec<f64>,
     yt: Vec<f64>,
+    /// The last Woodbury update `A⁻¹ ← A⁻¹ − Z Yᵀ`, not yet applied to `ainv`
+    /// (it is applied row by row inside the next pass over A⁻¹).
+    zs_pend: Vec<f64>,
+    yt_pend: Vec<f64>,
+    m_pend: usize,
     smat: Vec<f64>,
     sinv: Vec<f64>,
     small: Vec<f64>,
@@ -155,11 +176,14 @@ impl Evaluation {
             ucol: Vec::new(),
             vcol: Vec::new(),
             m: 0,
+            uunit: [None; MAX_RANK],
+            vunit: [None; MAX_RANK],
             need_refactor: true,
             b_fresh: false,
             dirty: false,
             since_refactor: 0,
             stats: SolveStats::default(),
+            simd: simd_available(),
             old_row: Vec::new(),
             old_col: Vec::new(),
             su: Vec::new(),
@@ -173,6 +197,9 @@ impl Evaluation {
             xs: Vec::new(),
             zs: Vec::new(),
             yt: Vec::new(),
+            zs_pend: Vec::new(),
+            yt_pend: Vec::new(),
+            m_pend: 0,
             smat: vec![0.0; MAX_RANK * MAX_RANK],
             sinv: vec![0.0; MAX_RANK * MAX_RANK],
             small: vec![0.0; 2 * MAX_RANK],
@@ -181,6 +208,13 @@ impl Evaluation {
 
     pub fn config(&self) -> &EvalConfig {
         &self.cfg
+    }
+    /// Switches the solver (the next solve refactorises densely).
+    pub fn set_solver(&mut self, solver: Solver) {
+        if solver != self.cfg.solver {
+            self.cfg.solver = solver;
+            self.need_refactor = true;
+        }
     }
     /// Number of clusters k.
     pub fn len(&self) -> usize {
@@ -217,7 +251,7 @@ impl Evaluation {
         let k = self.k;
         let mut y = vec![0.0; k];
         for (i, yi) in y.iter_mut().enumerate() {
-            *yi = dot(&self.phi[i * self.cap..i * self.cap + k], &self.w[..k]);
+            *yi = dot::<Plain>(&self.phi[i * self.cap..i * self.cap + k], &self.w[..k]);
         }
         let mut num = 0.0;
         let mut den = 0.0;
@@ -237,7 +271,8 @@ impl Evaluation {
         if need <= self.cap {
             return;
         }
-        let new_cap = need.max(2 * self.cap).max(16);
+        // the row stride is kept off multiples of 4 KiB (4K aliasing between rows)
+        let new_cap = need.max(2 * self.cap).max(16) + 12;
         let old = self.cap;
         let k = self.k;
         let relayout = |v: &Vec<f64>, rows: usize| {
@@ -266,7 +301,13 @@ impl Evaluation {
         }
         self.xs.resize(new_cap * MAX_RANK, 0.0);
         self.zs.resize(new_cap * MAX_RANK, 0.0);
+        self.zs_pend.resize(new_cap * MAX_RANK, 0.0);
         self.yt.resize(new_cap * MAX_RANK, 0.0);
+        let mut yp = vec![0.0; MAX_RANK * new_cap];
+        for l in 0..self.m_pend {
+            yp[l * new_cap..l * new_cap + k].copy_from_slice(&self.yt_pend[l * old..l * old + k]);
+        }
+        self.yt_pend = yp;
         self.cap = new_cap;
     }
 
@@ -283,6 +324,8 @@ impl Evaluation {
         let (k, cap, l) = (self.k, self.cap, self.m);
         self.ucol[l * cap..l * cap + k].copy_from_slice(&u[..k]);
         self.vcol[l * cap..l * cap + k].copy_from_slice(&v[..k]);
+        self.uunit[l] = None;
+        self.vunit[l] = None;
         self.m += 1;
     }
 
@@ -292,10 +335,18 @@ impl Evaluation {
         let mut e = std::mem::take(&mut self.t3);
         e[..k].iter_mut().for_each(|x| *x = 0.0);
         e[c] = alpha;
+        let l = self.m;
         if v_is_unit {
             self.push_pair(other, &e);
         } else {
             self.push_pair(&e, other);
+        }
+        if self.m > l {
+            if v_is_unit {
+                self.vunit[l] = Some(c);
+            } else {
+                self.uunit[l] = Some((c, alpha));
+            }
         }
         self.t3 = e;
     }
@@ -327,6 +378,10 @@ impl Evaluation {
             self.ucol[l * cap + c] = 0.0;
             self.vcol[l * cap + c] = 0.0;
         }
+        for l in 0..self.m_pend {
+            self.zs_pend[c * MAX_RANK + l] = 0.0;
+            self.yt_pend[l * cap + c] = 0.0;
+        }
         self.dirty = true;
         // Represented: diag(A, s) with inverse diag(A⁻¹, 1/s); the true new diagonal
         // (zero Φ row and column) is β, so push the pair ((β − s) e_c, e_c).
@@ -340,7 +395,12 @@ impl Evaluation {
             let mut f = std::mem::take(&mut self.t1);
             f[..k].iter_mut().for_each(|x| *x = 0.0);
             f[c] = self.beta_in_use - s;
+            let l = self.m;
             self.push_pair(&f, &e);
+            if self.m > l {
+                self.uunit[l] = Some((c, self.beta_in_use - s));
+                self.vunit[l] = Some(c);
+            }
             self.t1 = f;
             self.t2 = e;
         }
@@ -348,6 +408,23 @@ impl Evaluation {
 
     /// Cluster `p`'s departures changed in the model: refresh its row of H and R̄(p).
     pub fn h_row_changed(&mut self, p: usize, model: &ClusterModel) {
+        #[cfg(target_arch = "x86_64")]
+        match self.simd {
+            // SAFETY: `simd` is set only when the CPU has the features.
+            Simd::Avx2 => return unsafe { self.h_row_changed_fma(p, model) },
+            Simd::None => {}
+        }
+        self.h_row_changed_impl::<Plain>(p, model)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn h_row_changed_fma(&mut self, p: usize, model: &ClusterModel) {
+        self.h_row_changed_impl::<Fused>(p, model)
+    }
+
+    #[inline(always)]
+    fn h_row_changed_impl<M: Madd>(&mut self, p: usize, model: &ClusterModel) {
         let k = self.k;
         let cap = self.cap;
         let mut buf = std::mem::take(&mut self.hbuf);
@@ -357,10 +434,10 @@ impl Evaluation {
             let t = &mut self.t1;
             t[..k].iter_mut().for_each(|x| *x = 0.0);
             for &(col, coef) in &buf {
-                axpy(coef, &self.phi[col * cap..col * cap + k], &mut t[..k]);
+                axpy::<M>(coef, &self.phi[col * cap..col * cap + k], &mut t[..k]);
             }
             for &(col, coef) in &self.hrows[p] {
-                axpy(-coef, &self.phi[col * cap..col * cap + k], &mut t[..k]);
+                axpy::<M>(-coef, &self.phi[col * cap..col * cap + k], &mut t[..k]);
             }
             self.su[..k].copy_from_slice(&self.phi[p * cap..p * cap + k]);
             let (su, t1) = (std::mem::take(&mut self.su), std::mem::take(&mut self.t1));
@@ -378,6 +455,23 @@ impl Evaluation {
     /// Cluster `c`'s μ, Σ or ρ changed: recompute its row and column of Φ (Eq. 23)
     /// and push the rank-4 change of A.
     pub fn cluster_changed(&mut self, c: usize, mix: &Mixture) {
+        #[cfg(target_arch = "x86_64")]
+        match self.simd {
+            // SAFETY: `simd` is set only when the CPU has the features.
+            Simd::Avx2 => return unsafe { self.cluster_changed_fma(c, mix) },
+            Simd::None => {}
+        }
+        self.cluster_changed_impl::<Plain>(c, mix)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn cluster_changed_fma(&mut self, c: usize, mix: &Mixture) {
+        self.cluster_changed_impl::<Fused>(c, mix)
+    }
+
+    #[inline(always)]
+    fn cluster_changed_impl<M: Madd>(&mut self, c: usize, mix: &Mixture) {
         let k = self.k;
         let cap = self.cap;
         debug_assert_eq!(mix.len(), k);
@@ -419,12 +513,12 @@ impl Evaluation {
             t1.iter_mut().chain(t2.iter_mut()).chain(b.iter_mut()).for_each(|x| *x = 0.0);
             for i in 0..k {
                 let row = &self.phi[i * cap..i * cap + k];
-                axpy3(self.htv[i], self.hv[i], self.rbar[i], row, t1, t2, b);
+                axpy3::<M>(self.htv[i], self.hv[i], self.rbar[i], row, t1, t2, b);
             }
         }
         self.b_fresh = true;
         let hvc = self.hv[c];
-        let vhv = dot(&self.sv[..k], &self.hv[..k]);
+        let vhv = dot::<M>(&self.sv[..k], &self.hv[..k]);
         let htvc = self.htv[c];
         // p2 = Φ_oldᵀ H v = Φ_newᵀ hv − u hv_c − e_c (v·hv)   (into t2)
         for j in 0..k {
@@ -434,7 +528,7 @@ impl Evaluation {
         // rowc = Φ_newᵀ Hᵀ e_c = Σ_{j'} H[c,j'] Φ_new[j',:]   (into hv, no longer needed)
         self.hv[..k].iter_mut().for_each(|x| *x = 0.0);
         for &(col, coef) in &self.hrows[c] {
-            axpy(coef, &self.phi[col * cap..col * cap + k], &mut self.hv[..k]);
+            axpy::<M>(coef, &self.phi[col * cap..col * cap + k], &mut self.hv[..k]);
         }
         // colc = Φ_oldᵀ H e_c = Σ_j H[j,c] Φ_new[j,:] − H[c,c] u − (Hᵀv)_c e_c   (into htv)
         self.htv[..k].iter_mut().for_each(|x| *x = 0.0);
@@ -442,7 +536,7 @@ impl Evaluation {
         for i in 0..k {
             for &(col, coef) in &self.hrows[i] {
                 if col == c {
-                    axpy(coef, &self.phi[i * cap..i * cap + k], &mut self.htv[..k]);
+                    axpy::<M>(coef, &self.phi[i * cap..i * cap + k], &mut self.htv[..k]);
                     if i == c {
                         hcc += coef;
                     }
@@ -474,6 +568,23 @@ impl Evaluation {
 
     /// Recomputes the weights of Eq. 24 for the current Φ, H and R̄.
     pub fn solve(&mut self) -> Result<(), NonFiniteWeights> {
+        #[cfg(target_arch = "x86_64")]
+        match self.simd {
+            // SAFETY: `simd` is set only when the CPU has the features.
+            Simd::Avx2 => return unsafe { self.solve_fma() },
+            Simd::None => {}
+        }
+        self.solve_impl::<Plain>()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn solve_fma(&mut self) -> Result<(), NonFiniteWeights> {
+        self.solve_impl::<Fused>()
+    }
+
+    #[inline(always)]
+    fn solve_impl<M: Madd>(&mut self) -> Result<(), NonFiniteWeights> {
         if !self.dirty {
             return Ok(());
         }
@@ -482,7 +593,7 @@ impl Evaluation {
             || self.need_refactor
             || self.k <= SMALL_K
             || self.since_refactor >= self.cfg.refactor_every;
-        if forced || !self.incremental() {
+        if forced || !self.incremental::<M>() {
             if !forced {
                 self.stats.rejected += 1;
             }
@@ -494,10 +605,11 @@ impl Evaluation {
     }
 
     /// The Woodbury update; false when it must be redone densely.
-    fn incremental(&mut self) -> bool {
+    #[inline(always)]
+    fn incremental<M: Madd>(&mut self) -> bool {
         let (k, cap, m) = (self.k, self.cap, self.m);
         if !self.b_fresh {
-            self.refresh_b();
+            self.refresh_b::<M>();
         }
         // diagonal of A as now, and the ridge-scale check
         for l in 0..m {
@@ -517,19 +629,68 @@ impl Evaluation {
             r0[j] -= self.q[j];
         }
         for l in 0..m {
-            let vw = dot(&self.vcol[l * cap..l * cap + k], &self.w[..k]);
-            axpy(-vw, &self.ucol[l * cap..l * cap + k], &mut r0[..k]);
+            let vw = dot::<M>(&self.vcol[l * cap..l * cap + k], &self.w[..k]);
+            axpy::<M>(-vw, &self.ucol[l * cap..l * cap + k], &mut r0[..k]);
         }
         // Pass over A⁻¹: X = A⁻¹U (row-major k×m), z = A⁻¹ r0, Yᵀ = Vᵀ A⁻¹ (m×k).
         let yt = &mut self.yt[..m * cap];
         yt.iter_mut().for_each(|x| *x = 0.0);
-        for i in 0..k {
-            let row = &self.ainv[i * cap..i * cap + k];
-            for l in 0..m {
-                self.xs[i * MAX_RANK + l] = dot(row, &self.ucol[l * cap..l * cap + k]);
-                axpy(self.vcol[l * cap + i], row, &mut yt[l * cap..l * cap + k]);
+        let ainv = &mut self.ainv;
+        let mp = self.m_pend;
+        let mut i = 0;
+        // four rows at a time: each column of U and each row of Yᵀ is loaded once per block;
+        // the previous step's update is applied to each row first
+        while i + 4 <= k {
+            if mp > 0 {
+                for r in i..i + 4 {
+                    M::sub_combination(&mut ainv[r * cap..r * cap + k], &self.zs_pend[r * MAX_RANK..r * MAX_RANK + mp], &self.yt_pend, cap);
+                }
             }
-            self.t2[i] = dot(row, &r0[..k]);
+            let rows = [
+                &ainv[i * cap..i * cap + k],
+                &ainv[(i + 1) * cap..(i + 1) * cap + k],
+                &ainv[(i + 2) * cap..(i + 2) * cap + k],
+                &ainv[(i + 3) * cap..(i + 3) * cap + k],
+            ];
+            for l in 0..m {
+                let x4 = match self.uunit[l] {
+                    Some((c, a)) => [a * rows[0][c], a * rows[1][c], a * rows[2][c], a * rows[3][c]],
+                    None => M::dot4(rows, &self.ucol[l * cap..l * cap + k]),
+                };
+                for r in 0..4 {
+                    self.xs[(i + r) * MAX_RANK + l] = x4[r];
+                }
+                if self.vunit[l].is_none() {
+                    let v = &self.vcol[l * cap + i..l * cap + i + 4];
+                    M::axpy4([v[0], v[1], v[2], v[3]], rows, &mut yt[l * cap..l * cap + k]);
+                }
+            }
+            let z4 = M::dot4(rows, &r0[..k]);
+            self.t2[i..i + 4].copy_from_slice(&z4);
+            i += 4;
+        }
+        while i < k {
+            if mp > 0 {
+                M::sub_combination(&mut ainv[i * cap..i * cap + k], &self.zs_pend[i * MAX_RANK..i * MAX_RANK + mp], &self.yt_pend, cap);
+            }
+            let row = &ainv[i * cap..i * cap + k];
+            for l in 0..m {
+                self.xs[i * MAX_RANK + l] = match self.uunit[l] {
+                    Some((c, a)) => a * row[c],
+                    None => dot::<M>(row, &self.ucol[l * cap..l * cap + k]),
+                };
+                if self.vunit[l].is_none() {
+                    axpy::<M>(self.vcol[l * cap + i], row, &mut yt[l * cap..l * cap + k]);
+                }
+            }
+            self.t2[i] = dot::<M>(row, &r0[..k]);
+            i += 1;
+        }
+        // Yᵀ rows of unit V columns: rows of the (now current) A⁻¹
+        for l in 0..m {
+            if let Some(c) = self.vunit[l] {
+                yt[l * cap..l * cap + k].copy_from_slice(&ainv[c * cap..c * cap + k]);
+            }
         }
         // S = I + Vᵀ X, inverted (Gauss–Jordan, partial pivoting)
         for l in 0..m {
@@ -557,7 +718,7 @@ impl Evaluation {
         }
         // w += z − Z (Vᵀ z)
         for l in 0..m {
-            self.small[l] = dot(&self.vcol[l * cap..l * cap + k], &self.t2[..k]);
+            self.small[l] = dot::<M>(&self.vcol[l * cap..l * cap + k], &self.t2[..k]);
         }
         for i in 0..k {
             let mut acc = self.t2[i];
@@ -566,19 +727,16 @@ impl Evaluation {
             }
             self.w[i] += acc;
         }
-        // A⁻¹ ← A⁻¹ − Z Yᵀ
-        for i in 0..k {
-            let row = &mut self.ainv[i * cap..i * cap + k];
-            for l in 0..m {
-                axpy(-self.zs[i * MAX_RANK + l], &self.yt[l * cap..l * cap + k], row);
-            }
-        }
+        // A⁻¹ ← A⁻¹ − Z Yᵀ, deferred to the next pass over A⁻¹
+        std::mem::swap(&mut self.zs, &mut self.zs_pend);
+        std::mem::swap(&mut self.yt, &mut self.yt_pend);
+        self.m_pend = m;
         // residual of the true system, refinement
-        let mut bwd = self.residual();
+        let mut bwd = self.residual::<M>();
         let mut sweeps = 0;
         while bwd > self.cfg.tolerance && sweeps < MAX_REFINE {
-            self.refine();
-            bwd = self.residual();
+            self.refine::<M>();
+            bwd = self.residual::<M>();
             sweeps += 1;
             self.stats.refinements += 1;
         }
@@ -586,22 +744,24 @@ impl Evaluation {
         bwd.is_finite() && bwd <= REJECT && self.w[..k].iter().all(|x| x.is_finite())
     }
 
-    fn refresh_b(&mut self) {
+    #[inline(always)]
+    fn refresh_b<M: Madd>(&mut self) {
         let (k, cap) = (self.k, self.cap);
         let b = &mut self.b[..k];
         b.iter_mut().for_each(|x| *x = 0.0);
         for i in 0..k {
-            axpy(self.rbar[i], &self.phi[i * cap..i * cap + k], b);
+            axpy::<M>(self.rbar[i], &self.phi[i * cap..i * cap + k], b);
         }
         self.b_fresh = true;
     }
 
     /// q = A w through Φ and H, r = b − q (in t1); returns the backward error and
     /// records the residuals.
-    fn residual(&mut self) -> f64 {
+    #[inline(always)]
+    fn residual<M: Madd>(&mut self) -> f64 {
         let (k, cap) = (self.k, self.cap);
         for i in 0..k {
-            self.t3[i] = dot(&self.phi[i * cap..i * cap + k], &self.w[..k]);
+            self.t3[i] = dot::<M>(&self.phi[i * cap..i * cap + k], &self.w[..k]);
         }
         for i in 0..k {
             let hy: f64 = self.hrows[i].iter().map(|&(c, h)| h * self.t3[c]).sum();
@@ -612,7 +772,7 @@ impl Evaluation {
             q[j] = self.beta_in_use * self.w[j];
         }
         for i in 0..k {
-            axpy(self.t2[i], &self.phi[i * cap..i * cap + k], q);
+            axpy::<M>(self.t2[i], &self.phi[i * cap..i * cap + k], q);
         }
         let mut rr = 0.0;
         let mut bb = 0.0;
@@ -635,10 +795,19 @@ impl Evaluation {
     }
 
     /// w += A⁻¹ r with r in t1.
-    fn refine(&mut self) {
-        let (k, cap) = (self.k, self.cap);
+    #[inline(always)]
+    fn refine<M: Madd>(&mut self) {
+        let (k, cap, mp) = (self.k, self.cap, self.m_pend);
+        // (A⁻¹ − Z Yᵀ) r with the pending update
+        for l in 0..mp {
+            self.small[MAX_RANK + l] = dot::<M>(&self.yt_pend[l * cap..l * cap + k], &self.t1[..k]);
+        }
         for i in 0..k {
-            self.t2[i] = dot(&self.ainv[i * cap..i * cap + k], &self.t1[..k]);
+            let mut acc = dot::<M>(&self.ainv[i * cap..i * cap + k], &self.t1[..k]);
+            for l in 0..mp {
+                acc -= self.zs_pend[i * MAX_RANK + l] * self.small[MAX_RANK + l];
+            }
+            self.t2[i] = acc;
         }
         for i in 0..k {
             self.w[i] += self.t2[i];
@@ -652,6 +821,7 @@ impl Evaluation {
         self.since_refactor = 0;
         self.need_refactor = false;
         self.m = 0;
+        self.m_pend = 0;
         let phi = Mat::from_fn(k, k, |i, j| self.phi[i * cap + j]);
         let hphi = Mat::from_fn(k, k, |i, j| self.hrows[i].iter().map(|&(c, h)| h * self.phi[c * cap + j]).sum::<f64>());
         let mut a = Mat::<f64>::zeros(k, k);
@@ -667,12 +837,14 @@ impl Evaluation {
             self.diag_a[i] = a[(i, i)];
         }
         self.anorm = a.norm_l2().max(f64::MIN_POSITIVE);
-        self.refresh_b();
+        self.refresh_b::<Plain>();
         let lu = a.partial_piv_lu();
-        let inv = lu.inverse();
-        for i in 0..k {
-            for j in 0..k {
-                self.ainv[i * cap + j] = inv[(i, j)];
+        if self.cfg.solver == Solver::Incremental {
+            let inv = lu.inverse();
+            for i in 0..k {
+                for j in 0..k {
+                    self.ainv[i * cap + j] = inv[(i, j)];
+                }
             }
         }
         let mut rhs = Mat::from_fn(k, 1, |i, _| self.b[i]);
@@ -680,11 +852,11 @@ impl Evaluation {
         for i in 0..k {
             self.w[i] = rhs[(i, 0)];
         }
-        let mut bwd = self.residual();
+        let mut bwd = self.residual::<Plain>();
         let mut sweeps = 0;
-        while bwd > self.cfg.tolerance && sweeps < 1 && bwd.is_finite() {
-            self.refine();
-            bwd = self.residual();
+        while self.cfg.solver == Solver::Incremental && bwd > self.cfg.tolerance && sweeps < 1 && bwd.is_finite() {
+            self.refine::<Plain>();
+            bwd = self.residual::<Plain>();
             sweeps += 1;
         }
         if !(bwd.is_finite() && self.w[..k].iter().all(|x| x.is_finite())) {
@@ -778,46 +950,294 @@ fn invert_small(a: &mut [f64], inv: &mut [f64], m: usize) -> bool {
     true
 }
 
-/// Dot product with eight accumulators (vectorises).
-#[inline]
-pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [0.0f64; 8];
-    let ca = a.chunks_exact(8);
-    let cb = b.chunks_exact(8);
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for l in 0..8 {
-            acc[l] += x[l] * y[l];
+/// The vector kernels, in two instantiations: portable scalar loops, and AVX2 +
+/// FMA intrinsics (chosen at run time; the callers are compiled with the features).
+pub(crate) trait Madd {
+    fn madd(a: f64, b: f64, c: f64) -> f64;
+    fn dot(a: &[f64], b: &[f64]) -> f64;
+    fn axpy(alpha: f64, x: &[f64], y: &mut [f64]);
+    /// The dot products of four rows with `u`.
+    #[inline(always)]
+    fn dot4(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
+        [Self::dot(rows[0], u), Self::dot(rows[1], u), Self::dot(rows[2], u), Self::dot(rows[3], u)]
+    }
+    /// `y += Σ_r alpha_r rows_r`.
+    #[inline(always)]
+    fn axpy4(alpha: [f64; 4], rows: [&[f64]; 4], y: &mut [f64]) {
+        for r in 0..4 {
+            if alpha[r] != 0.0 {
+                Self::axpy(alpha[r], rows[r], y);
+            }
         }
     }
-    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
-    for (x, y) in ra.iter().zip(rb) {
-        s += x * y;
+    /// `row −= Σ_l coef_l ys[l·stride ..]`.
+    #[inline(always)]
+    fn sub_combination(row: &mut [f64], coef: &[f64], ys: &[f64], stride: usize) {
+        let k = row.len();
+        for (l, &c) in coef.iter().enumerate() {
+            if c != 0.0 {
+                Self::axpy(-c, &ys[l * stride..l * stride + k], row);
+            }
+        }
     }
-    s
+}
+pub(crate) struct Plain;
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+pub(crate) struct Fused;
+impl Madd for Plain {
+    #[inline(always)]
+    fn madd(a: f64, b: f64, c: f64) -> f64 {
+        a * b + c
+    }
+    #[inline(always)]
+    fn dot(a: &[f64], b: &[f64]) -> f64 {
+        let n = a.len().min(b.len());
+        let (a, b) = (&a[..n], &b[..n]);
+        let mut acc = [0.0f64; 4];
+        let ca = a.chunks_exact(4);
+        let cb = b.chunks_exact(4);
+        let (ra, rb) = (ca.remainder(), cb.remainder());
+        for (x, y) in ca.zip(cb) {
+            for l in 0..4 {
+                acc[l] += x[l] * y[l];
+            }
+        }
+        let mut s = (acc[0] + acc[2]) + (acc[1] + acc[3]);
+        for (x, y) in ra.iter().zip(rb) {
+            s += x * y;
+        }
+        s
+    }
+    #[inline(always)]
+    fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+        for (yi, xi) in y.iter_mut().zip(x) {
+            *yi += alpha * xi;
+        }
+    }
+}
+#[cfg(target_arch = "x86_64")]
+impl Madd for Fused {
+    #[inline(always)]
+    fn madd(a: f64, b: f64, c: f64) -> f64 {
+        a.mul_add(b, c)
+    }
+    #[inline(always)]
+    fn dot(a: &[f64], b: &[f64]) -> f64 {
+        // SAFETY: only reached from functions compiled with AVX2 + FMA, which
+        // are called only after run-time detection.
+        unsafe { simd::dot(a, b) }
+    }
+    #[inline(always)]
+    fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+        // SAFETY: as above.
+        unsafe { simd::axpy(alpha, x, y) }
+    }
+    #[inline(always)]
+    fn dot4(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
+        // SAFETY: as above.
+        unsafe { simd::dot4(rows, u) }
+    }
+    #[inline(always)]
+    fn axpy4(alpha: [f64; 4], rows: [&[f64]; 4], y: &mut [f64]) {
+        // SAFETY: as above.
+        unsafe { simd::axpy4(alpha, rows, y) }
+    }
+    #[inline(always)]
+    fn sub_combination(row: &mut [f64], coef: &[f64], ys: &[f64], stride: usize) {
+        // SAFETY: as above.
+        unsafe { simd::sub_combination(row, coef, ys, stride) }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use std::arch::x86_64::*;
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn dot(a: &[f64], b: &[f64]) -> f64 {
+        let n = a.len().min(b.len());
+        let (pa, pb) = (a.as_ptr(), b.as_ptr());
+        let mut acc0 = _mm256_setzero_pd();
+        let mut acc1 = _mm256_setzero_pd();
+        let mut acc2 = _mm256_setzero_pd();
+        let mut acc3 = _mm256_setzero_pd();
+        let mut i = 0;
+        while i + 16 <= n {
+            acc0 = _mm256_fmadd_pd(_mm256_loadu_pd(pa.add(i)), _mm256_loadu_pd(pb.add(i)), acc0);
+            acc1 = _mm256_fmadd_pd(_mm256_loadu_pd(pa.add(i + 4)), _mm256_loadu_pd(pb.add(i + 4)), acc1);
+            acc2 = _mm256_fmadd_pd(_mm256_loadu_pd(pa.add(i + 8)), _mm256_loadu_pd(pb.add(i + 8)), acc2);
+            acc3 = _mm256_fmadd_pd(_mm256_loadu_pd(pa.add(i + 12)), _mm256_loadu_pd(pb.add(i + 12)), acc3);
+            i += 16;
+        }
+        while i + 4 <= n {
+            acc0 = _mm256_fmadd_pd(_mm256_loadu_pd(pa.add(i)), _mm256_loadu_pd(pb.add(i)), acc0);
+            i += 4;
+        }
+        let acc = _mm256_add_pd(_mm256_add_pd(acc0, acc1), _mm256_add_pd(acc2, acc3));
+        let mut lanes = [0.0f64; 4];
+        _mm256_storeu_pd(lanes.as_mut_ptr(), acc);
+        let mut s = (lanes[0] + lanes[2]) + (lanes[1] + lanes[3]);
+        while i < n {
+            s = (*pa.add(i)).mul_add(*pb.add(i), s);
+            i += 1;
+        }
+        s
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn dot4(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
+        let n = u.len().min(rows[0].len()).min(rows[1].len()).min(rows[2].len()).min(rows[3].len());
+        let pu = u.as_ptr();
+        let p = [rows[0].as_ptr(), rows[1].as_ptr(), rows[2].as_ptr(), rows[3].as_ptr()];
+        let mut acc = [_mm256_setzero_pd(); 4];
+        let mut i = 0;
+        while i + 4 <= n {
+            let x = _mm256_loadu_pd(pu.add(i));
+            for r in 0..4 {
+                acc[r] = _mm256_fmadd_pd(_mm256_loadu_pd(p[r].add(i)), x, acc[r]);
+            }
+            i += 4;
+        }
+        let mut out = [0.0f64; 4];
+        for r in 0..4 {
+            let mut lanes = [0.0f64; 4];
+            _mm256_storeu_pd(lanes.as_mut_ptr(), acc[r]);
+            let mut t = (lanes[0] + lanes[2]) + (lanes[1] + lanes[3]);
+            for j in i..n {
+                t = (*p[r].add(j)).mul_add(*pu.add(j), t);
+            }
+            out[r] = t;
+        }
+        out
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn axpy4(alpha: [f64; 4], rows: [&[f64]; 4], y: &mut [f64]) {
+        let n = y.len().min(rows[0].len()).min(rows[1].len()).min(rows[2].len()).min(rows[3].len());
+        let py = y.as_mut_ptr();
+        let p = [rows[0].as_ptr(), rows[1].as_ptr(), rows[2].as_ptr(), rows[3].as_ptr()];
+        let a = [_mm256_set1_pd(alpha[0]), _mm256_set1_pd(alpha[1]), _mm256_set1_pd(alpha[2]), _mm256_set1_pd(alpha[3])];
+        let mut i = 0;
+        while i + 4 <= n {
+            let mut acc = _mm256_loadu_pd(py.add(i));
+            for r in 0..4 {
+                acc = _mm256_fmadd_pd(a[r], _mm256_loadu_pd(p[r].add(i)), acc);
+            }
+            _mm256_storeu_pd(py.add(i), acc);
+            i += 4;
+        }
+        while i < n {
+            let mut t = *py.add(i);
+            for r in 0..4 {
+                t = alpha[r].mul_add(*p[r].add(i), t);
+            }
+            *py.add(i) = t;
+            i += 1;
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn sub_combination(row: &mut [f64], coef: &[f64], ys: &[f64], stride: usize) {
+        let n = row.len();
+        let m = coef.len();
+        assert!(m == 0 || ys.len() >= (m - 1) * stride + n);
+        let pr = row.as_mut_ptr();
+        let py = ys.as_ptr();
+        let mut i = 0;
+        while i + 8 <= n {
+            let mut acc0 = _mm256_loadu_pd(pr.add(i));
+            let mut acc1 = _mm256_loadu_pd(pr.add(i + 4));
+            for l in 0..m {
+                let c = _mm256_set1_pd(coef[l]);
+                acc0 = _mm256_fnmadd_pd(c, _mm256_loadu_pd(py.add(l * stride + i)), acc0);
+                acc1 = _mm256_fnmadd_pd(c, _mm256_loadu_pd(py.add(l * stride + i + 4)), acc1);
+            }
+            _mm256_storeu_pd(pr.add(i), acc0);
+            _mm256_storeu_pd(pr.add(i + 4), acc1);
+            i += 8;
+        }
+        while i < n {
+            let mut t = *pr.add(i);
+            for l in 0..m {
+                t = (-coef[l]).mul_add(*py.add(l * stride + i), t);
+            }
+            *pr.add(i) = t;
+            i += 1;
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+        let n = x.len().min(y.len());
+        let (px, py) = (x.as_ptr(), y.as_mut_ptr());
+        let va = _mm256_set1_pd(alpha);
+        let mut i = 0;
+        while i + 8 <= n {
+            let y0 = _mm256_fmadd_pd(va, _mm256_loadu_pd(px.add(i)), _mm256_loadu_pd(py.add(i)));
+            let y1 = _mm256_fmadd_pd(va, _mm256_loadu_pd(px.add(i + 4)), _mm256_loadu_pd(py.add(i + 4)));
+            _mm256_storeu_pd(py.add(i), y0);
+            _mm256_storeu_pd(py.add(i + 4), y1);
+            i += 8;
+        }
+        while i < n {
+            *py.add(i) = alpha.mul_add(*px.add(i), *py.add(i));
+            i += 1;
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+enum Simd {
+    None,
+    Avx2,
+}
+
+fn simd_available() -> Simd {
+    // EMRL_NO_SIMD forces the portable kernels (for testing them).
+    if std::env::var_os("EMRL_NO_SIMD").is_some() {
+        return Simd::None;
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            return Simd::Avx2;
+        }
+        Simd::None
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        Simd::None
+    }
+}
+
+#[inline(always)]
+pub(crate) fn dot<M: Madd>(a: &[f64], b: &[f64]) -> f64 {
+    M::dot(a, b)
 }
 
 /// `y += alpha x`.
-#[inline]
-pub(crate) fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+#[inline(always)]
+pub(crate) fn axpy<M: Madd>(alpha: f64, x: &[f64], y: &mut [f64]) {
     if alpha == 0.0 {
         return;
     }
-    for (yi, xi) in y.iter_mut().zip(x) {
-        *yi += alpha * xi;
-    }
+    M::axpy(alpha, x, y)
 }
 
-#[inline]
-fn axpy3(a1: f64, a2: f64, a3: f64, x: &[f64], y1: &mut [f64], y2: &mut [f64], y3: &mut [f64]) {
+#[inline(always)]
+fn axpy3<M: Madd>(a1: f64, a2: f64, a3: f64, x: &[f64], y1: &mut [f64], y2: &mut [f64], y3: &mut [f64]) {
     let n = x.len();
     let (y1, y2, y3) = (&mut y1[..n], &mut y2[..n], &mut y3[..n]);
     for i in 0..n {
         let xi = x[i];
-        y1[i] += a1 * xi;
-        y2[i] += a2 * xi;
-        y3[i] += a3 * xi;
+        y1[i] = M::madd(a1, xi, y1[i]);
+        y2[i] = M::madd(a2, xi, y2[i]);
+        y3[i] = M::madd(a3, xi, y3[i]);
     }
 }

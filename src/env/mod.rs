@@ -9,7 +9,7 @@
 //!
 //! Implement [`Environment`] for your own domain and every agent of emrl runs on it.
 
-pub mod robot_nav;
+
 
 use thiserror::Error;
 
@@ -136,6 +136,7 @@ pub mod boyan_chain;
 pub mod mountain_car;
 pub mod policy;
 pub mod puddle_world;
+pub mod robot_nav;
 pub mod registry;
 pub mod rollout;
 
