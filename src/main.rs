@@ -17,12 +17,21 @@ struct Cli {
 enum Command {
     /// Step one domain with a given action sequence and print the trajectory as JSON Lines.
     Rollout(cli::rollout::RolloutArgs),
+    /// Run a shipped experiment (a figure of the paper), or `all` of them and write REPORT.md.
+    Reproduce(cli::experiment::ReproduceArgs),
+    /// Run an experiment file (TOML) of your own.
+    Run(cli::experiment::RunArgs),
+    /// Rewrite <out>/REPORT.md and the plots from the results files already written.
+    Report(cli::experiment::ReportArgs),
 }
 
 fn main() {
     let cli = Cli::parse();
     let result: Result<()> = match cli.command {
         Command::Rollout(args) => cli::rollout::run(args),
+        Command::Reproduce(args) => cli::experiment::reproduce(args),
+        Command::Run(args) => cli::experiment::run(args),
+        Command::Report(args) => cli::experiment::report(args),
     };
     if let Err(e) = result {
         eprintln!("emrl: {e:#}");

@@ -11,6 +11,7 @@
 //! the environment, which then has a single action, and `V(s) = Q(s, 0)`.
 
 pub mod online_em;
+pub mod random;
 
 use thiserror::Error;
 
