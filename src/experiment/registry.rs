@@ -59,7 +59,8 @@ pub fn build_agent(method: &str, table: &toml::Table, bounds: &Bounds, num_actio
 /// Policies that can be folded into a domain for policy evaluation.
 pub const POLICIES: &[&str] = &["uniform-random"];
 
-/// A parsed `[domain]`: one of the registry's domains, or `robot-nav`.
+/// A parsed `[domain]`: one of the registry's domains, or `robot-nav` checked with
+/// its map path relative to the experiment file's folder.
 #[derive(Clone)]
 enum Domain {
     Spec(DomainSpec),
@@ -88,13 +89,7 @@ pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError
         let base = std::path::Path::new(file).parent().filter(|d| d.is_dir() && std::path::Path::new(file).is_file());
         Domain::Robot(p.check_relative_to(base).map_err(|e| bad("domain", e.to_string()))?)
     } else {
-        let d = DomainSpec::from_domain_table(&spec.domain).map_err(|e| {
-            let mut msg = e.to_string();
-            if matches!(e, crate::env::DomainError::UnknownEnv { .. }) {
-                msg += ", robot-nav";
-            }
-            bad("domain", msg)
-        })?;
+        let d = DomainSpec::from_domain_table(&spec.domain).map_err(|e| bad("domain", e.to_string()))?;
         Domain::Spec(d)
     };
     let policy = match spec.policy.as_deref() {
