@@ -76,8 +76,9 @@ fn run_one(spec: &ExperimentSpec, file: &str, opts: &RunOptions) -> Result<emrl:
         .filter_map(|l| s.methods.get(l).map(|m| format!("{l} {:.3}", m.final_mean)))
         .collect();
     let verdict = s.check.as_ref().map(|c| format!("; claim {}", c.verdict.text())).unwrap_or_default();
+    let resumed = if out.resumed > 0 { format!(" ({} trials resumed from an earlier run)", out.resumed) } else { String::new() };
     eprintln!(
-        "{}: {} trials x {} episodes in {:.1} s; final {}: {}{verdict} -> {}",
+        "{}: {} trials x {} episodes in {:.1} s{resumed}; final {}: {}{verdict} -> {}",
         s.experiment,
         s.trials,
         s.episodes,

@@ -7,6 +7,14 @@
 //! `trials/<label>.<trial>.csv` (temporary name, then rename) as it finishes, and
 //! `episodes.csv` is assembled from those files in (method order, trial, episode)
 //! order at the end.
+//!
+//! **Resuming.** `trials/run.json` records what the trial files depend on (the
+//! version, seed, episodes, domain, policy, methods and policy grid). A rerun with
+//! the same `--out` and the same settings skips every trial whose file is complete
+//! (all its episodes, and its policy grid where one is recorded), so a killed run
+//! loses at most the trials that were running; the final files equal an unbroken
+//! run's apart from `wall_s` of the rerun trials. Different settings are refused
+//! rather than mixed: nothing written is overwritten by a different run.
 
 use super::results::{self, EpisodeRecord, Summary};
 use super::spec::{ExperimentError, ExperimentSpec, MethodEntry};
@@ -239,6 +247,96 @@ pub fn read_map(path: &Path) -> Result<MapRaster, ExperimentError> {
 pub struct RunOutcome {
     pub dir: PathBuf,
     pub summary: Summary,
+    /// Trials read back from an earlier, interrupted run instead of being rerun.
+    pub resumed: usize,
+}
+
+/// What the trial files of a run depend on; a resumed run must match it exactly.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+struct RunFingerprint {
+    version: String,
+    experiment: String,
+    seed: u64,
+    episodes: usize,
+    domain: serde_json::Value,
+    policy: Option<String>,
+    methods: serde_json::Value,
+    policy_map: serde_json::Value,
+}
+
+impl RunFingerprint {
+    fn of(spec: &ExperimentSpec, seed: u64, episodes: usize) -> Self {
+        let json = |v: Result<serde_json::Value, serde_json::Error>| v.unwrap_or(serde_json::Value::Null);
+        RunFingerprint {
+            version: env!("CARGO_PKG_VERSION").to_string(),
+            experiment: spec.id.clone(),
+            seed,
+            episodes,
+            domain: json(serde_json::to_value(&spec.domain)),
+            policy: spec.policy.clone(),
+            methods: json(serde_json::to_value(&spec.methods)),
+            policy_map: json(serde_json::to_value(&spec.policy_map)),
+        }
+    }
+
+    /// The first field that differs from `other`, for the error message.
+    fn first_difference(&self, other: &RunFingerprint) -> Option<&'static str> {
+        [
+            ("version", self.version != other.version),
+            ("experiment", self.experiment != other.experiment),
+            ("seed", self.seed != other.seed),
+            ("episodes", self.episodes != other.episodes),
+            ("domain", self.domain != other.domain),
+            ("policy", self.policy != other.policy),
+            ("methods", self.methods != other.methods),
+            ("policy_map", self.policy_map != other.policy_map),
+        ]
+        .into_iter()
+        .find(|(_, differs)| *differs)
+        .map(|(name, _)| name)
+    }
+}
+
+/// Checks `trials/run.json` against this run (writing it for a fresh run).
+fn check_fingerprint(tdir: &Path, fp: &RunFingerprint) -> Result<(), ExperimentError> {
+    let path = tdir.join("run.json");
+    match std::fs::read_to_string(&path) {
+        Ok(text) => {
+            let old: RunFingerprint = serde_json::from_str(&text).map_err(|e| {
+                ExperimentError::Other(format!("{}: not a run record written by emrl ({e}); remove the folder or use another --out", path.display()))
+            })?;
+            match old.first_difference(fp) {
+                None => Ok(()),
+                Some(field) => Err(ExperimentError::Other(format!(
+                    "{}: these trial results were written with a different `{field}`; \
+                     to keep them, use another --out; to discard them, remove {}",
+                    path.display(),
+                    tdir.display()
+                ))),
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            let tmp = path.with_extension("json.tmp");
+            let text = serde_json::to_string_pretty(fp).map_err(|e| ExperimentError::Other(e.to_string()))?;
+            std::fs::write(&tmp, text).map_err(|e| ExperimentError::io(&tmp, e))?;
+            std::fs::rename(&tmp, &path).map_err(|e| ExperimentError::io(&path, e))
+        }
+        Err(e) => Err(ExperimentError::io(&path, e)),
+    }
+}
+
+/// A finished trial's records (and policy grid) from an earlier run, if complete.
+fn completed_trial(records_path: &Path, policy_path: Option<&Path>, episodes: usize) -> Option<Option<Vec<PolicyPoint>>> {
+    let records = results::read_records(records_path).ok()?;
+    let mut seen: Vec<usize> = records.iter().map(|r| r.episode).collect();
+    seen.sort_unstable();
+    if seen != (1..=episodes).collect::<Vec<_>>() {
+        return None;
+    }
+    match policy_path {
+        None => Some(None),
+        Some(p) => read_policy(p).ok().map(Some),
+    }
 }
 
 fn label_file(label: &str) -> String {
@@ -256,6 +354,8 @@ pub fn run_experiment(spec: &ExperimentSpec, setup: &Setup, opts: &RunOptions) -
     let tdir = dir.join("trials");
     std::fs::create_dir_all(&tdir).map_err(|e| ExperimentError::io(&tdir, e))?;
     let policy_trial = spec.policy_map.as_ref().map(|p| p.trial.min(trials - 1));
+    check_fingerprint(&tdir, &RunFingerprint::of(spec, seed, episodes))?;
+    let resumed = std::sync::atomic::AtomicUsize::new(0);
 
     let bar = progress_bar(opts.progress, (spec.methods.len() * trials * episodes) as u64, &spec.id);
     let tick = || bar.inc(1);
@@ -271,10 +371,21 @@ pub fn run_experiment(spec: &ExperimentSpec, setup: &Setup, opts: &RunOptions) -
             .map(|&(m, t)| {
                 let entry = &spec.methods[m];
                 let grid = if Some(t) == policy_trial { spec.policy_map.as_ref().map(|p| p.grid) } else { None };
+                let records_path = tdir.join(format!("{}.{t}.csv", label_file(entry.label())));
+                let policy_path = grid.map(|_| tdir.join(format!("policy-{}.{t}.csv", label_file(entry.label()))));
+                if let Some(policy) = completed_trial(&records_path, policy_path.as_deref(), episodes) {
+                    resumed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    bar.inc(episodes as u64);
+                    return Ok((m, policy));
+                }
                 let out = run_trial(setup, &spec.id, entry, t, episodes, seed, grid, &tick).map_err(|message| {
                     ExperimentError::Trial { experiment: spec.id.clone(), label: entry.label().to_string(), trial: t, message }
                 })?;
-                results::write_records(&tdir.join(format!("{}.{t}.csv", label_file(entry.label()))), &out.records)?;
+                // The policy grid first: a trial counts as complete once its records exist.
+                if let (Some(p), Some(path)) = (&out.policy, &policy_path) {
+                    write_policy(path, p)?;
+                }
+                results::write_records(&records_path, &out.records)?;
                 Ok((m, out.policy))
             })
             .collect()
@@ -331,7 +442,7 @@ pub fn run_experiment(spec: &ExperimentSpec, setup: &Setup, opts: &RunOptions) -
         wall_s: started.elapsed().as_secs_f64(),
     };
     summary.write(&dir.join("summary.json"))?;
-    Ok(RunOutcome { dir, summary })
+    Ok(RunOutcome { dir, summary, resumed: resumed.into_inner() })
 }
 
 fn progress_bar(show: bool, total: u64, id: &str) -> indicatif::ProgressBar {
