@@ -66,7 +66,10 @@ impl Default for EvalConfig {
 
 /// Up to this many clusters every solve is dense (cheap, and robust while k is tiny).
 const SMALL_K: usize = 12;
-/// Pending Woodbury columns before a dense refactorisation is preferred.
+/// Capacity of the accumulated Woodbury columns (a solve that would exceed it
+/// refactorises densely).
+const MAX_PEND: usize = 112;
+/// Columns pushed in one solve above which a dense refactorisation is preferred.
 const MAX_RANK: usize = 48;
 /// Refinement sweeps before giving up and refactorising.
 const MAX_REFINE: usize = 3;
@@ -117,14 +120,19 @@ pub struct Evaluation {
     beta_in_use: f64,
     scale_in_use: f64,
     anorm: f64,
-    /// Pending Woodbury columns: `A_now = A_last + Σ_l U_l V_lᵀ`, column l at `l*cap`.
+    /// Accumulated Woodbury columns: `A_now = A_0 + Σ_l U_l V_lᵀ`, column l at
+    /// `l*cap`, where `ainv` holds `A_0⁻¹` (as of the last flush or refactorisation).
     ucol: Vec<f64>,
     vcol: Vec<f64>,
+    /// Columns pushed in all; the first `macc` have `X = A_0⁻¹U` and `S⁻¹` computed.
     m: usize,
+    macc: usize,
+    /// `X = A_0⁻¹ U`, column l at `l*cap`.
+    xcol: Vec<f64>,
     /// Pending columns that are multiples of a unit vector (`U_l = a e_c`, `V_l = e_c`):
     /// their products with A⁻¹ are a column or a row of it, no multiply-adds.
-    uunit: [Option<(usize, f64)>; MAX_RANK],
-    vunit: [Option<usize>; MAX_RANK],
+    uunit: [Option<(usize, f64)>; MAX_PEND],
+    vunit: [Option<usize>; MAX_PEND],
     need_refactor: bool,
     b_fresh: bool,
     dirty: bool,
@@ -143,16 +151,18 @@ pub struct Evaluation {
     t2: Vec<f64>,
     t3: Vec<f64>,
     hbuf: Vec<(usize, f64)>,
-    xs: Vec<f64>,
-    zs: Vec<f64>,
-    yt: Vec<f64>,
-    /// The last Woodbury update `A⁻¹ ← A⁻¹ − Z Yᵀ`, not yet applied to `ainv`
-    /// (it is applied row by row inside the next pass over A⁻¹).
-    zs_pend: Vec<f64>,
-    yt_pend: Vec<f64>,
-    m_pend: usize,
+    /// Flush scratch: `Ỹ = A_0⁻ᵀ V` and `Ỹ S⁻ᵀ`, column l at `l*cap`.
+    ytil: Vec<f64>,
+    wt: Vec<f64>,
+    /// The capacitance `S = I + VᵀX` and its inverse (row-major, stride `MAX_PEND`),
+    /// extended by bordering as columns are added.
     smat: Vec<f64>,
     sinv: Vec<f64>,
+    /// Bordering scratch.
+    ebuf: Vec<f64>,
+    gbuf: Vec<f64>,
+    sig: Vec<f64>,
+    sigi: Vec<f64>,
     small: Vec<f64>,
 }
 
@@ -176,8 +186,10 @@ impl Evaluation {
             ucol: Vec::new(),
             vcol: Vec::new(),
             m: 0,
-            uunit: [None; MAX_RANK],
-            vunit: [None; MAX_RANK],
+            macc: 0,
+            xcol: Vec::new(),
+            uunit: [None; MAX_PEND],
+            vunit: [None; MAX_PEND],
             need_refactor: true,
             b_fresh: false,
             dirty: false,
@@ -194,15 +206,15 @@ impl Evaluation {
             t2: Vec::new(),
             t3: Vec::new(),
             hbuf: Vec::new(),
-            xs: Vec::new(),
-            zs: Vec::new(),
-            yt: Vec::new(),
-            zs_pend: Vec::new(),
-            yt_pend: Vec::new(),
-            m_pend: 0,
-            smat: vec![0.0; MAX_RANK * MAX_RANK],
-            sinv: vec![0.0; MAX_RANK * MAX_RANK],
-            small: vec![0.0; 2 * MAX_RANK],
+            ytil: Vec::new(),
+            wt: Vec::new(),
+            smat: vec![0.0; MAX_PEND * MAX_PEND],
+            sinv: vec![0.0; MAX_PEND * MAX_PEND],
+            ebuf: vec![0.0; MAX_PEND * MAX_PEND],
+            gbuf: vec![0.0; MAX_PEND * MAX_PEND],
+            sig: vec![0.0; MAX_PEND * MAX_PEND],
+            sigi: vec![0.0; MAX_PEND * MAX_PEND],
+            small: vec![0.0; 2 * MAX_PEND],
         }
     }
 
@@ -284,14 +296,19 @@ impl Evaluation {
         };
         self.phi = relayout(&self.phi, k);
         self.ainv = relayout(&self.ainv, k);
-        let mut u = vec![0.0; MAX_RANK * new_cap];
-        let mut v = vec![0.0; MAX_RANK * new_cap];
+        let mut u = vec![0.0; MAX_PEND * new_cap];
+        let mut v = vec![0.0; MAX_PEND * new_cap];
+        let mut x = vec![0.0; MAX_PEND * new_cap];
         for l in 0..self.m {
             u[l * new_cap..l * new_cap + k].copy_from_slice(&self.ucol[l * old..l * old + k]);
             v[l * new_cap..l * new_cap + k].copy_from_slice(&self.vcol[l * old..l * old + k]);
         }
+        for l in 0..self.macc {
+            x[l * new_cap..l * new_cap + k].copy_from_slice(&self.xcol[l * old..l * old + k]);
+        }
         self.ucol = u;
         self.vcol = v;
+        self.xcol = x;
         for buf in [
             &mut self.w, &mut self.q, &mut self.b, &mut self.diag_a, &mut self.rbar, &mut self.old_row,
             &mut self.old_col, &mut self.su, &mut self.sv, &mut self.hv, &mut self.htv, &mut self.t1,
@@ -299,15 +316,8 @@ impl Evaluation {
         ] {
             buf.resize(new_cap, 0.0);
         }
-        self.xs.resize(new_cap * MAX_RANK, 0.0);
-        self.zs.resize(new_cap * MAX_RANK, 0.0);
-        self.zs_pend.resize(new_cap * MAX_RANK, 0.0);
-        self.yt.resize(new_cap * MAX_RANK, 0.0);
-        let mut yp = vec![0.0; MAX_RANK * new_cap];
-        for l in 0..self.m_pend {
-            yp[l * new_cap..l * new_cap + k].copy_from_slice(&self.yt_pend[l * old..l * old + k]);
-        }
-        self.yt_pend = yp;
+        self.ytil = vec![0.0; MAX_PEND * new_cap];
+        self.wt = vec![0.0; MAX_PEND * new_cap];
         self.cap = new_cap;
     }
 
@@ -317,7 +327,7 @@ impl Evaluation {
 
     /// Appends a Woodbury pair from the scratch buffers `u`, `v` (length k).
     fn push_pair(&mut self, u: &[f64], v: &[f64]) {
-        if self.m >= MAX_RANK {
+        if self.m >= MAX_PEND || self.m - self.macc >= MAX_RANK {
             self.need_refactor = true;
             return;
         }
@@ -378,9 +388,9 @@ impl Evaluation {
             self.ucol[l * cap + c] = 0.0;
             self.vcol[l * cap + c] = 0.0;
         }
-        for l in 0..self.m_pend {
-            self.zs_pend[c * MAX_RANK + l] = 0.0;
-            self.yt_pend[l * cap + c] = 0.0;
+        // A_0 is bordered by diag(s): the new row of X = A_0⁻¹U is (1/s)·U[c,:] = 0
+        for l in 0..self.macc {
+            self.xcol[l * cap + c] = 0.0;
         }
         self.dirty = true;
         // Represented: diag(A, s) with inverse diag(A⁻¹, 1/s); the true new diagonal
@@ -599,20 +609,26 @@ impl Evaluation {
             }
             self.refactor()?;
         }
-        self.m = 0;
         self.dirty = false;
         Ok(())
     }
 
     /// The Woodbury update; false when it must be redone densely.
+    ///
+    /// `A_now = A_0 + U Vᵀ` with all columns since the last flush, so that
+    /// `A_now⁻¹ y = A_0⁻¹ y − X S⁻¹ Vᵀ A_0⁻¹ y` with `X = A_0⁻¹U`, `S = I + VᵀX`.
+    /// Per step only the new columns of X (one read-only pass over A_0⁻¹, which
+    /// also gives `A_0⁻¹ r`), the new border of S and its bordered inverse are
+    /// computed; `A_0⁻¹` itself is updated every few steps in one blocked
+    /// product ([`Evaluation::flush`]).
     #[inline(always)]
     fn incremental<M: Madd>(&mut self) -> bool {
-        let (k, cap, m) = (self.k, self.cap, self.m);
+        let (k, cap, m, m0) = (self.k, self.cap, self.m, self.macc);
         if !self.b_fresh {
             self.refresh_b::<M>();
         }
         // diagonal of A as now, and the ridge-scale check
-        for l in 0..m {
+        for l in m0..m {
             let (u, v) = (&self.ucol[l * cap..l * cap + k], &self.vcol[l * cap..l * cap + k]);
             for j in 0..k {
                 self.diag_a[j] += u[j] * v[j];
@@ -622,115 +638,68 @@ impl Evaluation {
         if !(scale <= 2.0 * self.scale_in_use && scale >= 0.5 * self.scale_in_use) {
             return false;
         }
-        // r0 = b − A_now w = b − q − U (Vᵀ w)
+        // r0 = b − A_now w = b − q − U_new (V_newᵀ w)   (q = A_prev w from the last residual)
         let r0 = &mut self.t1;
         r0[..k].copy_from_slice(&self.b[..k]);
         for j in 0..k {
             r0[j] -= self.q[j];
         }
-        for l in 0..m {
+        for l in m0..m {
             let vw = dot::<M>(&self.vcol[l * cap..l * cap + k], &self.w[..k]);
             axpy::<M>(-vw, &self.ucol[l * cap..l * cap + k], &mut r0[..k]);
         }
-        // Pass over A⁻¹: X = A⁻¹U (row-major k×m), z = A⁻¹ r0, Yᵀ = Vᵀ A⁻¹ (m×k).
-        let yt = &mut self.yt[..m * cap];
-        yt.iter_mut().for_each(|x| *x = 0.0);
-        let ainv = &mut self.ainv;
-        let mp = self.m_pend;
+        // Read-only pass over A_0⁻¹ (four rows at a time): the new columns of X, and z = A_0⁻¹ r0.
+        let ainv = &self.ainv;
         let mut i = 0;
-        // four rows at a time: each column of U and each row of Yᵀ is loaded once per block;
-        // the previous step's update is applied to each row first
         while i + 4 <= k {
-            if mp > 0 {
-                for r in i..i + 4 {
-                    M::sub_combination(&mut ainv[r * cap..r * cap + k], &self.zs_pend[r * MAX_RANK..r * MAX_RANK + mp], &self.yt_pend, cap);
-                }
-            }
             let rows = [
                 &ainv[i * cap..i * cap + k],
                 &ainv[(i + 1) * cap..(i + 1) * cap + k],
                 &ainv[(i + 2) * cap..(i + 2) * cap + k],
                 &ainv[(i + 3) * cap..(i + 3) * cap + k],
             ];
-            for l in 0..m {
+            for l in m0..m {
                 let x4 = match self.uunit[l] {
                     Some((c, a)) => [a * rows[0][c], a * rows[1][c], a * rows[2][c], a * rows[3][c]],
                     None => M::dot4(rows, &self.ucol[l * cap..l * cap + k]),
                 };
-                for r in 0..4 {
-                    self.xs[(i + r) * MAX_RANK + l] = x4[r];
-                }
-                if self.vunit[l].is_none() {
-                    let v = &self.vcol[l * cap + i..l * cap + i + 4];
-                    M::axpy4([v[0], v[1], v[2], v[3]], rows, &mut yt[l * cap..l * cap + k]);
-                }
+                self.xcol[l * cap + i..l * cap + i + 4].copy_from_slice(&x4);
             }
             let z4 = M::dot4(rows, &r0[..k]);
             self.t2[i..i + 4].copy_from_slice(&z4);
             i += 4;
         }
         while i < k {
-            if mp > 0 {
-                M::sub_combination(&mut ainv[i * cap..i * cap + k], &self.zs_pend[i * MAX_RANK..i * MAX_RANK + mp], &self.yt_pend, cap);
-            }
             let row = &ainv[i * cap..i * cap + k];
-            for l in 0..m {
-                self.xs[i * MAX_RANK + l] = match self.uunit[l] {
+            for l in m0..m {
+                self.xcol[l * cap + i] = match self.uunit[l] {
                     Some((c, a)) => a * row[c],
                     None => dot::<M>(row, &self.ucol[l * cap..l * cap + k]),
                 };
-                if self.vunit[l].is_none() {
-                    axpy::<M>(self.vcol[l * cap + i], row, &mut yt[l * cap..l * cap + k]);
-                }
             }
             self.t2[i] = dot::<M>(row, &r0[..k]);
             i += 1;
         }
-        // Yᵀ rows of unit V columns: rows of the (now current) A⁻¹
+        // the new border of S = I + VᵀX
         for l in 0..m {
-            if let Some(c) = self.vunit[l] {
-                yt[l * cap..l * cap + k].copy_from_slice(&ainv[c * cap..c * cap + k]);
+            let lo = if l < m0 { m0 } else { 0 };
+            for l2 in lo..m {
+                let vx = match self.vunit[l] {
+                    Some(c) => self.xcol[l2 * cap + c],
+                    None => dot::<M>(&self.vcol[l * cap..l * cap + k], &self.xcol[l2 * cap..l2 * cap + k]),
+                };
+                self.smat[l * MAX_PEND + l2] = vx + if l == l2 { 1.0 } else { 0.0 };
             }
         }
-        // S = I + Vᵀ X, inverted (Gauss–Jordan, partial pivoting)
-        for l in 0..m {
-            for l2 in 0..m {
-                let mut acc = if l == l2 { 1.0 } else { 0.0 };
-                let v = &self.vcol[l * cap..l * cap + k];
-                for i in 0..k {
-                    acc += v[i] * self.xs[i * MAX_RANK + l2];
-                }
-                self.smat[l * m + l2] = acc;
-            }
-        }
-        if !invert_small(&mut self.smat[..m * m], &mut self.sinv[..m * m], m) {
+        if !self.border_inverse(m0, m) {
             return false;
         }
-        // Z = X S⁻¹
-        for i in 0..k {
-            for l2 in 0..m {
-                let mut acc = 0.0;
-                for l in 0..m {
-                    acc += self.xs[i * MAX_RANK + l] * self.sinv[l * m + l2];
-                }
-                self.zs[i * MAX_RANK + l2] = acc;
-            }
+        self.macc = m;
+        // w += A_now⁻¹ r0
+        self.lowrank_correct::<M>();
+        for j in 0..k {
+            self.w[j] += self.t2[j];
         }
-        // w += z − Z (Vᵀ z)
-        for l in 0..m {
-            self.small[l] = dot::<M>(&self.vcol[l * cap..l * cap + k], &self.t2[..k]);
-        }
-        for i in 0..k {
-            let mut acc = self.t2[i];
-            for l in 0..m {
-                acc -= self.zs[i * MAX_RANK + l] * self.small[l];
-            }
-            self.w[i] += acc;
-        }
-        // A⁻¹ ← A⁻¹ − Z Yᵀ, deferred to the next pass over A⁻¹
-        std::mem::swap(&mut self.zs, &mut self.zs_pend);
-        std::mem::swap(&mut self.yt, &mut self.yt_pend);
-        self.m_pend = m;
         // residual of the true system, refinement
         let mut bwd = self.residual::<M>();
         let mut sweeps = 0;
@@ -741,9 +710,148 @@ impl Evaluation {
             self.stats.refinements += 1;
         }
         self.since_refactor += 1;
-        bwd.is_finite() && bwd <= REJECT && self.w[..k].iter().all(|x| x.is_finite())
+        let ok = bwd.is_finite() && bwd <= REJECT && self.w[..k].iter().all(|x| x.is_finite());
+        if ok && self.m >= self.flush_at() {
+            self.flush();
+        }
+        ok
     }
 
+    /// Accumulated columns at which `A_0⁻¹` is brought up to date: the per-step
+    /// cost of the border grows with the count, the flush costs `2 m k²` in a
+    /// blocked product.
+    fn flush_at(&self) -> usize {
+        (self.k / 5).clamp(16, 64)
+    }
+
+    /// `A_0⁻¹ ← A_0⁻¹ − X S⁻¹ (Vᵀ A_0⁻¹)`, as blocked products (faer matmul) on the
+    /// transposed views: `A_0⁻ᵀ −= (A_0⁻ᵀ V) S⁻ᵀ Xᵀ`. Then no column is pending.
+    fn flush(&mut self) {
+        use faer::{MatMut, MatRef};
+        let (k, cap, p) = (self.k, self.cap, self.macc);
+        debug_assert_eq!(self.m, self.macc);
+        if p > 0 {
+            {
+                let at = MatRef::from_column_major_slice_with_stride(&self.ainv[..], k, k, cap);
+                let v = MatRef::from_column_major_slice_with_stride(&self.vcol[..], k, p, cap);
+                let y = MatMut::from_column_major_slice_with_stride_mut(&mut self.ytil[..], k, p, cap);
+                faer::linalg::matmul::matmul(y, Accum::Replace, at, v, 1.0, Par::Seq);
+            }
+            {
+                let y = MatRef::from_column_major_slice_with_stride(&self.ytil[..], k, p, cap);
+                let sit = MatRef::from_column_major_slice_with_stride(&self.sinv[..], p, p, MAX_PEND);
+                let wt = MatMut::from_column_major_slice_with_stride_mut(&mut self.wt[..], k, p, cap);
+                faer::linalg::matmul::matmul(wt, Accum::Replace, y, sit, 1.0, Par::Seq);
+            }
+            {
+                let wt = MatRef::from_column_major_slice_with_stride(&self.wt[..], k, p, cap);
+                let x = MatRef::from_column_major_slice_with_stride(&self.xcol[..], k, p, cap);
+                let at = MatMut::from_column_major_slice_with_stride_mut(&mut self.ainv[..], k, k, cap);
+                faer::linalg::matmul::matmul(at, Accum::Add, wt, x.transpose(), -1.0, Par::Seq);
+            }
+        }
+        self.m = 0;
+        self.macc = 0;
+    }
+
+    /// Extends `S⁻¹` from the leading `m0×m0` block to `m×m` (block inverse with
+    /// the Schur complement of the new border); false if the complement is singular.
+    fn border_inverse(&mut self, m0: usize, m: usize) -> bool {
+        const P: usize = MAX_PEND;
+        let n = m - m0;
+        if n == 0 {
+            return true;
+        }
+        // E = S₀⁻¹ B (m0×n), B = S[0..m0, m0..m]
+        for a in 0..m0 {
+            for c in 0..n {
+                let mut acc = 0.0;
+                for l in 0..m0 {
+                    acc += self.sinv[a * P + l] * self.smat[l * P + m0 + c];
+                }
+                self.ebuf[a * P + c] = acc;
+            }
+        }
+        // Σ = D − C E, C = S[m0..m, 0..m0]
+        for r in 0..n {
+            for c in 0..n {
+                let mut acc = self.smat[(m0 + r) * P + m0 + c];
+                for l in 0..m0 {
+                    acc -= self.smat[(m0 + r) * P + l] * self.ebuf[l * P + c];
+                }
+                self.sig[r * n + c] = acc;
+            }
+        }
+        if !invert_small(&mut self.sig[..n * n], &mut self.sigi[..n * n], n) {
+            return false;
+        }
+        // F = C S₀⁻¹ (n×m0), G = Σ⁻¹ F
+        for r in 0..n {
+            for a in 0..m0 {
+                let mut acc = 0.0;
+                for l in 0..m0 {
+                    acc += self.smat[(m0 + r) * P + l] * self.sinv[l * P + a];
+                }
+                self.sig[r * m0.max(1) + a] = acc;
+            }
+        }
+        for r in 0..n {
+            for a in 0..m0 {
+                let mut acc = 0.0;
+                for l in 0..n {
+                    acc += self.sigi[r * n + l] * self.sig[l * m0.max(1) + a];
+                }
+                self.gbuf[r * P + a] = acc;
+            }
+        }
+        // S⁻¹ = [[S₀⁻¹ + E G, −E Σ⁻¹], [−G, Σ⁻¹]]
+        for a in 0..m0 {
+            for b in 0..m0 {
+                let mut acc = 0.0;
+                for c in 0..n {
+                    acc += self.ebuf[a * P + c] * self.gbuf[c * P + b];
+                }
+                self.sinv[a * P + b] += acc;
+            }
+            for c in 0..n {
+                let mut acc = 0.0;
+                for l in 0..n {
+                    acc += self.ebuf[a * P + l] * self.sigi[l * n + c];
+                }
+                self.sinv[a * P + m0 + c] = -acc;
+            }
+        }
+        for r in 0..n {
+            for b in 0..m0 {
+                self.sinv[(m0 + r) * P + b] = -self.gbuf[r * P + b];
+            }
+            for c in 0..n {
+                self.sinv[(m0 + r) * P + m0 + c] = self.sigi[r * n + c];
+            }
+        }
+        let ok = self.sinv[..m * P].iter().all(|x| x.is_finite());
+        ok
+    }
+
+    /// `t2 ← t2 − X S⁻¹ Vᵀ t2` (with `t2 = A_0⁻¹ y` on entry, `A_now⁻¹ y` on exit).
+    #[inline(always)]
+    fn lowrank_correct<M: Madd>(&mut self) {
+        let (k, cap, p) = (self.k, self.cap, self.macc);
+        if p == 0 {
+            return;
+        }
+        for l in 0..p {
+            self.small[l] = match self.vunit[l] {
+                Some(c) => self.t2[c],
+                None => dot::<M>(&self.vcol[l * cap..l * cap + k], &self.t2[..k]),
+            };
+        }
+        for l in 0..p {
+            let row = &self.sinv[l * MAX_PEND..l * MAX_PEND + p];
+            self.small[MAX_PEND + l] = row.iter().zip(&self.small[..p]).map(|(a, b)| a * b).sum();
+        }
+        M::sub_combination(&mut self.t2[..k], &self.small[MAX_PEND..MAX_PEND + p], &self.xcol, cap);
+    }
     #[inline(always)]
     fn refresh_b<M: Madd>(&mut self) {
         let (k, cap) = (self.k, self.cap);
@@ -794,21 +902,14 @@ impl Evaluation {
         self.stats.backward_error
     }
 
-    /// w += A⁻¹ r with r in t1.
+    /// w += A_now⁻¹ r with r in t1.
     #[inline(always)]
     fn refine<M: Madd>(&mut self) {
-        let (k, cap, mp) = (self.k, self.cap, self.m_pend);
-        // (A⁻¹ − Z Yᵀ) r with the pending update
-        for l in 0..mp {
-            self.small[MAX_RANK + l] = dot::<M>(&self.yt_pend[l * cap..l * cap + k], &self.t1[..k]);
-        }
+        let (k, cap) = (self.k, self.cap);
         for i in 0..k {
-            let mut acc = dot::<M>(&self.ainv[i * cap..i * cap + k], &self.t1[..k]);
-            for l in 0..mp {
-                acc -= self.zs_pend[i * MAX_RANK + l] * self.small[MAX_RANK + l];
-            }
-            self.t2[i] = acc;
+            self.t2[i] = dot::<M>(&self.ainv[i * cap..i * cap + k], &self.t1[..k]);
         }
+        self.lowrank_correct::<M>();
         for i in 0..k {
             self.w[i] += self.t2[i];
         }
@@ -821,7 +922,7 @@ impl Evaluation {
         self.since_refactor = 0;
         self.need_refactor = false;
         self.m = 0;
-        self.m_pend = 0;
+        self.macc = 0;
         let phi = Mat::from_fn(k, k, |i, j| self.phi[i * cap + j]);
         let hphi = Mat::from_fn(k, k, |i, j| self.hrows[i].iter().map(|&(c, h)| h * self.phi[c * cap + j]).sum::<f64>());
         let mut a = Mat::<f64>::zeros(k, k);
@@ -961,15 +1062,6 @@ pub(crate) trait Madd {
     fn dot4(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
         [Self::dot(rows[0], u), Self::dot(rows[1], u), Self::dot(rows[2], u), Self::dot(rows[3], u)]
     }
-    /// `y += Σ_r alpha_r rows_r`.
-    #[inline(always)]
-    fn axpy4(alpha: [f64; 4], rows: [&[f64]; 4], y: &mut [f64]) {
-        for r in 0..4 {
-            if alpha[r] != 0.0 {
-                Self::axpy(alpha[r], rows[r], y);
-            }
-        }
-    }
     /// `row −= Σ_l coef_l ys[l·stride ..]`.
     #[inline(always)]
     fn sub_combination(row: &mut [f64], coef: &[f64], ys: &[f64], stride: usize) {
@@ -1036,11 +1128,6 @@ impl Madd for Fused {
     fn dot4(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
         // SAFETY: as above.
         unsafe { simd::dot4(rows, u) }
-    }
-    #[inline(always)]
-    fn axpy4(alpha: [f64; 4], rows: [&[f64]; 4], y: &mut [f64]) {
-        // SAFETY: as above.
-        unsafe { simd::axpy4(alpha, rows, y) }
     }
     #[inline(always)]
     fn sub_combination(row: &mut [f64], coef: &[f64], ys: &[f64], stride: usize) {
@@ -1111,32 +1198,6 @@ mod simd {
             out[r] = t;
         }
         out
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    #[inline]
-    pub(super) unsafe fn axpy4(alpha: [f64; 4], rows: [&[f64]; 4], y: &mut [f64]) {
-        let n = y.len().min(rows[0].len()).min(rows[1].len()).min(rows[2].len()).min(rows[3].len());
-        let py = y.as_mut_ptr();
-        let p = [rows[0].as_ptr(), rows[1].as_ptr(), rows[2].as_ptr(), rows[3].as_ptr()];
-        let a = [_mm256_set1_pd(alpha[0]), _mm256_set1_pd(alpha[1]), _mm256_set1_pd(alpha[2]), _mm256_set1_pd(alpha[3])];
-        let mut i = 0;
-        while i + 4 <= n {
-            let mut acc = _mm256_loadu_pd(py.add(i));
-            for r in 0..4 {
-                acc = _mm256_fmadd_pd(a[r], _mm256_loadu_pd(p[r].add(i)), acc);
-            }
-            _mm256_storeu_pd(py.add(i), acc);
-            i += 4;
-        }
-        while i < n {
-            let mut t = *py.add(i);
-            for r in 0..4 {
-                t = alpha[r].mul_add(*p[r].add(i), t);
-            }
-            *py.add(i) = t;
-            i += 1;
-        }
     }
 
     #[target_feature(enable = "avx2,fma")]
