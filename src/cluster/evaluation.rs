@@ -4,12 +4,17 @@
 //! step. Per step only a few things change — the winner's row and column of Φ
 //! (Eq. 23), the departing cluster's row of H and its R̄, and sometimes a new
 //! cluster that borders the system — so the change of `A = ΦᵀHΦ + βI` has rank
-//! ≤ 6. [`Evaluation`] keeps an explicit inverse of A up to date with the
-//! Woodbury identity (O(k²·r) per step instead of O(k³)), warm-starts from the
-//! previous weights, checks the residual of the **true** current system (A is
-//! applied through Φ and the sparse H, never from a drifting copy), refines
-//! iteratively when needed, and refactorises densely (faer LU) when the
-//! residual, a counter, the size of the pending update or the ridge scale says so.
+//! ≤ 6. [`Evaluation`] keeps an explicit `A_0⁻¹` of the system as it was at the
+//! last *flush*, and all the changes since as Woodbury columns, `A = A_0 + UVᵀ`:
+//! a solve needs `A_0⁻¹` only for the new columns of `X = A_0⁻¹U` and for
+//! `A_0⁻¹r` (one read-only pass), the capacitance `S = I + VᵀX` grows by a
+//! border whose inverse is extended blockwise, and every few steps `A_0⁻¹` is
+//! brought up to date in one blocked product (faer matmul). Each solve
+//! warm-starts from the previous weights, checks the residual of the **true**
+//! current system (A is applied through Φ and the sparse H, never from a
+//! drifting copy), refines iteratively when needed, and refactorises densely
+//! (faer LU) when the residual, a counter, the size of the pending update or
+//! the ridge scale says so.
 //!
 //! **The ridge.** β = `beta` × the mean absolute diagonal of ΦᵀHΦ *measured at
 //! the last dense refactorisation* ([`Evaluation::beta_in_use`]); a refactor is
@@ -21,15 +26,20 @@
 //! [`dense_reference`] is an honest fresh solve of the same system: Φ from the
 //! clusters, H and R̄ from the model, ΦᵀHΦ formed by a dense product, faer LU.
 //!
-//! **Cost per step** (k clusters, r ≈ 5 pending columns): one pass over Φ for
-//! the products of the Φ change, one pass over A⁻¹ (4 rows at a time) that
-//! applies the previous step's deferred update `A⁻¹ −= Z Yᵀ` and computes
-//! `X = A⁻¹U`, `Yᵀ = VᵀA⁻¹` and `A⁻¹r`, and two passes over Φ for the residual
-//! of the true system — about 20 k² multiply-adds, AVX2 + FMA kernels chosen at
-//! run time (`EMRL_NO_SIMD` forces the portable ones). A dense refactorisation
-//! (O(k³)) happens every `refactor_every` solves, when the ridge scale drifts,
-//! when more than 48 columns are pending, when a refined residual stays above
-//! 1e-12, and for k ≤ 12; it allocates, the per-step path does not.
+//! **Cost per step** (k clusters, m ≈ 5 new columns, p ≤ 64 accumulated): one
+//! pass over Φ for the products of the Φ change; one read-only pass over `A_0⁻¹`
+//! (the non-unit new columns of X and `A_0⁻¹r`; a unit column `a e_c` is a
+//! column read); O(k·p·m) for the border of S and O(p²m) for its inverse; two
+//! passes over Φ for the residual of the true system; and, amortised, `2 m k²`
+//! multiply-adds of blocked products for the flush (`Ỹ = A_0⁻ᵀV`, then
+//! `A_0⁻ᵀ −= Ỹ S⁻ᵀ Xᵀ`) every `clamp(k/5, 16, 64)` columns. At k = 400 the
+//! matrices (1.3 MB each) do not fit together in L2 and the passes are bound by
+//! memory bandwidth. AVX2 + FMA kernels are chosen at run time (`EMRL_NO_SIMD`
+//! forces the portable ones). A dense refactorisation (O(k³)) happens every
+//! `refactor_every` solves, when the ridge scale drifts, when a solve brings more
+//! than 48 new columns or 112 are pending, when a refined residual stays above
+//! 1e-12, and for k ≤ 12; it allocates, as may the flush's blocked products
+//! (faer's packing buffers); the rest of the per-step path does not.
 
 use super::mixture::Mixture;
 use super::model::ClusterModel;
