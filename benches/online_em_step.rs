@@ -7,6 +7,11 @@
 //! random policy; the agent's own action choices are clustered but do not steer
 //! the replay. The agent is warmed up on the stream until it holds `k` clusters
 //! (the cap), then each measured iteration is one further step.
+//!
+//! The time reported is the measuring thread's CPU time (Linux
+//! `/proc/thread-self/schedstat`; wall time where that is unavailable), so that
+//! other processes on a shared machine do not inflate it; set
+//! `EMRL_BENCH_WALL=1` for wall time.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, PerDim};
@@ -17,6 +22,15 @@ use emrl::env::Environment;
 use emrl::seed::rng_from_seed;
 use rand::Rng;
 use std::time::{Duration, Instant};
+
+/// CPU time this thread has run (Linux), or `None`.
+fn thread_cpu() -> Option<Duration> {
+    if std::env::var_os("EMRL_BENCH_WALL").is_some() {
+        return None;
+    }
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    Some(Duration::from_nanos(s.split_whitespace().next()?.parse().ok()?))
+}
 
 struct Stream {
     /// (observation, reward of the step that led to it, terminated, truncated); an
@@ -115,11 +129,15 @@ fn bench(c: &mut Criterion) {
             let mut steps = 0u64;
             group.bench_function(BenchmarkId::new(name, format!("k{k}_a{actions}")), |b| {
                 b.iter_custom(|iters| {
+                    let cpu0 = thread_cpu();
                     let start = Instant::now();
                     for _ in 0..iters {
                         replay.step(&mut agent);
                     }
-                    let dt = start.elapsed();
+                    let dt = match (cpu0, thread_cpu()) {
+                        (Some(a), Some(b)) => b.saturating_sub(a),
+                        _ => start.elapsed(),
+                    };
                     steps += iters;
                     assert_eq!(agent.num_clusters(), k);
                     dt
