@@ -1,0 +1,239 @@
+//! `REPORT.md`: per experiment, each method's final measure ± CI, the paper's
+//! claim beside it and whether this run holds it, the plot, the settings used and
+//! the run time. Written from the `summary.json` files, never from live agents.
+
+use super::results::{Summary, Verdict};
+use super::spec::ExperimentError;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// One experiment's entry in the report: its summary, or the error that stopped it.
+pub enum Entry {
+    Done(Box<Summary>),
+    Failed { id: String, error: String },
+    /// Not run yet (an interrupted or running `reproduce all`).
+    Pending { id: String },
+}
+
+impl Entry {
+    pub fn clone_entry(&self) -> Entry {
+        match self {
+            Entry::Done(s) => Entry::Done(s.clone()),
+            Entry::Failed { id, error } => Entry::Failed { id: id.clone(), error: error.clone() },
+            Entry::Pending { id } => Entry::Pending { id: id.clone() },
+        }
+    }
+}
+
+fn ci(c: Option<[f64; 2]>) -> String {
+    c.map(|[lo, hi]| format!("[{lo:.3}, {hi:.3}]")).unwrap_or_else(|| "n/a (one trial)".into())
+}
+
+/// Renders the report (`out` is the results root the plots are relative to).
+/// `out` is the results root (plots are linked relative to it and only when they exist).
+pub fn render(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# emrl: reproduction report\n");
+    let _ = writeln!(
+        s,
+        "emrl {} — {} experiments ({} finished), total run time {:.1} s{}.\n",
+        env!("CARGO_PKG_VERSION"),
+        entries.len(),
+        entries.iter().filter(|e| matches!(e, Entry::Done(_))).count(),
+        total_wall_s,
+        if quick { " (**--quick smoke scale: too few trials and episodes to test any claim**)" } else { "" }
+    );
+    let _ = writeln!(
+        s,
+        "Each check compares two methods' 95% Student-t confidence intervals over trials: \
+         non-overlapping in the claimed direction → **holds**; overlapping → **not resolved**; \
+         non-overlapping the other way → **does not hold**.\n"
+    );
+    let _ = writeln!(s, "| experiment | claim check | verdict |\n|---|---|---|");
+    for e in entries {
+        match e {
+            Entry::Done(sm) => {
+                let (c, v) = match &sm.check {
+                    Some(c) => (format!("{} vs {}", c.better, c.than), c.verdict.text().to_string()),
+                    None => ("—".into(), "—".into()),
+                };
+                let _ = writeln!(s, "| [{}](#{}) | {c} | {v} |", sm.experiment, sm.experiment);
+            }
+            Entry::Failed { id, .. } => {
+                let _ = writeln!(s, "| {id} | — | **failed** |");
+            }
+            Entry::Pending { id } => {
+                let _ = writeln!(s, "| {id} | — | not run yet |");
+            }
+        }
+    }
+    s.push('\n');
+    for e in entries {
+        match e {
+            Entry::Failed { id, error } => {
+                let _ = writeln!(s, "## {id}\n\n**The run failed:** {error}\n");
+            }
+            Entry::Done(sm) => section(&mut s, sm, out),
+            Entry::Pending { .. } => {}
+        }
+    }
+    s
+}
+
+fn section(s: &mut String, sm: &Summary, out: &Path) {
+    let _ = writeln!(s, "## {}\n\n{}\n", sm.experiment, sm.title);
+    if !sm.claim.is_empty() {
+        let _ = writeln!(s, "**Paper's claim.** {}\n", sm.claim);
+    }
+    if let Some(c) = &sm.check {
+        let word = match c.verdict {
+            Verdict::Holds => "**holds**",
+            Verdict::NotResolved => "**not resolved**",
+            Verdict::DoesNotHold => "**does not hold**",
+        };
+        let _ = writeln!(s, "**Check:** {} better than {} — {word} in this run: {}.\n", c.better, c.than, c.explanation);
+    }
+    let _ = writeln!(
+        s,
+        "| method | final {} (mean) | 95% CI | mean over episodes | 95% CI | basis size | terminated | steps (last) | wall s |",
+        sm.measure.label()
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+    for l in &sm.method_order {
+        if let Some(m) = sm.methods.get(l) {
+            let _ = writeln!(
+                s,
+                "| {l} ({}) | {:.3} | {} | {:.3} | {} | {:.1} | {:.0}% | {:.1} | {:.1} |",
+                m.method,
+                m.final_mean,
+                ci(m.final_ci95),
+                m.mean_over_episodes,
+                ci(m.mean_over_episodes_ci95),
+                m.mean_basis_size,
+                100.0 * m.terminated_fraction,
+                m.mean_steps_last,
+                m.wall_s
+            );
+        }
+    }
+    let _ = writeln!(s, "\n![{0}]({0}/curve.png)\n", sm.experiment);
+    if sm.check.is_none() {
+        if let Some((label, m)) = best(sm) {
+            let _ = writeln!(
+                s,
+                "**Best:** `{label}` (mean over episodes of the measure {:.3}, final {:.3}); without a claim check, \
+                 \"best\" is the highest mean over episodes, CIs in the table.\n",
+                m.mean_over_episodes, m.final_mean
+            );
+        }
+    }
+    for l in &sm.method_order {
+        let p = format!("{}/policy-{l}.png", sm.experiment);
+        if out.join(&p).exists() {
+            let _ = writeln!(s, "Greedy policy of `{l}` (trial 0):\n\n![policy {l}]({p})\n");
+        }
+    }
+    let _ = writeln!(
+        s,
+        "Settings: {} trials × {} episodes, seed {}{}, run time {:.1} s. Domain: `{}`{}.\n",
+        sm.trials,
+        sm.episodes,
+        sm.seed,
+        if sm.quick { " (--quick)" } else { "" },
+        sm.wall_s,
+        serde_json::to_string(&sm.domain).unwrap_or_default(),
+        sm.policy.as_ref().map(|p| format!(", policy `{p}`")).unwrap_or_default()
+    );
+    for l in &sm.method_order {
+        if let Some(m) = sm.methods.get(l) {
+            let _ = writeln!(s, "- `{l}`: `{}` with `{}`", m.method, serde_json::to_string(&m.params).unwrap_or_default());
+        }
+    }
+    if !sm.notes.is_empty() {
+        let _ = writeln!(s, "\nSettings the paper does not give, and what this file chose:\n");
+        for n in &sm.notes {
+            let _ = writeln!(s, "- {n}");
+        }
+    }
+    s.push('\n');
+}
+
+/// The method with the best mean over episodes (by the measure's direction).
+pub fn best(sm: &Summary) -> Option<(&str, &super::results::MethodSummary)> {
+    let sign = if sm.measure.higher_is_better() { 1.0 } else { -1.0 };
+    sm.method_order
+        .iter()
+        .filter_map(|l| sm.methods.get(l).map(|m| (l.as_str(), m)))
+        .filter(|(_, m)| m.mean_over_episodes.is_finite())
+        .max_by(|a, b| (sign * a.1.mean_over_episodes).total_cmp(&(sign * b.1.mean_over_episodes)))
+}
+
+/// Writes `<out>/REPORT.md`.
+pub fn write(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> Result<(), ExperimentError> {
+    let path = out.join("REPORT.md");
+    std::fs::write(&path, render(out, entries, total_wall_s, quick)).map_err(|e| ExperimentError::io(&path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::results::{CheckResult, MethodSummary};
+    use crate::experiment::spec::{CheckOn, Measure};
+    use std::collections::BTreeMap;
+
+    fn summary() -> Summary {
+        let m = |mean: f64| MethodSummary {
+            method: "random".into(),
+            params: serde_json::json!({}),
+            trials: 3,
+            final_mean: mean,
+            final_ci95: Some([mean - 1.0, mean + 1.0]),
+            final_sd: Some(1.0),
+            mean_over_episodes: mean,
+            mean_over_episodes_ci95: Some([mean - 1.0, mean + 1.0]),
+            mean_basis_size: 0.0,
+            terminated_fraction: 0.5,
+            mean_steps_last: 10.0,
+            wall_s: 1.0,
+        };
+        let mut methods = BTreeMap::new();
+        methods.insert("a".to_string(), m(-5.0));
+        methods.insert("b".to_string(), m(-9.0));
+        Summary {
+            experiment: "x".into(),
+            title: "X".into(),
+            claim: "a beats b".into(),
+            notes: vec!["episodes chosen".into()],
+            measure: Measure::Return { window: 2 },
+            trials: 3,
+            episodes: 4,
+            seed: 1,
+            quick: false,
+            version: "0".into(),
+            domain: serde_json::json!({"env": "boyan-chain"}),
+            policy: None,
+            method_order: vec!["a".into(), "b".into()],
+            methods,
+            check: Some(CheckResult { better: "a".into(), than: "b".into(), on: CheckOn::Final, verdict: Verdict::Holds, explanation: "e".into() }),
+            wall_s: 2.5,
+        }
+    }
+
+    #[test]
+    fn report_states_claims_verdicts_settings_and_pending_runs() {
+        let entries = vec![
+            Entry::Done(Box::new(summary())),
+            Entry::Failed { id: "y".into(), error: "boom".into() },
+            Entry::Pending { id: "z".into() },
+        ];
+        let r = render(Path::new("/nonexistent"), &entries, 12.0, false);
+        assert!(r.contains("| [x](#x) | a vs b | holds |"), "{r}");
+        assert!(r.contains("| y | — | **failed** |") && r.contains("boom"));
+        assert!(r.contains("| z | — | not run yet |"));
+        assert!(r.contains("**Paper's claim.** a beats b"));
+        assert!(r.contains("| a (random) | -5.000 | [-6.000, -4.000] |"), "{r}");
+        assert!(r.contains("3 trials × 4 episodes, seed 1") && r.contains("- episodes chosen"));
+        assert!(r.contains("total run time 12.0 s") && r.contains("![x](x/curve.png)"));
+        assert!(!r.contains("policy-a.png"), "policy plots are linked only when they exist");
+    }
+}
