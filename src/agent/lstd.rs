@@ -78,6 +78,8 @@ pub struct LstdAgent {
     total_steps: u64,
     residual: Option<f64>,
     ill_conditioned: u64,
+    rbf: RbfGridParams,
+    bounds: Bounds,
 }
 
 impl LstdAgent {
@@ -116,6 +118,8 @@ impl LstdAgent {
             total_steps: 0,
             residual: None,
             ill_conditioned: 0,
+            rbf: params.rbf.clone(),
+            bounds: bounds.clone(),
         })
     }
 
@@ -258,6 +262,16 @@ impl Agent for LstdAgent {
             ill_conditioned_solves: self.ill_conditioned,
             total_steps: self.total_steps,
         }
+    }
+
+    fn saved_state(&self) -> Option<crate::agent::saved::LearnedState> {
+        Some(crate::agent::saved::LearnedState::Linear(crate::agent::saved::LinearState {
+            bounds_low: self.bounds.low.clone(),
+            bounds_high: self.bounds.high.clone(),
+            num_actions: 1,
+            rbf: self.rbf.clone(),
+            theta: self.w.clone(),
+        }))
     }
 }
 

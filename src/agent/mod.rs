@@ -11,6 +11,7 @@
 //! the environment, which then has a single action, and `V(s) = Q(s, 0)`.
 
 pub mod online_em;
+pub mod saved;
 pub mod random;
 
 use thiserror::Error;
@@ -79,6 +80,12 @@ pub trait Agent: Send {
 
     /// Diagnostics for the records.
     fn diagnostics(&self) -> Diagnostics;
+
+    /// What the agent learned, for a saved-agent file ([`saved::SavedAgent`]);
+    /// `None` for a method that cannot be saved.
+    fn saved_state(&self) -> Option<saved::LearnedState> {
+        None
+    }
 }
 
 /// Index of the largest value, the first on ties; NaN values are never chosen.

@@ -244,6 +244,7 @@ pub struct OnlineEmAgent {
     q: Vec<f64>,
     max_abs_q: f64,
     timing: StepTiming,
+    bounds: Bounds,
 }
 
 impl OnlineEmAgent {
@@ -265,6 +266,7 @@ impl OnlineEmAgent {
             q: vec![0.0; num_actions],
             max_abs_q: 0.0,
             timing: StepTiming::default(),
+            bounds: bounds.clone(),
         })
     }
 
@@ -318,23 +320,7 @@ impl OnlineEmAgent {
 
     /// Eq. 25: `Q(s, a) = Σ_j exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a} w_j`.
     fn q_into(&self, s: &[f64], out: &mut [f64]) {
-        out.iter_mut().for_each(|x| *x = 0.0);
-        let mix = &self.learner.mixture;
-        let w = self.learner.eval.weights();
-        let m = self.num_actions.min(out.len());
-        for (j, &wj) in w.iter().enumerate().take(mix.len()) {
-            if wj == 0.0 {
-                continue;
-            }
-            let g = mix.gauss_kernel(s, j) * wj;
-            if g == 0.0 {
-                continue;
-            }
-            let rho = mix.rho(j);
-            for a in 0..m {
-                out[a] += g * rho[a];
-            }
-        }
+        cluster_q(&self.learner.mixture, self.learner.eval.weights(), self.num_actions, s, out);
     }
 
     fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
@@ -394,6 +380,27 @@ impl OnlineEmAgent {
 
     fn weights_error(&self) -> AgentError {
         self.non_finite("weights")
+    }
+}
+
+/// Eq. 25 over a mixture and weights: `out[a] = Σ_j exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a} w_j`
+/// for `a < min(num_actions, out.len())`. The trained agent and a loaded
+/// [`SavedPolicy`](super::saved::SavedPolicy) both call this, so their Q values agree exactly.
+pub fn cluster_q(mix: &crate::cluster::mixture::Mixture, w: &[f64], num_actions: usize, s: &[f64], out: &mut [f64]) {
+    out.iter_mut().for_each(|x| *x = 0.0);
+    let m = num_actions.min(out.len());
+    for (j, &wj) in w.iter().enumerate().take(mix.len()) {
+        if wj == 0.0 {
+            continue;
+        }
+        let g = mix.gauss_kernel(s, j) * wj;
+        if g == 0.0 {
+            continue;
+        }
+        let rho = mix.rho(j);
+        for a in 0..m {
+            out[a] += g * rho[a];
+        }
     }
 }
 
@@ -463,6 +470,21 @@ impl Agent for OnlineEmAgent {
             ill_conditioned_solves: st.ill_conditioned,
             total_steps: self.total_steps,
         }
+    }
+
+    fn saved_state(&self) -> Option<super::saved::LearnedState> {
+        let mix = &self.learner.mixture;
+        let k = mix.len();
+        let mut weights = self.learner.eval.weights().to_vec();
+        weights.resize(k, 0.0);
+        Some(super::saved::LearnedState::Clusters(super::saved::ClusterState {
+            bounds_low: self.bounds.low.clone(),
+            bounds_high: self.bounds.high.clone(),
+            num_actions: self.num_actions,
+            mixture: mix.state(),
+            departures: (0..k).map(|j| self.learner.model.n(j)).collect(),
+            weights,
+        }))
     }
 }
 

@@ -200,6 +200,8 @@ pub struct OnlineLspiAgent {
     ill_conditioned: u64,
     refinements: u64,
     check_every_solve: bool,
+    rbf: RbfGridParams,
+    bounds: Bounds,
 }
 
 impl OnlineLspiAgent {
@@ -284,6 +286,8 @@ impl OnlineLspiAgent {
             refinements: 0,
             check_every_solve: params.check_every_solve,
             grid,
+            rbf: params.rbf.clone(),
+            bounds: bounds.clone(),
         })
     }
 
@@ -688,6 +692,19 @@ fn rel(mt: &[f64], z: &[f64]) -> f64 {
     }
 }
 
+/// `Q(s, b) = φ(s, b)ᵀ θ` for every block `b < out.len()` (`out[b]` accumulates the
+/// active kernels in the grid's order). The trained agents and a loaded
+/// [`SavedPolicy`](super::saved::SavedPolicy) call this, so their Q values agree exactly.
+pub fn linear_q(grid: &RbfGrid, theta: &[f64], observation: &[f64], out: &mut [f64]) {
+    out.fill(0.0);
+    let block = grid.block_len();
+    grid.for_each_active(observation, 0, |i, x| {
+        for (b, o) in out.iter_mut().enumerate() {
+            *o += x * theta[b * block + i];
+        }
+    });
+}
+
 impl Agent for OnlineLspiAgent {
     fn method(&self) -> &str {
         "online-lspi"
@@ -786,14 +803,7 @@ impl Agent for OnlineLspiAgent {
             out.fill(f64::NAN);
             return;
         }
-        out.fill(0.0);
-        let block = self.block;
-        let theta = &self.theta;
-        self.grid.for_each_active(observation, 0, |i, x| {
-            for (b, o) in out.iter_mut().enumerate() {
-                *o += x * theta[b * block + i];
-            }
-        });
+        linear_q(&self.grid, &self.theta, observation, out);
     }
 
     fn num_actions(&self) -> usize {
@@ -808,6 +818,16 @@ impl Agent for OnlineLspiAgent {
             ill_conditioned_solves: self.ill_conditioned,
             total_steps: self.total_steps,
         }
+    }
+
+    fn saved_state(&self) -> Option<super::saved::LearnedState> {
+        Some(super::saved::LearnedState::Linear(super::saved::LinearState {
+            bounds_low: self.bounds.low.clone(),
+            bounds_high: self.bounds.high.clone(),
+            num_actions: self.num_actions,
+            rbf: self.rbf.clone(),
+            theta: self.theta.clone(),
+        }))
     }
 }
 

@@ -586,6 +586,107 @@ impl Mixture {
     }
 }
 
+/// The learned state of a [`Mixture`], for saving an agent: every stored number
+/// (the Cholesky factors and log-determinants included), so that a restored
+/// mixture evaluates its kernels bit for bit as the original did.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MixtureState {
+    /// Number of clusters k.
+    pub k: usize,
+    pub pi: Vec<f64>,
+    /// k·d, cluster-major.
+    pub mu: Vec<f64>,
+    /// k·d², row-major per cluster.
+    pub sigma: Vec<f64>,
+    /// The lower Cholesky factors of Σ, k·d².
+    pub chol: Vec<f64>,
+    pub log_det: Vec<f64>,
+    /// k·M action counts (Eq. 20).
+    pub counts: Vec<f64>,
+    /// k·M action probabilities ρ.
+    pub rho: Vec<f64>,
+    /// Stepwise sufficient statistics (divided by `stat_scale`).
+    pub s0: Vec<f64>,
+    pub s1: Vec<f64>,
+    pub s2: Vec<f64>,
+    pub stat_scale: f64,
+}
+
+impl Mixture {
+    /// The learned state (see [`MixtureState`]).
+    pub fn state(&self) -> MixtureState {
+        MixtureState {
+            k: self.k,
+            pi: self.pi.clone(),
+            mu: self.mu.clone(),
+            sigma: self.sigma.clone(),
+            chol: self.chol.clone(),
+            log_det: self.log_det.clone(),
+            counts: self.counts.clone(),
+            rho: self.rho.clone(),
+            s0: self.s0.clone(),
+            s1: self.s1.clone(),
+            s2: self.s2.clone(),
+            stat_scale: self.stat_scale,
+        }
+    }
+
+    /// Rebuilds a mixture from `cfg` and a saved state. Every vector must have
+    /// the length `k`, `d` and `M` imply and hold finite numbers; the error
+    /// names the field, what was found and what is expected.
+    pub fn from_state(cfg: MixtureConfig, state: MixtureState) -> Result<Self, ParamError> {
+        let mut mix = Mixture::new(cfg)?;
+        let (k, d, m) = (state.k, mix.cfg.dim, mix.cfg.num_actions);
+        let fields: [(&str, &Vec<f64>, usize); 11] = [
+            ("pi", &state.pi, k),
+            ("mu", &state.mu, k * d),
+            ("sigma", &state.sigma, k * d * d),
+            ("chol", &state.chol, k * d * d),
+            ("log_det", &state.log_det, k),
+            ("counts", &state.counts, k * m),
+            ("rho", &state.rho, k * m),
+            ("s0", &state.s0, k),
+            ("s1", &state.s1, k * d),
+            ("s2", &state.s2, k * d * d),
+            ("stat_scale", &vec![state.stat_scale], 1),
+        ];
+        for (name, v, len) in fields {
+            if v.len() != len {
+                return Err(ParamError::new(
+                    name,
+                    format!("{} numbers", v.len()),
+                    format!("{len} numbers (k = {k} clusters, d = {d}, M = {m})"),
+                ));
+            }
+            if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+                return Err(ParamError::new(name, x, "finite numbers"));
+            }
+        }
+        for j in 0..k {
+            for p in 0..d {
+                let l = state.chol[j * d * d + p * d + p];
+                if !(l > 0.0) {
+                    return Err(ParamError::new("chol", format!("diagonal {l} in cluster {j}"), "positive diagonals (a Cholesky factor)"));
+                }
+            }
+        }
+        mix.k = k;
+        mix.pi = state.pi;
+        mix.mu = state.mu;
+        mix.sigma = state.sigma;
+        mix.chol = state.chol;
+        mix.log_det = state.log_det;
+        mix.counts = state.counts;
+        mix.rho = state.rho;
+        mix.s0 = state.s0;
+        mix.s1 = state.s1;
+        mix.s2 = state.s2;
+        mix.stat_scale = state.stat_scale;
+        Ok(mix)
+    }
+}
+
 /// Symmetric eigen-decomposition by cyclic Jacobi rotations (small d).
 /// `a` (row-major d×d) is destroyed; `vecs` gets the eigenvectors as columns.
 pub(crate) fn jacobi_eigen(a: &mut [f64], vecs: &mut [f64], vals: &mut [f64], d: usize) {

@@ -1,0 +1,415 @@
+//! Saved agents: a JSON file holding what a trained agent needs to give its Q values
+//! again, bit for bit (`emrl train --save`, `emrl evaluate`, `emrl policy-map`).
+//!
+//! A [`SavedAgent`] holds a format version, the emrl version, the method and its
+//! parameter table, the domain spec (so the environment can be rebuilt), the
+//! training's episodes and seed, and the learned state ([`LearnedState`]): for
+//! `online-em` every number of the mixture (μ, Σ and its Cholesky factor, ρ, π,
+//! counts, the stepwise statistics), the departures `n_j` and the weights `w` of
+//! Eq. 24; for `lstd` / `online-lspi` the RBF grid's parameters, the bounds and
+//! θ / w. Floats round-trip exactly (serde_json with `float_roundtrip`).
+//!
+//! Loading gives a [`SavedPolicy`]: a read-only agent implementing [`Agent`] whose
+//! Q values are computed by the same code as the trained agent's (so they agree
+//! exactly) and whose learning is disabled: it acts greedily (ties to the lowest
+//! action). Continuing training from a file is not supported (the transition
+//! statistics and the solvers' factorisations are not saved).
+//!
+//! Errors name the file, the field, what was found and what is expected.
+
+use super::{argmax_first, Agent, AgentError, Diagnostics};
+use crate::agent::online_em::{cluster_q, OnlineEmParams};
+use crate::agent::online_lspi::linear_q;
+use crate::cluster::mixture::{Mixture, MixtureState};
+use crate::env::{Bounds, DomainSpec, Environment, UniformPolicy};
+use crate::features::{RbfGrid, RbfGridParams};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use thiserror::Error;
+
+/// The `format` string of a saved-agent file.
+pub const FORMAT: &str = "emrl-agent";
+/// The layout version this build writes and reads.
+pub const FORMAT_VERSION: u64 = 1;
+
+/// Errors reading, checking or writing a saved agent.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum SavedError {
+    #[error("{file}: {message}")]
+    Io { file: String, message: String },
+    #[error("{file}: not a valid JSON file: {message}")]
+    Corrupt { file: String, message: String },
+    #[error("{file}: field '{field}': found {found}, expected {expected}")]
+    Field { file: String, field: String, found: String, expected: String },
+    #[error("cannot save a '{method}' agent: only online-em, lstd and online-lspi agents can be saved")]
+    NotSaveable { method: String },
+}
+
+fn field(file: &str, field: &str, found: impl std::fmt::Display, expected: impl Into<String>) -> SavedError {
+    SavedError::Field { file: file.into(), field: field.into(), found: found.to_string(), expected: expected.into() }
+}
+
+/// How the agent was trained (for the record; `evaluate` does not need it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainingInfo {
+    pub episodes: usize,
+    pub seed: u64,
+    pub total_steps: u64,
+}
+
+/// The clusters and weights of an `online-em` agent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClusterState {
+    pub bounds_low: Vec<f64>,
+    pub bounds_high: Vec<f64>,
+    pub num_actions: usize,
+    pub mixture: MixtureState,
+    /// `n_j`: departures recorded from each cluster (Section III-A).
+    pub departures: Vec<u64>,
+    /// The weights `w` of Eq. 24.
+    pub weights: Vec<f64>,
+}
+
+/// The feature map and weights of a linear agent (`lstd`, `online-lspi`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinearState {
+    pub bounds_low: Vec<f64>,
+    pub bounds_high: Vec<f64>,
+    pub num_actions: usize,
+    pub rbf: RbfGridParams,
+    /// θ (online LSPI) or w (LSTD), `num_actions` blocks.
+    pub theta: Vec<f64>,
+}
+
+/// What an agent learned, as much as its Q function needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum LearnedState {
+    Clusters(ClusterState),
+    Linear(LinearState),
+}
+
+impl LearnedState {
+    fn kind(&self) -> &'static str {
+        match self {
+            LearnedState::Clusters(_) => "clusters",
+            LearnedState::Linear(_) => "linear",
+        }
+    }
+}
+
+/// The methods that can be saved, and the kind of state each saves.
+pub const SAVEABLE: &[(&str, &str)] = &[("online-em", "clusters"), ("lstd", "linear"), ("online-lspi", "linear")];
+
+/// A saved agent (the JSON file's content).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SavedAgent {
+    pub format: String,
+    pub format_version: u64,
+    pub emrl_version: String,
+    pub method: String,
+    /// The method's parameter table (as given to the method registry).
+    pub params: toml::Table,
+    /// The domain spec (`env` and its parameters).
+    pub domain: DomainSpec,
+    /// A policy folded into the domain for policy evaluation (`uniform-random`), if any.
+    #[serde(default)]
+    pub policy: Option<String>,
+    pub training: TrainingInfo,
+    pub state: LearnedState,
+}
+
+impl SavedAgent {
+    /// Wraps a trained agent. Fails for an agent that cannot be saved.
+    pub fn new(
+        agent: &dyn Agent,
+        params: toml::Table,
+        domain: DomainSpec,
+        policy: Option<String>,
+        training: TrainingInfo,
+    ) -> Result<SavedAgent, SavedError> {
+        let state = agent.saved_state().ok_or_else(|| SavedError::NotSaveable { method: agent.method().to_string() })?;
+        Ok(SavedAgent {
+            format: FORMAT.into(),
+            format_version: FORMAT_VERSION,
+            emrl_version: env!("CARGO_PKG_VERSION").into(),
+            method: agent.method().to_string(),
+            params,
+            domain,
+            policy,
+            training,
+            state,
+        })
+    }
+
+    /// The JSON text (pretty-printed).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a saved agent serialises")
+    }
+
+    /// Writes the file (via a temporary file and a rename).
+    pub fn save(&self, path: &Path) -> Result<(), SavedError> {
+        let file = path.display().to_string();
+        let tmp = path.with_extension("json.tmp");
+        std::fs::write(&tmp, self.to_json() + "\n").map_err(|e| SavedError::Io { file: tmp.display().to_string(), message: e.to_string() })?;
+        std::fs::rename(&tmp, path).map_err(|e| SavedError::Io { file, message: e.to_string() })
+    }
+
+    /// Reads and checks a file.
+    pub fn load(path: &Path) -> Result<SavedAgent, SavedError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| SavedError::Io { file: file.clone(), message: format!("cannot read the saved agent: {e}") })?;
+        SavedAgent::from_json(&file, &text)
+    }
+
+    /// Parses and checks JSON text; `file` names the source in errors.
+    pub fn from_json(file: &str, text: &str) -> Result<SavedAgent, SavedError> {
+        let value: serde_json::Value = serde_json::from_str(text).map_err(|e| SavedError::Corrupt { file: file.into(), message: e.to_string() })?;
+        let obj = value.as_object().ok_or_else(|| field(file, "(top level)", json_kind(&value), "a JSON object"))?;
+        // The header first: a file of another format or version is named as such,
+        // whatever the rest of its layout.
+        match obj.get("format") {
+            Some(serde_json::Value::String(s)) if s == FORMAT => {}
+            Some(v) => return Err(field(file, "format", v, format!("\"{FORMAT}\" (a file written by emrl train --save)"))),
+            None => return Err(field(file, "format", "nothing", format!("\"{FORMAT}\" (a file written by emrl train --save)"))),
+        }
+        match obj.get("format_version") {
+            Some(v) if v.as_u64() == Some(FORMAT_VERSION) => {}
+            Some(v) => {
+                let ver = obj.get("emrl_version").and_then(|v| v.as_str()).unwrap_or("unknown");
+                return Err(field(
+                    file,
+                    "format_version",
+                    format!("{v} (written by emrl {ver})"),
+                    format!("{FORMAT_VERSION} (this is emrl {}); re-train and save the agent with this version", env!("CARGO_PKG_VERSION")),
+                ));
+            }
+            None => return Err(field(file, "format_version", "nothing", FORMAT_VERSION.to_string())),
+        }
+        let method = obj.get("method").and_then(|m| m.as_str()).unwrap_or_default().to_string();
+        let Some(&(_, kind)) = SAVEABLE.iter().find(|(m, _)| *m == method) else {
+            let found = obj.get("method").map_or("nothing".to_string(), |v| v.to_string());
+            let names: Vec<&str> = SAVEABLE.iter().map(|(m, _)| *m).collect();
+            return Err(field(file, "method", found, format!("one of: {}", names.join(", "))));
+        };
+        let saved: SavedAgent = serde_json::from_value(value).map_err(|e| {
+            let msg = e.to_string();
+            let f = msg.split('`').nth(1).unwrap_or("(layout)").to_string();
+            field(file, &f, msg, "the layout of format version 1")
+        })?;
+        if saved.state.kind() != kind {
+            return Err(field(file, "state.kind", saved.state.kind(), format!("\"{kind}\" (the state of method '{method}')")));
+        }
+        // Rebuilding checks every length and number.
+        saved.policy_agent_in(file)?;
+        Ok(saved)
+    }
+
+    /// Rebuilds the environment the agent was trained on (the folded policy included),
+    /// its random stream seeded with `seed`.
+    pub fn build_env(&self, seed: u64) -> Result<Box<dyn Environment>, SavedError> {
+        let env = self.domain.build().map_err(|e| field("saved agent", "domain", e, "a domain this build can make"))?;
+        Ok(match self.policy.as_deref() {
+            None => env,
+            Some("uniform-random") => Box::new(UniformPolicy::new(env, seed)),
+            Some(other) => return Err(field("saved agent", "policy", other, "\"uniform-random\" or none")),
+        })
+    }
+
+    /// The read-only agent that gives the saved Q values.
+    pub fn policy_agent(&self) -> Result<SavedPolicy, SavedError> {
+        self.policy_agent_in("saved agent")
+    }
+
+    fn policy_agent_in(&self, file: &str) -> Result<SavedPolicy, SavedError> {
+        let bounds = |lo: &[f64], hi: &[f64]| -> Result<Bounds, SavedError> {
+            if lo.len() != hi.len() || lo.is_empty() {
+                return Err(field(file, "state.bounds_high", format!("{} numbers", hi.len()), format!("{} numbers (as bounds_low)", lo.len())));
+            }
+            if lo.iter().zip(hi).any(|(l, h)| !(l.is_finite() && h.is_finite() && h > l)) {
+                return Err(field(file, "state.bounds_low", format!("{lo:?} / {hi:?}"), "finite bounds with high > low"));
+            }
+            Ok(Bounds::new(lo.to_vec(), hi.to_vec()))
+        };
+        let q = match &self.state {
+            LearnedState::Clusters(c) => {
+                let b = bounds(&c.bounds_low, &c.bounds_high)?;
+                let params: OnlineEmParams = toml::Value::Table(self.params.clone())
+                    .try_into()
+                    .map_err(|e| field(file, "params", e.to_string().trim(), "the parameters of online-em"))?;
+                let checked = params.check(&b, c.num_actions).map_err(|e| field(file, &format!("params.{}", e.field), e.found, e.allowed))?;
+                let mix = Mixture::from_state(checked.mixture, c.mixture.clone())
+                    .map_err(|e| field(file, &format!("state.mixture.{}", e.field), e.found, e.allowed))?;
+                let k = mix.len();
+                if c.weights.len() != k {
+                    return Err(field(file, "state.weights", format!("{} numbers", c.weights.len()), format!("{k} numbers (one per cluster)")));
+                }
+                if let Some(x) = c.weights.iter().find(|x| !x.is_finite()) {
+                    return Err(field(file, "state.weights", x, "finite numbers"));
+                }
+                if c.departures.len() != k {
+                    return Err(field(file, "state.departures", format!("{} numbers", c.departures.len()), format!("{k} numbers (one per cluster)")));
+                }
+                SavedQ::Clusters { mix, w: c.weights.clone() }
+            }
+            LearnedState::Linear(l) => {
+                let b = bounds(&l.bounds_low, &l.bounds_high)?;
+                let grid = RbfGrid::new(&l.rbf, &b, l.num_actions).map_err(|e| field(file, &format!("state.rbf.{}", e.field), e.found, e.allowed))?;
+                if l.theta.len() != grid.num_features() {
+                    return Err(field(file, "state.theta", format!("{} numbers", l.theta.len()), format!("{} numbers (the grid's features)", grid.num_features())));
+                }
+                if let Some(x) = l.theta.iter().find(|x| !x.is_finite()) {
+                    return Err(field(file, "state.theta", x, "finite numbers"));
+                }
+                SavedQ::Linear { grid, theta: l.theta.clone() }
+            }
+        };
+        let (dim, num_actions) = match &q {
+            SavedQ::Clusters { mix, .. } => (mix.dim(), mix.num_actions()),
+            SavedQ::Linear { grid, .. } => (grid.dim(), grid.num_actions()),
+        };
+        Ok(SavedPolicy { method: self.method.clone(), q, dim, num_actions, in_episode: false, total_steps: 0, episode: 0, step_in_episode: 0 })
+    }
+}
+
+fn json_kind(v: &serde_json::Value) -> &'static str {
+    match v {
+        serde_json::Value::Null => "null",
+        serde_json::Value::Bool(_) => "a boolean",
+        serde_json::Value::Number(_) => "a number",
+        serde_json::Value::String(_) => "a string",
+        serde_json::Value::Array(_) => "an array",
+        serde_json::Value::Object(_) => "an object",
+    }
+}
+
+#[derive(Debug, Clone)]
+enum SavedQ {
+    Clusters { mix: Mixture, w: Vec<f64> },
+    Linear { grid: RbfGrid, theta: Vec<f64> },
+}
+
+/// A loaded agent: the saved Q function, acting greedily (ties to the lowest
+/// action); learning is disabled (rewards are checked, then ignored).
+#[derive(Debug, Clone)]
+pub struct SavedPolicy {
+    method: String,
+    q: SavedQ,
+    dim: usize,
+    num_actions: usize,
+    in_episode: bool,
+    total_steps: u64,
+    episode: usize,
+    step_in_episode: usize,
+}
+
+impl SavedPolicy {
+    fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
+        if obs.len() != self.dim {
+            return Err(AgentError::ObservationDim { found: obs.len(), expected: self.dim });
+        }
+        if obs.iter().any(|x| !x.is_finite()) {
+            return Err(self.non_finite("observation"));
+        }
+        Ok(())
+    }
+    fn non_finite(&self, quantity: &str) -> AgentError {
+        AgentError::NonFinite { quantity: quantity.into(), episode: self.episode, step: self.step_in_episode }
+    }
+    fn act(&self, obs: &[f64]) -> Result<usize, AgentError> {
+        let mut q = vec![0.0; self.num_actions];
+        self.q_values(obs, &mut q);
+        if q.iter().any(|x| !x.is_finite()) {
+            return Err(self.non_finite("Q"));
+        }
+        Ok(argmax_first(&q))
+    }
+}
+
+impl Agent for SavedPolicy {
+    fn method(&self) -> &str {
+        &self.method
+    }
+    fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
+        self.check_obs(observation)?;
+        if self.in_episode {
+            self.episode += 1;
+        }
+        self.step_in_episode = 0;
+        self.in_episode = true;
+        self.act(observation)
+    }
+    fn step(&mut self, reward: f64, observation: &[f64], terminated: bool, truncated: bool) -> Result<Option<usize>, AgentError> {
+        if !self.in_episode {
+            return Err(AgentError::NotInEpisode);
+        }
+        self.step_in_episode += 1;
+        self.total_steps += 1;
+        if !reward.is_finite() {
+            return Err(self.non_finite("reward"));
+        }
+        if terminated || truncated {
+            self.in_episode = false;
+            self.episode += 1;
+            return Ok(None);
+        }
+        self.check_obs(observation)?;
+        self.act(observation).map(Some)
+    }
+    fn q_values(&self, observation: &[f64], out: &mut [f64]) {
+        if observation.len() != self.dim {
+            out.iter_mut().for_each(|x| *x = f64::NAN);
+            return;
+        }
+        match &self.q {
+            SavedQ::Clusters { mix, w } => cluster_q(mix, w, self.num_actions, observation, out),
+            SavedQ::Linear { grid, theta } => linear_q(grid, theta, observation, out),
+        }
+    }
+    fn num_actions(&self) -> usize {
+        self.num_actions
+    }
+    fn diagnostics(&self) -> Diagnostics {
+        let basis_size = match &self.q {
+            SavedQ::Clusters { mix, .. } => mix.len(),
+            SavedQ::Linear { grid, .. } => grid.num_features(),
+        };
+        Diagnostics { basis_size, total_steps: self.total_steps, ..Default::default() }
+    }
+}
+
+/// What one episode gave.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeResult {
+    pub ret: f64,
+    pub steps: usize,
+    pub terminated: bool,
+    /// The last reward (to tell a goal from a collision on robot-nav).
+    pub last_reward: f64,
+}
+
+/// Runs one episode of `agent` on `env` (reset with `seed`, or continuing the
+/// stream with `None`), at most `max_steps` steps.
+pub fn run_episode(agent: &mut dyn Agent, env: &mut dyn Environment, seed: Option<u64>, max_steps: usize) -> Result<EpisodeResult, String> {
+    let obs = env.reset(seed);
+    let mut a = agent.begin_episode(&obs).map_err(|e| e.to_string())?;
+    let mut res = EpisodeResult { ret: 0.0, steps: 0, terminated: false, last_reward: 0.0 };
+    loop {
+        let o = env.step(a).map_err(|e| e.to_string())?;
+        res.ret += o.reward;
+        res.steps += 1;
+        res.last_reward = o.reward;
+        let truncated = o.truncated || (!o.terminated && res.steps >= max_steps);
+        match agent.step(o.reward, &o.observation, o.terminated, truncated).map_err(|e| e.to_string())? {
+            Some(next) => a = next,
+            None => {
+                res.terminated = o.terminated;
+                return Ok(res);
+            }
+        }
+    }
+}
