@@ -23,6 +23,12 @@ enum Command {
     Run(cli::experiment::RunArgs),
     /// Rewrite <out>/REPORT.md from the experiments' summary.json files already written.
     Report(cli::experiment::ReportArgs),
+    /// Train one agent on one domain and save it as JSON (--save agent.json).
+    Train(cli::train::TrainArgs),
+    /// Run a saved agent's greedy policy and print mean return ± CI, steps and goal rate.
+    Evaluate(cli::evaluate::EvaluateArgs),
+    /// Draw a saved agent's greedy actions over a 2-D domain as arrows (.png and .svg).
+    PolicyMap(cli::policy_map::PolicyMapArgs),
 }
 
 fn main() {
@@ -32,6 +38,9 @@ fn main() {
         Command::Reproduce(args) => cli::experiment::reproduce(args),
         Command::Run(args) => cli::experiment::run(args),
         Command::Report(args) => cli::experiment::report(args),
+        Command::Train(args) => cli::train::run(args),
+        Command::Evaluate(args) => cli::evaluate::run(args),
+        Command::PolicyMap(args) => cli::policy_map::run(args),
     };
     if let Err(e) = result {
         eprintln!("emrl: {e:#}");

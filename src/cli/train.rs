@@ -1,0 +1,131 @@
+//! `emrl train`: train one agent on one domain and save it (`--save agent.json`).
+//!
+//! The domain comes from `--env` + `--set KEY=VALUE` (as `rollout`), the agent
+//! from `--method` + `--param KEY=VALUE` through the experiments' method
+//! registry (a dotted key, `rbf.width=1`, sets a field of a sub-table). The
+//! environment's stream is seeded once, at the first reset, from
+//! `derive_seed(seed, ["train", "env"])`, the agent's from `["train", "agent"]`.
+
+use anyhow::{bail, Context, Result};
+use emrl::agent::saved::{run_episode, SavedAgent, TrainingInfo};
+use emrl::env::DomainSpec;
+use emrl::seed::derive_seed;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// The domain: boyan-chain, puddle-world, mountain-car or robot-nav.
+    #[arg(long)]
+    pub env: String,
+    /// A domain parameter, KEY=VALUE (VALUE read as TOML; else a string).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// The method: online-em, lstd or online-lspi.
+    #[arg(long)]
+    pub method: String,
+    /// A method parameter, KEY=VALUE (dotted keys for sub-tables: rbf.width=1).
+    #[arg(long = "param", value_name = "KEY=VALUE")]
+    pub param: Vec<String>,
+    /// Fold a policy into the domain for policy evaluation (uniform-random; lstd needs it).
+    #[arg(long)]
+    pub policy: Option<String>,
+    /// Training episodes.
+    #[arg(long)]
+    pub episodes: usize,
+    /// Base seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Where to write the saved agent (JSON).
+    #[arg(long)]
+    pub save: PathBuf,
+}
+
+/// `KEY=VALUE` items as a table; a dotted key nests (`rbf.width=1` → `[rbf] width = 1`).
+pub fn nested_table(items: &[String], option: &str) -> Result<toml::Table> {
+    let flat = emrl::settings::settings_table(items).map_err(|e| anyhow::anyhow!("{}", e.to_string().replacen("--set", option, 1)))?;
+    let mut out = toml::Table::new();
+    for (key, value) in flat {
+        let parts: Vec<&str> = key.split('.').map(str::trim).collect();
+        if parts.iter().any(|p| p.is_empty()) {
+            bail!("{option} {key}: a dotted key needs a name between the dots");
+        }
+        let mut t = &mut out;
+        for p in &parts[..parts.len() - 1] {
+            let entry = t.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            t = match entry {
+                toml::Value::Table(sub) => sub,
+                _ => bail!("{option} {key}: '{p}' is given both as a value and as a table"),
+            };
+        }
+        let last = parts[parts.len() - 1];
+        if t.insert(last.to_string(), value).is_some() {
+            bail!("{option} {key}: given twice");
+        }
+    }
+    Ok(out)
+}
+
+pub fn run(args: TrainArgs) -> Result<()> {
+    if args.episodes == 0 {
+        bail!("--episodes: found 0, expected at least 1");
+    }
+    let domain_table = nested_table(&args.set, "--set")?;
+    let domain = DomainSpec::from_table(&args.env, &domain_table)?;
+    let params = nested_table(&args.param, "--param")?;
+    let env_seed = derive_seed(args.seed, &["train".into(), "env".into()]);
+    let agent_seed = derive_seed(args.seed, &["train".into(), "agent".into()]);
+    // The env rebuild goes through the same code `evaluate` uses.
+    let probe = SavedAgentSpec { domain: domain.clone(), policy: args.policy.clone() };
+    let mut env = probe.build_env(env_seed)?;
+    let mut agent = emrl::experiment::build_agent(&args.method, &params, env.bounds(), env.num_actions(), agent_seed)
+        .map_err(|e| anyhow::anyhow!("--method {} / --param: {e}", args.method))?;
+    if agent.saved_state().is_none() {
+        bail!("--method {}: this method cannot be saved (online-em, lstd and online-lspi can)", args.method);
+    }
+    let max_steps = env.time_limit().unwrap_or(1_000_000);
+    let mut returns = Vec::with_capacity(args.episodes);
+    for ep in 0..args.episodes {
+        let seed = (ep == 0).then_some(env_seed);
+        let r = run_episode(agent.as_mut(), env.as_mut(), seed, max_steps).map_err(|e| anyhow::anyhow!("training episode {ep}: {e}"))?;
+        returns.push(r.ret);
+    }
+    let d = agent.diagnostics();
+    let saved = SavedAgent::new(
+        agent.as_ref(),
+        params,
+        domain,
+        args.policy.clone(),
+        TrainingInfo { episodes: args.episodes, seed: args.seed, total_steps: d.total_steps },
+    )?;
+    saved.save(&args.save).with_context(|| format!("saving the agent to {}", args.save.display()))?;
+    let tail = &returns[returns.len().saturating_sub(10)..];
+    let line = serde_json::json!({
+        "saved": args.save.display().to_string(),
+        "method": args.method,
+        "env": args.env,
+        "episodes": args.episodes,
+        "total_steps": d.total_steps,
+        "basis_size": d.basis_size,
+        "ill_conditioned_solves": d.ill_conditioned_solves,
+        "mean_return_last_10": tail.iter().sum::<f64>() / tail.len() as f64,
+    });
+    println!("{line}");
+    Ok(())
+}
+
+/// The domain part of a saved agent, to build the env before the agent exists.
+struct SavedAgentSpec {
+    domain: DomainSpec,
+    policy: Option<String>,
+}
+
+impl SavedAgentSpec {
+    fn build_env(&self, seed: u64) -> Result<Box<dyn emrl::env::Environment>> {
+        let env = self.domain.build()?;
+        Ok(match self.policy.as_deref() {
+            None => env,
+            Some("uniform-random") => Box::new(emrl::env::UniformPolicy::new(env, seed)),
+            Some(other) => bail!("--policy: found '{other}', expected uniform-random"),
+        })
+    }
+}
