@@ -6,6 +6,16 @@
 //! (a time-limit truncation bootstraps from `s'` as usual). The weights
 //! `w = (A + δI)⁻¹ b` are recomputed after every episode (option: after every step);
 //! the small ridge `δ` keeps the system solvable before every feature has been seen.
+//!
+//! **Ill-conditioned solves.** A solve is counted in
+//! [`Diagnostics::ill_conditioned_solves`] when the ridge decides it: the smallest LU
+//! pivot of `A + δI` is at most `10 δ` (A is singular or nearly so along some
+//! direction), or the factorisation fails or is numerically singular (pivot ratio below
+//! `1e-14`, e.g. for a tiny δ and a repeated feature). In the latter case the ridge of
+//! that solve is raised, `δ' = max(δ, 1e-12 s) · 10^k` (`s` the mean |diagonal| of A),
+//! `k = 0, 1, …, 12`, until the factorisation is sound; if none is, the previous weights
+//! are kept. Non-finite weights, rewards or observations stop the trial with
+//! [`AgentError::NonFinite`] naming the episode and step.
 
 use crate::agent::linalg::DenseLu;
 use crate::agent::{Agent, AgentError, Diagnostics};
@@ -162,10 +172,36 @@ impl LstdAgent {
         for i in 0..n {
             m[i * n + i] += self.ridge;
         }
-        let ok = self.lu.factor(&m, n);
-        if !ok {
-            // Singular to working precision even with the ridge: keep the previous weights.
+        let sound = |lu: &DenseLu| {
+            let (lo, hi) = lu.pivot_range();
+            lo >= 1e-14 * hi
+        };
+        let mut ok = self.lu.factor(&m, n) && sound(&self.lu);
+        if ok {
+            if self.lu.pivot_range().0 <= 10.0 * self.ridge {
+                self.ill_conditioned += 1;
+            }
+        } else {
+            // Numerically singular even with the ridge: raise the ridge of this solve.
             self.ill_conditioned += 1;
+            let mut s = (0..n).map(|i| self.a[i * n + i].abs()).sum::<f64>() / n.max(1) as f64;
+            if !(s.is_finite() && s > 0.0) {
+                s = 1.0;
+            }
+            let base = self.ridge.max(1e-12 * s);
+            for k in 0..=12 {
+                let ridge = base * 10f64.powi(k);
+                for i in 0..n {
+                    m[i * n + i] = self.a[i * n + i] + ridge;
+                }
+                if self.lu.factor(&m, n) && sound(&self.lu) {
+                    ok = true;
+                    break;
+                }
+            }
+        }
+        if !ok {
+            // Nothing sound: keep the previous weights (counted above).
             self.scratch = m;
             return Ok(());
         }
@@ -209,6 +245,7 @@ impl Agent for LstdAgent {
         if !self.in_episode {
             return Err(AgentError::NotInEpisode);
         }
+        self.step_in_episode += 1;
         self.check_obs(observation)?;
         if !reward.is_finite() {
             return Err(self.non_finite("reward"));
@@ -231,7 +268,6 @@ impl Agent for LstdAgent {
             self.b[i] += ui * reward;
         }
         self.total_steps += 1;
-        self.step_in_episode += 1;
         std::mem::swap(&mut self.cur, &mut self.nxt);
         let done = terminated || truncated;
         if self.solve_every == SolveEvery::Step || done {

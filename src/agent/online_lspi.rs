@@ -30,6 +30,14 @@
 //! [`Diagnostics::ill_conditioned_solves`]; [`Diagnostics::residual`] holds the last exact
 //! residual or, between exact checks, the last probe estimate. The `dense` solver (an LU solve of `M` every
 //! `K_θ` steps, allocating) is the reference.
+//!
+//! **Singular systems.** When a dense solve of `M` (the `dense` solver, or the
+//! Woodbury fallback) gives a non-finite θ or a relative residual above `1e-4`, `M` is
+//! numerically singular even with the ridge (e.g. a tiny δ and a repeated feature): the
+//! ridge is raised for good, `δ' = max(δ, 1e-12 s) · 10^k` (`s` the mean |diagonal| of
+//! `M`), `k = 0, 1, …, 12`, until the solve is sound, and the event is counted in
+//! [`Diagnostics::ill_conditioned_solves`]. Non-finite θ, Q, rewards or observations
+//! stop the trial with [`AgentError::NonFinite`] naming the episode and step.
 
 use crate::agent::linalg::DenseLu;
 use crate::agent::{argmax_first, Agent, AgentError, Diagnostics};
@@ -159,6 +167,9 @@ struct Woodbury {
     pz: [f64; PROBES],
     refreshes: u64,
 }
+
+/// A dense solve with a relative residual above this is treated as singular.
+const SINGULAR_RESIDUAL: f64 = 1e-4;
 
 /// Random probes of the residual per solve.
 const PROBES: usize = 8;
@@ -447,7 +458,12 @@ impl OnlineLspiAgent {
                 let mut rhs = Mat::from_fn(self.n, 1, |i, _| self.z[i]);
                 lu.solve_in_place(rhs.as_mut());
                 self.theta.copy_from_slice(rhs.col_as_slice(0));
-                self.residual = Some(self.relative_residual_alloc());
+                let res = self.relative_residual_alloc();
+                self.residual = Some(res);
+                if !(res <= SINGULAR_RESIDUAL) || self.theta.iter().any(|t| !t.is_finite()) {
+                    self.ill_conditioned += 1;
+                    self.raise_ridge();
+                }
             }
             LspiSolver::Woodbury => {
                 let refresh_due = self.wb.as_ref().is_some_and(|wb| wb.rank >= self.refresh_rank);
@@ -642,13 +658,56 @@ impl OnlineLspiAgent {
         // g = B z changes only with z; θ's correction does not touch it.
     }
 
+    /// Raises the ridge of `M` for good until a dense solve is sound (finite θ,
+    /// relative residual at most [`SINGULAR_RESIDUAL`]); θ is that solve. Tries
+    /// `δ' = max(δ, 1e-12 s) · 10^k`, `k = 0..=12`, and keeps the last if none is sound.
+    fn raise_ridge(&mut self) {
+        let n = self.n;
+        let mut s = (0..n).map(|i| (self.m[(i, i)] - self.ridge).abs()).sum::<f64>() / n.max(1) as f64;
+        if !(s.is_finite() && s > 0.0) {
+            s = 1.0;
+        }
+        let base = self.ridge.max(1e-12 * s);
+        for k in 0..=12 {
+            let ridge = base * 10f64.powi(k);
+            if ridge <= self.ridge {
+                continue;
+            }
+            let extra = ridge - self.ridge;
+            for i in 0..n {
+                self.m[(i, i)] += extra;
+            }
+            if let Some(wb) = self.wb.as_deref_mut() {
+                // Mᵀ W of the probes gains extra · W.
+                for (pm, w) in wb.pm.iter_mut().zip(&wb.probes) {
+                    *pm += extra * w;
+                }
+            }
+            self.ridge = ridge;
+            let lu = self.m.partial_piv_lu();
+            let mut rhs = Mat::from_fn(n, 1, |i, _| self.z[i]);
+            lu.solve_in_place(rhs.as_mut());
+            self.theta.copy_from_slice(rhs.col_as_slice(0));
+            let res = self.relative_residual_alloc();
+            self.residual = Some(res);
+            if res <= SINGULAR_RESIDUAL && self.theta.iter().all(|t| t.is_finite()) {
+                break;
+            }
+        }
+    }
+
     /// Rebuilds `B = M⁻¹` densely (the fallback), re-solves θ, counts the event.
     fn rebuild_inverse(&mut self) {
         self.ill_conditioned += 1;
-        let lu = self.m.partial_piv_lu();
+        let mut lu = self.m.partial_piv_lu();
         let mut rhs = Mat::from_fn(self.n, 1, |i, _| self.z[i]);
         lu.solve_in_place(rhs.as_mut());
         self.theta.copy_from_slice(rhs.col_as_slice(0));
+        let res = self.relative_residual_alloc();
+        if !(res <= SINGULAR_RESIDUAL) || self.theta.iter().any(|t| !t.is_finite()) {
+            self.raise_ridge();
+            lu = self.m.partial_piv_lu();
+        }
         if let Some(wb) = self.wb.as_deref_mut() {
             wb.b = lu.inverse();
             wb.g.copy_from_slice(&self.theta);
@@ -716,6 +775,9 @@ impl Agent for OnlineLspiAgent {
         self.in_episode = true;
         self.step_in_episode = 0;
         self.action = self.behaviour(true);
+        if self.q.iter().any(|q| !q.is_finite()) {
+            return Err(self.non_finite("Q"));
+        }
         Ok(self.action)
     }
 
@@ -723,6 +785,7 @@ impl Agent for OnlineLspiAgent {
         if !self.in_episode {
             return Err(AgentError::NotInEpisode);
         }
+        self.step_in_episode += 1;
         self.check_obs(observation)?;
         if !reward.is_finite() {
             return Err(self.non_finite("reward"));
@@ -741,6 +804,9 @@ impl Agent for OnlineLspiAgent {
         } else {
             self.grid.eval_sparse(observation, 0, &mut self.nxt);
             Self::fill_q(&self.theta, &self.nxt, self.block, &mut self.q);
+            if self.q.iter().any(|q| !q.is_finite()) {
+                return Err(self.non_finite("Q"));
+            }
             let h = argmax_first(&self.q);
             let off_h = h * self.block;
             let g = self.gamma;
@@ -784,7 +850,6 @@ impl Agent for OnlineLspiAgent {
         }
         self.accumulate(reward);
         self.total_steps += 1;
-        self.step_in_episode += 1;
         if self.total_steps % self.update_every as u64 == 0 {
             self.solve()?;
         }
@@ -795,6 +860,9 @@ impl Agent for OnlineLspiAgent {
         }
         std::mem::swap(&mut self.cur, &mut self.nxt);
         self.action = self.behaviour(true);
+        if self.q.iter().any(|q| !q.is_finite()) {
+            return Err(self.non_finite("Q"));
+        }
         Ok(Some(self.action))
     }
 

@@ -85,7 +85,8 @@ pub struct SolveStats {
     pub refinements: u64,
     /// Incremental solves rejected (residual or singular capacitance) and redone densely.
     pub rejected: u64,
-    /// Dense solves whose result was not finite.
+    /// Dense solves that the ridge decided (the smallest LU pivot of `A + βI` at
+    /// most `10 β`: `ΦᵀHΦ` singular or nearly so), or whose result was not finite.
     pub ill_conditioned: u64,
 }
 
@@ -839,6 +840,10 @@ impl Evaluation {
         self.anorm = a.norm_l2().max(f64::MIN_POSITIVE);
         self.refresh_b::<Plain>();
         let lu = a.partial_piv_lu();
+        let ridge_decides = {
+            let u = lu.U();
+            (0..k).map(|i| u[(i, i)].abs()).fold(f64::INFINITY, f64::min) <= 10.0 * self.beta_in_use
+        };
         if self.cfg.solver == Solver::Incremental {
             let inv = lu.inverse();
             for i in 0..k {
@@ -863,6 +868,9 @@ impl Evaluation {
             self.stats.ill_conditioned += 1;
             self.need_refactor = true;
             return Err(NonFiniteWeights { k });
+        }
+        if ridge_decides {
+            self.stats.ill_conditioned += 1;
         }
         Ok(())
     }
