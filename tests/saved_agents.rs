@@ -36,7 +36,8 @@ fn train_and_reload(env_name: &str, set: &str, policy: Option<&str>, method: &st
     .unwrap();
     let text = saved.to_json();
     let back = SavedAgent::from_json("mem.json", &text).unwrap();
-    assert_eq!(back, saved, "the saved agent round-trips as a value");
+    assert_eq!(back.to_json(), saved.to_json(), "the saved agent round-trips as a value");
+    assert_eq!(back.source, "mem.json");
     (agent, env, back)
 }
 
@@ -114,7 +115,7 @@ fn a_file_round_trips_through_disk() {
     let path = dir.path().join("agent.json");
     saved.save(&path).unwrap();
     let back = SavedAgent::load(&path).unwrap();
-    assert_eq!(back, saved);
+    assert_eq!(back.to_json(), saved.to_json());
     assert_exact_q(agent.as_ref(), env.as_ref(), &back);
 }
 
@@ -280,4 +281,30 @@ fn cli_train_evaluate_policy_map_end_to_end() {
     assert!(!ok && err.contains("num_actions"), "{err}");
     let (ok, _, err) = emrl(d, &["train", "--env", "puddle-world", "--method", "random", "--episodes", "1", "--save", "x.json"]);
     assert!(!ok && err.contains("cannot be saved"), "{err}");
+}
+
+#[test]
+fn per_agent_to_saved_and_from_saved_check_the_method() {
+    use emrl::agent::lstd::LstdAgent;
+    use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams};
+    use emrl::agent::online_lspi::OnlineLspiAgent;
+    let domain = DomainSpec::from_table("puddle-world", &toml::Table::new()).unwrap();
+    let mut env = domain.build().unwrap();
+    let params = OnlineEmParams { k_min: 0.65, ..Default::default() };
+    let mut agent = OnlineEmAgent::new(&params, env.bounds(), 4, 2).unwrap();
+    run_episode(&mut agent, env.as_mut(), Some(1), 300).unwrap();
+    let saved = agent.to_saved(&params, domain, None, TrainingInfo { episodes: 1, seed: 1, total_steps: 300 }).unwrap();
+    assert_eq!(saved.params["k_min"].as_float(), Some(0.65));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("em.json");
+    saved.save(&path).unwrap();
+    let back = SavedAgent::load(&path).unwrap();
+    let policy = OnlineEmAgent::from_saved(&back).unwrap();
+    let mut q = [[0.0; 4]; 2];
+    agent.q_values(&[0.3, 0.7], &mut q[0]);
+    policy.q_values(&[0.3, 0.7], &mut q[1]);
+    assert_eq!(q[0].map(f64::to_bits), q[1].map(f64::to_bits));
+    let e = LstdAgent::from_saved(&back).unwrap_err().to_string();
+    assert_eq!(e, format!("{}: field 'method': found 'online-em', expected 'lstd'", path.display()));
+    assert!(OnlineLspiAgent::from_saved(&back).is_err());
 }

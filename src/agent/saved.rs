@@ -121,6 +121,9 @@ pub struct SavedAgent {
     pub policy: Option<String>,
     pub training: TrainingInfo,
     pub state: LearnedState,
+    /// Where the agent was read from (for errors; not part of the file).
+    #[serde(skip)]
+    pub source: String,
 }
 
 impl SavedAgent {
@@ -143,7 +146,39 @@ impl SavedAgent {
             policy,
             training,
             state,
+            source: "(unsaved agent)".into(),
         })
+    }
+
+    /// As [`SavedAgent::new`], with the method's parameters as their serde struct.
+    pub fn with_params<P: Serialize>(
+        agent: &dyn Agent,
+        params: &P,
+        domain: DomainSpec,
+        policy: Option<String>,
+        training: TrainingInfo,
+    ) -> Result<SavedAgent, SavedError> {
+        let table = match toml::Value::try_from(params) {
+            Ok(toml::Value::Table(t)) => t,
+            other => {
+                return Err(SavedError::Field {
+                    file: "(unsaved agent)".into(),
+                    field: "params".into(),
+                    found: format!("{other:?}"),
+                    expected: "a parameter table".into(),
+                })
+            }
+        };
+        SavedAgent::new(agent, table, domain, policy, training)
+    }
+
+    /// The read-only agent of a file that must hold `method` (the error names the
+    /// file, the `method` field, what it holds and what was expected).
+    pub fn policy_agent_for(&self, method: &str) -> Result<SavedPolicy, SavedError> {
+        if self.method != method {
+            return Err(field(&self.source, "method", format!("'{}'", self.method), format!("'{method}'")));
+        }
+        self.policy_agent()
     }
 
     /// The JSON text (pretty-printed).
@@ -196,7 +231,7 @@ impl SavedAgent {
             let names: Vec<&str> = SAVEABLE.iter().map(|(m, _)| *m).collect();
             return Err(field(file, "method", found, format!("one of: {}", names.join(", "))));
         };
-        let saved: SavedAgent = serde_json::from_value(value).map_err(|e| {
+        let mut saved: SavedAgent = serde_json::from_value(value).map_err(|e| {
             let msg = e.to_string();
             let f = msg.split('`').nth(1).unwrap_or("(layout)").to_string();
             field(file, &f, msg, "the layout of format version 1")
@@ -204,28 +239,26 @@ impl SavedAgent {
         if saved.state.kind() != kind {
             return Err(field(file, "state.kind", saved.state.kind(), format!("\"{kind}\" (the state of method '{method}')")));
         }
+        saved.source = file.to_string();
         // Rebuilding checks every length and number.
-        saved.policy_agent_in(file)?;
+        saved.policy_agent()?;
         Ok(saved)
     }
 
     /// Rebuilds the environment the agent was trained on (the folded policy included),
     /// its random stream seeded with `seed`.
     pub fn build_env(&self, seed: u64) -> Result<Box<dyn Environment>, SavedError> {
-        let env = self.domain.build().map_err(|e| field("saved agent", "domain", e, "a domain this build can make"))?;
+        let env = self.domain.build().map_err(|e| field(&self.source, "domain", e, "a domain this build can make"))?;
         Ok(match self.policy.as_deref() {
             None => env,
             Some("uniform-random") => Box::new(UniformPolicy::new(env, seed)),
-            Some(other) => return Err(field("saved agent", "policy", other, "\"uniform-random\" or none")),
+            Some(other) => return Err(field(&self.source, "policy", other, "\"uniform-random\" or none")),
         })
     }
 
     /// The read-only agent that gives the saved Q values.
     pub fn policy_agent(&self) -> Result<SavedPolicy, SavedError> {
-        self.policy_agent_in("saved agent")
-    }
-
-    fn policy_agent_in(&self, file: &str) -> Result<SavedPolicy, SavedError> {
+        let file = self.source.as_str();
         let bounds = |lo: &[f64], hi: &[f64]| -> Result<Bounds, SavedError> {
             if lo.len() != hi.len() || lo.is_empty() {
                 return Err(field(file, "state.bounds_high", format!("{} numbers", hi.len()), format!("{} numbers (as bounds_low)", lo.len())));
