@@ -87,6 +87,7 @@ pub struct LinearState {
 /// What an agent learned, as much as its Q function needs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
+#[allow(clippy::large_enum_variant)] // built once per save / load
 pub enum LearnedState {
     Clusters(ClusterState),
     Linear(LinearState),
@@ -287,7 +288,7 @@ impl SavedAgent {
                 if c.departures.len() != k {
                     return Err(field(file, "state.departures", format!("{} numbers", c.departures.len()), format!("{k} numbers (one per cluster)")));
                 }
-                SavedQ::Clusters { mix, w: c.weights.clone() }
+                SavedQ::Clusters { mix: Box::new(mix), w: c.weights.clone() }
             }
             LearnedState::Linear(l) => {
                 let b = bounds(&l.bounds_low, &l.bounds_high)?;
@@ -322,7 +323,7 @@ fn json_kind(v: &serde_json::Value) -> &'static str {
 
 #[derive(Debug, Clone)]
 enum SavedQ {
-    Clusters { mix: Mixture, w: Vec<f64> },
+    Clusters { mix: Box<Mixture>, w: Vec<f64> },
     Linear { grid: RbfGrid, theta: Vec<f64> },
 }
 
