@@ -162,3 +162,21 @@ fn online_em_counts_a_singular_system_and_stays_finite() {
     }
     assert_eq!(agent.diagnostics().ill_conditioned_solves, 0, "{:?}", agent.diagnostics());
 }
+
+#[test]
+fn a_loaded_agent_stops_on_non_finite_input_too() {
+    use emrl::agent::saved::{run_episode, SavedAgent, TrainingInfo};
+    use emrl::env::DomainSpec;
+    let domain = DomainSpec::from_table("puddle-world", &toml::Table::new()).unwrap();
+    let mut env = domain.build().unwrap();
+    let mut agent = OnlineEmAgent::new(&OnlineEmParams::default(), env.bounds(), 4, 0).unwrap();
+    run_episode(&mut agent, env.as_mut(), Some(0), 200).unwrap();
+    let saved = SavedAgent::new(&agent, toml::Table::new(), domain, None, TrainingInfo { episodes: 1, seed: 0, total_steps: 200 }).unwrap();
+    let mut policy = saved.policy_agent().unwrap();
+    policy.begin_episode(&[0.5, 0.5]).unwrap();
+    assert!(policy.step(-1.0, &[0.4, 0.5], false, false).unwrap().is_some());
+    assert_eq!(policy.step(f64::NAN, &[0.4, 0.5], false, false).unwrap_err(), non_finite("reward", 0, 2));
+    policy.begin_episode(&[0.5, 0.5]).unwrap();
+    assert_eq!(policy.step(-1.0, &[0.4, f64::INFINITY], false, false).unwrap_err(), non_finite("observation", 1, 1));
+    assert_eq!(policy.begin_episode(&[f64::NAN, 0.5]).unwrap_err(), non_finite("observation", 2, 0));
+}

@@ -254,14 +254,15 @@ impl Agent for LstdAgent {
     }
 
     fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
-        self.check_obs(observation)?;
-        self.grid.eval_sparse(observation, 0, &mut self.cur);
         if self.in_episode {
             // the previous episode was abandoned (e.g. after an error): count it
             self.episode += 1;
+            self.in_episode = false;
         }
-        self.in_episode = true;
         self.step_in_episode = 0;
+        self.check_obs(observation)?;
+        self.grid.eval_sparse(observation, 0, &mut self.cur);
+        self.in_episode = true;
         Ok(0)
     }
 

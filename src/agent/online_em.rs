@@ -431,12 +431,13 @@ impl Agent for OnlineEmAgent {
 
     fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
         let start = Instant::now();
-        self.check_obs(observation)?;
         if self.in_episode {
             // the previous episode was abandoned: its open segment is dropped
             self.episode += 1;
+            self.in_episode = false;
         }
         self.step_in_episode = 0;
+        self.check_obs(observation)?;
         self.lambda_now = self.p.lambda.at(self.episode as u64);
         let a = self.choose(observation)?;
         self.learner.begin(observation, a, self.lambda_now).map_err(|_| self.weights_error())?;

@@ -790,14 +790,15 @@ impl Agent for OnlineLspiAgent {
     }
 
     fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
-        self.check_obs(observation)?;
-        self.grid.eval_sparse(observation, 0, &mut self.cur);
         if self.in_episode {
             // the previous episode was abandoned (e.g. after an error): count it
             self.episode += 1;
+            self.in_episode = false;
         }
-        self.in_episode = true;
         self.step_in_episode = 0;
+        self.check_obs(observation)?;
+        self.grid.eval_sparse(observation, 0, &mut self.cur);
+        self.in_episode = true;
         self.action = self.behaviour(true);
         if self.q.iter().any(|q| !q.is_finite()) {
             return Err(self.non_finite("Q"));

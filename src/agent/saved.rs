@@ -369,11 +369,12 @@ impl Agent for SavedPolicy {
         &self.method
     }
     fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
-        self.check_obs(observation)?;
         if self.in_episode {
             self.episode += 1;
+            self.in_episode = false;
         }
         self.step_in_episode = 0;
+        self.check_obs(observation)?;
         self.in_episode = true;
         self.act(observation)
     }
