@@ -134,8 +134,9 @@ pub struct ReportArgs {
     pub out: PathBuf,
 }
 
-/// Rewrites `<out>/REPORT.md` from the summaries already on disk (experiments run one by
-/// one, or an interrupted `reproduce all`); missing experiments are listed as not run.
+/// Rewrites `<out>/REPORT.md` and every plot from the results already on disk
+/// (experiments run one by one, or an interrupted `reproduce all`); missing experiments
+/// are listed as not run.
 pub fn report(args: ReportArgs) -> Result<()> {
     let mut entries = Vec::new();
     let mut total = 0.0;
@@ -143,7 +144,13 @@ pub fn report(args: ReportArgs) -> Result<()> {
     for id in emrl::experiment::spec::all_ids() {
         let p = args.out.join(id).join("summary.json");
         if p.exists() {
-            let s = emrl::experiment::Summary::read(&p)?;
+            let mut s = emrl::experiment::Summary::read(&p)?;
+            // Re-derive the check from the methods' statistics (summaries of older versions lack parts of it).
+            if let Some(c) = &s.check {
+                let spec = emrl::experiment::spec::ClaimCheck { better: c.better.clone(), than: c.than.clone(), on: c.on };
+                s.check = emrl::experiment::results::check_claim(&spec, &s.methods, &s.measure);
+            }
+            emrl::plot::plot_results(&args.out.join(id)).with_context(|| format!("plotting {id}"))?;
             total += s.wall_s;
             quick |= s.quick;
             entries.push(Entry::Done(Box::new(s)));
