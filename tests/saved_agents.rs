@@ -177,8 +177,10 @@ fn bad_files_give_errors_naming_the_file_field_found_and_expected() {
     assert_field(&load_err(&v), "training", "missing field `training`", "layout");
     let mut v = good.clone();
     v["state"]["theta"][0] = "x".into();
-    let e = load_err(&v);
-    assert!(e.to_string().contains("invalid type: string \"x\", expected f64"), "{e}");
+    assert_field(&load_err(&v), "state.theta", "invalid type: string \"x\", expected f64", "layout");
+    let mut v = good.clone();
+    v["training"]["episodes"] = (-3).into();
+    assert_field(&load_err(&v), "training", "invalid value: integer `-3`", "layout");
     // A domain that is not valid.
     let mut v = good.clone();
     v["domain"]["noise"] = (-1.0).into();

@@ -232,9 +232,12 @@ impl SavedAgent {
             let names: Vec<&str> = SAVEABLE.iter().map(|(m, _)| *m).collect();
             return Err(field(file, "method", found, format!("one of: {}", names.join(", "))));
         };
+        let located = locate_error(obj);
         let mut saved: SavedAgent = serde_json::from_value(value).map_err(|e| {
-            let msg = e.to_string();
-            let f = msg.split('`').nth(1).unwrap_or("(layout)").to_string();
+            let (f, msg) = located.unwrap_or_else(|| {
+                let msg = e.to_string();
+                (msg.split('`').nth(1).unwrap_or("(layout)").to_string(), msg)
+            });
             field(file, &f, msg, "the layout of format version 1")
         })?;
         if saved.state.kind() != kind {
@@ -308,6 +311,30 @@ impl SavedAgent {
         };
         Ok(SavedPolicy { method: self.method.clone(), q, dim, num_actions, in_episode: false, total_steps: 0, episode: 0, step_in_episode: 0 })
     }
+}
+
+/// The field at fault when the file does not deserialize: each part is tried on
+/// its own (the state's main parts too), so a wrong type is named by its field.
+fn locate_error(obj: &serde_json::Map<String, serde_json::Value>) -> Option<(String, String)> {
+    fn try_as<T: serde::de::DeserializeOwned>(name: &str, v: Option<&serde_json::Value>) -> Option<(String, String)> {
+        let v = v?;
+        serde_json::from_value::<T>(v.clone()).err().map(|e| (name.to_string(), e.to_string()))
+    }
+    let state = obj.get("state");
+    let part = |k: &str| state.and_then(|s| s.get(k));
+    try_as::<toml::Table>("params", obj.get("params"))
+        .or_else(|| try_as::<DomainSpec>("domain", obj.get("domain")))
+        .or_else(|| try_as::<Option<String>>("policy", obj.get("policy")))
+        .or_else(|| try_as::<TrainingInfo>("training", obj.get("training")))
+        .or_else(|| try_as::<MixtureState>("state.mixture", part("mixture")))
+        .or_else(|| try_as::<Vec<f64>>("state.weights", part("weights")))
+        .or_else(|| try_as::<Vec<u64>>("state.departures", part("departures")))
+        .or_else(|| try_as::<Vec<f64>>("state.theta", part("theta")))
+        .or_else(|| try_as::<RbfGridParams>("state.rbf", part("rbf")))
+        .or_else(|| try_as::<Vec<f64>>("state.bounds_low", part("bounds_low")))
+        .or_else(|| try_as::<Vec<f64>>("state.bounds_high", part("bounds_high")))
+        .or_else(|| try_as::<usize>("state.num_actions", part("num_actions")))
+        .or_else(|| try_as::<LearnedState>("state", state))
 }
 
 fn json_kind(v: &serde_json::Value) -> &'static str {
