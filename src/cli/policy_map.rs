@@ -27,6 +27,9 @@ pub struct PolicyMapArgs {
     pub grid: String,
 }
 
+/// The arrow of each action (`None`: a dot, e.g. Mountain Car's coast).
+type Directions = Vec<Option<[f64; 2]>>;
+
 fn parse_grid(text: &str) -> Result<[usize; 2]> {
     let v: Vec<&str> = text.split(',').map(str::trim).collect();
     let n = |s: &str| s.parse::<usize>().ok().filter(|n| (1..=500).contains(n));
@@ -48,7 +51,7 @@ pub fn run(args: PolicyMapArgs) -> Result<()> {
     if b.dim() < 2 {
         bail!("{}: the domain '{}' has {} state dimension(s); a policy map needs 2 or more", args.agent.display(), saved.domain.env_name(), b.dim());
     }
-    let (dirs, map): (Option<Vec<Option<[f64; 2]>>>, Option<MapRaster>) = match &saved.domain {
+    let (dirs, map): (Option<Directions>, Option<MapRaster>) = match &saved.domain {
         DomainSpec::RobotNav(p) => {
             let c = p.check().map_err(|e| anyhow::anyhow!("{}: domain: {e}", args.agent.display()))?;
             let g = c.grid();

@@ -666,7 +666,7 @@ impl Mixture {
         for j in 0..k {
             for p in 0..d {
                 let l = state.chol[j * d * d + p * d + p];
-                if !(l > 0.0) {
+                if l <= 0.0 {
                     return Err(ParamError::new("chol", format!("diagonal {l} in cluster {j}"), "positive diagonals (a Cholesky factor)"));
                 }
             }
