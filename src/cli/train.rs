@@ -69,6 +69,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
     if args.episodes == 0 {
         bail!("--episodes: found 0, expected at least 1");
     }
+    // Fail before training, not after, when the file cannot be written there.
+    if let Some(dir) = args.save.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if !dir.is_dir() {
+            bail!("--save {}: the folder {} does not exist", args.save.display(), dir.display());
+        }
+    }
     let domain_table = nested_table(&args.set, "--set")?;
     let domain = DomainSpec::from_table(&args.env, &domain_table)?;
     let params = nested_table(&args.param, "--param")?;
