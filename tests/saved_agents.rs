@@ -310,3 +310,9 @@ fn per_agent_to_saved_and_from_saved_check_the_method() {
     assert_eq!(e, format!("{}: field 'method': found 'online-em', expected 'lstd'", path.display()));
     assert!(OnlineLspiAgent::from_saved(&back).is_err());
 }
+
+#[test]
+fn online_em_q_round_trips_exactly_on_robot_nav() {
+    let (agent, env, saved) = train_and_reload("robot-nav", "map = \"s1\"", None, "online-em", "", 30);
+    assert_exact_q(agent.as_ref(), env.as_ref(), &saved);
+}
