@@ -6,6 +6,16 @@
 //! (a time-limit truncation bootstraps from `s'` as usual). The weights
 //! `w = (A + δI)⁻¹ b` are recomputed after every episode (option: after every step);
 //! the small ridge `δ` keeps the system solvable before every feature has been seen.
+//!
+//! **Ill-conditioned solves.** A solve is counted in
+//! [`Diagnostics::ill_conditioned_solves`] when the ridge decides it: the smallest LU
+//! pivot of `A + δI` is at most `10 δ` (A is singular or nearly so along some
+//! direction), or the factorisation fails or is numerically singular (pivot ratio below
+//! `1e-14`, e.g. for a tiny δ and a repeated feature). In the latter case the ridge of
+//! that solve is raised, `δ' = max(δ, 1e-12 s) · 10^k` (`s` the mean |diagonal| of A),
+//! `k = 0, 1, …, 12`, until the factorisation is sound; if none is, the previous weights
+//! are kept. Non-finite weights, rewards or observations stop the trial with
+//! [`AgentError::NonFinite`] naming the episode and step.
 
 use crate::agent::linalg::DenseLu;
 use crate::agent::{Agent, AgentError, Diagnostics};
@@ -78,6 +88,8 @@ pub struct LstdAgent {
     total_steps: u64,
     residual: Option<f64>,
     ill_conditioned: u64,
+    rbf: RbfGridParams,
+    bounds: Bounds,
 }
 
 impl LstdAgent {
@@ -116,6 +128,8 @@ impl LstdAgent {
             total_steps: 0,
             residual: None,
             ill_conditioned: 0,
+            rbf: params.rbf.clone(),
+            bounds: bounds.clone(),
         })
     }
 
@@ -158,10 +172,36 @@ impl LstdAgent {
         for i in 0..n {
             m[i * n + i] += self.ridge;
         }
-        let ok = self.lu.factor(&m, n);
-        if !ok {
-            // Singular to working precision even with the ridge: keep the previous weights.
+        let sound = |lu: &DenseLu| {
+            let (lo, hi) = lu.pivot_range();
+            lo >= 1e-14 * hi
+        };
+        let mut ok = self.lu.factor(&m, n) && sound(&self.lu);
+        if ok {
+            if self.lu.pivot_range().0 <= 10.0 * self.ridge {
+                self.ill_conditioned += 1;
+            }
+        } else {
+            // Numerically singular even with the ridge: raise the ridge of this solve.
             self.ill_conditioned += 1;
+            let mut s = (0..n).map(|i| self.a[i * n + i].abs()).sum::<f64>() / n.max(1) as f64;
+            if !(s.is_finite() && s > 0.0) {
+                s = 1.0;
+            }
+            let base = self.ridge.max(1e-12 * s);
+            for k in 0..=12 {
+                let ridge = base * 10f64.powi(k);
+                for i in 0..n {
+                    m[i * n + i] = self.a[i * n + i] + ridge;
+                }
+                if self.lu.factor(&m, n) && sound(&self.lu) {
+                    ok = true;
+                    break;
+                }
+            }
+        }
+        if !ok {
+            // Nothing sound: keep the previous weights (counted above).
             self.scratch = m;
             return Ok(());
         }
@@ -188,16 +228,41 @@ impl LstdAgent {
     }
 }
 
+impl LstdAgent {
+    /// The saved form of this agent (`params` as it was built with; the domain and
+    /// training record for the file).
+    pub fn to_saved(
+        &self,
+        params: &LstdParams,
+        domain: crate::env::DomainSpec,
+        policy: Option<String>,
+        training: crate::agent::saved::TrainingInfo,
+    ) -> Result<crate::agent::saved::SavedAgent, crate::agent::saved::SavedError> {
+        crate::agent::saved::SavedAgent::with_params(self, params, domain, policy, training)
+    }
+
+    /// The read-only agent (learning disabled) of a saved `lstd` agent; its Q
+    /// values equal the trained agent's exactly. A file of another method is an error.
+    pub fn from_saved(saved: &crate::agent::saved::SavedAgent) -> Result<crate::agent::saved::SavedPolicy, crate::agent::saved::SavedError> {
+        saved.policy_agent_for("lstd")
+    }
+}
+
 impl Agent for LstdAgent {
     fn method(&self) -> &str {
         "lstd"
     }
 
     fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
+        if self.in_episode {
+            // the previous episode was abandoned (e.g. after an error): count it
+            self.episode += 1;
+            self.in_episode = false;
+        }
+        self.step_in_episode = 0;
         self.check_obs(observation)?;
         self.grid.eval_sparse(observation, 0, &mut self.cur);
         self.in_episode = true;
-        self.step_in_episode = 0;
         Ok(0)
     }
 
@@ -205,6 +270,7 @@ impl Agent for LstdAgent {
         if !self.in_episode {
             return Err(AgentError::NotInEpisode);
         }
+        self.step_in_episode += 1;
         self.check_obs(observation)?;
         if !reward.is_finite() {
             return Err(self.non_finite("reward"));
@@ -227,7 +293,6 @@ impl Agent for LstdAgent {
             self.b[i] += ui * reward;
         }
         self.total_steps += 1;
-        self.step_in_episode += 1;
         std::mem::swap(&mut self.cur, &mut self.nxt);
         let done = terminated || truncated;
         if self.solve_every == SolveEvery::Step || done {
@@ -258,6 +323,16 @@ impl Agent for LstdAgent {
             ill_conditioned_solves: self.ill_conditioned,
             total_steps: self.total_steps,
         }
+    }
+
+    fn saved_state(&self) -> Option<crate::agent::saved::LearnedState> {
+        Some(crate::agent::saved::LearnedState::Linear(crate::agent::saved::LinearState {
+            bounds_low: self.bounds.low.clone(),
+            bounds_high: self.bounds.high.clone(),
+            num_actions: 1,
+            rbf: self.rbf.clone(),
+            theta: self.w.clone(),
+        }))
     }
 }
 

@@ -30,6 +30,14 @@
 //! [`Diagnostics::ill_conditioned_solves`]; [`Diagnostics::residual`] holds the last exact
 //! residual or, between exact checks, the last probe estimate. The `dense` solver (an LU solve of `M` every
 //! `K_θ` steps, allocating) is the reference.
+//!
+//! **Singular systems.** When a dense solve of `M` (the `dense` solver, or the
+//! Woodbury fallback) gives a non-finite θ or a relative residual above `1e-4`, `M` is
+//! numerically singular even with the ridge (e.g. a tiny δ and a repeated feature): the
+//! ridge is raised for good, `δ' = max(δ, 1e-12 s) · 10^k` (`s` the mean |diagonal| of
+//! `M`), `k = 0, 1, …, 12`, until the solve is sound, and the event is counted in
+//! [`Diagnostics::ill_conditioned_solves`]. Non-finite θ, Q, rewards or observations
+//! stop the trial with [`AgentError::NonFinite`] naming the episode and step.
 
 use crate::agent::linalg::DenseLu;
 use crate::agent::{argmax_first, Agent, AgentError, Diagnostics};
@@ -160,6 +168,9 @@ struct Woodbury {
     refreshes: u64,
 }
 
+/// A dense solve with a relative residual above this is treated as singular.
+const SINGULAR_RESIDUAL: f64 = 1e-4;
+
 /// Random probes of the residual per solve.
 const PROBES: usize = 8;
 
@@ -200,6 +211,8 @@ pub struct OnlineLspiAgent {
     ill_conditioned: u64,
     refinements: u64,
     check_every_solve: bool,
+    rbf: RbfGridParams,
+    bounds: Bounds,
 }
 
 impl OnlineLspiAgent {
@@ -284,6 +297,8 @@ impl OnlineLspiAgent {
             refinements: 0,
             check_every_solve: params.check_every_solve,
             grid,
+            rbf: params.rbf.clone(),
+            bounds: bounds.clone(),
         })
     }
 
@@ -443,7 +458,12 @@ impl OnlineLspiAgent {
                 let mut rhs = Mat::from_fn(self.n, 1, |i, _| self.z[i]);
                 lu.solve_in_place(rhs.as_mut());
                 self.theta.copy_from_slice(rhs.col_as_slice(0));
-                self.residual = Some(self.relative_residual_alloc());
+                let res = self.relative_residual_alloc();
+                self.residual = Some(res);
+                if !(res <= SINGULAR_RESIDUAL) || self.theta.iter().any(|t| !t.is_finite()) {
+                    self.ill_conditioned += 1;
+                    self.raise_ridge();
+                }
             }
             LspiSolver::Woodbury => {
                 let refresh_due = self.wb.as_ref().is_some_and(|wb| wb.rank >= self.refresh_rank);
@@ -638,13 +658,56 @@ impl OnlineLspiAgent {
         // g = B z changes only with z; θ's correction does not touch it.
     }
 
+    /// Raises the ridge of `M` for good until a dense solve is sound (finite θ,
+    /// relative residual at most [`SINGULAR_RESIDUAL`]); θ is that solve. Tries
+    /// `δ' = max(δ, 1e-12 s) · 10^k`, `k = 0..=12`, and keeps the last if none is sound.
+    fn raise_ridge(&mut self) {
+        let n = self.n;
+        let mut s = (0..n).map(|i| (self.m[(i, i)] - self.ridge).abs()).sum::<f64>() / n.max(1) as f64;
+        if !(s.is_finite() && s > 0.0) {
+            s = 1.0;
+        }
+        let base = self.ridge.max(1e-12 * s);
+        for k in 0..=12 {
+            let ridge = base * 10f64.powi(k);
+            if ridge <= self.ridge {
+                continue;
+            }
+            let extra = ridge - self.ridge;
+            for i in 0..n {
+                self.m[(i, i)] += extra;
+            }
+            if let Some(wb) = self.wb.as_deref_mut() {
+                // Mᵀ W of the probes gains extra · W.
+                for (pm, w) in wb.pm.iter_mut().zip(&wb.probes) {
+                    *pm += extra * w;
+                }
+            }
+            self.ridge = ridge;
+            let lu = self.m.partial_piv_lu();
+            let mut rhs = Mat::from_fn(n, 1, |i, _| self.z[i]);
+            lu.solve_in_place(rhs.as_mut());
+            self.theta.copy_from_slice(rhs.col_as_slice(0));
+            let res = self.relative_residual_alloc();
+            self.residual = Some(res);
+            if res <= SINGULAR_RESIDUAL && self.theta.iter().all(|t| t.is_finite()) {
+                break;
+            }
+        }
+    }
+
     /// Rebuilds `B = M⁻¹` densely (the fallback), re-solves θ, counts the event.
     fn rebuild_inverse(&mut self) {
         self.ill_conditioned += 1;
-        let lu = self.m.partial_piv_lu();
+        let mut lu = self.m.partial_piv_lu();
         let mut rhs = Mat::from_fn(self.n, 1, |i, _| self.z[i]);
         lu.solve_in_place(rhs.as_mut());
         self.theta.copy_from_slice(rhs.col_as_slice(0));
+        let res = self.relative_residual_alloc();
+        if !(res <= SINGULAR_RESIDUAL) || self.theta.iter().any(|t| !t.is_finite()) {
+            self.raise_ridge();
+            lu = self.m.partial_piv_lu();
+        }
         if let Some(wb) = self.wb.as_deref_mut() {
             wb.b = lu.inverse();
             wb.g.copy_from_slice(&self.theta);
@@ -688,17 +751,58 @@ fn rel(mt: &[f64], z: &[f64]) -> f64 {
     }
 }
 
+/// `Q(s, b) = φ(s, b)ᵀ θ` for every block `b < out.len()` (`out[b]` accumulates the
+/// active kernels in the grid's order). The trained agents and a loaded
+/// [`SavedPolicy`](super::saved::SavedPolicy) call this, so their Q values agree exactly.
+pub fn linear_q(grid: &RbfGrid, theta: &[f64], observation: &[f64], out: &mut [f64]) {
+    out.fill(0.0);
+    let block = grid.block_len();
+    grid.for_each_active(observation, 0, |i, x| {
+        for (b, o) in out.iter_mut().enumerate() {
+            *o += x * theta[b * block + i];
+        }
+    });
+}
+
+impl OnlineLspiAgent {
+    /// The saved form of this agent (`params` as it was built with; the domain and
+    /// training record for the file).
+    pub fn to_saved(
+        &self,
+        params: &OnlineLspiParams,
+        domain: crate::env::DomainSpec,
+        policy: Option<String>,
+        training: crate::agent::saved::TrainingInfo,
+    ) -> Result<crate::agent::saved::SavedAgent, crate::agent::saved::SavedError> {
+        crate::agent::saved::SavedAgent::with_params(self, params, domain, policy, training)
+    }
+
+    /// The read-only agent (learning disabled) of a saved `online-lspi` agent; its Q
+    /// values equal the trained agent's exactly. A file of another method is an error.
+    pub fn from_saved(saved: &crate::agent::saved::SavedAgent) -> Result<crate::agent::saved::SavedPolicy, crate::agent::saved::SavedError> {
+        saved.policy_agent_for("online-lspi")
+    }
+}
+
 impl Agent for OnlineLspiAgent {
     fn method(&self) -> &str {
         "online-lspi"
     }
 
     fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
+        if self.in_episode {
+            // the previous episode was abandoned (e.g. after an error): count it
+            self.episode += 1;
+            self.in_episode = false;
+        }
+        self.step_in_episode = 0;
         self.check_obs(observation)?;
         self.grid.eval_sparse(observation, 0, &mut self.cur);
         self.in_episode = true;
-        self.step_in_episode = 0;
         self.action = self.behaviour(true);
+        if self.q.iter().any(|q| !q.is_finite()) {
+            return Err(self.non_finite("Q"));
+        }
         Ok(self.action)
     }
 
@@ -706,6 +810,7 @@ impl Agent for OnlineLspiAgent {
         if !self.in_episode {
             return Err(AgentError::NotInEpisode);
         }
+        self.step_in_episode += 1;
         self.check_obs(observation)?;
         if !reward.is_finite() {
             return Err(self.non_finite("reward"));
@@ -724,6 +829,9 @@ impl Agent for OnlineLspiAgent {
         } else {
             self.grid.eval_sparse(observation, 0, &mut self.nxt);
             Self::fill_q(&self.theta, &self.nxt, self.block, &mut self.q);
+            if self.q.iter().any(|q| !q.is_finite()) {
+                return Err(self.non_finite("Q"));
+            }
             let h = argmax_first(&self.q);
             let off_h = h * self.block;
             let g = self.gamma;
@@ -767,7 +875,6 @@ impl Agent for OnlineLspiAgent {
         }
         self.accumulate(reward);
         self.total_steps += 1;
-        self.step_in_episode += 1;
         if self.total_steps % self.update_every as u64 == 0 {
             self.solve()?;
         }
@@ -778,6 +885,9 @@ impl Agent for OnlineLspiAgent {
         }
         std::mem::swap(&mut self.cur, &mut self.nxt);
         self.action = self.behaviour(true);
+        if self.q.iter().any(|q| !q.is_finite()) {
+            return Err(self.non_finite("Q"));
+        }
         Ok(Some(self.action))
     }
 
@@ -786,14 +896,7 @@ impl Agent for OnlineLspiAgent {
             out.fill(f64::NAN);
             return;
         }
-        out.fill(0.0);
-        let block = self.block;
-        let theta = &self.theta;
-        self.grid.for_each_active(observation, 0, |i, x| {
-            for (b, o) in out.iter_mut().enumerate() {
-                *o += x * theta[b * block + i];
-            }
-        });
+        linear_q(&self.grid, &self.theta, observation, out);
     }
 
     fn num_actions(&self) -> usize {
@@ -808,6 +911,16 @@ impl Agent for OnlineLspiAgent {
             ill_conditioned_solves: self.ill_conditioned,
             total_steps: self.total_steps,
         }
+    }
+
+    fn saved_state(&self) -> Option<super::saved::LearnedState> {
+        Some(super::saved::LearnedState::Linear(super::saved::LinearState {
+            bounds_low: self.bounds.low.clone(),
+            bounds_high: self.bounds.high.clone(),
+            num_actions: self.num_actions,
+            rbf: self.rbf.clone(),
+            theta: self.theta.clone(),
+        }))
     }
 }
 
