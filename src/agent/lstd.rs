@@ -228,25 +228,7 @@ impl LstdAgent {
     }
 }
 
-impl LstdAgent {
-    /// The saved form of this agent (`params` as it was built with; the domain and
-    /// training record for the file).
-    pub fn to_saved(
-        &self,
-        params: &LstdParams,
-        domain: crate::env::DomainSpec,
-        policy: Option<String>,
-        training: crate::agent::saved::TrainingInfo,
-    ) -> Result<crate::agent::saved::SavedAgent, crate::agent::saved::SavedError> {
-        crate::agent::saved::SavedAgent::with_params(self, params, domain, policy, training)
-    }
-
-    /// The read-only agent (learning disabled) of a saved `lstd` agent; its Q
-    /// values equal the trained agent's exactly. A file of another method is an error.
-    pub fn from_saved(saved: &crate::agent::saved::SavedAgent) -> Result<crate::agent::saved::SavedPolicy, crate::agent::saved::SavedError> {
-        saved.policy_agent_for("lstd")
-    }
-}
+crate::agent::saved::saved_agent_methods!(LstdAgent, LstdParams, "lstd");
 
 impl Agent for LstdAgent {
     fn method(&self) -> &str {

@@ -404,25 +404,7 @@ pub fn cluster_q(mix: &crate::cluster::mixture::Mixture, w: &[f64], num_actions:
     }
 }
 
-impl OnlineEmAgent {
-    /// The saved form of this agent (`params` as it was built with; the domain and
-    /// training record for the file).
-    pub fn to_saved(
-        &self,
-        params: &OnlineEmParams,
-        domain: crate::env::DomainSpec,
-        policy: Option<String>,
-        training: crate::agent::saved::TrainingInfo,
-    ) -> Result<crate::agent::saved::SavedAgent, crate::agent::saved::SavedError> {
-        crate::agent::saved::SavedAgent::with_params(self, params, domain, policy, training)
-    }
-
-    /// The read-only agent (learning disabled) of a saved `online-em` agent; its Q
-    /// values equal the trained agent's exactly. A file of another method is an error.
-    pub fn from_saved(saved: &crate::agent::saved::SavedAgent) -> Result<crate::agent::saved::SavedPolicy, crate::agent::saved::SavedError> {
-        saved.policy_agent_for("online-em")
-    }
-}
+crate::agent::saved::saved_agent_methods!(OnlineEmAgent, OnlineEmParams, "online-em");
 
 impl Agent for OnlineEmAgent {
     fn method(&self) -> &str {

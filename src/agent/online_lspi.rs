@@ -764,25 +764,7 @@ pub fn linear_q(grid: &RbfGrid, theta: &[f64], observation: &[f64], out: &mut [f
     });
 }
 
-impl OnlineLspiAgent {
-    /// The saved form of this agent (`params` as it was built with; the domain and
-    /// training record for the file).
-    pub fn to_saved(
-        &self,
-        params: &OnlineLspiParams,
-        domain: crate::env::DomainSpec,
-        policy: Option<String>,
-        training: crate::agent::saved::TrainingInfo,
-    ) -> Result<crate::agent::saved::SavedAgent, crate::agent::saved::SavedError> {
-        crate::agent::saved::SavedAgent::with_params(self, params, domain, policy, training)
-    }
-
-    /// The read-only agent (learning disabled) of a saved `online-lspi` agent; its Q
-    /// values equal the trained agent's exactly. A file of another method is an error.
-    pub fn from_saved(saved: &crate::agent::saved::SavedAgent) -> Result<crate::agent::saved::SavedPolicy, crate::agent::saved::SavedError> {
-        saved.policy_agent_for("online-lspi")
-    }
-}
+crate::agent::saved::saved_agent_methods!(OnlineLspiAgent, OnlineLspiParams, "online-lspi");
 
 impl Agent for OnlineLspiAgent {
     fn method(&self) -> &str {

@@ -475,3 +475,31 @@ pub fn run_episode(agent: &mut dyn Agent, env: &mut dyn Environment, seed: Optio
         }
     }
 }
+
+/// `to_saved` / `from_saved` for an agent type, its params type and its method name.
+macro_rules! saved_agent_methods {
+    ($agent:ty, $params:ty, $method:literal) => {
+        impl $agent {
+            /// The saved form of this agent (`params` as it was built with; the domain and
+            /// training record for the file).
+            pub fn to_saved(
+                &self,
+                params: &$params,
+                domain: crate::env::DomainSpec,
+                policy: Option<String>,
+                training: crate::agent::saved::TrainingInfo,
+            ) -> Result<crate::agent::saved::SavedAgent, crate::agent::saved::SavedError> {
+                crate::agent::saved::SavedAgent::with_params(self, params, domain, policy, training)
+            }
+
+            #[doc = concat!("The read-only agent (learning disabled) of a saved `", $method, "` agent; its Q")]
+            /// values equal the trained agent's exactly. A file of another method is an error.
+            pub fn from_saved(
+                saved: &crate::agent::saved::SavedAgent,
+            ) -> Result<crate::agent::saved::SavedPolicy, crate::agent::saved::SavedError> {
+                saved.policy_agent_for($method)
+            }
+        }
+    };
+}
+pub(crate) use saved_agent_methods;
