@@ -16,13 +16,20 @@ fn bench_domains(c: &mut Criterion) {
         ("puddle-world", "puddle-world", ""),
         ("puddle-world noise=0", "puddle-world", "noise = 0"),
         ("mountain-car rl-glue", "mountain-car", ""),
-        ("mountain-car gymnasium", "mountain-car", "variant = 'gymnasium'"),
+        (
+            "mountain-car gymnasium",
+            "mountain-car",
+            "variant = 'gymnasium'",
+        ),
     ];
     let mut group = c.benchmark_group("env_step");
     group.throughput(Throughput::Elements(STEPS));
     for &(label, env, set) in domains {
         let table: toml::Table = set.parse().unwrap();
-        let mut domain = DomainSpec::from_table(env, &table).unwrap().build().unwrap();
+        let mut domain = DomainSpec::from_table(env, &table)
+            .unwrap()
+            .build()
+            .unwrap();
         let mut actions = rng_from_seed(1);
         domain.reset(Some(1));
         let n = domain.num_actions();

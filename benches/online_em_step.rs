@@ -29,7 +29,9 @@ fn thread_cpu() -> Option<Duration> {
         return None;
     }
     let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-    Some(Duration::from_nanos(s.split_whitespace().next()?.parse().ok()?))
+    Some(Duration::from_nanos(
+        s.split_whitespace().next()?.parse().ok()?,
+    ))
 }
 
 struct Stream {
@@ -39,7 +41,11 @@ struct Stream {
 }
 
 fn record(n: usize) -> Stream {
-    let mut env = PuddleWorld::new(&PuddleWorldParams { time_limit: 400, ..PuddleWorldParams::default() }).unwrap();
+    let mut env = PuddleWorld::new(&PuddleWorldParams {
+        time_limit: 400,
+        ..PuddleWorldParams::default()
+    })
+    .unwrap();
     let mut rng = rng_from_seed(2024);
     let mut steps = Vec::with_capacity(n);
     let mut ep = 0;
@@ -118,13 +124,20 @@ fn bench(c: &mut Criterion) {
                 Solver::Dense => "dense",
             };
             if solver == Solver::Dense {
-                group.sample_size(10).measurement_time(Duration::from_secs(8));
+                group
+                    .sample_size(10)
+                    .measurement_time(Duration::from_secs(8));
             } else {
-                group.sample_size(30).measurement_time(Duration::from_secs(5));
+                group
+                    .sample_size(30)
+                    .measurement_time(Duration::from_secs(5));
             }
             // One agent runs on through the stream across all samples, so that the
             // periodic dense refactorisations are amortised at their real rate.
-            let mut replay = Replay { stream: &stream, pos };
+            let mut replay = Replay {
+                stream: &stream,
+                pos,
+            };
             let before = *agent.learner().eval.stats();
             let mut steps = 0u64;
             group.bench_function(BenchmarkId::new(name, format!("k{k}_a{actions}")), |b| {

@@ -37,7 +37,11 @@ impl<E: Environment> Runner<E> {
         for _ in 0..steps {
             let out = self.env.step(self.action).unwrap();
             total += out.reward;
-            self.action = match self.agent.step(out.reward, &out.observation, out.terminated, out.truncated).unwrap() {
+            self.action = match self
+                .agent
+                .step(out.reward, &out.observation, out.terminated, out.truncated)
+                .unwrap()
+            {
                 Some(a) => a,
                 None => {
                     let s = self.env.reset(None);
@@ -68,7 +72,10 @@ fn report_cpu<E: Environment>(label: &str, r: &mut Runner<E>, steps: u64) {
     eprintln!(
         "{label}: {steps} steps, wall {:.1} µs/step, CPU {} µs/step",
         wall / steps as f64 * 1e6,
-        cpu.map_or("n/a".to_string(), |c| format!("{:.1}", c / steps as f64 * 1e6))
+        cpu.map_or("n/a".to_string(), |c| format!(
+            "{:.1}",
+            c / steps as f64 * 1e6
+        ))
     );
 }
 
@@ -77,23 +84,47 @@ fn bench_lspi(c: &mut Criterion) {
     group.throughput(Throughput::Elements(STEPS));
     group.sample_size(20);
     for check_every_solve in [true, false] {
-        let tag = if check_every_solve { "checked" } else { "check-at-refresh" };
-        let params = OnlineLspiParams { rbf: RbfGridParams::grid(20, 1.0), check_every_solve, ..Default::default() };
-        let mut pw = Runner::new(PuddleWorld::new(&PuddleWorldParams::default()).unwrap(), &params);
-        group.bench_function(format!("puddle-world 20x20x4 (1600) {tag}"), |b| b.iter(|| black_box(pw.run(STEPS))));
+        let tag = if check_every_solve {
+            "checked"
+        } else {
+            "check-at-refresh"
+        };
+        let params = OnlineLspiParams {
+            rbf: RbfGridParams::grid(20, 1.0),
+            check_every_solve,
+            ..Default::default()
+        };
+        let mut pw = Runner::new(
+            PuddleWorld::new(&PuddleWorldParams::default()).unwrap(),
+            &params,
+        );
+        group.bench_function(format!("puddle-world 20x20x4 (1600) {tag}"), |b| {
+            b.iter(|| black_box(pw.run(STEPS)))
+        });
         report_cpu(&format!("puddle-world {tag}"), &mut pw, 20_000);
         let d = pw.agent.diagnostics();
         eprintln!(
             "puddle-world {tag}: {} steps, {} dense rebuilds, {} refinements, last residual {:?}",
-            d.total_steps, d.ill_conditioned_solves, pw.agent.refinements(), d.residual
+            d.total_steps,
+            d.ill_conditioned_solves,
+            pw.agent.refinements(),
+            d.residual
         );
-        let mut mc = Runner::new(MountainCar::new(&MountainCarParams::default()).unwrap(), &params);
-        group.bench_function(format!("mountain-car 20x20x3 (1200) {tag}"), |b| b.iter(|| black_box(mc.run(STEPS))));
+        let mut mc = Runner::new(
+            MountainCar::new(&MountainCarParams::default()).unwrap(),
+            &params,
+        );
+        group.bench_function(format!("mountain-car 20x20x3 (1200) {tag}"), |b| {
+            b.iter(|| black_box(mc.run(STEPS)))
+        });
         report_cpu(&format!("mountain-car {tag}"), &mut mc, 20_000);
         let d = mc.agent.diagnostics();
         eprintln!(
             "mountain-car {tag}: {} steps, {} dense rebuilds, {} refinements, last residual {:?}",
-            d.total_steps, d.ill_conditioned_solves, mc.agent.refinements(), d.residual
+            d.total_steps,
+            d.ill_conditioned_solves,
+            mc.agent.refinements(),
+            d.residual
         );
     }
     group.finish();

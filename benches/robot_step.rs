@@ -16,7 +16,12 @@ fn robot_step(c: &mut Criterion) {
     group.throughput(Throughput::Elements(STEPS));
     for map in ["s1", "s2"] {
         for noise in [0.0, 0.1] {
-            let p = RobotNavParams { map: map.into(), length_noise: noise, heading_noise: noise, ..RobotNavParams::default() };
+            let p = RobotNavParams {
+                map: map.into(),
+                length_noise: noise,
+                heading_noise: noise,
+                ..RobotNavParams::default()
+            };
             let mut env = p.build(1).expect("shipped map");
             let mut actions = rng_from_seed(2);
             env.reset(Some(3));
@@ -42,7 +47,12 @@ fn robot_step(c: &mut Criterion) {
 fn robot_reset(c: &mut Criterion) {
     let mut group = c.benchmark_group("robot_reset");
     for map in ["s1", "s2"] {
-        let mut env = RobotNavParams { map: map.into(), ..RobotNavParams::default() }.build(1).expect("shipped map");
+        let mut env = RobotNavParams {
+            map: map.into(),
+            ..RobotNavParams::default()
+        }
+        .build(1)
+        .expect("shipped map");
         group.bench_function(map, |b| b.iter(|| black_box(env.reset(None))));
     }
     group.finish();

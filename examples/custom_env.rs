@@ -22,7 +22,12 @@ struct Corridor {
 
 impl Corridor {
     fn new() -> Self {
-        Corridor { bounds: Bounds::new(vec![0.0], vec![10.0]), state: vec![0.0], steps: 0, rng: rng_from_seed(0) }
+        Corridor {
+            bounds: Bounds::new(vec![0.0], vec![10.0]),
+            state: vec![0.0],
+            steps: 0,
+            rng: rng_from_seed(0),
+        }
     }
 }
 
@@ -38,15 +43,25 @@ impl Environment for Corridor {
 
     fn step(&mut self, action: usize) -> Result<Outcome, EnvError> {
         if action >= 2 {
-            return Err(EnvError::InvalidAction { action, num_actions: 2 });
+            return Err(EnvError::InvalidAction {
+                action,
+                num_actions: 2,
+            });
         }
-        let noise = Normal::new(0.0, 0.05).expect("a valid standard deviation").sample(&mut self.rng);
+        let noise = Normal::new(0.0, 0.05)
+            .expect("a valid standard deviation")
+            .sample(&mut self.rng);
         let delta = if action == 1 { 1.0 } else { -1.0 };
         self.state[0] = (self.state[0] + delta + noise).clamp(0.0, 10.0);
         self.steps += 1;
         let terminated = self.state[0] >= 9.5;
         let truncated = !terminated && self.steps >= 200;
-        Ok(Outcome { observation: self.state.clone(), reward: -1.0, terminated, truncated })
+        Ok(Outcome {
+            observation: self.state.clone(),
+            reward: -1.0,
+            terminated,
+            truncated,
+        })
     }
 
     fn num_actions(&self) -> usize {
@@ -63,7 +78,10 @@ impl Environment for Corridor {
     }
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
         if !self.bounds.contains(state) {
-            return Err(EnvError::InvalidState { state: state.to_vec(), reason: "outside [0, 10]".into() });
+            return Err(EnvError::InvalidState {
+                state: state.to_vec(),
+                reason: "outside [0, 10]".into(),
+            });
         }
         self.state = state.to_vec();
         Ok(())
@@ -91,7 +109,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         if episode % 5 == 4 {
-            println!("episode {:>2}: return {ret:>6.1} in {steps:>3} steps, {} clusters", episode + 1, agent.diagnostics().basis_size);
+            println!(
+                "episode {:>2}: return {ret:>6.1} in {steps:>3} steps, {} clusters",
+                episode + 1,
+                agent.diagnostics().basis_size
+            );
         }
     }
     Ok(())

@@ -16,7 +16,13 @@ fn main() {
     } else {
         Box::new(MountainCar::new(&MountainCarParams::default()).unwrap())
     };
-    let mut agent = OnlineEmAgent::new(&OnlineEmParams::default(), env.bounds(), env.num_actions(), seed).unwrap();
+    let mut agent = OnlineEmAgent::new(
+        &OnlineEmParams::default(),
+        env.bounds(),
+        env.num_actions(),
+        seed,
+    )
+    .unwrap();
     let mut returns = Vec::new();
     for e in 0..episodes {
         let obs = env.reset(Some(seed * 100_000 + e as u64));
@@ -25,7 +31,10 @@ fn main() {
         loop {
             let o = env.step(a).unwrap();
             ret += o.reward;
-            match agent.step(o.reward, &o.observation, o.terminated, o.truncated).unwrap() {
+            match agent
+                .step(o.reward, &o.observation, o.terminated, o.truncated)
+                .unwrap()
+            {
                 Some(n) => a = n,
                 None => break,
             }
@@ -54,7 +63,10 @@ fn main() {
     let mut q = vec![0.0; env.num_actions()];
     for i in 0..=40 {
         for j in 0..=40 {
-            let s = [b.low[0] + b.range(0) * i as f64 / 40.0, b.low[1] + b.range(1) * j as f64 / 40.0];
+            let s = [
+                b.low[0] + b.range(0) * i as f64 / 40.0,
+                b.low[1] + b.range(1) * j as f64 / 40.0,
+            ];
             agent.q_values(&s, &mut q);
             let m = q.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
             lo = lo.min(m);
@@ -63,5 +75,9 @@ fn main() {
     }
     println!("greedy Q over a 41×41 grid: from {lo:.1} to {hi:.1}");
     let n = returns.len().min(30);
-    println!("mean return of the last {n}: {:.1}, clusters {}", returns.iter().rev().take(n).sum::<f64>() / n as f64, agent.num_clusters());
+    println!(
+        "mean return of the last {n}: {:.1}, clusters {}",
+        returns.iter().rev().take(n).sum::<f64>() / n as f64,
+        agent.num_clusters()
+    );
 }

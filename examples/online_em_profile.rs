@@ -22,8 +22,17 @@ fn main() {
     let actions: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(4);
     let steps: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(5000);
     let floor = if k <= 100 { 0.1 } else { 0.05 };
-    let p = OnlineEmParams { sigma0: PerDim::All(floor), floor: PerDim::All(floor), max_clusters: Some(k), ..OnlineEmParams::default() };
-    let mut env = PuddleWorld::new(&PuddleWorldParams { time_limit: 400, ..PuddleWorldParams::default() }).unwrap();
+    let p = OnlineEmParams {
+        sigma0: PerDim::All(floor),
+        floor: PerDim::All(floor),
+        max_clusters: Some(k),
+        ..OnlineEmParams::default()
+    };
+    let mut env = PuddleWorld::new(&PuddleWorldParams {
+        time_limit: 400,
+        ..PuddleWorldParams::default()
+    })
+    .unwrap();
     let mut agent = OnlineEmAgent::new(&p, env.bounds(), actions, 1).unwrap();
     let mut rng = rng_from_seed(2024);
     let mut times = Vec::new();
@@ -39,7 +48,9 @@ fn main() {
         loop {
             let o = env.step(rng.gen_range(0..4)).unwrap();
             let t = Instant::now();
-            let r = agent.step(o.reward, &o.observation, o.terminated, o.truncated).unwrap();
+            let r = agent
+                .step(o.reward, &o.observation, o.terminated, o.truncated)
+                .unwrap();
             let dt = t.elapsed().as_secs_f64();
             if agent.num_clusters() >= k {
                 if stats0.is_none() {
@@ -59,8 +70,13 @@ fn main() {
         (Some(a), Some(b)) => (b - a) / times.len() as f64 * 1e6,
         _ => f64::NAN,
     };
-    let wall = wall0.map_or(f64::NAN, |w| w.elapsed().as_secs_f64() / times.len() as f64 * 1e6);
-    println!("window: {:.1} µs of CPU per step (env step included), {:.1} µs of wall time per step", cpu, wall);
+    let wall = wall0.map_or(f64::NAN, |w| {
+        w.elapsed().as_secs_f64() / times.len() as f64 * 1e6
+    });
+    println!(
+        "window: {:.1} µs of CPU per step (env step included), {:.1} µs of wall time per step",
+        cpu, wall
+    );
     times.sort_by(f64::total_cmp);
     let q = |f: f64| times[((times.len() - 1) as f64 * f) as usize] * 1e6;
     let s0 = stats0.unwrap();

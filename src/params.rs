@@ -20,8 +20,16 @@ pub struct ParamError {
 }
 
 impl ParamError {
-    pub fn new(field: impl Into<String>, found: impl fmt::Display, allowed: impl Into<String>) -> Self {
-        ParamError { field: field.into(), found: found.to_string(), allowed: allowed.into() }
+    pub fn new(
+        field: impl Into<String>,
+        found: impl fmt::Display,
+        allowed: impl Into<String>,
+    ) -> Self {
+        ParamError {
+            field: field.into(),
+            found: found.to_string(),
+            allowed: allowed.into(),
+        }
     }
 
     /// Prefix the field path with a section name (`section.field`).
@@ -36,7 +44,11 @@ pub fn check_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<f64, Par
     if value.is_finite() && value >= lo && value <= hi {
         Ok(value)
     } else {
-        Err(ParamError::new(field, value, format!("a finite number in [{lo}, {hi}]")))
+        Err(ParamError::new(
+            field,
+            value,
+            format!("a finite number in [{lo}, {hi}]"),
+        ))
     }
 }
 
@@ -63,7 +75,11 @@ pub fn check_at_least(field: &str, value: usize, min: usize) -> Result<usize, Pa
     if value >= min {
         Ok(value)
     } else {
-        Err(ParamError::new(field, value, format!("an integer >= {min}")))
+        Err(ParamError::new(
+            field,
+            value,
+            format!("an integer >= {min}"),
+        ))
     }
 }
 
@@ -109,7 +125,10 @@ mod tests {
 
     #[test]
     fn suggestions_for_typos() {
-        assert_eq!(did_you_mean("nosie", &["noise", "time_limit"]), Some("noise"));
+        assert_eq!(
+            did_you_mean("nosie", &["noise", "time_limit"]),
+            Some("noise")
+        );
         assert_eq!(did_you_mean("zzzzzzzz", &["noise", "n"]), None);
     }
 }

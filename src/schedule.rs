@@ -19,7 +19,11 @@ pub struct Geometric {
 impl Geometric {
     /// A constant schedule.
     pub fn constant(value: f64) -> Self {
-        Geometric { initial: value, decay: 1.0, min: 0.0 }
+        Geometric {
+            initial: value,
+            decay: 1.0,
+            min: 0.0,
+        }
     }
 
     /// Checks `0 <= min <= initial <= 1` and `0 < decay <= 1` (for probabilities and step sizes).
@@ -27,7 +31,11 @@ impl Geometric {
         check_range(&format!("{field}.initial"), self.initial, 0.0, 1.0)?;
         check_range(&format!("{field}.min"), self.min, 0.0, self.initial)?;
         if !(self.decay.is_finite() && self.decay > 0.0 && self.decay <= 1.0) {
-            return Err(ParamError::new(format!("{field}.decay"), self.decay, "a number in (0, 1]"));
+            return Err(ParamError::new(
+                format!("{field}.decay"),
+                self.decay,
+                "a number in (0, 1]",
+            ));
         }
         Ok(*self)
     }
@@ -45,12 +53,28 @@ mod tests {
 
     #[test]
     fn geometric_decays_to_its_floor() {
-        let s = Geometric { initial: 0.1, decay: 0.999, min: 0.001 };
+        let s = Geometric {
+            initial: 0.1,
+            decay: 0.999,
+            min: 0.001,
+        };
         assert_eq!(s.at(0), 0.1);
         assert!((s.at(1) - 0.0999).abs() < 1e-15);
         assert_eq!(s.at(1_000_000), 0.001);
         assert_eq!(Geometric::constant(0.09).at(500), 0.09);
-        assert!(Geometric { initial: 0.1, decay: 1.5, min: 0.0 }.check("epsilon").is_err());
-        assert!(Geometric { initial: 0.1, decay: 0.9, min: 0.2 }.check("epsilon").is_err());
+        assert!(Geometric {
+            initial: 0.1,
+            decay: 1.5,
+            min: 0.0
+        }
+        .check("epsilon")
+        .is_err());
+        assert!(Geometric {
+            initial: 0.1,
+            decay: 0.9,
+            min: 0.2
+        }
+        .check("epsilon")
+        .is_err());
     }
 }

@@ -91,7 +91,10 @@ mod tests {
         assert_ne!(a, derive_seed(1, &["y".into(), 0usize.into()]));
         assert_ne!(a, derive_seed(1, &["x".into(), 1usize.into()]));
         // "ab" + "c" must differ from "a" + "bc" (length-prefixed encoding).
-        assert_ne!(derive_seed(1, &["ab".into(), "c".into()]), derive_seed(1, &["a".into(), "bc".into()]));
+        assert_ne!(
+            derive_seed(1, &["ab".into(), "c".into()]),
+            derive_seed(1, &["a".into(), "bc".into()])
+        );
     }
 
     #[test]

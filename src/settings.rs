@@ -31,8 +31,13 @@ pub fn settings_table(settings: &[String]) -> Result<toml::Table, SettingError> 
         if key.is_empty() {
             return Err(SettingError::EmptyKey { item: item.clone() });
         }
-        if table.insert(key.to_owned(), toml_value(raw.trim())).is_some() {
-            return Err(SettingError::Duplicate { key: key.to_owned() });
+        if table
+            .insert(key.to_owned(), toml_value(raw.trim()))
+            .is_some()
+        {
+            return Err(SettingError::Duplicate {
+                key: key.to_owned(),
+            });
         }
     }
     Ok(table)
@@ -59,7 +64,15 @@ mod tests {
 
     #[test]
     fn values_are_toml_or_strings() {
-        let t = settings_table(&items(&["n=98", "noise = 0.5", "start=[0.2,0.5]", "map=s2", "flag=true", "q=\"x y\""])).unwrap();
+        let t = settings_table(&items(&[
+            "n=98",
+            "noise = 0.5",
+            "start=[0.2,0.5]",
+            "map=s2",
+            "flag=true",
+            "q=\"x y\"",
+        ]))
+        .unwrap();
         assert_eq!(t["n"], toml::Value::Integer(98));
         assert_eq!(t["noise"], toml::Value::Float(0.5));
         assert_eq!(t["start"], toml::Value::Array(vec![0.2.into(), 0.5.into()]));
@@ -67,17 +80,35 @@ mod tests {
         assert_eq!(t["flag"], toml::Value::Boolean(true));
         assert_eq!(t["q"], toml::Value::String("x y".into()));
         // A value smuggling a second key stays one string.
-        assert_eq!(toml_value("1\nn = 2"), toml::Value::String("1\nn = 2".into()));
+        assert_eq!(
+            toml_value("1\nn = 2"),
+            toml::Value::String("1\nn = 2".into())
+        );
         assert!(matches!(toml_value("nan"), toml::Value::Float(f) if f.is_nan()));
     }
 
     #[test]
     fn malformed_items_are_named() {
-        assert_eq!(settings_table(&items(&["n"])), Err(SettingError::NoEquals { item: "n".into() }));
-        assert_eq!(settings_table(&items(&[" =3"])), Err(SettingError::EmptyKey { item: " =3".into() }));
-        assert_eq!(settings_table(&items(&["n=1", "n =2"])), Err(SettingError::Duplicate { key: "n".into() }));
-        assert!(settings_table(&items(&["n=1", "n =2"])).unwrap_err().to_string().contains("given twice"));
+        assert_eq!(
+            settings_table(&items(&["n"])),
+            Err(SettingError::NoEquals { item: "n".into() })
+        );
+        assert_eq!(
+            settings_table(&items(&[" =3"])),
+            Err(SettingError::EmptyKey { item: " =3".into() })
+        );
+        assert_eq!(
+            settings_table(&items(&["n=1", "n =2"])),
+            Err(SettingError::Duplicate { key: "n".into() })
+        );
+        assert!(settings_table(&items(&["n=1", "n =2"]))
+            .unwrap_err()
+            .to_string()
+            .contains("given twice"));
         // Line breaks in an item stay escaped: the CLI prints errors on one line.
-        assert_eq!(settings_table(&items(&["n\n2"])).unwrap_err().to_string(), "--set n\\n2: expected KEY=VALUE");
+        assert_eq!(
+            settings_table(&items(&["n\n2"])).unwrap_err().to_string(),
+            "--set n\\n2: expected KEY=VALUE"
+        );
     }
 }

@@ -30,11 +30,16 @@ method = "random"
 "#;
 
 fn emrl(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_emrl")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_emrl"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 fn without_wall(text: &str) -> Vec<String> {
-    text.lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect()
+    text.lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect()
 }
 
 fn check_png_svg(stem: &Path) {
@@ -51,22 +56,46 @@ fn run_writes_results_independent_of_jobs() {
     std::fs::write(&file, USER_FILE).unwrap();
     let (o1, o2) = (dir.path().join("j1"), dir.path().join("j2"));
     for (out, jobs) in [(&o1, "1"), (&o2, "2")] {
-        let r = emrl(&["run", file.to_str().unwrap(), "--jobs", jobs, "--out", out.to_str().unwrap()]);
+        let r = emrl(&[
+            "run",
+            file.to_str().unwrap(),
+            "--jobs",
+            jobs,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
         let err = String::from_utf8_lossy(&r.stderr);
-        assert!(err.contains("my-chain: 3 trials x 8 episodes") && err.contains("claim holds"), "{err}");
+        assert!(
+            err.contains("my-chain: 3 trials x 8 episodes") && err.contains("claim holds"),
+            "{err}"
+        );
     }
     let e1 = std::fs::read_to_string(o1.join("my-chain/episodes.csv")).unwrap();
     let e2 = std::fs::read_to_string(o2.join("my-chain/episodes.csv")).unwrap();
     assert_eq!(without_wall(&e1), without_wall(&e2));
     assert_eq!(e1.lines().count(), 1 + 2 * 3 * 8);
-    assert_eq!(e1.lines().next().unwrap(), "method,trial,episode,return,steps,terminated,basis_size,rmse,wall_s");
+    assert_eq!(
+        e1.lines().next().unwrap(),
+        "method,trial,episode,return,steps,terminated,basis_size,rmse,wall_s"
+    );
     // LSTD's basis is the 13 RBFs; every row has an RMSE.
-    assert!(e1.lines().skip(1).filter(|l| l.starts_with("lstd,")).all(|l| l.split(',').nth(6) == Some("13")));
-    assert!(e1.lines().skip(1).all(|l| !l.split(',').nth(7).unwrap().is_empty()));
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(o1.join("my-chain/summary.json")).unwrap()).unwrap();
+    assert!(e1
+        .lines()
+        .skip(1)
+        .filter(|l| l.starts_with("lstd,"))
+        .all(|l| l.split(',').nth(6) == Some("13")));
+    assert!(e1
+        .lines()
+        .skip(1)
+        .all(|l| !l.split(',').nth(7).unwrap().is_empty()));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(o1.join("my-chain/summary.json")).unwrap())
+            .unwrap();
     // V ≡ 0 against V(s) = −2(s−1): RMSE = 2·sqrt(mean of (s−1)²) = 2·sqrt(50).
-    assert!((s["methods"]["random"]["final_mean"].as_f64().unwrap() - 2.0 * 50f64.sqrt()).abs() < 1e-9);
+    assert!(
+        (s["methods"]["random"]["final_mean"].as_f64().unwrap() - 2.0 * 50f64.sqrt()).abs() < 1e-9
+    );
     assert_eq!(s["check"]["verdict"], "holds");
     check_png_svg(&o1.join("my-chain/curve"));
 }
@@ -76,7 +105,12 @@ fn errors_name_the_file_and_the_field() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("bad.toml");
     std::fs::write(&file, USER_FILE.replace("n = 13", "n = 13\nnoise = 1")).unwrap();
-    let r = emrl(&["run", file.to_str().unwrap(), "--out", dir.path().to_str().unwrap()]);
+    let r = emrl(&[
+        "run",
+        file.to_str().unwrap(),
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
     assert_eq!(r.status.code(), Some(2));
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(err.contains("bad.toml") && err.contains("noise"), "{err}");

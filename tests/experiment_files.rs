@@ -6,7 +6,18 @@ use emrl::experiment::spec::{all_ids, shipped_spec};
 #[test]
 fn every_shipped_file_parses_with_its_id_and_paper_scale() {
     let ids = all_ids();
-    for id in ["fig3-eval-13", "fig3-control-13", "fig3-eval-98", "fig3-control-98", "fig4-puddle", "fig4-mountain-car", "fig5-s1", "fig5-s2", "fig6-s1", "fig7-s2"] {
+    for id in [
+        "fig3-eval-13",
+        "fig3-control-13",
+        "fig3-eval-98",
+        "fig3-control-98",
+        "fig4-puddle",
+        "fig4-mountain-car",
+        "fig5-s1",
+        "fig5-s2",
+        "fig6-s1",
+        "fig7-s2",
+    ] {
         assert!(ids.contains(&id), "{id} is not shipped");
         let s = shipped_spec(id).unwrap();
         assert_eq!(s.id, id);

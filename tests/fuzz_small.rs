@@ -22,7 +22,10 @@ fn run(target: &str, n: u64) -> Vec<(u64, String)> {
     for i in 0..n {
         let mut rng = rng_from_seed(derive_seed(1, &[target.into(), i.into()]));
         if let Err(p) = catch_unwind(AssertUnwindSafe(|| fuzz.run(target, &mut rng))) {
-            let msg = p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()));
+            let msg = p
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()));
             panics.push((i, msg.unwrap_or_default()));
         }
     }

@@ -12,7 +12,10 @@ use rand::Rng;
 
 fn chain_agent(n: usize, seed: u64) -> LstdAgent {
     let params = LstdParams {
-        rbf: RbfGridParams { threshold: 0.0, ..RbfGridParams::explicit_1d((1..=n).map(|s| s as f64).collect(), 1.0) },
+        rbf: RbfGridParams {
+            threshold: 0.0,
+            ..RbfGridParams::explicit_1d((1..=n).map(|s| s as f64).collect(), 1.0)
+        },
         gamma: 1.0,
         ..Default::default()
     };
@@ -38,7 +41,9 @@ fn run_episode(agent: &mut LstdAgent, n: usize, rng: &mut emrl::seed::Rng) {
 }
 
 fn rmse(agent: &LstdAgent, n: usize) -> f64 {
-    let se: f64 = (1..=n).map(|s| (agent.value(&[s as f64]) + 2.0 * (s as f64 - 1.0)).powi(2)).sum();
+    let se: f64 = (1..=n)
+        .map(|s| (agent.value(&[s as f64]) + 2.0 * (s as f64 - 1.0)).powi(2))
+        .sum();
     (se / n as f64).sqrt()
 }
 
@@ -65,7 +70,10 @@ fn lstd_converges_on_the_13_state_chain() {
     let checkpoints = [1, 10, 100, 300];
     let curve = mean_rmse_curve(13, 30, &checkpoints);
     eprintln!("13-state chain, mean RMSE over 30 trials after {checkpoints:?} episodes: {curve:?}");
-    assert!(curve.windows(2).all(|w| w[1] < w[0]), "RMSE falls: {curve:?}");
+    assert!(
+        curve.windows(2).all(|w| w[1] < w[0]),
+        "RMSE falls: {curve:?}"
+    );
     assert!(curve[3] < 0.35 * curve[0], "{curve:?}");
     assert!(curve[3] < 1.0, "{curve:?}");
 }
@@ -75,7 +83,10 @@ fn lstd_converges_on_the_98_state_chain() {
     let checkpoints = [1, 10, 100];
     let curve = mean_rmse_curve(98, 10, &checkpoints);
     eprintln!("98-state chain, mean RMSE over 10 trials after {checkpoints:?} episodes: {curve:?}");
-    assert!(curve.windows(2).all(|w| w[1] < w[0]), "RMSE falls: {curve:?}");
+    assert!(
+        curve.windows(2).all(|w| w[1] < w[0]),
+        "RMSE falls: {curve:?}"
+    );
     assert!(curve[2] < 0.35 * curve[0], "{curve:?}");
 }
 
@@ -86,7 +97,9 @@ fn lstd_chain_curves_full() {
     let checkpoints = [1, 10, 100, 1000];
     for n in [13, 98] {
         let curve = mean_rmse_curve(n, 30, &checkpoints);
-        eprintln!("{n}-state chain, mean RMSE over 30 trials after {checkpoints:?} episodes: {curve:?}");
+        eprintln!(
+            "{n}-state chain, mean RMSE over 30 trials after {checkpoints:?} episodes: {curve:?}"
+        );
         assert!(curve.windows(2).all(|w| w[1] < w[0]));
     }
 }
@@ -103,7 +116,14 @@ fn lstd_through_the_uniform_policy_wrapper() {
     let checkpoints = [1usize, 10, 100];
     let mut sums = vec![0.0; checkpoints.len()];
     for t in 0..trials {
-        let mut env = UniformPolicy::new(BoyanChain::new(&BoyanChainParams { n, time_limit: 1000 }).unwrap(), t);
+        let mut env = UniformPolicy::new(
+            BoyanChain::new(&BoyanChainParams {
+                n,
+                time_limit: 1000,
+            })
+            .unwrap(),
+            t,
+        );
         assert_eq!(env.num_actions(), 1);
         let mut agent = chain_agent(n, t);
         let truth = random_policy_value(n);
@@ -115,7 +135,10 @@ fn lstd_through_the_uniform_policy_wrapper() {
                 let mut a = agent.begin_episode(&s).unwrap();
                 loop {
                     let out = env.step(a).unwrap();
-                    match agent.step(out.reward, &out.observation, out.terminated, out.truncated).unwrap() {
+                    match agent
+                        .step(out.reward, &out.observation, out.terminated, out.truncated)
+                        .unwrap()
+                    {
                         Some(x) => a = x,
                         None => break,
                     }

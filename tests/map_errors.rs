@@ -32,7 +32,11 @@ impl Dir {
 
 /// `GOOD` with `key`'s line replaced by `line` (or removed if empty), plus `extra`.
 fn with(key: &str, line: &str) -> String {
-    let mut out: String = GOOD.lines().filter(|l| !l.starts_with(&format!("{key}:"))).map(|l| format!("{l}\n")).collect();
+    let mut out: String = GOOD
+        .lines()
+        .filter(|l| !l.starts_with(&format!("{key}:")))
+        .map(|l| format!("{l}\n"))
+        .collect();
     if !line.is_empty() {
         out.push_str(line);
         out.push('\n');
@@ -45,10 +49,16 @@ fn assert_field(dir: &Dir, name: &str, body: &str, field: &str, needles: &[&str]
     let (y, e) = dir.load(name, body);
     let msg = e.to_string();
     match &e {
-        MapError::Field { file, field: f, .. } => assert!(file == &y.display().to_string() && f == field, "{name}: {msg}"),
+        MapError::Field { file, field: f, .. } => assert!(
+            file == &y.display().to_string() && f == field,
+            "{name}: {msg}"
+        ),
         other => panic!("{name}: expected a field error on `{field}`, got {other:?}"),
     }
-    assert!(msg.contains(&*y.display().to_string()) && msg.contains(&format!("`{field}`")), "{name}: {msg}");
+    assert!(
+        msg.contains(&*y.display().to_string()) && msg.contains(&format!("`{field}`")),
+        "{name}: {msg}"
+    );
     for n in needles {
         assert!(msg.contains(n), "{name}: '{n}' missing from: {msg}");
     }
@@ -68,106 +78,346 @@ fn a_good_map_loads() {
 fn unknown_keys_are_refused_with_a_suggestion() {
     let d = Dir::new();
     let (y, e) = d.load("typo", &format!("{GOOD}mdoe: scale\n"));
-    assert_eq!(e, MapError::UnknownKey { file: y.display().to_string(), key: "mdoe".into(), suggestion: Some("mode".into()) });
+    assert_eq!(
+        e,
+        MapError::UnknownKey {
+            file: y.display().to_string(),
+            key: "mdoe".into(),
+            suggestion: Some("mode".into())
+        }
+    );
     let msg = e.to_string();
-    assert!(msg.contains("typo.yaml") && msg.contains("did you mean `mode`") && msg.contains("occupied_thresh"), "{msg}");
+    assert!(
+        msg.contains("typo.yaml")
+            && msg.contains("did you mean `mode`")
+            && msg.contains("occupied_thresh"),
+        "{msg}"
+    );
     let (_, e) = d.load("typo2", &with("free_thresh", "free_tresh: 0.196"));
-    assert!(matches!(&e, MapError::UnknownKey { key, suggestion: Some(s), .. } if key == "free_tresh" && s == "free_thresh"), "{e}");
+    assert!(
+        matches!(&e, MapError::UnknownKey { key, suggestion: Some(s), .. } if key == "free_tresh" && s == "free_thresh"),
+        "{e}"
+    );
     let (_, e) = d.load("far", &format!("{GOOD}colour: blue\n"));
-    assert!(matches!(&e, MapError::UnknownKey { key, suggestion: None, .. } if key == "colour"), "{e}");
+    assert!(
+        matches!(&e, MapError::UnknownKey { key, suggestion: None, .. } if key == "colour"),
+        "{e}"
+    );
     // A non-string key is named too.
     let (_, e) = d.load("numkey", &format!("{GOOD}3: x\n"));
-    assert!(matches!(&e, MapError::UnknownKey { .. }) && e.to_string().contains('3'), "{e}");
+    assert!(
+        matches!(&e, MapError::UnknownKey { .. }) && e.to_string().contains('3'),
+        "{e}"
+    );
 }
 
 #[test]
 fn wrong_types_name_the_field_and_what_was_found() {
     let d = Dir::new();
-    assert_field(&d, "res_str", &with("resolution", "resolution: fine"), "resolution", &["string \"fine\"", "> 0"]);
-    assert_field(&d, "res_list", &with("resolution", "resolution: [0.1]"), "resolution", &["list", "> 0"]);
-    assert_field(&d, "origin_str", &with("origin", "origin: here"), "origin", &["\"here\"", "three finite numbers"]);
-    assert_field(&d, "origin_item", &with("origin", "origin: [0, zero, 0]"), "origin", &["\"zero\""]);
-    assert_field(&d, "origin_map", &with("origin", "origin: {x: 1}"), "origin", &["mapping"]);
-    assert_field(&d, "image_num", &with("image", "image: 7"), "image", &["number 7", "PGM or PNG"]);
-    assert_field(&d, "negate_str", &with("negate", "negate: \"yes\""), "negate", &["\"yes\"", "0 or 1"]);
-    assert_field(&d, "mode_num", &format!("{GOOD}mode: 3\n"), "mode", &["number 3", "trinary"]);
-    assert_field(&d, "thresh_bool", &with("occupied_thresh", "occupied_thresh: true"), "occupied_thresh", &["boolean true", "[0, 1]"]);
-    assert_field(&d, "target_str", &format!("{GOOD}target: box\n"), "target", &["\"box\"", "four numbers"]);
-    assert_field(&d, "width_float", &format!("{GOOD}width: 40.5\n"), "width", &["40.5", "integer >= 1"]);
-    assert_field(&d, "height_neg", &format!("{GOOD}height: -3\n"), "height", &["-3", "integer >= 1"]);
-    assert_field(&d, "width_zero", &format!("{GOOD}width: 0\n"), "width", &["integer >= 1"]);
+    assert_field(
+        &d,
+        "res_str",
+        &with("resolution", "resolution: fine"),
+        "resolution",
+        &["string \"fine\"", "> 0"],
+    );
+    assert_field(
+        &d,
+        "res_list",
+        &with("resolution", "resolution: [0.1]"),
+        "resolution",
+        &["list", "> 0"],
+    );
+    assert_field(
+        &d,
+        "origin_str",
+        &with("origin", "origin: here"),
+        "origin",
+        &["\"here\"", "three finite numbers"],
+    );
+    assert_field(
+        &d,
+        "origin_item",
+        &with("origin", "origin: [0, zero, 0]"),
+        "origin",
+        &["\"zero\""],
+    );
+    assert_field(
+        &d,
+        "origin_map",
+        &with("origin", "origin: {x: 1}"),
+        "origin",
+        &["mapping"],
+    );
+    assert_field(
+        &d,
+        "image_num",
+        &with("image", "image: 7"),
+        "image",
+        &["number 7", "PGM or PNG"],
+    );
+    assert_field(
+        &d,
+        "negate_str",
+        &with("negate", "negate: \"yes\""),
+        "negate",
+        &["\"yes\"", "0 or 1"],
+    );
+    assert_field(
+        &d,
+        "mode_num",
+        &format!("{GOOD}mode: 3\n"),
+        "mode",
+        &["number 3", "trinary"],
+    );
+    assert_field(
+        &d,
+        "thresh_bool",
+        &with("occupied_thresh", "occupied_thresh: true"),
+        "occupied_thresh",
+        &["boolean true", "[0, 1]"],
+    );
+    assert_field(
+        &d,
+        "target_str",
+        &format!("{GOOD}target: box\n"),
+        "target",
+        &["\"box\"", "four numbers"],
+    );
+    assert_field(
+        &d,
+        "width_float",
+        &format!("{GOOD}width: 40.5\n"),
+        "width",
+        &["40.5", "integer >= 1"],
+    );
+    assert_field(
+        &d,
+        "height_neg",
+        &format!("{GOOD}height: -3\n"),
+        "height",
+        &["-3", "integer >= 1"],
+    );
+    assert_field(
+        &d,
+        "width_zero",
+        &format!("{GOOD}width: 0\n"),
+        "width",
+        &["integer >= 1"],
+    );
     // Missing required keys, and a null value.
-    for key in ["image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh"] {
+    for key in [
+        "image",
+        "resolution",
+        "origin",
+        "negate",
+        "occupied_thresh",
+        "free_thresh",
+    ] {
         assert_field(&d, &format!("no_{key}"), &with(key, ""), key, &["missing"]);
     }
-    assert_field(&d, "null_res", &with("resolution", "resolution:"), "resolution", &["missing"]);
+    assert_field(
+        &d,
+        "null_res",
+        &with("resolution", "resolution:"),
+        "resolution",
+        &["missing"],
+    );
     // Not a mapping at all, and broken YAML (the message gives the line).
     let (_, e) = d.load("list", "- image: ok.pgm\n");
-    assert!(matches!(&e, MapError::Yaml { .. }) && e.to_string().contains("list.yaml") && e.to_string().contains("mapping"), "{e}");
+    assert!(
+        matches!(&e, MapError::Yaml { .. })
+            && e.to_string().contains("list.yaml")
+            && e.to_string().contains("mapping"),
+        "{e}"
+    );
     let (_, e) = d.load("broken", "image: ok.pgm\nresolution: [0.1\n");
-    assert!(matches!(&e, MapError::Yaml { .. }) && e.to_string().contains("broken.yaml") && e.to_string().contains("line"), "{e}");
+    assert!(
+        matches!(&e, MapError::Yaml { .. })
+            && e.to_string().contains("broken.yaml")
+            && e.to_string().contains("line"),
+        "{e}"
+    );
     let (_, e) = d.load("dup", &format!("{GOOD}resolution: 0.2\n"));
-    assert!(matches!(&e, MapError::Yaml { .. }) && e.to_string().contains("resolution"), "{e}");
+    assert!(
+        matches!(&e, MapError::Yaml { .. }) && e.to_string().contains("resolution"),
+        "{e}"
+    );
 }
 
 #[test]
 fn out_of_range_numbers_are_refused() {
     let d = Dir::new();
-    assert_field(&d, "res_nan", &with("resolution", "resolution: .nan"), "resolution", &["NaN", "> 0"]);
-    assert_field(&d, "res_inf", &with("resolution", "resolution: .inf"), "resolution", &["inf"]);
-    assert_field(&d, "res_huge", &with("resolution", "resolution: 1e400"), "resolution", &[]);
-    assert_field(&d, "res_sub", &with("resolution", "resolution: 5e-324"), "resolution", &[]);
-    assert_field(&d, "res_neg", &with("resolution", "resolution: -0.1"), "resolution", &["-0.1"]);
-    assert_field(&d, "origin_nan", &with("origin", "origin: [.nan, 0, 0]"), "origin", &["NaN"]);
-    assert_field(&d, "yaw", &with("origin", "origin: [0, 0, 1.5]"), "origin", &["yaw 1.5"]);
-    assert_field(&d, "free_big", &with("free_thresh", "free_thresh: 7"), "free_thresh", &["7", "[0, 1]"]);
-    assert_field(&d, "occ_nan", &with("occupied_thresh", "occupied_thresh: .nan"), "occupied_thresh", &["NaN"]);
-    assert_field(&d, "negate_2", &with("negate", "negate: 2"), "negate", &["2", "0 or 1"]);
-    assert_field(&d, "mode_fancy", &format!("{GOOD}mode: fancy\n"), "mode", &["\"fancy\"", "trinary, scale, raw"]);
+    assert_field(
+        &d,
+        "res_nan",
+        &with("resolution", "resolution: .nan"),
+        "resolution",
+        &["NaN", "> 0"],
+    );
+    assert_field(
+        &d,
+        "res_inf",
+        &with("resolution", "resolution: .inf"),
+        "resolution",
+        &["inf"],
+    );
+    assert_field(
+        &d,
+        "res_huge",
+        &with("resolution", "resolution: 1e400"),
+        "resolution",
+        &[],
+    );
+    assert_field(
+        &d,
+        "res_sub",
+        &with("resolution", "resolution: 5e-324"),
+        "resolution",
+        &[],
+    );
+    assert_field(
+        &d,
+        "res_neg",
+        &with("resolution", "resolution: -0.1"),
+        "resolution",
+        &["-0.1"],
+    );
+    assert_field(
+        &d,
+        "origin_nan",
+        &with("origin", "origin: [.nan, 0, 0]"),
+        "origin",
+        &["NaN"],
+    );
+    assert_field(
+        &d,
+        "yaw",
+        &with("origin", "origin: [0, 0, 1.5]"),
+        "origin",
+        &["yaw 1.5"],
+    );
+    assert_field(
+        &d,
+        "free_big",
+        &with("free_thresh", "free_thresh: 7"),
+        "free_thresh",
+        &["7", "[0, 1]"],
+    );
+    assert_field(
+        &d,
+        "occ_nan",
+        &with("occupied_thresh", "occupied_thresh: .nan"),
+        "occupied_thresh",
+        &["NaN"],
+    );
+    assert_field(
+        &d,
+        "negate_2",
+        &with("negate", "negate: 2"),
+        "negate",
+        &["2", "0 or 1"],
+    );
+    assert_field(
+        &d,
+        "mode_fancy",
+        &format!("{GOOD}mode: fancy\n"),
+        "mode",
+        &["\"fancy\"", "trinary, scale, raw"],
+    );
     // The extent overflows: origin near f64::MAX.
-    assert_field(&d, "extent", &with("origin", "origin: [1.7e308, 0, 0]").replace("resolution: 0.1", "resolution: 1e307"), "resolution", &["extent"]);
+    assert_field(
+        &d,
+        "extent",
+        &with("origin", "origin: [1.7e308, 0, 0]").replace("resolution: 0.1", "resolution: 1e307"),
+        "resolution",
+        &["extent"],
+    );
 }
 
 #[test]
 fn missing_unreadable_and_wrong_size_images() {
     let d = Dir::new();
     let (y, e) = d.load("gone", &with("image", "image: gone.pgm"));
-    assert!(matches!(&e, MapError::ImageRead { file, image, .. } if *file == y.display().to_string() && image == "gone.pgm"), "{e:?}");
+    assert!(
+        matches!(&e, MapError::ImageRead { file, image, .. } if *file == y.display().to_string() && image == "gone.pgm"),
+        "{e:?}"
+    );
     let msg = e.to_string();
-    assert!(msg.contains("gone.yaml") && msg.contains("`image`") && msg.contains("gone.pgm"), "{msg}");
+    assert!(
+        msg.contains("gone.yaml") && msg.contains("`image`") && msg.contains("gone.pgm"),
+        "{msg}"
+    );
     // A folder and a device are not read (a device would be read without end).
     std::fs::create_dir(d.0.path().join("folder.pgm")).unwrap();
     let (_, e) = d.load("folder", &with("image", "image: folder.pgm"));
-    assert!(matches!(&e, MapError::ImageRead { .. }) && e.to_string().contains("not a regular file"), "{e}");
+    assert!(
+        matches!(&e, MapError::ImageRead { .. }) && e.to_string().contains("not a regular file"),
+        "{e}"
+    );
     let (_, e) = d.load("zero", &with("image", "image: /dev/zero"));
-    assert!(matches!(&e, MapError::ImageRead { .. }) && e.to_string().contains("not a regular file"), "{e}");
+    assert!(
+        matches!(&e, MapError::ImageRead { .. }) && e.to_string().contains("not a regular file"),
+        "{e}"
+    );
     // The YAML itself on a device or a folder.
     for p in ["/dev/zero", "/"] {
         let e = load_map(Path::new(p)).unwrap_err();
-        assert!(matches!(&e, MapError::Read { file, .. } if file == p), "{e}");
+        assert!(
+            matches!(&e, MapError::Read { file, .. } if file == p),
+            "{e}"
+        );
     }
     // Not UTF-8.
     let y = d.0.path().join("latin1.yaml");
     std::fs::write(&y, b"image: \xe9.pgm\n").unwrap();
-    assert!(matches!(load_map(&y), Err(MapError::Read { message, .. }) if message.contains("UTF-8")));
+    assert!(
+        matches!(load_map(&y), Err(MapError::Read { message, .. }) if message.contains("UTF-8"))
+    );
     // Width / height that disagree with the image.
     let (y, e) = d.load("wide", &format!("{GOOD}width: 50\n"));
     assert_eq!(
         e,
-        MapError::SizeMismatch { file: y.display().to_string(), field: "width".into(), image: "ok.pgm".into(), width: 40, height: 30, said: 50 }
+        MapError::SizeMismatch {
+            file: y.display().to_string(),
+            field: "width".into(),
+            image: "ok.pgm".into(),
+            width: 40,
+            height: 30,
+            said: 50
+        }
     );
     let msg = e.to_string();
-    assert!(msg.contains("wide.yaml") && msg.contains("`width`") && msg.contains("image `ok.pgm` is 40×30 cells, the YAML says width: 50"), "{msg}");
+    assert!(
+        msg.contains("wide.yaml")
+            && msg.contains("`width`")
+            && msg.contains("image `ok.pgm` is 40×30 cells, the YAML says width: 50"),
+        "{msg}"
+    );
     let (_, e) = d.load("tall", &format!("{GOOD}width: 40\nheight: 31\n"));
-    assert!(e.to_string().contains("is 40×30 cells, the YAML says height: 31"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("is 40×30 cells, the YAML says height: 31"),
+        "{e}"
+    );
     // A header claiming a huge image is refused before decoding.
-    std::fs::write(d.0.path().join("huge.pgm"), b"P5\n100000 100000\n255\n\x00\x00").unwrap();
+    std::fs::write(
+        d.0.path().join("huge.pgm"),
+        b"P5\n100000 100000\n255\n\x00\x00",
+    )
+    .unwrap();
     let (_, e) = d.load("huge", &with("image", "image: huge.pgm"));
-    assert!(matches!(&e, MapError::Image { .. }) && e.to_string().contains("100000×100000"), "{e}");
+    assert!(
+        matches!(&e, MapError::Image { .. }) && e.to_string().contains("100000×100000"),
+        "{e}"
+    );
     // A truncated PNG, and an empty file.
     std::fs::write(d.0.path().join("cut.png"), b"\x89PNG\r\n\x1a\n\x00\x00").unwrap();
     let (_, e) = d.load("cut", &with("image", "image: cut.png"));
-    assert!(matches!(&e, MapError::Image { file, image, .. } if file.ends_with("cut.yaml") && image == "cut.png"), "{e}");
+    assert!(
+        matches!(&e, MapError::Image { file, image, .. } if file.ends_with("cut.yaml") && image == "cut.png"),
+        "{e}"
+    );
     std::fs::write(d.0.path().join("empty.pgm"), b"").unwrap();
     let (_, e) = d.load("empty", &with("image", "image: empty.pgm"));
     assert!(matches!(&e, MapError::Image { .. }), "{e}");
@@ -177,9 +427,27 @@ fn missing_unreadable_and_wrong_size_images() {
 fn targets_off_the_map_or_in_an_obstacle_and_maps_without_free_cells() {
     let d = Dir::new();
     // Off the map (the map is 4 m × 3 m).
-    assert_field(&d, "t_off", &format!("{GOOD}target: [3.5, 2.5, 4.5, 3.5]\n"), "target", &["off the map", "extent"]);
-    assert_field(&d, "t_inv", &format!("{GOOD}target: [2, 2, 1, 1]\n"), "target", &["xmin < xmax"]);
-    assert_field(&d, "t_short", &format!("{GOOD}target: [1, 1, 2]\n"), "target", &["four numbers"]);
+    assert_field(
+        &d,
+        "t_off",
+        &format!("{GOOD}target: [3.5, 2.5, 4.5, 3.5]\n"),
+        "target",
+        &["off the map", "extent"],
+    );
+    assert_field(
+        &d,
+        "t_inv",
+        &format!("{GOOD}target: [2, 2, 1, 1]\n"),
+        "target",
+        &["xmin < xmax"],
+    );
+    assert_field(
+        &d,
+        "t_short",
+        &format!("{GOOD}target: [1, 1, 2]\n"),
+        "target",
+        &["four numbers"],
+    );
     // In an obstacle: a map with a black left half, the target inside it.
     let mut bytes = b"P5\n40 30\n255\n".to_vec();
     for _ in 0..30 {
@@ -188,18 +456,42 @@ fn targets_off_the_map_or_in_an_obstacle_and_maps_without_free_cells() {
     }
     std::fs::write(d.0.path().join("half.pgm"), bytes).unwrap();
     let y = d.0.path().join("t_obst.yaml");
-    std::fs::write(&y, format!("{}target: [0.5, 0.5, 1.5, 1.5]\n", with("image", "image: half.pgm"))).unwrap();
-    let e = RobotNavParams { map: y.display().to_string(), ..RobotNavParams::default() }.build(0).unwrap_err();
+    std::fs::write(
+        &y,
+        format!(
+            "{}target: [0.5, 0.5, 1.5, 1.5]\n",
+            with("image", "image: half.pgm")
+        ),
+    )
+    .unwrap();
+    let e = RobotNavParams {
+        map: y.display().to_string(),
+        ..RobotNavParams::default()
+    }
+    .build(0)
+    .unwrap_err();
     match &e {
-        RobotNavError::Map(MapError::Field { file, field, found, .. }) => {
-            assert!(*file == y.display().to_string() && field == "target" && found.contains("inside an obstacle"), "{e}")
+        RobotNavError::Map(MapError::Field {
+            file, field, found, ..
+        }) => {
+            assert!(
+                *file == y.display().to_string()
+                    && field == "target"
+                    && found.contains("inside an obstacle"),
+                "{e}"
+            )
         }
         other => panic!("expected a target field error, got {other:?}"),
     }
     // No free cell.
     write_pgm(&d.0.path().join("black.pgm"), 5, 5, 0);
     let (y, e) = d.load("black", &with("image", "image: black.pgm"));
-    assert_eq!(e, MapError::NoFreeCell { file: y.display().to_string() });
+    assert_eq!(
+        e,
+        MapError::NoFreeCell {
+            file: y.display().to_string()
+        }
+    );
     assert!(e.to_string().contains("black.yaml") && e.to_string().contains("no free cell"));
 }
 
@@ -207,7 +499,10 @@ fn targets_off_the_map_or_in_an_obstacle_and_maps_without_free_cells() {
 fn messages_stay_on_one_line_for_names_with_newlines() {
     // Found by the `maps` fuzz target: a block scalar as the image name.
     let d = Dir::new();
-    let (_, e) = d.load("nl_image", &format!("{}width: 12\n", with("image", "image: |\n  ok.pgm")));
+    let (_, e) = d.load(
+        "nl_image",
+        &format!("{}width: 12\n", with("image", "image: |\n  ok.pgm")),
+    );
     assert!(matches!(&e, MapError::ImageRead { .. }), "{e:?}");
     assert_eq!(e.to_string().lines().count(), 1, "{e}");
     assert!(e.to_string().contains("ok.pgm\\n"), "{e}");

@@ -25,7 +25,12 @@ fn mix_cfg(dim: usize, m: usize, floor: f64) -> MixtureConfig {
 }
 
 fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
-    let num: f64 = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt();
+    let num: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt();
     let den: f64 = b.iter().map(|y| y * y).sum::<f64>().sqrt();
     if den == 0.0 {
         num
@@ -60,7 +65,10 @@ fn run_synthetic(mode: UpdateMode, gamma: f64, seed: u64, steps: usize) -> (usiz
             len += 1;
             let a = rng.gen_range(0..4);
             let (dx, dy) = [(0.05, 0.0), (-0.05, 0.0), (0.0, 0.05), (0.0, -0.05)][a];
-            s = [(s[0] + dx + rng.gen_range(-0.01..0.01)).clamp(0.0, 1.0), (s[1] + dy + rng.gen_range(-0.01..0.01)).clamp(0.0, 1.0)];
+            s = [
+                (s[0] + dx + rng.gen_range(-0.01..0.01)).clamp(0.0, 1.0),
+                (s[1] + dy + rng.gen_range(-0.01..0.01)).clamp(0.0, 1.0),
+            ];
             let terminal = s[0] + s[1] > 1.7;
             let r = -1.0 - 2.0 * f64::from(u8::from(s[0] > 0.4 && s[0] < 0.6));
             if terminal || len >= 300 || t >= steps {
@@ -70,7 +78,12 @@ fn run_synthetic(mode: UpdateMode, gamma: f64, seed: u64, steps: usize) -> (usiz
             }
             let w_ref = dense_reference(&l.mixture, &l.model, l.eval.beta_in_use());
             let d = rel_diff(l.eval.weights(), &w_ref);
-            assert!(d <= 1e-8, "{mode:?} step {t}: k = {}, relative difference {d:e}, stats {:?}", l.mixture.len(), l.eval.stats());
+            assert!(
+                d <= 1e-8,
+                "{mode:?} step {t}: k = {}, relative difference {d:e}, stats {:?}",
+                l.mixture.len(),
+                l.eval.stats()
+            );
             worst = worst.max(d);
             if t % 250 == 0 {
                 worst_cond = worst_cond.max(cond(&l));
@@ -91,7 +104,10 @@ fn run_synthetic(mode: UpdateMode, gamma: f64, seed: u64, steps: usize) -> (usiz
 #[test]
 fn incremental_matches_dense_on_a_synthetic_stream() {
     let (k, _, _) = run_synthetic(UpdateMode::Winner, 0.99, 11, 2000);
-    assert!(k > 30, "too few clusters ({k}) to exercise the incremental path");
+    assert!(
+        k > 30,
+        "too few clusters ({k}) to exercise the incremental path"
+    );
 }
 
 #[test]
@@ -104,7 +120,14 @@ fn incremental_matches_dense_with_soft_and_stepwise_updates() {
 /// Woodbury update, and the weights then agree with the dense solve again.
 #[test]
 fn solve_every_four_steps_catches_up_with_the_dense_solve() {
-    let mut l = ClusterLearner::new(mix_cfg(2, 4, 0.1f64.powi(2)), 0.99, false, EvalConfig::default(), 4).unwrap();
+    let mut l = ClusterLearner::new(
+        mix_cfg(2, 4, 0.1f64.powi(2)),
+        0.99,
+        false,
+        EvalConfig::default(),
+        4,
+    )
+    .unwrap();
     let mut rng = rng_from_seed(21);
     let mut checked = 0;
     let mut calls = 0usize;
@@ -113,7 +136,10 @@ fn solve_every_four_steps_catches_up_with_the_dense_solve() {
         l.begin(&s, rng.gen_range(0..4), 0.09).unwrap();
         calls += 1;
         for t in 0..150 {
-            s = [(s[0] + rng.gen_range(-0.02..0.05f64)).clamp(0.0, 1.0), (s[1] + rng.gen_range(-0.02..0.05f64)).clamp(0.0, 1.0)];
+            s = [
+                (s[0] + rng.gen_range(-0.02..0.05f64)).clamp(0.0, 1.0),
+                (s[1] + rng.gen_range(-0.02..0.05f64)).clamp(0.0, 1.0),
+            ];
             let end = t == 149 || s[0] + s[1] > 1.8;
             if end {
                 l.end(-1.0, s[0] + s[1] > 1.8).unwrap();
@@ -132,5 +158,9 @@ fn solve_every_four_steps_catches_up_with_the_dense_solve() {
             }
         }
     }
-    assert!(checked > 100 && l.mixture.len() > 20, "checked {checked}, k = {}", l.mixture.len());
+    assert!(
+        checked > 100 && l.mixture.len() > 20,
+        "checked {checked}, k = {}",
+        l.mixture.len()
+    );
 }

@@ -25,20 +25,36 @@ fn cfg(dim: usize, m: usize, floor: f64) -> MixtureConfig {
 /// Σ − F is positive semi-definite (2×2), Σ symmetric positive definite.
 fn check_cluster_2d(mix: &Mixture, j: usize, floor: f64) {
     let s = mix.sigma(j);
-    assert!(s.iter().all(|x| x.is_finite()), "cluster {j}: Σ not finite {s:?}");
+    assert!(
+        s.iter().all(|x| x.is_finite()),
+        "cluster {j}: Σ not finite {s:?}"
+    );
     assert_eq!(s[1], s[2], "cluster {j}: Σ not symmetric");
     let (a, b, c) = (s[0] - floor, s[1], s[3] - floor);
     let tol = 1e-12 * floor;
-    assert!(a >= -tol && c >= -tol && a * c - b * b >= -tol * floor, "cluster {j}: Σ below the floor: {s:?}");
-    assert!(s[0] > 0.0 && s[0] * s[3] - s[1] * s[1] > 0.0, "cluster {j}: Σ not positive definite");
+    assert!(
+        a >= -tol && c >= -tol && a * c - b * b >= -tol * floor,
+        "cluster {j}: Σ below the floor: {s:?}"
+    );
+    assert!(
+        s[0] > 0.0 && s[0] * s[3] - s[1] * s[1] > 0.0,
+        "cluster {j}: Σ not positive definite"
+    );
     let rho = mix.rho(j);
     assert!(rho.iter().all(|r| *r >= 0.0 && r.is_finite()));
-    assert!((rho.iter().sum::<f64>() - 1.0).abs() < 1e-12, "cluster {j}: ρ does not sum to 1");
+    assert!(
+        (rho.iter().sum::<f64>() - 1.0).abs() < 1e-12,
+        "cluster {j}: ρ does not sum to 1"
+    );
 }
 
 #[test]
 fn invariants_hold_after_thousands_of_random_samples() {
-    for (mode, seed) in [(UpdateMode::Winner, 1u64), (UpdateMode::Soft, 2), (UpdateMode::Stepwise, 3)] {
+    for (mode, seed) in [
+        (UpdateMode::Winner, 1u64),
+        (UpdateMode::Soft, 2),
+        (UpdateMode::Stepwise, 3),
+    ] {
         let floor = 0.05f64.powi(2);
         let mut c = cfg(2, 4, floor);
         c.update = mode;
@@ -168,7 +184,10 @@ fn kernel_and_phi_match_hand_computed_values() {
     let eta = 0.5;
     let mu = [eta * 0.05, eta * 0.05];
     assert!((mix.mu(0)[0] - mu[0]).abs() < 1e-15);
-    let sig = [(1.0 - eta) * (0.04 + eta * 0.0025), (1.0 - eta) * eta * 0.0025];
+    let sig = [
+        (1.0 - eta) * (0.04 + eta * 0.0025),
+        (1.0 - eta) * eta * 0.0025,
+    ];
     assert!((mix.sigma(0)[0] - sig[0]).abs() < 1e-15 && (mix.sigma(0)[1] - sig[1]).abs() < 1e-15);
     let x = [0.2 - mu[0], -0.1 - mu[1]];
     let det = sig[0] * sig[0] - sig[1] * sig[1];

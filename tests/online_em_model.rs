@@ -93,7 +93,11 @@ fn eq21_solution_equals_dynamic_programming() {
         estep_uses_pi: false,
     };
     for solver in [Solver::Dense, Solver::Incremental] {
-        let eval = EvalConfig { beta: 1e-13, solver, ..EvalConfig::default() };
+        let eval = EvalConfig {
+            beta: 1e-13,
+            solver,
+            ..EvalConfig::default()
+        };
         let mut l = ClusterLearner::new(mix.clone(), gamma, false, eval, 1).unwrap();
         // (states, rewards after each state); every episode terminates
         let (a, b, c) = (0.0, 10.0, 20.0);
@@ -126,8 +130,14 @@ fn eq21_solution_equals_dynamic_programming() {
         // Q at the cluster centres: (Φ w)_j with Φ = I here (far apart, M = 1)
         let w = l.eval.weights();
         for (j, &centre) in [a, b, c].iter().enumerate() {
-            let q: f64 = (0..3).map(|i| l.mixture.kernel(&[centre], 0, i) * w[i]).sum();
-            assert!((q - v[j]).abs() < 1e-9 * v[j].abs(), "{solver:?}: Q({j}) = {q}, DP gives {}", v[j]);
+            let q: f64 = (0..3)
+                .map(|i| l.mixture.kernel(&[centre], 0, i) * w[i])
+                .sum();
+            assert!(
+                (q - v[j]).abs() < 1e-9 * v[j].abs(),
+                "{solver:?}: Q({j}) = {q}, DP gives {}",
+                v[j]
+            );
         }
     }
 }

@@ -5,7 +5,10 @@
 
 use emrl::agent::{Agent, LspiSolver, OnlineLspiAgent, OnlineLspiParams};
 use emrl::env::boyan_chain::optimal_value;
-use emrl::env::{BoyanChain, BoyanChainParams, Environment, MountainCar, MountainCarParams, PuddleWorld, PuddleWorldParams};
+use emrl::env::{
+    BoyanChain, BoyanChainParams, Environment, MountainCar, MountainCarParams, PuddleWorld,
+    PuddleWorldParams,
+};
 use emrl::features::{RbfGridParams, SparseVec};
 use emrl::schedule::Geometric;
 use faer::linalg::solvers::Solve;
@@ -22,14 +25,23 @@ struct Record {
 }
 
 fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
-    let num: f64 = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt();
+    let num: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt();
     let den: f64 = b.iter().map(|y| y * y).sum::<f64>().sqrt();
     num / den.max(1e-300)
 }
 
 /// Runs `steps` steps, checking θ against a dense LU solve of (M, z) after every solve;
 /// returns the records and the worst relative difference.
-fn run_and_check(env: &mut dyn Environment, agent: &mut OnlineLspiAgent, steps: usize) -> (Vec<Record>, f64) {
+fn run_and_check(
+    env: &mut dyn Environment,
+    agent: &mut OnlineLspiAgent,
+    steps: usize,
+) -> (Vec<Record>, f64) {
     let mut records = Vec::new();
     let mut worst: f64 = 0.0;
     let mut seed = Some(11);
@@ -39,8 +51,17 @@ fn run_and_check(env: &mut dyn Environment, agent: &mut OnlineLspiAgent, steps: 
     for _ in 0..steps {
         let out = env.step(a).unwrap();
         let h = agent.greedy_action(&out.observation);
-        let next = agent.step(out.reward, &out.observation, out.terminated, out.truncated).unwrap();
-        records.push(Record { s: s.clone(), a, r: out.reward, s2: out.observation.clone(), h, terminated: out.terminated });
+        let next = agent
+            .step(out.reward, &out.observation, out.terminated, out.truncated)
+            .unwrap();
+        records.push(Record {
+            s: s.clone(),
+            a,
+            r: out.reward,
+            s2: out.observation.clone(),
+            h,
+            terminated: out.terminated,
+        });
         if agent.solves() != solves {
             solves = agent.solves();
             let m = agent.system_matrix().to_owned();
@@ -99,7 +120,10 @@ fn check_system(agent: &OnlineLspiAgent, records: &[Record], gamma: f64) {
         assert!((am[(i, i)] - want).abs() <= 1e-12 * scale, "M[{i},{i}]");
         for j in 0..n {
             if i != j {
-                assert!((am[(i, j)] - m[i * n + j]).abs() <= 1e-12 * scale, "M[{i},{j}]");
+                assert!(
+                    (am[(i, j)] - m[i * n + j]).abs() <= 1e-12 * scale,
+                    "M[{i},{j}]"
+                );
             }
         }
     }
@@ -109,13 +133,25 @@ fn check_system(agent: &OnlineLspiAgent, records: &[Record], gamma: f64) {
 /// Worst relative θ difference over the solves of 2000 Puddle World steps, and the
 /// condition number of the final M (2-norm).
 fn puddle_case(bias: bool, refresh_rank: usize, gamma: f64, tol: f64, seed: u64) -> (f64, f64) {
-    let mut env = PuddleWorld::new(&PuddleWorldParams { time_limit: 60, ..Default::default() }).unwrap();
+    let mut env = PuddleWorld::new(&PuddleWorldParams {
+        time_limit: 60,
+        ..Default::default()
+    })
+    .unwrap();
     let params = OnlineLspiParams {
-        rbf: RbfGridParams { counts: Some(vec![6]), bias, ..Default::default() },
+        rbf: RbfGridParams {
+            counts: Some(vec![6]),
+            bias,
+            ..Default::default()
+        },
         gamma,
         refresh_rank,
         residual_tolerance: tol,
-        epsilon: Geometric { initial: 1.0, decay: 0.999, min: 0.05 },
+        epsilon: Geometric {
+            initial: 1.0,
+            decay: 0.999,
+            min: 0.05,
+        },
         ..Default::default()
     };
     let mut agent = OnlineLspiAgent::new(&params, env.bounds(), 4, seed).unwrap();
@@ -140,7 +176,8 @@ fn theta_matches_a_dense_solve_puddle_world_with_truncations() {
     // during learning; a tolerance of 1e-9 then gives only ~1e-8–3e-8 agreement.
     let tol = OnlineLspiParams::default().residual_tolerance;
     for seed in [1, 2, 3] {
-        for (bias, refresh_rank, gamma) in [(false, 30, 0.99), (false, 100, 1.0), (true, 100, 1.0)] {
+        for (bias, refresh_rank, gamma) in [(false, 30, 0.99), (false, 100, 1.0), (true, 100, 1.0)]
+        {
             let (worst, _) = puddle_case(bias, refresh_rank, gamma, tol, seed);
             assert!(worst < 1e-8, "θ differs from the dense solve by {worst:e}");
         }
@@ -150,12 +187,23 @@ fn theta_matches_a_dense_solve_puddle_world_with_truncations() {
 #[test]
 fn theta_matches_a_dense_solve_chain_with_terminals() {
     // A time limit of 8 on the 13-state chain gives both terminations and truncations.
-    let mut env = BoyanChain::new(&BoyanChainParams { n: 13, time_limit: 8 }).unwrap();
+    let mut env = BoyanChain::new(&BoyanChainParams {
+        n: 13,
+        time_limit: 8,
+    })
+    .unwrap();
     let centres = (1..=13).map(|s| s as f64).collect();
     let params = OnlineLspiParams {
-        rbf: RbfGridParams { threshold: 0.0, ..RbfGridParams::explicit_1d(centres, 1.0) },
+        rbf: RbfGridParams {
+            threshold: 0.0,
+            ..RbfGridParams::explicit_1d(centres, 1.0)
+        },
         refresh_rank: 20,
-        epsilon: Geometric { initial: 1.0, decay: 0.999, min: 0.1 },
+        epsilon: Geometric {
+            initial: 1.0,
+            decay: 0.999,
+            min: 0.1,
+        },
         ..Default::default()
     };
     let mut agent = OnlineLspiAgent::new(&params, env.bounds(), 2, 9).unwrap();
@@ -172,17 +220,34 @@ fn woodbury_and_dense_solvers_agree() {
     // Same seed, same transitions: the two agents choose the same actions as long as
     // their θ agree, so their systems stay identical and their θ must match.
     let mut env = MountainCar::new(&MountainCarParams::default()).unwrap();
-    let base = OnlineLspiParams { rbf: RbfGridParams::grid(5, 1.0), gamma: 1.0, ..Default::default() };
+    let base = OnlineLspiParams {
+        rbf: RbfGridParams::grid(5, 1.0),
+        gamma: 1.0,
+        ..Default::default()
+    };
     let mut fast = OnlineLspiAgent::new(&base, env.bounds(), 3, 1).unwrap();
-    let mut dense = OnlineLspiAgent::new(&OnlineLspiParams { solver: LspiSolver::Dense, ..base }, env.bounds(), 3, 1).unwrap();
+    let mut dense = OnlineLspiAgent::new(
+        &OnlineLspiParams {
+            solver: LspiSolver::Dense,
+            ..base
+        },
+        env.bounds(),
+        3,
+        1,
+    )
+    .unwrap();
     let s = env.reset(Some(3));
     let mut a = fast.begin_episode(&s).unwrap();
     assert_eq!(dense.begin_episode(&s).unwrap(), a);
     let mut compared = 0;
     for _ in 0..1500 {
         let out = env.step(a).unwrap();
-        let next = fast.step(out.reward, &out.observation, out.terminated, out.truncated).unwrap();
-        let next_dense = dense.step(out.reward, &out.observation, out.terminated, out.truncated).unwrap();
+        let next = fast
+            .step(out.reward, &out.observation, out.terminated, out.truncated)
+            .unwrap();
+        let next_dense = dense
+            .step(out.reward, &out.observation, out.terminated, out.truncated)
+            .unwrap();
         assert_eq!(next, next_dense, "the agents diverged");
         if fast.total_steps() % 10 == 0 {
             let d = rel_diff(fast.theta(), dense.theta());
@@ -204,7 +269,11 @@ fn woodbury_and_dense_solvers_agree() {
 
 /// Greedy return from the chain's start (`n`), at most `2n` steps.
 fn greedy_chain_return(agent: &OnlineLspiAgent, n: usize) -> f64 {
-    let mut env = BoyanChain::new(&BoyanChainParams { n, time_limit: 2 * n }).unwrap();
+    let mut env = BoyanChain::new(&BoyanChainParams {
+        n,
+        time_limit: 2 * n,
+    })
+    .unwrap();
     let mut s = env.reset(None);
     let mut ret = 0.0;
     loop {
@@ -217,13 +286,30 @@ fn greedy_chain_return(agent: &OnlineLspiAgent, n: usize) -> f64 {
     }
 }
 
-fn chain_control(n: usize, gamma: f64, episodes: usize, seed: u64, decay: f64) -> (OnlineLspiAgent, Vec<f64>) {
-    let mut env = BoyanChain::new(&BoyanChainParams { n, time_limit: 1000 }).unwrap();
+fn chain_control(
+    n: usize,
+    gamma: f64,
+    episodes: usize,
+    seed: u64,
+    decay: f64,
+) -> (OnlineLspiAgent, Vec<f64>) {
+    let mut env = BoyanChain::new(&BoyanChainParams {
+        n,
+        time_limit: 1000,
+    })
+    .unwrap();
     let centres = (1..=n).map(|s| s as f64).collect();
     let params = OnlineLspiParams {
-        rbf: RbfGridParams { threshold: 0.0, ..RbfGridParams::explicit_1d(centres, 1.0) },
+        rbf: RbfGridParams {
+            threshold: 0.0,
+            ..RbfGridParams::explicit_1d(centres, 1.0)
+        },
         gamma,
-        epsilon: Geometric { initial: 1.0, decay, min: 0.0 },
+        epsilon: Geometric {
+            initial: 1.0,
+            decay,
+            min: 0.0,
+        },
         ..Default::default()
     };
     let mut agent = OnlineLspiAgent::new(&params, env.bounds(), 2, seed).unwrap();
@@ -235,7 +321,10 @@ fn chain_control(n: usize, gamma: f64, episodes: usize, seed: u64, decay: f64) -
         loop {
             let out = env.step(a).unwrap();
             ret += out.reward;
-            match agent.step(out.reward, &out.observation, out.terminated, out.truncated).unwrap() {
+            match agent
+                .step(out.reward, &out.observation, out.terminated, out.truncated)
+                .unwrap()
+            {
                 Some(x) => {
                     a = x;
                     s = out.observation;
@@ -272,7 +361,9 @@ fn chain_control_trials(n: usize, episodes: usize, gammas: &[f64], decay: f64) -
 fn chain_control_98_report() {
     for decay in [0.9962, 0.999] {
         let found = chain_control_trials(98, 300, &[0.99, 1.0], decay);
-        eprintln!("98-state chain, eps decay {decay}: optimal in {found:?} of 5 trials (gamma 0.99, 1)");
+        eprintln!(
+            "98-state chain, eps decay {decay}: optimal in {found:?} of 5 trials (gamma 0.99, 1)"
+        );
     }
 }
 
@@ -323,9 +414,17 @@ fn mountain_car_eval(agent: Option<&OnlineLspiAgent>, starts: &[f64], seed: u64)
     total / starts.len() as f64
 }
 
-fn mountain_car_train(count: usize, width: f64, episodes: usize, seed: u64) -> (OnlineLspiAgent, Vec<f64>) {
+fn mountain_car_train(
+    count: usize,
+    width: f64,
+    episodes: usize,
+    seed: u64,
+) -> (OnlineLspiAgent, Vec<f64>) {
     let mut env = MountainCar::new(&MountainCarParams::default()).unwrap();
-    let params = OnlineLspiParams { rbf: RbfGridParams::grid(count, width), ..Default::default() };
+    let params = OnlineLspiParams {
+        rbf: RbfGridParams::grid(count, width),
+        ..Default::default()
+    };
     let mut agent = OnlineLspiAgent::new(&params, env.bounds(), 3, seed).unwrap();
     let mut returns = Vec::with_capacity(episodes);
     let mut first = Some(seed);
@@ -336,7 +435,10 @@ fn mountain_car_train(count: usize, width: f64, episodes: usize, seed: u64) -> (
         loop {
             let out = env.step(a).unwrap();
             ret += out.reward;
-            match agent.step(out.reward, &out.observation, out.terminated, out.truncated).unwrap() {
+            match agent
+                .step(out.reward, &out.observation, out.terminated, out.truncated)
+                .unwrap()
+            {
                 Some(x) => {
                     a = x;
                     s = out.observation;
@@ -360,7 +462,10 @@ fn mountain_car_learns_far_beyond_random() {
     let last: f64 = returns[50..].iter().sum::<f64>() / 10.0;
     eprintln!("mountain car 10x10x3, 60 episodes: greedy mean return {learned} from 8 starts, random {random}; last-10 training mean {last}; {} fallbacks", agent.diagnostics().ill_conditioned_solves);
     assert!(learned > -300.0, "greedy {learned}");
-    assert!(learned > random + 300.0, "greedy {learned} vs random {random}");
+    assert!(
+        learned > random + 300.0,
+        "greedy {learned} vs random {random}"
+    );
 }
 
 /// The full claim (run with `--ignored`): 20×20 × 3 RBFs, a few hundred episodes.
@@ -376,5 +481,8 @@ fn mountain_car_full_20x20() {
             eprintln!("MC 20x20 width {width} seed {seed}: training mean return first 30 {first30:.1}, last 30 {last30:.1}; greedy from 8 starts {learned:.1}; fallbacks {}", agent.diagnostics().ill_conditioned_solves);
         }
     }
-    eprintln!("random policy from the 8 starts: {}", mountain_car_eval(None, &MC_STARTS, 0));
+    eprintln!(
+        "random policy from the 8 starts: {}",
+        mountain_car_eval(None, &MC_STARTS, 0)
+    );
 }

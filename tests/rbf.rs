@@ -14,7 +14,12 @@ fn dense(g: &RbfGrid, s: &[f64], a: usize) -> Vec<f64> {
 fn kernel_values_follow_the_gaussian_formula() {
     // 3 × 4 grid on [0, 2] × [−1, 2]: spacings 1 and 1; width 0.5 → σ = (0.5, 0.5).
     let b = Bounds::new(vec![0.0, -1.0], vec![2.0, 2.0]);
-    let p = RbfGridParams { counts: Some(vec![3, 4]), width: 0.5, threshold: 0.0, ..Default::default() };
+    let p = RbfGridParams {
+        counts: Some(vec![3, 4]),
+        width: 0.5,
+        threshold: 0.0,
+        ..Default::default()
+    };
     let g = RbfGrid::new(&p, &b, 1).unwrap();
     assert_eq!(g.sigma(), &[0.5, 0.5]);
     let s = [0.3, 0.9];
@@ -34,7 +39,10 @@ fn kernel_values_follow_the_gaussian_formula() {
 fn chain_rbfs_are_one_per_state_with_width_one() {
     let n = 13;
     let b = Bounds::new(vec![0.0], vec![n as f64]);
-    let p = RbfGridParams { threshold: 0.0, ..RbfGridParams::explicit_1d((1..=n).map(|s| s as f64).collect(), 1.0) };
+    let p = RbfGridParams {
+        threshold: 0.0,
+        ..RbfGridParams::explicit_1d((1..=n).map(|s| s as f64).collect(), 1.0)
+    };
     let g = RbfGrid::new(&p, &b, 2).unwrap();
     assert_eq!((g.num_kernels(), g.num_features()), (13, 26));
     assert_eq!(g.sigma(), &[1.0]);
@@ -52,8 +60,19 @@ fn chain_rbfs_are_one_per_state_with_width_one() {
 fn sparse_map_keeps_exactly_the_kernels_above_the_threshold() {
     let mut rng = emrl::seed::rng_from_seed(3);
     let b = Bounds::new(vec![-1.2, -0.07], vec![0.6, 0.07]);
-    for (width, threshold, bias) in [(1.0, 1e-4, false), (0.5, 1e-6, true), (2.0, 1e-2, false), (1.3, 0.0, true)] {
-        let p = RbfGridParams { counts: Some(vec![20, 15]), width, threshold, bias, centres: None };
+    for (width, threshold, bias) in [
+        (1.0, 1e-4, false),
+        (0.5, 1e-6, true),
+        (2.0, 1e-2, false),
+        (1.3, 0.0, true),
+    ] {
+        let p = RbfGridParams {
+            counts: Some(vec![20, 15]),
+            width,
+            threshold,
+            bias,
+            centres: None,
+        };
         let g = RbfGrid::new(&p, &b, 3).unwrap();
         let mut sp = SparseVec::default();
         for _ in 0..300 {
@@ -69,10 +88,17 @@ fn sparse_map_keeps_exactly_the_kernels_above_the_threshold() {
             }
             for i in 0..d.len() {
                 if rebuilt[i] != 0.0 {
-                    assert!((rebuilt[i] - d[i]).abs() <= 1e-15 * d[i].max(1.0), "kept entry {i} differs");
+                    assert!(
+                        (rebuilt[i] - d[i]).abs() <= 1e-15 * d[i].max(1.0),
+                        "kept entry {i} differs"
+                    );
                     assert!(d[i] >= threshold);
                 } else {
-                    assert!(d[i] < threshold || (threshold == 0.0 && d[i] == 0.0), "dropped entry {i} = {} ≥ {threshold}", d[i]);
+                    assert!(
+                        d[i] < threshold || (threshold == 0.0 && d[i] == 0.0),
+                        "dropped entry {i} = {} ≥ {threshold}",
+                        d[i]
+                    );
                 }
             }
         }
@@ -82,9 +108,18 @@ fn sparse_map_keeps_exactly_the_kernels_above_the_threshold() {
 #[test]
 fn blocks_are_laid_out_per_action() {
     let b = Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0]);
-    let p = RbfGridParams { counts: Some(vec![4]), bias: true, width: 1.0, threshold: 0.0, centres: None };
+    let p = RbfGridParams {
+        counts: Some(vec![4]),
+        bias: true,
+        width: 1.0,
+        threshold: 0.0,
+        centres: None,
+    };
     let g = RbfGrid::new(&p, &b, 4).unwrap();
-    assert_eq!((g.num_kernels(), g.block_len(), g.num_features()), (16, 17, 68));
+    assert_eq!(
+        (g.num_kernels(), g.block_len(), g.num_features()),
+        (16, 17, 68)
+    );
     let s = [0.37, 0.81];
     let base = dense(&g, &s, 0);
     for a in 0..4 {
@@ -103,7 +138,12 @@ fn blocks_are_laid_out_per_action() {
 #[test]
 fn default_threshold_keeps_a_local_window() {
     // 20 × 20 on the unit square, width 1 spacing: about π·4.29² ≈ 58 kernels inside.
-    let g = RbfGrid::new(&RbfGridParams::grid(20, 1.0), &Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0]), 4).unwrap();
+    let g = RbfGrid::new(
+        &RbfGridParams::grid(20, 1.0),
+        &Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0]),
+        4,
+    )
+    .unwrap();
     let mut sp = SparseVec::default();
     g.eval_sparse(&[0.5, 0.5], 2, &mut sp);
     assert!((45..=70).contains(&sp.len()), "{} active kernels", sp.len());

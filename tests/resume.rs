@@ -30,16 +30,23 @@ trial = 7
 "#;
 
 fn emrl(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_emrl")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_emrl"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 fn without_wall(path: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(path).unwrap();
-    text.lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect()
+    text.lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect()
 }
 
 fn finished_trials(dir: &Path) -> Vec<String> {
-    let Ok(entries) = std::fs::read_dir(dir) else { return Vec::new() };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
     let mut names: Vec<String> = entries
         .filter_map(|e| e.ok())
         .map(|e| e.file_name().to_string_lossy().into_owned())
@@ -63,7 +70,14 @@ fn a_killed_run_resumes_and_equals_an_unbroken_run() {
     // Start the same run, kill it once some (not all) trials are written.
     let trials_dir = broken.join("resume-puddle/trials");
     let mut child = Command::new(env!("CARGO_BIN_EXE_emrl"))
-        .args(["run", file, "--jobs", "1", "--out", broken.to_str().unwrap()])
+        .args([
+            "run",
+            file,
+            "--jobs",
+            "1",
+            "--out",
+            broken.to_str().unwrap(),
+        ])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -75,42 +89,102 @@ fn a_killed_run_resumes_and_equals_an_unbroken_run() {
     child.kill().unwrap(); // SIGKILL on Unix
     child.wait().unwrap();
     let survivors = finished_trials(&trials_dir);
-    assert!(survivors.len() >= 3, "no trial finished before the kill: {survivors:?}");
-    assert!(survivors.len() < 20, "the run finished before it could be killed; make it longer");
+    assert!(
+        survivors.len() >= 3,
+        "no trial finished before the kill: {survivors:?}"
+    );
+    assert!(
+        survivors.len() < 20,
+        "the run finished before it could be killed; make it longer"
+    );
     assert!(!broken.join("resume-puddle/episodes.csv").exists());
-    let before: Vec<_> = survivors.iter().map(|n| std::fs::metadata(trials_dir.join(n)).unwrap().modified().unwrap()).collect();
+    let before: Vec<_> = survivors
+        .iter()
+        .map(|n| {
+            std::fs::metadata(trials_dir.join(n))
+                .unwrap()
+                .modified()
+                .unwrap()
+        })
+        .collect();
 
     // Resume: the finished trials are read back, the rest run; the result equals the unbroken run.
-    let r = emrl(&["run", file, "--jobs", "2", "--out", broken.to_str().unwrap()]);
+    let r = emrl(&[
+        "run",
+        file,
+        "--jobs",
+        "2",
+        "--out",
+        broken.to_str().unwrap(),
+    ]);
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(r.status.success(), "{err}");
     assert!(err.contains("trials resumed from an earlier run"), "{err}");
     for (n, t) in survivors.iter().zip(&before) {
-        assert_eq!(std::fs::metadata(trials_dir.join(n)).unwrap().modified().unwrap(), *t, "{n} was rewritten");
+        assert_eq!(
+            std::fs::metadata(trials_dir.join(n))
+                .unwrap()
+                .modified()
+                .unwrap(),
+            *t,
+            "{n} was rewritten"
+        );
     }
     let a = whole.join("resume-puddle");
     let b = broken.join("resume-puddle");
-    assert_eq!(without_wall(&a.join("episodes.csv")), without_wall(&b.join("episodes.csv")));
+    assert_eq!(
+        without_wall(&a.join("episodes.csv")),
+        without_wall(&b.join("episodes.csv"))
+    );
     assert_eq!(without_wall(&a.join("episodes.csv")).len(), 1 + 2 * 10 * 6);
     for f in ["curve.csv", "policy-online-lspi.csv", "policy-random.csv"] {
-        assert_eq!(std::fs::read_to_string(a.join(f)).unwrap(), std::fs::read_to_string(b.join(f)).unwrap(), "{f}");
+        assert_eq!(
+            std::fs::read_to_string(a.join(f)).unwrap(),
+            std::fs::read_to_string(b.join(f)).unwrap(),
+            "{f}"
+        );
     }
-    let summary = |d: &Path| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap() };
+    let summary = |d: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap()
+    };
     let (sa, sb) = (summary(&a), summary(&b));
     for m in ["online-lspi", "random"] {
-        assert_eq!(sa["methods"][m]["final_mean"], sb["methods"][m]["final_mean"], "{m}");
-        assert_eq!(sa["methods"][m]["final_ci95"], sb["methods"][m]["final_ci95"], "{m}");
+        assert_eq!(
+            sa["methods"][m]["final_mean"], sb["methods"][m]["final_mean"],
+            "{m}"
+        );
+        assert_eq!(
+            sa["methods"][m]["final_ci95"], sb["methods"][m]["final_ci95"],
+            "{m}"
+        );
     }
 
     // A rerun of a finished run reads every trial back.
     let r = emrl(&["run", file, "--out", broken.to_str().unwrap()]);
-    assert!(String::from_utf8_lossy(&r.stderr).contains("(20 trials resumed"), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(
+        String::from_utf8_lossy(&r.stderr).contains("(20 trials resumed"),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
 
     // Different settings into the same folder are refused; nothing is overwritten.
-    let r = emrl(&["run", file, "--episodes", "4", "--out", broken.to_str().unwrap()]);
+    let r = emrl(&[
+        "run",
+        file,
+        "--episodes",
+        "4",
+        "--out",
+        broken.to_str().unwrap(),
+    ]);
     assert!(!r.status.success());
     let err = String::from_utf8_lossy(&r.stderr);
-    assert!(err.contains("different `episodes`") && err.contains("run.json"), "{err}");
+    assert!(
+        err.contains("different `episodes`") && err.contains("run.json"),
+        "{err}"
+    );
     assert_eq!(err.trim().lines().count(), 1, "{err}");
-    assert_eq!(without_wall(&a.join("episodes.csv")), without_wall(&b.join("episodes.csv")));
+    assert_eq!(
+        without_wall(&a.join("episodes.csv")),
+        without_wall(&b.join("episodes.csv"))
+    );
 }

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 
 use emrl::env::robot_nav::collision::sweep_hits;
 use emrl::env::robot_nav::{
-    load_map, resolve_map, MapError, OccupancyGrid, Rect, RobotNav, RobotNavError, RobotNavParams, HIT_REWARD, STEP_REWARD,
+    load_map, resolve_map, MapError, OccupancyGrid, Rect, RobotNav, RobotNavError, RobotNavParams,
+    HIT_REWARD, STEP_REWARD,
 };
 use emrl::env::{EnvError, Environment};
 use emrl::seed::rng_from_seed;
@@ -66,7 +67,10 @@ fn test_room(dir: &Path) -> PathBuf {
 }
 
 fn room_env(dir: &Path, f: impl FnOnce(&mut RobotNavParams)) -> RobotNav {
-    let mut p = RobotNavParams { map: test_room(dir).display().to_string(), ..RobotNavParams::default() };
+    let mut p = RobotNavParams {
+        map: test_room(dir).display().to_string(),
+        ..RobotNavParams::default()
+    };
     f(&mut p);
     let mut env = p.build(1).unwrap();
     env.reset(Some(1));
@@ -75,16 +79,27 @@ fn room_env(dir: &Path, f: impl FnOnce(&mut RobotNavParams)) -> RobotNav {
 
 #[test]
 fn shipped_maps_load_with_their_size_bounds_and_a_free_target() {
-    for (name, target) in [("s1", [16.0, 9.0, 18.0, 11.0]), ("s2", [13.5, 11.0, 15.5, 13.0])] {
+    for (name, target) in [
+        ("s1", [16.0, 9.0, 18.0, 11.0]),
+        ("s2", [13.5, 11.0, 15.5, 13.0]),
+    ] {
         let map = resolve_map(name, None).unwrap();
         let g = &map.grid;
         assert_eq!((g.width(), g.height()), (200, 150), "{name}");
         assert_eq!(g.resolution(), 0.1);
         assert_eq!(g.origin(), [0.0, 0.0]);
         assert_eq!(map.target.unwrap().to_array(), target);
-        let env = RobotNavParams { map: name.into(), ..RobotNavParams::default() }.build(0).unwrap();
+        let env = RobotNavParams {
+            map: name.into(),
+            ..RobotNavParams::default()
+        }
+        .build(0)
+        .unwrap();
         assert_eq!(env.bounds().low, vec![0.0, 0.0]);
-        assert!((env.bounds().high[0] - 20.0).abs() < 1e-9 && (env.bounds().high[1] - 15.0).abs() < 1e-9);
+        assert!(
+            (env.bounds().high[0] - 20.0).abs() < 1e-9
+                && (env.bounds().high[1] - 15.0).abs() < 1e-9
+        );
         assert_eq!(env.map_bounds(), g.extent());
         assert_eq!(env.target().to_array(), target);
         assert_eq!(env.num_actions(), 8);
@@ -96,10 +111,15 @@ fn shipped_maps_load_with_their_size_bounds_and_a_free_target() {
         let (cx1, cy1) = g.cell_of(t.xmax - 1e-6, t.ymax - 1e-6).unwrap();
         for iy in cy0..=cy1 {
             for ix in cx0..=cx1 {
-                assert!(!g.is_occupied(ix, iy), "{name}: target cell ({ix}, {iy}) occupied");
+                assert!(
+                    !g.is_occupied(ix, iy),
+                    "{name}: target cell ({ix}, {iy}) occupied"
+                );
             }
         }
-        assert!(env.config().fits((t.xmin + t.xmax) / 2.0, (t.ymin + t.ymax) / 2.0));
+        assert!(env
+            .config()
+            .fits((t.xmin + t.xmax) / 2.0, (t.ymin + t.ymax) / 2.0));
         // Between 40 % and 95 % of the map is free: obstacles exist, space too.
         let free = g.free_cells() as f64 / (200.0 * 150.0);
         assert!(free > 0.4 && free < 0.95, "{name}: free fraction {free}");
@@ -136,9 +156,9 @@ fn shipped_map_files_match_the_built_in_ones() {
 /// pixel, an unknown pixel, a free rest, a black bottom row.
 fn user_value(ix: usize, iy: usize) -> u8 {
     match (ix, iy) {
-        (0, 19) => 0,    // image row 0, column 0: the map's top-left cell
-        (5, 10) => 205,  // unknown
-        (_, 0) => 10,    // dark: occupied
+        (0, 19) => 0,   // image row 0, column 0: the map's top-left cell
+        (5, 10) => 205, // unknown
+        (_, 0) => 10,   // dark: occupied
         _ => 250,
     }
 }
@@ -150,7 +170,13 @@ fn user_maps_load_from_pgm_and_png_with_negate_0_and_1() {
     let mut grids = Vec::new();
     for (ext, negate) in [("pgm", 0), ("png", 0), ("pgm", 1), ("png", 1)] {
         let image = format!("img/user_{negate}.{ext}");
-        let value = move |ix, iy| if negate == 1 { 255 - user_value(ix, iy) } else { user_value(ix, iy) };
+        let value = move |ix, iy| {
+            if negate == 1 {
+                255 - user_value(ix, iy)
+            } else {
+                user_value(ix, iy)
+            }
+        };
         let path = dir.path().join(&image);
         if ext == "pgm" {
             write_pgm(&path, 30, 20, value);
@@ -167,7 +193,10 @@ fn user_maps_load_from_pgm_and_png_with_negate_0_and_1() {
         .unwrap();
         let map = load_map(&yaml).unwrap();
         let g = map.grid;
-        assert_eq!((g.width(), g.height(), g.resolution(), g.origin()), (30, 20, 0.25, [-1.5, 2.0]));
+        assert_eq!(
+            (g.width(), g.height(), g.resolution(), g.origin()),
+            (30, 20, 0.25, [-1.5, 2.0])
+        );
         assert_eq!(g.extent().to_array(), [-1.5, 2.0, 6.0, 7.0]);
         assert!(g.is_occupied(0, 19), "top-left pixel is the top-left cell");
         assert!(!g.is_occupied(0, 18) && !g.is_occupied(29, 19));
@@ -191,7 +220,11 @@ fn user_maps_load_from_pgm_and_png_with_negate_0_and_1() {
     let s = env.reset(None);
     assert!(env.bounds().contains(&s));
     // A relative map path is resolved against the given base.
-    let p = RobotNavParams { map: "user_0_pgm.yaml".into(), target: Some([4.0, 5.0, 5.5, 6.5]), ..RobotNavParams::default() };
+    let p = RobotNavParams {
+        map: "user_0_pgm.yaml".into(),
+        target: Some([4.0, 5.0, 5.5, 6.5]),
+        ..RobotNavParams::default()
+    };
     assert!(p.check_relative_to(Some(dir.path())).is_ok());
 }
 
@@ -199,11 +232,16 @@ fn user_maps_load_from_pgm_and_png_with_negate_0_and_1() {
 fn raw_and_scale_modes_follow_ros() {
     let dir = tempfile::tempdir().unwrap();
     // raw: the grey value is the occupancy in percent; > 100 is unknown.
-    write_pgm(&dir.path().join("raw.pgm"), 4, 1, |ix, _| [0, 10, 100, 255][ix]);
+    write_pgm(&dir.path().join("raw.pgm"), 4, 1, |ix, _| {
+        [0, 10, 100, 255][ix]
+    });
     let yaml = dir.path().join("raw.yaml");
     write_yaml(&yaml, "raw.pgm", "mode: raw\n");
     let g = load_map(&yaml).unwrap().grid;
-    assert_eq!((0..4).map(|ix| g.is_occupied(ix, 0)).collect::<Vec<_>>(), [false, false, true, true]);
+    assert_eq!(
+        (0..4).map(|ix| g.is_occupied(ix, 0)).collect::<Vec<_>>(),
+        [false, false, true, true]
+    );
     // scale with alpha: a transparent pixel is unknown even if white.
     // An opaque mid-grey (p ≈ 0.5, an intermediate occupancy in ROS) is an obstacle.
     let mut img = image::RgbaImage::new(3, 1);
@@ -214,7 +252,10 @@ fn raw_and_scale_modes_follow_ros() {
     let yaml = dir.path().join("scale.yaml");
     write_yaml(&yaml, "scale.png", "mode: scale\n");
     let g = load_map(&yaml).unwrap().grid;
-    assert_eq!((0..3).map(|ix| g.is_occupied(ix, 0)).collect::<Vec<_>>(), [false, true, true]);
+    assert_eq!(
+        (0..3).map(|ix| g.is_occupied(ix, 0)).collect::<Vec<_>>(),
+        [false, true, true]
+    );
     // trinary with alpha: the alpha channel is averaged in (ROS), so opaque white
     // is free, opaque black occupied, and transparent white (shade 3/4) unknown.
     let mut img = image::RgbaImage::new(3, 1);
@@ -225,13 +266,19 @@ fn raw_and_scale_modes_follow_ros() {
     let yaml = dir.path().join("rgba.yaml");
     write_yaml(&yaml, "rgba.png", "mode: trinary\n");
     let g = load_map(&yaml).unwrap().grid;
-    assert_eq!((0..3).map(|ix| g.is_occupied(ix, 0)).collect::<Vec<_>>(), [false, true, true]);
+    assert_eq!(
+        (0..3).map(|ix| g.is_occupied(ix, 0)).collect::<Vec<_>>(),
+        [false, true, true]
+    );
 }
 
 /// A 4 m × 4 m free grid at 0.1 m with the given blocked cells.
 fn grid_with(blocked: impl Fn(usize, usize) -> bool) -> OccupancyGrid {
     let (w, h) = (40, 40);
-    let cells = (0..h).flat_map(|iy| (0..w).map(move |ix| (ix, iy))).map(|(ix, iy)| blocked(ix, iy)).collect();
+    let cells = (0..h)
+        .flat_map(|iy| (0..w).map(move |ix| (ix, iy)))
+        .map(|(ix, iy)| blocked(ix, iy))
+        .collect();
     OccupancyGrid::from_cells(w, h, 0.1, [0.0, 0.0], cells)
 }
 
@@ -239,7 +286,10 @@ fn grid_with(blocked: impl Fn(usize, usize) -> bool) -> OccupancyGrid {
 fn a_one_cell_wall_blocks_a_move_whose_end_points_are_free() {
     let g = grid_with(|ix, _| ix == 20); // wall x ∈ [2.0, 2.1]
     let (a, b) = ([1.45, 2.0], [2.45, 2.0]);
-    assert!(!sweep_hits(&g, a, a, 0.2) && !sweep_hits(&g, b, b, 0.2), "end points are free");
+    assert!(
+        !sweep_hits(&g, a, a, 0.2) && !sweep_hits(&g, b, b, 0.2),
+        "end points are free"
+    );
     assert!(sweep_hits(&g, a, b, 0.2), "the move jumps through the wall");
     assert!(sweep_hits(&g, b, a, 0.2), "and back");
     // A point robot too.
@@ -249,7 +299,10 @@ fn a_one_cell_wall_blocks_a_move_whose_end_points_are_free() {
     let mut env = room_env(dir.path(), |_| {});
     env.set_state(&[4.5, 2.0]).unwrap(); // the room's wall is x ∈ [5.0, 5.1]
     let o = env.step(E).unwrap();
-    assert_eq!((o.reward, o.terminated, o.truncated), (HIT_REWARD, true, false));
+    assert_eq!(
+        (o.reward, o.terminated, o.truncated),
+        (HIT_REWARD, true, false)
+    );
     assert_eq!(o.observation, vec![4.5, 2.0]);
     assert_eq!(env.step(E), Err(EnvError::NeedsReset));
 }
@@ -260,7 +313,10 @@ fn a_diagonal_clipping_a_corner_hits_and_a_near_miss_does_not() {
     let s = std::f64::consts::FRAC_1_SQRT_2;
     // SE along x + y = 3.75: passes the corner (2, 2) at 0.25/√2 ≈ 0.177 < 0.2.
     let (a, b) = ([1.5, 2.25], [1.5 + s, 2.25 - s]);
-    assert!(!sweep_hits(&g, a, a, 0.2) && !sweep_hits(&g, b, b, 0.2), "end points are free");
+    assert!(
+        !sweep_hits(&g, a, a, 0.2) && !sweep_hits(&g, b, b, 0.2),
+        "end points are free"
+    );
     assert!(sweep_hits(&g, a, b, 0.2), "the swept disc clips the corner");
     // Along x + y = 3.7: 0.3/√2 ≈ 0.212 > 0.2, a near miss.
     let (a, b) = ([1.5, 2.2], [1.5 + s, 2.2 - s]);
@@ -283,7 +339,10 @@ fn a_diagonal_clipping_a_corner_hits_and_a_near_miss_does_not() {
     env.set_state(&[2.5, 3.15]).unwrap();
     let o = env.step(NE).unwrap();
     assert_eq!((o.reward, o.terminated), (STEP_REWARD, false));
-    assert!((o.observation[0] - (2.5 + s)).abs() < 1e-12 && (o.observation[1] - (3.15 + s)).abs() < 1e-12);
+    assert!(
+        (o.observation[0] - (2.5 + s)).abs() < 1e-12
+            && (o.observation[1] - (3.15 + s)).abs() < 1e-12
+    );
 }
 
 #[test]
@@ -333,7 +392,10 @@ fn reaching_the_target_terminates_with_minus_one_at_the_end_point() {
     let mut env = room_env(dir.path(), |_| {});
     env.set_state(&[8.5, 3.3]).unwrap(); // target [8, 9.5] × [4, 5.5]
     let o = env.step(N).unwrap();
-    assert_eq!((o.reward, o.terminated, o.truncated), (STEP_REWARD, true, false));
+    assert_eq!(
+        (o.reward, o.terminated, o.truncated),
+        (STEP_REWARD, true, false)
+    );
     assert!((o.observation[0] - 8.5).abs() < 1e-12 && (o.observation[1] - 4.3).abs() < 1e-12);
     assert_eq!(env.step(N), Err(EnvError::NeedsReset));
     // Crossing the target mid-move does not count: 1 m moves from y = 3.7 over a
@@ -343,7 +405,10 @@ fn reaching_the_target_terminates_with_minus_one_at_the_end_point() {
     let o = env.step(N).unwrap();
     assert_eq!((o.reward, o.terminated), (STEP_REWARD, false));
     // Starting inside the target is refused.
-    assert!(matches!(env.set_state(&[8.5, 4.1]), Err(EnvError::InvalidState { .. })));
+    assert!(matches!(
+        env.set_state(&[8.5, 4.1]),
+        Err(EnvError::InvalidState { .. })
+    ));
 }
 
 #[test]
@@ -381,12 +446,22 @@ fn the_time_limit_truncates_at_step_100() {
     // A different limit.
     let mut env = room_env(dir.path(), |p| p.time_limit = 3);
     env.set_state(&[2.0, 2.0]).unwrap();
-    assert!(!env.step(E).unwrap().truncated && !env.step(W).unwrap().truncated && env.step(E).unwrap().truncated);
+    assert!(
+        !env.step(E).unwrap().truncated
+            && !env.step(W).unwrap().truncated
+            && env.step(E).unwrap().truncated
+    );
     assert_eq!(env.time_limit(), Some(3));
     // Stepping before any reset fails.
     let mut fresh = RobotNavParams::default().build(0).unwrap();
     assert_eq!(fresh.step(0), Err(EnvError::NeedsReset));
-    assert!(matches!(fresh.step(8), Err(EnvError::InvalidAction { action: 8, num_actions: 8 })));
+    assert!(matches!(
+        fresh.step(8),
+        Err(EnvError::InvalidAction {
+            action: 8,
+            num_actions: 8
+        })
+    ));
 }
 
 /// Independent check that the disc fits: every occupied cell is farther than r.
@@ -411,12 +486,20 @@ fn fits_brute(g: &OccupancyGrid, x: f64, y: f64, r: f64) -> bool {
 #[test]
 fn starts_are_never_in_obstacles_or_the_target_and_are_uniform() {
     for name in ["s1", "s2"] {
-        let mut env = RobotNavParams { map: name.into(), ..RobotNavParams::default() }.build(11).unwrap();
+        let mut env = RobotNavParams {
+            map: name.into(),
+            ..RobotNavParams::default()
+        }
+        .build(11)
+        .unwrap();
         let g = env.grid().clone();
         let t = env.target();
         for k in 0..300u64 {
             let s = env.reset(if k % 2 == 0 { Some(k) } else { None });
-            assert!(fits_brute(&g, s[0], s[1], 0.2), "{name}: start {s:?} touches an obstacle");
+            assert!(
+                fits_brute(&g, s[0], s[1], 0.2),
+                "{name}: start {s:?} touches an obstacle"
+            );
             assert!(!t.contains(s[0], s[1]), "{name}: start {s:?} in the target");
         }
     }
@@ -435,7 +518,10 @@ fn starts_are_never_in_obstacles_or_the_target_and_are_uniform() {
         fy += (s[1] / 0.1).fract();
     }
     let tol = 4.0 / (12.0 * n as f64).sqrt();
-    assert!((fx / n as f64 - 0.5).abs() < tol && (fy / n as f64 - 0.5).abs() < tol, "in-cell means {fx}, {fy}");
+    assert!(
+        (fx / n as f64 - 0.5).abs() < tol && (fy / n as f64 - 0.5).abs() < tol,
+        "in-cell means {fx}, {fy}"
+    );
     // Reference: the valid area left of x = 5 over the whole valid area, on a fine lattice.
     let g = env.grid().clone();
     let t = env.target();
@@ -453,13 +539,21 @@ fn starts_are_never_in_obstacles_or_the_target_and_are_uniform() {
     let p = la as f64 / all as f64;
     let phat = left as f64 / n as f64;
     let se = (p * (1.0 - p) / n as f64).sqrt();
-    assert!((phat - p).abs() < 4.0 * se, "left fraction {phat}, expected {p} ± {se}");
+    assert!(
+        (phat - p).abs() < 4.0 * se,
+        "left fraction {phat}, expected {p} ± {se}"
+    );
 }
 
 #[test]
 fn episodes_are_reproducible_from_a_seed() {
     let run = |seed: u64, noise: f64| {
-        let p = RobotNavParams { map: "s2".into(), length_noise: noise, heading_noise: noise, ..RobotNavParams::default() };
+        let p = RobotNavParams {
+            map: "s2".into(),
+            length_noise: noise,
+            heading_noise: noise,
+            ..RobotNavParams::default()
+        };
         let mut env = p.build(seed).unwrap();
         let mut actions = rng_from_seed(99);
         let mut trace = Vec::new();
@@ -483,7 +577,12 @@ fn episodes_are_reproducible_from_a_seed() {
         assert_ne!(run(7, noise), run(8, noise));
     }
     // Clones continue identically.
-    let mut a = RobotNavParams { length_noise: 0.1, ..RobotNavParams::default() }.build(4).unwrap();
+    let mut a = RobotNavParams {
+        length_noise: 0.1,
+        ..RobotNavParams::default()
+    }
+    .build(4)
+    .unwrap();
     a.reset(None);
     let mut b = a.clone();
     for k in 0..50 {
@@ -524,8 +623,16 @@ fn noise_statistics_match_the_parameters() {
     assert!((ml - 1.0).abs() < 4.0 * sl / nf.sqrt(), "mean length {ml}");
     assert!(mh.abs() < 4.0 * sh / nf.sqrt(), "mean heading error {mh}");
     // The sample std's standard error is about σ/√(2n).
-    assert!((vl.sqrt() - sl).abs() < 4.0 * sl / (2.0 * nf).sqrt(), "length std {}", vl.sqrt());
-    assert!((vh.sqrt() - sh).abs() < 4.0 * sh / (2.0 * nf).sqrt(), "heading std {}", vh.sqrt());
+    assert!(
+        (vl.sqrt() - sl).abs() < 4.0 * sl / (2.0 * nf).sqrt(),
+        "length std {}",
+        vl.sqrt()
+    );
+    assert!(
+        (vh.sqrt() - sh).abs() < 4.0 * sh / (2.0 * nf).sqrt(),
+        "heading std {}",
+        vh.sqrt()
+    );
     // Without noise every move is exactly 1 m, diagonals included.
     let mut env = room_env(dir.path(), |_| {});
     for a in 0..8 {
@@ -534,7 +641,10 @@ fn noise_statistics_match_the_parameters() {
         let (dx, dy) = (o.observation[0] - 2.0, o.observation[1] - 2.0);
         assert!(((dx * dx + dy * dy).sqrt() - 1.0).abs() < 1e-12);
         let h = emrl::env::robot_nav::action_heading(a);
-        assert!((dx - h.cos()).abs() < 1e-12 && (dy - h.sin()).abs() < 1e-12, "action {a}: ({dx}, {dy})");
+        assert!(
+            (dx - h.cos()).abs() < 1e-12 && (dy - h.sin()).abs() < 1e-12,
+            "action {a}: ({dx}, {dy})"
+        );
     }
 }
 
@@ -571,11 +681,24 @@ fn reachable(env: &RobotNav, s: [f64; 2]) -> bool {
 #[test]
 fn the_target_is_reachable_from_every_start_on_the_shipped_maps() {
     for name in ["s1", "s2"] {
-        let mut env = RobotNavParams { map: name.into(), ..RobotNavParams::default() }.build(21).unwrap();
+        let mut env = RobotNavParams {
+            map: name.into(),
+            ..RobotNavParams::default()
+        }
+        .build(21)
+        .unwrap();
         let n = 300;
         let starts: Vec<Vec<f64>> = (0..n).map(|_| env.reset(None)).collect();
-        let stuck: Vec<&Vec<f64>> = starts.iter().filter(|s| !reachable(&env, [s[0], s[1]])).collect();
-        assert!(stuck.is_empty(), "{name}: target unreachable from {} of {n} starts, e.g. {:?}", stuck.len(), stuck.first());
+        let stuck: Vec<&Vec<f64>> = starts
+            .iter()
+            .filter(|s| !reachable(&env, [s[0], s[1]]))
+            .collect();
+        assert!(
+            stuck.is_empty(),
+            "{name}: target unreachable from {} of {n} starts, e.g. {:?}",
+            stuck.len(),
+            stuck.first()
+        );
     }
 }
 
@@ -583,7 +706,12 @@ fn the_target_is_reachable_from_every_start_on_the_shipped_maps() {
 fn s2_forces_a_detour() {
     // From the left room the straight line to the target crosses walls; the
     // shortest axis-move path is much longer than the straight distance.
-    let env = RobotNavParams { map: "s2".into(), ..RobotNavParams::default() }.build(0).unwrap();
+    let env = RobotNavParams {
+        map: "s2".into(),
+        ..RobotNavParams::default()
+    }
+    .build(0)
+    .unwrap();
     let c = env.config();
     let s = [2.5, 2.5];
     let t = env.target();
@@ -612,7 +740,10 @@ fn s2_forces_a_detour() {
         }
         frontier = next;
     }
-    assert!(f64::from(depth) > 2.0 * straight, "path {depth} steps, straight line {straight:.1} m");
+    assert!(
+        f64::from(depth) > 2.0 * straight,
+        "path {depth} steps, straight line {straight:.1} m"
+    );
 }
 
 // ---------- bad input ----------
@@ -625,7 +756,12 @@ fn map_err(r: Result<RobotNav, RobotNavError>) -> MapError {
 }
 
 fn build_yaml(path: &Path) -> Result<RobotNav, RobotNavError> {
-    RobotNavParams { map: path.display().to_string(), target: Some([1.0, 1.0, 2.0, 2.0]), ..RobotNavParams::default() }.build(0)
+    RobotNavParams {
+        map: path.display().to_string(),
+        target: Some([1.0, 1.0, 2.0, 2.0]),
+        ..RobotNavParams::default()
+    }
+    .build(0)
 }
 
 #[test]
@@ -636,18 +772,27 @@ fn bad_maps_give_errors_naming_the_file_and_field() {
 
     // Missing YAML.
     let e = map_err(build_yaml(&d.join("nope.yaml")));
-    assert!(matches!(&e, MapError::Read { file, .. } if file.ends_with("nope.yaml")), "{e}");
+    assert!(
+        matches!(&e, MapError::Read { file, .. } if file.ends_with("nope.yaml")),
+        "{e}"
+    );
     // Missing image: the error names the image's path.
     let y = d.join("missing.yaml");
     write_yaml(&y, "gone.pgm", "");
     let e = map_err(build_yaml(&y));
-    assert!(matches!(&e, MapError::ImageRead { file, image, message } if file.ends_with("missing.yaml") && image == "gone.pgm" && message.contains("gone.pgm")), "{e}");
+    assert!(
+        matches!(&e, MapError::ImageRead { file, image, message } if file.ends_with("missing.yaml") && image == "gone.pgm" && message.contains("gone.pgm")),
+        "{e}"
+    );
     // An image that is not an image, and one in a format other than PGM/PNG.
     std::fs::write(d.join("text.pgm"), b"this is not an image").unwrap();
     let y = d.join("text.yaml");
     write_yaml(&y, "text.pgm", "");
     let e = map_err(build_yaml(&y));
-    assert!(matches!(&e, MapError::Image { file, image, .. } if file.ends_with("text.yaml") && image == "text.pgm"), "{e}");
+    assert!(
+        matches!(&e, MapError::Image { file, image, .. } if file.ends_with("text.yaml") && image == "text.pgm"),
+        "{e}"
+    );
     std::fs::write(d.join("pic.gif"), b"GIF89a\x01\x00\x01\x00\x00\x00\x00;").unwrap();
     let y = d.join("gif.yaml");
     write_yaml(&y, "pic.gif", "");
@@ -665,12 +810,18 @@ fn bad_maps_give_errors_naming_the_file_and_field() {
         let e = map_err(build_yaml(&y));
         match &e {
             MapError::Field { file, field: f, .. } => {
-                assert!(file.ends_with(&format!("{name}.yaml")) && f == field, "{name}: {e}");
+                assert!(
+                    file.ends_with(&format!("{name}.yaml")) && f == field,
+                    "{name}: {e}"
+                );
             }
             other => panic!("{name}: expected a field error, got {other}"),
         }
         let msg = e.to_string();
-        assert!(msg.contains(&format!("{name}.yaml")) && msg.contains(field), "{msg}");
+        assert!(
+            msg.contains(&format!("{name}.yaml")) && msg.contains(field),
+            "{msg}"
+        );
     };
     let base = |res: &str, occ: &str, free: &str, negate: &str| {
         format!("image: ok.pgm\nresolution: {res}\norigin: [0.0, 0.0, 0.0]\nnegate: {negate}\noccupied_thresh: {occ}\nfree_thresh: {free}\n")
@@ -681,24 +832,48 @@ fn bad_maps_give_errors_naming_the_file_and_field() {
     field_case("free", &base("0.1", "0.65", "-0.1", "0"), "free_thresh");
     field_case("order", &base("0.1", "0.3", "0.5", "0"), "free_thresh");
     field_case("negate", &base("0.1", "0.65", "0.196", "2"), "negate");
-    field_case("mode", &format!("{}mode: fancy\n", base("0.1", "0.65", "0.196", "0")), "mode");
+    field_case(
+        "mode",
+        &format!("{}mode: fancy\n", base("0.1", "0.65", "0.196", "0")),
+        "mode",
+    );
     field_case("origin", "image: ok.pgm\nresolution: 0.1\norigin: [0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n", "origin");
     field_case("yaw", "image: ok.pgm\nresolution: 0.1\norigin: [0.0, 0.0, 0.5]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n", "origin");
     // The YAML's own target: off the map, malformed.
     let y = d.join("tgt_off.yaml");
     write_yaml(&y, "ok.pgm", "target: [3.0, 3.0, 5.0, 5.0]\n");
-    let e = RobotNavParams { map: y.display().to_string(), ..RobotNavParams::default() }.build(0).unwrap_err();
-    assert!(matches!(&e, RobotNavError::Map(MapError::Field { field, .. }) if field == "target"), "{e}");
+    let e = RobotNavParams {
+        map: y.display().to_string(),
+        ..RobotNavParams::default()
+    }
+    .build(0)
+    .unwrap_err();
+    assert!(
+        matches!(&e, RobotNavError::Map(MapError::Field { field, .. }) if field == "target"),
+        "{e}"
+    );
     let y = d.join("tgt_bad.yaml");
     write_yaml(&y, "ok.pgm", "target: [3.0, 3.0, 1.0]\n");
-    let e = RobotNavParams { map: y.display().to_string(), ..RobotNavParams::default() }.build(0).unwrap_err();
-    assert!(e.to_string().contains("tgt_bad.yaml") && e.to_string().contains("target"), "{e}");
+    let e = RobotNavParams {
+        map: y.display().to_string(),
+        ..RobotNavParams::default()
+    }
+    .build(0)
+    .unwrap_err();
+    assert!(
+        e.to_string().contains("tgt_bad.yaml") && e.to_string().contains("target"),
+        "{e}"
+    );
 
     // A missing required field names it.
     let y = d.join("nores.yaml");
     std::fs::write(&y, "image: ok.pgm\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n").unwrap();
     let e = map_err(build_yaml(&y));
-    assert!(matches!(&e, MapError::Field { field, .. } if field == "resolution") && e.to_string().contains("nores.yaml"), "{e}");
+    assert!(
+        matches!(&e, MapError::Field { field, .. } if field == "resolution")
+            && e.to_string().contains("nores.yaml"),
+        "{e}"
+    );
 
     // No free cell: all black, and all unknown.
     for (name, v) in [("black", 0u8), ("grey", 205u8)] {
@@ -706,7 +881,10 @@ fn bad_maps_give_errors_naming_the_file_and_field() {
         let y = d.join(format!("{name}.yaml"));
         write_yaml(&y, &format!("{name}.pgm"), "");
         let e = map_err(build_yaml(&y));
-        assert!(matches!(&e, MapError::NoFreeCell { file } if file.ends_with(&format!("{name}.yaml"))), "{e}");
+        assert!(
+            matches!(&e, MapError::NoFreeCell { file } if file.ends_with(&format!("{name}.yaml"))),
+            "{e}"
+        );
     }
 }
 
@@ -715,7 +893,10 @@ fn bad_targets_and_parameters_give_errors() {
     let dir = tempfile::tempdir().unwrap();
     let map = test_room(dir.path()).display().to_string();
     let with = |f: &dyn Fn(&mut RobotNavParams)| {
-        let mut p = RobotNavParams { map: map.clone(), ..RobotNavParams::default() };
+        let mut p = RobotNavParams {
+            map: map.clone(),
+            ..RobotNavParams::default()
+        };
         f(&mut p);
         p.build(0)
     };
@@ -724,41 +905,84 @@ fn bad_targets_and_parameters_give_errors() {
         other => panic!("expected a parameter error, got {other:?}"),
     };
     // The room's block is [2, 3] × [4, 5].
-    assert_eq!(param_field(with(&|p| p.target = Some([2.2, 4.2, 2.8, 4.8]))), "target"); // in the block
-    assert_eq!(param_field(with(&|p| p.target = Some([9.0, 5.0, 11.0, 6.0]))), "target"); // off the map
-    assert_eq!(param_field(with(&|p| p.target = Some([3.0, 3.0, 2.0, 4.0]))), "target"); // inverted
-    assert_eq!(param_field(with(&|p| p.target = Some([f64::NAN, 3.0, 2.0, 4.0]))), "target");
+    assert_eq!(
+        param_field(with(&|p| p.target = Some([2.2, 4.2, 2.8, 4.8]))),
+        "target"
+    ); // in the block
+    assert_eq!(
+        param_field(with(&|p| p.target = Some([9.0, 5.0, 11.0, 6.0]))),
+        "target"
+    ); // off the map
+    assert_eq!(
+        param_field(with(&|p| p.target = Some([3.0, 3.0, 2.0, 4.0]))),
+        "target"
+    ); // inverted
+    assert_eq!(
+        param_field(with(&|p| p.target = Some([f64::NAN, 3.0, 2.0, 4.0]))),
+        "target"
+    );
     let e = with(&|p| p.target = Some([2.2, 4.2, 2.8, 4.8])).unwrap_err();
     assert!(e.to_string().contains("obstacle"), "{e}");
     // A target partly over an obstacle is fine when the robot fits in it.
     assert!(with(&|p| p.target = Some([1.0, 4.0, 2.5, 5.0])).is_ok());
     assert_eq!(param_field(with(&|p| p.radius = -0.1)), "radius");
     assert_eq!(param_field(with(&|p| p.radius = 5.0)), "radius"); // fits nowhere
-    assert_eq!(param_field(with(&|p| p.length_noise = -1.0)), "length_noise");
-    assert_eq!(param_field(with(&|p| p.heading_noise = f64::INFINITY)), "heading_noise");
+    assert_eq!(
+        param_field(with(&|p| p.length_noise = -1.0)),
+        "length_noise"
+    );
+    assert_eq!(
+        param_field(with(&|p| p.heading_noise = f64::INFINITY)),
+        "heading_noise"
+    );
     assert_eq!(param_field(with(&|p| p.time_limit = 0)), "time_limit");
     assert_eq!(param_field(with(&|p| p.map = String::new())), "map");
     // A map without a target and no target parameter.
     write_pgm(&dir.path().join("plain.pgm"), 40, 40, |_, _| 254);
     write_yaml(&dir.path().join("plain.yaml"), "plain.pgm", "");
-    assert_eq!(param_field(with(&|p| p.map = dir.path().join("plain.yaml").display().to_string())), "target");
+    assert_eq!(
+        param_field(with(
+            &|p| p.map = dir.path().join("plain.yaml").display().to_string()
+        )),
+        "target"
+    );
     // A target in an obstacle given by the map's YAML names the file.
-    write_yaml(&dir.path().join("room_bad.yaml"), "room.pgm", "target: [2.2, 4.2, 2.8, 4.8]\n");
+    write_yaml(
+        &dir.path().join("room_bad.yaml"),
+        "room.pgm",
+        "target: [2.2, 4.2, 2.8, 4.8]\n",
+    );
     let e = with(&|p| p.map = dir.path().join("room_bad.yaml").display().to_string()).unwrap_err();
-    assert!(matches!(&e, RobotNavError::Map(MapError::Field { file, field, .. }) if file.ends_with("room_bad.yaml") && field == "target"), "{e}");
+    assert!(
+        matches!(&e, RobotNavError::Map(MapError::Field { file, field, .. }) if file.ends_with("room_bad.yaml") && field == "target"),
+        "{e}"
+    );
     // Unknown parameter keys are refused; defaults are the spec's.
     assert!(toml::from_str::<RobotNavParams>("radius = 0.3\nnoise = 1.0\n").is_err());
-    let p: RobotNavParams = toml::from_str("map = \"s2\"\ntarget = [13.0, 11.0, 15.0, 13.0]\n").unwrap();
-    assert_eq!((p.radius, p.length_noise, p.heading_noise, p.time_limit), (0.2, 0.0, 0.0, 100));
+    let p: RobotNavParams =
+        toml::from_str("map = \"s2\"\ntarget = [13.0, 11.0, 15.0, 13.0]\n").unwrap();
+    assert_eq!(
+        (p.radius, p.length_noise, p.heading_noise, p.time_limit),
+        (0.2, 0.0, 0.0, 100)
+    );
     assert_eq!(p.target, Some([13.0, 11.0, 15.0, 13.0]));
     assert_eq!(RobotNavParams::default().map, "s1");
     // set_state refuses a state in an obstacle, and the wrong length.
     let mut env = with(&|_| {}).unwrap();
     env.reset(None);
-    assert!(matches!(env.set_state(&[2.5, 4.5]), Err(EnvError::InvalidState { .. })));
-    assert!(matches!(env.set_state(&[2.5]), Err(EnvError::InvalidState { .. })));
+    assert!(matches!(
+        env.set_state(&[2.5, 4.5]),
+        Err(EnvError::InvalidState { .. })
+    ));
+    assert!(matches!(
+        env.set_state(&[2.5]),
+        Err(EnvError::InvalidState { .. })
+    ));
     // Unused import guard: Rect round-trips.
-    assert_eq!(Rect::from_array([1.0, 2.0, 3.0, 4.0]).to_array(), [1.0, 2.0, 3.0, 4.0]);
+    assert_eq!(
+        Rect::from_array([1.0, 2.0, 3.0, 4.0]).to_array(),
+        [1.0, 2.0, 3.0, 4.0]
+    );
 }
 
 #[test]

@@ -13,8 +13,14 @@ fn table(text: &str) -> toml::Table {
 
 /// Trains `method` on the domain for `episodes`, saves to JSON text, loads it, and
 /// returns (trained agent, environment, reloaded saved agent).
-fn train_and_reload(env_name: &str, set: &str, policy: Option<&str>, method: &str, params: &str, episodes: usize)
-    -> (Box<dyn Agent>, Box<dyn Environment>, SavedAgent) {
+fn train_and_reload(
+    env_name: &str,
+    set: &str,
+    policy: Option<&str>,
+    method: &str,
+    params: &str,
+    episodes: usize,
+) -> (Box<dyn Agent>, Box<dyn Environment>, SavedAgent) {
     let domain = DomainSpec::from_table(env_name, &table(set)).unwrap();
     let mut env = domain.build().unwrap();
     if policy.is_some() {
@@ -31,12 +37,20 @@ fn train_and_reload(env_name: &str, set: &str, policy: Option<&str>, method: &st
         params,
         domain,
         policy.map(str::to_string),
-        TrainingInfo { episodes, seed: 5, total_steps: agent.diagnostics().total_steps },
+        TrainingInfo {
+            episodes,
+            seed: 5,
+            total_steps: agent.diagnostics().total_steps,
+        },
     )
     .unwrap();
     let text = saved.to_json();
     let back = SavedAgent::from_json("mem.json", &text).unwrap();
-    assert_eq!(back.to_json(), saved.to_json(), "the saved agent round-trips as a value");
+    assert_eq!(
+        back.to_json(),
+        saved.to_json(),
+        "the saved agent round-trips as a value"
+    );
     assert_eq!(back.source, "mem.json");
     (agent, env, back)
 }
@@ -54,7 +68,12 @@ fn assert_exact_q(agent: &dyn Agent, env: &dyn Environment, saved: &SavedAgent) 
     let mut nonzero = 0;
     for i in 0..9 {
         for j in 0..9 {
-            let mut s: Vec<f64> = b.low.iter().zip(&b.high).map(|(l, h)| 0.5 * (l + h)).collect();
+            let mut s: Vec<f64> = b
+                .low
+                .iter()
+                .zip(&b.high)
+                .map(|(l, h)| 0.5 * (l + h))
+                .collect();
             s[0] = b.low[0] + (i as f64 - 0.5) / 7.0 * b.range(0);
             if s.len() > 1 {
                 s[1] = b.low[1] + (j as f64 - 0.5) / 7.0 * b.range(1);
@@ -64,7 +83,13 @@ fn assert_exact_q(agent: &dyn Agent, env: &dyn Environment, saved: &SavedAgent) 
             agent.q_values(&s, &mut q1);
             policy.q_values(&s, &mut q2);
             for a in 0..m {
-                assert_eq!(q1[a].to_bits(), q2[a].to_bits(), "Q({s:?}, {a}): trained {} vs loaded {}", q1[a], q2[a]);
+                assert_eq!(
+                    q1[a].to_bits(),
+                    q2[a].to_bits(),
+                    "Q({s:?}, {a}): trained {} vs loaded {}",
+                    q1[a],
+                    q2[a]
+                );
                 nonzero += usize::from(q1[a] != 0.0);
             }
             assert_eq!(agent.greedy_action(&s), policy.greedy_action(&s));
@@ -72,7 +97,10 @@ fn assert_exact_q(agent: &dyn Agent, env: &dyn Environment, saved: &SavedAgent) 
         }
     }
     assert!(states >= 9);
-    assert!(nonzero > states / 2, "the test needs a learned (non-zero) Q: {nonzero} non-zero of {states}×{m}");
+    assert!(
+        nonzero > states / 2,
+        "the test needs a learned (non-zero) Q: {nonzero} non-zero of {states}×{m}"
+    );
 }
 
 #[test]
@@ -84,23 +112,49 @@ fn online_em_q_round_trips_exactly_on_puddle_world() {
 
 #[test]
 fn online_em_q_round_trips_exactly_on_mountain_car_with_stepwise_updates() {
-    let (agent, env, saved) = train_and_reload("mountain-car", "", None, "online-em", "update = \"stepwise\"\nk_min = 0.5", 2);
+    let (agent, env, saved) = train_and_reload(
+        "mountain-car",
+        "",
+        None,
+        "online-em",
+        "update = \"stepwise\"\nk_min = 0.5",
+        2,
+    );
     assert_exact_q(agent.as_ref(), env.as_ref(), &saved);
 }
 
 #[test]
 fn online_lspi_q_round_trips_exactly_woodbury_and_dense() {
-    let (agent, env, saved) = train_and_reload("puddle-world", "", None, "online-lspi", "[rbf]\ncounts = [6]", 3);
+    let (agent, env, saved) = train_and_reload(
+        "puddle-world",
+        "",
+        None,
+        "online-lspi",
+        "[rbf]\ncounts = [6]",
+        3,
+    );
     assert_exact_q(agent.as_ref(), env.as_ref(), &saved);
-    let (agent, env, saved) =
-        train_and_reload("mountain-car", "", None, "online-lspi", "solver = \"dense\"\n[rbf]\ncounts = [5]\nbias = true", 2);
+    let (agent, env, saved) = train_and_reload(
+        "mountain-car",
+        "",
+        None,
+        "online-lspi",
+        "solver = \"dense\"\n[rbf]\ncounts = [5]\nbias = true",
+        2,
+    );
     assert_exact_q(agent.as_ref(), env.as_ref(), &saved);
 }
 
 #[test]
 fn lstd_q_round_trips_exactly_on_the_chain() {
-    let (agent, env, saved) =
-        train_and_reload("boyan-chain", "", Some("uniform-random"), "lstd", "[rbf]\ncentres = [[1,2,3,4,5,6,7,8,9,10,11,12,13]]", 20);
+    let (agent, env, saved) = train_and_reload(
+        "boyan-chain",
+        "",
+        Some("uniform-random"),
+        "lstd",
+        "[rbf]\ncentres = [[1,2,3,4,5,6,7,8,9,10,11,12,13]]",
+        20,
+    );
     assert_eq!(saved.policy.as_deref(), Some("uniform-random"));
     assert_exact_q(agent.as_ref(), env.as_ref(), &saved);
     // The rebuilt environment is the chain with the policy folded in.
@@ -110,7 +164,8 @@ fn lstd_q_round_trips_exactly_on_the_chain() {
 
 #[test]
 fn a_file_round_trips_through_disk() {
-    let (agent, env, saved) = train_and_reload("puddle-world", "", None, "online-em", "k_min = 0.6", 1);
+    let (agent, env, saved) =
+        train_and_reload("puddle-world", "", None, "online-em", "k_min = 0.6", 1);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("agent.json");
     saved.save(&path).unwrap();
@@ -120,7 +175,14 @@ fn a_file_round_trips_through_disk() {
 }
 
 fn good_json() -> serde_json::Value {
-    let (_, _, saved) = train_and_reload("puddle-world", "", None, "online-lspi", "[rbf]\ncounts = [3]", 1);
+    let (_, _, saved) = train_and_reload(
+        "puddle-world",
+        "",
+        None,
+        "online-lspi",
+        "[rbf]\ncounts = [3]",
+        1,
+    );
     serde_json::from_str(&saved.to_json()).unwrap()
 }
 
@@ -131,11 +193,22 @@ fn load_err(v: &serde_json::Value) -> SavedError {
 fn assert_field(e: &SavedError, field: &str, found_has: &str, expected_has: &str) {
     let msg = e.to_string();
     match e {
-        SavedError::Field { file, field: f, found, expected } => {
+        SavedError::Field {
+            file,
+            field: f,
+            found,
+            expected,
+        } => {
             assert_eq!(file, "bad.json", "{msg}");
             assert_eq!(f, field, "{msg}");
-            assert!(found.contains(found_has), "found '{found}' should contain '{found_has}' ({msg})");
-            assert!(expected.contains(expected_has), "expected '{expected}' should contain '{expected_has}' ({msg})");
+            assert!(
+                found.contains(found_has),
+                "found '{found}' should contain '{found_has}' ({msg})"
+            );
+            assert!(
+                expected.contains(expected_has),
+                "expected '{expected}' should contain '{expected_has}' ({msg})"
+            );
         }
         other => panic!("expected a field error, got {other:?}"),
     }
@@ -149,9 +222,18 @@ fn bad_files_give_errors_naming_the_file_field_found_and_expected() {
     let text = good.to_string();
     let e = SavedAgent::from_json("bad.json", &text[..text.len() / 2]).unwrap_err();
     assert!(matches!(e, SavedError::Corrupt { .. }), "{e:?}");
-    assert!(e.to_string().starts_with("bad.json: not a valid JSON file: "), "{e}");
+    assert!(
+        e.to_string()
+            .starts_with("bad.json: not a valid JSON file: "),
+        "{e}"
+    );
     // Not an object / another format.
-    assert_field(&load_err(&serde_json::json!([1, 2])), "(top level)", "array", "object");
+    assert_field(
+        &load_err(&serde_json::json!([1, 2])),
+        "(top level)",
+        "array",
+        "object",
+    );
     let mut v = good.clone();
     v["format"] = "something-else".into();
     assert_field(&load_err(&v), "format", "something-else", "emrl-agent");
@@ -160,11 +242,21 @@ fn bad_files_give_errors_naming_the_file_field_found_and_expected() {
     v["format_version"] = 2.into();
     v["emrl_version"] = "9.0.0".into();
     v["state"] = serde_json::json!({"new": "layout"});
-    assert_field(&load_err(&v), "format_version", "2 (written by emrl 9.0.0)", "1");
+    assert_field(
+        &load_err(&v),
+        "format_version",
+        "2 (written by emrl 9.0.0)",
+        "1",
+    );
     // A method that cannot be loaded, and a state of another method.
     let mut v = good.clone();
     v["method"] = "random".into();
-    assert_field(&load_err(&v), "method", "random", "online-em, lstd, online-lspi");
+    assert_field(
+        &load_err(&v),
+        "method",
+        "random",
+        "online-em, lstd, online-lspi",
+    );
     let mut v = good.clone();
     v["method"] = "online-em".into();
     assert_field(&load_err(&v), "state.kind", "linear", "clusters");
@@ -174,13 +266,28 @@ fn bad_files_give_errors_naming_the_file_field_found_and_expected() {
     assert_field(&load_err(&v), "state.theta", "35 numbers", "36 numbers");
     let mut v = good.clone();
     v.as_object_mut().unwrap().remove("training");
-    assert_field(&load_err(&v), "training", "missing field `training`", "layout");
+    assert_field(
+        &load_err(&v),
+        "training",
+        "missing field `training`",
+        "layout",
+    );
     let mut v = good.clone();
     v["state"]["theta"][0] = "x".into();
-    assert_field(&load_err(&v), "state.theta", "invalid type: string \"x\", expected f64", "layout");
+    assert_field(
+        &load_err(&v),
+        "state.theta",
+        "invalid type: string \"x\", expected f64",
+        "layout",
+    );
     let mut v = good.clone();
     v["training"]["episodes"] = (-3).into();
-    assert_field(&load_err(&v), "training", "invalid value: integer `-3`", "layout");
+    assert_field(
+        &load_err(&v),
+        "training",
+        "invalid value: integer `-3`",
+        "layout",
+    );
     // A domain that is not valid.
     let mut v = good.clone();
     v["domain"]["noise"] = (-1.0).into();
@@ -188,7 +295,11 @@ fn bad_files_give_errors_naming_the_file_field_found_and_expected() {
     assert!(e.to_string().contains("noise"), "{e}");
     // A missing file names the file.
     let e = SavedAgent::load(std::path::Path::new("/nonexistent/agent.json")).unwrap_err();
-    assert!(e.to_string().starts_with("/nonexistent/agent.json: cannot read the saved agent"), "{e}");
+    assert!(
+        e.to_string()
+            .starts_with("/nonexistent/agent.json: cannot read the saved agent"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -198,13 +309,31 @@ fn bad_cluster_state_is_named() {
     let k = good["state"]["mixture"]["k"].as_u64().unwrap();
     let mut v = good.clone();
     v["state"]["mixture"]["mu"].as_array_mut().unwrap().pop();
-    assert_field(&load_err(&v), "state.mixture.mu", &format!("{} numbers", 2 * k - 1), &format!("{} numbers", 2 * k));
+    assert_field(
+        &load_err(&v),
+        "state.mixture.mu",
+        &format!("{} numbers", 2 * k - 1),
+        &format!("{} numbers", 2 * k),
+    );
     let mut v = good.clone();
-    v["state"]["weights"].as_array_mut().unwrap().push(1.0.into());
-    assert_field(&load_err(&v), "state.weights", &format!("{} numbers", k + 1), "one per cluster");
+    v["state"]["weights"]
+        .as_array_mut()
+        .unwrap()
+        .push(1.0.into());
+    assert_field(
+        &load_err(&v),
+        "state.weights",
+        &format!("{} numbers", k + 1),
+        "one per cluster",
+    );
     let mut v = good.clone();
     v["state"]["mixture"]["chol"][0] = (-1.0).into();
-    assert_field(&load_err(&v), "state.mixture.chol", "diagonal -1", "positive");
+    assert_field(
+        &load_err(&v),
+        "state.mixture.chol",
+        "diagonal -1",
+        "positive",
+    );
     let mut v = good;
     v["params"]["k_min"] = 2.0.into();
     assert_field(&load_err(&v), "params.k_min", "2", "(0, 1)");
@@ -215,13 +344,35 @@ fn unsaveable_agents_are_refused() {
     let domain = DomainSpec::from_table("puddle-world", &toml::Table::new()).unwrap();
     let env = domain.build().unwrap();
     let agent = build_agent("random", &toml::Table::new(), env.bounds(), 4, 0).unwrap();
-    let e = SavedAgent::new(agent.as_ref(), toml::Table::new(), domain, None, TrainingInfo { episodes: 0, seed: 0, total_steps: 0 }).unwrap_err();
-    assert!(e.to_string().contains("cannot save a 'random' agent"), "{e}");
+    let e = SavedAgent::new(
+        agent.as_ref(),
+        toml::Table::new(),
+        domain,
+        None,
+        TrainingInfo {
+            episodes: 0,
+            seed: 0,
+            total_steps: 0,
+        },
+    )
+    .unwrap_err();
+    assert!(
+        e.to_string().contains("cannot save a 'random' agent"),
+        "{e}"
+    );
 }
 
 fn emrl(dir: &std::path::Path, args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_emrl")).current_dir(dir).args(args).output().unwrap();
-    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    let out = Command::new(env!("CARGO_BIN_EXE_emrl"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 fn check_images(stem: &std::path::Path) {
@@ -239,49 +390,198 @@ fn cli_train_evaluate_policy_map_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     // Robot navigation with online-EM.
-    let (ok, out, err) = emrl(d, &["train", "--env", "robot-nav", "--set", "map=s2", "--method", "online-em", "--param", "k_min=0.6", "--episodes", "3", "--seed", "4", "--save", "robot.json"]);
+    let (ok, out, err) = emrl(
+        d,
+        &[
+            "train",
+            "--env",
+            "robot-nav",
+            "--set",
+            "map=s2",
+            "--method",
+            "online-em",
+            "--param",
+            "k_min=0.6",
+            "--episodes",
+            "3",
+            "--seed",
+            "4",
+            "--save",
+            "robot.json",
+        ],
+    );
     assert!(ok, "{err}");
     let line: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert_eq!(line["episodes"], 3);
-    let (ok, out, err) = emrl(d, &["evaluate", "--agent", "robot.json", "--episodes", "3", "--seed", "1"]);
+    let (ok, out, err) = emrl(
+        d,
+        &[
+            "evaluate",
+            "--agent",
+            "robot.json",
+            "--episodes",
+            "3",
+            "--seed",
+            "1",
+        ],
+    );
     assert!(ok, "{err}");
     let ev: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
-    assert_eq!((ev["method"].as_str(), ev["env"].as_str(), ev["episodes"].as_u64()), (Some("online-em"), Some("robot-nav"), Some(3)));
-    let (mean, ci) = (ev["mean_return"].as_f64().unwrap(), ev["return_ci95"].as_array().unwrap());
+    assert_eq!(
+        (
+            ev["method"].as_str(),
+            ev["env"].as_str(),
+            ev["episodes"].as_u64()
+        ),
+        (Some("online-em"), Some("robot-nav"), Some(3))
+    );
+    let (mean, ci) = (
+        ev["mean_return"].as_f64().unwrap(),
+        ev["return_ci95"].as_array().unwrap(),
+    );
     assert!(ci[0].as_f64().unwrap() <= mean && mean <= ci[1].as_f64().unwrap());
     let g = ev["goal_rate"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&g) && ev["mean_steps"].as_f64().unwrap() >= 1.0);
     // Greedy evaluation is deterministic given the seed.
-    let (_, out2, _) = emrl(d, &["evaluate", "--agent", "robot.json", "--episodes", "3", "--seed", "1"]);
+    let (_, out2, _) = emrl(
+        d,
+        &[
+            "evaluate",
+            "--agent",
+            "robot.json",
+            "--episodes",
+            "3",
+            "--seed",
+            "1",
+        ],
+    );
     assert_eq!(out, out2);
-    let (ok, _, err) = emrl(d, &["evaluate", "--agent", "robot.json", "--episodes", "2", "--table"]);
+    let (ok, _, err) = emrl(
+        d,
+        &[
+            "evaluate",
+            "--agent",
+            "robot.json",
+            "--episodes",
+            "2",
+            "--table",
+        ],
+    );
     assert!(ok, "{err}");
-    let (ok, out, err) = emrl(d, &["policy-map", "--agent", "robot.json", "--out", "robot.png", "--grid", "12,8"]);
+    let (ok, out, err) = emrl(
+        d,
+        &[
+            "policy-map",
+            "--agent",
+            "robot.json",
+            "--out",
+            "robot.png",
+            "--grid",
+            "12,8",
+        ],
+    );
     assert!(ok, "{err}");
     assert!(out.contains("\"points\":96"), "{out}");
     check_images(&d.join("robot"));
     // Puddle World with online LSPI (dotted params).
-    let (ok, _, err) = emrl(d, &["train", "--env", "puddle-world", "--method", "online-lspi", "--param", "rbf.counts=[4]", "--param", "rbf.width=1.5", "--episodes", "2", "--save", "pw.json"]);
+    let (ok, _, err) = emrl(
+        d,
+        &[
+            "train",
+            "--env",
+            "puddle-world",
+            "--method",
+            "online-lspi",
+            "--param",
+            "rbf.counts=[4]",
+            "--param",
+            "rbf.width=1.5",
+            "--episodes",
+            "2",
+            "--save",
+            "pw.json",
+        ],
+    );
     assert!(ok, "{err}");
-    let saved: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("pw.json")).unwrap()).unwrap();
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("pw.json")).unwrap()).unwrap();
     assert_eq!(saved["params"]["rbf"]["width"], 1.5);
-    let (ok, _, err) = emrl(d, &["policy-map", "--agent", "pw.json", "--out", "pw.png", "--grid", "5,5"]);
+    let (ok, _, err) = emrl(
+        d,
+        &[
+            "policy-map",
+            "--agent",
+            "pw.json",
+            "--out",
+            "pw.png",
+            "--grid",
+            "5,5",
+        ],
+    );
     assert!(ok, "{err}");
     check_images(&d.join("pw"));
     // A corrupt file: exit code 2 and the file named.
     std::fs::write(d.join("bad.json"), "{\"format\": \"emrl-agent\", ").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_emrl")).current_dir(d).args(["evaluate", "--agent", "bad.json", "--episodes", "1"]).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_emrl"))
+        .current_dir(d)
+        .args(["evaluate", "--agent", "bad.json", "--episodes", "1"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.starts_with("emrl: bad.json: not a valid JSON file"), "{err}");
+    assert!(
+        err.starts_with("emrl: bad.json: not a valid JSON file"),
+        "{err}"
+    );
     // A 1-d domain has no policy map; lstd without a folded policy is refused by the method.
-    let (ok, _, err) = emrl(d, &["train", "--env", "boyan-chain", "--policy", "uniform-random", "--method", "lstd", "--episodes", "2", "--save", "c.json"]);
+    let (ok, _, err) = emrl(
+        d,
+        &[
+            "train",
+            "--env",
+            "boyan-chain",
+            "--policy",
+            "uniform-random",
+            "--method",
+            "lstd",
+            "--episodes",
+            "2",
+            "--save",
+            "c.json",
+        ],
+    );
     assert!(ok, "{err}");
     let (ok, _, err) = emrl(d, &["policy-map", "--agent", "c.json", "--out", "c.png"]);
     assert!(!ok && err.contains("1 state dimension"), "{err}");
-    let (ok, _, err) = emrl(d, &["train", "--env", "boyan-chain", "--method", "lstd", "--episodes", "1", "--save", "x.json"]);
+    let (ok, _, err) = emrl(
+        d,
+        &[
+            "train",
+            "--env",
+            "boyan-chain",
+            "--method",
+            "lstd",
+            "--episodes",
+            "1",
+            "--save",
+            "x.json",
+        ],
+    );
     assert!(!ok && err.contains("num_actions"), "{err}");
-    let (ok, _, err) = emrl(d, &["train", "--env", "puddle-world", "--method", "random", "--episodes", "1", "--save", "x.json"]);
+    let (ok, _, err) = emrl(
+        d,
+        &[
+            "train",
+            "--env",
+            "puddle-world",
+            "--method",
+            "random",
+            "--episodes",
+            "1",
+            "--save",
+            "x.json",
+        ],
+    );
     assert!(!ok && err.contains("cannot be saved"), "{err}");
 }
 
@@ -292,10 +592,24 @@ fn per_agent_to_saved_and_from_saved_check_the_method() {
     use emrl::agent::online_lspi::OnlineLspiAgent;
     let domain = DomainSpec::from_table("puddle-world", &toml::Table::new()).unwrap();
     let mut env = domain.build().unwrap();
-    let params = OnlineEmParams { k_min: 0.65, ..Default::default() };
+    let params = OnlineEmParams {
+        k_min: 0.65,
+        ..Default::default()
+    };
     let mut agent = OnlineEmAgent::new(&params, env.bounds(), 4, 2).unwrap();
     run_episode(&mut agent, env.as_mut(), Some(1), 300).unwrap();
-    let saved = agent.to_saved(&params, domain, None, TrainingInfo { episodes: 1, seed: 1, total_steps: 300 }).unwrap();
+    let saved = agent
+        .to_saved(
+            &params,
+            domain,
+            None,
+            TrainingInfo {
+                episodes: 1,
+                seed: 1,
+                total_steps: 300,
+            },
+        )
+        .unwrap();
     assert_eq!(saved.params["k_min"].as_float(), Some(0.65));
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("em.json");
@@ -307,12 +621,19 @@ fn per_agent_to_saved_and_from_saved_check_the_method() {
     policy.q_values(&[0.3, 0.7], &mut q[1]);
     assert_eq!(q[0].map(f64::to_bits), q[1].map(f64::to_bits));
     let e = LstdAgent::from_saved(&back).unwrap_err().to_string();
-    assert_eq!(e, format!("{}: field 'method': found 'online-em', expected 'lstd'", path.display()));
+    assert_eq!(
+        e,
+        format!(
+            "{}: field 'method': found 'online-em', expected 'lstd'",
+            path.display()
+        )
+    );
     assert!(OnlineLspiAgent::from_saved(&back).is_err());
 }
 
 #[test]
 fn online_em_q_round_trips_exactly_on_robot_nav() {
-    let (agent, env, saved) = train_and_reload("robot-nav", "map = \"s1\"", None, "online-em", "", 30);
+    let (agent, env, saved) =
+        train_and_reload("robot-nav", "map = \"s1\"", None, "online-em", "", 30);
     assert_exact_q(agent.as_ref(), env.as_ref(), &saved);
 }

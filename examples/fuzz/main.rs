@@ -22,13 +22,28 @@ static LAST_PANIC: Mutex<Option<String>> = Mutex::new(None);
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let usage = "usage: fuzz TARGET N [SEED] [--only I]   (TARGET: yaml, maps, domains, set, all)";
-    let (Some(target), Some(n)) = (args.first(), args.get(1).and_then(|s| s.parse::<u64>().ok())) else {
+    let (Some(target), Some(n)) = (
+        args.first(),
+        args.get(1).and_then(|s| s.parse::<u64>().ok()),
+    ) else {
         eprintln!("{usage}");
         std::process::exit(2);
     };
-    let seed: u64 = args.get(2).filter(|s| !s.starts_with("--")).and_then(|s| s.parse().ok()).unwrap_or(0);
-    let only: Option<u64> = args.iter().position(|a| a == "--only").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok());
-    let targets: Vec<&str> = if target == "all" { targets::TARGETS.to_vec() } else { vec![target.as_str()] };
+    let seed: u64 = args
+        .get(2)
+        .filter(|s| !s.starts_with("--"))
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
+    let only: Option<u64> = args
+        .iter()
+        .position(|a| a == "--only")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|s| s.parse().ok());
+    let targets: Vec<&str> = if target == "all" {
+        targets::TARGETS.to_vec()
+    } else {
+        vec![target.as_str()]
+    };
     if let Some(t) = targets.iter().find(|t| !targets::TARGETS.contains(t)) {
         eprintln!("unknown target {t}; {usage}");
         std::process::exit(2);
@@ -37,9 +52,16 @@ fn main() {
         std::panic::set_hook(Box::new(|info| {
             let msg = match info.payload().downcast_ref::<&str>() {
                 Some(s) => s.to_string(),
-                None => info.payload().downcast_ref::<String>().cloned().unwrap_or_else(|| "(non-string payload)".into()),
+                None => info
+                    .payload()
+                    .downcast_ref::<String>()
+                    .cloned()
+                    .unwrap_or_else(|| "(non-string payload)".into()),
             };
-            let loc = info.location().map(|l| format!("{}:{}", l.file(), l.line())).unwrap_or_default();
+            let loc = info
+                .location()
+                .map(|l| format!("{}:{}", l.file(), l.line()))
+                .unwrap_or_default();
             *LAST_PANIC.lock().unwrap_or_else(|e| e.into_inner()) = Some(format!("{loc}: {msg}"));
         }));
     }
@@ -61,7 +83,11 @@ fn main() {
             let mut rng = rng_from_seed(derive_seed(seed, &[target.into(), i.into()]));
             if catch_unwind(AssertUnwindSafe(|| fuzz.run(target, &mut rng))).is_err() {
                 panics += 1;
-                let msg = LAST_PANIC.lock().unwrap_or_else(|e| e.into_inner()).take().unwrap_or_default();
+                let msg = LAST_PANIC
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .take()
+                    .unwrap_or_default();
                 // Group by location and the message's start (values differ per input).
                 let key: String = msg.chars().take(160).collect();
                 distinct.entry(key).or_insert((0, i)).0 += 1;

@@ -64,15 +64,30 @@ impl Fuzz {
         std::fs::write(dir.path().join("map.pgm"), good_pgm()).unwrap();
         let good_map = dir.path().join("good.yaml");
         std::fs::write(&good_map, GOOD_YAML).unwrap();
-        Fuzz { dir, good_map, scratch: 0, accepted: 0, built: 0, steps: 0, rejected: Default::default() }
+        Fuzz {
+            dir,
+            good_map,
+            scratch: 0,
+            accepted: 0,
+            built: 0,
+            steps: 0,
+            rejected: Default::default(),
+        }
     }
 
     fn reject(&mut self, e: &emrl::env::robot_nav::MapError) {
         let msg = e.to_string();
-        assert!(msg.starts_with("fuzz.yaml: ") && msg.lines().count() == 1, "a map error is one line naming the file: {msg:?}");
+        assert!(
+            msg.starts_with("fuzz.yaml: ") && msg.lines().count() == 1,
+            "a map error is one line naming the file: {msg:?}"
+        );
         let kind = match e {
             emrl::env::robot_nav::MapError::Field { field, .. } => format!("Field({field})"),
-            other => format!("{other:?}").split([' ', '{', '(']).next().unwrap_or_default().to_string(),
+            other => format!("{other:?}")
+                .split([' ', '{', '('])
+                .next()
+                .unwrap_or_default()
+                .to_string(),
         };
         *self.rejected.entry(kind).or_default() += 1;
     }
@@ -117,7 +132,10 @@ impl Fuzz {
             let d = self.dir.path();
             let img_name = format!("img{}.bin", self.scratch % 8);
             std::fs::write(d.join(&img_name), &image).unwrap();
-            let yaml = yaml.replace(&format!("image: {}", image_field(&yaml).unwrap_or_default()), &format!("image: {img_name}"));
+            let yaml = yaml.replace(
+                &format!("image: {}", image_field(&yaml).unwrap_or_default()),
+                &format!("image: {img_name}"),
+            );
             let y = d.join(format!("m{}.yaml", self.scratch % 8));
             std::fs::write(&y, yaml).unwrap();
             let mut table = toml::Table::new();
@@ -126,7 +144,8 @@ impl Fuzz {
                 table.insert("radius".into(), toml::Value::Float(pick_f64(rng).abs()));
             }
             if rng.gen_bool(0.5) {
-                let t: Vec<toml::Value> = (0..4).map(|_| toml::Value::Float(pick_f64(rng))).collect();
+                let t: Vec<toml::Value> =
+                    (0..4).map(|_| toml::Value::Float(pick_f64(rng))).collect();
                 table.insert("target".into(), toml::Value::Array(t));
             }
             if let Ok(spec) = DomainSpec::from_table("robot-nav", &table) {
@@ -159,9 +178,14 @@ impl Fuzz {
             // What the registry accepted builds, and round-trips through TOML.
             let text = toml::to_string(&spec).expect("a parsed spec serializes");
             let back: Result<DomainSpec, _> = toml::from_str(&text);
-            assert!(back.as_ref() == Ok(&spec), "round trip of {spec:?}: {back:?}");
+            assert!(
+                back.as_ref() == Ok(&spec),
+                "round trip of {spec:?}: {back:?}"
+            );
             self.accepted += 1;
-            let mut env = spec.build().unwrap_or_else(|e| panic!("{spec:?} parsed but does not build: {e}"));
+            let mut env = spec
+                .build()
+                .unwrap_or_else(|e| panic!("{spec:?} parsed but does not build: {e}"));
             self.built += 1;
             self.steps += exercise(env.as_mut(), rng);
         }
@@ -172,7 +196,9 @@ impl Fuzz {
     fn set(&mut self, rng: &mut Rng) {
         let env = env_name(rng);
         let n = rng.gen_range(0..4);
-        let items: Vec<String> = (0..n).map(|_| set_item(rng, &env, &self.good_map)).collect();
+        let items: Vec<String> = (0..n)
+            .map(|_| set_item(rng, &env, &self.good_map))
+            .collect();
         let table = match emrl::settings::settings_table(&items) {
             Ok(t) => t,
             Err(e) => return one_line(&e.to_string()),
@@ -183,7 +209,9 @@ impl Fuzz {
         }
         if let Ok(spec) = spec {
             self.accepted += 1;
-            let mut env = spec.build().unwrap_or_else(|e| panic!("{spec:?} parsed but does not build: {e}"));
+            let mut env = spec
+                .build()
+                .unwrap_or_else(|e| panic!("{spec:?} parsed but does not build: {e}"));
             self.built += 1;
             self.steps += exercise(env.as_mut(), rng);
         }
@@ -202,12 +230,25 @@ pub fn exercise(env: &mut dyn Environment, rng: &mut Rng) -> u64 {
     let mut steps = 0;
     let n = env.num_actions();
     assert!(n > 0, "{}: no actions", env.name());
-    let seed = if rng.gen_bool(0.8) { Some(rng.gen()) } else { None };
+    let seed = if rng.gen_bool(0.8) {
+        Some(rng.gen())
+    } else {
+        None
+    };
     let s = env.reset(seed);
     check_finite(env.name(), "reset observation", &s);
-    assert!(env.bounds().contains(&s), "{}: reset gives {s:?} outside the bounds {:?}", env.name(), env.bounds());
+    assert!(
+        env.bounds().contains(&s),
+        "{}: reset gives {s:?} outside the bounds {:?}",
+        env.name(),
+        env.bounds()
+    );
     if rng.gen_bool(0.3) {
-        let dim = if rng.gen_bool(0.9) { env.bounds().dim() } else { rng.gen_range(0..4) };
+        let dim = if rng.gen_bool(0.9) {
+            env.bounds().dim()
+        } else {
+            rng.gen_range(0..4)
+        };
         let state: Vec<f64> = (0..dim)
             .map(|i| {
                 if rng.gen_bool(0.7) && i < env.bounds().dim() {
@@ -223,7 +264,11 @@ pub fn exercise(env: &mut dyn Environment, rng: &mut Rng) -> u64 {
         }
     }
     for _ in 0..rng.gen_range(1..12) {
-        let a = if rng.gen_bool(0.95) { rng.gen_range(0..n) } else { rng.gen_range(0..usize::MAX) };
+        let a = if rng.gen_bool(0.95) {
+            rng.gen_range(0..n)
+        } else {
+            rng.gen_range(0..usize::MAX)
+        };
         match env.step(a) {
             Ok(o) => {
                 steps += 1;
@@ -250,11 +295,17 @@ pub fn exercise(env: &mut dyn Environment, rng: &mut Rng) -> u64 {
 
 /// The CLI prints an error on one line: a message must not hold a line break.
 fn one_line(msg: &str) {
-    assert!(msg.lines().count() <= 1 && !msg.contains('\r'), "an error message spans lines: {msg:?}");
+    assert!(
+        msg.lines().count() <= 1 && !msg.contains('\r'),
+        "an error message spans lines: {msg:?}"
+    );
 }
 
 fn check_finite(env: &str, what: &str, v: &[f64]) {
-    assert!(v.iter().all(|x| x.is_finite()), "{env}: non-finite {what} {v:?}");
+    assert!(
+        v.iter().all(|x| x.is_finite()),
+        "{env}: non-finite {what} {v:?}"
+    );
 }
 
 // ---------- generators ----------
@@ -266,8 +317,33 @@ fn choose<'a, T>(rng: &mut Rng, items: &'a [T]) -> &'a T {
 /// A number from the nasty pool or a random magnitude.
 pub fn pick_f64(rng: &mut Rng) -> f64 {
     const POOL: &[f64] = &[
-        0.0, -0.0, 1.0, -1.0, 0.5, 0.1, 0.2, 2.0, 10.0, 100.0, 1e6, 1e300, -1e300, f64::MAX, f64::MIN, f64::MIN_POSITIVE,
-        5e-324, -5e-324, 1e-300, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, f64::EPSILON, 0.196, 0.65, 20.0, 15.0,
+        0.0,
+        -0.0,
+        1.0,
+        -1.0,
+        0.5,
+        0.1,
+        0.2,
+        2.0,
+        10.0,
+        100.0,
+        1e6,
+        1e300,
+        -1e300,
+        f64::MAX,
+        f64::MIN,
+        f64::MIN_POSITIVE,
+        5e-324,
+        -5e-324,
+        1e-300,
+        f64::NAN,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::EPSILON,
+        0.196,
+        0.65,
+        20.0,
+        15.0,
     ];
     match rng.gen_range(0..4) {
         0 => *choose(rng, POOL),
@@ -278,7 +354,23 @@ pub fn pick_f64(rng: &mut Rng) -> f64 {
 }
 
 pub fn pick_i64(rng: &mut Rng) -> i64 {
-    const POOL: &[i64] = &[0, 1, 2, 3, 4, 13, 98, 100, 1000, -1, -2, i64::MAX, i64::MIN, 1 << 40, u32::MAX as i64];
+    const POOL: &[i64] = &[
+        0,
+        1,
+        2,
+        3,
+        4,
+        13,
+        98,
+        100,
+        1000,
+        -1,
+        -2,
+        i64::MAX,
+        i64::MIN,
+        1 << 40,
+        u32::MAX as i64,
+    ];
     if rng.gen_bool(0.6) {
         *choose(rng, POOL)
     } else if rng.gen_bool(0.5) {
@@ -291,11 +383,62 @@ pub fn pick_i64(rng: &mut Rng) -> i64 {
 /// Text of a random YAML scalar or structure.
 fn yaml_value(rng: &mut Rng, depth: u32) -> String {
     const WORDS: &[&str] = &[
-        ".nan", ".NaN", ".inf", "-.inf", "1e400", "-1e400", "5e-324", "99999999999999999999", "-0", "0x10", "0o7", "1_000",
-        "true", "false", "yes", "no", "~", "null", "\"\"", "''", "\"0.1\"", "map.pgm", "/dev/zero", "/", "..", "../map.pgm",
-        "map.pgm\0", "\"\\u0000\"", "trinary", "scale", "raw", "fancy", "!!binary aGVsbG8=", "!!float 1", "!!str 1", "&a 1",
-        "*a", "*nope", "{}", "[]", "[1, 2, 3]", "[0, 0, 0]", "[0, 0, 0, 0]", "{x: 1}", "|\n  text", ">-\n  x", "\"é\"",
-        "2001-12-14", "12:30", "= ", "<<: {a: 1}", "0.", ".5", "+1", "1e", "[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[",
+        ".nan",
+        ".NaN",
+        ".inf",
+        "-.inf",
+        "1e400",
+        "-1e400",
+        "5e-324",
+        "99999999999999999999",
+        "-0",
+        "0x10",
+        "0o7",
+        "1_000",
+        "true",
+        "false",
+        "yes",
+        "no",
+        "~",
+        "null",
+        "\"\"",
+        "''",
+        "\"0.1\"",
+        "map.pgm",
+        "/dev/zero",
+        "/",
+        "..",
+        "../map.pgm",
+        "map.pgm\0",
+        "\"\\u0000\"",
+        "trinary",
+        "scale",
+        "raw",
+        "fancy",
+        "!!binary aGVsbG8=",
+        "!!float 1",
+        "!!str 1",
+        "&a 1",
+        "*a",
+        "*nope",
+        "{}",
+        "[]",
+        "[1, 2, 3]",
+        "[0, 0, 0]",
+        "[0, 0, 0, 0]",
+        "{x: 1}",
+        "|\n  text",
+        ">-\n  x",
+        "\"é\"",
+        "2001-12-14",
+        "12:30",
+        "= ",
+        "<<: {a: 1}",
+        "0.",
+        ".5",
+        "+1",
+        "1e",
+        "[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[",
     ];
     match rng.gen_range(0..6) {
         0 => choose(rng, WORDS).to_string(),
@@ -308,7 +451,9 @@ fn yaml_value(rng: &mut Rng, depth: u32) -> String {
         }
         4 if depth < 3 => {
             let n = rng.gen_range(0..3);
-            let items: Vec<String> = (0..n).map(|i| format!("k{i}: {}", yaml_value(rng, depth + 1))).collect();
+            let items: Vec<String> = (0..n)
+                .map(|i| format!("k{i}: {}", yaml_value(rng, depth + 1)))
+                .collect();
             format!("{{{}}}", items.join(", "))
         }
         _ => format!("{}", pick_f64(rng)),
@@ -324,17 +469,62 @@ pub fn yaml_bytes(rng: &mut Rng) -> Vec<u8> {
         }
         1 => {
             const TOKENS: &[&str] = &[
-                "image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode", "target", "width",
-                "height", ":", ": ", "\n", "  ", "- ", "[", "]", "{", "}", ",", "'", "\"", "&a ", "*a", "!!", "? ", "#", "|",
-                ">", "%YAML 1.2\n", "---\n", "...\n", "\t", "0.1", "1", "-1", ".nan", "map.pgm", "\\", "\r", "@", "`",
+                "image",
+                "resolution",
+                "origin",
+                "negate",
+                "occupied_thresh",
+                "free_thresh",
+                "mode",
+                "target",
+                "width",
+                "height",
+                ":",
+                ": ",
+                "\n",
+                "  ",
+                "- ",
+                "[",
+                "]",
+                "{",
+                "}",
+                ",",
+                "'",
+                "\"",
+                "&a ",
+                "*a",
+                "!!",
+                "? ",
+                "#",
+                "|",
+                ">",
+                "%YAML 1.2\n",
+                "---\n",
+                "...\n",
+                "\t",
+                "0.1",
+                "1",
+                "-1",
+                ".nan",
+                "map.pgm",
+                "\\",
+                "\r",
+                "@",
+                "`",
             ];
             let n = rng.gen_range(0..60);
-            (0..n).flat_map(|_| choose(rng, TOKENS).bytes().collect::<Vec<u8>>()).collect()
+            (0..n)
+                .flat_map(|_| choose(rng, TOKENS).bytes().collect::<Vec<u8>>())
+                .collect()
         }
         _ => {
             let mut b = GOOD_YAML.as_bytes().to_vec();
             for _ in 0..rng.gen_range(1..8) {
-                let i = if b.is_empty() { 0 } else { rng.gen_range(0..b.len()) };
+                let i = if b.is_empty() {
+                    0
+                } else {
+                    rng.gen_range(0..b.len())
+                };
                 match rng.gen_range(0..4) {
                     0 if !b.is_empty() => b[i] = rng.gen(),
                     1 if !b.is_empty() => {
@@ -363,7 +553,11 @@ pub fn mutated_yaml(rng: &mut Rng) -> String {
         let (key, value) = line.split_once(": ").unwrap();
         // Most fields stay (about one mutation per file); width/height are often left out.
         let choice = if matches!(key, "width" | "height") && rng.gen_bool(0.6) {
-            if rng.gen_bool(0.7) { 0 } else { 11 }
+            if rng.gen_bool(0.7) {
+                0
+            } else {
+                11
+            }
         } else if rng.gen_bool(0.88) {
             11
         } else {
@@ -375,10 +569,39 @@ pub fn mutated_yaml(rng: &mut Rng) -> String {
             3 => {
                 // A plausible value: a random number in the field's shape.
                 let v = match key {
-                    "origin" => format!("[{:?}, {:?}, {}]", pick_f64(rng), pick_f64(rng), if rng.gen_bool(0.8) { "0.0".into() } else { format!("{:?}", pick_f64(rng)) }),
-                    "target" => format!("[{:?}, {:?}, {:?}, {:?}]", pick_f64(rng), pick_f64(rng), pick_f64(rng), pick_f64(rng)),
+                    "origin" => format!(
+                        "[{:?}, {:?}, {}]",
+                        pick_f64(rng),
+                        pick_f64(rng),
+                        if rng.gen_bool(0.8) {
+                            "0.0".into()
+                        } else {
+                            format!("{:?}", pick_f64(rng))
+                        }
+                    ),
+                    "target" => format!(
+                        "[{:?}, {:?}, {:?}, {:?}]",
+                        pick_f64(rng),
+                        pick_f64(rng),
+                        pick_f64(rng),
+                        pick_f64(rng)
+                    ),
                     "width" | "height" | "negate" => pick_i64(rng).to_string(),
-                    "image" => choose(rng, &["map.pgm", "", " ", "/", "/dev/zero", "../x", "a\u{0}b", "ü.png", "map.pgm\n  x"]).to_string(),
+                    "image" => choose(
+                        rng,
+                        &[
+                            "map.pgm",
+                            "",
+                            " ",
+                            "/",
+                            "/dev/zero",
+                            "../x",
+                            "a\u{0}b",
+                            "ü.png",
+                            "map.pgm\n  x",
+                        ],
+                    )
+                    .to_string(),
                     "mode" => choose(rng, &["trinary", "scale", "raw", "Trinary", ""]).to_string(),
                     _ => format!("{:?}", pick_f64(rng)),
                 };
@@ -394,13 +617,17 @@ pub fn mutated_yaml(rng: &mut Rng) -> String {
         }
     }
     if rng.gen_bool(0.05) {
-        out.push_str(&format!("{}: 1\n", choose(rng, &["mdoe", "size", "colour", "free_tresh", "3", "[a]"])));
+        out.push_str(&format!(
+            "{}: 1\n",
+            choose(rng, &["mdoe", "size", "colour", "free_tresh", "3", "[a]"])
+        ));
     }
     out
 }
 
 fn image_field(yaml: &str) -> Option<String> {
-    yaml.lines().find_map(|l| l.strip_prefix("image: ").map(str::to_owned))
+    yaml.lines()
+        .find_map(|l| l.strip_prefix("image: ").map(str::to_owned))
 }
 
 /// Arbitrary bytes, or a random small PGM / PPM / PBM / PNG (maybe corrupted).
@@ -413,29 +640,54 @@ pub fn random_image(rng: &mut Rng) -> Vec<u8> {
         1..=3 => good_pgm(),
         4..=7 => {
             // PNM with a possibly lying header.
-            let magic = *choose(rng, &["P5", "P5", "P5", "P2", "P2", "P6", "P3", "P4", "P1", "P7", "P0"]);
+            let magic = *choose(
+                rng,
+                &[
+                    "P5", "P5", "P5", "P2", "P2", "P6", "P3", "P4", "P1", "P7", "P0",
+                ],
+            );
             let (w, h): (i64, i64) = match rng.gen_range(0..10) {
                 0..=4 => (12, 10),
                 5..=8 => (rng.gen_range(0..14), rng.gen_range(0..12)),
                 _ => (pick_i64(rng), pick_i64(rng)),
             };
             let maxval: i64 = *choose(rng, &[255, 255, 1, 65535, 0, 70000, 15]);
-            let header = if matches!(magic, "P4" | "P1") { format!("{magic}\n{w} {h}\n") } else { format!("{magic}\n{w} {h}\n{maxval}\n") };
+            let header = if matches!(magic, "P4" | "P1") {
+                format!("{magic}\n{w} {h}\n")
+            } else {
+                format!("{magic}\n{w} {h}\n{maxval}\n")
+            };
             let mut b = header.into_bytes();
-            let want = (w.clamp(0, 64) * h.clamp(0, 64)) as usize * if magic == "P6" { 3 } else { 1 } * if maxval > 255 { 2 } else { 1 };
-            let n = if rng.gen_bool(0.8) { want } else { rng.gen_range(0..(want + 10)) };
+            let want = (w.clamp(0, 64) * h.clamp(0, 64)) as usize
+                * if magic == "P6" { 3 } else { 1 }
+                * if maxval > 255 { 2 } else { 1 };
+            let n = if rng.gen_bool(0.8) {
+                want
+            } else {
+                rng.gen_range(0..(want + 10))
+            };
             if magic == "P2" || magic == "P3" || magic == "P1" {
                 for _ in 0..n {
                     b.extend(format!("{} ", rng.gen_range(0..=(maxval.max(1) as u32 + 2))).bytes());
                 }
             } else {
                 let bright = rng.gen_bool(0.7);
-                b.extend((0..n).map(|_| if bright && rng.gen_bool(0.8) { 254 } else { rng.gen() }));
+                b.extend((0..n).map(|_| {
+                    if bright && rng.gen_bool(0.8) {
+                        254
+                    } else {
+                        rng.gen()
+                    }
+                }));
             }
             b
         }
         _ => {
-            let (w, h) = if rng.gen_bool(0.5) { (12, 10) } else { (rng.gen_range(1..14u32), rng.gen_range(1..12u32)) };
+            let (w, h) = if rng.gen_bool(0.5) {
+                (12, 10)
+            } else {
+                (rng.gen_range(1..14u32), rng.gen_range(1..12u32))
+            };
             let ct = *choose(
                 rng,
                 &[
@@ -449,10 +701,20 @@ pub fn random_image(rng: &mut Rng) -> Vec<u8> {
             );
             let n = (w * h) as usize * ct.bits_per_pixel() as usize / 8;
             let bright = rng.gen_bool(0.7);
-            let data: Vec<u8> = (0..n).map(|_| if bright && rng.gen_bool(0.9) { 255 } else { rng.gen() }).collect();
+            let data: Vec<u8> = (0..n)
+                .map(|_| {
+                    if bright && rng.gen_bool(0.9) {
+                        255
+                    } else {
+                        rng.gen()
+                    }
+                })
+                .collect();
             let mut out = Vec::new();
             use image::ImageEncoder;
-            image::codecs::png::PngEncoder::new(&mut out).write_image(&data, w, h, ct).expect("encoding a PNG");
+            image::codecs::png::PngEncoder::new(&mut out)
+                .write_image(&data, w, h, ct)
+                .expect("encoding a PNG");
             out
         }
     };
@@ -484,7 +746,20 @@ pub fn toml_value(rng: &mut Rng, key: &str, good_map: &Path, depth: u32) -> toml
     if key == "map" && rng.gen_bool(0.8) {
         let m = good_map.display().to_string();
         let choices = [
-            "s1", "s2", "s1", "s2", m.as_str(), m.as_str(), m.as_str(), "", " ", "/dev/zero", "/", "/nonexistent/m.yaml", "s3", ".",
+            "s1",
+            "s2",
+            "s1",
+            "s2",
+            m.as_str(),
+            m.as_str(),
+            m.as_str(),
+            "",
+            " ",
+            "/dev/zero",
+            "/",
+            "/nonexistent/m.yaml",
+            "s3",
+            ".",
         ];
         return Value::String(choose(rng, &choices).to_string());
     }
@@ -492,10 +767,20 @@ pub fn toml_value(rng: &mut Rng, key: &str, good_map: &Path, depth: u32) -> toml
         0 => Value::Integer(pick_i64(rng)),
         1 | 2 => Value::Float(pick_f64(rng)),
         3 => Value::Boolean(rng.gen()),
-        4 => Value::String(choose(rng, &["rl-glue", "gymnasium", "", "x", "s1", "1", "nan", "RL-Glue"]).to_string()),
+        4 => Value::String(
+            choose(
+                rng,
+                &["rl-glue", "gymnasium", "", "x", "s1", "1", "nan", "RL-Glue"],
+            )
+            .to_string(),
+        ),
         5 if depth < 2 => {
             let n = *choose(rng, &[0usize, 1, 2, 2, 2, 3, 4, 4, 4, 5]);
-            Value::Array((0..n).map(|_| toml_value(rng, key, good_map, depth + 1)).collect())
+            Value::Array(
+                (0..n)
+                    .map(|_| toml_value(rng, key, good_map, depth + 1))
+                    .collect(),
+            )
         }
         6 if depth < 2 => {
             let mut t = toml::Table::new();
@@ -527,16 +812,47 @@ pub fn set_item(rng: &mut Rng, env: &str, good_map: &Path) -> String {
     let key = if !keys.is_empty() && rng.gen_bool(0.85) {
         choose(rng, keys).to_string()
     } else {
-        choose(rng, &["", " ", "nosie", "a.b", "\"n\"", "[x]", "=", "env", "n\n"]).to_string()
+        choose(
+            rng,
+            &["", " ", "nosie", "a.b", "\"n\"", "[x]", "=", "env", "n\n"],
+        )
+        .to_string()
     };
     let value = match rng.gen_range(0..6) {
         0 => toml_value(rng, &key, good_map, 0).to_string(),
         1 => choose(
             rng,
             &[
-                "1e400", "-1e400", "nan", "+inf", "-inf", "-0", "[1,2", "{a=1}", "\"str", "1\nn=2", "[0.2, 0.5]", "[.5, 1]",
-                "0x10", "1_0", "98", "3", "2", "true", "gymnasium", "'rl-glue'", "", " ", "=", "==", "1979-05-27", "[[]]",
-                "[nan, 0.5]", "[1e400, 0]", "18446744073709551616", "9223372036854775807",
+                "1e400",
+                "-1e400",
+                "nan",
+                "+inf",
+                "-inf",
+                "-0",
+                "[1,2",
+                "{a=1}",
+                "\"str",
+                "1\nn=2",
+                "[0.2, 0.5]",
+                "[.5, 1]",
+                "0x10",
+                "1_0",
+                "98",
+                "3",
+                "2",
+                "true",
+                "gymnasium",
+                "'rl-glue'",
+                "",
+                " ",
+                "=",
+                "==",
+                "1979-05-27",
+                "[[]]",
+                "[nan, 0.5]",
+                "[1e400, 0]",
+                "18446744073709551616",
+                "9223372036854775807",
             ],
         )
         .to_string(),
@@ -544,11 +860,23 @@ pub fn set_item(rng: &mut Rng, env: &str, good_map: &Path) -> String {
         3 => pick_i64(rng).to_string(),
         4 => {
             let n = rng.gen_range(0..12);
-            (0..n).map(|_| *choose(rng, &['0', '1', '.', 'e', '-', '+', '[', ']', ',', '"', '\'', 'a', ' ', '=', '\n', 'é', '\u{0}'])).collect()
+            (0..n)
+                .map(|_| {
+                    *choose(
+                        rng,
+                        &[
+                            '0', '1', '.', 'e', '-', '+', '[', ']', ',', '"', '\'', 'a', ' ', '=',
+                            '\n', 'é', '\u{0}',
+                        ],
+                    )
+                })
+                .collect()
         }
         _ => {
             let n = rng.gen_range(0..8);
-            (0..n).map(|_| char::from_u32(rng.gen_range(0..0x11000)).unwrap_or('?')).collect()
+            (0..n)
+                .map(|_| char::from_u32(rng.gen_range(0..0x11000)).unwrap_or('?'))
+                .collect()
         }
     };
     match rng.gen_range(0..20) {

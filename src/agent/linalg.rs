@@ -62,7 +62,9 @@ impl DenseLu {
     /// indicator: their ratio is far below 1 for a nearly singular matrix).
     pub(crate) fn pivot_range(&self) -> (f64, f64) {
         let n = self.n;
-        (0..n).map(|k| self.lu[k * n + k].abs()).fold((f64::INFINITY, 0.0), |(lo, hi), v| (lo.min(v), hi.max(v)))
+        (0..n)
+            .map(|k| self.lu[k * n + k].abs())
+            .fold((f64::INFINITY, 0.0), |(lo, hi), v| (lo.min(v), hi.max(v)))
     }
 
     /// Solves `A x = b` in place with the last factors.

@@ -62,7 +62,12 @@ fn default_ridge() -> f64 {
 
 impl Default for LstdParams {
     fn default() -> Self {
-        LstdParams { rbf: RbfGridParams::default(), gamma: default_gamma(), ridge: default_ridge(), solve_every: SolveEvery::Episode }
+        LstdParams {
+            rbf: RbfGridParams::default(),
+            gamma: default_gamma(),
+            ridge: default_ridge(),
+            solve_every: SolveEvery::Episode,
+        }
     }
 }
 
@@ -96,7 +101,12 @@ impl LstdAgent {
     /// Validates the parameters and builds the agent for an environment with the given
     /// bounds and `num_actions` (which must be 1: the policy is folded into the
     /// environment). LSTD is deterministic; `seed` is accepted for the common constructor.
-    pub fn new(params: &LstdParams, bounds: &Bounds, num_actions: usize, seed: u64) -> Result<LstdAgent, ParamError> {
+    pub fn new(
+        params: &LstdParams,
+        bounds: &Bounds,
+        num_actions: usize,
+        seed: u64,
+    ) -> Result<LstdAgent, ParamError> {
         let _ = seed;
         if num_actions != 1 {
             return Err(ParamError::new(
@@ -150,7 +160,10 @@ impl LstdAgent {
 
     fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
         if obs.len() != self.grid.dim() {
-            return Err(AgentError::ObservationDim { found: obs.len(), expected: self.grid.dim() });
+            return Err(AgentError::ObservationDim {
+                found: obs.len(),
+                expected: self.grid.dim(),
+            });
         }
         if obs.iter().any(|v| !v.is_finite()) {
             return Err(self.non_finite("observation"));
@@ -159,7 +172,11 @@ impl LstdAgent {
     }
 
     fn non_finite(&self, quantity: &str) -> AgentError {
-        AgentError::NonFinite { quantity: quantity.to_string(), episode: self.episode, step: self.step_in_episode }
+        AgentError::NonFinite {
+            quantity: quantity.to_string(),
+            episode: self.episode,
+            step: self.step_in_episode,
+        }
     }
 
     /// Recomputes `w = (A + δI)⁻¹ b` (Eq. 10 with the ridge).
@@ -221,7 +238,11 @@ impl LstdAgent {
             r2 += r * r;
             b2 += self.b[i] * self.b[i];
         }
-        self.residual = Some(if b2 > 0.0 { (r2 / b2).sqrt() } else { r2.sqrt() });
+        self.residual = Some(if b2 > 0.0 {
+            (r2 / b2).sqrt()
+        } else {
+            r2.sqrt()
+        });
         self.w = w;
         self.scratch = m;
         Ok(())
@@ -248,7 +269,13 @@ impl Agent for LstdAgent {
         Ok(0)
     }
 
-    fn step(&mut self, reward: f64, observation: &[f64], terminated: bool, truncated: bool) -> Result<Option<usize>, AgentError> {
+    fn step(
+        &mut self,
+        reward: f64,
+        observation: &[f64],
+        terminated: bool,
+        truncated: bool,
+    ) -> Result<Option<usize>, AgentError> {
         if !self.in_episode {
             return Err(AgentError::NotInEpisode);
         }
@@ -290,7 +317,11 @@ impl Agent for LstdAgent {
     }
 
     fn q_values(&self, observation: &[f64], out: &mut [f64]) {
-        out[0] = if observation.len() == self.grid.dim() { self.value(observation) } else { f64::NAN };
+        out[0] = if observation.len() == self.grid.dim() {
+            self.value(observation)
+        } else {
+            f64::NAN
+        };
     }
 
     fn num_actions(&self) -> usize {
@@ -308,13 +339,15 @@ impl Agent for LstdAgent {
     }
 
     fn saved_state(&self) -> Option<crate::agent::saved::LearnedState> {
-        Some(crate::agent::saved::LearnedState::Linear(crate::agent::saved::LinearState {
-            bounds_low: self.bounds.low.clone(),
-            bounds_high: self.bounds.high.clone(),
-            num_actions: 1,
-            rbf: self.rbf.clone(),
-            theta: self.w.clone(),
-        }))
+        Some(crate::agent::saved::LearnedState::Linear(
+            crate::agent::saved::LinearState {
+                bounds_low: self.bounds.low.clone(),
+                bounds_high: self.bounds.high.clone(),
+                num_actions: 1,
+                rbf: self.rbf.clone(),
+                theta: self.w.clone(),
+            },
+        ))
     }
 }
 
@@ -325,14 +358,32 @@ mod tests {
     #[test]
     fn parameters_are_checked() {
         let b = Bounds::new(vec![0.0], vec![13.0]);
-        assert_eq!(LstdAgent::new(&LstdParams::default(), &b, 2, 0).unwrap_err().field, "num_actions");
-        let p = LstdParams { gamma: 1.5, ..Default::default() };
+        assert_eq!(
+            LstdAgent::new(&LstdParams::default(), &b, 2, 0)
+                .unwrap_err()
+                .field,
+            "num_actions"
+        );
+        let p = LstdParams {
+            gamma: 1.5,
+            ..Default::default()
+        };
         assert_eq!(LstdAgent::new(&p, &b, 1, 0).unwrap_err().field, "gamma");
-        let p = LstdParams { ridge: 0.0, ..Default::default() };
+        let p = LstdParams {
+            ridge: 0.0,
+            ..Default::default()
+        };
         assert_eq!(LstdAgent::new(&p, &b, 1, 0).unwrap_err().field, "ridge");
-        let p = LstdParams { rbf: RbfGridParams { width: -1.0, ..Default::default() }, ..Default::default() };
+        let p = LstdParams {
+            rbf: RbfGridParams {
+                width: -1.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
         assert_eq!(LstdAgent::new(&p, &b, 1, 0).unwrap_err().field, "rbf.width");
-        let p: LstdParams = toml::from_str("gamma = 1.0\nsolve_every = \"step\"\n[rbf]\ncounts = [13]").unwrap();
+        let p: LstdParams =
+            toml::from_str("gamma = 1.0\nsolve_every = \"step\"\n[rbf]\ncounts = [13]").unwrap();
         assert_eq!(p.solve_every, SolveEvery::Step);
         assert!(toml::from_str::<LstdParams>("gama = 1.0").is_err());
     }
@@ -344,7 +395,10 @@ mod tests {
         let b = Bounds::new(vec![0.0], vec![3.0]);
         // width 0.01 spacing: the kernels do not overlap at integer states.
         let p = LstdParams {
-            rbf: RbfGridParams { threshold: 0.0, ..RbfGridParams::explicit_1d(vec![1.0, 2.0], 0.01) },
+            rbf: RbfGridParams {
+                threshold: 0.0,
+                ..RbfGridParams::explicit_1d(vec![1.0, 2.0], 0.01)
+            },
             ridge: 1e-9,
             ..Default::default()
         };
@@ -354,10 +408,20 @@ mod tests {
             assert_eq!(agent.step(-1.0, &[1.0], false, false).unwrap(), Some(0));
             assert_eq!(agent.step(-2.0, &[0.0], true, false).unwrap(), None);
         }
-        assert!((agent.value(&[2.0]) + 3.0).abs() < 1e-6, "{}", agent.value(&[2.0]));
+        assert!(
+            (agent.value(&[2.0]) + 3.0).abs() < 1e-6,
+            "{}",
+            agent.value(&[2.0])
+        );
         assert!((agent.value(&[1.0]) + 2.0).abs() < 1e-6);
-        assert_eq!(agent.step(0.0, &[1.0], false, false), Err(AgentError::NotInEpisode));
-        assert!(matches!(agent.begin_episode(&[1.0, 2.0]), Err(AgentError::ObservationDim { .. })));
+        assert_eq!(
+            agent.step(0.0, &[1.0], false, false),
+            Err(AgentError::NotInEpisode)
+        );
+        assert!(matches!(
+            agent.begin_episode(&[1.0, 2.0]),
+            Err(AgentError::ObservationDim { .. })
+        ));
         let d = agent.diagnostics();
         assert_eq!((d.basis_size, d.total_steps), (2, 6));
         assert!(d.residual.unwrap() < 1e-12);
@@ -368,7 +432,10 @@ mod tests {
     fn truncation_bootstraps() {
         let b = Bounds::new(vec![0.0], vec![3.0]);
         let p = LstdParams {
-            rbf: RbfGridParams { threshold: 0.0, ..RbfGridParams::explicit_1d(vec![1.0, 2.0], 0.01) },
+            rbf: RbfGridParams {
+                threshold: 0.0,
+                ..RbfGridParams::explicit_1d(vec![1.0, 2.0], 0.01)
+            },
             ridge: 1e-9,
             gamma: 0.5,
             ..Default::default()
@@ -382,6 +449,10 @@ mod tests {
             agent.begin_episode(&[2.0]).unwrap();
             assert_eq!(agent.step(-1.0, &[1.0], false, true).unwrap(), None);
         }
-        assert!((agent.value(&[2.0]) + 2.0).abs() < 1e-6, "{}", agent.value(&[2.0]));
+        assert!(
+            (agent.value(&[2.0]) + 2.0).abs() < 1e-6,
+            "{}",
+            agent.value(&[2.0])
+        );
     }
 }

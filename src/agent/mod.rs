@@ -11,8 +11,8 @@
 //! the environment, which then has a single action, and `V(s) = Q(s, 0)`.
 
 pub mod online_em;
-pub mod saved;
 pub mod random;
+pub mod saved;
 
 use thiserror::Error;
 
@@ -28,7 +28,11 @@ pub use online_lspi::{LspiSolver, OnlineLspiAgent, OnlineLspiParams};
 pub enum AgentError {
     /// A NaN or infinity appeared: the trial stops instead of propagating it.
     #[error("non-finite {quantity} at episode {episode}, step {step}")]
-    NonFinite { quantity: String, episode: usize, step: usize },
+    NonFinite {
+        quantity: String,
+        episode: usize,
+        step: usize,
+    },
     /// The observation does not have the dimension the agent was built for.
     #[error("observation has {found} dimensions, the agent expects {expected}")]
     ObservationDim { found: usize, expected: usize },
@@ -62,8 +66,13 @@ pub trait Agent: Send {
 
     /// Learns from the reward of the last action and the next observation.
     /// Returns the next action, or `None` when `terminated || truncated`.
-    fn step(&mut self, reward: f64, observation: &[f64], terminated: bool, truncated: bool)
-        -> Result<Option<usize>, AgentError>;
+    fn step(
+        &mut self,
+        reward: f64,
+        observation: &[f64],
+        terminated: bool,
+        truncated: bool,
+    ) -> Result<Option<usize>, AgentError>;
 
     /// `Q(s, a)` for every action, written to `out` (length `num_actions()`).
     fn q_values(&self, observation: &[f64], out: &mut [f64]);

@@ -36,7 +36,11 @@ impl PerDim {
             PerDim::All(x) => vec![*x; dim],
             PerDim::Each(v) if v.len() == dim => v.clone(),
             PerDim::Each(v) => {
-                return Err(ParamError::new(field, format!("{} values", v.len()), format!("one number, or {dim} (one per state dimension)")))
+                return Err(ParamError::new(
+                    field,
+                    format!("{} values", v.len()),
+                    format!("one number, or {dim} (one per state dimension)"),
+                ))
             }
         };
         for x in &v {
@@ -114,7 +118,11 @@ impl Default for OnlineEmParams {
             estep_uses_pi: false,
             transitions: Transitions::Segments,
             beta: 1e-6,
-            epsilon: Geometric { initial: 0.1, decay: 0.999, min: 0.001 },
+            epsilon: Geometric {
+                initial: 0.1,
+                decay: 0.999,
+                min: 0.001,
+            },
             gamma: 0.99,
             solve_every: 1,
             solver: Solver::Incremental,
@@ -138,23 +146,39 @@ pub struct CheckedOnlineEm {
 
 impl OnlineEmParams {
     /// Validates the parameters against the environment's bounds and actions.
-    pub fn check(&self, bounds: &Bounds, num_actions: usize) -> Result<CheckedOnlineEm, ParamError> {
+    pub fn check(
+        &self,
+        bounds: &Bounds,
+        num_actions: usize,
+    ) -> Result<CheckedOnlineEm, ParamError> {
         let dim = bounds.dim();
         if dim == 0 || dim > 16 {
-            return Err(ParamError::new("bounds", format!("{dim} dimensions"), "1 to 16 state dimensions"));
+            return Err(ParamError::new(
+                "bounds",
+                format!("{dim} dimensions"),
+                "1 to 16 state dimensions",
+            ));
         }
         let mut range = Vec::with_capacity(dim);
         for i in 0..dim {
             let r = bounds.range(i);
             if !(r.is_finite() && r > 0.0) {
-                return Err(ParamError::new("bounds", format!("range {r} in dimension {i}"), "finite bounds with high > low"));
+                return Err(ParamError::new(
+                    "bounds",
+                    format!("range {r} in dimension {i}"),
+                    "finite bounds with high > low",
+                ));
             }
             range.push(r);
         }
         check_at_least("num_actions", num_actions, 1)?;
         let lambda = self.lambda.check("lambda")?;
         if lambda.initial <= 0.0 {
-            return Err(ParamError::new("lambda.initial", lambda.initial, "a number in (0, 1]"));
+            return Err(ParamError::new(
+                "lambda.initial",
+                lambda.initial,
+                "a number in (0, 1]",
+            ));
         }
         let epsilon = self.epsilon.check("epsilon")?;
         let gamma = check_range("gamma", self.gamma, 0.0, 1.0)?;
@@ -165,7 +189,12 @@ impl OnlineEmParams {
         let tolerance = check_positive("tolerance", self.tolerance)?;
         let solve_every = check_at_least("solve_every", self.solve_every, 1)?;
         let refactor_every = check_at_least("refactor_every", self.refactor_every, 1)?;
-        let var = |v: Vec<f64>| v.iter().zip(&range).map(|(f, r)| (f * r) * (f * r)).collect::<Vec<_>>();
+        let var = |v: Vec<f64>| {
+            v.iter()
+                .zip(&range)
+                .map(|(f, r)| (f * r) * (f * r))
+                .collect::<Vec<_>>()
+        };
         let sigma0 = var(self.sigma0.resolve("sigma0", dim)?);
         let floor = var(self.floor.resolve("floor", dim)?);
         let mixture = MixtureConfig {
@@ -184,7 +213,12 @@ impl OnlineEmParams {
         .check()?;
         Ok(CheckedOnlineEm {
             mixture,
-            eval: EvalConfig { beta, solver: self.solver, refactor_every, tolerance },
+            eval: EvalConfig {
+                beta,
+                solver: self.solver,
+                refactor_every,
+                tolerance,
+            },
             lambda,
             epsilon,
             gamma,
@@ -250,9 +284,20 @@ pub struct OnlineEmAgent {
 impl OnlineEmAgent {
     /// Builds the agent for an environment with `bounds` and `num_actions`;
     /// `seed` seeds its own random stream (ε-greedy and ties).
-    pub fn new(params: &OnlineEmParams, bounds: &Bounds, num_actions: usize, seed: u64) -> Result<OnlineEmAgent, ParamError> {
+    pub fn new(
+        params: &OnlineEmParams,
+        bounds: &Bounds,
+        num_actions: usize,
+        seed: u64,
+    ) -> Result<OnlineEmAgent, ParamError> {
         let p = params.check(bounds, num_actions)?;
-        let learner = ClusterLearner::new(p.mixture.clone(), p.gamma, p.every_step, p.eval, p.solve_every)?;
+        let learner = ClusterLearner::new(
+            p.mixture.clone(),
+            p.gamma,
+            p.every_step,
+            p.eval,
+            p.solve_every,
+        )?;
         Ok(OnlineEmAgent {
             lambda_now: p.lambda.at(0),
             p,
@@ -320,13 +365,22 @@ impl OnlineEmAgent {
 
     /// Eq. 25: `Q(s, a) = Σ_j exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a} w_j`.
     fn q_into(&self, s: &[f64], out: &mut [f64]) {
-        cluster_q(&self.learner.mixture, self.learner.eval.weights(), self.num_actions, s, out);
+        cluster_q(
+            &self.learner.mixture,
+            self.learner.eval.weights(),
+            self.num_actions,
+            s,
+            out,
+        );
     }
 
     fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
         let d = self.p.mixture.dim;
         if obs.len() != d {
-            return Err(AgentError::ObservationDim { found: obs.len(), expected: d });
+            return Err(AgentError::ObservationDim {
+                found: obs.len(),
+                expected: d,
+            });
         }
         if obs.iter().any(|x| !x.is_finite()) {
             return Err(self.non_finite("observation"));
@@ -335,7 +389,11 @@ impl OnlineEmAgent {
     }
 
     fn non_finite(&self, quantity: &str) -> AgentError {
-        AgentError::NonFinite { quantity: quantity.to_string(), episode: self.episode, step: self.step_in_episode }
+        AgentError::NonFinite {
+            quantity: quantity.to_string(),
+            episode: self.episode,
+            step: self.step_in_episode,
+        }
     }
 
     /// ε-greedy argmax of Q(s, ·), ties broken at random.
@@ -353,7 +411,11 @@ impl OnlineEmAgent {
             let best = q.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
             self.max_abs_q = self.max_abs_q.max(best.abs());
             let ties = q.iter().filter(|&&x| x == best).count();
-            let mut pick = if ties > 1 { self.rng.gen_range(0..ties) } else { 0 };
+            let mut pick = if ties > 1 {
+                self.rng.gen_range(0..ties)
+            } else {
+                0
+            };
             let mut chosen = 0;
             for (i, &x) in q.iter().enumerate() {
                 if x == best {
@@ -386,7 +448,13 @@ impl OnlineEmAgent {
 /// Eq. 25 over a mixture and weights: `out[a] = Σ_j exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a} w_j`
 /// for `a < min(num_actions, out.len())`. The trained agent and a loaded
 /// [`SavedPolicy`](super::saved::SavedPolicy) both call this, so their Q values agree exactly.
-pub fn cluster_q(mix: &crate::cluster::mixture::Mixture, w: &[f64], num_actions: usize, s: &[f64], out: &mut [f64]) {
+pub fn cluster_q(
+    mix: &crate::cluster::mixture::Mixture,
+    w: &[f64],
+    num_actions: usize,
+    s: &[f64],
+    out: &mut [f64],
+) {
     out.iter_mut().for_each(|x| *x = 0.0);
     let m = num_actions.min(out.len());
     for (j, &wj) in w.iter().enumerate().take(mix.len()) {
@@ -422,13 +490,21 @@ impl Agent for OnlineEmAgent {
         self.check_obs(observation)?;
         self.lambda_now = self.p.lambda.at(self.episode as u64);
         let a = self.choose(observation)?;
-        self.learner.begin(observation, a, self.lambda_now).map_err(|_| self.weights_error())?;
+        self.learner
+            .begin(observation, a, self.lambda_now)
+            .map_err(|_| self.weights_error())?;
         self.in_episode = true;
         self.record_time(start);
         Ok(a)
     }
 
-    fn step(&mut self, reward: f64, observation: &[f64], terminated: bool, truncated: bool) -> Result<Option<usize>, AgentError> {
+    fn step(
+        &mut self,
+        reward: f64,
+        observation: &[f64],
+        terminated: bool,
+        truncated: bool,
+    ) -> Result<Option<usize>, AgentError> {
         if !self.in_episode {
             return Err(AgentError::NotInEpisode);
         }
@@ -439,7 +515,9 @@ impl Agent for OnlineEmAgent {
         }
         self.total_steps += 1;
         if terminated || truncated {
-            self.learner.end(reward, terminated).map_err(|_| self.weights_error())?;
+            self.learner
+                .end(reward, terminated)
+                .map_err(|_| self.weights_error())?;
             self.in_episode = false;
             self.episode += 1;
             self.record_time(start);
@@ -447,7 +525,9 @@ impl Agent for OnlineEmAgent {
         }
         self.check_obs(observation)?;
         let a = self.choose(observation)?;
-        self.learner.next(reward, observation, a, self.lambda_now).map_err(|_| self.weights_error())?;
+        self.learner
+            .next(reward, observation, a, self.lambda_now)
+            .map_err(|_| self.weights_error())?;
         self.record_time(start);
         Ok(Some(a))
     }
@@ -468,7 +548,11 @@ impl Agent for OnlineEmAgent {
         let st = self.learner.eval.stats();
         Diagnostics {
             basis_size: self.learner.mixture.len(),
-            residual: if st.solves > 0 { Some(st.residual) } else { None },
+            residual: if st.solves > 0 {
+                Some(st.residual)
+            } else {
+                None
+            },
             max_abs_q: Some(self.max_abs_q),
             ill_conditioned_solves: st.ill_conditioned,
             total_steps: self.total_steps,
@@ -480,14 +564,16 @@ impl Agent for OnlineEmAgent {
         let k = mix.len();
         let mut weights = self.learner.eval.weights().to_vec();
         weights.resize(k, 0.0);
-        Some(super::saved::LearnedState::Clusters(super::saved::ClusterState {
-            bounds_low: self.bounds.low.clone(),
-            bounds_high: self.bounds.high.clone(),
-            num_actions: self.num_actions,
-            mixture: mix.state(),
-            departures: (0..k).map(|j| self.learner.model.n(j)).collect(),
-            weights,
-        }))
+        Some(super::saved::LearnedState::Clusters(
+            super::saved::ClusterState {
+                bounds_low: self.bounds.low.clone(),
+                bounds_high: self.bounds.high.clone(),
+                num_actions: self.num_actions,
+                mixture: mix.state(),
+                departures: (0..k).map(|j| self.learner.model.n(j)).collect(),
+                weights,
+            },
+        ))
     }
 }
 
@@ -505,9 +591,15 @@ mod tests {
         assert_eq!(p, OnlineEmParams::default());
         assert_eq!(p.k_min, 0.7);
         assert_eq!(p.gamma, 0.99);
-        let p: OnlineEmParams = toml::from_str("floor = [0.05, 0.1]\nsigma0 = 0.05\nmax_clusters = 26\nupdate = \"soft\"").unwrap();
+        let p: OnlineEmParams = toml::from_str(
+            "floor = [0.05, 0.1]\nsigma0 = 0.05\nmax_clusters = 26\nupdate = \"soft\"",
+        )
+        .unwrap();
         let c = p.check(&unit_box(), 4).unwrap();
-        assert!((c.mixture.floor[0] - 0.0025).abs() < 1e-15 && (c.mixture.floor[1] - 0.01).abs() < 1e-15);
+        assert!(
+            (c.mixture.floor[0] - 0.0025).abs() < 1e-15
+                && (c.mixture.floor[1] - 0.01).abs() < 1e-15
+        );
         assert_eq!(c.mixture.max_clusters, Some(26));
         let e = toml::from_str::<OnlineEmParams>("k_minn = 0.5").unwrap_err();
         assert!(e.to_string().contains("k_minn"));
@@ -534,12 +626,30 @@ mod tests {
     #[test]
     fn bad_input_gives_errors_not_panics() {
         let mut a = OnlineEmAgent::new(&OnlineEmParams::default(), &unit_box(), 4, 1).unwrap();
-        assert_eq!(a.step(0.0, &[0.5, 0.5], false, false), Err(AgentError::NotInEpisode));
-        assert_eq!(a.begin_episode(&[0.5]), Err(AgentError::ObservationDim { found: 1, expected: 2 }));
-        assert!(matches!(a.begin_episode(&[f64::NAN, 0.5]), Err(AgentError::NonFinite { .. })));
+        assert_eq!(
+            a.step(0.0, &[0.5, 0.5], false, false),
+            Err(AgentError::NotInEpisode)
+        );
+        assert_eq!(
+            a.begin_episode(&[0.5]),
+            Err(AgentError::ObservationDim {
+                found: 1,
+                expected: 2
+            })
+        );
+        assert!(matches!(
+            a.begin_episode(&[f64::NAN, 0.5]),
+            Err(AgentError::NonFinite { .. })
+        ));
         a.begin_episode(&[0.5, 0.5]).unwrap();
-        assert!(matches!(a.step(f64::INFINITY, &[0.5, 0.5], false, false), Err(AgentError::NonFinite { .. })));
-        assert!(matches!(a.step(-1.0, &[0.5, f64::NAN], false, false), Err(AgentError::NonFinite { .. })));
+        assert!(matches!(
+            a.step(f64::INFINITY, &[0.5, 0.5], false, false),
+            Err(AgentError::NonFinite { .. })
+        ));
+        assert!(matches!(
+            a.step(-1.0, &[0.5, f64::NAN], false, false),
+            Err(AgentError::NonFinite { .. })
+        ));
         // an observation far outside the bounds is fine
         assert!(a.step(-1.0, &[1e6, -1e6], false, false).unwrap().is_some());
         assert_eq!(a.step(-1.0, &[0.0, 0.0], true, false).unwrap(), None);

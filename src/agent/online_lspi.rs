@@ -108,7 +108,11 @@ fn default_update_every() -> usize {
     10
 }
 fn default_epsilon() -> Geometric {
-    Geometric { initial: 1.0, decay: 0.9962, min: 0.0 }
+    Geometric {
+        initial: 1.0,
+        decay: 0.9962,
+        min: 0.0,
+    }
 }
 fn default_true() -> bool {
     true
@@ -217,7 +221,12 @@ pub struct OnlineLspiAgent {
 
 impl OnlineLspiAgent {
     /// Validates the parameters and builds the agent; `seed` drives exploration and tie-breaking.
-    pub fn new(params: &OnlineLspiParams, bounds: &Bounds, num_actions: usize, seed: u64) -> Result<OnlineLspiAgent, ParamError> {
+    pub fn new(
+        params: &OnlineLspiParams,
+        bounds: &Bounds,
+        num_actions: usize,
+        seed: u64,
+    ) -> Result<OnlineLspiAgent, ParamError> {
         check_at_least("num_actions", num_actions, 1)?;
         let grid = RbfGrid::new(&params.rbf, bounds, num_actions).map_err(|e| e.within("rbf"))?;
         let gamma = check_range("gamma", params.gamma, 0.0, 1.0)?;
@@ -230,8 +239,13 @@ impl OnlineLspiAgent {
         let block = grid.block_len();
         let m = Mat::from_fn(n, n, |i, j| if i == j { ridge } else { 0.0 });
         let probes: Vec<f64> = {
-            let mut prng = rng_from_seed(derive_seed(seed, &["online-lspi".into(), "residual-probes".into()]));
-            (0..n * PROBES).map(|_| if prng.gen::<bool>() { 1.0 } else { -1.0 }).collect()
+            let mut prng = rng_from_seed(derive_seed(
+                seed,
+                &["online-lspi".into(), "residual-probes".into()],
+            ));
+            (0..n * PROBES)
+                .map(|_| if prng.gen::<bool>() { 1.0 } else { -1.0 })
+                .collect()
         };
         let wb = match params.solver {
             LspiSolver::Dense => None,
@@ -340,12 +354,19 @@ impl OnlineLspiAgent {
     }
 
     fn non_finite(&self, quantity: &str) -> AgentError {
-        AgentError::NonFinite { quantity: quantity.to_string(), episode: self.episode, step: self.step_in_episode }
+        AgentError::NonFinite {
+            quantity: quantity.to_string(),
+            episode: self.episode,
+            step: self.step_in_episode,
+        }
     }
 
     fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
         if obs.len() != self.grid.dim() {
-            return Err(AgentError::ObservationDim { found: obs.len(), expected: self.grid.dim() });
+            return Err(AgentError::ObservationDim {
+                found: obs.len(),
+                expected: self.grid.dim(),
+            });
         }
         if obs.iter().any(|v| !v.is_finite()) {
             return Err(self.non_finite("observation"));
@@ -372,7 +393,11 @@ impl OnlineLspiAgent {
         let best = self.q.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         self.max_abs_q = self.max_abs_q.max(best.abs());
         let ties = self.q.iter().filter(|v| **v == best).count();
-        let mut pick = if ties > 1 { self.rng.gen_range(0..ties) } else { 0 };
+        let mut pick = if ties > 1 {
+            self.rng.gen_range(0..ties)
+        } else {
+            0
+        };
         for (a, v) in self.q.iter().enumerate() {
             if *v == best {
                 if pick == 0 {
@@ -466,7 +491,10 @@ impl OnlineLspiAgent {
                 }
             }
             LspiSolver::Woodbury => {
-                let refresh_due = self.wb.as_ref().is_some_and(|wb| wb.rank >= self.refresh_rank);
+                let refresh_due = self
+                    .wb
+                    .as_ref()
+                    .is_some_and(|wb| wb.rank >= self.refresh_rank);
                 if !self.woodbury_solve() {
                     self.rebuild_inverse();
                 } else {
@@ -520,7 +548,8 @@ impl OnlineLspiAgent {
         }
         wb.ccompact.clear();
         for i in 0..r {
-            wb.ccompact.extend_from_slice(&wb.c[i * wb.cap..i * wb.cap + r]);
+            wb.ccompact
+                .extend_from_slice(&wb.c[i * wb.cap..i * wb.cap + r]);
         }
         if !wb.lu.factor(&wb.ccompact, r) {
             return false;
@@ -603,7 +632,10 @@ impl OnlineLspiAgent {
                 acc[p] += row[p] * t;
             }
         }
-        let ms: f64 = (0..PROBES).map(|p| (wb.pz[p] - acc[p]).powi(2)).sum::<f64>() / PROBES as f64;
+        let ms: f64 = (0..PROBES)
+            .map(|p| (wb.pz[p] - acc[p]).powi(2))
+            .sum::<f64>()
+            / PROBES as f64;
         let z2: f64 = self.z.iter().map(|v| v * v).sum();
         if z2 > 0.0 {
             (ms / z2).sqrt()
@@ -618,7 +650,14 @@ impl OnlineLspiAgent {
         let wb = self.wb.as_deref_mut().expect("woodbury state");
         let w = MatRef::from_row_major_slice(&wb.probes, n, PROBES);
         let pm = faer::MatMut::from_row_major_slice_mut(&mut wb.pm, n, PROBES);
-        matmul(pm, Accum::Replace, self.m.as_ref().transpose(), w, 1.0, Par::Seq);
+        matmul(
+            pm,
+            Accum::Replace,
+            self.m.as_ref().transpose(),
+            w,
+            1.0,
+            Par::Seq,
+        );
         for p in 0..PROBES {
             wb.pz[p] = (0..n).map(|i| wb.probes[i * PROBES + p] * self.z[i]).sum();
         }
@@ -663,7 +702,10 @@ impl OnlineLspiAgent {
     /// `δ' = max(δ, 1e-12 s) · 10^k`, `k = 0..=12`, and keeps the last if none is sound.
     fn raise_ridge(&mut self) {
         let n = self.n;
-        let mut s = (0..n).map(|i| (self.m[(i, i)] - self.ridge).abs()).sum::<f64>() / n.max(1) as f64;
+        let mut s = (0..n)
+            .map(|i| (self.m[(i, i)] - self.ridge).abs())
+            .sum::<f64>()
+            / n.max(1) as f64;
         if !(s.is_finite() && s > 0.0) {
             s = 1.0;
         }
@@ -724,7 +766,14 @@ impl OnlineLspiAgent {
         match self.wb.as_deref_mut() {
             Some(wb) => {
                 let theta = MatRef::from_column_major_slice(&self.theta, self.n, 1);
-                matmul(wb.resid.as_mut(), Accum::Replace, self.m.as_ref(), theta, 1.0, Par::Seq);
+                matmul(
+                    wb.resid.as_mut(),
+                    Accum::Replace,
+                    self.m.as_ref(),
+                    theta,
+                    1.0,
+                    Par::Seq,
+                );
                 rel(wb.resid.col_as_slice(0), &self.z)
             }
             None => self.relative_residual_alloc(),
@@ -788,7 +837,13 @@ impl Agent for OnlineLspiAgent {
         Ok(self.action)
     }
 
-    fn step(&mut self, reward: f64, observation: &[f64], terminated: bool, truncated: bool) -> Result<Option<usize>, AgentError> {
+    fn step(
+        &mut self,
+        reward: f64,
+        observation: &[f64],
+        terminated: bool,
+        truncated: bool,
+    ) -> Result<Option<usize>, AgentError> {
         if !self.in_episode {
             return Err(AgentError::NotInEpisode);
         }
@@ -896,13 +951,15 @@ impl Agent for OnlineLspiAgent {
     }
 
     fn saved_state(&self) -> Option<super::saved::LearnedState> {
-        Some(super::saved::LearnedState::Linear(super::saved::LinearState {
-            bounds_low: self.bounds.low.clone(),
-            bounds_high: self.bounds.high.clone(),
-            num_actions: self.num_actions,
-            rbf: self.rbf.clone(),
-            theta: self.theta.clone(),
-        }))
+        Some(super::saved::LearnedState::Linear(
+            super::saved::LinearState {
+                bounds_low: self.bounds.low.clone(),
+                bounds_high: self.bounds.high.clone(),
+                num_actions: self.num_actions,
+                rbf: self.rbf.clone(),
+                theta: self.theta.clone(),
+            },
+        ))
     }
 }
 
@@ -922,13 +979,21 @@ mod tests {
         // θ = 0: every action ties. With ε = 0 the behaviour is greedy, so the first
         // action is a seeded random pick among all four; `greedy_action` stays lowest-index.
         let b = Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0]);
-        let p = OnlineLspiParams { rbf: RbfGridParams::grid(3, 1.0), epsilon: Geometric::constant(0.0), ..Default::default() };
+        let p = OnlineLspiParams {
+            rbf: RbfGridParams::grid(3, 1.0),
+            epsilon: Geometric::constant(0.0),
+            ..Default::default()
+        };
         let mut seen = [0usize; 4];
         for seed in 0..64 {
             let mut a = OnlineLspiAgent::new(&p, &b, 4, seed).unwrap();
             let first = a.begin_episode(&[0.3, 0.3]).unwrap();
             let mut again = OnlineLspiAgent::new(&p, &b, 4, seed).unwrap();
-            assert_eq!(again.begin_episode(&[0.3, 0.3]).unwrap(), first, "reproducible");
+            assert_eq!(
+                again.begin_episode(&[0.3, 0.3]).unwrap(),
+                first,
+                "reproducible"
+            );
             assert_eq!(a.greedy_action(&[0.3, 0.3]), 0);
             seen[first] += 1;
         }
@@ -938,21 +1003,79 @@ mod tests {
     #[test]
     fn parameters_are_checked() {
         let b = Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0]);
-        let ok = OnlineLspiParams { rbf: RbfGridParams::grid(4, 1.0), ..Default::default() };
+        let ok = OnlineLspiParams {
+            rbf: RbfGridParams::grid(4, 1.0),
+            ..Default::default()
+        };
         assert!(OnlineLspiAgent::new(&ok, &b, 4, 0).is_ok());
-        let e = OnlineLspiAgent::new(&OnlineLspiParams { gamma: 1.01, ..ok.clone() }, &b, 4, 0).unwrap_err();
+        let e = OnlineLspiAgent::new(
+            &OnlineLspiParams {
+                gamma: 1.01,
+                ..ok.clone()
+            },
+            &b,
+            4,
+            0,
+        )
+        .unwrap_err();
         assert_eq!(e.field, "gamma");
-        let e = OnlineLspiAgent::new(&OnlineLspiParams { update_every: 0, ..ok.clone() }, &b, 4, 0).unwrap_err();
+        let e = OnlineLspiAgent::new(
+            &OnlineLspiParams {
+                update_every: 0,
+                ..ok.clone()
+            },
+            &b,
+            4,
+            0,
+        )
+        .unwrap_err();
         assert_eq!(e.field, "update_every");
-        let e = OnlineLspiAgent::new(&OnlineLspiParams { ridge: -1.0, ..ok.clone() }, &b, 4, 0).unwrap_err();
+        let e = OnlineLspiAgent::new(
+            &OnlineLspiParams {
+                ridge: -1.0,
+                ..ok.clone()
+            },
+            &b,
+            4,
+            0,
+        )
+        .unwrap_err();
         assert_eq!(e.field, "ridge");
-        let eps = Geometric { initial: 1.0, decay: 1.2, min: 0.0 };
-        let e = OnlineLspiAgent::new(&OnlineLspiParams { epsilon: eps, ..ok.clone() }, &b, 4, 0).unwrap_err();
+        let eps = Geometric {
+            initial: 1.0,
+            decay: 1.2,
+            min: 0.0,
+        };
+        let e = OnlineLspiAgent::new(
+            &OnlineLspiParams {
+                epsilon: eps,
+                ..ok.clone()
+            },
+            &b,
+            4,
+            0,
+        )
+        .unwrap_err();
         assert_eq!(e.field, "epsilon.decay");
-        assert_eq!(OnlineLspiAgent::new(&ok, &b, 0, 0).unwrap_err().field, "num_actions");
-        let p: OnlineLspiParams = toml::from_str("gamma = 1.0\nsolver = \"dense\"\n[rbf]\ncounts = [20]\nwidth = 0.8").unwrap();
-        assert_eq!((p.gamma, p.solver, p.update_every), (1.0, LspiSolver::Dense, 10));
-        assert_eq!(p.epsilon, Geometric { initial: 1.0, decay: 0.9962, min: 0.0 });
+        assert_eq!(
+            OnlineLspiAgent::new(&ok, &b, 0, 0).unwrap_err().field,
+            "num_actions"
+        );
+        let p: OnlineLspiParams =
+            toml::from_str("gamma = 1.0\nsolver = \"dense\"\n[rbf]\ncounts = [20]\nwidth = 0.8")
+                .unwrap();
+        assert_eq!(
+            (p.gamma, p.solver, p.update_every),
+            (1.0, LspiSolver::Dense, 10)
+        );
+        assert_eq!(
+            p.epsilon,
+            Geometric {
+                initial: 1.0,
+                decay: 0.9962,
+                min: 0.0
+            }
+        );
         assert!(toml::from_str::<OnlineLspiParams>("update_evry = 3").is_err());
     }
 }

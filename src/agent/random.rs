@@ -30,12 +30,21 @@ impl RandomAgent {
     /// A random agent over `num_actions` actions (at least 1; 0 is treated as 1)
     /// for observations inside `bounds`.
     pub fn new(_params: &RandomParams, bounds: &Bounds, num_actions: usize, seed: u64) -> Self {
-        RandomAgent { num_actions: num_actions.max(1), dim: bounds.dim(), rng: rng_from_seed(seed), in_episode: false, total_steps: 0 }
+        RandomAgent {
+            num_actions: num_actions.max(1),
+            dim: bounds.dim(),
+            rng: rng_from_seed(seed),
+            in_episode: false,
+            total_steps: 0,
+        }
     }
 
     fn check_obs(&self, observation: &[f64]) -> Result<(), AgentError> {
         if observation.len() != self.dim {
-            return Err(AgentError::ObservationDim { found: observation.len(), expected: self.dim });
+            return Err(AgentError::ObservationDim {
+                found: observation.len(),
+                expected: self.dim,
+            });
         }
         Ok(())
     }
@@ -56,8 +65,13 @@ impl Agent for RandomAgent {
         Ok(self.draw())
     }
 
-    fn step(&mut self, _reward: f64, observation: &[f64], terminated: bool, truncated: bool)
-        -> Result<Option<usize>, AgentError> {
+    fn step(
+        &mut self,
+        _reward: f64,
+        observation: &[f64],
+        terminated: bool,
+        truncated: bool,
+    ) -> Result<Option<usize>, AgentError> {
         if !self.in_episode {
             return Err(AgentError::NotInEpisode);
         }
@@ -79,7 +93,11 @@ impl Agent for RandomAgent {
     }
 
     fn diagnostics(&self) -> Diagnostics {
-        Diagnostics { basis_size: 0, total_steps: self.total_steps, ..Diagnostics::default() }
+        Diagnostics {
+            basis_size: 0,
+            total_steps: self.total_steps,
+            ..Diagnostics::default()
+        }
     }
 }
 
@@ -89,8 +107,18 @@ mod tests {
 
     #[test]
     fn random_agent_is_uniform_seeded_and_ends_episodes() {
-        let mut a = RandomAgent::new(&RandomParams::default(), &Bounds::new(vec![0.0], vec![1.0]), 3, 5);
-        let mut b = RandomAgent::new(&RandomParams::default(), &Bounds::new(vec![0.0], vec![1.0]), 3, 5);
+        let mut a = RandomAgent::new(
+            &RandomParams::default(),
+            &Bounds::new(vec![0.0], vec![1.0]),
+            3,
+            5,
+        );
+        let mut b = RandomAgent::new(
+            &RandomParams::default(),
+            &Bounds::new(vec![0.0], vec![1.0]),
+            3,
+            5,
+        );
         let mut counts = [0usize; 3];
         let first = a.begin_episode(&[0.0]).unwrap();
         assert_eq!(first, b.begin_episode(&[0.0]).unwrap());
@@ -101,11 +129,23 @@ mod tests {
         }
         // Each action within ±5 standard deviations of 1000.
         for c in counts {
-            assert!((c as f64 - 1000.0).abs() < 5.0 * (3000.0f64 * (1.0 / 3.0) * (2.0 / 3.0)).sqrt(), "{counts:?}");
+            assert!(
+                (c as f64 - 1000.0).abs() < 5.0 * (3000.0f64 * (1.0 / 3.0) * (2.0 / 3.0)).sqrt(),
+                "{counts:?}"
+            );
         }
         assert_eq!(a.step(0.0, &[0.0], true, false).unwrap(), None);
-        assert_eq!(a.step(0.0, &[0.0], false, false), Err(AgentError::NotInEpisode));
-        assert!(matches!(a.begin_episode(&[0.0, 1.0]), Err(AgentError::ObservationDim { found: 2, expected: 1 })));
+        assert_eq!(
+            a.step(0.0, &[0.0], false, false),
+            Err(AgentError::NotInEpisode)
+        );
+        assert!(matches!(
+            a.begin_episode(&[0.0, 1.0]),
+            Err(AgentError::ObservationDim {
+                found: 2,
+                expected: 1
+            })
+        ));
         let mut q = [1.0; 3];
         a.q_values(&[0.0], &mut q);
         assert_eq!(q, [0.0; 3]);

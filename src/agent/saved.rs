@@ -40,13 +40,30 @@ pub enum SavedError {
     #[error("{file}: not a valid JSON file: {message}")]
     Corrupt { file: String, message: String },
     #[error("{file}: field '{field}': found {found}, expected {expected}")]
-    Field { file: String, field: String, found: String, expected: String },
-    #[error("cannot save a '{method}' agent: only online-em, lstd and online-lspi agents can be saved")]
+    Field {
+        file: String,
+        field: String,
+        found: String,
+        expected: String,
+    },
+    #[error(
+        "cannot save a '{method}' agent: only online-em, lstd and online-lspi agents can be saved"
+    )]
     NotSaveable { method: String },
 }
 
-fn field(file: &str, field: &str, found: impl std::fmt::Display, expected: impl Into<String>) -> SavedError {
-    SavedError::Field { file: file.into(), field: field.into(), found: found.to_string(), expected: expected.into() }
+fn field(
+    file: &str,
+    field: &str,
+    found: impl std::fmt::Display,
+    expected: impl Into<String>,
+) -> SavedError {
+    SavedError::Field {
+        file: file.into(),
+        field: field.into(),
+        found: found.to_string(),
+        expected: expected.into(),
+    }
 }
 
 /// How the agent was trained (for the record; `evaluate` does not need it).
@@ -103,7 +120,11 @@ impl LearnedState {
 }
 
 /// The methods that can be saved, and the kind of state each saves.
-pub const SAVEABLE: &[(&str, &str)] = &[("online-em", "clusters"), ("lstd", "linear"), ("online-lspi", "linear")];
+pub const SAVEABLE: &[(&str, &str)] = &[
+    ("online-em", "clusters"),
+    ("lstd", "linear"),
+    ("online-lspi", "linear"),
+];
 
 /// A saved agent (the JSON file's content).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -136,7 +157,9 @@ impl SavedAgent {
         policy: Option<String>,
         training: TrainingInfo,
     ) -> Result<SavedAgent, SavedError> {
-        let state = agent.saved_state().ok_or_else(|| SavedError::NotSaveable { method: agent.method().to_string() })?;
+        let state = agent.saved_state().ok_or_else(|| SavedError::NotSaveable {
+            method: agent.method().to_string(),
+        })?;
         Ok(SavedAgent {
             format: FORMAT.into(),
             format_version: FORMAT_VERSION,
@@ -177,7 +200,12 @@ impl SavedAgent {
     /// file, the `method` field, what it holds and what was expected).
     pub fn policy_agent_for(&self, method: &str) -> Result<SavedPolicy, SavedError> {
         if self.method != method {
-            return Err(field(&self.source, "method", format!("'{}'", self.method), format!("'{method}'")));
+            return Err(field(
+                &self.source,
+                "method",
+                format!("'{}'", self.method),
+                format!("'{method}'"),
+            ));
         }
         self.policy_agent()
     }
@@ -191,32 +219,64 @@ impl SavedAgent {
     pub fn save(&self, path: &Path) -> Result<(), SavedError> {
         let file = path.display().to_string();
         let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, self.to_json() + "\n").map_err(|e| SavedError::Io { file: tmp.display().to_string(), message: e.to_string() })?;
-        std::fs::rename(&tmp, path).map_err(|e| SavedError::Io { file, message: e.to_string() })
+        std::fs::write(&tmp, self.to_json() + "\n").map_err(|e| SavedError::Io {
+            file: tmp.display().to_string(),
+            message: e.to_string(),
+        })?;
+        std::fs::rename(&tmp, path).map_err(|e| SavedError::Io {
+            file,
+            message: e.to_string(),
+        })
     }
 
     /// Reads and checks a file.
     pub fn load(path: &Path) -> Result<SavedAgent, SavedError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| SavedError::Io { file: file.clone(), message: format!("cannot read the saved agent: {e}") })?;
+        let text = std::fs::read_to_string(path).map_err(|e| SavedError::Io {
+            file: file.clone(),
+            message: format!("cannot read the saved agent: {e}"),
+        })?;
         SavedAgent::from_json(&file, &text)
     }
 
     /// Parses and checks JSON text; `file` names the source in errors.
     pub fn from_json(file: &str, text: &str) -> Result<SavedAgent, SavedError> {
-        let value: serde_json::Value = serde_json::from_str(text).map_err(|e| SavedError::Corrupt { file: file.into(), message: e.to_string() })?;
-        let obj = value.as_object().ok_or_else(|| field(file, "(top level)", json_kind(&value), "a JSON object"))?;
+        let value: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| SavedError::Corrupt {
+                file: file.into(),
+                message: e.to_string(),
+            })?;
+        let obj = value
+            .as_object()
+            .ok_or_else(|| field(file, "(top level)", json_kind(&value), "a JSON object"))?;
         // The header first: a file of another format or version is named as such,
         // whatever the rest of its layout.
         match obj.get("format") {
             Some(serde_json::Value::String(s)) if s == FORMAT => {}
-            Some(v) => return Err(field(file, "format", v, format!("\"{FORMAT}\" (a file written by emrl train --save)"))),
-            None => return Err(field(file, "format", "nothing", format!("\"{FORMAT}\" (a file written by emrl train --save)"))),
+            Some(v) => {
+                return Err(field(
+                    file,
+                    "format",
+                    v,
+                    format!("\"{FORMAT}\" (a file written by emrl train --save)"),
+                ))
+            }
+            None => {
+                return Err(field(
+                    file,
+                    "format",
+                    "nothing",
+                    format!("\"{FORMAT}\" (a file written by emrl train --save)"),
+                ))
+            }
         }
         match obj.get("format_version") {
             Some(v) if v.as_u64() == Some(FORMAT_VERSION) => {}
             Some(v) => {
-                let ver = obj.get("emrl_version").and_then(|v| v.as_str()).unwrap_or("unknown");
+                let ver = obj
+                    .get("emrl_version")
+                    .and_then(|v| v.as_str())
+                    .unwrap_or("unknown");
                 return Err(field(
                     file,
                     "format_version",
@@ -224,13 +284,31 @@ impl SavedAgent {
                     format!("{FORMAT_VERSION} (this is emrl {}); re-train and save the agent with this version", env!("CARGO_PKG_VERSION")),
                 ));
             }
-            None => return Err(field(file, "format_version", "nothing", FORMAT_VERSION.to_string())),
+            None => {
+                return Err(field(
+                    file,
+                    "format_version",
+                    "nothing",
+                    FORMAT_VERSION.to_string(),
+                ))
+            }
         }
-        let method = obj.get("method").and_then(|m| m.as_str()).unwrap_or_default().to_string();
+        let method = obj
+            .get("method")
+            .and_then(|m| m.as_str())
+            .unwrap_or_default()
+            .to_string();
         let Some(&(_, kind)) = SAVEABLE.iter().find(|(m, _)| *m == method) else {
-            let found = obj.get("method").map_or("nothing".to_string(), |v| v.to_string());
+            let found = obj
+                .get("method")
+                .map_or("nothing".to_string(), |v| v.to_string());
             let names: Vec<&str> = SAVEABLE.iter().map(|(m, _)| *m).collect();
-            return Err(field(file, "method", found, format!("one of: {}", names.join(", "))));
+            return Err(field(
+                file,
+                "method",
+                found,
+                format!("one of: {}", names.join(", ")),
+            ));
         };
         let located = locate_error(obj);
         let mut saved: SavedAgent = serde_json::from_value(value).map_err(|e| {
@@ -241,7 +319,12 @@ impl SavedAgent {
             field(file, &f, msg, "the layout of format version 1")
         })?;
         if saved.state.kind() != kind {
-            return Err(field(file, "state.kind", saved.state.kind(), format!("\"{kind}\" (the state of method '{method}')")));
+            return Err(field(
+                file,
+                "state.kind",
+                saved.state.kind(),
+                format!("\"{kind}\" (the state of method '{method}')"),
+            ));
         }
         saved.source = file.to_string();
         // Rebuilding checks every length and number.
@@ -252,11 +335,21 @@ impl SavedAgent {
     /// Rebuilds the environment the agent was trained on (the folded policy included),
     /// its random stream seeded with `seed`.
     pub fn build_env(&self, seed: u64) -> Result<Box<dyn Environment>, SavedError> {
-        let env = self.domain.build().map_err(|e| field(&self.source, "domain", e, "a domain this build can make"))?;
+        let env = self
+            .domain
+            .build()
+            .map_err(|e| field(&self.source, "domain", e, "a domain this build can make"))?;
         Ok(match self.policy.as_deref() {
             None => env,
             Some("uniform-random") => Box::new(UniformPolicy::new(env, seed)),
-            Some(other) => return Err(field(&self.source, "policy", other, "\"uniform-random\" or none")),
+            Some(other) => {
+                return Err(field(
+                    &self.source,
+                    "policy",
+                    other,
+                    "\"uniform-random\" or none",
+                ))
+            }
         })
     }
 
@@ -265,10 +358,24 @@ impl SavedAgent {
         let file = self.source.as_str();
         let bounds = |lo: &[f64], hi: &[f64]| -> Result<Bounds, SavedError> {
             if lo.len() != hi.len() || lo.is_empty() {
-                return Err(field(file, "state.bounds_high", format!("{} numbers", hi.len()), format!("{} numbers (as bounds_low)", lo.len())));
+                return Err(field(
+                    file,
+                    "state.bounds_high",
+                    format!("{} numbers", hi.len()),
+                    format!("{} numbers (as bounds_low)", lo.len()),
+                ));
             }
-            if lo.iter().zip(hi).any(|(l, h)| !(l.is_finite() && h.is_finite() && h > l)) {
-                return Err(field(file, "state.bounds_low", format!("{lo:?} / {hi:?}"), "finite bounds with high > low"));
+            if lo
+                .iter()
+                .zip(hi)
+                .any(|(l, h)| !(l.is_finite() && h.is_finite() && h > l))
+            {
+                return Err(field(
+                    file,
+                    "state.bounds_low",
+                    format!("{lo:?} / {hi:?}"),
+                    "finite bounds with high > low",
+                ));
             }
             Ok(Bounds::new(lo.to_vec(), hi.to_vec()))
         };
@@ -277,48 +384,100 @@ impl SavedAgent {
                 let b = bounds(&c.bounds_low, &c.bounds_high)?;
                 let params: OnlineEmParams = toml::Value::Table(self.params.clone())
                     .try_into()
-                    .map_err(|e| field(file, "params", e.to_string().trim(), "the parameters of online-em"))?;
-                let checked = params.check(&b, c.num_actions).map_err(|e| field(file, &format!("params.{}", e.field), e.found, e.allowed))?;
-                let mix = Mixture::from_state(checked.mixture, c.mixture.clone())
-                    .map_err(|e| field(file, &format!("state.mixture.{}", e.field), e.found, e.allowed))?;
+                    .map_err(|e| {
+                        field(
+                            file,
+                            "params",
+                            e.to_string().trim(),
+                            "the parameters of online-em",
+                        )
+                    })?;
+                let checked = params
+                    .check(&b, c.num_actions)
+                    .map_err(|e| field(file, &format!("params.{}", e.field), e.found, e.allowed))?;
+                let mix = Mixture::from_state(checked.mixture, c.mixture.clone()).map_err(|e| {
+                    field(
+                        file,
+                        &format!("state.mixture.{}", e.field),
+                        e.found,
+                        e.allowed,
+                    )
+                })?;
                 let k = mix.len();
                 if c.weights.len() != k {
-                    return Err(field(file, "state.weights", format!("{} numbers", c.weights.len()), format!("{k} numbers (one per cluster)")));
+                    return Err(field(
+                        file,
+                        "state.weights",
+                        format!("{} numbers", c.weights.len()),
+                        format!("{k} numbers (one per cluster)"),
+                    ));
                 }
                 if let Some(x) = c.weights.iter().find(|x| !x.is_finite()) {
                     return Err(field(file, "state.weights", x, "finite numbers"));
                 }
                 if c.departures.len() != k {
-                    return Err(field(file, "state.departures", format!("{} numbers", c.departures.len()), format!("{k} numbers (one per cluster)")));
+                    return Err(field(
+                        file,
+                        "state.departures",
+                        format!("{} numbers", c.departures.len()),
+                        format!("{k} numbers (one per cluster)"),
+                    ));
                 }
-                SavedQ::Clusters { mix: Box::new(mix), w: c.weights.clone() }
+                SavedQ::Clusters {
+                    mix: Box::new(mix),
+                    w: c.weights.clone(),
+                }
             }
             LearnedState::Linear(l) => {
                 let b = bounds(&l.bounds_low, &l.bounds_high)?;
-                let grid = RbfGrid::new(&l.rbf, &b, l.num_actions).map_err(|e| field(file, &format!("state.rbf.{}", e.field), e.found, e.allowed))?;
+                let grid = RbfGrid::new(&l.rbf, &b, l.num_actions).map_err(|e| {
+                    field(file, &format!("state.rbf.{}", e.field), e.found, e.allowed)
+                })?;
                 if l.theta.len() != grid.num_features() {
-                    return Err(field(file, "state.theta", format!("{} numbers", l.theta.len()), format!("{} numbers (the grid's features)", grid.num_features())));
+                    return Err(field(
+                        file,
+                        "state.theta",
+                        format!("{} numbers", l.theta.len()),
+                        format!("{} numbers (the grid's features)", grid.num_features()),
+                    ));
                 }
                 if let Some(x) = l.theta.iter().find(|x| !x.is_finite()) {
                     return Err(field(file, "state.theta", x, "finite numbers"));
                 }
-                SavedQ::Linear { grid, theta: l.theta.clone() }
+                SavedQ::Linear {
+                    grid,
+                    theta: l.theta.clone(),
+                }
             }
         };
         let (dim, num_actions) = match &q {
             SavedQ::Clusters { mix, .. } => (mix.dim(), mix.num_actions()),
             SavedQ::Linear { grid, .. } => (grid.dim(), grid.num_actions()),
         };
-        Ok(SavedPolicy { method: self.method.clone(), q, dim, num_actions, in_episode: false, total_steps: 0, episode: 0, step_in_episode: 0 })
+        Ok(SavedPolicy {
+            method: self.method.clone(),
+            q,
+            dim,
+            num_actions,
+            in_episode: false,
+            total_steps: 0,
+            episode: 0,
+            step_in_episode: 0,
+        })
     }
 }
 
 /// The field at fault when the file does not deserialize: each part is tried on
 /// its own (the state's main parts too), so a wrong type is named by its field.
 fn locate_error(obj: &serde_json::Map<String, serde_json::Value>) -> Option<(String, String)> {
-    fn try_as<T: serde::de::DeserializeOwned>(name: &str, v: Option<&serde_json::Value>) -> Option<(String, String)> {
+    fn try_as<T: serde::de::DeserializeOwned>(
+        name: &str,
+        v: Option<&serde_json::Value>,
+    ) -> Option<(String, String)> {
         let v = v?;
-        serde_json::from_value::<T>(v.clone()).err().map(|e| (name.to_string(), e.to_string()))
+        serde_json::from_value::<T>(v.clone())
+            .err()
+            .map(|e| (name.to_string(), e.to_string()))
     }
     let state = obj.get("state");
     let part = |k: &str| state.and_then(|s| s.get(k));
@@ -371,7 +530,10 @@ pub struct SavedPolicy {
 impl SavedPolicy {
     fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
         if obs.len() != self.dim {
-            return Err(AgentError::ObservationDim { found: obs.len(), expected: self.dim });
+            return Err(AgentError::ObservationDim {
+                found: obs.len(),
+                expected: self.dim,
+            });
         }
         if obs.iter().any(|x| !x.is_finite()) {
             return Err(self.non_finite("observation"));
@@ -379,7 +541,11 @@ impl SavedPolicy {
         Ok(())
     }
     fn non_finite(&self, quantity: &str) -> AgentError {
-        AgentError::NonFinite { quantity: quantity.into(), episode: self.episode, step: self.step_in_episode }
+        AgentError::NonFinite {
+            quantity: quantity.into(),
+            episode: self.episode,
+            step: self.step_in_episode,
+        }
     }
     fn act(&self, obs: &[f64]) -> Result<usize, AgentError> {
         let mut q = vec![0.0; self.num_actions];
@@ -405,7 +571,13 @@ impl Agent for SavedPolicy {
         self.in_episode = true;
         self.act(observation)
     }
-    fn step(&mut self, reward: f64, observation: &[f64], terminated: bool, truncated: bool) -> Result<Option<usize>, AgentError> {
+    fn step(
+        &mut self,
+        reward: f64,
+        observation: &[f64],
+        terminated: bool,
+        truncated: bool,
+    ) -> Result<Option<usize>, AgentError> {
         if !self.in_episode {
             return Err(AgentError::NotInEpisode);
         }
@@ -440,7 +612,11 @@ impl Agent for SavedPolicy {
             SavedQ::Clusters { mix, .. } => mix.len(),
             SavedQ::Linear { grid, .. } => grid.num_features(),
         };
-        Diagnostics { basis_size, total_steps: self.total_steps, ..Default::default() }
+        Diagnostics {
+            basis_size,
+            total_steps: self.total_steps,
+            ..Default::default()
+        }
     }
 }
 
@@ -456,17 +632,30 @@ pub struct EpisodeResult {
 
 /// Runs one episode of `agent` on `env` (reset with `seed`, or continuing the
 /// stream with `None`), at most `max_steps` steps.
-pub fn run_episode(agent: &mut dyn Agent, env: &mut dyn Environment, seed: Option<u64>, max_steps: usize) -> Result<EpisodeResult, String> {
+pub fn run_episode(
+    agent: &mut dyn Agent,
+    env: &mut dyn Environment,
+    seed: Option<u64>,
+    max_steps: usize,
+) -> Result<EpisodeResult, String> {
     let obs = env.reset(seed);
     let mut a = agent.begin_episode(&obs).map_err(|e| e.to_string())?;
-    let mut res = EpisodeResult { ret: 0.0, steps: 0, terminated: false, last_reward: 0.0 };
+    let mut res = EpisodeResult {
+        ret: 0.0,
+        steps: 0,
+        terminated: false,
+        last_reward: 0.0,
+    };
     loop {
         let o = env.step(a).map_err(|e| e.to_string())?;
         res.ret += o.reward;
         res.steps += 1;
         res.last_reward = o.reward;
         let truncated = o.truncated || (!o.terminated && res.steps >= max_steps);
-        match agent.step(o.reward, &o.observation, o.terminated, truncated).map_err(|e| e.to_string())? {
+        match agent
+            .step(o.reward, &o.observation, o.terminated, truncated)
+            .map_err(|e| e.to_string())?
+        {
             Some(next) => a = next,
             None => {
                 res.terminated = o.terminated;

@@ -40,8 +40,13 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
     let max_steps = env.time_limit().unwrap_or(1_000_000);
     let (mut returns, mut steps, mut goals) = (Vec::new(), Vec::new(), 0usize);
     for ep in 0..args.episodes {
-        let r = run_episode(&mut agent, env.as_mut(), (ep == 0).then_some(env_seed), max_steps)
-            .map_err(|e| anyhow::anyhow!("{}: evaluation episode {ep}: {e}", args.agent.display()))?;
+        let r = run_episode(
+            &mut agent,
+            env.as_mut(),
+            (ep == 0).then_some(env_seed),
+            max_steps,
+        )
+        .map_err(|e| anyhow::anyhow!("{}: evaluation episode {ep}: {e}", args.agent.display()))?;
         returns.push(r.ret);
         steps.push(r.steps as f64);
         if r.terminated && !(robot && r.last_reward == HIT_REWARD) {
@@ -52,7 +57,9 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
     let st = stat(&steps);
     let goal_rate = goals as f64 / args.episodes as f64;
     if args.table {
-        let ci = ret.ci95.map_or("-".to_string(), |[lo, hi]| format!("± {:.4}", 0.5 * (hi - lo)));
+        let ci = ret.ci95.map_or("-".to_string(), |[lo, hi]| {
+            format!("± {:.4}", 0.5 * (hi - lo))
+        });
         println!("agent      {}", args.agent.display());
         println!("method     {} on {}", saved.method, saved.domain.env_name());
         println!("episodes   {}", args.episodes);

@@ -65,18 +65,31 @@ fn options(c: &CommonArgs) -> Result<RunOptions> {
 }
 
 /// Runs one experiment, plots it and prints its one-line summary.
-fn run_one(spec: &ExperimentSpec, file: &str, opts: &RunOptions) -> Result<emrl::experiment::Summary> {
+fn run_one(
+    spec: &ExperimentSpec,
+    file: &str,
+    opts: &RunOptions,
+) -> Result<emrl::experiment::Summary> {
     let setup = registry::validate(spec, file)?;
     let out = run_experiment(spec, &setup, opts)?;
-    emrl::plot::plot_results(&out.dir).with_context(|| format!("plotting {}", out.dir.display()))?;
+    emrl::plot::plot_results(&out.dir)
+        .with_context(|| format!("plotting {}", out.dir.display()))?;
     let s = &out.summary;
     let parts: Vec<String> = s
         .method_order
         .iter()
         .filter_map(|l| s.methods.get(l).map(|m| format!("{l} {:.3}", m.final_mean)))
         .collect();
-    let verdict = s.check.as_ref().map(|c| format!("; claim {}", c.verdict.text())).unwrap_or_default();
-    let resumed = if out.resumed > 0 { format!(" ({} trials resumed from an earlier run)", out.resumed) } else { String::new() };
+    let verdict = s
+        .check
+        .as_ref()
+        .map(|c| format!("; claim {}", c.verdict.text()))
+        .unwrap_or_default();
+    let resumed = if out.resumed > 0 {
+        format!(" ({} trials resumed from an earlier run)", out.resumed)
+    } else {
+        String::new()
+    };
     eprintln!(
         "{}: {} trials x {} episodes in {:.1} s{resumed}; final {}: {}{verdict} -> {}",
         s.experiment,
@@ -104,24 +117,42 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
     std::fs::create_dir_all(&opts.out).with_context(|| opts.out.display().to_string())?;
     for (i, id) in ids.iter().enumerate() {
         let file = format!("experiments/{id}.toml");
-        let result = emrl::experiment::spec::shipped_spec(id).map_err(anyhow::Error::from).and_then(|spec| run_one(&spec, &file, &opts));
+        let result = emrl::experiment::spec::shipped_spec(id)
+            .map_err(anyhow::Error::from)
+            .and_then(|spec| run_one(&spec, &file, &opts));
         match result {
             Ok(s) => entries.push(Entry::Done(Box::new(s))),
             Err(e) => {
                 failures += 1;
                 eprintln!("{id}: failed: {e:#}");
-                entries.push(Entry::Failed { id: id.to_string(), error: format!("{e:#}") });
+                entries.push(Entry::Failed {
+                    id: id.to_string(),
+                    error: format!("{e:#}"),
+                });
             }
         }
         // The report is rewritten after every experiment, so an interrupted run still has one.
         let mut shown: Vec<Entry> = entries.iter().map(Entry::clone_entry).collect();
-        shown.extend(ids[i + 1..].iter().map(|id| Entry::Pending { id: id.to_string() }));
-        report::write(&opts.out, &shown, started.elapsed().as_secs_f64(), opts.quick)?;
+        shown.extend(
+            ids[i + 1..]
+                .iter()
+                .map(|id| Entry::Pending { id: id.to_string() }),
+        );
+        report::write(
+            &opts.out,
+            &shown,
+            started.elapsed().as_secs_f64(),
+            opts.quick,
+        )?;
     }
     let total = started.elapsed().as_secs_f64();
     let path = opts.out.join("REPORT.md");
     report::write(&opts.out, &entries, total, opts.quick)?;
-    eprintln!("all: {} experiments in {total:.1} s ({failures} failed); report: {}", entries.len(), path.display());
+    eprintln!(
+        "all: {} experiments in {total:.1} s ({failures} failed); report: {}",
+        entries.len(),
+        path.display()
+    );
     if failures > 0 {
         anyhow::bail!("{failures} experiment(s) failed; see {}", path.display());
     }
@@ -148,10 +179,15 @@ pub fn report(args: ReportArgs) -> Result<()> {
             let mut s = emrl::experiment::Summary::read(&p)?;
             // Re-derive the check from the methods' statistics (summaries of older versions lack parts of it).
             if let Some(c) = &s.check {
-                let spec = emrl::experiment::spec::ClaimCheck { better: c.better.clone(), than: c.than.clone(), on: c.on };
+                let spec = emrl::experiment::spec::ClaimCheck {
+                    better: c.better.clone(),
+                    than: c.than.clone(),
+                    on: c.on,
+                };
                 s.check = emrl::experiment::results::check_claim(&spec, &s.methods, &s.measure);
             }
-            emrl::plot::plot_results(&args.out.join(id)).with_context(|| format!("plotting {id}"))?;
+            emrl::plot::plot_results(&args.out.join(id))
+                .with_context(|| format!("plotting {id}"))?;
             total += s.wall_s;
             quick |= s.quick;
             entries.push(Entry::Done(Box::new(s)));
@@ -160,14 +196,18 @@ pub fn report(args: ReportArgs) -> Result<()> {
         }
     }
     report::write(&args.out, &entries, total, quick)?;
-    eprintln!("report: {} (run time = the sum of the experiments' run times)", args.out.join("REPORT.md").display());
+    eprintln!(
+        "report: {} (run time = the sum of the experiments' run times)",
+        args.out.join("REPORT.md").display()
+    );
     Ok(())
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
     let opts = options(&args.common)?;
     let file = args.file.display().to_string();
-    let text = std::fs::read_to_string(Path::new(&args.file)).with_context(|| format!("reading {file}"))?;
+    let text = std::fs::read_to_string(Path::new(&args.file))
+        .with_context(|| format!("reading {file}"))?;
     let spec = ExperimentSpec::parse(&file, &text)?;
     run_one(&spec, &file, &opts)?;
     Ok(())

@@ -49,41 +49,89 @@ pub fn run(args: PolicyMapArgs) -> Result<()> {
     let mut env = saved.build_env(0)?;
     let b = env.bounds().clone();
     if b.dim() < 2 {
-        bail!("{}: the domain '{}' has {} state dimension(s); a policy map needs 2 or more", args.agent.display(), saved.domain.env_name(), b.dim());
+        bail!(
+            "{}: the domain '{}' has {} state dimension(s); a policy map needs 2 or more",
+            args.agent.display(),
+            saved.domain.env_name(),
+            b.dim()
+        );
     }
     let (dirs, map): (Option<Directions>, Option<MapRaster>) = match &saved.domain {
         DomainSpec::RobotNav(p) => {
-            let c = p.check().map_err(|e| anyhow::anyhow!("{}: domain: {e}", args.agent.display()))?;
+            let c = p
+                .check()
+                .map_err(|e| anyhow::anyhow!("{}: domain: {e}", args.agent.display()))?;
             let g = c.grid();
             let ext = g.extent();
-            let blocked = (0..g.height()).map(|iy| (0..g.width()).map(|ix| g.is_occupied(ix, iy)).collect()).collect();
-            let dirs = (0..env.num_actions()).map(|a| Some([action_heading(a).cos(), action_heading(a).sin()])).collect();
-            let map = MapRaster { bounds: Bounds::new(vec![ext.xmin, ext.ymin], vec![ext.xmax, ext.ymax]), blocked, target: Some(c.target().to_array()) };
+            let blocked = (0..g.height())
+                .map(|iy| (0..g.width()).map(|ix| g.is_occupied(ix, iy)).collect())
+                .collect();
+            let dirs = (0..env.num_actions())
+                .map(|a| Some([action_heading(a).cos(), action_heading(a).sin()]))
+                .collect();
+            let map = MapRaster {
+                bounds: Bounds::new(vec![ext.xmin, ext.ymin], vec![ext.xmax, ext.ymax]),
+                blocked,
+                target: Some(c.target().to_array()),
+            };
             (Some(dirs), Some(map))
         }
-        DomainSpec::PuddleWorld(_) => (Some(vec![Some([1.0, 0.0]), Some([-1.0, 0.0]), Some([0.0, 1.0]), Some([0.0, -1.0])]), None),
+        DomainSpec::PuddleWorld(_) => (
+            Some(vec![
+                Some([1.0, 0.0]),
+                Some([-1.0, 0.0]),
+                Some([0.0, 1.0]),
+                Some([0.0, -1.0]),
+            ]),
+            None,
+        ),
         DomainSpec::MountainCar(_) => (Some(vec![Some([-1.0, 0.0]), None, Some([1.0, 0.0])]), None),
         DomainSpec::BoyanChain(_) => (None, None),
     };
     // Other domains: the state box as the frame (no obstacles), so edge arrows are not clipped.
-    let map = map.or_else(|| Some(MapRaster { bounds: Bounds::new(b.low[..2].to_vec(), b.high[..2].to_vec()), blocked: Vec::new(), target: None }));
+    let map = map.or_else(|| {
+        Some(MapRaster {
+            bounds: Bounds::new(b.low[..2].to_vec(), b.high[..2].to_vec()),
+            blocked: Vec::new(),
+            target: None,
+        })
+    });
     let mut points = Vec::with_capacity(grid[0] * grid[1]);
     for iy in 0..grid[1] {
         for ix in 0..grid[0] {
             let x = b.low[0] + (ix as f64 + 0.5) * b.range(0) / grid[0] as f64;
             let y = b.low[1] + (iy as f64 + 0.5) * b.range(1) / grid[1] as f64;
-            let mut s: Vec<f64> = b.low.iter().zip(&b.high).map(|(l, h)| 0.5 * (l + h)).collect();
+            let mut s: Vec<f64> = b
+                .low
+                .iter()
+                .zip(&b.high)
+                .map(|(l, h)| 0.5 * (l + h))
+                .collect();
             s[0] = x;
             s[1] = y;
             env.reset(None);
             let action = env.set_state(&s).is_ok().then(|| agent.greedy_action(&s));
             let d = action.and_then(|a| dirs.as_ref().and_then(|v| v.get(a).copied().flatten()));
-            points.push(PolicyPoint { x, y, action, dx: d.map(|d| d[0]), dy: d.map(|d| d[1]) });
+            points.push(PolicyPoint {
+                x,
+                y,
+                action,
+                dx: d.map(|d| d[0]),
+                dy: d.map(|d| d[1]),
+            });
         }
     }
     let stem = args.out.with_extension("");
-    let title = format!("{} on {}: greedy actions", saved.method, saved.domain.env_name());
-    emrl::plot::plot_policy(&stem, &title, map.as_ref(), &points).with_context(|| format!("drawing {}", args.out.display()))?;
-    println!("{}", serde_json::json!({"png": stem.with_extension("png").display().to_string(), "svg": stem.with_extension("svg").display().to_string(), "points": points.len()}));
+    let title = format!(
+        "{} on {}: greedy actions",
+        saved.method,
+        saved.domain.env_name()
+    );
+    emrl::plot::plot_policy(&stem, &title, map.as_ref(), &points)
+        .with_context(|| format!("drawing {}", args.out.display()))?;
+    println!(
+        "{}",
+        serde_json::json!({"png": stem.with_extension("png").display().to_string(), "svg": stem.with_extension("svg").display().to_string(), "points": points.len()})
+    );
     Ok(())
 }

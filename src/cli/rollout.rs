@@ -34,18 +34,28 @@ fn parse_list<T: std::str::FromStr>(option: &str, text: &str, what: &str) -> Res
     text.split(',')
         .map(|item| {
             let item = item.trim();
-            item.parse().map_err(|_| anyhow::anyhow!("--{option}: '{item}' is not {what}"))
+            item.parse()
+                .map_err(|_| anyhow::anyhow!("--{option}: '{item}' is not {what}"))
         })
         .collect()
 }
 
 pub fn run(args: RolloutArgs) -> Result<()> {
     if args.actions.trim().is_empty() {
-        anyhow::bail!("--actions: the list is empty; give at least one action number (e.g. --actions 0,1)");
+        anyhow::bail!(
+            "--actions: the list is empty; give at least one action number (e.g. --actions 0,1)"
+        );
     }
-    let actions: Vec<usize> = parse_list("actions", &args.actions, "an action number (an integer >= 0)")?;
-    let start: Option<Vec<f64>> =
-        args.start.as_deref().map(|s| parse_list("start", s, "a number")).transpose()?;
+    let actions: Vec<usize> = parse_list(
+        "actions",
+        &args.actions,
+        "an action number (an integer >= 0)",
+    )?;
+    let start: Option<Vec<f64>> = args
+        .start
+        .as_deref()
+        .map(|s| parse_list("start", s, "a number"))
+        .transpose()?;
     let table = settings_table(&args.set)?;
     let spec = DomainSpec::from_table(&args.env, &table)?;
     let mut env = spec.build()?;

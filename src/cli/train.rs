@@ -42,7 +42,8 @@ pub struct TrainArgs {
 
 /// `KEY=VALUE` items as a table; a dotted key nests (`rbf.width=1` → `[rbf] width = 1`).
 pub fn nested_table(items: &[String], option: &str) -> Result<toml::Table> {
-    let flat = emrl::settings::settings_table(items).map_err(|e| anyhow::anyhow!("{}", e.to_string().replacen("--set", option, 1)))?;
+    let flat = emrl::settings::settings_table(items)
+        .map_err(|e| anyhow::anyhow!("{}", e.to_string().replacen("--set", option, 1)))?;
     let mut out = toml::Table::new();
     for (key, value) in flat {
         let parts: Vec<&str> = key.split('.').map(str::trim).collect();
@@ -51,7 +52,9 @@ pub fn nested_table(items: &[String], option: &str) -> Result<toml::Table> {
         }
         let mut t = &mut out;
         for p in &parts[..parts.len() - 1] {
-            let entry = t.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            let entry = t
+                .entry(p.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
             t = match entry {
                 toml::Value::Table(sub) => sub,
                 _ => bail!("{option} {key}: '{p}' is given both as a value and as a table"),
@@ -72,7 +75,11 @@ pub fn run(args: TrainArgs) -> Result<()> {
     // Fail before training, not after, when the file cannot be written there.
     if let Some(dir) = args.save.parent().filter(|d| !d.as_os_str().is_empty()) {
         if !dir.is_dir() {
-            bail!("--save {}: the folder {} does not exist", args.save.display(), dir.display());
+            bail!(
+                "--save {}: the folder {} does not exist",
+                args.save.display(),
+                dir.display()
+            );
         }
     }
     let domain_table = nested_table(&args.set, "--set")?;
@@ -81,18 +88,31 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let env_seed = derive_seed(args.seed, &["train".into(), "env".into()]);
     let agent_seed = derive_seed(args.seed, &["train".into(), "agent".into()]);
     // The env rebuild goes through the same code `evaluate` uses.
-    let probe = SavedAgentSpec { domain: domain.clone(), policy: args.policy.clone() };
+    let probe = SavedAgentSpec {
+        domain: domain.clone(),
+        policy: args.policy.clone(),
+    };
     let mut env = probe.build_env(env_seed)?;
-    let mut agent = emrl::experiment::build_agent(&args.method, &params, env.bounds(), env.num_actions(), agent_seed)
-        .map_err(|e| anyhow::anyhow!("--method {} / --param: {e}", args.method))?;
+    let mut agent = emrl::experiment::build_agent(
+        &args.method,
+        &params,
+        env.bounds(),
+        env.num_actions(),
+        agent_seed,
+    )
+    .map_err(|e| anyhow::anyhow!("--method {} / --param: {e}", args.method))?;
     if agent.saved_state().is_none() {
-        bail!("--method {}: this method cannot be saved (online-em, lstd and online-lspi can)", args.method);
+        bail!(
+            "--method {}: this method cannot be saved (online-em, lstd and online-lspi can)",
+            args.method
+        );
     }
     let max_steps = env.time_limit().unwrap_or(1_000_000);
     let mut returns = Vec::with_capacity(args.episodes);
     for ep in 0..args.episodes {
         let seed = (ep == 0).then_some(env_seed);
-        let r = run_episode(agent.as_mut(), env.as_mut(), seed, max_steps).map_err(|e| anyhow::anyhow!("training episode {ep}: {e}"))?;
+        let r = run_episode(agent.as_mut(), env.as_mut(), seed, max_steps)
+            .map_err(|e| anyhow::anyhow!("training episode {ep}: {e}"))?;
         returns.push(r.ret);
     }
     let d = agent.diagnostics();
@@ -101,9 +121,15 @@ pub fn run(args: TrainArgs) -> Result<()> {
         params,
         domain,
         args.policy.clone(),
-        TrainingInfo { episodes: args.episodes, seed: args.seed, total_steps: d.total_steps },
+        TrainingInfo {
+            episodes: args.episodes,
+            seed: args.seed,
+            total_steps: d.total_steps,
+        },
     )?;
-    saved.save(&args.save).with_context(|| format!("saving the agent to {}", args.save.display()))?;
+    saved
+        .save(&args.save)
+        .with_context(|| format!("saving the agent to {}", args.save.display()))?;
     let tail = &returns[returns.len().saturating_sub(10)..];
     let line = serde_json::json!({
         "saved": args.save.display().to_string(),

@@ -70,7 +70,12 @@ pub struct EvalConfig {
 
 impl Default for EvalConfig {
     fn default() -> Self {
-        EvalConfig { beta: 1e-6, solver: Solver::Incremental, refactor_every: 2000, tolerance: 1e-15 }
+        EvalConfig {
+            beta: 1e-6,
+            solver: Solver::Incremental,
+            refactor_every: 2000,
+            tolerance: 1e-15,
+        }
     }
 }
 
@@ -321,9 +326,20 @@ impl Evaluation {
         self.vcol = v;
         self.xcol = x;
         for buf in [
-            &mut self.w, &mut self.q, &mut self.b, &mut self.diag_a, &mut self.rbar, &mut self.old_row,
-            &mut self.old_col, &mut self.su, &mut self.sv, &mut self.hv, &mut self.htv, &mut self.t1,
-            &mut self.t2, &mut self.t3,
+            &mut self.w,
+            &mut self.q,
+            &mut self.b,
+            &mut self.diag_a,
+            &mut self.rbar,
+            &mut self.old_row,
+            &mut self.old_col,
+            &mut self.su,
+            &mut self.sv,
+            &mut self.hv,
+            &mut self.htv,
+            &mut self.t1,
+            &mut self.t2,
+            &mut self.t3,
         ] {
             buf.resize(new_cap, 0.0);
         }
@@ -531,7 +547,10 @@ impl Evaluation {
         // One pass over Φ_new: t1 = Φᵀ htv, t2 = Φᵀ hv, b = Φᵀ R̄.
         {
             let (t1, t2, b) = (&mut self.t1[..k], &mut self.t2[..k], &mut self.b[..k]);
-            t1.iter_mut().chain(t2.iter_mut()).chain(b.iter_mut()).for_each(|x| *x = 0.0);
+            t1.iter_mut()
+                .chain(t2.iter_mut())
+                .chain(b.iter_mut())
+                .for_each(|x| *x = 0.0);
             for i in 0..k {
                 let row = &self.phi[i * cap..i * cap + k];
                 axpy3::<M>(self.htv[i], self.hv[i], self.rbar[i], row, t1, t2, b);
@@ -640,12 +659,19 @@ impl Evaluation {
         }
         // diagonal of A as now, and the ridge-scale check
         for l in m0..m {
-            let (u, v) = (&self.ucol[l * cap..l * cap + k], &self.vcol[l * cap..l * cap + k]);
+            let (u, v) = (
+                &self.ucol[l * cap..l * cap + k],
+                &self.vcol[l * cap..l * cap + k],
+            );
             for j in 0..k {
                 self.diag_a[j] += u[j] * v[j];
             }
         }
-        let scale = self.diag_a[..k].iter().map(|d| (d - self.beta_in_use).abs()).sum::<f64>() / k as f64;
+        let scale = self.diag_a[..k]
+            .iter()
+            .map(|d| (d - self.beta_in_use).abs())
+            .sum::<f64>()
+            / k as f64;
         if !(scale <= 2.0 * self.scale_in_use && scale >= 0.5 * self.scale_in_use) {
             return false;
         }
@@ -671,7 +697,12 @@ impl Evaluation {
             ];
             for l in m0..m {
                 let x4 = match self.uunit[l] {
-                    Some((c, a)) => [a * rows[0][c], a * rows[1][c], a * rows[2][c], a * rows[3][c]],
+                    Some((c, a)) => [
+                        a * rows[0][c],
+                        a * rows[1][c],
+                        a * rows[2][c],
+                        a * rows[3][c],
+                    ],
                     None => M::dot4(rows, &self.ucol[l * cap..l * cap + k]),
                 };
                 self.xcol[l * cap + i..l * cap + i + 4].copy_from_slice(&x4);
@@ -697,7 +728,10 @@ impl Evaluation {
             for l2 in lo..m {
                 let vx = match self.vunit[l] {
                     Some(c) => self.xcol[l2 * cap + c],
-                    None => dot::<M>(&self.vcol[l * cap..l * cap + k], &self.xcol[l2 * cap..l2 * cap + k]),
+                    None => dot::<M>(
+                        &self.vcol[l * cap..l * cap + k],
+                        &self.xcol[l2 * cap..l2 * cap + k],
+                    ),
                 };
                 self.smat[l * MAX_PEND + l2] = vx + if l == l2 { 1.0 } else { 0.0 };
             }
@@ -745,19 +779,23 @@ impl Evaluation {
             {
                 let at = MatRef::from_column_major_slice_with_stride(&self.ainv[..], k, k, cap);
                 let v = MatRef::from_column_major_slice_with_stride(&self.vcol[..], k, p, cap);
-                let y = MatMut::from_column_major_slice_with_stride_mut(&mut self.ytil[..], k, p, cap);
+                let y =
+                    MatMut::from_column_major_slice_with_stride_mut(&mut self.ytil[..], k, p, cap);
                 faer::linalg::matmul::matmul(y, Accum::Replace, at, v, 1.0, Par::Seq);
             }
             {
                 let y = MatRef::from_column_major_slice_with_stride(&self.ytil[..], k, p, cap);
-                let sit = MatRef::from_column_major_slice_with_stride(&self.sinv[..], p, p, MAX_PEND);
-                let wt = MatMut::from_column_major_slice_with_stride_mut(&mut self.wt[..], k, p, cap);
+                let sit =
+                    MatRef::from_column_major_slice_with_stride(&self.sinv[..], p, p, MAX_PEND);
+                let wt =
+                    MatMut::from_column_major_slice_with_stride_mut(&mut self.wt[..], k, p, cap);
                 faer::linalg::matmul::matmul(wt, Accum::Replace, y, sit, 1.0, Par::Seq);
             }
             {
                 let wt = MatRef::from_column_major_slice_with_stride(&self.wt[..], k, p, cap);
                 let x = MatRef::from_column_major_slice_with_stride(&self.xcol[..], k, p, cap);
-                let at = MatMut::from_column_major_slice_with_stride_mut(&mut self.ainv[..], k, k, cap);
+                let at =
+                    MatMut::from_column_major_slice_with_stride_mut(&mut self.ainv[..], k, k, cap);
                 faer::linalg::matmul::matmul(at, Accum::Add, wt, x.transpose(), -1.0, Par::Seq);
             }
         }
@@ -861,7 +899,12 @@ impl Evaluation {
             let row = &self.sinv[l * MAX_PEND..l * MAX_PEND + p];
             self.small[MAX_PEND + l] = row.iter().zip(&self.small[..p]).map(|(a, b)| a * b).sum();
         }
-        M::sub_combination(&mut self.t2[..k], &self.small[MAX_PEND..MAX_PEND + p], &self.xcol, cap);
+        M::sub_combination(
+            &mut self.t2[..k],
+            &self.small[MAX_PEND..MAX_PEND + p],
+            &self.xcol,
+            cap,
+        );
     }
     #[inline(always)]
     fn refresh_b<M: Madd>(&mut self) {
@@ -935,9 +978,21 @@ impl Evaluation {
         self.m = 0;
         self.macc = 0;
         let phi = Mat::from_fn(k, k, |i, j| self.phi[i * cap + j]);
-        let hphi = Mat::from_fn(k, k, |i, j| self.hrows[i].iter().map(|&(c, h)| h * self.phi[c * cap + j]).sum::<f64>());
+        let hphi = Mat::from_fn(k, k, |i, j| {
+            self.hrows[i]
+                .iter()
+                .map(|&(c, h)| h * self.phi[c * cap + j])
+                .sum::<f64>()
+        });
         let mut a = Mat::<f64>::zeros(k, k);
-        faer::linalg::matmul::matmul(&mut a, Accum::Replace, phi.transpose(), &hphi, 1.0, Par::Seq);
+        faer::linalg::matmul::matmul(
+            &mut a,
+            Accum::Replace,
+            phi.transpose(),
+            &hphi,
+            1.0,
+            Par::Seq,
+        );
         let mut scale = (0..k).map(|i| a[(i, i)].abs()).sum::<f64>() / k as f64;
         if !(scale.is_finite() && scale > 0.0) {
             scale = 1.0;
@@ -953,7 +1008,10 @@ impl Evaluation {
         let lu = a.partial_piv_lu();
         let ridge_decides = {
             let u = lu.U();
-            (0..k).map(|i| u[(i, i)].abs()).fold(f64::INFINITY, f64::min) <= 10.0 * self.beta_in_use
+            (0..k)
+                .map(|i| u[(i, i)].abs())
+                .fold(f64::INFINITY, f64::min)
+                <= 10.0 * self.beta_in_use
         };
         if self.cfg.solver == Solver::Incremental {
             let inv = lu.inverse();
@@ -970,7 +1028,11 @@ impl Evaluation {
         }
         let mut bwd = self.residual::<Plain>();
         let mut sweeps = 0;
-        while self.cfg.solver == Solver::Incremental && bwd > self.cfg.tolerance && sweeps < 1 && bwd.is_finite() {
+        while self.cfg.solver == Solver::Incremental
+            && bwd > self.cfg.tolerance
+            && sweeps < 1
+            && bwd.is_finite()
+        {
             self.refine::<Plain>();
             bwd = self.residual::<Plain>();
             sweeps += 1;
@@ -1004,11 +1066,20 @@ pub fn dense_system(mix: &Mixture, model: &ClusterModel, beta: f64) -> (Mat<f64>
     let mut hphi = Mat::<f64>::zeros(k, k);
     faer::linalg::matmul::matmul(&mut hphi, Accum::Replace, &h, &phi, 1.0, Par::Seq);
     let mut a = Mat::<f64>::zeros(k, k);
-    faer::linalg::matmul::matmul(&mut a, Accum::Replace, phi.transpose(), &hphi, 1.0, Par::Seq);
+    faer::linalg::matmul::matmul(
+        &mut a,
+        Accum::Replace,
+        phi.transpose(),
+        &hphi,
+        1.0,
+        Par::Seq,
+    );
     for i in 0..k {
         a[(i, i)] += beta;
     }
-    let b = (0..k).map(|j| (0..k).map(|i| phi[(i, j)] * rbar[i]).sum()).collect();
+    let b = (0..k)
+        .map(|j| (0..k).map(|i| phi[(i, j)] * rbar[i]).sum())
+        .collect();
     (a, b)
 }
 
@@ -1078,7 +1149,12 @@ pub(crate) trait Madd {
     /// The dot products of four rows with `u`.
     #[inline(always)]
     fn dot4(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
-        [Self::dot(rows[0], u), Self::dot(rows[1], u), Self::dot(rows[2], u), Self::dot(rows[3], u)]
+        [
+            Self::dot(rows[0], u),
+            Self::dot(rows[1], u),
+            Self::dot(rows[2], u),
+            Self::dot(rows[3], u),
+        ]
     }
     /// `row −= Σ_l coef_l ys[l·stride ..]`.
     #[inline(always)]
@@ -1170,9 +1246,21 @@ mod simd {
         let mut i = 0;
         while i + 16 <= n {
             acc0 = _mm256_fmadd_pd(_mm256_loadu_pd(pa.add(i)), _mm256_loadu_pd(pb.add(i)), acc0);
-            acc1 = _mm256_fmadd_pd(_mm256_loadu_pd(pa.add(i + 4)), _mm256_loadu_pd(pb.add(i + 4)), acc1);
-            acc2 = _mm256_fmadd_pd(_mm256_loadu_pd(pa.add(i + 8)), _mm256_loadu_pd(pb.add(i + 8)), acc2);
-            acc3 = _mm256_fmadd_pd(_mm256_loadu_pd(pa.add(i + 12)), _mm256_loadu_pd(pb.add(i + 12)), acc3);
+            acc1 = _mm256_fmadd_pd(
+                _mm256_loadu_pd(pa.add(i + 4)),
+                _mm256_loadu_pd(pb.add(i + 4)),
+                acc1,
+            );
+            acc2 = _mm256_fmadd_pd(
+                _mm256_loadu_pd(pa.add(i + 8)),
+                _mm256_loadu_pd(pb.add(i + 8)),
+                acc2,
+            );
+            acc3 = _mm256_fmadd_pd(
+                _mm256_loadu_pd(pa.add(i + 12)),
+                _mm256_loadu_pd(pb.add(i + 12)),
+                acc3,
+            );
             i += 16;
         }
         while i + 4 <= n {
@@ -1193,9 +1281,19 @@ mod simd {
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     pub(super) unsafe fn dot4(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
-        let n = u.len().min(rows[0].len()).min(rows[1].len()).min(rows[2].len()).min(rows[3].len());
+        let n = u
+            .len()
+            .min(rows[0].len())
+            .min(rows[1].len())
+            .min(rows[2].len())
+            .min(rows[3].len());
         let pu = u.as_ptr();
-        let p = [rows[0].as_ptr(), rows[1].as_ptr(), rows[2].as_ptr(), rows[3].as_ptr()];
+        let p = [
+            rows[0].as_ptr(),
+            rows[1].as_ptr(),
+            rows[2].as_ptr(),
+            rows[3].as_ptr(),
+        ];
         let mut acc = [_mm256_setzero_pd(); 4];
         let mut i = 0;
         while i + 4 <= n {
@@ -1258,7 +1356,11 @@ mod simd {
         let mut i = 0;
         while i + 8 <= n {
             let y0 = _mm256_fmadd_pd(va, _mm256_loadu_pd(px.add(i)), _mm256_loadu_pd(py.add(i)));
-            let y1 = _mm256_fmadd_pd(va, _mm256_loadu_pd(px.add(i + 4)), _mm256_loadu_pd(py.add(i + 4)));
+            let y1 = _mm256_fmadd_pd(
+                va,
+                _mm256_loadu_pd(px.add(i + 4)),
+                _mm256_loadu_pd(py.add(i + 4)),
+            );
             _mm256_storeu_pd(py.add(i), y0);
             _mm256_storeu_pd(py.add(i + 4), y1);
             i += 8;
@@ -1284,7 +1386,8 @@ fn simd_available() -> Simd {
     }
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
             return Simd::Avx2;
         }
         Simd::None
@@ -1310,7 +1413,15 @@ pub(crate) fn axpy<M: Madd>(alpha: f64, x: &[f64], y: &mut [f64]) {
 }
 
 #[inline(always)]
-fn axpy3<M: Madd>(a1: f64, a2: f64, a3: f64, x: &[f64], y1: &mut [f64], y2: &mut [f64], y3: &mut [f64]) {
+fn axpy3<M: Madd>(
+    a1: f64,
+    a2: f64,
+    a3: f64,
+    x: &[f64],
+    y1: &mut [f64],
+    y2: &mut [f64],
+    y3: &mut [f64],
+) {
     let n = x.len();
     let (y1, y2, y3) = (&mut y1[..n], &mut y2[..n], &mut y3[..n]);
     for i in 0..n {

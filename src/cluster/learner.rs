@@ -18,7 +18,13 @@ pub struct ClusterLearner {
 }
 
 impl ClusterLearner {
-    pub fn new(mix: MixtureConfig, gamma: f64, every_step: bool, eval: EvalConfig, solve_every: usize) -> Result<Self, ParamError> {
+    pub fn new(
+        mix: MixtureConfig,
+        gamma: f64,
+        every_step: bool,
+        eval: EvalConfig,
+        solve_every: usize,
+    ) -> Result<Self, ParamError> {
         Ok(ClusterLearner {
             mixture: Mixture::new(mix)?,
             model: ClusterModel::new(gamma, every_step),
@@ -52,14 +58,25 @@ impl ClusterLearner {
     }
 
     /// An episode's first sample.
-    pub fn begin(&mut self, s: &[f64], a: usize, lambda: f64) -> Result<ClusterStep, NonFiniteWeights> {
+    pub fn begin(
+        &mut self,
+        s: &[f64],
+        a: usize,
+        lambda: f64,
+    ) -> Result<ClusterStep, NonFiniteWeights> {
         let step = self.cluster(s, a, lambda, None);
         self.maybe_solve()?;
         Ok(step)
     }
 
     /// The reward of the last action and the next sample.
-    pub fn next(&mut self, reward: f64, s: &[f64], a: usize, lambda: f64) -> Result<ClusterStep, NonFiniteWeights> {
+    pub fn next(
+        &mut self,
+        reward: f64,
+        s: &[f64],
+        a: usize,
+        lambda: f64,
+    ) -> Result<ClusterStep, NonFiniteWeights> {
         let step = self.cluster(s, a, lambda, Some(reward));
         self.maybe_solve()?;
         Ok(step)
@@ -68,7 +85,11 @@ impl ClusterLearner {
     /// The reward of the last action, and the episode ends (terminated: a
     /// departure to ⊥; truncated: the open segment is dropped).
     pub fn end(&mut self, reward: f64, terminated: bool) -> Result<(), NonFiniteWeights> {
-        let next = if terminated { Next::Terminal } else { Next::Truncated };
+        let next = if terminated {
+            Next::Terminal
+        } else {
+            Next::Truncated
+        };
         if let Some(p) = self.model.step(reward, next) {
             self.eval.h_row_changed(p, &self.model);
         }

@@ -69,24 +69,47 @@ impl MixtureConfig {
         }
         let xi_lo = 1.0 / self.num_actions as f64;
         if self.num_actions > 1 && !(self.xi.is_finite() && self.xi >= xi_lo && self.xi < 1.0) {
-            return Err(ParamError::new("xi", self.xi, format!("a number in [1/M, 1) = [{xi_lo}, 1)")));
+            return Err(ParamError::new(
+                "xi",
+                self.xi,
+                format!("a number in [1/M, 1) = [{xi_lo}, 1)"),
+            ));
         }
         if !(self.pseudo_count.is_finite() && self.pseudo_count > 0.0) {
-            return Err(ParamError::new("pseudo_count", self.pseudo_count, "a finite number > 0"));
+            return Err(ParamError::new(
+                "pseudo_count",
+                self.pseudo_count,
+                "a finite number > 0",
+            ));
         }
         for (name, v) in [("sigma0", &self.sigma0), ("floor", &self.floor)] {
             if v.len() != self.dim {
-                return Err(ParamError::new(name, format!("{} values", v.len()), format!("{} values (one per state dimension)", self.dim)));
+                return Err(ParamError::new(
+                    name,
+                    format!("{} values", v.len()),
+                    format!("{} values (one per state dimension)", self.dim),
+                ));
             }
             if let Some(x) = v.iter().find(|x| !(x.is_finite() && **x > 0.0)) {
                 return Err(ParamError::new(name, x, "finite variances > 0"));
             }
         }
         if let Some(0) = self.max_clusters {
-            return Err(ParamError::new("max_clusters", 0, "an integer >= 1 (or absent: no cap)"));
+            return Err(ParamError::new(
+                "max_clusters",
+                0,
+                "an integer >= 1 (or absent: no cap)",
+            ));
         }
-        if !(self.soft_threshold.is_finite() && self.soft_threshold >= 0.0 && self.soft_threshold < 1.0) {
-            return Err(ParamError::new("soft_threshold", self.soft_threshold, "a number in [0, 1)"));
+        if !(self.soft_threshold.is_finite()
+            && self.soft_threshold >= 0.0
+            && self.soft_threshold < 1.0)
+        {
+            return Err(ParamError::new(
+                "soft_threshold",
+                self.soft_threshold,
+                "a number in [0, 1)",
+            ));
         }
         Ok(self)
     }
@@ -306,7 +329,10 @@ impl Mixture {
             self.push_cluster(s, a, &sig, 1.0);
             self.pi[0] = 1.0;
             self.changed.push(0);
-            return ClusterStep { winner: 0, created: true };
+            return ClusterStep {
+                winner: 0,
+                created: true,
+            };
         }
         let k = self.k;
         let m = self.cfg.num_actions;
@@ -358,14 +384,21 @@ impl Mixture {
             let dd = self.cfg.dim * self.cfg.dim;
             let mut sig = std::mem::take(&mut self.tmp_new);
             sig.clear();
-            sig.extend(self.sigma[winner * dd..(winner + 1) * dd].iter().map(|v| 0.5 * v));
+            sig.extend(
+                self.sigma[winner * dd..(winner + 1) * dd]
+                    .iter()
+                    .map(|v| 0.5 * v),
+            );
             // weights: the new one starts at λ, then renormalise
             let total = 1.0 + lambda;
             self.pi.iter_mut().for_each(|p| *p /= total);
             self.push_cluster(s, a, &sig, lambda / total);
             self.tmp_new = sig;
             self.changed.push(k);
-            return ClusterStep { winner: k, created: true };
+            return ClusterStep {
+                winner: k,
+                created: true,
+            };
         }
         // M-step (Eqs. 17–20).
         for j in 0..k {
@@ -389,7 +422,10 @@ impl Mixture {
                 self.stepwise(s, a, lambda, winner);
             }
         }
-        ClusterStep { winner, created: false }
+        ClusterStep {
+            winner,
+            created: false,
+        }
     }
 
     fn push_cluster(&mut self, s: &[f64], a: usize, sigma: &[f64], weight: f64) {
@@ -468,7 +504,11 @@ impl Mixture {
         self.stat_scale *= 1.0 - lambda;
         if self.stat_scale < 1e-200 {
             let c = self.stat_scale;
-            self.s0.iter_mut().chain(self.s1.iter_mut()).chain(self.s2.iter_mut()).for_each(|v| *v *= c);
+            self.s0
+                .iter_mut()
+                .chain(self.s1.iter_mut())
+                .chain(self.s2.iter_mut())
+                .for_each(|v| *v *= c);
             self.stat_scale = 1.0;
         }
         let inv = 1.0 / self.stat_scale;
@@ -491,14 +531,16 @@ impl Mixture {
             }
             for p in 0..d {
                 for q in 0..d {
-                    let v = self.s2[j * d * d + p * d + q] / s0 - self.mu[j * d + p] * self.mu[j * d + q];
+                    let v = self.s2[j * d * d + p * d + q] / s0
+                        - self.mu[j * d + p] * self.mu[j * d + q];
                     self.sigma[j * d * d + p * d + q] = v;
                 }
             }
             // symmetrise against rounding
             for p in 0..d {
                 for q in 0..p {
-                    let v = 0.5 * (self.sigma[j * d * d + p * d + q] + self.sigma[j * d * d + q * d + p]);
+                    let v = 0.5
+                        * (self.sigma[j * d * d + p * d + q] + self.sigma[j * d * d + q * d + p]);
                     self.sigma[j * d * d + p * d + q] = v;
                     self.sigma[j * d * d + q * d + p] = v;
                 }
@@ -535,8 +577,15 @@ impl Mixture {
         let w = &mut self.tmp_dd;
         for p in 0..d {
             for q in 0..d {
-                let v = self.sigma[off + p * d + q] * (self.inv_sqrt_floor[p] * self.inv_sqrt_floor[q]);
-                w[p * d + q] = if v.is_finite() { v } else if p == q { 1.0 } else { 0.0 };
+                let v =
+                    self.sigma[off + p * d + q] * (self.inv_sqrt_floor[p] * self.inv_sqrt_floor[q]);
+                w[p * d + q] = if v.is_finite() {
+                    v
+                } else if p == q {
+                    1.0
+                } else {
+                    0.0
+                };
             }
         }
         let (vecs, vals) = self.tmp_eig.split_at_mut(d * d);
@@ -667,7 +716,11 @@ impl Mixture {
             for p in 0..d {
                 let l = state.chol[j * d * d + p * d + p];
                 if l <= 0.0 {
-                    return Err(ParamError::new("chol", format!("diagonal {l} in cluster {j}"), "positive diagonals (a Cholesky factor)"));
+                    return Err(ParamError::new(
+                        "chol",
+                        format!("diagonal {l} in cluster {j}"),
+                        "positive diagonals (a Cholesky factor)",
+                    ));
                 }
             }
         }

@@ -55,7 +55,16 @@ impl ClusterModel {
     /// `gamma` discounts within a segment; `every_step` counts every step as a
     /// transition (self-loops included) instead of the semi-MDP segment rule.
     pub fn new(gamma: f64, every_step: bool) -> Self {
-        ClusterModel { gamma, every_step, out: Vec::new(), n: Vec::new(), current: None, tau: 0, g: 0.0, disc: 1.0 }
+        ClusterModel {
+            gamma,
+            every_step,
+            out: Vec::new(),
+            n: Vec::new(),
+            current: None,
+            tau: 0,
+            g: 0.0,
+            disc: 1.0,
+        }
     }
 
     pub fn gamma(&self) -> f64 {
@@ -90,7 +99,10 @@ impl ClusterModel {
         if self.n[j] == 0 {
             return 0.0;
         }
-        self.out[j].iter().find(|e| e.to == to).map_or(0.0, |e| e.n as f64 / self.n[j] as f64)
+        self.out[j]
+            .iter()
+            .find(|e| e.to == to)
+            .map_or(0.0, |e| e.n as f64 / self.n[j] as f64)
     }
     /// `R̄(j) = Σ_{j'} P(j'|j) R̄(j,j')`, ⊥ included; 0 for a cluster never left.
     pub fn rbar(&self, j: usize) -> f64 {
@@ -166,7 +178,12 @@ impl ClusterModel {
         let e = match edges.iter().position(|e| e.to == to) {
             Some(i) => &mut edges[i],
             None => {
-                edges.push(Edge { to, n: 0, t_mean: 0.0, r_mean: 0.0 });
+                edges.push(Edge {
+                    to,
+                    n: 0,
+                    t_mean: 0.0,
+                    r_mean: 0.0,
+                });
                 edges.last_mut().expect("just pushed")
             }
         };

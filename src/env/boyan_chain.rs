@@ -27,7 +27,10 @@ pub struct BoyanChainParams {
 
 impl Default for BoyanChainParams {
     fn default() -> Self {
-        BoyanChainParams { n: 13, time_limit: 1000 }
+        BoyanChainParams {
+            n: 13,
+            time_limit: 1000,
+        }
     }
 }
 
@@ -75,7 +78,9 @@ impl BoyanChain {
 /// The value of the uniformly random policy, `V(s) = −2(s−1)` for `s ≥ 1` and
 /// `V(0) = 0`, indexed by the state number (length `n + 1`).
 pub fn random_policy_value(n: usize) -> Vec<f64> {
-    (0..=n).map(|s| if s == 0 { 0.0 } else { -2.0 * (s as f64 - 1.0) }).collect()
+    (0..=n)
+        .map(|s| if s == 0 { 0.0 } else { -2.0 * (s as f64 - 1.0) })
+        .collect()
 }
 
 /// The optimal value, `V*(0) = V*(1) = 0`, `V*(2) = −2`,
@@ -101,7 +106,10 @@ impl Environment for BoyanChain {
 
     fn step(&mut self, action: usize) -> Result<Outcome, EnvError> {
         if action >= 2 {
-            return Err(EnvError::InvalidAction { action, num_actions: 2 });
+            return Err(EnvError::InvalidAction {
+                action,
+                num_actions: 2,
+            });
         }
         if self.done {
             return Err(EnvError::NeedsReset);
@@ -118,7 +126,12 @@ impl Environment for BoyanChain {
         let terminated = next == 0;
         let truncated = !terminated && self.steps >= self.time_limit;
         self.done = terminated || truncated;
-        Ok(Outcome { observation: self.obs.to_vec(), reward, terminated, truncated })
+        Ok(Outcome {
+            observation: self.obs.to_vec(),
+            reward,
+            terminated,
+            truncated,
+        })
     }
 
     fn num_actions(&self) -> usize {
@@ -140,13 +153,22 @@ impl Environment for BoyanChain {
     /// Accepts an integer state in `1..=n` (0 is terminal). Makes the chain
     /// steppable again, as at the start of an episode (the step count restarts at 0).
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
-        let bad = |reason: String| EnvError::InvalidState { state: state.to_vec(), reason };
+        let bad = |reason: String| EnvError::InvalidState {
+            state: state.to_vec(),
+            reason,
+        };
         if state.len() != 1 {
-            return Err(bad(format!("boyan-chain states are 1-d, found {} values", state.len())));
+            return Err(bad(format!(
+                "boyan-chain states are 1-d, found {} values",
+                state.len()
+            )));
         }
         let s = state[0];
         if !(s.is_finite() && s.fract() == 0.0 && s >= 1.0 && s <= self.n as f64) {
-            return Err(bad(format!("a boyan-chain state is an integer in 1..={} (0 is terminal)", self.n)));
+            return Err(bad(format!(
+                "a boyan-chain state is an integer in 1..={} (0 is terminal)",
+                self.n
+            )));
         }
         self.obs = [s];
         self.done = false;
@@ -164,7 +186,11 @@ mod tests {
     use super::*;
 
     fn chain(n: usize) -> BoyanChain {
-        BoyanChain::new(&BoyanChainParams { n, ..Default::default() }).unwrap()
+        BoyanChain::new(&BoyanChainParams {
+            n,
+            ..Default::default()
+        })
+        .unwrap()
     }
 
     /// The domain's own transition model, queried through `set_state` / `step`:
@@ -217,8 +243,15 @@ mod tests {
             let closed = random_policy_value(n);
             assert_eq!(closed.len(), n + 1);
             for s in 0..=n {
-                assert!((v[s] - closed[s]).abs() < 1e-9, "n={n} s={s}: dp {} closed {}", v[s], closed[s]);
-                assert!((closed[s] - if s == 0 { 0.0 } else { -2.0 * (s as f64 - 1.0) }).abs() < 1e-12);
+                assert!(
+                    (v[s] - closed[s]).abs() < 1e-9,
+                    "n={n} s={s}: dp {} closed {}",
+                    v[s],
+                    closed[s]
+                );
+                assert!(
+                    (closed[s] - if s == 0 { 0.0 } else { -2.0 * (s as f64 - 1.0) }).abs() < 1e-12
+                );
             }
             // Start state of the 13-chain: −24.
             if n == 13 {
@@ -234,7 +267,12 @@ mod tests {
             let v = dp(&m, f64::max);
             let closed = optimal_value(n);
             for s in 0..=n {
-                assert!((v[s] - closed[s]).abs() < 1e-9, "n={n} s={s}: dp {} closed {}", v[s], closed[s]);
+                assert!(
+                    (v[s] - closed[s]).abs() < 1e-9,
+                    "n={n} s={s}: dp {} closed {}",
+                    v[s],
+                    closed[s]
+                );
             }
             // The recursion itself, from the spec.
             assert_eq!(closed[1], 0.0);
@@ -254,7 +292,10 @@ mod tests {
         assert_eq!(env.reset(Some(1)), vec![13.0]);
         assert_eq!(env.bounds(), &Bounds::new(vec![0.0], vec![13.0]));
         let o = env.step(0).unwrap();
-        assert_eq!((o.observation[0], o.reward, o.terminated), (12.0, -3.0, false));
+        assert_eq!(
+            (o.observation[0], o.reward, o.terminated),
+            (12.0, -3.0, false)
+        );
         let o = env.step(1).unwrap();
         assert_eq!((o.observation[0], o.reward), (10.0, -3.0));
         env.set_state(&[3.0]).unwrap();
@@ -262,11 +303,23 @@ mod tests {
         assert_eq!((o.observation[0], o.reward), (1.0, -3.0));
         env.set_state(&[2.0]).unwrap();
         let o = env.step(1).unwrap();
-        assert_eq!((o.observation[0], o.reward, o.terminated), (1.0, -2.0, false));
+        assert_eq!(
+            (o.observation[0], o.reward, o.terminated),
+            (1.0, -2.0, false)
+        );
         let o = env.step(0).unwrap();
-        assert_eq!((o.observation[0], o.reward, o.terminated, o.truncated), (0.0, 0.0, true, false));
+        assert_eq!(
+            (o.observation[0], o.reward, o.terminated, o.truncated),
+            (0.0, 0.0, true, false)
+        );
         assert_eq!(env.step(0), Err(EnvError::NeedsReset));
-        assert!(matches!(env.step(2), Err(EnvError::InvalidAction { action: 2, num_actions: 2 })));
+        assert!(matches!(
+            env.step(2),
+            Err(EnvError::InvalidAction {
+                action: 2,
+                num_actions: 2
+            })
+        ));
     }
 
     #[test]
@@ -277,15 +330,27 @@ mod tests {
             assert!(env.set_state(&[s]).is_err(), "{s}");
         }
         assert!(env.set_state(&[1.0, 2.0]).is_err());
-        let e = BoyanChain::new(&BoyanChainParams { n: 2, ..Default::default() }).unwrap_err();
+        let e = BoyanChain::new(&BoyanChainParams {
+            n: 2,
+            ..Default::default()
+        })
+        .unwrap_err();
         assert_eq!(e.field, "n");
-        let e = BoyanChain::new(&BoyanChainParams { time_limit: 0, ..Default::default() }).unwrap_err();
+        let e = BoyanChain::new(&BoyanChainParams {
+            time_limit: 0,
+            ..Default::default()
+        })
+        .unwrap_err();
         assert_eq!(e.field, "time_limit");
     }
 
     #[test]
     fn time_limit_truncates() {
-        let mut env = BoyanChain::new(&BoyanChainParams { n: 13, time_limit: 3 }).unwrap();
+        let mut env = BoyanChain::new(&BoyanChainParams {
+            n: 13,
+            time_limit: 3,
+        })
+        .unwrap();
         env.reset(None);
         assert!(!env.step(0).unwrap().truncated);
         assert!(!env.step(0).unwrap().truncated);

@@ -9,8 +9,6 @@
 //!
 //! Implement [`Environment`] for your own domain and every agent of emrl runs on it.
 
-
-
 use thiserror::Error;
 
 /// Box-shaped observation bounds, per dimension (`low[i] <= s[i] <= high[i]`).
@@ -22,7 +20,11 @@ pub struct Bounds {
 
 impl Bounds {
     pub fn new(low: Vec<f64>, high: Vec<f64>) -> Self {
-        assert_eq!(low.len(), high.len(), "bounds: low and high differ in length");
+        assert_eq!(
+            low.len(),
+            high.len(),
+            "bounds: low and high differ in length"
+        );
         Bounds { low, high }
     }
     /// Number of dimensions.
@@ -36,7 +38,9 @@ impl Bounds {
     /// Whether `s` has the right length and lies inside the box.
     pub fn contains(&self, s: &[f64]) -> bool {
         s.len() == self.dim()
-            && s.iter().zip(self.low.iter().zip(&self.high)).all(|(v, (lo, hi))| v.is_finite() && v >= lo && v <= hi)
+            && s.iter()
+                .zip(self.low.iter().zip(&self.high))
+                .all(|(v, (lo, hi))| v.is_finite() && v >= lo && v <= hi)
     }
 }
 
@@ -136,13 +140,13 @@ pub mod boyan_chain;
 pub mod mountain_car;
 pub mod policy;
 pub mod puddle_world;
-pub mod robot_nav;
 pub mod registry;
+pub mod robot_nav;
 pub mod rollout;
 
 pub use boyan_chain::{BoyanChain, BoyanChainParams};
 pub use mountain_car::{MountainCar, MountainCarParams};
-pub use puddle_world::{PuddleWorld, PuddleWorldParams};
 pub use policy::UniformPolicy;
+pub use puddle_world::{PuddleWorld, PuddleWorldParams};
 pub use registry::{DomainError, DomainSpec, ENV_NAMES};
 pub use rollout::{rollout, RolloutError, StepRecord};

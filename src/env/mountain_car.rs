@@ -70,7 +70,10 @@ impl MountainCarParams {
             Some(t) => check_at_least("time_limit", t, 1)?,
             None => self.variant.default_time_limit(),
         };
-        Ok(MountainCarConfig { variant: self.variant, time_limit })
+        Ok(MountainCarConfig {
+            variant: self.variant,
+            time_limit,
+        })
     }
 }
 
@@ -105,7 +108,10 @@ impl MountainCar {
         let config = params.check()?;
         let mut env = MountainCar {
             config,
-            bounds: Bounds::new(vec![MIN_POSITION, -MAX_SPEED], vec![MAX_POSITION, MAX_SPEED]),
+            bounds: Bounds::new(
+                vec![MIN_POSITION, -MAX_SPEED],
+                vec![MAX_POSITION, MAX_SPEED],
+            ),
             rng: rng_from_seed(0),
             state: [0.0, 0.0],
             steps: 0,
@@ -145,7 +151,10 @@ impl Environment for MountainCar {
 
     fn step(&mut self, action: usize) -> Result<Outcome, EnvError> {
         if action >= 3 {
-            return Err(EnvError::InvalidAction { action, num_actions: 3 });
+            return Err(EnvError::InvalidAction {
+                action,
+                num_actions: 3,
+            });
         }
         if self.done {
             return Err(EnvError::NeedsReset);
@@ -160,7 +169,12 @@ impl Environment for MountainCar {
         };
         let truncated = !terminated && self.steps >= self.config.time_limit;
         self.done = terminated || truncated;
-        Ok(Outcome { observation: self.state.to_vec(), reward, terminated, truncated })
+        Ok(Outcome {
+            observation: self.state.to_vec(),
+            reward,
+            terminated,
+            truncated,
+        })
     }
 
     fn num_actions(&self) -> usize {
@@ -185,7 +199,9 @@ impl Environment for MountainCar {
         if !self.bounds.contains(state) {
             return Err(EnvError::InvalidState {
                 state: state.to_vec(),
-                reason: "a mountain-car state is [x, v] with x in [-1.2, 0.6] and v in [-0.07, 0.07]".into(),
+                reason:
+                    "a mountain-car state is [x, v] with x in [-1.2, 0.6] and v in [-0.07, 0.07]"
+                        .into(),
             });
         }
         if self.is_goal(state[0], state[1]) {
@@ -210,7 +226,11 @@ mod tests {
     use super::*;
 
     fn car(variant: Variant) -> MountainCar {
-        MountainCar::new(&MountainCarParams { variant, time_limit: None }).unwrap()
+        MountainCar::new(&MountainCarParams {
+            variant,
+            time_limit: None,
+        })
+        .unwrap()
     }
 
     fn from(env: &mut MountainCar, s: [f64; 2]) {
@@ -351,7 +371,11 @@ mod tests {
     #[test]
     fn gymnasium_trajectories_match() {
         // A: a fixed action sequence, ending at the goal on step 110.
-        let mut env = MountainCar::new(&MountainCarParams { variant: Variant::Gymnasium, time_limit: Some(1000) }).unwrap();
+        let mut env = MountainCar::new(&MountainCarParams {
+            variant: Variant::Gymnasium,
+            time_limit: Some(1000),
+        })
+        .unwrap();
         from(&mut env, [-0.5, 0.0]);
         let actions: Vec<usize> = [vec![2; 30], vec![0; 30], vec![2; 40], vec![1; 20]].concat();
         let mut states = Vec::new();
@@ -371,7 +395,15 @@ mod tests {
         from(&mut env, [-0.5, 0.0]);
         let mut states = Vec::new();
         for t in 1..=160 {
-            let a = if t <= 100 { if env.state()[1] >= 0.0 { 2 } else { 0 } } else { 0 };
+            let a = if t <= 100 {
+                if env.state()[1] >= 0.0 {
+                    2
+                } else {
+                    0
+                }
+            } else {
+                0
+            };
             let o = env.step(a).unwrap();
             assert!(!o.terminated && !o.truncated);
             states.push((o.observation[0], o.observation[1]));
@@ -414,7 +446,10 @@ mod tests {
             lo = lo.min(s[0]);
             hi = hi.max(s[0]);
         }
-        assert!(lo < -1.15 && hi > 0.45, "rl-glue starts span [-1.2, 0.5): {lo} {hi}");
+        assert!(
+            lo < -1.15 && hi > 0.45,
+            "rl-glue starts span [-1.2, 0.5): {lo} {hi}"
+        );
         let mut env = car(Variant::Gymnasium);
         let (mut lo, mut hi) = (1.0f64, -2.0f64);
         for _ in 0..5000 {
@@ -446,11 +481,21 @@ mod tests {
             }
         }
         assert_eq!(n, 200);
-        let e = MountainCar::new(&MountainCarParams { variant: Variant::RlGlue, time_limit: Some(0) }).unwrap_err();
+        let e = MountainCar::new(&MountainCarParams {
+            variant: Variant::RlGlue,
+            time_limit: Some(0),
+        })
+        .unwrap_err();
         assert_eq!(e.field, "time_limit");
         let mut env = car(Variant::RlGlue);
         assert!(env.set_state(&[-1.3, 0.0]).is_err());
         assert!(env.set_state(&[0.0, 0.08]).is_err());
-        assert!(matches!(env.step(3), Err(EnvError::InvalidAction { action: 3, num_actions: 3 })));
+        assert!(matches!(
+            env.step(3),
+            Err(EnvError::InvalidAction {
+                action: 3,
+                num_actions: 3
+            })
+        ));
     }
 }

@@ -23,7 +23,11 @@ impl<E: Environment> UniformPolicy<E> {
     /// every `reset(Some(seed))`, as the inner environment is).
     pub fn new(inner: E, seed: u64) -> Self {
         let name = format!("{}+uniform-policy", inner.name());
-        UniformPolicy { inner, rng: rng_from_seed(policy_seed(seed)), name }
+        UniformPolicy {
+            inner,
+            rng: rng_from_seed(policy_seed(seed)),
+            name,
+        }
     }
 
     /// The wrapped environment.
@@ -49,7 +53,10 @@ impl<E: Environment> Environment for UniformPolicy<E> {
     /// The only action is 0: "follow the policy".
     fn step(&mut self, action: usize) -> Result<Outcome, EnvError> {
         if action != 0 {
-            return Err(EnvError::InvalidAction { action, num_actions: 1 });
+            return Err(EnvError::InvalidAction {
+                action,
+                num_actions: 1,
+            });
         }
         let a = self.rng.gen_range(0..self.inner.num_actions());
         self.inner.step(a)
@@ -87,7 +94,11 @@ mod tests {
 
     #[test]
     fn thirteen_chain_moves_one_or_two_with_probability_half() {
-        let chain = BoyanChain::new(&BoyanChainParams { n: 13, time_limit: 1000 }).unwrap();
+        let chain = BoyanChain::new(&BoyanChainParams {
+            n: 13,
+            time_limit: 1000,
+        })
+        .unwrap();
         let mut mrp = UniformPolicy::new(chain, 3);
         assert_eq!(mrp.num_actions(), 1);
         assert_eq!(mrp.name(), "boyan-chain+uniform-policy");
@@ -113,7 +124,13 @@ mod tests {
         mrp.set_state(&[2.0]).unwrap();
         assert_eq!(mrp.step(0).unwrap().observation, vec![1.0]);
         assert!(mrp.step(0).unwrap().terminated);
-        assert!(matches!(mrp.step(1), Err(EnvError::InvalidAction { action: 1, num_actions: 1 })));
+        assert!(matches!(
+            mrp.step(1),
+            Err(EnvError::InvalidAction {
+                action: 1,
+                num_actions: 1
+            })
+        ));
     }
 
     #[test]
@@ -143,9 +160,12 @@ mod tests {
     #[test]
     fn seeded_runs_repeat() {
         let run = |seed| {
-            let mut mrp = UniformPolicy::new(BoyanChain::new(&BoyanChainParams::default()).unwrap(), 0);
+            let mut mrp =
+                UniformPolicy::new(BoyanChain::new(&BoyanChainParams::default()).unwrap(), 0);
             mrp.reset(Some(seed));
-            (0..12).map(|_| mrp.step(0).map(|o| o.observation[0]).unwrap_or(-1.0)).collect::<Vec<_>>()
+            (0..12)
+                .map(|_| mrp.step(0).map(|o| o.observation[0]).unwrap_or(-1.0))
+                .collect::<Vec<_>>()
         };
         assert_eq!(run(5), run(5));
         assert_ne!(run(5), run(6));

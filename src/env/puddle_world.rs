@@ -25,7 +25,8 @@ pub const PUDDLE_COST: f64 = 400.0;
 /// The goal is `x ≥ GOAL ∧ y ≥ GOAL`.
 pub const GOAL: f64 = 0.95;
 /// The puddles' segments, `((x1, y1), (x2, y2))`.
-pub const PUDDLES: [((f64, f64), (f64, f64)); 2] = [((0.10, 0.75), (0.45, 0.75)), ((0.45, 0.40), (0.45, 0.80))];
+pub const PUDDLES: [((f64, f64), (f64, f64)); 2] =
+    [((0.10, 0.75), (0.45, 0.75)), ((0.45, 0.40), (0.45, 0.80))];
 
 /// Parameters of Puddle World (the `[domain]` table with `env = "puddle-world"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -44,7 +45,11 @@ pub struct PuddleWorldParams {
 
 impl Default for PuddleWorldParams {
     fn default() -> Self {
-        PuddleWorldParams { noise: 0.01, time_limit: 1000, start: None }
+        PuddleWorldParams {
+            noise: 0.01,
+            time_limit: 1000,
+            start: None,
+        }
     }
 }
 
@@ -54,7 +59,9 @@ impl PuddleWorldParams {
         check_non_negative("noise", self.noise)?;
         check_at_least("time_limit", self.time_limit, 1)?;
         if let Some([x, y]) = self.start {
-            let inside = [x, y].iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v));
+            let inside = [x, y]
+                .iter()
+                .all(|v| v.is_finite() && (0.0..=1.0).contains(v));
             if !inside || in_goal(x, y) {
                 return Err(ParamError::new(
                     "start",
@@ -76,7 +83,11 @@ pub fn in_goal(x: f64, y: f64) -> bool {
 fn segment_distance((px, py): (f64, f64), (ax, ay): (f64, f64), (bx, by): (f64, f64)) -> f64 {
     let (dx, dy) = (bx - ax, by - ay);
     let len2 = dx * dx + dy * dy;
-    let t = if len2 > 0.0 { (((px - ax) * dx + (py - ay) * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if len2 > 0.0 {
+        (((px - ax) * dx + (py - ay) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let (cx, cy) = (ax + t * dx, ay + t * dy);
     ((px - cx).powi(2) + (py - cy).powi(2)).sqrt()
 }
@@ -161,7 +172,12 @@ impl Environment for PuddleWorld {
             1 => (-STEP, 0.0),
             2 => (0.0, STEP),
             3 => (0.0, -STEP),
-            _ => return Err(EnvError::InvalidAction { action, num_actions: 4 }),
+            _ => {
+                return Err(EnvError::InvalidAction {
+                    action,
+                    num_actions: 4,
+                })
+            }
         };
         if self.done {
             return Err(EnvError::NeedsReset);
@@ -181,7 +197,12 @@ impl Environment for PuddleWorld {
         let terminated = in_goal(x, y);
         let truncated = !terminated && self.steps >= self.params.time_limit;
         self.done = terminated || truncated;
-        Ok(Outcome { observation: self.pos.to_vec(), reward: reward_at(x, y), terminated, truncated })
+        Ok(Outcome {
+            observation: self.pos.to_vec(),
+            reward: reward_at(x, y),
+            terminated,
+            truncated,
+        })
     }
 
     fn num_actions(&self) -> usize {
@@ -212,7 +233,8 @@ impl Environment for PuddleWorld {
         if in_goal(state[0], state[1]) {
             return Err(EnvError::InvalidState {
                 state: state.to_vec(),
-                reason: "the point is in the goal (x ≥ 0.95 and y ≥ 0.95), which is terminal".into(),
+                reason: "the point is in the goal (x ≥ 0.95 and y ≥ 0.95), which is terminal"
+                    .into(),
             });
         }
         self.pos = [state[0], state[1]];
@@ -231,7 +253,11 @@ mod tests {
     use super::*;
 
     fn world(noise: f64) -> PuddleWorld {
-        PuddleWorld::new(&PuddleWorldParams { noise, ..Default::default() }).unwrap()
+        PuddleWorld::new(&PuddleWorldParams {
+            noise,
+            ..Default::default()
+        })
+        .unwrap()
     }
 
     /// Moves deterministically from `from` with `action` and returns the outcome.
@@ -289,11 +315,26 @@ mod tests {
         assert!(close(o.observation[1], 0.15));
         assert!(close(o.reward, -1.0));
         // Walls: moves past the edge stop at it.
-        assert_eq!(step_from(&mut env, [0.02, 0.5], 1).observation, vec![0.0, 0.5]);
-        assert_eq!(step_from(&mut env, [0.98, 0.5], 0).observation, vec![1.0, 0.5]);
-        assert_eq!(step_from(&mut env, [0.5, 0.01], 3).observation, vec![0.5, 0.0]);
-        assert_eq!(step_from(&mut env, [0.5, 0.99], 2).observation, vec![0.5, 1.0]);
-        assert_eq!(step_from(&mut env, [0.0, 0.0], 1).observation, vec![0.0, 0.0]);
+        assert_eq!(
+            step_from(&mut env, [0.02, 0.5], 1).observation,
+            vec![0.0, 0.5]
+        );
+        assert_eq!(
+            step_from(&mut env, [0.98, 0.5], 0).observation,
+            vec![1.0, 0.5]
+        );
+        assert_eq!(
+            step_from(&mut env, [0.5, 0.01], 3).observation,
+            vec![0.5, 0.0]
+        );
+        assert_eq!(
+            step_from(&mut env, [0.5, 0.99], 2).observation,
+            vec![0.5, 1.0]
+        );
+        assert_eq!(
+            step_from(&mut env, [0.0, 0.0], 1).observation,
+            vec![0.0, 0.0]
+        );
         // Into a puddle: the reward is taken at the new position.
         let o = step_from(&mut env, [0.3, 0.70], 2);
         assert!(close(o.reward, -41.0));
@@ -351,23 +392,44 @@ mod tests {
         // Mean 0.5 (minus a hair for the excluded goal corner); sd of the mean ≈ 0.002.
         assert!((sum[0] / m as f64 - 0.5).abs() < 0.01);
         assert!((sum[1] / m as f64 - 0.5).abs() < 0.01);
-        let fixed = PuddleWorld::new(&PuddleWorldParams { start: Some([0.2, 0.5]), ..Default::default() });
+        let fixed = PuddleWorld::new(&PuddleWorldParams {
+            start: Some([0.2, 0.5]),
+            ..Default::default()
+        });
         assert_eq!(fixed.unwrap().reset(Some(9)), vec![0.2, 0.5]);
     }
 
     #[test]
     fn bad_params_and_states() {
-        let e = PuddleWorld::new(&PuddleWorldParams { noise: -0.1, ..Default::default() }).unwrap_err();
+        let e = PuddleWorld::new(&PuddleWorldParams {
+            noise: -0.1,
+            ..Default::default()
+        })
+        .unwrap_err();
         assert_eq!(e.field, "noise");
-        let e = PuddleWorld::new(&PuddleWorldParams { start: Some([0.97, 0.99]), ..Default::default() }).unwrap_err();
+        let e = PuddleWorld::new(&PuddleWorldParams {
+            start: Some([0.97, 0.99]),
+            ..Default::default()
+        })
+        .unwrap_err();
         assert_eq!(e.field, "start");
-        let e = PuddleWorld::new(&PuddleWorldParams { start: Some([1.5, 0.2]), ..Default::default() }).unwrap_err();
+        let e = PuddleWorld::new(&PuddleWorldParams {
+            start: Some([1.5, 0.2]),
+            ..Default::default()
+        })
+        .unwrap_err();
         assert_eq!(e.field, "start");
         let mut env = world(0.0);
         assert!(env.set_state(&[1.1, 0.5]).is_err());
         assert!(env.set_state(&[0.96, 0.96]).is_err());
         assert!(env.set_state(&[0.5]).is_err());
-        assert!(matches!(env.step(4), Err(EnvError::InvalidAction { action: 4, num_actions: 4 })));
+        assert!(matches!(
+            env.step(4),
+            Err(EnvError::InvalidAction {
+                action: 4,
+                num_actions: 4
+            })
+        ));
     }
 
     /// The noise-free optimal return from (0.2, 0.5), by dynamic programming over
@@ -394,7 +456,12 @@ mod tests {
                 for (a, entry) in cell.iter_mut().enumerate() {
                     env.set_state(&p).unwrap();
                     let o = env.step(a).unwrap();
-                    *entry = (index(o.observation[0]), index(o.observation[1]), o.reward, o.terminated);
+                    *entry = (
+                        index(o.observation[0]),
+                        index(o.observation[1]),
+                        o.reward,
+                        o.terminated,
+                    );
                 }
             }
         }
@@ -421,13 +488,20 @@ mod tests {
         let ret = v[4][10];
         // The DP gives exactly −31 (a 32-step detour round the puddles; a plain-Python
         // DP with the spec's formulas gives −31 too).
-        assert!((ret + 31.0).abs() < 0.5, "optimal return from (0.2, 0.5): {ret}");
+        assert!(
+            (ret + 31.0).abs() < 0.5,
+            "optimal return from (0.2, 0.5): {ret}"
+        );
     }
 
     #[test]
     fn time_limit_truncates() {
-        let mut env = PuddleWorld::new(&PuddleWorldParams { noise: 0.0, time_limit: 2, start: Some([0.1, 0.1]) })
-            .unwrap();
+        let mut env = PuddleWorld::new(&PuddleWorldParams {
+            noise: 0.0,
+            time_limit: 2,
+            start: Some([0.1, 0.1]),
+        })
+        .unwrap();
         env.reset(None);
         assert!(!env.step(1).unwrap().truncated);
         let o = env.step(1).unwrap();

@@ -13,7 +13,10 @@
 //! and has `fn check(&self) -> Result<_, ParamError>`.
 
 use super::robot_nav::{RobotNavError, RobotNavParams};
-use super::{BoyanChain, BoyanChainParams, Environment, MountainCar, MountainCarParams, PuddleWorld, PuddleWorldParams};
+use super::{
+    BoyanChain, BoyanChainParams, Environment, MountainCar, MountainCarParams, PuddleWorld,
+    PuddleWorldParams,
+};
 use crate::params::{did_you_mean, ParamError};
 use serde::de::{self, DeserializeOwned, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
@@ -25,13 +28,25 @@ use thiserror::Error;
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum DomainError {
     #[error("unknown env '{}'{}; the envs are: {}", found.escape_debug(), hint(suggestion), ENV_NAMES.join(", "))]
-    UnknownEnv { found: String, suggestion: Option<String> },
+    UnknownEnv {
+        found: String,
+        suggestion: Option<String>,
+    },
     #[error("the domain table has no 'env' key (a string, one of: {})", ENV_NAMES.join(", "))]
     MissingEnv,
     #[error("{env}: unknown key '{}'{}; the keys are: {}", key.escape_debug(), hint(suggestion), allowed.join(", "))]
-    UnknownKey { env: String, key: String, suggestion: Option<String>, allowed: Vec<String> },
+    UnknownKey {
+        env: String,
+        key: String,
+        suggestion: Option<String>,
+        allowed: Vec<String>,
+    },
     #[error("{env}.{key}: {message}")]
-    BadValue { env: String, key: String, message: String },
+    BadValue {
+        env: String,
+        key: String,
+        message: String,
+    },
     #[error("{env}: {message}")]
     BadTable { env: String, message: String },
     #[error("{env}: {error}")]
@@ -48,21 +63,33 @@ trait IntoDomainError {
 
 impl IntoDomainError for ParamError {
     fn into_domain_error(self, env: &str) -> DomainError {
-        DomainError::Invalid { env: env.into(), error: self }
+        DomainError::Invalid {
+            env: env.into(),
+            error: self,
+        }
     }
 }
 
 impl IntoDomainError for RobotNavError {
     fn into_domain_error(self, env: &str) -> DomainError {
         match self {
-            RobotNavError::Param(error) => DomainError::Invalid { env: env.into(), error },
-            RobotNavError::Map(e) => DomainError::Map { env: env.into(), message: e.to_string() },
+            RobotNavError::Param(error) => DomainError::Invalid {
+                env: env.into(),
+                error,
+            },
+            RobotNavError::Map(e) => DomainError::Map {
+                env: env.into(),
+                message: e.to_string(),
+            },
         }
     }
 }
 
 fn hint(suggestion: &Option<String>) -> String {
-    suggestion.as_ref().map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default()
+    suggestion
+        .as_ref()
+        .map(|s| format!(" (did you mean '{s}'?)"))
+        .unwrap_or_default()
 }
 
 /// Declares the domains once: the enum, the list of names and the per-domain
@@ -145,7 +172,10 @@ impl DomainSpec {
     /// seed to choose one).
     pub fn build(&self) -> Result<Box<dyn Environment>, DomainError> {
         let env = self.env_name();
-        let invalid = |error: ParamError| DomainError::Invalid { env: env.into(), error };
+        let invalid = |error: ParamError| DomainError::Invalid {
+            env: env.into(),
+            error,
+        };
         Ok(match self {
             DomainSpec::BoyanChain(p) => Box::new(BoyanChain::new(p).map_err(invalid)?),
             DomainSpec::PuddleWorld(p) => Box::new(PuddleWorld::new(p).map_err(invalid)?),
@@ -190,17 +220,30 @@ fn parse_params<T: DeserializeOwned>(env: &str, table: &toml::Table) -> Result<T
                         continue;
                     }
                     // toml ends its message with " in `key`"; the key leads ours already.
-                    let message = message.strip_suffix(&format!(" in `{key}`")).unwrap_or(&message).to_owned();
-                    return Err(DomainError::BadValue { env: env.into(), key: key.clone(), message });
+                    let message = message
+                        .strip_suffix(&format!(" in `{key}`"))
+                        .unwrap_or(&message)
+                        .to_owned();
+                    return Err(DomainError::BadValue {
+                        env: env.into(),
+                        key: key.clone(),
+                        message,
+                    });
                 }
             }
-            Err(DomainError::BadTable { env: env.into(), message: one_line(&whole) })
+            Err(DomainError::BadTable {
+                env: env.into(),
+                message: one_line(&whole),
+            })
         }
     }
 }
 
 fn one_line(e: &impl fmt::Display) -> String {
-    e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")
+    e.to_string()
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// The field names of a struct with derived `Deserialize`, read from the
@@ -265,16 +308,37 @@ mod tests {
             assert!(env.bounds().contains(&s), "{name}: {s:?}");
             assert!(!DomainSpec::keys(name).unwrap().is_empty());
         }
-        assert_eq!(DomainSpec::keys("puddle-world").unwrap(), &["noise", "time_limit", "start"]);
+        assert_eq!(
+            DomainSpec::keys("puddle-world").unwrap(),
+            &["noise", "time_limit", "start"]
+        );
     }
 
     #[test]
     fn domain_tables_parse_and_round_trip() {
-        let spec = DomainSpec::from_domain_table(&table("env = 'mountain-car'\nvariant = 'gymnasium'")).unwrap();
-        assert_eq!(spec, DomainSpec::MountainCar(MountainCarParams { variant: Variant::Gymnasium, time_limit: None }));
+        let spec =
+            DomainSpec::from_domain_table(&table("env = 'mountain-car'\nvariant = 'gymnasium'"))
+                .unwrap();
+        assert_eq!(
+            spec,
+            DomainSpec::MountainCar(MountainCarParams {
+                variant: Variant::Gymnasium,
+                time_limit: None
+            })
+        );
         assert_eq!(spec.build().unwrap().time_limit(), Some(200));
-        let spec = DomainSpec::from_domain_table(&table("env = 'puddle-world'\nnoise = 0\nstart = [0.2, 0.5]")).unwrap();
-        assert_eq!(spec, DomainSpec::PuddleWorld(PuddleWorldParams { noise: 0.0, time_limit: 1000, start: Some([0.2, 0.5]) }));
+        let spec = DomainSpec::from_domain_table(&table(
+            "env = 'puddle-world'\nnoise = 0\nstart = [0.2, 0.5]",
+        ))
+        .unwrap();
+        assert_eq!(
+            spec,
+            DomainSpec::PuddleWorld(PuddleWorldParams {
+                noise: 0.0,
+                time_limit: 1000,
+                start: Some([0.2, 0.5])
+            })
+        );
         // Serialize (tagged by env) and read back through Deserialize.
         let text = toml::to_string(&spec).unwrap();
         assert!(text.contains("env = \"puddle-world\""), "{text}");
@@ -286,42 +350,82 @@ mod tests {
             domain: DomainSpec,
         }
         let f: File = toml::from_str("[domain]\nenv = 'boyan-chain'\nn = 98").unwrap();
-        assert_eq!(f.domain, DomainSpec::BoyanChain(BoyanChainParams { n: 98, time_limit: 1000 }));
-        let err = toml::from_str::<File>("[domain]\nenv = 'boyan-chain'\nsize = 98").err().unwrap();
+        assert_eq!(
+            f.domain,
+            DomainSpec::BoyanChain(BoyanChainParams {
+                n: 98,
+                time_limit: 1000
+            })
+        );
+        let err = toml::from_str::<File>("[domain]\nenv = 'boyan-chain'\nsize = 98")
+            .err()
+            .unwrap();
         assert!(err.to_string().contains("unknown key 'size'"), "{err}");
     }
 
     #[test]
     fn robot_nav_is_registered_and_map_errors_name_the_file() {
-        let spec = DomainSpec::from_table("robot-nav", &table("map = \"s2\"\nradius = 0.3")).unwrap();
+        let spec =
+            DomainSpec::from_table("robot-nav", &table("map = \"s2\"\nradius = 0.3")).unwrap();
         let env = spec.build().unwrap();
         assert_eq!(env.num_actions(), 8);
         assert_eq!(env.bounds().high, vec![20.0, 15.0]);
-        let e = DomainSpec::from_table("robot-nav", &table("map = \"/nonexistent/m.yaml\"")).unwrap_err();
+        let e = DomainSpec::from_table("robot-nav", &table("map = \"/nonexistent/m.yaml\""))
+            .unwrap_err();
         assert!(matches!(&e, DomainError::Map { .. }), "{e}");
         assert!(e.to_string().contains("/nonexistent/m.yaml"), "{e}");
         let e = DomainSpec::from_table("robot-nav", &table("radius = -1")).unwrap_err();
-        assert!(matches!(&e, DomainError::Invalid { error, .. } if error.field == "radius"), "{e}");
+        assert!(
+            matches!(&e, DomainError::Invalid { error, .. } if error.field == "radius"),
+            "{e}"
+        );
     }
 
     #[test]
     fn errors_name_the_problem() {
         let e = DomainSpec::from_table("puddle-wrld", &toml::Table::new()).unwrap_err();
-        assert_eq!(e, DomainError::UnknownEnv { found: "puddle-wrld".into(), suggestion: Some("puddle-world".into()) });
+        assert_eq!(
+            e,
+            DomainError::UnknownEnv {
+                found: "puddle-wrld".into(),
+                suggestion: Some("puddle-world".into())
+            }
+        );
         assert!(e.to_string().contains("did you mean 'puddle-world'"));
         let e = DomainSpec::from_table("puddle-world", &table("nosie = 0.1")).unwrap_err();
-        assert!(matches!(&e, DomainError::UnknownKey { key, suggestion: Some(s), .. } if key == "nosie" && s == "noise"));
+        assert!(
+            matches!(&e, DomainError::UnknownKey { key, suggestion: Some(s), .. } if key == "nosie" && s == "noise")
+        );
         assert!(e.to_string().contains("did you mean 'noise'"), "{e}");
         let e = DomainSpec::from_table("mountain-car", &table("variant = 'gym'")).unwrap_err();
-        assert!(matches!(&e, DomainError::BadValue { key, .. } if key == "variant"), "{e}");
-        assert!(e.to_string().contains("rl-glue") && e.to_string().contains("gymnasium"), "{e}");
-        let e = DomainSpec::from_table("boyan-chain", &table("n = -1\ntime_limit = 5")).unwrap_err();
-        assert!(matches!(&e, DomainError::BadValue { key, .. } if key == "n"), "{e}");
+        assert!(
+            matches!(&e, DomainError::BadValue { key, .. } if key == "variant"),
+            "{e}"
+        );
+        assert!(
+            e.to_string().contains("rl-glue") && e.to_string().contains("gymnasium"),
+            "{e}"
+        );
+        let e =
+            DomainSpec::from_table("boyan-chain", &table("n = -1\ntime_limit = 5")).unwrap_err();
+        assert!(
+            matches!(&e, DomainError::BadValue { key, .. } if key == "n"),
+            "{e}"
+        );
         let e = DomainSpec::from_table("boyan-chain", &table("n = 2")).unwrap_err();
-        assert!(matches!(&e, DomainError::Invalid { error, .. } if error.field == "n"), "{e}");
+        assert!(
+            matches!(&e, DomainError::Invalid { error, .. } if error.field == "n"),
+            "{e}"
+        );
         let e = DomainSpec::from_table("puddle-world", &table("noise = -0.5")).unwrap_err();
-        assert_eq!(e.to_string(), "puddle-world: noise: found -0.5, allowed a finite number >= 0");
-        assert_eq!(DomainSpec::from_domain_table(&table("noise = 1")), Err(DomainError::MissingEnv));
+        assert_eq!(
+            e.to_string(),
+            "puddle-world: noise: found -0.5, allowed a finite number >= 0"
+        );
+        assert_eq!(
+            DomainSpec::from_domain_table(&table("noise = 1")),
+            Err(DomainError::MissingEnv)
+        );
     }
 
     #[test]
@@ -332,6 +436,11 @@ mod tests {
         clone_send::<PuddleWorld>();
         clone_send::<MountainCar>();
         clone_send::<DomainSpec>();
-        send(&DomainSpec::from_table("boyan-chain", &toml::Table::new()).unwrap().build().unwrap());
+        send(
+            &DomainSpec::from_table("boyan-chain", &toml::Table::new())
+                .unwrap()
+                .build()
+                .unwrap(),
+        );
     }
 }

@@ -26,9 +26,18 @@ pub struct StepRecord {
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum RolloutError {
     #[error("action {action} (number {index} in the list, from 1) is out of range: {env} has {num_actions} actions (0..{num_actions})")]
-    InvalidAction { index: usize, action: usize, env: String, num_actions: usize },
+    InvalidAction {
+        index: usize,
+        action: usize,
+        env: String,
+        num_actions: usize,
+    },
     #[error("start {start:?} is not allowed for {env}: {reason}")]
-    InvalidStart { start: Vec<f64>, env: String, reason: String },
+    InvalidStart {
+        start: Vec<f64>,
+        env: String,
+        reason: String,
+    },
     #[error("{env}: {error}")]
     Env { env: String, error: EnvError },
 }
@@ -44,21 +53,34 @@ pub fn rollout(
 ) -> Result<Vec<StepRecord>, RolloutError> {
     let num_actions = env.num_actions();
     if let Some((index, &action)) = actions.iter().enumerate().find(|(_, &a)| a >= num_actions) {
-        return Err(RolloutError::InvalidAction { index: index + 1, action, env: env.name().into(), num_actions });
+        return Err(RolloutError::InvalidAction {
+            index: index + 1,
+            action,
+            env: env.name().into(),
+            num_actions,
+        });
     }
     let mut state = env.reset(seed);
     if let Some(start) = start {
         env.set_state(start).map_err(|e| match e {
-            EnvError::InvalidState { reason, .. } => {
-                RolloutError::InvalidStart { start: start.to_vec(), env: env.name().into(), reason }
-            }
-            other => RolloutError::Env { env: env.name().into(), error: other },
+            EnvError::InvalidState { reason, .. } => RolloutError::InvalidStart {
+                start: start.to_vec(),
+                env: env.name().into(),
+                reason,
+            },
+            other => RolloutError::Env {
+                env: env.name().into(),
+                error: other,
+            },
         })?;
         state = env.state().to_vec();
     }
     let mut records = Vec::with_capacity(actions.len());
     for (t, &action) in actions.iter().enumerate() {
-        let o = env.step(action).map_err(|error| RolloutError::Env { env: env.name().into(), error })?;
+        let o = env.step(action).map_err(|error| RolloutError::Env {
+            env: env.name().into(),
+            error,
+        })?;
         let done = o.terminated || o.truncated;
         records.push(StepRecord {
             t,
@@ -101,7 +123,15 @@ mod tests {
         assert_eq!(a, b);
         assert_eq!(a.len(), 4);
         let e = rollout(&mut env, Some(4), None, &[0, 4]).unwrap_err();
-        assert!(matches!(e, RolloutError::InvalidAction { index: 2, action: 4, num_actions: 4, .. }));
+        assert!(matches!(
+            e,
+            RolloutError::InvalidAction {
+                index: 2,
+                action: 4,
+                num_actions: 4,
+                ..
+            }
+        ));
         let e = rollout(&mut env, None, Some(&[1.5, 0.5]), &[0]).unwrap_err();
         assert!(matches!(e, RolloutError::InvalidStart { .. }), "{e}");
     }

@@ -5,18 +5,20 @@
 //! factories the runner uses. A Rust user can bypass both and hand the runner
 //! their own factories (see [`super::runner::Setup`]).
 
-use super::runner::{AgentFactory, Setup, ValueReference};
 use super::runner::MapRaster;
+use super::runner::{AgentFactory, Setup, ValueReference};
 use super::spec::{ExperimentError, ExperimentSpec, Measure, MethodEntry};
-use crate::env::boyan_chain::random_policy_value;
-use crate::env::robot_nav::{action_heading, RobotNav, RobotNavConfig, RobotNavParams, ACTION_NAMES};
-use crate::env::{DomainSpec, UniformPolicy};
 use crate::agent::lstd::{LstdAgent, LstdParams};
 use crate::agent::online_em::{OnlineEmAgent, OnlineEmParams};
 use crate::agent::online_lspi::{OnlineLspiAgent, OnlineLspiParams};
 use crate::agent::random::{RandomAgent, RandomParams};
 use crate::agent::Agent;
+use crate::env::boyan_chain::random_policy_value;
+use crate::env::robot_nav::{
+    action_heading, RobotNav, RobotNavConfig, RobotNavParams, ACTION_NAMES,
+};
 use crate::env::{Bounds, Environment};
+use crate::env::{DomainSpec, UniformPolicy};
 use serde::de::DeserializeOwned;
 
 /// Methods known to this registry.
@@ -30,8 +32,13 @@ fn params<P: DeserializeOwned>(method: &str, table: &toml::Table) -> Result<P, S
 }
 
 /// Builds the agent `method` with `params` for an environment with `bounds` and `num_actions`.
-pub fn build_agent(method: &str, table: &toml::Table, bounds: &Bounds, num_actions: usize, seed: u64)
-    -> Result<Box<dyn Agent>, String> {
+pub fn build_agent(
+    method: &str,
+    table: &toml::Table,
+    bounds: &Bounds,
+    num_actions: usize,
+    seed: u64,
+) -> Result<Box<dyn Agent>, String> {
     match method {
         "random" => {
             let p: RandomParams = params(method, table)?;
@@ -39,19 +46,33 @@ pub fn build_agent(method: &str, table: &toml::Table, bounds: &Bounds, num_actio
         }
         "lstd" => {
             let p: LstdParams = params(method, table)?;
-            Ok(Box::new(LstdAgent::new(&p, bounds, num_actions, seed).map_err(|e| format!("[methods.params] of 'lstd': {e}"))?))
+            Ok(Box::new(
+                LstdAgent::new(&p, bounds, num_actions, seed)
+                    .map_err(|e| format!("[methods.params] of 'lstd': {e}"))?,
+            ))
         }
         "online-em" => {
             let p: OnlineEmParams = params(method, table)?;
-            Ok(Box::new(OnlineEmAgent::new(&p, bounds, num_actions, seed).map_err(|e| format!("[methods.params] of 'online-em': {e}"))?))
+            Ok(Box::new(
+                OnlineEmAgent::new(&p, bounds, num_actions, seed)
+                    .map_err(|e| format!("[methods.params] of 'online-em': {e}"))?,
+            ))
         }
         "online-lspi" => {
             let p: OnlineLspiParams = params(method, table)?;
-            Ok(Box::new(OnlineLspiAgent::new(&p, bounds, num_actions, seed).map_err(|e| format!("[methods.params] of 'online-lspi': {e}"))?))
+            Ok(Box::new(
+                OnlineLspiAgent::new(&p, bounds, num_actions, seed)
+                    .map_err(|e| format!("[methods.params] of 'online-lspi': {e}"))?,
+            ))
         }
         other => {
-            let hint = crate::params::did_you_mean(other, METHODS).map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default();
-            Err(format!("unknown method '{other}'{hint}; known methods: {}", METHODS.join(", ")))
+            let hint = crate::params::did_you_mean(other, METHODS)
+                .map(|s| format!(" (did you mean '{s}'?)"))
+                .unwrap_or_default();
+            Err(format!(
+                "unknown method '{other}'{hint}; known methods: {}",
+                METHODS.join(", ")
+            ))
         }
     }
 }
@@ -80,22 +101,43 @@ impl Domain {
 /// `file` names the experiment file in errors; a relative robot map path is
 /// relative to the file's folder when the file exists on disk.
 pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError> {
-    let bad = |field: &str, message: String| ExperimentError::Invalid { file: file.to_string(), field: field.to_string(), message };
-    let env_name = spec.domain.get("env").and_then(|v| v.as_str()).unwrap_or("");
+    let bad = |field: &str, message: String| ExperimentError::Invalid {
+        file: file.to_string(),
+        field: field.to_string(),
+        message,
+    };
+    let env_name = spec
+        .domain
+        .get("env")
+        .and_then(|v| v.as_str())
+        .unwrap_or("");
     let domain = if env_name == "robot-nav" {
         let mut rest = spec.domain.clone();
         rest.remove("env");
-        let p: RobotNavParams = toml::Value::Table(rest).try_into().map_err(|e| bad("domain", format!("robot-nav: {}", e.to_string().trim())))?;
-        let base = std::path::Path::new(file).parent().filter(|d| d.is_dir() && std::path::Path::new(file).is_file());
-        Domain::Robot(p.check_relative_to(base).map_err(|e| bad("domain", e.to_string()))?)
+        let p: RobotNavParams = toml::Value::Table(rest)
+            .try_into()
+            .map_err(|e| bad("domain", format!("robot-nav: {}", e.to_string().trim())))?;
+        let base = std::path::Path::new(file)
+            .parent()
+            .filter(|d| d.is_dir() && std::path::Path::new(file).is_file());
+        Domain::Robot(
+            p.check_relative_to(base)
+                .map_err(|e| bad("domain", e.to_string()))?,
+        )
     } else {
-        let d = DomainSpec::from_domain_table(&spec.domain).map_err(|e| bad("domain", e.to_string()))?;
+        let d = DomainSpec::from_domain_table(&spec.domain)
+            .map_err(|e| bad("domain", e.to_string()))?;
         Domain::Spec(d)
     };
     let policy = match spec.policy.as_deref() {
         None => None,
         Some("uniform-random") => Some("uniform-random"),
-        Some(other) => return Err(bad("policy", format!("found '{other}', allowed one of: {}", POLICIES.join(", ")))),
+        Some(other) => {
+            return Err(bad(
+                "policy",
+                format!("found '{other}', allowed one of: {}", POLICIES.join(", ")),
+            ))
+        }
     };
     let reference = match (&spec.measure, &domain, policy) {
         (Measure::Rmse, Domain::Spec(DomainSpec::BoyanChain(p)), Some("uniform-random")) => {
@@ -114,16 +156,30 @@ pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError
         Domain::Robot(c) => {
             let g = c.grid();
             let ext = g.extent();
-            let blocked = (0..g.height()).map(|iy| (0..g.width()).map(|ix| g.is_occupied(ix, iy)).collect()).collect();
-            let dirs = (0..ACTION_NAMES.len()).map(|a| [action_heading(a).cos(), action_heading(a).sin()]).collect();
-            let map = MapRaster { bounds: Bounds::new(vec![ext.xmin, ext.ymin], vec![ext.xmax, ext.ymax]), blocked, target: Some(c.target().to_array()) };
+            let blocked = (0..g.height())
+                .map(|iy| (0..g.width()).map(|ix| g.is_occupied(ix, iy)).collect())
+                .collect();
+            let dirs = (0..ACTION_NAMES.len())
+                .map(|a| [action_heading(a).cos(), action_heading(a).sin()])
+                .collect();
+            let map = MapRaster {
+                bounds: Bounds::new(vec![ext.xmin, ext.ymin], vec![ext.xmax, ext.ymax]),
+                blocked,
+                target: Some(c.target().to_array()),
+            };
             (Some(dirs), Some(map))
         }
-        Domain::Spec(DomainSpec::PuddleWorld(_)) => (Some(vec![[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]), None),
+        Domain::Spec(DomainSpec::PuddleWorld(_)) => (
+            Some(vec![[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]),
+            None,
+        ),
         Domain::Spec(_) => (None, None),
     };
     if spec.policy_map.is_some() && policy.is_some() {
-        return Err(bad("policy_map", "a policy map needs a control experiment (no `policy`)".into()));
+        return Err(bad(
+            "policy_map",
+            "a policy map needs a control experiment (no `policy`)".into(),
+        ));
     }
     let make_env: super::runner::EnvFactory = Box::new(move |seed: u64| {
         let env = domain.build(seed)?;
@@ -132,24 +188,41 @@ pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError
             None => env,
         })
     });
-    Ok(Setup { make_env, make_agent: agent_factory(), reference, directions, map })
+    Ok(Setup {
+        make_env,
+        make_agent: agent_factory(),
+        reference,
+        directions,
+        map,
+    })
 }
 
 /// Checks an experiment fully before it runs: builds its domain once and every
 /// method once, so a typo fails at load time with the file and field named.
 pub fn validate(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError> {
     let setup = setup(spec, file)?;
-    let env = (setup.make_env)(0).map_err(|m| ExperimentError::Invalid { file: file.into(), field: "domain".into(), message: m })?;
+    let env = (setup.make_env)(0).map_err(|m| ExperimentError::Invalid {
+        file: file.into(),
+        field: "domain".into(),
+        message: m,
+    })?;
     for (i, m) in spec.methods.iter().enumerate() {
-        (setup.make_agent)(m, env.bounds(), env.num_actions(), 0)
-            .map_err(|msg| ExperimentError::Invalid { file: file.into(), field: format!("methods[{i}]"), message: msg })?;
+        (setup.make_agent)(m, env.bounds(), env.num_actions(), 0).map_err(|msg| {
+            ExperimentError::Invalid {
+                file: file.into(),
+                field: format!("methods[{i}]"),
+                message: msg,
+            }
+        })?;
     }
     Ok(setup)
 }
 
 /// The default agent factory: [`build_agent`] on the entry's method and params.
 pub fn agent_factory() -> AgentFactory {
-    Box::new(|m: &MethodEntry, b: &Bounds, n: usize, seed: u64| build_agent(&m.method, &m.params, b, n, seed))
+    Box::new(|m: &MethodEntry, b: &Bounds, n: usize, seed: u64| {
+        build_agent(&m.method, &m.params, b, n, seed)
+    })
 }
 
 #[cfg(test)]
@@ -165,7 +238,9 @@ mod tests {
         t.insert("epsilon".into(), toml::Value::Float(0.1));
         let e = build_agent("random", &t, &b, 2, 1).err().unwrap();
         assert!(e.contains("epsilon"), "{e}");
-        let e = build_agent("online-emm", &toml::Table::new(), &b, 2, 1).err().unwrap();
+        let e = build_agent("online-emm", &toml::Table::new(), &b, 2, 1)
+            .err()
+            .unwrap();
         assert!(e.contains("did you mean 'online-em'"), "{e}");
     }
 }

@@ -11,23 +11,32 @@ use std::path::Path;
 /// One experiment's entry in the report: its summary, or the error that stopped it.
 pub enum Entry {
     Done(Box<Summary>),
-    Failed { id: String, error: String },
+    Failed {
+        id: String,
+        error: String,
+    },
     /// Not run yet (an interrupted or running `reproduce all`).
-    Pending { id: String },
+    Pending {
+        id: String,
+    },
 }
 
 impl Entry {
     pub fn clone_entry(&self) -> Entry {
         match self {
             Entry::Done(s) => Entry::Done(s.clone()),
-            Entry::Failed { id, error } => Entry::Failed { id: id.clone(), error: error.clone() },
+            Entry::Failed { id, error } => Entry::Failed {
+                id: id.clone(),
+                error: error.clone(),
+            },
             Entry::Pending { id } => Entry::Pending { id: id.clone() },
         }
     }
 }
 
 fn ci(c: Option<[f64; 2]>) -> String {
-    c.map(|[lo, hi]| format!("[{lo:.3}, {hi:.3}]")).unwrap_or_else(|| "n/a (one trial)".into())
+    c.map(|[lo, hi]| format!("[{lo:.3}, {hi:.3}]"))
+        .unwrap_or_else(|| "n/a (one trial)".into())
 }
 
 /// Renders the report (`out` is the results root the plots are relative to).
@@ -40,9 +49,16 @@ pub fn render(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> 
         "emrl {} — {} experiments ({} finished), total run time {:.1} s{}.\n",
         env!("CARGO_PKG_VERSION"),
         entries.len(),
-        entries.iter().filter(|e| matches!(e, Entry::Done(_))).count(),
+        entries
+            .iter()
+            .filter(|e| matches!(e, Entry::Done(_)))
+            .count(),
         total_wall_s,
-        if quick { " (**--quick smoke scale: too few trials and episodes to test any claim**)" } else { "" }
+        if quick {
+            " (**--quick smoke scale: too few trials and episodes to test any claim**)"
+        } else {
+            ""
+        }
     );
     let _ = writeln!(
         s,
@@ -56,9 +72,21 @@ pub fn render(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> 
             Entry::Done(sm) => {
                 let (c, v) = match &sm.check {
                     Some(c) => {
-                        let on = |o: CheckOn| if o == CheckOn::Final { "final" } else { "mean over episodes" };
-                        let other = c.other.map(|(o, v)| format!(" ({}: {})", on(o), v.text())).unwrap_or_default();
-                        (format!("{} vs {}", c.better, c.than), format!("{} ({}){other}", c.verdict.text(), on(c.on)))
+                        let on = |o: CheckOn| {
+                            if o == CheckOn::Final {
+                                "final"
+                            } else {
+                                "mean over episodes"
+                            }
+                        };
+                        let other = c
+                            .other
+                            .map(|(o, v)| format!(" ({}: {})", on(o), v.text()))
+                            .unwrap_or_default();
+                        (
+                            format!("{} vs {}", c.better, c.than),
+                            format!("{} ({}){other}", c.verdict.text(), on(c.on)),
+                        )
                     }
                     None => ("—".into(), "—".into()),
                 };
@@ -98,10 +126,16 @@ fn section(s: &mut String, sm: &Summary, out: &Path) {
         };
         let other = match c.other {
             Some((CheckOn::Final, v)) => format!(" On the final value instead: {}.", v.text()),
-            Some((CheckOn::Mean, v)) => format!(" On the mean over episodes instead: {}.", v.text()),
+            Some((CheckOn::Mean, v)) => {
+                format!(" On the mean over episodes instead: {}.", v.text())
+            }
             None => String::new(),
         };
-        let _ = writeln!(s, "**Check:** {} better than {} — {word} in this run: {}.{other}\n", c.better, c.than, c.explanation);
+        let _ = writeln!(
+            s,
+            "**Check:** {} better than {} — {word} in this run: {}.{other}\n",
+            c.better, c.than, c.explanation
+        );
     }
     let _ = writeln!(
         s,
@@ -140,7 +174,10 @@ fn section(s: &mut String, sm: &Summary, out: &Path) {
     for l in &sm.method_order {
         let p = format!("{}/policy-{l}.png", sm.experiment);
         if out.join(&p).exists() {
-            let _ = writeln!(s, "Greedy policy of `{l}` (trial 0):\n\n![policy {l}]({p})\n");
+            let _ = writeln!(
+                s,
+                "Greedy policy of `{l}` (trial 0):\n\n![policy {l}]({p})\n"
+            );
         }
     }
     let _ = writeln!(
@@ -152,15 +189,26 @@ fn section(s: &mut String, sm: &Summary, out: &Path) {
         if sm.quick { " (--quick)" } else { "" },
         sm.wall_s,
         serde_json::to_string(&sm.domain).unwrap_or_default(),
-        sm.policy.as_ref().map(|p| format!(", policy `{p}`")).unwrap_or_default()
+        sm.policy
+            .as_ref()
+            .map(|p| format!(", policy `{p}`"))
+            .unwrap_or_default()
     );
     for l in &sm.method_order {
         if let Some(m) = sm.methods.get(l) {
-            let _ = writeln!(s, "- `{l}`: `{}` with `{}`", m.method, serde_json::to_string(&m.params).unwrap_or_default());
+            let _ = writeln!(
+                s,
+                "- `{l}`: `{}` with `{}`",
+                m.method,
+                serde_json::to_string(&m.params).unwrap_or_default()
+            );
         }
     }
     if !sm.notes.is_empty() {
-        let _ = writeln!(s, "\nSettings the paper does not give, and what this file chose:\n");
+        let _ = writeln!(
+            s,
+            "\nSettings the paper does not give, and what this file chose:\n"
+        );
         for n in &sm.notes {
             let _ = writeln!(s, "- {n}");
         }
@@ -170,7 +218,11 @@ fn section(s: &mut String, sm: &Summary, out: &Path) {
 
 /// The method with the best mean over episodes (by the measure's direction).
 pub fn best(sm: &Summary) -> Option<(&str, &super::results::MethodSummary)> {
-    let sign = if sm.measure.higher_is_better() { 1.0 } else { -1.0 };
+    let sign = if sm.measure.higher_is_better() {
+        1.0
+    } else {
+        -1.0
+    };
     sm.method_order
         .iter()
         .filter_map(|l| sm.methods.get(l).map(|m| (l.as_str(), m)))
@@ -179,9 +231,15 @@ pub fn best(sm: &Summary) -> Option<(&str, &super::results::MethodSummary)> {
 }
 
 /// Writes `<out>/REPORT.md`.
-pub fn write(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> Result<(), ExperimentError> {
+pub fn write(
+    out: &Path,
+    entries: &[Entry],
+    total_wall_s: f64,
+    quick: bool,
+) -> Result<(), ExperimentError> {
     let path = out.join("REPORT.md");
-    std::fs::write(&path, render(out, entries, total_wall_s, quick)).map_err(|e| ExperimentError::io(&path, e))
+    std::fs::write(&path, render(out, entries, total_wall_s, quick))
+        .map_err(|e| ExperimentError::io(&path, e))
 }
 
 #[cfg(test)]
@@ -240,18 +298,33 @@ mod tests {
     fn report_states_claims_verdicts_settings_and_pending_runs() {
         let entries = vec![
             Entry::Done(Box::new(summary())),
-            Entry::Failed { id: "y".into(), error: "boom".into() },
+            Entry::Failed {
+                id: "y".into(),
+                error: "boom".into(),
+            },
             Entry::Pending { id: "z".into() },
         ];
         let r = render(Path::new("/nonexistent"), &entries, 12.0, false);
-        assert!(r.contains("| [x](#x) | a vs b | holds (final) (mean over episodes: not resolved) |"), "{r}");
-        assert!(r.contains("On the mean over episodes instead: not resolved."), "{r}");
+        assert!(
+            r.contains("| [x](#x) | a vs b | holds (final) (mean over episodes: not resolved) |"),
+            "{r}"
+        );
+        assert!(
+            r.contains("On the mean over episodes instead: not resolved."),
+            "{r}"
+        );
         assert!(r.contains("| y | — | **failed** |") && r.contains("boom"));
         assert!(r.contains("| z | — | not run yet |"));
         assert!(r.contains("**Paper's claim.** a beats b"));
-        assert!(r.contains("| a (random) | -5.000 | [-6.000, -4.000] |"), "{r}");
+        assert!(
+            r.contains("| a (random) | -5.000 | [-6.000, -4.000] |"),
+            "{r}"
+        );
         assert!(r.contains("3 trials × 4 episodes, seed 1") && r.contains("- episodes chosen"));
         assert!(r.contains("total run time 12.0 s") && r.contains("![x](x/curve.png)"));
-        assert!(!r.contains("policy-a.png"), "policy plots are linked only when they exist");
+        assert!(
+            !r.contains("policy-a.png"),
+            "policy plots are linked only when they exist"
+        );
     }
 }

@@ -50,7 +50,9 @@ pub fn write_records(path: &Path, records: &[EpisodeRecord]) -> Result<(), Exper
 /// Reads records written by [`write_records`].
 pub fn read_records(path: &Path) -> Result<Vec<EpisodeRecord>, ExperimentError> {
     let mut r = csv::Reader::from_path(path).map_err(|e| csv_err(path, e))?;
-    r.deserialize().collect::<Result<Vec<EpisodeRecord>, _>>().map_err(|e| csv_err(path, e))
+    r.deserialize()
+        .collect::<Result<Vec<EpisodeRecord>, _>>()
+        .map_err(|e| csv_err(path, e))
 }
 
 fn csv_err(path: &Path, e: csv::Error) -> ExperimentError {
@@ -79,9 +81,9 @@ pub fn trial_curve(records: &[EpisodeRecord], measure: &Measure) -> Vec<f64> {
 /// `t(0.975, df)`, the two-sided 95% Student-t quantile.
 pub fn t975(df: usize) -> f64 {
     const TABLE: [f64; 30] = [
-        12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281, 2.2010, 2.1788, 2.1604, 2.1448,
-        2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860, 2.0796, 2.0739, 2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484,
-        2.0452, 2.0423,
+        12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281, 2.2010,
+        2.1788, 2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860, 2.0796, 2.0739,
+        2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423,
     ];
     assert!(df >= 1, "t975: df must be >= 1");
     if df <= 30 {
@@ -109,15 +111,30 @@ pub fn stat(values: &[f64]) -> Stat {
     let v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
     let n = v.len();
     if n == 0 {
-        return Stat { mean: f64::NAN, sd: None, ci95: None, n };
+        return Stat {
+            mean: f64::NAN,
+            sd: None,
+            ci95: None,
+            n,
+        };
     }
     let mean = v.iter().sum::<f64>() / n as f64;
     if n < 2 {
-        return Stat { mean, sd: None, ci95: None, n };
+        return Stat {
+            mean,
+            sd: None,
+            ci95: None,
+            n,
+        };
     }
     let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
     let half = t975(n - 1) * sd / (n as f64).sqrt();
-    Stat { mean, sd: Some(sd), ci95: Some([mean - half, mean + half]), n }
+    Stat {
+        mean,
+        sd: Some(sd),
+        ci95: Some([mean - half, mean + half]),
+        n,
+    }
 }
 
 /// Per-method learning curves: mean and 95% band over trials, per episode.
@@ -130,12 +147,23 @@ pub struct Curve {
 }
 
 /// Records grouped as `label -> trial -> records sorted by episode`, in `order`.
-pub fn group(records: &[EpisodeRecord], order: &[String]) -> Vec<(String, Vec<Vec<EpisodeRecord>>)> {
+pub fn group(
+    records: &[EpisodeRecord],
+    order: &[String],
+) -> Vec<(String, Vec<Vec<EpisodeRecord>>)> {
     let mut by: BTreeMap<&str, BTreeMap<usize, Vec<EpisodeRecord>>> = BTreeMap::new();
     for r in records {
-        by.entry(&r.method).or_default().entry(r.trial).or_default().push(r.clone());
+        by.entry(&r.method)
+            .or_default()
+            .entry(r.trial)
+            .or_default()
+            .push(r.clone());
     }
-    let mut labels: Vec<String> = order.iter().filter(|l| by.contains_key(l.as_str())).cloned().collect();
+    let mut labels: Vec<String> = order
+        .iter()
+        .filter(|l| by.contains_key(l.as_str()))
+        .cloned()
+        .collect();
     for l in by.keys() {
         if !labels.iter().any(|x| x == l) {
             labels.push(l.to_string());
@@ -173,7 +201,12 @@ pub fn curves(records: &[EpisodeRecord], order: &[String], measure: &Measure) ->
                 lo.push(l);
                 hi.push(h);
             }
-            Curve { label, mean, lo, hi }
+            Curve {
+                label,
+                mean,
+                lo,
+                hi,
+            }
         })
         .collect()
 }
@@ -181,11 +214,18 @@ pub fn curves(records: &[EpisodeRecord], order: &[String], measure: &Measure) ->
 /// Writes `curve.csv`: `method,episode,mean,ci95_lo,ci95_hi`.
 pub fn write_curves(path: &Path, curves: &[Curve]) -> Result<(), ExperimentError> {
     let mut w = csv::Writer::from_path(path).map_err(|e| csv_err(path, e))?;
-    w.write_record(["method", "episode", "mean", "ci95_lo", "ci95_hi"]).map_err(|e| csv_err(path, e))?;
+    w.write_record(["method", "episode", "mean", "ci95_lo", "ci95_hi"])
+        .map_err(|e| csv_err(path, e))?;
     for c in curves {
         for e in 0..c.mean.len() {
-            w.write_record([c.label.clone(), (e + 1).to_string(), c.mean[e].to_string(), c.lo[e].to_string(), c.hi[e].to_string()])
-                .map_err(|e| csv_err(path, e))?;
+            w.write_record([
+                c.label.clone(),
+                (e + 1).to_string(),
+                c.mean[e].to_string(),
+                c.lo[e].to_string(),
+                c.hi[e].to_string(),
+            ])
+            .map_err(|e| csv_err(path, e))?;
         }
     }
     w.flush().map_err(|e| ExperimentError::io(path, e))
@@ -257,18 +297,33 @@ pub struct CheckResult {
 }
 
 /// Compares two methods' statistics with their CIs (see [`super::spec::ClaimCheck`]).
-pub fn check_claim(check: &ClaimCheck, methods: &BTreeMap<String, MethodSummary>, measure: &Measure) -> Option<CheckResult> {
+pub fn check_claim(
+    check: &ClaimCheck,
+    methods: &BTreeMap<String, MethodSummary>,
+    measure: &Measure,
+) -> Option<CheckResult> {
     let mut r = check_on(check, methods, measure)?;
     let other_on = match check.on {
         CheckOn::Final => CheckOn::Mean,
         CheckOn::Mean => CheckOn::Final,
     };
-    let o = check_on(&ClaimCheck { on: other_on, ..check.clone() }, methods, measure)?;
+    let o = check_on(
+        &ClaimCheck {
+            on: other_on,
+            ..check.clone()
+        },
+        methods,
+        measure,
+    )?;
     r.other = Some((other_on, o.verdict));
     Some(r)
 }
 
-fn check_on(check: &ClaimCheck, methods: &BTreeMap<String, MethodSummary>, measure: &Measure) -> Option<CheckResult> {
+fn check_on(
+    check: &ClaimCheck,
+    methods: &BTreeMap<String, MethodSummary>,
+    measure: &Measure,
+) -> Option<CheckResult> {
     let a = methods.get(&check.better)?;
     let b = methods.get(&check.than)?;
     let ((ma, ca), (mb, cb)) = (a.on(check.on), b.on(check.on));
@@ -305,7 +360,14 @@ fn check_on(check: &ClaimCheck, methods: &BTreeMap<String, MethodSummary>, measu
             Verdict::DoesNotHold => "CIs do not overlap, against the claim",
         }
     );
-    Some(CheckResult { better: check.better.clone(), than: check.than.clone(), on: check.on, verdict, explanation, other: None })
+    Some(CheckResult {
+        better: check.better.clone(),
+        than: check.than.clone(),
+        on: check.on,
+        verdict,
+        explanation,
+        other: None,
+    })
 }
 
 /// `summary.json`.
@@ -333,21 +395,34 @@ pub struct Summary {
 
 impl Summary {
     pub fn write(&self, path: &Path) -> Result<(), ExperimentError> {
-        let text = serde_json::to_string_pretty(self).map_err(|e| ExperimentError::Other(e.to_string()))?;
+        let text = serde_json::to_string_pretty(self)
+            .map_err(|e| ExperimentError::Other(e.to_string()))?;
         std::fs::write(path, text + "\n").map_err(|e| ExperimentError::io(path, e))
     }
     pub fn read(path: &Path) -> Result<Self, ExperimentError> {
         let text = std::fs::read_to_string(path).map_err(|e| ExperimentError::io(path, e))?;
-        serde_json::from_str(&text).map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))
+        serde_json::from_str(&text)
+            .map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))
     }
 }
 
 /// Summarises one method's trials (each sorted by episode).
-pub fn summarise_method(method: &str, params: serde_json::Value, trials: &[Vec<EpisodeRecord>], measure: &Measure) -> MethodSummary {
+pub fn summarise_method(
+    method: &str,
+    params: serde_json::Value,
+    trials: &[Vec<EpisodeRecord>],
+    measure: &Measure,
+) -> MethodSummary {
     let curves: Vec<Vec<f64>> = trials.iter().map(|t| trial_curve(t, measure)).collect();
     let finals: Vec<f64> = curves.iter().filter_map(|c| c.last().copied()).collect();
-    let means: Vec<f64> = curves.iter().map(|c| c.iter().sum::<f64>() / c.len().max(1) as f64).collect();
-    let basis: Vec<f64> = trials.iter().filter_map(|t| t.last().map(|r| r.basis_size as f64)).collect();
+    let means: Vec<f64> = curves
+        .iter()
+        .map(|c| c.iter().sum::<f64>() / c.len().max(1) as f64)
+        .collect();
+    let basis: Vec<f64> = trials
+        .iter()
+        .filter_map(|t| t.last().map(|r| r.basis_size as f64))
+        .collect();
     let last_n = match measure {
         Measure::Return { window } => *window,
         Measure::Rmse => 10,
@@ -360,7 +435,10 @@ pub fn summarise_method(method: &str, params: serde_json::Value, trials: &[Vec<E
         })
         .collect();
     let all: usize = trials.iter().map(|t| t.len()).sum();
-    let term: usize = trials.iter().map(|t| t.iter().filter(|r| r.terminated).count()).sum();
+    let term: usize = trials
+        .iter()
+        .map(|t| t.iter().filter(|r| r.terminated).count())
+        .sum();
     let fs = stat(&finals);
     let ms = stat(&means);
     MethodSummary {
@@ -384,14 +462,34 @@ mod tests {
     use super::*;
 
     fn rec(trial: usize, episode: usize, ret: f64) -> EpisodeRecord {
-        EpisodeRecord { method: "m".into(), trial, episode, ret, steps: 1, terminated: true, basis_size: 3, rmse: None, wall_s: 0.0 }
+        EpisodeRecord {
+            method: "m".into(),
+            trial,
+            episode,
+            ret,
+            steps: 1,
+            terminated: true,
+            basis_size: 3,
+            rmse: None,
+            wall_s: 0.0,
+        }
     }
 
     #[test]
     fn windowed_return_is_the_mean_of_the_last_episodes() {
-        let r: Vec<_> = [1.0, 2.0, 3.0, 4.0, 5.0].iter().enumerate().map(|(i, x)| rec(0, i + 1, *x)).collect();
-        assert_eq!(trial_curve(&r, &Measure::Return { window: 2 }), vec![1.0, 1.5, 2.5, 3.5, 4.5]);
-        assert_eq!(trial_curve(&r, &Measure::Return { window: 100 }), vec![1.0, 1.5, 2.0, 2.5, 3.0]);
+        let r: Vec<_> = [1.0, 2.0, 3.0, 4.0, 5.0]
+            .iter()
+            .enumerate()
+            .map(|(i, x)| rec(0, i + 1, *x))
+            .collect();
+        assert_eq!(
+            trial_curve(&r, &Measure::Return { window: 2 }),
+            vec![1.0, 1.5, 2.5, 3.5, 4.5]
+        );
+        assert_eq!(
+            trial_curve(&r, &Measure::Return { window: 100 }),
+            vec![1.0, 1.5, 2.0, 2.5, 3.0]
+        );
     }
 
     #[test]
@@ -434,14 +532,24 @@ mod tests {
         let mut ms = BTreeMap::new();
         ms.insert("a".to_string(), mk(-10.0, -12.0, -8.0));
         ms.insert("b".to_string(), mk(-20.0, -22.0, -18.0));
-        let c = ClaimCheck { better: "a".into(), than: "b".into(), on: CheckOn::Final };
+        let c = ClaimCheck {
+            better: "a".into(),
+            than: "b".into(),
+            on: CheckOn::Final,
+        };
         let ret = Measure::Return { window: 30 };
         let r = check_claim(&c, &ms, &ret).unwrap();
         assert_eq!(r.verdict, Verdict::Holds);
         assert_eq!(r.other, Some((CheckOn::Mean, Verdict::Holds)));
-        assert_eq!(check_claim(&c, &ms, &Measure::Rmse).unwrap().verdict, Verdict::DoesNotHold);
+        assert_eq!(
+            check_claim(&c, &ms, &Measure::Rmse).unwrap().verdict,
+            Verdict::DoesNotHold
+        );
         ms.insert("b".to_string(), mk(-11.0, -13.0, -9.0));
-        assert_eq!(check_claim(&c, &ms, &ret).unwrap().verdict, Verdict::NotResolved);
+        assert_eq!(
+            check_claim(&c, &ms, &ret).unwrap().verdict,
+            Verdict::NotResolved
+        );
     }
 
     #[test]
@@ -452,7 +560,12 @@ mod tests {
         r[1].rmse = Some(0.25);
         write_records(&p, &r).unwrap();
         let text = std::fs::read_to_string(&p).unwrap();
-        assert!(text.starts_with("method,trial,episode,return,steps,terminated,basis_size,rmse,wall_s\n"), "{text}");
+        assert!(
+            text.starts_with(
+                "method,trial,episode,return,steps,terminated,basis_size,rmse,wall_s\n"
+            ),
+            "{text}"
+        );
         assert!(text.contains("m,0,1,-3.5,1,true,3,,0.0"), "{text}");
         assert_eq!(read_records(&p).unwrap(), r);
     }

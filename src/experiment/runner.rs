@@ -55,7 +55,8 @@ pub struct MapRaster {
 }
 
 pub type EnvFactory = Box<dyn Fn(u64) -> Result<Box<dyn Environment>, String> + Send + Sync>;
-pub type AgentFactory = Box<dyn Fn(&MethodEntry, &Bounds, usize, u64) -> Result<Box<dyn Agent>, String> + Send + Sync>;
+pub type AgentFactory =
+    Box<dyn Fn(&MethodEntry, &Bounds, usize, u64) -> Result<Box<dyn Agent>, String> + Send + Sync>;
 
 /// What the runner needs to run an experiment: factories and per-domain extras.
 pub struct Setup {
@@ -88,7 +89,15 @@ pub struct RunOptions {
 
 impl Default for RunOptions {
     fn default() -> Self {
-        RunOptions { trials: None, episodes: None, seed: None, jobs: None, quick: false, out: PathBuf::from("results"), progress: false }
+        RunOptions {
+            trials: None,
+            episodes: None,
+            seed: None,
+            jobs: None,
+            quick: false,
+            out: PathBuf::from("results"),
+            progress: false,
+        }
     }
 }
 
@@ -121,8 +130,14 @@ fn run_trial(
     tick: &(dyn Fn() + Sync),
 ) -> Result<TrialOutput, String> {
     let label = entry.label();
-    let env_seed = derive_seed(seed, &[exp_id.into(), label.into(), trial.into(), "env".into()]);
-    let agent_seed = derive_seed(seed, &[exp_id.into(), label.into(), trial.into(), "agent".into()]);
+    let env_seed = derive_seed(
+        seed,
+        &[exp_id.into(), label.into(), trial.into(), "env".into()],
+    );
+    let agent_seed = derive_seed(
+        seed,
+        &[exp_id.into(), label.into(), trial.into(), "agent".into()],
+    );
     let mut env = (setup.make_env)(env_seed)?;
     let mut agent = (setup.make_agent)(entry, env.bounds(), env.num_actions(), agent_seed)?;
     let cap = env.time_limit().unwrap_or(100_000);
@@ -131,15 +146,22 @@ fn run_trial(
     for episode in 1..=episodes {
         let t0 = Instant::now();
         let obs = env.reset(if episode == 1 { Some(env_seed) } else { None });
-        let mut action = agent.begin_episode(&obs).map_err(|e| format!("episode {episode}: {e}"))?;
+        let mut action = agent
+            .begin_episode(&obs)
+            .map_err(|e| format!("episode {episode}: {e}"))?;
         let (mut ret, mut steps) = (0.0, 0usize);
         let terminated = loop {
-            let out = env.step(action).map_err(|e| format!("episode {episode}, step {steps}: {e}"))?;
+            let out = env
+                .step(action)
+                .map_err(|e| format!("episode {episode}, step {steps}: {e}"))?;
             steps += 1;
             ret += out.reward;
             // A cap for environments without a time limit of their own.
             let truncated = out.truncated || (!out.terminated && steps >= cap);
-            match agent.step(out.reward, &out.observation, out.terminated, truncated).map_err(|e| format!("episode {episode}: {e}"))? {
+            match agent
+                .step(out.reward, &out.observation, out.terminated, truncated)
+                .map_err(|e| format!("episode {episode}: {e}"))?
+            {
                 Some(a) if !(out.terminated || truncated) => action = a,
                 _ => break out.terminated,
             }
@@ -147,10 +169,15 @@ fn run_trial(
         if !ret.is_finite() {
             return Err(format!("episode {episode}: non-finite return {ret}"));
         }
-        let rmse = setup.reference.as_ref().map(|r| r.rmse(agent.as_ref(), &mut q));
+        let rmse = setup
+            .reference
+            .as_ref()
+            .map(|r| r.rmse(agent.as_ref(), &mut q));
         if let Some(v) = rmse {
             if !v.is_finite() {
-                return Err(format!("episode {episode}: non-finite value estimate (RMSE {v})"));
+                return Err(format!(
+                    "episode {episode}: non-finite value estimate (RMSE {v})"
+                ));
             }
         }
         records.push(EpisodeRecord {
@@ -166,27 +193,44 @@ fn run_trial(
         });
         tick();
     }
-    let policy = policy_grid.map(|g| greedy_grid(env.as_mut(), agent.as_ref(), g, setup.directions.as_deref()));
+    let policy = policy_grid
+        .map(|g| greedy_grid(env.as_mut(), agent.as_ref(), g, setup.directions.as_deref()));
     Ok(TrialOutput { records, policy })
 }
 
 /// The greedy action at the centres of a `g[0] × g[1]` grid over the first two
 /// dimensions of the bounds; a position is free when `set_state` accepts it.
-fn greedy_grid(env: &mut dyn Environment, agent: &dyn Agent, g: [usize; 2], dirs: Option<&[[f64; 2]]>) -> Vec<PolicyPoint> {
+fn greedy_grid(
+    env: &mut dyn Environment,
+    agent: &dyn Agent,
+    g: [usize; 2],
+    dirs: Option<&[[f64; 2]]>,
+) -> Vec<PolicyPoint> {
     let b = env.bounds().clone();
     let mut out = Vec::with_capacity(g[0] * g[1]);
     for iy in 0..g[1] {
         for ix in 0..g[0] {
             let x = b.low[0] + (ix as f64 + 0.5) * b.range(0) / g[0] as f64;
             let y = b.low[1] + (iy as f64 + 0.5) * b.range(1) / g[1] as f64;
-            let mut s = b.low.iter().zip(&b.high).map(|(l, h)| 0.5 * (l + h)).collect::<Vec<_>>();
+            let mut s = b
+                .low
+                .iter()
+                .zip(&b.high)
+                .map(|(l, h)| 0.5 * (l + h))
+                .collect::<Vec<_>>();
             s[0] = x;
             s[1] = y;
             env.reset(None);
             let free = env.set_state(&s).is_ok();
             let action = free.then(|| agent.greedy_action(&s));
             let d = action.and_then(|a| dirs.and_then(|d| d.get(a)).copied());
-            out.push(PolicyPoint { x, y, action, dx: d.map(|d| d[0]), dy: d.map(|d| d[1]) });
+            out.push(PolicyPoint {
+                x,
+                y,
+                action,
+                dx: d.map(|d| d[0]),
+                dy: d.map(|d| d[1]),
+            });
         }
     }
     out
@@ -196,9 +240,11 @@ fn greedy_grid(env: &mut dyn Environment, agent: &dyn Agent, g: [usize; 2], dirs
 pub fn write_policy(path: &Path, points: &[PolicyPoint]) -> Result<(), ExperimentError> {
     let tmp = path.with_extension("csv.tmp");
     {
-        let mut w = csv::Writer::from_path(&tmp).map_err(|e| ExperimentError::Other(format!("{}: {e}", tmp.display())))?;
+        let mut w = csv::Writer::from_path(&tmp)
+            .map_err(|e| ExperimentError::Other(format!("{}: {e}", tmp.display())))?;
         for p in points {
-            w.serialize(p).map_err(|e| ExperimentError::Other(format!("{}: {e}", tmp.display())))?;
+            w.serialize(p)
+                .map_err(|e| ExperimentError::Other(format!("{}: {e}", tmp.display())))?;
         }
         w.flush().map_err(|e| ExperimentError::io(&tmp, e))?;
     }
@@ -207,8 +253,11 @@ pub fn write_policy(path: &Path, points: &[PolicyPoint]) -> Result<(), Experimen
 
 /// Reads a policy grid written by [`write_policy`].
 pub fn read_policy(path: &Path) -> Result<Vec<PolicyPoint>, ExperimentError> {
-    let mut r = csv::Reader::from_path(path).map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))?;
-    r.deserialize().collect::<Result<Vec<_>, _>>().map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))
+    let mut r = csv::Reader::from_path(path)
+        .map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))?;
+    r.deserialize()
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))
 }
 
 /// Writes a map raster as CSV: a header `x0,y0,x1,y1,nx,ny,target_x0,target_y0,target_x1,target_y1`
@@ -217,10 +266,24 @@ pub fn write_map(path: &Path, map: &MapRaster) -> Result<(), ExperimentError> {
     let mut s = String::from("x0,y0,x1,y1,nx,ny,target_x0,target_y0,target_x1,target_y1\n");
     let ny = map.blocked.len();
     let nx = map.blocked.first().map_or(0, |r| r.len());
-    let t = map.target.map(|t| t.map(|v| v.to_string())).unwrap_or_else(|| std::array::from_fn(|_| String::new()));
-    s += &format!("{},{},{},{},{nx},{ny},{}\n", map.bounds.low[0], map.bounds.low[1], map.bounds.high[0], map.bounds.high[1], t.join(","));
+    let t = map
+        .target
+        .map(|t| t.map(|v| v.to_string()))
+        .unwrap_or_else(|| std::array::from_fn(|_| String::new()));
+    s += &format!(
+        "{},{},{},{},{nx},{ny},{}\n",
+        map.bounds.low[0],
+        map.bounds.low[1],
+        map.bounds.high[0],
+        map.bounds.high[1],
+        t.join(",")
+    );
     for row in &map.blocked {
-        s += &row.iter().map(|b| if *b { "1" } else { "0" }).collect::<Vec<_>>().join("");
+        s += &row
+            .iter()
+            .map(|b| if *b { "1" } else { "0" })
+            .collect::<Vec<_>>()
+            .join("");
         s.push('\n');
     }
     std::fs::write(path, s).map_err(|e| ExperimentError::io(path, e))
@@ -229,7 +292,12 @@ pub fn write_map(path: &Path, map: &MapRaster) -> Result<(), ExperimentError> {
 /// Reads a map written by [`write_map`].
 pub fn read_map(path: &Path) -> Result<MapRaster, ExperimentError> {
     let text = std::fs::read_to_string(path).map_err(|e| ExperimentError::io(path, e))?;
-    let bad = || ExperimentError::Other(format!("{}: not a map file written by emrl", path.display()));
+    let bad = || {
+        ExperimentError::Other(format!(
+            "{}: not a map file written by emrl",
+            path.display()
+        ))
+    };
     let mut lines = text.lines().skip(1);
     let head: Vec<&str> = lines.next().ok_or_else(bad)?.split(',').collect();
     if head.len() != 10 {
@@ -237,9 +305,19 @@ pub fn read_map(path: &Path) -> Result<MapRaster, ExperimentError> {
     }
     let f = |i: usize| head[i].parse::<f64>().map_err(|_| bad());
     let bounds = Bounds::new(vec![f(0)?, f(1)?], vec![f(2)?, f(3)?]);
-    let target = if head[6].is_empty() { None } else { Some([f(6)?, f(7)?, f(8)?, f(9)?]) };
-    let blocked: Vec<Vec<bool>> = lines.map(|l| l.chars().map(|c| c == '1').collect()).collect();
-    Ok(MapRaster { bounds, blocked, target })
+    let target = if head[6].is_empty() {
+        None
+    } else {
+        Some([f(6)?, f(7)?, f(8)?, f(9)?])
+    };
+    let blocked: Vec<Vec<bool>> = lines
+        .map(|l| l.chars().map(|c| c == '1').collect())
+        .collect();
+    Ok(MapRaster {
+        bounds,
+        blocked,
+        target,
+    })
 }
 
 /// The outcome of a run.
@@ -266,7 +344,8 @@ struct RunFingerprint {
 
 impl RunFingerprint {
     fn of(spec: &ExperimentSpec, seed: u64, episodes: usize) -> Self {
-        let json = |v: Result<serde_json::Value, serde_json::Error>| v.unwrap_or(serde_json::Value::Null);
+        let json =
+            |v: Result<serde_json::Value, serde_json::Error>| v.unwrap_or(serde_json::Value::Null);
         RunFingerprint {
             version: env!("CARGO_PKG_VERSION").to_string(),
             experiment: spec.id.clone(),
@@ -317,7 +396,8 @@ fn check_fingerprint(tdir: &Path, fp: &RunFingerprint) -> Result<(), ExperimentE
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             let tmp = path.with_extension("json.tmp");
-            let text = serde_json::to_string_pretty(fp).map_err(|e| ExperimentError::Other(e.to_string()))?;
+            let text = serde_json::to_string_pretty(fp)
+                .map_err(|e| ExperimentError::Other(e.to_string()))?;
             std::fs::write(&tmp, text).map_err(|e| ExperimentError::io(&tmp, e))?;
             std::fs::rename(&tmp, &path).map_err(|e| ExperimentError::io(&path, e))
         }
@@ -326,7 +406,11 @@ fn check_fingerprint(tdir: &Path, fp: &RunFingerprint) -> Result<(), ExperimentE
 }
 
 /// A finished trial's records (and policy grid) from an earlier run, if complete.
-fn completed_trial(records_path: &Path, policy_path: Option<&Path>, episodes: usize) -> Option<Option<Vec<PolicyPoint>>> {
+fn completed_trial(
+    records_path: &Path,
+    policy_path: Option<&Path>,
+    episodes: usize,
+) -> Option<Option<Vec<PolicyPoint>>> {
     let records = results::read_records(records_path).ok()?;
     let mut seen: Vec<usize> = records.iter().map(|r| r.episode).collect();
     seen.sort_unstable();
@@ -346,7 +430,11 @@ fn label_file(label: &str) -> String {
 /// Runs an experiment and writes `episodes.csv`, `curve.csv`, `summary.json` (and
 /// policy grids) under `<out>/<id>/`. Plots are drawn from these files by
 /// [`crate::plot`]; the CLI does both.
-pub fn run_experiment(spec: &ExperimentSpec, setup: &Setup, opts: &RunOptions) -> Result<RunOutcome, ExperimentError> {
+pub fn run_experiment(
+    spec: &ExperimentSpec,
+    setup: &Setup,
+    opts: &RunOptions,
+) -> Result<RunOutcome, ExperimentError> {
     let started = Instant::now();
     let (trials, episodes) = spec.scale(opts.quick, opts.trials, opts.episodes);
     let seed = opts.seed.unwrap_or(spec.seed);
@@ -357,9 +445,15 @@ pub fn run_experiment(spec: &ExperimentSpec, setup: &Setup, opts: &RunOptions) -
     check_fingerprint(&tdir, &RunFingerprint::of(spec, seed, episodes))?;
     let resumed = std::sync::atomic::AtomicUsize::new(0);
 
-    let bar = progress_bar(opts.progress, (spec.methods.len() * trials * episodes) as u64, &spec.id);
+    let bar = progress_bar(
+        opts.progress,
+        (spec.methods.len() * trials * episodes) as u64,
+        &spec.id,
+    );
     let tick = || bar.inc(1);
-    let jobs: Vec<(usize, usize)> = (0..spec.methods.len()).flat_map(|m| (0..trials).map(move |t| (m, t))).collect();
+    let jobs: Vec<(usize, usize)> = (0..spec.methods.len())
+        .flat_map(|m| (0..trials).map(move |t| (m, t)))
+        .collect();
     let threads = opts.jobs.unwrap_or(0);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -370,17 +464,28 @@ pub fn run_experiment(spec: &ExperimentSpec, setup: &Setup, opts: &RunOptions) -
         jobs.par_iter()
             .map(|&(m, t)| {
                 let entry = &spec.methods[m];
-                let grid = if Some(t) == policy_trial { spec.policy_map.as_ref().map(|p| p.grid) } else { None };
+                let grid = if Some(t) == policy_trial {
+                    spec.policy_map.as_ref().map(|p| p.grid)
+                } else {
+                    None
+                };
                 let records_path = tdir.join(format!("{}.{t}.csv", label_file(entry.label())));
-                let policy_path = grid.map(|_| tdir.join(format!("policy-{}.{t}.csv", label_file(entry.label()))));
-                if let Some(policy) = completed_trial(&records_path, policy_path.as_deref(), episodes) {
+                let policy_path = grid
+                    .map(|_| tdir.join(format!("policy-{}.{t}.csv", label_file(entry.label()))));
+                if let Some(policy) =
+                    completed_trial(&records_path, policy_path.as_deref(), episodes)
+                {
                     resumed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                     bar.inc(episodes as u64);
                     return Ok((m, policy));
                 }
-                let out = run_trial(setup, &spec.id, entry, t, episodes, seed, grid, &tick).map_err(|message| {
-                    ExperimentError::Trial { experiment: spec.id.clone(), label: entry.label().to_string(), trial: t, message }
-                })?;
+                let out = run_trial(setup, &spec.id, entry, t, episodes, seed, grid, &tick)
+                    .map_err(|message| ExperimentError::Trial {
+                        experiment: spec.id.clone(),
+                        label: entry.label().to_string(),
+                        trial: t,
+                        message,
+                    })?;
                 // The policy grid first: a trial counts as complete once its records exist.
                 if let (Some(p), Some(path)) = (&out.policy, &policy_path) {
                     write_policy(path, p)?;
@@ -405,24 +510,41 @@ pub fn run_experiment(spec: &ExperimentSpec, setup: &Setup, opts: &RunOptions) -
     for entry in &spec.methods {
         let mut per_trial = Vec::with_capacity(trials);
         for t in 0..trials {
-            let mut r = results::read_records(&tdir.join(format!("{}.{t}.csv", label_file(entry.label()))))?;
+            let mut r = results::read_records(
+                &tdir.join(format!("{}.{t}.csv", label_file(entry.label()))),
+            )?;
             r.sort_by_key(|r| r.episode);
             per_trial.push(r);
         }
         let params = serde_json::to_value(&entry.params).unwrap_or(serde_json::Value::Null);
-        methods.insert(entry.label().to_string(), results::summarise_method(&entry.method, params, &per_trial, &spec.measure));
+        methods.insert(
+            entry.label().to_string(),
+            results::summarise_method(&entry.method, params, &per_trial, &spec.measure),
+        );
         all.extend(per_trial.into_iter().flatten());
     }
     results::write_records(&dir.join("episodes.csv"), &all)?;
     let order: Vec<String> = spec.methods.iter().map(|m| m.label().to_string()).collect();
-    results::write_curves(&dir.join("curve.csv"), &results::curves(&all, &order, &spec.measure))?;
+    results::write_curves(
+        &dir.join("curve.csv"),
+        &results::curves(&all, &order, &spec.measure),
+    )?;
     for (m, p) in &policies {
-        write_policy(&dir.join(format!("policy-{}.csv", label_file(spec.methods[*m].label()))), p)?;
+        write_policy(
+            &dir.join(format!(
+                "policy-{}.csv",
+                label_file(spec.methods[*m].label())
+            )),
+            p,
+        )?;
     }
     if let (Some(map), false) = (&setup.map, policies.is_empty()) {
         write_map(&dir.join("map.csv"), map)?;
     }
-    let check = spec.check.as_ref().and_then(|c| results::check_claim(c, &methods, &spec.measure));
+    let check = spec
+        .check
+        .as_ref()
+        .and_then(|c| results::check_claim(c, &methods, &spec.measure));
     let summary = Summary {
         experiment: spec.id.clone(),
         title: spec.title.clone(),
@@ -442,7 +564,11 @@ pub fn run_experiment(spec: &ExperimentSpec, setup: &Setup, opts: &RunOptions) -
         wall_s: started.elapsed().as_secs_f64(),
     };
     summary.write(&dir.join("summary.json"))?;
-    Ok(RunOutcome { dir, summary, resumed: resumed.into_inner() })
+    Ok(RunOutcome {
+        dir,
+        summary,
+        resumed: resumed.into_inner(),
+    })
 }
 
 fn progress_bar(show: bool, total: u64, id: &str) -> indicatif::ProgressBar {
@@ -451,9 +577,11 @@ fn progress_bar(show: bool, total: u64, id: &str) -> indicatif::ProgressBar {
         return indicatif::ProgressBar::hidden();
     }
     let bar = indicatif::ProgressBar::new(total);
-    let style = indicatif::ProgressStyle::with_template("{prefix:>24} [{bar:40}] {pos}/{len} episodes, {elapsed} elapsed, ETA {eta}")
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> ");
+    let style = indicatif::ProgressStyle::with_template(
+        "{prefix:>24} [{bar:40}] {pos}/{len} episodes, {elapsed} elapsed, ETA {eta}",
+    )
+    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+    .progress_chars("=> ");
     bar.set_style(style);
     bar.set_prefix(id.to_string());
     bar

@@ -39,20 +39,39 @@ pub enum ExperimentError {
     #[error("{file}: {message}")]
     Parse { file: String, message: String },
     #[error("{file}: field `{field}`: {message}")]
-    Invalid { file: String, field: String, message: String },
+    Invalid {
+        file: String,
+        field: String,
+        message: String,
+    },
     #[error("unknown experiment '{id}'{hint}; shipped experiments: {known}")]
-    UnknownId { id: String, hint: String, known: String },
+    UnknownId {
+        id: String,
+        hint: String,
+        known: String,
+    },
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("experiment {experiment}, method {label}, trial {trial}: {message}")]
-    Trial { experiment: String, label: String, trial: usize, message: String },
+    Trial {
+        experiment: String,
+        label: String,
+        trial: usize,
+        message: String,
+    },
     #[error("{0}")]
     Other(String),
 }
 
 impl ExperimentError {
     pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
-        ExperimentError::Io { path: path.display().to_string(), source }
+        ExperimentError::Io {
+            path: path.display().to_string(),
+            source,
+        }
     }
 }
 
@@ -179,8 +198,10 @@ pub struct ExperimentSpec {
 impl ExperimentSpec {
     /// Parses and checks an experiment file; `file` names it in errors.
     pub fn parse(file: &str, text: &str) -> Result<Self, ExperimentError> {
-        let spec: ExperimentSpec =
-            toml::from_str(text).map_err(|e| ExperimentError::Parse { file: file.to_string(), message: e.to_string() })?;
+        let spec: ExperimentSpec = toml::from_str(text).map_err(|e| ExperimentError::Parse {
+            file: file.to_string(),
+            message: e.to_string(),
+        })?;
         spec.check_fields(file)?;
         Ok(spec)
     }
@@ -193,7 +214,12 @@ impl ExperimentSpec {
             field: field.to_string(),
             message,
         };
-        if self.id.is_empty() || !self.id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+        if self.id.is_empty()
+            || !self
+                .id
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
             return Err(bad("id", format!("found '{}', allowed letters, digits, '-' and '_' (it names the results directory)", self.id)));
         }
         if self.trials == 0 {
@@ -204,7 +230,10 @@ impl ExperimentSpec {
         }
         if let Measure::Return { window } = self.measure {
             if window == 0 {
-                return Err(bad("measure.window", "found 0, allowed an integer >= 1".into()));
+                return Err(bad(
+                    "measure.window",
+                    "found 0, allowed an integer >= 1".into(),
+                ));
             }
         }
         if let Some(q) = &self.quick {
@@ -213,39 +242,66 @@ impl ExperimentSpec {
             }
         }
         if self.methods.is_empty() {
-            return Err(bad("methods", "no [[methods]] entry; add at least one".into()));
+            return Err(bad(
+                "methods",
+                "no [[methods]] entry; add at least one".into(),
+            ));
         }
         let mut labels = BTreeSet::new();
         for (i, m) in self.methods.iter().enumerate() {
             let l = m.label();
-            if l.is_empty() || !l.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
-                return Err(bad(&format!("methods[{i}].label"), format!("found '{l}', allowed letters, digits, '-', '_', '.'")));
+            if l.is_empty()
+                || !l
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+            {
+                return Err(bad(
+                    &format!("methods[{i}].label"),
+                    format!("found '{l}', allowed letters, digits, '-', '_', '.'"),
+                ));
             }
             if !labels.insert(l.to_string()) {
-                return Err(bad(&format!("methods[{i}].label"), format!("'{l}' is used twice; labels must be unique")));
+                return Err(bad(
+                    &format!("methods[{i}].label"),
+                    format!("'{l}' is used twice; labels must be unique"),
+                ));
             }
         }
         if let Some(c) = &self.check {
             for (field, l) in [("check.better", &c.better), ("check.than", &c.than)] {
                 if !labels.contains(l.as_str()) {
                     let known: Vec<&str> = labels.iter().map(|s| s.as_str()).collect();
-                    return Err(bad(field, format!("'{l}' is not a method label; labels: {}", known.join(", "))));
+                    return Err(bad(
+                        field,
+                        format!("'{l}' is not a method label; labels: {}", known.join(", ")),
+                    ));
                 }
             }
         }
         if let Some(p) = &self.policy_map {
             if p.grid[0] < 2 || p.grid[1] < 2 {
-                return Err(bad("policy_map.grid", format!("found {:?}, allowed two integers >= 2", p.grid)));
+                return Err(bad(
+                    "policy_map.grid",
+                    format!("found {:?}, allowed two integers >= 2", p.grid),
+                ));
             }
             if p.trial >= self.trials {
-                return Err(bad("policy_map.trial", format!("found {}, allowed < trials ({})", p.trial, self.trials)));
+                return Err(bad(
+                    "policy_map.trial",
+                    format!("found {}, allowed < trials ({})", p.trial, self.trials),
+                ));
             }
         }
         Ok(())
     }
 
     /// The trials and episodes to run: the file's, then `--quick`'s, then explicit options.
-    pub fn scale(&self, quick: bool, trials: Option<usize>, episodes: Option<usize>) -> (usize, usize) {
+    pub fn scale(
+        &self,
+        quick: bool,
+        trials: Option<usize>,
+        episodes: Option<usize>,
+    ) -> (usize, usize) {
         let (mut t, mut e) = (self.trials, self.episodes);
         if quick {
             let q = self.quick.clone().unwrap_or_default();
@@ -290,8 +346,14 @@ pub fn shipped_spec(id: &str) -> Result<ExperimentSpec, ExperimentError> {
         Some((i, text)) => ExperimentSpec::parse(&format!("experiments/{i}.toml"), text),
         None => {
             let ids = all_ids();
-            let hint = crate::params::did_you_mean(id, &ids).map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default();
-            Err(ExperimentError::UnknownId { id: id.to_string(), hint, known: ids.join(", ") })
+            let hint = crate::params::did_you_mean(id, &ids)
+                .map(|s| format!(" (did you mean '{s}'?)"))
+                .unwrap_or_default();
+            Err(ExperimentError::UnknownId {
+                id: id.to_string(),
+                hint,
+                known: ids.join(", "),
+            })
         }
     }
 }
@@ -327,16 +389,32 @@ method = "random"
 
     #[test]
     fn unknown_fields_and_bad_values_name_file_and_field() {
-        let e = ExperimentSpec::parse("a.toml", &MIN.replace("seed = 1", "seed = 1\nsede = 2")).unwrap_err().to_string();
+        let e = ExperimentSpec::parse("a.toml", &MIN.replace("seed = 1", "seed = 1\nsede = 2"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("a.toml") && e.contains("sede"), "{e}");
-        let e = ExperimentSpec::parse("a.toml", &MIN.replace("window = 2", "window = 2\nwidth = 3")).unwrap_err().to_string();
+        let e = ExperimentSpec::parse(
+            "a.toml",
+            &MIN.replace("window = 2", "window = 2\nwidth = 3"),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("width"), "{e}");
-        let e = ExperimentSpec::parse("a.toml", &MIN.replace("trials = 3", "trials = 0")).unwrap_err().to_string();
+        let e = ExperimentSpec::parse("a.toml", &MIN.replace("trials = 3", "trials = 0"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("a.toml") && e.contains("`trials`"), "{e}");
         let dup = format!("{MIN}\n[[methods]]\nmethod = \"random\"\n");
-        let e = ExperimentSpec::parse("a.toml", &dup).unwrap_err().to_string();
+        let e = ExperimentSpec::parse("a.toml", &dup)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("methods[1].label") && e.contains("twice"), "{e}");
-        let e = ExperimentSpec::parse("a.toml", &format!("{MIN}\n[check]\nbetter = \"random\"\nthan = \"lstd\"\n")).unwrap_err().to_string();
+        let e = ExperimentSpec::parse(
+            "a.toml",
+            &format!("{MIN}\n[check]\nbetter = \"random\"\nthan = \"lstd\"\n"),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("check.than"), "{e}");
     }
 

@@ -60,18 +60,32 @@ fn default_threshold() -> f64 {
 
 impl Default for RbfGridParams {
     fn default() -> Self {
-        RbfGridParams { counts: None, centres: None, width: default_width(), bias: false, threshold: default_threshold() }
+        RbfGridParams {
+            counts: None,
+            centres: None,
+            width: default_width(),
+            bias: false,
+            threshold: default_threshold(),
+        }
     }
 }
 
 impl RbfGridParams {
     /// A grid of `count` centres per dimension with the given width (spacing units).
     pub fn grid(count: usize, width: f64) -> Self {
-        RbfGridParams { counts: Some(vec![count]), width, ..Default::default() }
+        RbfGridParams {
+            counts: Some(vec![count]),
+            width,
+            ..Default::default()
+        }
     }
     /// Explicit centres in one dimension (e.g. the chain's states 1..N), width in spacing units.
     pub fn explicit_1d(centres: Vec<f64>, width: f64) -> Self {
-        RbfGridParams { centres: Some(vec![centres]), width, ..Default::default() }
+        RbfGridParams {
+            centres: Some(vec![centres]),
+            width,
+            ..Default::default()
+        }
     }
 }
 
@@ -96,21 +110,37 @@ pub struct RbfGrid {
 
 impl RbfGrid {
     /// Validates `params` against the state `bounds` and builds the grid for `num_actions` blocks.
-    pub fn new(params: &RbfGridParams, bounds: &Bounds, num_actions: usize) -> Result<RbfGrid, ParamError> {
+    pub fn new(
+        params: &RbfGridParams,
+        bounds: &Bounds,
+        num_actions: usize,
+    ) -> Result<RbfGrid, ParamError> {
         let dim = bounds.dim();
         if dim == 0 || dim > MAX_DIM {
-            return Err(ParamError::new("bounds", format!("{dim} dimensions"), format!("1 to {MAX_DIM} dimensions")));
+            return Err(ParamError::new(
+                "bounds",
+                format!("{dim} dimensions"),
+                format!("1 to {MAX_DIM} dimensions"),
+            ));
         }
         if num_actions == 0 {
             return Err(ParamError::new("num_actions", 0, "an integer >= 1"));
         }
         check_positive("width", params.width)?;
         if !(params.threshold.is_finite() && params.threshold >= 0.0 && params.threshold < 1.0) {
-            return Err(ParamError::new("threshold", params.threshold, "a finite number in [0, 1)"));
+            return Err(ParamError::new(
+                "threshold",
+                params.threshold,
+                "a finite number in [0, 1)",
+            ));
         }
         let centres: Vec<Vec<f64>> = match (&params.counts, &params.centres) {
             (Some(_), Some(_)) => {
-                return Err(ParamError::new("centres", "both counts and centres", "either counts or centres, not both"))
+                return Err(ParamError::new(
+                    "centres",
+                    "both counts and centres",
+                    "either counts or centres, not both",
+                ))
             }
             (_, Some(c)) => {
                 if c.len() != dim {
@@ -121,7 +151,10 @@ impl RbfGrid {
                     ));
                 }
                 for (d, axis) in c.iter().enumerate() {
-                    if axis.is_empty() || axis.iter().any(|v| !v.is_finite()) || axis.windows(2).any(|w| w[1] <= w[0]) {
+                    if axis.is_empty()
+                        || axis.iter().any(|v| !v.is_finite())
+                        || axis.windows(2).any(|w| w[1] <= w[0])
+                    {
                         return Err(ParamError::new(
                             format!("centres[{d}]"),
                             format!("{axis:?}"),
@@ -156,13 +189,21 @@ impl RbfGrid {
                     }
                     let c = counts[d];
                     if c == 0 {
-                        return Err(ParamError::new(format!("counts[{d}]"), 0, "an integer >= 1"));
+                        return Err(ParamError::new(
+                            format!("counts[{d}]"),
+                            0,
+                            "an integer >= 1",
+                        ));
                     }
                     if c == 1 {
                         out.push(vec![0.5 * (lo + hi)]);
                     } else {
                         let h = (hi - lo) / (c - 1) as f64;
-                        out.push((0..c).map(|i| if i + 1 == c { hi } else { lo + i as f64 * h }).collect());
+                        out.push(
+                            (0..c)
+                                .map(|i| if i + 1 == c { hi } else { lo + i as f64 * h })
+                                .collect(),
+                        );
                     }
                 }
                 out
@@ -179,7 +220,11 @@ impl RbfGrid {
             };
             sigma.push(params.width * spacing);
         }
-        let reach = if params.threshold > 0.0 { (2.0 * (1.0 / params.threshold).ln()).sqrt() } else { f64::INFINITY };
+        let reach = if params.threshold > 0.0 {
+            (2.0 * (1.0 / params.threshold).ln()).sqrt()
+        } else {
+            f64::INFINITY
+        };
         let radius: Vec<f64> = sigma.iter().map(|s| s * reach).collect();
         let mut strides = vec![1usize; dim];
         for d in (0..dim.saturating_sub(1)).rev() {
@@ -348,7 +393,10 @@ pub struct SparseVec {
 impl SparseVec {
     /// An empty vector with room for `cap` entries.
     pub fn with_capacity(cap: usize) -> Self {
-        SparseVec { idx: Vec::with_capacity(cap), val: Vec::with_capacity(cap) }
+        SparseVec {
+            idx: Vec::with_capacity(cap),
+            val: Vec::with_capacity(cap),
+        }
     }
     pub fn clear(&mut self) {
         self.idx.clear();
@@ -384,14 +432,29 @@ mod tests {
 
     #[test]
     fn grid_centres_sit_on_the_corners_and_evenly_between() {
-        let g = RbfGrid::new(&RbfGridParams::grid(5, 1.0), &Bounds::new(vec![-1.2, -0.07], vec![0.6, 0.07]), 3).unwrap();
+        let g = RbfGrid::new(
+            &RbfGridParams::grid(5, 1.0),
+            &Bounds::new(vec![-1.2, -0.07], vec![0.6, 0.07]),
+            3,
+        )
+        .unwrap();
         let want = [-1.2, -0.75, -0.3, 0.15, 0.6];
-        assert!(g.centres()[0].iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-14), "{:?}", g.centres()[0]);
+        assert!(
+            g.centres()[0]
+                .iter()
+                .zip(want)
+                .all(|(a, b)| (a - b).abs() < 1e-14),
+            "{:?}",
+            g.centres()[0]
+        );
         assert_eq!(g.centres()[0][4], 0.6);
         assert_eq!(g.centres()[1].first(), Some(&-0.07));
         assert_eq!(g.centres()[1].last(), Some(&0.07));
         assert!((g.sigma()[0] - 0.45).abs() < 1e-15 && (g.sigma()[1] - 0.035).abs() < 1e-15);
-        assert_eq!((g.num_kernels(), g.block_len(), g.num_features()), (25, 25, 75));
+        assert_eq!(
+            (g.num_kernels(), g.block_len(), g.num_features()),
+            (25, 25, 75)
+        );
         let mut c = [0.0; 2];
         g.centre_of(7, &mut c); // row-major: (1, 2)
         assert_eq!(c, [g.centres()[0][1], g.centres()[1][2]]);
@@ -399,7 +462,12 @@ mod tests {
 
     #[test]
     fn single_centre_sits_at_the_midpoint() {
-        let g = RbfGrid::new(&RbfGridParams::grid(1, 0.5), &Bounds::new(vec![2.0], vec![4.0]), 1).unwrap();
+        let g = RbfGrid::new(
+            &RbfGridParams::grid(1, 0.5),
+            &Bounds::new(vec![2.0], vec![4.0]),
+            1,
+        )
+        .unwrap();
         assert_eq!(g.centres()[0], vec![3.0]);
         assert_eq!(g.sigma(), &[1.0]);
     }
@@ -409,17 +477,45 @@ mod tests {
         let b = unit_square();
         let e = RbfGrid::new(&RbfGridParams::grid(5, 0.0), &b, 1).unwrap_err();
         assert_eq!(e.field, "width");
-        let e = RbfGrid::new(&RbfGridParams { counts: Some(vec![3, 4, 5]), ..Default::default() }, &b, 1).unwrap_err();
+        let e = RbfGrid::new(
+            &RbfGridParams {
+                counts: Some(vec![3, 4, 5]),
+                ..Default::default()
+            },
+            &b,
+            1,
+        )
+        .unwrap_err();
         assert_eq!(e.field, "counts");
-        let e = RbfGrid::new(&RbfGridParams { threshold: 1.0, ..Default::default() }, &b, 1).unwrap_err();
+        let e = RbfGrid::new(
+            &RbfGridParams {
+                threshold: 1.0,
+                ..Default::default()
+            },
+            &b,
+            1,
+        )
+        .unwrap_err();
         assert_eq!(e.field, "threshold");
-        let p = RbfGridParams { counts: Some(vec![3]), centres: Some(vec![vec![0.0], vec![0.0]]), ..Default::default() };
+        let p = RbfGridParams {
+            counts: Some(vec![3]),
+            centres: Some(vec![vec![0.0], vec![0.0]]),
+            ..Default::default()
+        };
         assert_eq!(RbfGrid::new(&p, &b, 1).unwrap_err().field, "centres");
-        let p = RbfGridParams { centres: Some(vec![vec![0.0, 0.0], vec![1.0]]), ..Default::default() };
+        let p = RbfGridParams {
+            centres: Some(vec![vec![0.0, 0.0], vec![1.0]]),
+            ..Default::default()
+        };
         assert_eq!(RbfGrid::new(&p, &b, 1).unwrap_err().field, "centres[0]");
         let e = RbfGrid::new(&RbfGridParams::grid(0, 1.0), &b, 1).unwrap_err();
         assert_eq!(e.field, "counts[0]");
-        let e = RbfGrid::new(&RbfGridParams::grid(3, 1.0), &Bounds::new(vec![0.0], vec![f64::INFINITY]), 1).unwrap_err();
+        let e = RbfGrid::new(
+            &RbfGridParams::grid(3, 1.0),
+            &Bounds::new(vec![0.0], vec![f64::INFINITY]),
+            1,
+        )
+        .unwrap_err();
         assert_eq!(e.field, "bounds[0]");
         assert!(toml::from_str::<RbfGridParams>("widht = 2.0").is_err());
         let p: RbfGridParams = toml::from_str("counts = [20]\nwidth = 0.7").unwrap();

@@ -11,7 +11,10 @@ use plotters::prelude::*;
 use std::path::Path;
 use std::sync::Once;
 
-const FONT: &[u8] = include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/assets/DejaVuSans.ttf"));
+const FONT: &[u8] = include_bytes!(concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/assets/DejaVuSans.ttf"
+));
 const FAMILY: &str = "sans-serif";
 
 /// Errors of plotting.
@@ -23,7 +26,10 @@ pub struct PlotError {
 }
 
 fn err(path: &Path, e: impl std::fmt::Display) -> PlotError {
-    PlotError { path: path.display().to_string(), message: e.to_string() }
+    PlotError {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
 }
 
 /// Registers the embedded font (once per process).
@@ -32,7 +38,8 @@ pub fn register_fonts() {
     ONCE.call_once(|| {
         for style in [FontStyle::Normal, FontStyle::Bold] {
             // The embedded font is a valid TrueType file; a failure here is a build defect.
-            plotters::style::register_font(FAMILY, style, FONT).unwrap_or_else(|_| panic!("embedded DejaVuSans.ttf is not a valid font"));
+            plotters::style::register_font(FAMILY, style, FONT)
+                .unwrap_or_else(|_| panic!("embedded DejaVuSans.ttf is not a valid font"));
         }
     });
 }
@@ -52,7 +59,13 @@ const PALETTE: [RGBColor; 8] = [
 /// Draws learning curves to `<stem>.png` and `<stem>.svg`.
 /// The legend goes to the upper right when `legend_upper` (curves that fall, like
 /// errors), else to the lower right (curves that rise, like returns).
-pub fn plot_curves(stem: &Path, title: &str, y_label: &str, curves: &[Curve], legend_upper: bool) -> Result<(), PlotError> {
+pub fn plot_curves(
+    stem: &Path,
+    title: &str,
+    y_label: &str,
+    curves: &[Curve],
+    legend_upper: bool,
+) -> Result<(), PlotError> {
     register_fonts();
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
@@ -69,12 +82,23 @@ pub fn plot_curves(stem: &Path, title: &str, y_label: &str, curves: &[Curve], le
     Ok(())
 }
 
-fn draw_curves<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, y_label: &str, curves: &[Curve], legend_upper: bool) -> Result<(), String>
+fn draw_curves<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    y_label: &str,
+    curves: &[Curve],
+    legend_upper: bool,
+) -> Result<(), String>
 where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let n = curves.iter().map(|c| c.mean.len()).max().unwrap_or(1).max(2);
+    let n = curves
+        .iter()
+        .map(|c| c.mean.len())
+        .max()
+        .unwrap_or(1)
+        .max(2);
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for c in curves {
         for v in c.lo.iter().chain(&c.hi).chain(&c.mean) {
@@ -119,12 +143,18 @@ where
     for (i, c) in curves.iter().enumerate() {
         let col = PALETTE[i % PALETTE.len()];
         let pts = |v: &[f64]| -> Vec<(f64, f64)> {
-            v.iter().enumerate().filter(|(_, y)| y.is_finite()).map(|(e, y)| ((e + 1) as f64, *y)).collect()
+            v.iter()
+                .enumerate()
+                .filter(|(_, y)| y.is_finite())
+                .map(|(e, y)| ((e + 1) as f64, *y))
+                .collect()
         };
         let mut band = pts(&c.lo);
         band.extend(pts(&c.hi).into_iter().rev());
         if band.len() >= 3 {
-            chart.draw_series(std::iter::once(Polygon::new(band, col.mix(0.18).filled()))).map_err(|e| e.to_string())?;
+            chart
+                .draw_series(std::iter::once(Polygon::new(band, col.mix(0.18).filled())))
+                .map_err(|e| e.to_string())?;
         }
         chart
             .draw_series(LineSeries::new(pts(&c.mean), col.stroke_width(2)))
@@ -137,28 +167,55 @@ where
         .label_font((FAMILY, 14))
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
-        .position(if legend_upper { SeriesLabelPosition::UpperRight } else { SeriesLabelPosition::LowerRight })
+        .position(if legend_upper {
+            SeriesLabelPosition::UpperRight
+        } else {
+            SeriesLabelPosition::LowerRight
+        })
         .draw()
         .map_err(|e| e.to_string())?;
     Ok(())
 }
 
 /// Draws a policy map (obstacles, target, greedy-action arrows) to `<stem>.png` and `.svg`.
-pub fn plot_policy(stem: &Path, title: &str, map: Option<&MapRaster>, points: &[PolicyPoint]) -> Result<(), PlotError> {
+pub fn plot_policy(
+    stem: &Path,
+    title: &str,
+    map: Option<&MapRaster>,
+    points: &[PolicyPoint],
+) -> Result<(), PlotError> {
     register_fonts();
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
     let (x0, y0, x1, y1) = match map {
-        Some(m) => (m.bounds.low[0], m.bounds.low[1], m.bounds.high[0], m.bounds.high[1]),
+        Some(m) => (
+            m.bounds.low[0],
+            m.bounds.low[1],
+            m.bounds.high[0],
+            m.bounds.high[1],
+        ),
         None => {
             let f = |g: fn(&PolicyPoint) -> f64, min: bool| {
-                points.iter().map(g).fold(if min { f64::INFINITY } else { f64::NEG_INFINITY }, |a, b| if min { a.min(b) } else { a.max(b) })
+                points.iter().map(g).fold(
+                    if min {
+                        f64::INFINITY
+                    } else {
+                        f64::NEG_INFINITY
+                    },
+                    |a, b| if min { a.min(b) } else { a.max(b) },
+                )
             };
-            (f(|p| p.x, true), f(|p| p.y, true), f(|p| p.x, false), f(|p| p.y, false))
+            (
+                f(|p| p.x, true),
+                f(|p| p.y, true),
+                f(|p| p.x, false),
+                f(|p| p.y, false),
+            )
         }
     };
     let w = 860u32;
-    let h = ((w as f64 - 80.0) * (y1 - y0) / (x1 - x0).max(1e-9) + 90.0).clamp(200.0, 1400.0) as u32;
+    let h =
+        ((w as f64 - 80.0) * (y1 - y0) / (x1 - x0).max(1e-9) + 90.0).clamp(200.0, 1400.0) as u32;
     {
         let root = BitMapBackend::new(&png, (w, h)).into_drawing_area();
         draw_policy(&root, title, map, points, (x0, y0, x1, y1)).map_err(|e| err(&png, e))?;
@@ -216,7 +273,10 @@ where
                             ix += 1;
                         }
                         let ya = y0 + iy as f64 * ch;
-                        rects.push(Rectangle::new([(x0 + start as f64 * cw, ya), (x0 + ix as f64 * cw, ya + ch)], grey.filled()));
+                        rects.push(Rectangle::new(
+                            [(x0 + start as f64 * cw, ya), (x0 + ix as f64 * cw, ya + ch)],
+                            grey.filled(),
+                        ));
                     } else {
                         ix += 1;
                     }
@@ -226,7 +286,10 @@ where
         }
         if let Some([tx0, ty0, tx1, ty1]) = m.target {
             chart
-                .draw_series(std::iter::once(Rectangle::new([(tx0, ty0), (tx1, ty1)], RGBColor(0, 170, 60).filled())))
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(tx0, ty0), (tx1, ty1)],
+                    RGBColor(0, 170, 60).filled(),
+                )))
                 .map_err(|e| e.to_string())?;
         }
     }
@@ -234,13 +297,19 @@ where
     let mut xs: Vec<f64> = points.iter().map(|p| p.x).collect();
     xs.sort_by(f64::total_cmp);
     xs.dedup();
-    let spacing = if xs.len() > 1 { xs[1] - xs[0] } else { (x1 - x0) / 10.0 };
+    let spacing = if xs.len() > 1 {
+        xs[1] - xs[0]
+    } else {
+        (x1 - x0) / 10.0
+    };
     let len = 0.7 * spacing;
     let blue = RGBColor(0, 80, 200);
     for p in points {
         let (Some(dx), Some(dy)) = (p.dx, p.dy) else {
             if p.action.is_some() {
-                chart.draw_series(std::iter::once(Circle::new((p.x, p.y), 2, blue.filled()))).map_err(|e| e.to_string())?;
+                chart
+                    .draw_series(std::iter::once(Circle::new((p.x, p.y), 2, blue.filled())))
+                    .map_err(|e| e.to_string())?;
             }
             continue;
         };
@@ -267,23 +336,45 @@ where
 /// `curve.png/.svg` from `episodes.csv` (+ `summary.json` for the measure and
 /// method order), and `policy-<label>.png/.svg` from each `policy-<label>.csv`
 /// (with `map.csv` when present). Returns the files written.
-pub fn plot_results(dir: &Path) -> Result<Vec<std::path::PathBuf>, crate::experiment::ExperimentError> {
+pub fn plot_results(
+    dir: &Path,
+) -> Result<Vec<std::path::PathBuf>, crate::experiment::ExperimentError> {
     use crate::experiment::{results, runner, ExperimentError, Summary};
     let summary = Summary::read(&dir.join("summary.json"))?;
     let records = results::read_records(&dir.join("episodes.csv"))?;
     let curves = results::curves(&records, &summary.method_order, &summary.measure);
     let title = format!("{}: {}", summary.experiment, summary.title);
     let to_err = |e: PlotError| ExperimentError::Other(e.to_string());
-    plot_curves(&dir.join("curve"), &title, &summary.measure.label(), &curves, !summary.measure.higher_is_better()).map_err(to_err)?;
+    plot_curves(
+        &dir.join("curve"),
+        &title,
+        &summary.measure.label(),
+        &curves,
+        !summary.measure.higher_is_better(),
+    )
+    .map_err(to_err)?;
     let mut written = vec![dir.join("curve.png"), dir.join("curve.svg")];
     let map_path = dir.join("map.csv");
-    let map = if map_path.exists() { Some(runner::read_map(&map_path)?) } else { None };
+    let map = if map_path.exists() {
+        Some(runner::read_map(&map_path)?)
+    } else {
+        None
+    };
     for label in &summary.method_order {
         let p = dir.join(format!("policy-{label}.csv"));
         if p.exists() {
             let points = runner::read_policy(&p)?;
-            let t = format!("{}: greedy policy of {label} after {} episodes (trial 0)", summary.experiment, summary.episodes);
-            plot_policy(&dir.join(format!("policy-{label}")), &t, map.as_ref(), &points).map_err(to_err)?;
+            let t = format!(
+                "{}: greedy policy of {label} after {} episodes (trial 0)",
+                summary.experiment, summary.episodes
+            );
+            plot_policy(
+                &dir.join(format!("policy-{label}")),
+                &t,
+                map.as_ref(),
+                &points,
+            )
+            .map_err(to_err)?;
             written.push(dir.join(format!("policy-{label}.png")));
             written.push(dir.join(format!("policy-{label}.svg")));
         }
@@ -299,19 +390,50 @@ mod tests {
     #[test]
     fn curves_and_policy_render_valid_png_and_svg() {
         let dir = tempfile::tempdir().unwrap();
-        let c = Curve { label: "a".into(), mean: vec![1.0, 2.0, 3.0], lo: vec![0.5, 1.5, 2.5], hi: vec![1.5, 2.5, 3.5] };
+        let c = Curve {
+            label: "a".into(),
+            mean: vec![1.0, 2.0, 3.0],
+            lo: vec![0.5, 1.5, 2.5],
+            hi: vec![1.5, 2.5, 3.5],
+        };
         plot_curves(&dir.path().join("curve"), "t", "y", &[c], false).unwrap();
         let png = std::fs::read(dir.path().join("curve.png")).unwrap();
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
         image::load_from_memory(&png).unwrap();
         let svg = std::fs::read_to_string(dir.path().join("curve.svg")).unwrap();
-        assert!(svg.starts_with("<svg") && svg.contains("episode") && svg.trim_end().ends_with("</svg>"));
-        let map = MapRaster { bounds: Bounds::new(vec![0.0, 0.0], vec![4.0, 2.0]), blocked: vec![vec![false, true], vec![false, false]], target: Some([3.0, 1.0, 4.0, 2.0]) };
-        let pts = vec![PolicyPoint { x: 1.0, y: 0.5, action: Some(0), dx: Some(1.0), dy: Some(0.0) }, PolicyPoint { x: 3.0, y: 0.5, action: None, dx: None, dy: None }];
+        assert!(
+            svg.starts_with("<svg")
+                && svg.contains("episode")
+                && svg.trim_end().ends_with("</svg>")
+        );
+        let map = MapRaster {
+            bounds: Bounds::new(vec![0.0, 0.0], vec![4.0, 2.0]),
+            blocked: vec![vec![false, true], vec![false, false]],
+            target: Some([3.0, 1.0, 4.0, 2.0]),
+        };
+        let pts = vec![
+            PolicyPoint {
+                x: 1.0,
+                y: 0.5,
+                action: Some(0),
+                dx: Some(1.0),
+                dy: Some(0.0),
+            },
+            PolicyPoint {
+                x: 3.0,
+                y: 0.5,
+                action: None,
+                dx: None,
+                dy: None,
+            },
+        ];
         plot_policy(&dir.path().join("policy-a"), "p", Some(&map), &pts).unwrap();
         image::load_from_memory(&std::fs::read(dir.path().join("policy-a.png")).unwrap()).unwrap();
         let svg = std::fs::read_to_string(dir.path().join("policy-a.svg")).unwrap();
         // The target is drawn in its green; the arrow as polylines.
-        assert!(svg.contains("#00AA3C") && svg.contains("<polyline"), "{svg}");
+        assert!(
+            svg.contains("#00AA3C") && svg.contains("<polyline"),
+            "{svg}"
+        );
     }
 }

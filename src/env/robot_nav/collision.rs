@@ -22,7 +22,11 @@ pub fn point_rect_dist2(px: f64, py: f64, r: &Rect) -> f64 {
 pub fn point_segment_dist2(px: f64, py: f64, a: [f64; 2], b: [f64; 2]) -> f64 {
     let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
     let len2 = dx * dx + dy * dy;
-    let t = if len2 > 0.0 { (((px - a[0]) * dx + (py - a[1]) * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if len2 > 0.0 {
+        (((px - a[0]) * dx + (py - a[1]) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let (qx, qy) = (a[0] + t * dx - px, a[1] + t * dy - py);
     qx * qx + qy * qy
 }
@@ -31,7 +35,10 @@ pub fn point_segment_dist2(px: f64, py: f64, a: [f64; 2], b: [f64; 2]) -> f64 {
 #[inline]
 pub fn segment_meets_rect(a: [f64; 2], b: [f64; 2], r: &Rect) -> bool {
     let (mut t0, mut t1) = (0.0_f64, 1.0_f64);
-    for (p, d, lo, hi) in [(a[0], b[0] - a[0], r.xmin, r.xmax), (a[1], b[1] - a[1], r.ymin, r.ymax)] {
+    for (p, d, lo, hi) in [
+        (a[0], b[0] - a[0], r.xmin, r.xmax),
+        (a[1], b[1] - a[1], r.ymin, r.ymax),
+    ] {
         if d == 0.0 {
             if p < lo || p > hi {
                 return false;
@@ -60,7 +67,12 @@ pub fn segment_rect_dist2(a: [f64; 2], b: [f64; 2], r: &Rect) -> f64 {
         return 0.0;
     }
     let mut d = point_rect_dist2(a[0], a[1], r).min(point_rect_dist2(b[0], b[1], r));
-    for (cx, cy) in [(r.xmin, r.ymin), (r.xmax, r.ymin), (r.xmin, r.ymax), (r.xmax, r.ymax)] {
+    for (cx, cy) in [
+        (r.xmin, r.ymin),
+        (r.xmax, r.ymin),
+        (r.xmin, r.ymax),
+        (r.xmax, r.ymax),
+    ] {
         d = d.min(point_segment_dist2(cx, cy, a, b));
     }
     d
@@ -77,7 +89,11 @@ pub fn sweep_hits(grid: &OccupancyGrid, a: [f64; 2], b: [f64; 2], radius: f64) -
     let (xlo, xhi) = (a[0].min(b[0]), a[0].max(b[0]));
     let (ylo, yhi) = (a[1].min(b[1]), a[1].max(b[1]));
     // The map's edge: the swept disc's extreme points lie at the end points ± radius.
-    if xlo - ext.xmin <= radius || ext.xmax - xhi <= radius || ylo - ext.ymin <= radius || ext.ymax - yhi <= radius {
+    if xlo - ext.xmin <= radius
+        || ext.xmax - xhi <= radius
+        || ylo - ext.ymin <= radius
+        || ext.ymax - yhi <= radius
+    {
         return true;
     }
     let res = grid.resolution();
@@ -86,8 +102,14 @@ pub fn sweep_hits(grid: &OccupancyGrid, a: [f64; 2], b: [f64; 2], radius: f64) -
     // Cells whose squares meet the bounding box grown by the radius (clamped to
     // the grid; all of it lies inside the map here).
     let cell = |v: f64, o: f64, n: usize| (((v - o) / res).floor().max(0.0) as usize).min(n - 1);
-    let (ix0, ix1) = (cell(xlo - radius, ox, grid.width()), cell(xhi + radius, ox, grid.width()));
-    let (iy0, iy1) = (cell(ylo - radius, oy, grid.height()), cell(yhi + radius, oy, grid.height()));
+    let (ix0, ix1) = (
+        cell(xlo - radius, ox, grid.width()),
+        cell(xhi + radius, ox, grid.width()),
+    );
+    let (iy0, iy1) = (
+        cell(ylo - radius, oy, grid.height()),
+        cell(yhi + radius, oy, grid.height()),
+    );
     for iy in iy0..=iy1 {
         for ix in ix0..=ix1 {
             if grid.is_occupied(ix, iy) && segment_rect_dist2(a, b, &grid.cell_rect(ix, iy)) <= r2 {
@@ -103,7 +125,12 @@ mod tests {
     use super::*;
 
     fn unit() -> Rect {
-        Rect { xmin: 0.0, ymin: 0.0, xmax: 1.0, ymax: 1.0 }
+        Rect {
+            xmin: 0.0,
+            ymin: 0.0,
+            xmax: 1.0,
+            ymax: 1.0,
+        }
     }
 
     #[test]
@@ -121,7 +148,11 @@ mod tests {
         // Degenerate segment inside.
         assert_eq!(segment_rect_dist2([0.5, 0.5], [0.5, 0.5], &r), 0.0);
         // Agreement with a dense sampling of the segment and the square's boundary.
-        let cases = [([-0.7, 2.1], [1.9, 1.3]), ([1.2, -0.4], [2.2, 0.9]), ([-2.0, -1.0], [-0.5, 3.0])];
+        let cases = [
+            ([-0.7, 2.1], [1.9, 1.3]),
+            ([1.2, -0.4], [2.2, 0.9]),
+            ([-2.0, -1.0], [-0.5, 3.0]),
+        ];
         for (a, b) in cases {
             let exact = segment_rect_dist2(a, b, &r);
             let mut dense = f64::INFINITY;
@@ -130,7 +161,10 @@ mod tests {
                 let (px, py) = (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]));
                 dense = dense.min(point_rect_dist2(px, py, &r));
             }
-            assert!(exact <= dense + 1e-12 && dense - exact < 1e-5, "{a:?}->{b:?}: exact {exact}, dense {dense}");
+            assert!(
+                exact <= dense + 1e-12 && dense - exact < 1e-5,
+                "{a:?}->{b:?}: exact {exact}, dense {dense}"
+            );
         }
     }
 }

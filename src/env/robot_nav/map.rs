@@ -40,29 +40,68 @@ pub enum MapError {
     #[error("{file}: not a valid map YAML: {message}")]
     Yaml { file: String, message: String },
     #[error("{file}: field `{field}`: found {found}, allowed {allowed}")]
-    Field { file: String, field: String, found: String, allowed: String },
+    Field {
+        file: String,
+        field: String,
+        found: String,
+        allowed: String,
+    },
     #[error("{file}: unknown key `{}`{}; the keys are: {}", key.escape_debug(), suggestion.as_ref().map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default(), MAP_KEYS.join(", "))]
-    UnknownKey { file: String, key: String, suggestion: Option<String> },
+    UnknownKey {
+        file: String,
+        key: String,
+        suggestion: Option<String>,
+    },
     #[error("{file}: field `image`: cannot read the image `{}`: {message}", image.escape_debug())]
-    ImageRead { file: String, image: String, message: String },
+    ImageRead {
+        file: String,
+        image: String,
+        message: String,
+    },
     #[error("{file}: image `{}` cannot be decoded as a PGM or PNG image: {message}", image.escape_debug())]
-    Image { file: String, image: String, message: String },
+    Image {
+        file: String,
+        image: String,
+        message: String,
+    },
     #[error("{file}: field `{field}`: the image `{}` is {width}×{height} cells, the YAML says {field}: {said}", image.escape_debug())]
-    SizeMismatch { file: String, field: String, image: String, width: usize, height: usize, said: u64 },
+    SizeMismatch {
+        file: String,
+        field: String,
+        image: String,
+        width: usize,
+        height: usize,
+        said: u64,
+    },
     #[error("{file}: the map has no free cell (every cell is occupied or unknown)")]
     NoFreeCell { file: String },
 }
 
 impl MapError {
     fn field(file: &str, field: &str, found: impl std::fmt::Display, allowed: &str) -> Self {
-        MapError::Field { file: file.to_string(), field: field.to_string(), found: found.to_string(), allowed: allowed.to_string() }
+        MapError::Field {
+            file: file.to_string(),
+            field: field.to_string(),
+            found: found.to_string(),
+            allowed: allowed.to_string(),
+        }
     }
 }
 
 /// The keys a map YAML may hold: ROS map_server's, emrl's `target`, and the
 /// optional `width` / `height` (in cells; if given, the image must have that size).
-pub const MAP_KEYS: &[&str] =
-    &["image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode", "target", "width", "height"];
+pub const MAP_KEYS: &[&str] = &[
+    "image",
+    "resolution",
+    "origin",
+    "negate",
+    "occupied_thresh",
+    "free_thresh",
+    "mode",
+    "target",
+    "width",
+    "height",
+];
 
 /// The largest map YAML file read (bytes); anything larger is not a map.
 pub const MAX_YAML_BYTES: u64 = 1 << 20;
@@ -122,12 +161,18 @@ impl MapYaml {
     /// required keys and values of the wrong type by name.
     fn parse(file: &str, yaml: &str) -> Result<MapYaml, MapError> {
         use serde_yaml_ng::Value;
-        let value: Value = serde_yaml_ng::from_str(yaml)
-            .map_err(|e| MapError::Yaml { file: file.to_string(), message: e.to_string() })?;
+        let value: Value = serde_yaml_ng::from_str(yaml).map_err(|e| MapError::Yaml {
+            file: file.to_string(),
+            message: e.to_string(),
+        })?;
         let Value::Mapping(map) = value else {
             return Err(MapError::Yaml {
                 file: file.to_string(),
-                message: format!("found {}, expected a mapping of keys ({})", describe(&value), MAP_KEYS.join(", ")),
+                message: format!(
+                    "found {}, expected a mapping of keys ({})",
+                    describe(&value),
+                    MAP_KEYS.join(", ")
+                ),
             });
         };
         for key in map.keys() {
@@ -137,12 +182,19 @@ impl MapYaml {
             };
             if !MAP_KEYS.contains(&name.as_str()) {
                 let suggestion = crate::params::did_you_mean(&name, MAP_KEYS).map(str::to_owned);
-                return Err(MapError::UnknownKey { file: file.to_string(), key: name, suggestion });
+                return Err(MapError::UnknownKey {
+                    file: file.to_string(),
+                    key: name,
+                    suggestion,
+                });
             }
         }
         let get = |key: &str| map.get(key).filter(|v| !v.is_null());
-        let missing = |key: &str, allowed: &str| MapError::field(file, key, "nothing (the key is missing)", allowed);
-        let wrong = |key: &str, v: &Value, allowed: &str| MapError::field(file, key, describe(v), allowed);
+        let missing = |key: &str, allowed: &str| {
+            MapError::field(file, key, "nothing (the key is missing)", allowed)
+        };
+        let wrong =
+            |key: &str, v: &Value, allowed: &str| MapError::field(file, key, describe(v), allowed);
         let number = |key: &str, allowed: &str| -> Result<Option<f64>, MapError> {
             match get(key) {
                 None => Ok(None),
@@ -150,20 +202,21 @@ impl MapYaml {
                 Some(v) => Err(wrong(key, v, allowed)),
             }
         };
-        let numbers = |key: &str, len: usize, allowed: &str| -> Result<Option<Vec<f64>>, MapError> {
-            match get(key) {
-                None => Ok(None),
-                Some(Value::Sequence(items)) if items.len() == len => items
-                    .iter()
-                    .map(|item| match item {
-                        Value::Number(n) => n.as_f64().ok_or_else(|| wrong(key, item, allowed)),
-                        _ => Err(wrong(key, item, allowed)),
-                    })
-                    .collect::<Result<Vec<f64>, _>>()
-                    .map(Some),
-                Some(v) => Err(wrong(key, v, allowed)),
-            }
-        };
+        let numbers =
+            |key: &str, len: usize, allowed: &str| -> Result<Option<Vec<f64>>, MapError> {
+                match get(key) {
+                    None => Ok(None),
+                    Some(Value::Sequence(items)) if items.len() == len => items
+                        .iter()
+                        .map(|item| match item {
+                            Value::Number(n) => n.as_f64().ok_or_else(|| wrong(key, item, allowed)),
+                            _ => Err(wrong(key, item, allowed)),
+                        })
+                        .collect::<Result<Vec<f64>, _>>()
+                        .map(Some),
+                    Some(v) => Err(wrong(key, v, allowed)),
+                }
+            };
         let cells = |key: &str| -> Result<Option<u64>, MapError> {
             const ALLOWED: &str = "an integer >= 1 (the image's size in cells)";
             match get(key) {
@@ -186,8 +239,10 @@ impl MapYaml {
         const ORIGIN: &str = "[x, y, yaw], three finite numbers";
         let origin = numbers("origin", 3, ORIGIN)?.ok_or_else(|| missing("origin", ORIGIN))?;
         const THRESH: &str = "a number in [0, 1]";
-        let occupied_thresh = number("occupied_thresh", THRESH)?.ok_or_else(|| missing("occupied_thresh", THRESH))?;
-        let free_thresh = number("free_thresh", THRESH)?.ok_or_else(|| missing("free_thresh", THRESH))?;
+        let occupied_thresh =
+            number("occupied_thresh", THRESH)?.ok_or_else(|| missing("occupied_thresh", THRESH))?;
+        let free_thresh =
+            number("free_thresh", THRESH)?.ok_or_else(|| missing("free_thresh", THRESH))?;
         // `negate` is an integer 0/1 in ROS files; `true`/`false` is accepted too.
         const NEGATE: &str = "0 or 1";
         let negate = match get("negate") {
@@ -203,7 +258,11 @@ impl MapYaml {
             Some(Value::String(s)) => Some(s.clone()),
             Some(v) => return Err(wrong("mode", v, MODE)),
         };
-        let target = numbers("target", 4, "[xmin, ymin, xmax, ymax], four numbers in metres")?;
+        let target = numbers(
+            "target",
+            4,
+            "[xmin, ymin, xmax, ymax], four numbers in metres",
+        )?;
         Ok(MapYaml {
             image,
             resolution,
@@ -231,7 +290,12 @@ pub struct Rect {
 impl Rect {
     /// From `[xmin, ymin, xmax, ymax]`.
     pub fn from_array(a: [f64; 4]) -> Self {
-        Rect { xmin: a[0], ymin: a[1], xmax: a[2], ymax: a[3] }
+        Rect {
+            xmin: a[0],
+            ymin: a[1],
+            xmax: a[2],
+            ymax: a[3],
+        }
     }
     pub fn to_array(&self) -> [f64; 4] {
         [self.xmin, self.ymin, self.xmax, self.ymax]
@@ -242,11 +306,16 @@ impl Rect {
     }
     /// Finite, with `xmin < xmax` and `ymin < ymax`.
     pub fn is_proper(&self) -> bool {
-        self.to_array().iter().all(|v| v.is_finite()) && self.xmin < self.xmax && self.ymin < self.ymax
+        self.to_array().iter().all(|v| v.is_finite())
+            && self.xmin < self.xmax
+            && self.ymin < self.ymax
     }
     /// Whether `other` lies inside `self` (closed).
     pub fn contains_rect(&self, other: &Rect) -> bool {
-        other.xmin >= self.xmin && other.xmax <= self.xmax && other.ymin >= self.ymin && other.ymax <= self.ymax
+        other.xmin >= self.xmin
+            && other.xmax <= self.xmax
+            && other.ymin >= self.ymin
+            && other.ymax <= self.ymax
     }
 }
 
@@ -267,10 +336,29 @@ impl OccupancyGrid {
     /// A grid from cell values (`blocked[iy * width + ix]`, `iy = 0` at the bottom).
     /// Panics if the sizes disagree or the resolution is not positive (a
     /// programming error; maps from files go through [`load_map`]).
-    pub fn from_cells(width: usize, height: usize, resolution: f64, origin: [f64; 2], blocked: Vec<bool>) -> Self {
-        assert_eq!(blocked.len(), width * height, "occupancy grid: {width}×{height} cells expected");
-        assert!(resolution > 0.0 && resolution.is_finite(), "occupancy grid: resolution must be > 0");
-        OccupancyGrid { width, height, resolution, origin, blocked }
+    pub fn from_cells(
+        width: usize,
+        height: usize,
+        resolution: f64,
+        origin: [f64; 2],
+        blocked: Vec<bool>,
+    ) -> Self {
+        assert_eq!(
+            blocked.len(),
+            width * height,
+            "occupancy grid: {width}×{height} cells expected"
+        );
+        assert!(
+            resolution > 0.0 && resolution.is_finite(),
+            "occupancy grid: resolution must be > 0"
+        );
+        OccupancyGrid {
+            width,
+            height,
+            resolution,
+            origin,
+            blocked,
+        }
     }
     /// Number of cells along x.
     pub fn width(&self) -> usize {
@@ -310,7 +398,12 @@ impl OccupancyGrid {
     pub fn cell_rect(&self, ix: usize, iy: usize) -> Rect {
         let x = self.origin[0] + ix as f64 * self.resolution;
         let y = self.origin[1] + iy as f64 * self.resolution;
-        Rect { xmin: x, ymin: y, xmax: x + self.resolution, ymax: y + self.resolution }
+        Rect {
+            xmin: x,
+            ymin: y,
+            xmax: x + self.resolution,
+            ymax: y + self.resolution,
+        }
     }
     /// The cell containing `(x, y)`, if it is on the map.
     pub fn cell_of(&self, x: f64, y: f64) -> Option<(usize, usize)> {
@@ -321,8 +414,16 @@ impl OccupancyGrid {
         }
         let (ix, iy) = (fx as usize, fy as usize);
         // A point on the far edge belongs to the last cell.
-        let ix = if ix == self.width && fx == self.width as f64 { ix - 1 } else { ix };
-        let iy = if iy == self.height && fy == self.height as f64 { iy - 1 } else { iy };
+        let ix = if ix == self.width && fx == self.width as f64 {
+            ix - 1
+        } else {
+            ix
+        };
+        let iy = if iy == self.height && fy == self.height as f64 {
+            iy - 1
+        } else {
+            iy
+        };
         (ix < self.width && iy < self.height).then_some((ix, iy))
     }
 }
@@ -377,7 +478,9 @@ fn read_capped(path: &Path, max: u64) -> Result<Vec<u8>, String> {
         return Err(format!("{} bytes, more than the {max} allowed", meta.len()));
     }
     let mut bytes = Vec::with_capacity(meta.len() as usize);
-    f.take(max + 1).read_to_end(&mut bytes).map_err(|e| e.to_string())?;
+    f.take(max + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| e.to_string())?;
     if bytes.len() as u64 > max {
         return Err(format!("more than the {max} bytes allowed"));
     }
@@ -388,13 +491,26 @@ fn read_capped(path: &Path, max: u64) -> Result<Vec<u8>, String> {
 pub fn load_map(yaml_path: &Path) -> Result<Map, MapError> {
     // Escaped, so that every message naming the file stays on one line.
     let file = yaml_path.display().to_string().escape_debug().to_string();
-    let read_err = |message: String| MapError::Read { file: file.clone(), message };
+    let read_err = |message: String| MapError::Read {
+        file: file.clone(),
+        message,
+    };
     let bytes = read_capped(yaml_path, MAX_YAML_BYTES).map_err(read_err)?;
-    let text = String::from_utf8(bytes).map_err(|e| MapError::Read { file: file.clone(), message: format!("not UTF-8 text: {e}") })?;
-    let dir: PathBuf = yaml_path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let text = String::from_utf8(bytes).map_err(|e| MapError::Read {
+        file: file.clone(),
+        message: format!("not UTF-8 text: {e}"),
+    })?;
+    let dir: PathBuf = yaml_path
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default();
     load_map_from_parts(&file, &text, |image: &str| {
         let ip = Path::new(image);
-        let ip = if ip.is_relative() { dir.join(ip) } else { ip.to_path_buf() };
+        let ip = if ip.is_relative() {
+            dir.join(ip)
+        } else {
+            ip.to_path_buf()
+        };
         read_capped(&ip, MAX_IMAGE_BYTES).map_err(|message| MapError::ImageRead {
             file: file.clone(),
             image: image.to_string(),
@@ -414,15 +530,33 @@ pub fn load_map_from_parts(
 
     // A normal (not subnormal) resolution: a cell's quarter must still be > 0.
     if !(y.resolution.is_finite() && y.resolution.is_normal() && y.resolution > 0.0) {
-        return Err(MapError::field(file, "resolution", y.resolution, "a finite number > 0 (metres per pixel)"));
+        return Err(MapError::field(
+            file,
+            "resolution",
+            y.resolution,
+            "a finite number > 0 (metres per pixel)",
+        ));
     }
     if y.origin.len() != 3 || y.origin.iter().any(|v| !v.is_finite()) {
-        return Err(MapError::field(file, "origin", format!("{:?}", y.origin), "[x, y, yaw], three finite numbers"));
+        return Err(MapError::field(
+            file,
+            "origin",
+            format!("{:?}", y.origin),
+            "[x, y, yaw], three finite numbers",
+        ));
     }
     if y.origin[2] != 0.0 {
-        return Err(MapError::field(file, "origin", format!("yaw {}", y.origin[2]), "yaw 0 (rotated maps are not supported)"));
+        return Err(MapError::field(
+            file,
+            "origin",
+            format!("yaw {}", y.origin[2]),
+            "yaw 0 (rotated maps are not supported)",
+        ));
     }
-    for (field, v) in [("occupied_thresh", y.occupied_thresh), ("free_thresh", y.free_thresh)] {
+    for (field, v) in [
+        ("occupied_thresh", y.occupied_thresh),
+        ("free_thresh", y.free_thresh),
+    ] {
         if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
             return Err(MapError::field(file, field, v, "a number in [0, 1]"));
         }
@@ -440,7 +574,14 @@ pub fn load_map_from_parts(
         None | Some("trinary") => MapMode::Trinary,
         Some("scale") => MapMode::Scale,
         Some("raw") => MapMode::Raw,
-        Some(m) => return Err(MapError::field(file, "mode", format!("{m:?}"), "one of trinary, scale, raw")),
+        Some(m) => {
+            return Err(MapError::field(
+                file,
+                "mode",
+                format!("{m:?}"),
+                "one of trinary, scale, raw",
+            ))
+        }
     };
     let target = match &y.target {
         None => None,
@@ -461,17 +602,30 @@ pub fn load_map_from_parts(
     };
 
     if y.image.trim().is_empty() {
-        return Err(MapError::field(file, "image", "an empty name", "the path of a PGM or PNG image"));
+        return Err(MapError::field(
+            file,
+            "image",
+            "an empty name",
+            "the path of a PGM or PNG image",
+        ));
     }
     let bytes = read_image(&y.image)?;
-    let img_err = |message: String| MapError::Image { file: file.to_string(), image: y.image.clone(), message };
+    let img_err = |message: String| MapError::Image {
+        file: file.to_string(),
+        image: y.image.clone(),
+        message,
+    };
     let format = image::guess_format(&bytes).map_err(|e| img_err(e.to_string()))?;
     if !matches!(format, image::ImageFormat::Png | image::ImageFormat::Pnm) {
-        return Err(img_err(format!("the data is {format:?}; only PGM/PNM and PNG are supported")));
+        return Err(img_err(format!(
+            "the data is {format:?}; only PGM/PNM and PNG are supported"
+        )));
     }
     let reader = || image::ImageReader::with_format(std::io::Cursor::new(&bytes), format);
     // The size first (from the header), so a wrong or huge image is refused before decoding.
-    let (w, h) = reader().into_dimensions().map_err(|e| img_err(e.to_string()))?;
+    let (w, h) = reader()
+        .into_dimensions()
+        .map_err(|e| img_err(e.to_string()))?;
     let (width, height) = (w as usize, h as usize);
     if width == 0 || height == 0 {
         return Err(img_err("the image is empty".into()));
@@ -479,13 +633,22 @@ pub fn load_map_from_parts(
     for (field, said, actual) in [("width", y.width, w), ("height", y.height, h)] {
         match said {
             Some(said) if said != u64::from(actual) => {
-                return Err(MapError::SizeMismatch { file: file.to_string(), field: field.into(), image: y.image.clone(), width, height, said });
+                return Err(MapError::SizeMismatch {
+                    file: file.to_string(),
+                    field: field.into(),
+                    image: y.image.clone(),
+                    width,
+                    height,
+                    said,
+                });
             }
             _ => {}
         }
     }
     if u64::from(w) * u64::from(h) > MAX_CELLS {
-        return Err(img_err(format!("the image is {width}×{height} pixels; at most {MAX_CELLS} cells are supported")));
+        return Err(img_err(format!(
+            "the image is {width}×{height} pixels; at most {MAX_CELLS} cells are supported"
+        )));
     }
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(w);
@@ -495,7 +658,11 @@ pub fn load_map_from_parts(
     r.limits(limits);
     let img = r.decode().map_err(|e| img_err(e.to_string()))?;
     if (img.width(), img.height()) != (w, h) {
-        return Err(img_err(format!("the header says {w}×{h}, the data {}×{}", img.width(), img.height())));
+        return Err(img_err(format!(
+            "the header says {w}×{h}, the data {}×{}",
+            img.width(),
+            img.height()
+        )));
     }
     let has_alpha = img.color().has_alpha();
     let rgba = img.to_rgba16();
@@ -503,7 +670,11 @@ pub fn load_map_from_parts(
     let mut blocked = vec![true; width * height];
     for (px, py, pixel) in rgba.enumerate_pixels() {
         let [r, g, b, a] = pixel.0.map(|c| f64::from(c) / 65535.0);
-        let shade = if mode == MapMode::Trinary && has_alpha { (r + g + b + a) / 4.0 } else { (r + g + b) / 3.0 };
+        let shade = if mode == MapMode::Trinary && has_alpha {
+            (r + g + b + a) / 4.0
+        } else {
+            (r + g + b) / 3.0
+        };
         let free = match mode {
             MapMode::Trinary | MapMode::Scale => {
                 let p = if negate { shade } else { 1.0 - shade };
@@ -521,7 +692,13 @@ pub fn load_map_from_parts(
         let iy = height - 1 - py as usize;
         blocked[iy * width + px as usize] = !free;
     }
-    let grid = OccupancyGrid { width, height, resolution: y.resolution, origin: [y.origin[0], y.origin[1]], blocked };
+    let grid = OccupancyGrid {
+        width,
+        height,
+        resolution: y.resolution,
+        origin: [y.origin[0], y.origin[1]],
+        blocked,
+    };
     let extent = grid.extent();
     if !(extent.xmax.is_finite() && extent.ymax.is_finite()) {
         return Err(MapError::field(
@@ -532,7 +709,9 @@ pub fn load_map_from_parts(
         ));
     }
     if grid.free_cells() == 0 {
-        return Err(MapError::NoFreeCell { file: file.to_string() });
+        return Err(MapError::NoFreeCell {
+            file: file.to_string(),
+        });
     }
     if let Some(t) = target {
         if !extent.contains_rect(&t) {
@@ -540,9 +719,17 @@ pub fn load_map_from_parts(
                 file,
                 "target",
                 format!("{:?} (off the map)", t.to_array()),
-                &format!("a rectangle inside the map's extent {:?}", extent.to_array()),
+                &format!(
+                    "a rectangle inside the map's extent {:?}",
+                    extent.to_array()
+                ),
             ));
         }
     }
-    Ok(Map { source: file.to_string(), grid, target, mode })
+    Ok(Map {
+        source: file.to_string(),
+        grid,
+        target,
+        mode,
+    })
 }

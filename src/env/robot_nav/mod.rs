@@ -89,7 +89,14 @@ pub struct RobotNavParams {
 
 impl Default for RobotNavParams {
     fn default() -> Self {
-        RobotNavParams { map: "s1".into(), target: None, radius: 0.2, length_noise: 0.0, heading_noise: 0.0, time_limit: 100 }
+        RobotNavParams {
+            map: "s1".into(),
+            target: None,
+            radius: 0.2,
+            length_noise: 0.0,
+            heading_noise: 0.0,
+            time_limit: 100,
+        }
     }
 }
 
@@ -117,7 +124,12 @@ impl RobotNavParams {
         check_non_negative("heading_noise", self.heading_noise)?;
         check_at_least("time_limit", self.time_limit, 1)?;
         if self.map.trim().is_empty() {
-            return Err(ParamError::new("map", "an empty string", "s1, s2 or the path of a map YAML file").into());
+            return Err(ParamError::new(
+                "map",
+                "an empty string",
+                "s1, s2 or the path of a map YAML file",
+            )
+            .into());
         }
         let map = resolve_map(&self.map, base)?;
         let grid = &map.grid;
@@ -146,7 +158,10 @@ impl RobotNavParams {
             return Err(ParamError::new(
                 "radius",
                 radius,
-                format!("a radius for which the robot fits somewhere on map {}", map.source),
+                format!(
+                    "a radius for which the robot fits somewhere on map {}",
+                    map.source
+                ),
             )
             .into());
         }
@@ -168,16 +183,28 @@ impl RobotNavParams {
             if from_param {
                 ParamError::new("target", found, allowed).into()
             } else {
-                MapError::Field { file: map.source.clone(), field: "target".into(), found, allowed }.into()
+                MapError::Field {
+                    file: map.source.clone(),
+                    field: "target".into(),
+                    found,
+                    allowed,
+                }
+                .into()
             }
         };
         if !target.is_proper() {
-            return Err(target_err(format!("{:?}", target.to_array()), "finite [xmin, ymin, xmax, ymax] with xmin < xmax, ymin < ymax".into()));
+            return Err(target_err(
+                format!("{:?}", target.to_array()),
+                "finite [xmin, ymin, xmax, ymax] with xmin < xmax, ymin < ymax".into(),
+            ));
         }
         if !extent.contains_rect(&target) {
             return Err(target_err(
                 format!("{:?} (off the map)", target.to_array()),
-                format!("a rectangle inside the map's extent {:?}", extent.to_array()),
+                format!(
+                    "a rectangle inside the map's extent {:?}",
+                    extent.to_array()
+                ),
             ));
         }
         // Somewhere in the target the robot must fit, or the target lies in an
@@ -185,8 +212,12 @@ impl RobotNavParams {
         let step = grid.resolution() / 4.0;
         // (The target lies in the map, so at most 4 probes per cell; the cap
         // only guards against rounding.)
-        let nx = ((target.xmax - target.xmin) / step).ceil().min(4.0 * grid.width() as f64 + 4.0) as usize;
-        let ny = ((target.ymax - target.ymin) / step).ceil().min(4.0 * grid.height() as f64 + 4.0) as usize;
+        let nx = ((target.xmax - target.xmin) / step)
+            .ceil()
+            .min(4.0 * grid.width() as f64 + 4.0) as usize;
+        let ny = ((target.ymax - target.ymin) / step)
+            .ceil()
+            .min(4.0 * grid.height() as f64 + 4.0) as usize;
         let fits_in_target = (0..=ny).any(|j| {
             (0..=nx).any(|i| {
                 let x = (target.xmin + i as f64 * step).min(target.xmax);
@@ -203,11 +234,17 @@ impl RobotNavParams {
         valid_centres.retain(|&[x, y]| !target.contains(x, y));
         if valid_centres.is_empty() {
             return Err(target_err(
-                format!("{:?} (covers every position where the robot fits)", target.to_array()),
+                format!(
+                    "{:?} (covers every position where the robot fits)",
+                    target.to_array()
+                ),
                 "a rectangle that leaves room for starts outside it".into(),
             ));
         }
-        let bounds = Bounds::new(vec![extent.xmin, extent.ymin], vec![extent.xmax, extent.ymax]);
+        let bounds = Bounds::new(
+            vec![extent.xmin, extent.ymin],
+            vec![extent.xmax, extent.ymax],
+        );
         Ok(RobotNavConfig {
             inner: Arc::new(ConfigInner {
                 map,
@@ -318,7 +355,13 @@ impl RobotNav {
     pub fn new(config: RobotNavConfig, seed: u64) -> Self {
         let mut rng = rng_from_seed(seed);
         let s = config.sample_start(&mut rng);
-        RobotNav { config, rng: rng_from_seed(seed), state: s.to_vec(), steps: 0, active: false }
+        RobotNav {
+            config,
+            rng: rng_from_seed(seed),
+            state: s.to_vec(),
+            steps: 0,
+            active: false,
+        }
     }
     /// The configuration (map, target, radius, noise).
     pub fn config(&self) -> &RobotNavConfig {
@@ -357,7 +400,10 @@ impl Environment for RobotNav {
 
     fn step(&mut self, action: usize) -> Result<Outcome, EnvError> {
         if action >= DIRECTIONS.len() {
-            return Err(EnvError::InvalidAction { action, num_actions: DIRECTIONS.len() });
+            return Err(EnvError::InvalidAction {
+                action,
+                num_actions: DIRECTIONS.len(),
+            });
         }
         if !self.active {
             return Err(EnvError::NeedsReset);
@@ -384,7 +430,12 @@ impl Environment for RobotNav {
         };
         let truncated = !terminated && self.steps >= c.time_limit;
         self.active = !(terminated || truncated);
-        Ok(Outcome { observation: self.state.clone(), reward, terminated, truncated })
+        Ok(Outcome {
+            observation: self.state.clone(),
+            reward,
+            terminated,
+            truncated,
+        })
     }
 
     fn num_actions(&self) -> usize {
@@ -404,12 +455,17 @@ impl Environment for RobotNav {
     }
 
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
-        let bad = |reason: &str| EnvError::InvalidState { state: state.to_vec(), reason: reason.to_string() };
+        let bad = |reason: &str| EnvError::InvalidState {
+            state: state.to_vec(),
+            reason: reason.to_string(),
+        };
         if !self.bounds().contains(state) {
             return Err(bad("outside the map's bounds"));
         }
         if !self.config.fits(state[0], state[1]) {
-            return Err(bad("the robot's disc touches an obstacle or the map's edge there"));
+            return Err(bad(
+                "the robot's disc touches an obstacle or the map's edge there",
+            ));
         }
         if self.config.target().contains(state[0], state[1]) {
             return Err(bad("inside the target (already terminal)"));
