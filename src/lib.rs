@@ -22,6 +22,10 @@
 //! Randomness is always explicit: see [`seed`]. Parameters are plain serde structs
 //! validated once into checked values: see [`params`].
 
+// `!(x <= tol)` is used on purpose so that a NaN counts as a failure, and the
+// numeric kernels index several arrays in step as the equations do.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
+
 pub mod agent;
 pub mod cluster;
 pub mod env;

@@ -46,7 +46,7 @@ fn hand_made_trajectory_counts_means_terminal_and_truncation() {
     // the truncated segment left no trace: cluster 1 has only its two departures
     assert_eq!(m.edges(1).len(), 2);
     assert!(close(m.rbar(0), 2.0 / 3.0 * -1.5 + 1.0 / 3.0 * -2.0));
-    assert!(close(m.rbar(1), 0.5 * -3.0 + 0.5 * -1.0));
+    assert!(close(m.rbar(1), -(0.5 * 3.0 + 0.5 * 1.0)));
     assert!(close(m.rbar(2), -4.0));
     let mut row = Vec::new();
     m.h_row(0, &mut row);
