@@ -159,16 +159,7 @@ impl LstdAgent {
     }
 
     fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
-        if obs.len() != self.grid.dim() {
-            return Err(AgentError::ObservationDim {
-                found: obs.len(),
-                expected: self.grid.dim(),
-            });
-        }
-        if obs.iter().any(|v| !v.is_finite()) {
-            return Err(self.non_finite("observation"));
-        }
-        Ok(())
+        crate::agent::check_observation(obs, self.grid.dim(), self.episode, self.step_in_episode)
     }
 
     fn non_finite(&self, quantity: &str) -> AgentError {

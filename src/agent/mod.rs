@@ -97,6 +97,30 @@ pub trait Agent: Send {
     }
 }
 
+/// Checks an observation's dimension and that every entry is finite; a bad entry
+/// is [`AgentError::NonFinite`] at `episode` / `step`. Shared by every agent.
+pub(crate) fn check_observation(
+    obs: &[f64],
+    expected: usize,
+    episode: usize,
+    step: usize,
+) -> Result<(), AgentError> {
+    if obs.len() != expected {
+        return Err(AgentError::ObservationDim {
+            found: obs.len(),
+            expected,
+        });
+    }
+    if obs.iter().any(|x| !x.is_finite()) {
+        return Err(AgentError::NonFinite {
+            quantity: "observation".into(),
+            episode,
+            step,
+        });
+    }
+    Ok(())
+}
+
 /// Index of the largest value, the first on ties; NaN values are never chosen.
 pub fn argmax_first(values: &[f64]) -> usize {
     let mut best = 0;

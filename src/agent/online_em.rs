@@ -375,17 +375,7 @@ impl OnlineEmAgent {
     }
 
     fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
-        let d = self.p.mixture.dim;
-        if obs.len() != d {
-            return Err(AgentError::ObservationDim {
-                found: obs.len(),
-                expected: d,
-            });
-        }
-        if obs.iter().any(|x| !x.is_finite()) {
-            return Err(self.non_finite("observation"));
-        }
-        Ok(())
+        crate::agent::check_observation(obs, self.p.mixture.dim, self.episode, self.step_in_episode)
     }
 
     fn non_finite(&self, quantity: &str) -> AgentError {

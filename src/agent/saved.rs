@@ -529,16 +529,7 @@ pub struct SavedPolicy {
 
 impl SavedPolicy {
     fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
-        if obs.len() != self.dim {
-            return Err(AgentError::ObservationDim {
-                found: obs.len(),
-                expected: self.dim,
-            });
-        }
-        if obs.iter().any(|x| !x.is_finite()) {
-            return Err(self.non_finite("observation"));
-        }
-        Ok(())
+        crate::agent::check_observation(obs, self.dim, self.episode, self.step_in_episode)
     }
     fn non_finite(&self, quantity: &str) -> AgentError {
         AgentError::NonFinite {
