@@ -101,6 +101,9 @@ pub struct OnlineEmParams {
     pub refactor_every: usize,
     /// Backward error above which an incremental solve is refined, default 1e-15.
     pub tolerance: f64,
+    /// Incremental solves between checks of the residual against the true system
+    /// (two passes over Φ), default 4; 1 checks every solve.
+    pub check_every: usize,
 }
 
 impl Default for OnlineEmParams {
@@ -128,6 +131,7 @@ impl Default for OnlineEmParams {
             solver: Solver::Incremental,
             refactor_every: 2000,
             tolerance: 1e-15,
+            check_every: 4,
         }
     }
 }
@@ -189,6 +193,7 @@ impl OnlineEmParams {
         let tolerance = check_positive("tolerance", self.tolerance)?;
         let solve_every = check_at_least("solve_every", self.solve_every, 1)?;
         let refactor_every = check_at_least("refactor_every", self.refactor_every, 1)?;
+        let check_every = check_at_least("check_every", self.check_every, 1)?;
         let var = |v: Vec<f64>| {
             v.iter()
                 .zip(&range)
@@ -218,6 +223,7 @@ impl OnlineEmParams {
                 solver: self.solver,
                 refactor_every,
                 tolerance,
+                check_every,
             },
             lambda,
             epsilon,

@@ -10,11 +10,15 @@
 //! `A_0⁻¹r` (one read-only pass), the capacitance `S = I + VᵀX` grows by a
 //! border whose inverse is extended blockwise, and every few steps `A_0⁻¹` is
 //! brought up to date in one blocked product (faer matmul). Each solve
-//! warm-starts from the previous weights, checks the residual of the **true**
-//! current system (A is applied through Φ and the sparse H, never from a
-//! drifting copy), refines iteratively when needed, and refactorises densely
-//! (faer LU) when the residual, a counter, the size of the pending update or
-//! the ridge scale says so.
+//! warm-starts from the previous weights. The residual of the **true** current
+//! system (A applied through Φ and the sparse H, never from a drifting copy) is
+//! checked after every solve while the Woodbury solves need refining, and every
+//! 2nd, 4th, … up to `check_every`-th solve (default 4) while they meet the
+//! tolerance unrefined; a check refines iteratively when needed, and the next
+//! solve's right-hand side starts from the checked residual, so an unchecked
+//! solve's rounding is taken back in at the next check. A dense refactorisation
+//! (faer LU) happens when the residual, a counter, the size of the pending
+//! update or the ridge scale says so.
 //!
 //! **The ridge.** β = `beta` × the mean absolute diagonal of ΦᵀHΦ *measured at
 //! the last dense refactorisation* ([`Evaluation::beta_in_use`]); a refactor is
@@ -30,11 +34,14 @@
 //! pass over Φ for the products of the Φ change; one read-only pass over `A_0⁻¹`
 //! (the non-unit new columns of X and `A_0⁻¹r`; a unit column `a e_c` is a
 //! column read); O(k·p·m) for the border of S and O(p²m) for its inverse; two
-//! passes over Φ for the residual of the true system; and, amortised, `2 m k²`
+//! passes over Φ for the residual of the true system when it is checked; and,
+//! amortised, `2 m k²`
 //! multiply-adds of blocked products for the flush (`Ỹ = A_0⁻ᵀV`, then
 //! `A_0⁻ᵀ −= Ỹ S⁻ᵀ Xᵀ`) every `clamp(k/5, 16, 64)` columns. At k = 400 the
 //! matrices (1.3 MB each) do not fit together in L2 and the passes are bound by
-//! memory bandwidth. AVX2 + FMA kernels are chosen at run time (`EMRL_NO_SIMD`
+//! memory bandwidth; the kernels work on register blocks of 4 rows × up to 3
+//! vectors so that every loaded chunk serves several multiply-adds. AVX2 + FMA
+//! kernels are chosen at run time (`EMRL_NO_SIMD`
 //! forces the portable ones). A dense refactorisation (O(k³)) happens every
 //! `refactor_every` solves, when the ridge scale drifts, when a solve brings more
 //! than 48 new columns or 112 are pending, when a refined residual stays above
@@ -66,6 +73,8 @@ pub struct EvalConfig {
     pub refactor_every: usize,
     /// Normwise backward error `‖b−Aw‖/(‖A‖_F‖w‖+‖b‖)` above which a solve is refined.
     pub tolerance: f64,
+    /// Incremental solves between residual checks against the true system.
+    pub check_every: usize,
 }
 
 impl Default for EvalConfig {
@@ -75,6 +84,7 @@ impl Default for EvalConfig {
             solver: Solver::Incremental,
             refactor_every: 2000,
             tolerance: 1e-15,
+            check_every: 4,
         }
     }
 }
@@ -153,6 +163,10 @@ pub struct Evaluation {
     b_fresh: bool,
     dirty: bool,
     since_refactor: usize,
+    /// Incremental solves since the last residual check against the true system.
+    since_check: usize,
+    /// Current interval between checks (1 after a check that needed refinement).
+    check_interval: usize,
     stats: SolveStats,
     /// Vector kernels detected at run time.
     simd: Simd,
@@ -210,6 +224,8 @@ impl Evaluation {
             b_fresh: false,
             dirty: false,
             since_refactor: 0,
+            since_check: 0,
+            check_interval: 1,
             stats: SolveStats::default(),
             simd: simd_available(),
             old_row: Vec::new(),
@@ -325,6 +341,7 @@ impl Evaluation {
         self.ucol = u;
         self.vcol = v;
         self.xcol = x;
+        self.ytil = vec![0.0; MAX_PEND * new_cap];
         for buf in [
             &mut self.w,
             &mut self.q,
@@ -343,7 +360,6 @@ impl Evaluation {
         ] {
             buf.resize(new_cap, 0.0);
         }
-        self.ytil = vec![0.0; MAX_PEND * new_cap];
         self.wt = vec![0.0; MAX_PEND * new_cap];
         self.cap = new_cap;
     }
@@ -551,10 +567,13 @@ impl Evaluation {
                 .chain(t2.iter_mut())
                 .chain(b.iter_mut())
                 .for_each(|x| *x = 0.0);
-            for i in 0..k {
-                let row = &self.phi[i * cap..i * cap + k];
-                axpy3::<M>(self.htv[i], self.hv[i], self.rbar[i], row, t1, t2, b);
-            }
+            let (phi, htv, hv, rbar) = (&self.phi, &self.htv, &self.hv, &self.rbar);
+            rows_axpy::<M, 3>(
+                k,
+                |i| &phi[i * cap..i * cap + k],
+                |i| [htv[i], hv[i], rbar[i]],
+                [t1, t2, b],
+            );
         }
         self.b_fresh = true;
         let hvc = self.hv[c];
@@ -685,55 +704,77 @@ impl Evaluation {
             let vw = dot::<M>(&self.vcol[l * cap..l * cap + k], &self.w[..k]);
             axpy::<M>(-vw, &self.ucol[l * cap..l * cap + k], &mut r0[..k]);
         }
-        // Read-only pass over A_0⁻¹ (four rows at a time): the new columns of X, and z = A_0⁻¹ r0.
-        let ainv = &self.ainv;
-        let mut i = 0;
-        while i + 4 <= k {
-            let rows = [
-                &ainv[i * cap..i * cap + k],
-                &ainv[(i + 1) * cap..(i + 1) * cap + k],
-                &ainv[(i + 2) * cap..(i + 2) * cap + k],
-                &ainv[(i + 3) * cap..(i + 3) * cap + k],
-            ];
+        // Read-only pass over A_0⁻¹ (register blocks of rows × vectors): the new
+        // non-unit columns of X, and z = A_0⁻¹ r0 (into t2).
+        {
+            let mut nu = [0usize; MAX_PEND];
+            let mut nn = 0;
             for l in m0..m {
-                let x4 = match self.uunit[l] {
-                    Some((c, a)) => [
-                        a * rows[0][c],
-                        a * rows[1][c],
-                        a * rows[2][c],
-                        a * rows[3][c],
-                    ],
-                    None => M::dot4(rows, &self.ucol[l * cap..l * cap + k]),
-                };
-                self.xcol[l * cap + i..l * cap + i + 4].copy_from_slice(&x4);
+                if self.uunit[l].is_none() {
+                    nu[nn] = l;
+                    nn += 1;
+                }
             }
-            let z4 = M::dot4(rows, &r0[..k]);
-            self.t2[i..i + 4].copy_from_slice(&z4);
-            i += 4;
-        }
-        while i < k {
-            let row = &ainv[i * cap..i * cap + k];
+            let (ainv, ucol, r0) = (&self.ainv, &self.ucol, &self.t1);
+            let (xcol, z) = (&mut self.xcol, &mut self.t2);
+            cross::<M>(
+                k,
+                |i| &ainv[i * cap..i * cap + k],
+                nn + 1,
+                |j| {
+                    if j < nn {
+                        &ucol[nu[j] * cap..nu[j] * cap + k]
+                    } else {
+                        &r0[..k]
+                    }
+                },
+                |i, j, val| {
+                    if j < nn {
+                        xcol[nu[j] * cap + i] = val;
+                    } else {
+                        z[i] = val;
+                    }
+                },
+            );
+            // a unit column `a e_c` of U gives `a` times column c of A_0⁻¹
             for l in m0..m {
-                self.xcol[l * cap + i] = match self.uunit[l] {
-                    Some((c, a)) => a * row[c],
-                    None => dot::<M>(row, &self.ucol[l * cap..l * cap + k]),
-                };
+                if let Some((c, a)) = self.uunit[l] {
+                    for i in 0..k {
+                        xcol[l * cap + i] = a * ainv[i * cap + c];
+                    }
+                }
             }
-            self.t2[i] = dot::<M>(row, &r0[..k]);
-            i += 1;
         }
-        // the new border of S = I + VᵀX
-        for l in 0..m {
-            let lo = if l < m0 { m0 } else { 0 };
-            for l2 in lo..m {
-                let vx = match self.vunit[l] {
-                    Some(c) => self.xcol[l2 * cap + c],
-                    None => dot::<M>(
-                        &self.vcol[l * cap..l * cap + k],
-                        &self.xcol[l2 * cap..l2 * cap + k],
-                    ),
-                };
-                self.smat[l * MAX_PEND + l2] = vx + if l == l2 { 1.0 } else { 0.0 };
+        // the new border of S = I + VᵀX: rows l < m0 against the new columns,
+        // and the new rows against all columns
+        {
+            let (vcol, xcol, smat) = (&self.vcol, &self.xcol, &mut self.smat);
+            for (rows_lo, rows_hi, cols_lo) in [(0, m0, m0), (m0, m, 0)] {
+                let mut nu = [0usize; MAX_PEND];
+                let mut nn = 0;
+                for l in rows_lo..rows_hi {
+                    match self.vunit[l] {
+                        Some(c) => {
+                            for l2 in cols_lo..m {
+                                smat[l * MAX_PEND + l2] = xcol[l2 * cap + c];
+                            }
+                        }
+                        None => {
+                            nu[nn] = l;
+                            nn += 1;
+                        }
+                    }
+                }
+                cross::<M>(
+                    nn,
+                    |i| &vcol[nu[i] * cap..nu[i] * cap + k],
+                    m - cols_lo,
+                    |j| &xcol[(cols_lo + j) * cap..(cols_lo + j) * cap + k],
+                    |i, j, val| smat[nu[i] * MAX_PEND + cols_lo + j] = val,
+                );
+            }
+            for l in m0..m {
+                smat[l * MAX_PEND + l] += 1.0;
             }
         }
         if !self.border_inverse(m0, m) {
@@ -745,17 +786,34 @@ impl Evaluation {
         for j in 0..k {
             self.w[j] += self.t2[j];
         }
-        // residual of the true system, refinement
-        let mut bwd = self.residual::<M>();
-        let mut sweeps = 0;
-        while bwd > self.cfg.tolerance && sweeps < MAX_REFINE {
-            self.refine::<M>();
-            bwd = self.residual::<M>();
-            sweeps += 1;
-            self.stats.refinements += 1;
-        }
         self.since_refactor += 1;
-        let ok = bwd.is_finite() && bwd <= REJECT && self.w[..k].iter().all(|x| x.is_finite());
+        self.since_check += 1;
+        let finite = self.w[..k].iter().all(|x| x.is_finite());
+        let ok = if self.since_check >= self.check_interval || !finite {
+            // residual of the true system, refinement
+            self.since_check = 0;
+            let mut bwd = self.residual::<M>();
+            let mut sweeps = 0;
+            while bwd > self.cfg.tolerance && sweeps < MAX_REFINE {
+                self.refine::<M>();
+                bwd = self.residual::<M>();
+                sweeps += 1;
+                self.stats.refinements += 1;
+            }
+            // Checks grow sparser (up to `check_every`) while the Woodbury solves
+            // meet the tolerance unrefined, and return to every solve when they do not.
+            self.check_interval = if sweeps == 0 {
+                (2 * self.check_interval).min(self.cfg.check_every)
+            } else {
+                1
+            };
+            bwd.is_finite() && bwd <= REJECT && self.w[..k].iter().all(|x| x.is_finite())
+        } else {
+            // w solves the represented system: `A_rep w = b` up to rounding, which
+            // the next check's true residual (the next r0 builds on q) takes back in.
+            self.q[..k].copy_from_slice(&self.b[..k]);
+            true
+        };
         if ok && self.m >= self.flush_at() {
             self.flush();
         }
@@ -911,9 +969,8 @@ impl Evaluation {
         let (k, cap) = (self.k, self.cap);
         let b = &mut self.b[..k];
         b.iter_mut().for_each(|x| *x = 0.0);
-        for i in 0..k {
-            axpy::<M>(self.rbar[i], &self.phi[i * cap..i * cap + k], b);
-        }
+        let (phi, rbar) = (&self.phi, &self.rbar);
+        rows_axpy::<M, 1>(k, |i| &phi[i * cap..i * cap + k], |i| [rbar[i]], [b]);
         self.b_fresh = true;
     }
 
@@ -922,8 +979,15 @@ impl Evaluation {
     #[inline(always)]
     fn residual<M: Madd>(&mut self) -> f64 {
         let (k, cap) = (self.k, self.cap);
-        for i in 0..k {
-            self.t3[i] = dot::<M>(&self.phi[i * cap..i * cap + k], &self.w[..k]);
+        {
+            let (phi, w, t3) = (&self.phi, &self.w, &mut self.t3);
+            cross::<M>(
+                k,
+                |i| &phi[i * cap..i * cap + k],
+                1,
+                |_| &w[..k],
+                |i, _, v| t3[i] = v,
+            );
         }
         for i in 0..k {
             let hy: f64 = self.hrows[i].iter().map(|&(c, h)| h * self.t3[c]).sum();
@@ -933,8 +997,9 @@ impl Evaluation {
         for j in 0..k {
             q[j] = self.beta_in_use * self.w[j];
         }
-        for i in 0..k {
-            axpy::<M>(self.t2[i], &self.phi[i * cap..i * cap + k], q);
+        {
+            let (phi, t2) = (&self.phi, &self.t2);
+            rows_axpy::<M, 1>(k, |i| &phi[i * cap..i * cap + k], |i| [t2[i]], [q]);
         }
         let mut rr = 0.0;
         let mut bb = 0.0;
@@ -960,8 +1025,15 @@ impl Evaluation {
     #[inline(always)]
     fn refine<M: Madd>(&mut self) {
         let (k, cap) = (self.k, self.cap);
-        for i in 0..k {
-            self.t2[i] = dot::<M>(&self.ainv[i * cap..i * cap + k], &self.t1[..k]);
+        {
+            let (ainv, t1, t2) = (&self.ainv, &self.t1, &mut self.t2);
+            cross::<M>(
+                k,
+                |i| &ainv[i * cap..i * cap + k],
+                1,
+                |_| &t1[..k],
+                |i, _, v| t2[i] = v,
+            );
         }
         self.lowrank_correct::<M>();
         for i in 0..k {
@@ -974,6 +1046,8 @@ impl Evaluation {
         let (k, cap) = (self.k, self.cap);
         self.stats.refactors += 1;
         self.since_refactor = 0;
+        self.since_check = 0;
+        self.check_interval = 1;
         self.need_refactor = false;
         self.m = 0;
         self.macc = 0;
@@ -1143,18 +1217,35 @@ fn invert_small(a: &mut [f64], inv: &mut [f64], m: usize) -> bool {
 /// The vector kernels, in two instantiations: portable scalar loops, and AVX2 +
 /// FMA intrinsics (chosen at run time; the callers are compiled with the features).
 pub(crate) trait Madd {
-    fn madd(a: f64, b: f64, c: f64) -> f64;
     fn dot(a: &[f64], b: &[f64]) -> f64;
     fn axpy(alpha: f64, x: &[f64], y: &mut [f64]);
-    /// The dot products of four rows with `u`.
+    /// The dot products of `R` rows with `V` vectors (all of one length), so that
+    /// each loaded chunk serves several multiply-adds.
     #[inline(always)]
-    fn dot4(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
-        [
-            Self::dot(rows[0], u),
-            Self::dot(rows[1], u),
-            Self::dot(rows[2], u),
-            Self::dot(rows[3], u),
-        ]
+    fn dot_block<const R: usize, const V: usize>(
+        rows: [&[f64]; R],
+        vs: [&[f64]; V],
+    ) -> [[f64; V]; R] {
+        let mut out = [[0.0; V]; R];
+        for r in 0..R {
+            for v in 0..V {
+                out[r][v] = Self::dot(rows[r], vs[v]);
+            }
+        }
+        out
+    }
+    /// `outs[v] += Σ_r coef[v][r] · rows[r]` (all of one length).
+    #[inline(always)]
+    fn axpy_block<const R: usize, const V: usize>(
+        rows: [&[f64]; R],
+        coef: [[f64; R]; V],
+        outs: [&mut [f64]; V],
+    ) {
+        for (v, out) in outs.into_iter().enumerate() {
+            for r in 0..R {
+                Self::axpy(coef[v][r], rows[r], out);
+            }
+        }
     }
     /// `row −= Σ_l coef_l ys[l·stride ..]`.
     #[inline(always)]
@@ -1171,10 +1262,6 @@ pub(crate) struct Plain;
 #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub(crate) struct Fused;
 impl Madd for Plain {
-    #[inline(always)]
-    fn madd(a: f64, b: f64, c: f64) -> f64 {
-        a * b + c
-    }
     #[inline(always)]
     fn dot(a: &[f64], b: &[f64]) -> f64 {
         let n = a.len().min(b.len());
@@ -1204,10 +1291,6 @@ impl Madd for Plain {
 #[cfg(target_arch = "x86_64")]
 impl Madd for Fused {
     #[inline(always)]
-    fn madd(a: f64, b: f64, c: f64) -> f64 {
-        a.mul_add(b, c)
-    }
-    #[inline(always)]
     fn dot(a: &[f64], b: &[f64]) -> f64 {
         // SAFETY: only reached from functions compiled with AVX2 + FMA, which
         // are called only after run-time detection.
@@ -1219,14 +1302,26 @@ impl Madd for Fused {
         unsafe { simd::axpy(alpha, x, y) }
     }
     #[inline(always)]
-    fn dot4(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
-        // SAFETY: as above.
-        unsafe { simd::dot4(rows, u) }
-    }
-    #[inline(always)]
     fn sub_combination(row: &mut [f64], coef: &[f64], ys: &[f64], stride: usize) {
         // SAFETY: as above.
         unsafe { simd::sub_combination(row, coef, ys, stride) }
+    }
+    #[inline(always)]
+    fn dot_block<const R: usize, const V: usize>(
+        rows: [&[f64]; R],
+        vs: [&[f64]; V],
+    ) -> [[f64; V]; R] {
+        // SAFETY: as above.
+        unsafe { simd::dot_block(rows, vs) }
+    }
+    #[inline(always)]
+    fn axpy_block<const R: usize, const V: usize>(
+        rows: [&[f64]; R],
+        coef: [[f64; R]; V],
+        outs: [&mut [f64]; V],
+    ) {
+        // SAFETY: as above.
+        unsafe { simd::axpy_block(rows, coef, outs) }
     }
 }
 
@@ -1280,40 +1375,91 @@ mod simd {
 
     #[target_feature(enable = "avx2,fma")]
     #[inline]
-    pub(super) unsafe fn dot4(rows: [&[f64]; 4], u: &[f64]) -> [f64; 4] {
-        let n = u
-            .len()
-            .min(rows[0].len())
-            .min(rows[1].len())
-            .min(rows[2].len())
-            .min(rows[3].len());
-        let pu = u.as_ptr();
-        let p = [
-            rows[0].as_ptr(),
-            rows[1].as_ptr(),
-            rows[2].as_ptr(),
-            rows[3].as_ptr(),
-        ];
-        let mut acc = [_mm256_setzero_pd(); 4];
+    pub(super) unsafe fn dot_block<const R: usize, const V: usize>(
+        rows: [&[f64]; R],
+        vs: [&[f64]; V],
+    ) -> [[f64; V]; R] {
+        let mut n = usize::MAX;
+        for r in rows.iter() {
+            n = n.min(r.len());
+        }
+        for v in vs.iter() {
+            n = n.min(v.len());
+        }
+        if R == 0 || V == 0 {
+            return [[0.0; V]; R];
+        }
+        let pr = rows.map(|r| r.as_ptr());
+        let pv = vs.map(|v| v.as_ptr());
+        let mut acc = [[_mm256_setzero_pd(); V]; R];
         let mut i = 0;
         while i + 4 <= n {
-            let x = _mm256_loadu_pd(pu.add(i));
-            for r in 0..4 {
-                acc[r] = _mm256_fmadd_pd(_mm256_loadu_pd(p[r].add(i)), x, acc[r]);
+            let x = pv.map(|p| _mm256_loadu_pd(p.add(i)));
+            for r in 0..R {
+                let a = _mm256_loadu_pd(pr[r].add(i));
+                for v in 0..V {
+                    acc[r][v] = _mm256_fmadd_pd(a, x[v], acc[r][v]);
+                }
             }
             i += 4;
         }
-        let mut out = [0.0f64; 4];
-        for r in 0..4 {
-            let mut lanes = [0.0f64; 4];
-            _mm256_storeu_pd(lanes.as_mut_ptr(), acc[r]);
-            let mut t = (lanes[0] + lanes[2]) + (lanes[1] + lanes[3]);
-            for j in i..n {
-                t = (*p[r].add(j)).mul_add(*pu.add(j), t);
+        let mut out = [[0.0f64; V]; R];
+        for r in 0..R {
+            for v in 0..V {
+                let mut lanes = [0.0f64; 4];
+                _mm256_storeu_pd(lanes.as_mut_ptr(), acc[r][v]);
+                let mut t = (lanes[0] + lanes[2]) + (lanes[1] + lanes[3]);
+                for j in i..n {
+                    t = (*pr[r].add(j)).mul_add(*pv[v].add(j), t);
+                }
+                out[r][v] = t;
             }
-            out[r] = t;
         }
         out
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn axpy_block<const R: usize, const V: usize>(
+        rows: [&[f64]; R],
+        coef: [[f64; R]; V],
+        outs: [&mut [f64]; V],
+    ) {
+        let mut n = usize::MAX;
+        for r in rows.iter() {
+            n = n.min(r.len());
+        }
+        for o in outs.iter() {
+            n = n.min(o.len());
+        }
+        if R == 0 || V == 0 {
+            return;
+        }
+        let pr = rows.map(|r| r.as_ptr());
+        let po = outs.map(|o| o.as_mut_ptr());
+        let c = coef.map(|cv| cv.map(|x| _mm256_set1_pd(x)));
+        let mut i = 0;
+        while i + 4 <= n {
+            let a = pr.map(|p| _mm256_loadu_pd(p.add(i)));
+            for v in 0..V {
+                let mut y = _mm256_loadu_pd(po[v].add(i));
+                for r in 0..R {
+                    y = _mm256_fmadd_pd(c[v][r], a[r], y);
+                }
+                _mm256_storeu_pd(po[v].add(i), y);
+            }
+            i += 4;
+        }
+        while i < n {
+            for v in 0..V {
+                let mut y = *po[v].add(i);
+                for r in 0..R {
+                    y = coef[v][r].mul_add(*pr[r].add(i), y);
+                }
+                *po[v].add(i) = y;
+            }
+            i += 1;
+        }
     }
 
     #[target_feature(enable = "avx2,fma")]
@@ -1412,22 +1558,87 @@ pub(crate) fn axpy<M: Madd>(alpha: f64, x: &[f64], y: &mut [f64]) {
     M::axpy(alpha, x, y)
 }
 
+/// `out(i, j, a_i · b_j)` for all `i < na`, `j < nb`, in register blocks of
+/// 4 rows × 3 vectors (every loaded chunk serves several multiply-adds).
 #[inline(always)]
-fn axpy3<M: Madd>(
-    a1: f64,
-    a2: f64,
-    a3: f64,
-    x: &[f64],
-    y1: &mut [f64],
-    y2: &mut [f64],
-    y3: &mut [f64],
+fn cross<'a, M: Madd>(
+    na: usize,
+    a: impl Fn(usize) -> &'a [f64],
+    nb: usize,
+    b: impl Fn(usize) -> &'a [f64],
+    mut out: impl FnMut(usize, usize, f64),
 ) {
-    let n = x.len();
-    let (y1, y2, y3) = (&mut y1[..n], &mut y2[..n], &mut y3[..n]);
-    for i in 0..n {
-        let xi = x[i];
-        y1[i] = M::madd(a1, xi, y1[i]);
-        y2[i] = M::madd(a2, xi, y2[i]);
-        y3[i] = M::madd(a3, xi, y3[i]);
+    let mut i = 0;
+    while i + 4 <= na {
+        cross_rows::<M, 4>([a(i), a(i + 1), a(i + 2), a(i + 3)], i, nb, &b, &mut out);
+        i += 4;
+    }
+    while i < na {
+        cross_rows::<M, 1>([a(i)], i, nb, &b, &mut out);
+        i += 1;
+    }
+}
+
+#[inline(always)]
+fn cross_rows<'a, M: Madd, const R: usize>(
+    rows: [&[f64]; R],
+    i0: usize,
+    nb: usize,
+    b: &impl Fn(usize) -> &'a [f64],
+    out: &mut impl FnMut(usize, usize, f64),
+) {
+    let mut j = 0;
+    while j + 3 <= nb {
+        let d = M::dot_block(rows, [b(j), b(j + 1), b(j + 2)]);
+        for (r, dr) in d.iter().enumerate() {
+            for (v, &x) in dr.iter().enumerate() {
+                out(i0 + r, j + v, x);
+            }
+        }
+        j += 3;
+    }
+    if nb - j == 2 {
+        let d = M::dot_block(rows, [b(j), b(j + 1)]);
+        for (r, dr) in d.iter().enumerate() {
+            out(i0 + r, j, dr[0]);
+            out(i0 + r, j + 1, dr[1]);
+        }
+    } else if nb - j == 1 {
+        let d = M::dot_block(rows, [b(j)]);
+        for (r, dr) in d.iter().enumerate() {
+            out(i0 + r, j, dr[0]);
+        }
+    }
+}
+
+/// `outs[v] += Σ_i coef(i)[v] · a_i` over `i < na`, four rows at a time (one
+/// load and store of each output chunk per four rows).
+#[inline(always)]
+fn rows_axpy<'a, M: Madd, const V: usize>(
+    na: usize,
+    a: impl Fn(usize) -> &'a [f64],
+    coef: impl Fn(usize) -> [f64; V],
+    mut outs: [&mut [f64]; V],
+) {
+    let mut i = 0;
+    while i + 4 <= na {
+        let c = [coef(i), coef(i + 1), coef(i + 2), coef(i + 3)];
+        if c.iter().any(|cv| cv.iter().any(|&x| x != 0.0)) {
+            let ct: [[f64; 4]; V] = std::array::from_fn(|v| [c[0][v], c[1][v], c[2][v], c[3][v]]);
+            M::axpy_block(
+                [a(i), a(i + 1), a(i + 2), a(i + 3)],
+                ct,
+                outs.each_mut().map(|o| &mut o[..]),
+            );
+        }
+        i += 4;
+    }
+    while i < na {
+        let c = coef(i);
+        if c.iter().any(|&x| x != 0.0) {
+            let ct: [[f64; 1]; V] = std::array::from_fn(|v| [c[v]]);
+            M::axpy_block([a(i)], ct, outs.each_mut().map(|o| &mut o[..]));
+        }
+        i += 1;
     }
 }
