@@ -193,6 +193,7 @@ pub struct Evaluation {
     gbuf: Vec<f64>,
     sig: Vec<f64>,
     sigi: Vec<f64>,
+    small_f: Vec<f64>,
     small: Vec<f64>,
 }
 
@@ -246,6 +247,7 @@ impl Evaluation {
             gbuf: vec![0.0; MAX_PEND * MAX_PEND],
             sig: vec![0.0; MAX_PEND * MAX_PEND],
             sigi: vec![0.0; MAX_PEND * MAX_PEND],
+            small_f: vec![0.0; MAX_PEND * MAX_PEND],
             small: vec![0.0; 2 * MAX_PEND],
         }
     }
@@ -864,76 +866,93 @@ impl Evaluation {
     /// Extends `S⁻¹` from the leading `m0×m0` block to `m×m` (block inverse with
     /// the Schur complement of the new border); false if the complement is singular.
     fn border_inverse(&mut self, m0: usize, m: usize) -> bool {
+        use faer::linalg::matmul::matmul;
+        use faer::{MatMut, MatRef};
         const P: usize = MAX_PEND;
         let n = m - m0;
         if n == 0 {
             return true;
         }
-        // E = S₀⁻¹ B (m0×n), B = S[0..m0, m0..m]
-        for a in 0..m0 {
-            for c in 0..n {
-                let mut acc = 0.0;
-                for l in 0..m0 {
-                    acc += self.sinv[a * P + l] * self.smat[l * P + m0 + c];
-                }
-                self.ebuf[a * P + c] = acc;
-            }
+        // Row-major views with row stride P (faer's small-matrix kernels).
+        fn view(v: &[f64], r: usize, c: usize) -> MatRef<'_, f64> {
+            MatRef::from_row_major_slice_with_stride(v, r, c, P)
         }
-        // Σ = D − C E, C = S[m0..m, 0..m0]
-        for r in 0..n {
-            for c in 0..n {
-                let mut acc = self.smat[(m0 + r) * P + m0 + c];
-                for l in 0..m0 {
-                    acc -= self.smat[(m0 + r) * P + l] * self.ebuf[l * P + c];
+        // (faer 0.24's `MatMut::from_row_major_slice_with_stride_mut` lays the
+        // slice out column-major, so the mutable views are built transposed.)
+        fn rm_mut(v: &mut [f64], r: usize, c: usize, stride: usize) -> MatMut<'_, f64> {
+            MatMut::from_column_major_slice_with_stride_mut(v, c, r, stride).transpose_mut()
+        }
+        let s_all = view(&self.smat[..], m, m);
+        let b_blk = s_all.submatrix(0, m0, m0, n); // S[0..m0, m0..m]
+        let c_blk = s_all.submatrix(m0, 0, n, m0); // S[m0..m, 0..m0]
+        let d_blk = s_all.submatrix(m0, m0, n, n);
+        // Σ = D − C S₀⁻¹ B, computed as E = S₀⁻¹ B (m0×n) first.
+        {
+            let s0i = view(&self.sinv[..], m0.max(1), m0.max(1)).submatrix(0, 0, m0, m0);
+            let e = rm_mut(&mut self.ebuf[..], m0, n, P);
+            matmul(e, Accum::Replace, s0i, b_blk, 1.0, Par::Seq);
+            // F = C S₀⁻¹ (n×m0), into gbuf for now
+            let f = rm_mut(&mut self.gbuf[..], n, m0, P);
+            matmul(f, Accum::Replace, c_blk, s0i, 1.0, Par::Seq);
+        }
+        {
+            let e = view(&self.ebuf[..], m0.max(1), n).submatrix(0, 0, m0, n);
+            for r in 0..n {
+                for c in 0..n {
+                    self.sig[r * n + c] = d_blk[(r, c)];
                 }
-                self.sig[r * n + c] = acc;
             }
+            let sig = MatMut::from_row_major_slice_mut(&mut self.sig[..n * n], n, n);
+            matmul(sig, Accum::Add, c_blk, e, -1.0, Par::Seq);
         }
         if !invert_small(&mut self.sig[..n * n], &mut self.sigi[..n * n], n) {
             return false;
         }
-        // F = C S₀⁻¹ (n×m0), G = Σ⁻¹ F
-        for r in 0..n {
-            for a in 0..m0 {
-                let mut acc = 0.0;
-                for l in 0..m0 {
-                    acc += self.smat[(m0 + r) * P + l] * self.sinv[l * P + a];
-                }
-                self.sig[r * m0.max(1) + a] = acc;
+        // G = Σ⁻¹ F (n×m0), from a copy of F.
+        {
+            for r in 0..n {
+                self.small_f[r * P..r * P + m0].copy_from_slice(&self.gbuf[r * P..r * P + m0]);
             }
         }
-        for r in 0..n {
-            for a in 0..m0 {
-                let mut acc = 0.0;
-                for l in 0..n {
-                    acc += self.sigi[r * n + l] * self.sig[l * m0.max(1) + a];
-                }
-                self.gbuf[r * P + a] = acc;
-            }
+        {
+            let sigi = MatRef::from_row_major_slice(&self.sigi[..n * n], n, n);
+            let f = view(&self.small_f[..], n, m0.max(1)).submatrix(0, 0, n, m0);
+            let g = rm_mut(&mut self.gbuf[..], n, m0, P);
+            matmul(g, Accum::Replace, sigi, f, 1.0, Par::Seq);
         }
         // S⁻¹ = [[S₀⁻¹ + E G, −E Σ⁻¹], [−G, Σ⁻¹]]
-        for a in 0..m0 {
-            for b in 0..m0 {
-                let mut acc = 0.0;
+        {
+            let e = view(&self.ebuf[..], m0.max(1), n).submatrix(0, 0, m0, n);
+            let g = view(&self.gbuf[..], n, m0.max(1)).submatrix(0, 0, n, m0);
+            let sigi = MatRef::from_row_major_slice(&self.sigi[..n * n], n, n);
+            let mut sinv = rm_mut(&mut self.sinv[..], m, m, P);
+            matmul(
+                sinv.as_mut().submatrix_mut(0, 0, m0, m0),
+                Accum::Add,
+                e,
+                g,
+                1.0,
+                Par::Seq,
+            );
+            matmul(
+                sinv.as_mut().submatrix_mut(0, m0, m0, n),
+                Accum::Replace,
+                e,
+                sigi,
+                -1.0,
+                Par::Seq,
+            );
+            let mut lo = sinv.as_mut().submatrix_mut(m0, 0, n, m0);
+            for r in 0..n {
+                for c in 0..m0 {
+                    lo[(r, c)] = -g[(r, c)];
+                }
+            }
+            let mut br = sinv.as_mut().submatrix_mut(m0, m0, n, n);
+            for r in 0..n {
                 for c in 0..n {
-                    acc += self.ebuf[a * P + c] * self.gbuf[c * P + b];
+                    br[(r, c)] = sigi[(r, c)];
                 }
-                self.sinv[a * P + b] += acc;
-            }
-            for c in 0..n {
-                let mut acc = 0.0;
-                for l in 0..n {
-                    acc += self.ebuf[a * P + l] * self.sigi[l * n + c];
-                }
-                self.sinv[a * P + m0 + c] = -acc;
-            }
-        }
-        for r in 0..n {
-            for b in 0..m0 {
-                self.sinv[(m0 + r) * P + b] = -self.gbuf[r * P + b];
-            }
-            for c in 0..n {
-                self.sinv[(m0 + r) * P + m0 + c] = self.sigi[r * n + c];
             }
         }
         let ok = self.sinv[..m * P].iter().all(|x| x.is_finite());
