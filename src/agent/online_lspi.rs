@@ -685,7 +685,21 @@ impl OnlineLspiAgent {
         for (t, c) in self.theta.iter_mut().zip(&wb.tmp) {
             *t += c;
         }
-        // g = B z changes only with z; θ's correction does not touch it.
+        // Carry the correction δ into g, so that the next Woodbury solves start
+        // from it instead of repeating the error of B: θ = P g with
+        // P = I − W C⁻¹ Vᵀ, whose inverse is I + W Vᵀ (C = I + VᵀW), so
+        // g += δ + W (Vᵀ δ) gives P g = θ + δ.
+        for (g, c) in wb.g.iter_mut().zip(&wb.tmp) {
+            *g += c;
+        }
+        for l in 0..rank {
+            let vd = wb.vs[l].dot(&wb.tmp);
+            if vd != 0.0 {
+                for (g, w) in wb.g.iter_mut().zip(wb.w.col_as_slice(l)) {
+                    *g += vd * w;
+                }
+            }
+        }
     }
 
     /// Raises the ridge of `M` for good until a dense solve is sound (finite θ,
