@@ -25,7 +25,10 @@
 //! 8 Rademacher probes `w_p` whose `Mᵀ w_p` and `w_pᵀ z` are kept current per step
 //! (`E[(w_pᵀ r)²] = ‖r‖²`). When the estimate exceeds `residual_tolerance`, and at every
 //! refresh, the residual is computed exactly against the dense `M` and θ is refined
-//! (`θ += M_W⁻¹ (z − Mθ)`, at most twice); if it is still above the tolerance the agent
+//! (`θ += M_W⁻¹ (z − Mθ)`, at most twice; a refinement is confirmed by the probe
+//! estimate when that is below a quarter of the tolerance, else exactly, and its
+//! correction is carried into `g` so that the next solves do not repeat the error
+//! of `B`); if it is still above the tolerance the agent
 //! re-inverts `M` densely (LU) and counts the event in
 //! [`Diagnostics::ill_conditioned_solves`]; [`Diagnostics::residual`] holds the last exact
 //! residual or, between exact checks, the last probe estimate. The `dense` solver (an LU solve of `M` every
@@ -177,6 +180,9 @@ const SINGULAR_RESIDUAL: f64 = 1e-4;
 
 /// Random probes of the residual per solve.
 const PROBES: usize = 8;
+/// A probe estimate below this fraction of the tolerance confirms a refinement
+/// without an exact residual (8 probes estimate ‖r‖ within a factor of ~2).
+const PROBE_ACCEPT: f64 = 0.25;
 
 /// Online LSPI over Gaussian RBFs; method name `online-lspi`.
 #[derive(Debug, Clone)]
@@ -504,7 +510,15 @@ impl OnlineLspiAgent {
                         let mut k = 0;
                         while !(res <= self.tol) && res.is_finite() && k < 2 {
                             self.refine();
-                            res = self.relative_residual();
+                            // A refinement usually lands far below the tolerance: the
+                            // O(n) probe estimate confirms it, and only a doubtful
+                            // estimate costs another exact product with M.
+                            let est = self.probe_residual();
+                            res = if est <= PROBE_ACCEPT * self.tol {
+                                est
+                            } else {
+                                self.relative_residual()
+                            };
                             k += 1;
                         }
                         self.residual = Some(res);
