@@ -653,5 +653,11 @@ mod tests {
         let d = a.diagnostics();
         assert_eq!(d.basis_size, 2);
         assert!(d.residual.is_some());
+        let p = OnlineEmParams {
+            check_every: 0,
+            ..OnlineEmParams::default()
+        };
+        let e = OnlineEmAgent::new(&p, &unit_box(), 4, 1).unwrap_err();
+        assert!(e.to_string().contains("check_every"), "{e}");
     }
 }

@@ -12,9 +12,9 @@
 //! brought up to date in one blocked product (faer matmul). Each solve
 //! warm-starts from the previous weights. The residual of the **true** current
 //! system (A applied through Φ and the sparse H, never from a drifting copy) is
-//! checked after every solve while the Woodbury solves need refining, and every
-//! 2nd, 4th, … up to `check_every`-th solve (default 4) while they meet the
-//! tolerance unrefined; a check refines iteratively when needed, and the next
+//! checked after every solve while the Woodbury solves need refining, after a
+//! new cluster joins, and otherwise every 2nd, then every 4th, … up to every
+//! `check_every`-th solve (default 4); a check refines iteratively when needed, and the next
 //! solve's right-hand side starts from the checked residual, so an unchecked
 //! solve's rounding is taken back in at the next check. A dense refactorisation
 //! (faer LU) happens when the residual, a counter, the size of the pending
@@ -167,6 +167,9 @@ pub struct Evaluation {
     since_check: usize,
     /// Current interval between checks (1 after a check that needed refinement).
     check_interval: usize,
+    /// The next solve is checked whatever the interval: a new cluster borders the
+    /// system with a capacitance pivot of about β/scale, whose solve loses accuracy.
+    force_check: bool,
     stats: SolveStats,
     /// Vector kernels detected at run time.
     simd: Simd,
@@ -227,6 +230,7 @@ impl Evaluation {
             since_refactor: 0,
             since_check: 0,
             check_interval: 1,
+            force_check: false,
             stats: SolveStats::default(),
             simd: simd_available(),
             old_row: Vec::new(),
@@ -438,6 +442,7 @@ impl Evaluation {
             self.xcol[l * cap + c] = 0.0;
         }
         self.dirty = true;
+        self.force_check = true;
         // Represented: diag(A, s) with inverse diag(A⁻¹, 1/s); the true new diagonal
         // (zero Φ row and column) is β, so push the pair ((β − s) e_c, e_c).
         let s = self.scale_in_use.max(f64::MIN_POSITIVE);
@@ -791,9 +796,10 @@ impl Evaluation {
         self.since_refactor += 1;
         self.since_check += 1;
         let finite = self.w[..k].iter().all(|x| x.is_finite());
-        let ok = if self.since_check >= self.check_interval || !finite {
+        let ok = if self.since_check >= self.check_interval || self.force_check || !finite {
             // residual of the true system, refinement
             self.since_check = 0;
+            self.force_check = false;
             let mut bwd = self.residual::<M>();
             let mut sweeps = 0;
             while bwd > self.cfg.tolerance && sweeps < MAX_REFINE {
