@@ -101,8 +101,9 @@ pub struct OnlineEmParams {
     pub refactor_every: usize,
     /// Backward error above which an incremental solve is refined, default 1e-15.
     pub tolerance: f64,
-    /// Incremental solves between checks of the residual against the true system
-    /// (two passes over Φ), default 4; 1 checks every solve.
+    /// At most this many incremental solves between checks of the residual against
+    /// the true system (two passes over Φ); while solves need refining, and after a
+    /// new cluster joins, every solve is checked. Default 4; 1 checks every solve.
     pub check_every: usize,
 }
 

@@ -73,7 +73,8 @@ pub struct EvalConfig {
     pub refactor_every: usize,
     /// Normwise backward error `‖b−Aw‖/(‖A‖_F‖w‖+‖b‖)` above which a solve is refined.
     pub tolerance: f64,
-    /// Incremental solves between residual checks against the true system.
+    /// At most this many incremental solves between residual checks against the
+    /// true system (every solve is checked while solves need refining).
     pub check_every: usize,
 }
 
@@ -104,9 +105,10 @@ const REJECT: f64 = 1e-12;
 /// Counters and the last solve's quality.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct SolveStats {
-    /// `‖b − Aw‖ / ‖b‖` of the last solve (0 when b = 0).
+    /// `‖b − Aw‖ / ‖b‖` of the last checked solve (0 when b = 0); see
+    /// [`EvalConfig::check_every`].
     pub residual: f64,
-    /// `‖b − Aw‖ / (‖A‖_F ‖w‖ + ‖b‖)` of the last solve.
+    /// `‖b − Aw‖ / (‖A‖_F ‖w‖ + ‖b‖)` of the last checked solve.
     pub backward_error: f64,
     pub solves: u64,
     pub refactors: u64,
