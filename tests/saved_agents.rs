@@ -124,6 +124,40 @@ fn online_em_q_round_trips_exactly_on_mountain_car_with_stepwise_updates() {
 }
 
 #[test]
+fn online_em_normalised_readout_round_trips_exactly() {
+    let (agent, env, saved) = train_and_reload(
+        "puddle-world",
+        "",
+        None,
+        "online-em",
+        "readout = \"normalised\"",
+        3,
+    );
+    assert_exact_q(agent.as_ref(), env.as_ref(), &saved);
+    // the clusters' values are part of the file, and required by it
+    let good: serde_json::Value = serde_json::from_str(&saved.to_json()).unwrap();
+    let k = good["state"]["mixture"]["k"].as_u64().unwrap() as usize;
+    assert_eq!(
+        good["state"]["cluster_values"].as_array().map(|a| a.len()),
+        Some(k)
+    );
+    let mut v = good.clone();
+    v["state"].as_object_mut().unwrap().remove("cluster_values");
+    assert_field(&load_err(&v), "state.cluster_values", "nothing", "numbers");
+    let mut v = good;
+    v["state"]["cluster_values"]
+        .as_array_mut()
+        .unwrap()
+        .push(1.0.into());
+    assert_field(
+        &load_err(&v),
+        "state.cluster_values",
+        &format!("{} numbers", k + 1),
+        "one per cluster",
+    );
+}
+
+#[test]
 fn online_lspi_q_round_trips_exactly_woodbury_and_dense() {
     let (agent, env, saved) = train_and_reload(
         "puddle-world",

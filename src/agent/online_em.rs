@@ -60,6 +60,18 @@ pub enum Transitions {
     EveryStep,
 }
 
+/// How Q(s, a) is read out of the clusters (`method.md` §4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Readout {
+    /// Eq. 25: `Q(s, a) = Σ_j K_j(s, a) w_j` (default; ≈ 0 far from every cluster).
+    Kernel,
+    /// `Q(s, a) = Σ_j K_j(s, a) (Φw)_j / Σ_j K_j(s, a)`: a kernel-weighted average
+    /// of the clusters' values `(Φw)_j`, so Q stays within their range (0 where
+    /// every kernel vanishes).
+    Normalised,
+}
+
 /// Parameters of the online-EM agent (the `[online_em]` table of an experiment file).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -101,6 +113,8 @@ pub struct OnlineEmParams {
     pub refactor_every: usize,
     /// Backward error above which an incremental solve is refined, default 1e-15.
     pub tolerance: f64,
+    /// `kernel` (Eq. 25, default) or `normalised` (`method.md` §4).
+    pub readout: Readout,
     /// At most this many incremental solves between checks of the residual against
     /// the true system (two passes over Φ); while solves need refining, and after a
     /// new cluster joins, every solve is checked. Default 4; 1 checks every solve.
@@ -132,6 +146,7 @@ impl Default for OnlineEmParams {
             solver: Solver::Incremental,
             refactor_every: 2000,
             tolerance: 1e-15,
+            readout: Readout::Kernel,
             check_every: 4,
         }
     }
@@ -147,6 +162,7 @@ pub struct CheckedOnlineEm {
     pub gamma: f64,
     pub every_step: bool,
     pub solve_every: usize,
+    pub readout: Readout,
 }
 
 impl OnlineEmParams {
@@ -177,6 +193,13 @@ impl OnlineEmParams {
             range.push(r);
         }
         check_at_least("num_actions", num_actions, 1)?;
+        if self.readout == Readout::Normalised && num_actions > MAX_READOUT_ACTIONS {
+            return Err(ParamError::new(
+                "readout",
+                format!("normalised with {num_actions} actions"),
+                format!("at most {MAX_READOUT_ACTIONS} actions for the normalised readout"),
+            ));
+        }
         let lambda = self.lambda.check("lambda")?;
         if lambda.initial <= 0.0 {
             return Err(ParamError::new(
@@ -231,6 +254,7 @@ impl OnlineEmParams {
             gamma,
             every_step: self.transitions == Transitions::EveryStep,
             solve_every,
+            readout: self.readout,
         })
     }
 }
@@ -283,6 +307,8 @@ pub struct OnlineEmAgent {
     in_episode: bool,
     lambda_now: f64,
     q: Vec<f64>,
+    /// `(Φw)_j`, the clusters' values, kept for the normalised readout.
+    cluster_values: Vec<f64>,
     max_abs_q: f64,
     timing: StepTiming,
     bounds: Bounds,
@@ -316,6 +342,7 @@ impl OnlineEmAgent {
             total_steps: 0,
             in_episode: false,
             q: vec![0.0; num_actions],
+            cluster_values: Vec::new(),
             max_abs_q: 0.0,
             timing: StepTiming::default(),
             bounds: bounds.clone(),
@@ -370,15 +397,39 @@ impl OnlineEmAgent {
             .collect()
     }
 
-    /// Eq. 25: `Q(s, a) = Σ_j exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a} w_j`.
+    /// Eq. 25: `Q(s, a) = Σ_j exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a} w_j`, or the
+    /// normalised readout.
     fn q_into(&self, s: &[f64], out: &mut [f64]) {
-        cluster_q(
-            &self.learner.mixture,
-            self.learner.eval.weights(),
-            self.num_actions,
-            s,
-            out,
-        );
+        match self.p.readout {
+            Readout::Kernel => cluster_q(
+                &self.learner.mixture,
+                self.learner.eval.weights(),
+                self.num_actions,
+                s,
+                out,
+            ),
+            Readout::Normalised => cluster_q_normalised(
+                &self.learner.mixture,
+                &self.cluster_values,
+                self.num_actions,
+                s,
+                out,
+            ),
+        }
+    }
+
+    /// The clusters' values `(Φw)_j` (the normalised readout's), as of the last solve.
+    pub fn cluster_values(&self) -> Vec<f64> {
+        let mut c = Vec::new();
+        self.learner.eval.cluster_values(&mut c);
+        c
+    }
+
+    /// After the learner moved: refresh what the readout needs.
+    fn refresh_readout(&mut self) {
+        if self.p.readout == Readout::Normalised {
+            self.learner.eval.cluster_values(&mut self.cluster_values);
+        }
     }
 
     fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
@@ -469,6 +520,39 @@ pub fn cluster_q(
     }
 }
 
+/// The normalised readout (`method.md` §4): `out[a] = Σ_j K_j c_j / Σ_j K_j` with
+/// `K_j = exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a}` and `c_j = (Φw)_j`; 0 where every
+/// `K_j` vanishes. Shared with [`SavedPolicy`](super::saved::SavedPolicy).
+pub fn cluster_q_normalised(
+    mix: &crate::cluster::mixture::Mixture,
+    c: &[f64],
+    num_actions: usize,
+    s: &[f64],
+    out: &mut [f64],
+) {
+    let m = num_actions.min(out.len()).min(MAX_READOUT_ACTIONS);
+    let mut den = [0.0f64; MAX_READOUT_ACTIONS];
+    out.iter_mut().for_each(|x| *x = 0.0);
+    for (j, &cj) in c.iter().enumerate().take(mix.len()) {
+        let g = mix.gauss_kernel(s, j);
+        if g == 0.0 {
+            continue;
+        }
+        let rho = mix.rho(j);
+        for a in 0..m {
+            let k = g * rho[a];
+            out[a] += k * cj;
+            den[a] += k;
+        }
+    }
+    for a in 0..m {
+        out[a] = if den[a] > 0.0 { out[a] / den[a] } else { 0.0 };
+    }
+}
+
+/// Actions the normalised readout supports (its denominators live on the stack).
+pub const MAX_READOUT_ACTIONS: usize = 64;
+
 crate::agent::saved::saved_agent_methods!(OnlineEmAgent, OnlineEmParams, "online-em");
 
 impl Agent for OnlineEmAgent {
@@ -490,6 +574,7 @@ impl Agent for OnlineEmAgent {
         self.learner
             .begin(observation, a, self.lambda_now)
             .map_err(|_| self.weights_error())?;
+        self.refresh_readout();
         self.in_episode = true;
         self.record_time(start);
         Ok(a)
@@ -515,6 +600,7 @@ impl Agent for OnlineEmAgent {
             self.learner
                 .end(reward, terminated)
                 .map_err(|_| self.weights_error())?;
+            self.refresh_readout();
             self.in_episode = false;
             self.episode += 1;
             self.record_time(start);
@@ -525,6 +611,7 @@ impl Agent for OnlineEmAgent {
         self.learner
             .next(reward, observation, a, self.lambda_now)
             .map_err(|_| self.weights_error())?;
+        self.refresh_readout();
         self.record_time(start);
         Ok(Some(a))
     }
@@ -569,6 +656,8 @@ impl Agent for OnlineEmAgent {
                 mixture: mix.state(),
                 departures: (0..k).map(|j| self.learner.model.n(j)).collect(),
                 weights,
+                cluster_values: (self.p.readout == Readout::Normalised)
+                    .then(|| self.cluster_values.clone()),
             },
         ))
     }
@@ -620,6 +709,70 @@ mod tests {
         assert_eq!(bad(|p| p.max_clusters = Some(0)), "max_clusters");
     }
 
+    /// The normalised readout (`method.md` §4) at hand-computed sums: a
+    /// kernel-weighted average of the clusters' values `(Φw)_j`, which are Φ's
+    /// rows (Eq. 23) times the weights of Eq. 24.
+    #[test]
+    fn normalised_readout_is_the_kernel_weighted_average_of_the_cluster_values() {
+        let p = OnlineEmParams {
+            readout: Readout::Normalised,
+            ..OnlineEmParams::default()
+        };
+        let mut a = OnlineEmAgent::new(&p, &unit_box(), 3, 5).unwrap();
+        let mut rng = rng_from_seed(9);
+        for _ in 0..20 {
+            let mut s = [rng.gen::<f64>(), rng.gen::<f64>()];
+            a.begin_episode(&s).unwrap();
+            for t in 0..30 {
+                s = [
+                    (s[0] + rng.gen_range(-0.08..0.08)).clamp(0.0, 1.0),
+                    (s[1] + rng.gen_range(-0.08..0.08)).clamp(0.0, 1.0),
+                ];
+                let end = s[0] > 0.9 && s[1] > 0.9;
+                if a.step(-1.0, &s, end, t == 29).unwrap().is_none() {
+                    break;
+                }
+            }
+        }
+        let mix = &a.learner().mixture;
+        let k = mix.len();
+        assert!(k > 5, "{k} clusters");
+        let w = a.weights();
+        let c = a.cluster_values();
+        for j in 0..k {
+            let cj: f64 = (0..k).map(|jp| mix.phi_entry(j, jp) * w[jp]).sum();
+            assert!((c[j] - cj).abs() <= 1e-12 * cj.abs().max(1.0), "{j}");
+        }
+        let (lo, hi) = c
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
+                (l.min(x), h.max(x))
+            });
+        let mut q = [0.0; 3];
+        let mut q_kernel = [0.0; 3];
+        for s in [[0.2, 0.3], [0.5, 0.5], [0.95, 0.1]] {
+            a.q_values(&s, &mut q);
+            cluster_q(mix, w, 3, &s, &mut q_kernel);
+            for act in 0..3 {
+                let (mut num, mut den) = (0.0, 0.0);
+                for j in 0..k {
+                    let kj = mix.gauss_kernel(&s, j) * mix.rho(j)[act];
+                    num += kj * c[j];
+                    den += kj;
+                }
+                assert!((q[act] - num / den).abs() <= 1e-12 * (num / den).abs().max(1.0));
+                assert!(
+                    q[act] >= lo - 1e-9 && q[act] <= hi + 1e-9,
+                    "{q:?} outside [{lo}, {hi}]"
+                );
+            }
+            assert_ne!(q, q_kernel, "the readouts should differ");
+        }
+        // where every kernel vanishes the readout is 0, not NaN
+        a.q_values(&[1e6, -1e6], &mut q);
+        assert_eq!(q, [0.0; 3]);
+    }
+
     #[test]
     fn bad_input_gives_errors_not_panics() {
         let mut a = OnlineEmAgent::new(&OnlineEmParams::default(), &unit_box(), 4, 1).unwrap();
@@ -660,5 +813,11 @@ mod tests {
         };
         let e = OnlineEmAgent::new(&p, &unit_box(), 4, 1).unwrap_err();
         assert!(e.to_string().contains("check_every"), "{e}");
+        let p = OnlineEmParams {
+            readout: Readout::Normalised,
+            ..OnlineEmParams::default()
+        };
+        let e = OnlineEmAgent::new(&p, &unit_box(), MAX_READOUT_ACTIONS + 1, 1).unwrap_err();
+        assert!(e.to_string().contains("readout"), "{e}");
     }
 }

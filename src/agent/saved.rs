@@ -18,7 +18,7 @@
 //! Errors name the file, the field, what was found and what is expected.
 
 use super::{argmax_first, Agent, AgentError, Diagnostics};
-use crate::agent::online_em::{cluster_q, OnlineEmParams};
+use crate::agent::online_em::{cluster_q, cluster_q_normalised, OnlineEmParams, Readout};
 use crate::agent::online_lspi::linear_q;
 use crate::cluster::mixture::{Mixture, MixtureState};
 use crate::env::{Bounds, DomainSpec, Environment, UniformPolicy};
@@ -87,6 +87,9 @@ pub struct ClusterState {
     pub departures: Vec<u64>,
     /// The weights `w` of Eq. 24.
     pub weights: Vec<f64>,
+    /// The clusters' values `(Φw)_j`, saved when the readout is `normalised`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cluster_values: Option<Vec<f64>>,
 }
 
 /// The feature map and weights of a linear agent (`lstd`, `online-lspi`).
@@ -423,9 +426,36 @@ impl SavedAgent {
                         format!("{k} numbers (one per cluster)"),
                     ));
                 }
-                SavedQ::Clusters {
-                    mix: Box::new(mix),
-                    w: c.weights.clone(),
+                match params.readout {
+                    Readout::Kernel => SavedQ::Clusters {
+                        mix: Box::new(mix),
+                        w: c.weights.clone(),
+                    },
+                    Readout::Normalised => {
+                        let cv = c.cluster_values.as_ref().ok_or_else(|| {
+                            field(
+                                file,
+                                "state.cluster_values",
+                                "nothing",
+                                format!("{k} numbers (the normalised readout needs them)"),
+                            )
+                        })?;
+                        if cv.len() != k {
+                            return Err(field(
+                                file,
+                                "state.cluster_values",
+                                format!("{} numbers", cv.len()),
+                                format!("{k} numbers (one per cluster)"),
+                            ));
+                        }
+                        if let Some(x) = cv.iter().find(|x| !x.is_finite()) {
+                            return Err(field(file, "state.cluster_values", x, "finite numbers"));
+                        }
+                        SavedQ::NormalisedClusters {
+                            mix: Box::new(mix),
+                            c: cv.clone(),
+                        }
+                    }
                 }
             }
             LearnedState::Linear(l) => {
@@ -451,7 +481,9 @@ impl SavedAgent {
             }
         };
         let (dim, num_actions) = match &q {
-            SavedQ::Clusters { mix, .. } => (mix.dim(), mix.num_actions()),
+            SavedQ::Clusters { mix, .. } | SavedQ::NormalisedClusters { mix, .. } => {
+                (mix.dim(), mix.num_actions())
+            }
             SavedQ::Linear { grid, .. } => (grid.dim(), grid.num_actions()),
         };
         Ok(SavedPolicy {
@@ -510,6 +542,7 @@ fn json_kind(v: &serde_json::Value) -> &'static str {
 #[derive(Debug, Clone)]
 enum SavedQ {
     Clusters { mix: Box<Mixture>, w: Vec<f64> },
+    NormalisedClusters { mix: Box<Mixture>, c: Vec<f64> },
     Linear { grid: RbfGrid, theta: Vec<f64> },
 }
 
@@ -592,6 +625,9 @@ impl Agent for SavedPolicy {
         }
         match &self.q {
             SavedQ::Clusters { mix, w } => cluster_q(mix, w, self.num_actions, observation, out),
+            SavedQ::NormalisedClusters { mix, c } => {
+                cluster_q_normalised(mix, c, self.num_actions, observation, out)
+            }
             SavedQ::Linear { grid, theta } => linear_q(grid, theta, observation, out),
         }
     }
@@ -600,7 +636,7 @@ impl Agent for SavedPolicy {
     }
     fn diagnostics(&self) -> Diagnostics {
         let basis_size = match &self.q {
-            SavedQ::Clusters { mix, .. } => mix.len(),
+            SavedQ::Clusters { mix, .. } | SavedQ::NormalisedClusters { mix, .. } => mix.len(),
             SavedQ::Linear { grid, .. } => grid.num_features(),
         };
         Diagnostics {

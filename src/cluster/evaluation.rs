@@ -279,6 +279,19 @@ impl Evaluation {
     pub fn weights(&self) -> &[f64] {
         &self.w[..self.k]
     }
+    /// The clusters' values `(Φw)_j` — the cluster-level Q of Eq. 21 as the
+    /// weights represent it — into `out` (resized to k).
+    pub fn cluster_values(&self, out: &mut Vec<f64>) {
+        let (k, cap) = (self.k, self.cap);
+        out.clear();
+        out.extend((0..k).map(|j| {
+            self.phi[j * cap..j * cap + k]
+                .iter()
+                .zip(&self.w[..k])
+                .map(|(p, w)| p * w)
+                .sum::<f64>()
+        }));
+    }
     /// The ridge β actually added to the diagonal (see the module docs).
     pub fn beta_in_use(&self) -> f64 {
         self.beta_in_use

@@ -332,10 +332,12 @@ pub fn shipped() -> &'static [(&'static str, &'static str)] {
         "fig7-s2",
         "sweep-lspi-width-puddle",
         "sweep-lspi-width-mountain-car",
+        "compare-readout-puddle",
+        "compare-readout-mountain-car",
     )
 }
 
-/// The ids `reproduce all` runs, in order (the figures, then the sweeps).
+/// The ids `reproduce all` runs, in order (the figures, the sweeps, the comparisons).
 pub fn all_ids() -> Vec<&'static str> {
     shipped().iter().map(|(id, _)| *id).collect()
 }
