@@ -14,20 +14,8 @@ use emrl::env::Environment;
 use emrl::seed::rng_from_seed;
 use rand::Rng;
 
-fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
-    let num: f64 = a
-        .iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).powi(2))
-        .sum::<f64>()
-        .sqrt();
-    let den: f64 = b.iter().map(|y| y * y).sum::<f64>().sqrt();
-    if den == 0.0 {
-        num
-    } else {
-        num / den
-    }
-}
+mod common;
+use common::rel_diff;
 
 /// Runs `steps` steps (whole episodes until then), calling `check` after every step.
 fn run<E: Environment>(

@@ -8,6 +8,9 @@ use emrl::cluster::mixture::{MixtureConfig, UpdateMode};
 use emrl::seed::rng_from_seed;
 use rand::Rng;
 
+mod common;
+use common::rel_diff;
+
 fn mix_cfg(dim: usize, m: usize, floor: f64) -> MixtureConfig {
     MixtureConfig {
         dim,
@@ -21,21 +24,6 @@ fn mix_cfg(dim: usize, m: usize, floor: f64) -> MixtureConfig {
         update: UpdateMode::Winner,
         soft_threshold: 1e-3,
         estep_uses_pi: false,
-    }
-}
-
-fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
-    let num: f64 = a
-        .iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).powi(2))
-        .sum::<f64>()
-        .sqrt();
-    let den: f64 = b.iter().map(|y| y * y).sum::<f64>().sqrt();
-    if den == 0.0 {
-        num
-    } else {
-        num / den
     }
 }
 

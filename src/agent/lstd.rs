@@ -163,11 +163,7 @@ impl LstdAgent {
     }
 
     fn non_finite(&self, quantity: &str) -> AgentError {
-        AgentError::NonFinite {
-            quantity: quantity.to_string(),
-            episode: self.episode,
-            step: self.step_in_episode,
-        }
+        AgentError::non_finite(quantity, self.episode, self.step_in_episode)
     }
 
     /// Recomputes `w = (A + δI)⁻¹ b` (Eq. 10 with the ridge).

@@ -41,6 +41,17 @@ pub enum AgentError {
     NotInEpisode,
 }
 
+impl AgentError {
+    /// [`AgentError::NonFinite`] for `quantity` at `episode` / `step`.
+    pub fn non_finite(quantity: &str, episode: usize, step: usize) -> AgentError {
+        AgentError::NonFinite {
+            quantity: quantity.to_string(),
+            episode,
+            step,
+        }
+    }
+}
+
 /// What an agent reports about itself for the experiment records.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Diagnostics {
@@ -112,11 +123,7 @@ pub(crate) fn check_observation(
         });
     }
     if obs.iter().any(|x| !x.is_finite()) {
-        return Err(AgentError::NonFinite {
-            quantity: "observation".into(),
-            episode,
-            step,
-        });
+        return Err(AgentError::non_finite("observation", episode, step));
     }
     Ok(())
 }

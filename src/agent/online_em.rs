@@ -437,11 +437,7 @@ impl OnlineEmAgent {
     }
 
     fn non_finite(&self, quantity: &str) -> AgentError {
-        AgentError::NonFinite {
-            quantity: quantity.to_string(),
-            episode: self.episode,
-            step: self.step_in_episode,
-        }
+        AgentError::non_finite(quantity, self.episode, self.step_in_episode)
     }
 
     /// ε-greedy argmax of Q(s, ·), ties broken at random.

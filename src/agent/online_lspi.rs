@@ -360,11 +360,7 @@ impl OnlineLspiAgent {
     }
 
     fn non_finite(&self, quantity: &str) -> AgentError {
-        AgentError::NonFinite {
-            quantity: quantity.to_string(),
-            episode: self.episode,
-            step: self.step_in_episode,
-        }
+        AgentError::non_finite(quantity, self.episode, self.step_in_episode)
     }
 
     fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {

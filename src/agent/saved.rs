@@ -565,11 +565,7 @@ impl SavedPolicy {
         crate::agent::check_observation(obs, self.dim, self.episode, self.step_in_episode)
     }
     fn non_finite(&self, quantity: &str) -> AgentError {
-        AgentError::NonFinite {
-            quantity: quantity.into(),
-            episode: self.episode,
-            step: self.step_in_episode,
-        }
+        AgentError::non_finite(quantity, self.episode, self.step_in_episode)
     }
     fn act(&self, obs: &[f64]) -> Result<usize, AgentError> {
         let mut q = vec![0.0; self.num_actions];
