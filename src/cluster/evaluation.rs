@@ -127,6 +127,30 @@ pub struct NonFiniteWeights {
     pub k: usize,
 }
 
+/// `pub fn $name(&mut self, args) -> ret` running `$imp::<Fused>` through the
+/// AVX2 + FMA entry point `$fma` when the CPU has the features (detected once,
+/// in `Evaluation::simd`), and `$imp::<Plain>` otherwise.
+macro_rules! simd_dispatch {
+    ($(#[$doc:meta])* $name:ident / $fma:ident => $imp:ident ($($arg:ident: $ty:ty),*) $(-> $ret:ty)?) => {
+        $(#[$doc])*
+        pub fn $name(&mut self, $($arg: $ty),*) $(-> $ret)? {
+            #[cfg(target_arch = "x86_64")]
+            match self.simd {
+                // SAFETY: `simd` is set only when the CPU has the features.
+                Simd::Avx2 => return unsafe { self.$fma($($arg),*) },
+                Simd::None => {}
+            }
+            self.$imp::<Plain>($($arg),*)
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn $fma(&mut self, $($arg: $ty),*) $(-> $ret)? {
+            self.$imp::<Fused>($($arg),*)
+        }
+    };
+}
+
 /// Φ, H, R̄ and the weights of Eq. 24, kept up to date incrementally.
 #[derive(Debug, Clone)]
 pub struct Evaluation {
@@ -481,21 +505,9 @@ impl Evaluation {
         }
     }
 
-    /// Cluster `p`'s departures changed in the model: refresh its row of H and R̄(p).
-    pub fn h_row_changed(&mut self, p: usize, model: &ClusterModel) {
-        #[cfg(target_arch = "x86_64")]
-        match self.simd {
-            // SAFETY: `simd` is set only when the CPU has the features.
-            Simd::Avx2 => return unsafe { self.h_row_changed_fma(p, model) },
-            Simd::None => {}
-        }
-        self.h_row_changed_impl::<Plain>(p, model)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn h_row_changed_fma(&mut self, p: usize, model: &ClusterModel) {
-        self.h_row_changed_impl::<Fused>(p, model)
+    simd_dispatch! {
+        /// Cluster `p`'s departures changed in the model: refresh its row of H and R̄(p).
+        h_row_changed / h_row_changed_fma => h_row_changed_impl(p: usize, model: &ClusterModel)
     }
 
     #[inline(always)]
@@ -527,22 +539,10 @@ impl Evaluation {
         self.dirty = true;
     }
 
-    /// Cluster `c`'s μ, Σ or ρ changed: recompute its row and column of Φ (Eq. 23)
-    /// and push the rank-4 change of A.
-    pub fn cluster_changed(&mut self, c: usize, mix: &Mixture) {
-        #[cfg(target_arch = "x86_64")]
-        match self.simd {
-            // SAFETY: `simd` is set only when the CPU has the features.
-            Simd::Avx2 => return unsafe { self.cluster_changed_fma(c, mix) },
-            Simd::None => {}
-        }
-        self.cluster_changed_impl::<Plain>(c, mix)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn cluster_changed_fma(&mut self, c: usize, mix: &Mixture) {
-        self.cluster_changed_impl::<Fused>(c, mix)
+    simd_dispatch! {
+        /// Cluster `c`'s μ, Σ or ρ changed: recompute its row and column of Φ (Eq. 23)
+        /// and push the rank-4 change of A.
+        cluster_changed / cluster_changed_fma => cluster_changed_impl(c: usize, mix: &Mixture)
     }
 
     #[inline(always)]
@@ -647,21 +647,9 @@ impl Evaluation {
         self.htv = htv;
     }
 
-    /// Recomputes the weights of Eq. 24 for the current Φ, H and R̄.
-    pub fn solve(&mut self) -> Result<(), NonFiniteWeights> {
-        #[cfg(target_arch = "x86_64")]
-        match self.simd {
-            // SAFETY: `simd` is set only when the CPU has the features.
-            Simd::Avx2 => return unsafe { self.solve_fma() },
-            Simd::None => {}
-        }
-        self.solve_impl::<Plain>()
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn solve_fma(&mut self) -> Result<(), NonFiniteWeights> {
-        self.solve_impl::<Fused>()
+    simd_dispatch! {
+        /// Recomputes the weights of Eq. 24 for the current Φ, H and R̄.
+        solve / solve_fma => solve_impl() -> Result<(), NonFiniteWeights>
     }
 
     #[inline(always)]
