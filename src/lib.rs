@@ -5,16 +5,17 @@
 //! on-line with EM (Gaussian × multinomial clusters, a kernel rule that creates
 //! clusters), counts the transitions between clusters as a semi-MDP, and
 //! recomputes a least-squares value function over the clusters at every step.
-//! Its baselines (LSTD and online LSPI over Gaussian RBF grids), the paper's
-//! domains and its experiments are here too.
+//! Its baselines (LSTD and online LSPI over Gaussian RBF grids, Sarsa(λ) over tile
+//! codings), the paper's domains and its experiments are here too.
 //!
 //! The data flow runs one way, and the modules follow it:
 //!
 //! * [`env`] — the environment contract (Gymnasium's `reset` / `step`) and the domains;
-//! * [`features`] — Gaussian RBF grids for the baselines;
+//! * [`features`] — Gaussian RBF grids and tile codings for the baselines;
 //! * [`cluster`] — the paper's Section III: the on-line mixture, the cluster
 //!   transition model and the least-squares evaluation (Eqs. 11–25);
-//! * [`agent`] — one interface, three methods (`online-em`, `lstd`, `online-lspi`);
+//! * [`agent`] — one interface, four methods (`online-em`, `lstd`, `online-lspi`,
+//!   `sarsa-lambda`);
 //! * [`schedule`] — ε and λ schedules;
 //! * [`experiment`] — experiment files, seeded parallel trials, results;
 //! * [`plot`] — learning curves and policy maps, read from results.

@@ -1,4 +1,5 @@
-//! One interface, three methods: the paper's on-line EM agent and its baselines.
+//! One interface, four methods: the paper's on-line EM agent and its baselines (LSTD,
+//! online LSPI, Sarsa(λ) with tile coding).
 //!
 //! Every agent follows the SARSA-shaped loop of Algorithm 1: [`Agent::begin_episode`]
 //! sees the first observation and returns the first action; each
@@ -19,9 +20,11 @@ use thiserror::Error;
 mod linalg;
 pub mod lstd;
 pub mod online_lspi;
+pub mod sarsa_lambda;
 
 pub use lstd::{LstdAgent, LstdParams};
 pub use online_lspi::{LspiSolver, OnlineLspiAgent, OnlineLspiParams};
+pub use sarsa_lambda::{SarsaLambdaAgent, SarsaLambdaParams};
 
 /// Errors raised while an agent runs.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -67,9 +70,10 @@ pub struct Diagnostics {
     pub total_steps: u64,
 }
 
-/// The agent contract shared by `online-em`, `lstd` and `online-lspi`.
+/// The agent contract shared by `online-em`, `lstd`, `online-lspi` and `sarsa-lambda`.
 pub trait Agent: Send {
-    /// The method's name as experiment files spell it (`online-em`, `lstd`, `online-lspi`).
+    /// The method's name as experiment files spell it (`online-em`, `lstd`, `online-lspi`,
+    /// `sarsa-lambda`).
     fn method(&self) -> &str;
 
     /// Starts an episode at `observation` and returns the first action.

@@ -7,7 +7,8 @@
 //! `online-em` every number of the mixture (μ, Σ and its Cholesky factor, ρ, π,
 //! counts, the stepwise statistics), the departures `n_j` and the weights `w` of
 //! Eq. 24; for `lstd` / `online-lspi` the RBF grid's parameters, the bounds and
-//! θ / w. Floats round-trip exactly (serde_json with `float_roundtrip`).
+//! θ / w; for `sarsa-lambda` the tile coding's parameters, the bounds and the weights
+//! w. Floats round-trip exactly (serde_json with `float_roundtrip`).
 //!
 //! Loading gives a [`SavedPolicy`]: a read-only agent implementing [`Agent`] whose
 //! Q values are computed by the same code as the trained agent's (so they agree
@@ -20,9 +21,10 @@
 use super::{argmax_first, Agent, AgentError, Diagnostics};
 use crate::agent::online_em::{cluster_q, cluster_q_normalised, OnlineEmParams, Readout};
 use crate::agent::online_lspi::linear_q;
+use crate::agent::sarsa_lambda::tile_q;
 use crate::cluster::mixture::{Mixture, MixtureState};
 use crate::env::{Bounds, DomainSpec, Environment, UniformPolicy};
-use crate::features::{RbfGrid, RbfGridParams};
+use crate::features::{RbfGrid, RbfGridParams, TileCoding, TileCodingParams};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use thiserror::Error;
@@ -47,7 +49,7 @@ pub enum SavedError {
         expected: String,
     },
     #[error(
-        "cannot save a '{method}' agent: only online-em, lstd and online-lspi agents can be saved"
+        "cannot save a '{method}' agent: only online-em, lstd, online-lspi and sarsa-lambda agents can be saved"
     )]
     NotSaveable { method: String },
 }
@@ -104,6 +106,18 @@ pub struct LinearState {
     pub theta: Vec<f64>,
 }
 
+/// The tile coding and weights of a `sarsa-lambda` agent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TileState {
+    pub bounds_low: Vec<f64>,
+    pub bounds_high: Vec<f64>,
+    pub num_actions: usize,
+    pub tiles: TileCodingParams,
+    /// w, `num_actions` blocks of `tilings × tiles per tiling`.
+    pub weights: Vec<f64>,
+}
+
 /// What an agent learned, as much as its Q function needs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
@@ -111,6 +125,7 @@ pub struct LinearState {
 pub enum LearnedState {
     Clusters(ClusterState),
     Linear(LinearState),
+    Tiles(TileState),
 }
 
 impl LearnedState {
@@ -118,6 +133,7 @@ impl LearnedState {
         match self {
             LearnedState::Clusters(_) => "clusters",
             LearnedState::Linear(_) => "linear",
+            LearnedState::Tiles(_) => "tiles",
         }
     }
 }
@@ -127,6 +143,7 @@ pub const SAVEABLE: &[(&str, &str)] = &[
     ("online-em", "clusters"),
     ("lstd", "linear"),
     ("online-lspi", "linear"),
+    ("sarsa-lambda", "tiles"),
 ];
 
 /// A saved agent (the JSON file's content).
@@ -479,12 +496,34 @@ impl SavedAgent {
                     theta: l.theta.clone(),
                 }
             }
+            LearnedState::Tiles(l) => {
+                let b = bounds(&l.bounds_low, &l.bounds_high)?;
+                let coding = TileCoding::new(&l.tiles, &b, l.num_actions).map_err(|e| {
+                    field(file, &format!("state.tiles.{}", e.field), e.found, e.allowed)
+                })?;
+                if l.weights.len() != coding.num_features() {
+                    return Err(field(
+                        file,
+                        "state.weights",
+                        format!("{} numbers", l.weights.len()),
+                        format!("{} numbers (the tile coding's features)", coding.num_features()),
+                    ));
+                }
+                if let Some(x) = l.weights.iter().find(|x| !x.is_finite()) {
+                    return Err(field(file, "state.weights", x, "finite numbers"));
+                }
+                SavedQ::Tiles {
+                    coding,
+                    w: l.weights.clone(),
+                }
+            }
         };
         let (dim, num_actions) = match &q {
             SavedQ::Clusters { mix, .. } | SavedQ::NormalisedClusters { mix, .. } => {
                 (mix.dim(), mix.num_actions())
             }
             SavedQ::Linear { grid, .. } => (grid.dim(), grid.num_actions()),
+            SavedQ::Tiles { coding, .. } => (coding.dim(), coding.num_actions()),
         };
         Ok(SavedPolicy {
             method: self.method.clone(),
@@ -522,6 +561,7 @@ fn locate_error(obj: &serde_json::Map<String, serde_json::Value>) -> Option<(Str
         .or_else(|| try_as::<Vec<u64>>("state.departures", part("departures")))
         .or_else(|| try_as::<Vec<f64>>("state.theta", part("theta")))
         .or_else(|| try_as::<RbfGridParams>("state.rbf", part("rbf")))
+        .or_else(|| try_as::<TileCodingParams>("state.tiles", part("tiles")))
         .or_else(|| try_as::<Vec<f64>>("state.bounds_low", part("bounds_low")))
         .or_else(|| try_as::<Vec<f64>>("state.bounds_high", part("bounds_high")))
         .or_else(|| try_as::<usize>("state.num_actions", part("num_actions")))
@@ -544,6 +584,7 @@ enum SavedQ {
     Clusters { mix: Box<Mixture>, w: Vec<f64> },
     NormalisedClusters { mix: Box<Mixture>, c: Vec<f64> },
     Linear { grid: RbfGrid, theta: Vec<f64> },
+    Tiles { coding: TileCoding, w: Vec<f64> },
 }
 
 /// A loaded agent: the saved Q function, acting greedily (ties to the lowest
@@ -625,6 +666,7 @@ impl Agent for SavedPolicy {
                 cluster_q_normalised(mix, c, self.num_actions, observation, out)
             }
             SavedQ::Linear { grid, theta } => linear_q(grid, theta, observation, out),
+            SavedQ::Tiles { coding, w } => tile_q(coding, w, observation, out),
         }
     }
     fn num_actions(&self) -> usize {
@@ -634,6 +676,7 @@ impl Agent for SavedPolicy {
         let basis_size = match &self.q {
             SavedQ::Clusters { mix, .. } | SavedQ::NormalisedClusters { mix, .. } => mix.len(),
             SavedQ::Linear { grid, .. } => grid.num_features(),
+            SavedQ::Tiles { coding, .. } => coding.num_features(),
         };
         Diagnostics {
             basis_size,

@@ -20,7 +20,7 @@ pub struct TrainArgs {
     /// A domain parameter, KEY=VALUE (VALUE read as TOML; else a string).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// The method: online-em, lstd or online-lspi.
+    /// The method: online-em, lstd, online-lspi or sarsa-lambda.
     #[arg(long)]
     pub method: String,
     /// A method parameter, KEY=VALUE (dotted keys for sub-tables: rbf.width=1).
@@ -103,7 +103,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     .map_err(|e| anyhow::anyhow!("--method {} / --param: {e}", args.method))?;
     if agent.saved_state().is_none() {
         bail!(
-            "--method {}: this method cannot be saved (online-em, lstd and online-lspi can)",
+            "--method {}: this method cannot be saved (online-em, lstd, online-lspi and sarsa-lambda can)",
             args.method
         );
     }

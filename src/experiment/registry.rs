@@ -12,6 +12,7 @@ use crate::agent::lstd::{LstdAgent, LstdParams};
 use crate::agent::online_em::{OnlineEmAgent, OnlineEmParams};
 use crate::agent::online_lspi::{OnlineLspiAgent, OnlineLspiParams};
 use crate::agent::random::{RandomAgent, RandomParams};
+use crate::agent::sarsa_lambda::{SarsaLambdaAgent, SarsaLambdaParams};
 use crate::agent::Agent;
 use crate::env::boyan_chain::random_policy_value;
 use crate::env::robot_nav::{
@@ -22,7 +23,7 @@ use crate::env::{DomainSpec, UniformPolicy};
 use serde::de::DeserializeOwned;
 
 /// Methods known to this registry.
-pub const METHODS: &[&str] = &["random", "online-em", "lstd", "online-lspi"];
+pub const METHODS: &[&str] = &["random", "online-em", "lstd", "online-lspi", "sarsa-lambda"];
 
 /// Deserialises a params table into a params struct; the error names the field.
 fn params<P: DeserializeOwned>(method: &str, table: &toml::Table) -> Result<P, String> {
@@ -63,6 +64,13 @@ pub fn build_agent(
             Ok(Box::new(
                 OnlineLspiAgent::new(&p, bounds, num_actions, seed)
                     .map_err(|e| format!("[methods.params] of 'online-lspi': {e}"))?,
+            ))
+        }
+        "sarsa-lambda" => {
+            let p: SarsaLambdaParams = params(method, table)?;
+            Ok(Box::new(
+                SarsaLambdaAgent::new(&p, bounds, num_actions, seed)
+                    .map_err(|e| format!("[methods.params] of 'sarsa-lambda': {e}"))?,
             ))
         }
         other => {

@@ -105,7 +105,7 @@ impl Measure {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MethodEntry {
-    /// The method's name: `random`, `online-em`, `lstd`, `online-lspi`.
+    /// The method's name: `random`, `online-em`, `lstd`, `online-lspi`, `sarsa-lambda`.
     pub method: String,
     /// The name in results (defaults to `method`); unique within the experiment.
     #[serde(default)]
