@@ -334,10 +334,12 @@ pub fn shipped() -> &'static [(&'static str, &'static str)] {
         "sweep-lspi-width-mountain-car",
         "compare-readout-puddle",
         "compare-readout-mountain-car",
+        "validate-sarsa-mountain-car",
     )
 }
 
-/// The ids `reproduce all` runs, in order (the figures, the sweeps, the comparisons).
+/// The ids `reproduce all` runs, in order (the figures, the sweeps, the comparisons, the
+/// Sarsa(λ) validation).
 pub fn all_ids() -> Vec<&'static str> {
     shipped().iter().map(|(id, _)| *id).collect()
 }
