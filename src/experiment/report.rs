@@ -1,9 +1,13 @@
 //! `REPORT.md`: per experiment, each method's final measure ± CI, the paper's
 //! claim beside it and whether this run holds it, the plot, the settings used and
 //! the run time. Written from the `summary.json` files, never from live agents.
+//!
+//! Where an experiment with a claim check also ran `sarsa-lambda` (the canonical
+//! baseline, not in the paper), a second line compares the check's `better` method with
+//! it by the same rule and on the same statistic ([`baseline_check`]).
 
-use super::results::{Summary, Verdict};
-use super::spec::CheckOn;
+use super::results::{check_claim, CheckResult, Summary, Verdict};
+use super::spec::{CheckOn, ClaimCheck};
 use super::spec::ExperimentError;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -32,6 +36,48 @@ impl Entry {
             Entry::Pending { id } => Entry::Pending { id: id.clone() },
         }
     }
+}
+
+/// The method compared with the claim's `better` method on a second line.
+pub const BASELINE_METHOD: &str = "sarsa-lambda";
+
+/// The claim check's `better` method against the first method labelled with
+/// [`BASELINE_METHOD`] (same statistic, same verdict rule), when the summary has both.
+pub fn baseline_check(sm: &Summary) -> Option<CheckResult> {
+    let c = sm.check.as_ref()?;
+    let label = sm
+        .method_order
+        .iter()
+        .find(|l| sm.methods.get(*l).is_some_and(|m| m.method == BASELINE_METHOD))?;
+    if *label == c.better {
+        return None;
+    }
+    check_claim(
+        &ClaimCheck {
+            better: c.better.clone(),
+            than: label.clone(),
+            on: c.on,
+        },
+        &sm.methods,
+        &sm.measure,
+    )
+}
+
+fn on_text(o: CheckOn) -> &'static str {
+    if o == CheckOn::Final {
+        "final"
+    } else {
+        "mean over episodes"
+    }
+}
+
+/// `verdict (statistic) (other statistic: verdict)`, the report's verdict cell.
+fn verdict_cell(c: &CheckResult) -> String {
+    let other = c
+        .other
+        .map(|(o, v)| format!(" ({}: {})", on_text(o), v.text()))
+        .unwrap_or_default();
+    format!("{} ({}){other}", c.verdict.text(), on_text(c.on))
 }
 
 fn ci(c: Option<[f64; 2]>) -> String {
@@ -71,26 +117,19 @@ pub fn render(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> 
         match e {
             Entry::Done(sm) => {
                 let (c, v) = match &sm.check {
-                    Some(c) => {
-                        let on = |o: CheckOn| {
-                            if o == CheckOn::Final {
-                                "final"
-                            } else {
-                                "mean over episodes"
-                            }
-                        };
-                        let other = c
-                            .other
-                            .map(|(o, v)| format!(" ({}: {})", on(o), v.text()))
-                            .unwrap_or_default();
-                        (
-                            format!("{} vs {}", c.better, c.than),
-                            format!("{} ({}){other}", c.verdict.text(), on(c.on)),
-                        )
-                    }
+                    Some(c) => (format!("{} vs {}", c.better, c.than), verdict_cell(c)),
                     None => ("—".into(), "—".into()),
                 };
                 let _ = writeln!(s, "| [{}](#{}) | {c} | {v} |", sm.experiment, sm.experiment);
+                if let Some(b) = baseline_check(sm) {
+                    let _ = writeln!(
+                        s,
+                        "| ↳ beside Sarsa(λ) | {} vs {} | {} |",
+                        b.better,
+                        b.than,
+                        verdict_cell(&b)
+                    );
+                }
             }
             Entry::Failed { id, .. } => {
                 let _ = writeln!(s, "| {id} | — | **failed** |");
@@ -135,6 +174,24 @@ fn section(s: &mut String, sm: &Summary, out: &Path) {
             s,
             "**Check:** {} better than {} — {word} in this run: {}.{other}\n",
             c.better, c.than, c.explanation
+        );
+    }
+    if let Some(b) = baseline_check(sm) {
+        let other = match b.other {
+            Some((CheckOn::Final, v)) => format!(" On the final value instead: {}.", v.text()),
+            Some((CheckOn::Mean, v)) => {
+                format!(" On the mean over episodes instead: {}.", v.text())
+            }
+            None => String::new(),
+        };
+        let _ = writeln!(
+            s,
+            "**Beside Sarsa(λ)** (the canonical baseline, not in the paper): {} better than {} — \
+             **{}** in this run: {}.{other}\n",
+            b.better,
+            b.than,
+            b.verdict.text(),
+            b.explanation
         );
     }
     let _ = writeln!(
@@ -326,5 +383,37 @@ mod tests {
             !r.contains("policy-a.png"),
             "policy plots are linked only when they exist"
         );
+        assert!(
+            !r.contains("Sarsa"),
+            "no baseline line without a sarsa-lambda method"
+        );
+    }
+
+    #[test]
+    fn report_adds_a_line_beside_sarsa_lambda_when_it_ran() {
+        let mut sm = summary();
+        let mut sarsa = sm.methods["b"].clone();
+        sarsa.method = "sarsa-lambda".into();
+        // a: −5 ± 1 (final), sarsa: −3 ± 1 → a is worse, CIs do not overlap.
+        sarsa.final_mean = -2.5;
+        sarsa.final_ci95 = Some([-3.5, -1.5]);
+        sarsa.mean_over_episodes = -5.5;
+        sarsa.mean_over_episodes_ci95 = Some([-6.5, -4.5]);
+        sm.methods.insert("sl".into(), sarsa);
+        sm.method_order.push("sl".into());
+        let b = baseline_check(&sm).unwrap();
+        assert_eq!((b.better.as_str(), b.than.as_str()), ("a", "sl"));
+        assert_eq!(b.verdict, Verdict::DoesNotHold);
+        assert_eq!(b.other, Some((CheckOn::Mean, Verdict::NotResolved)));
+        let r = render(Path::new("/nonexistent"), &[Entry::Done(Box::new(sm.clone()))], 1.0, false);
+        assert!(
+            r.contains("| ↳ beside Sarsa(λ) | a vs sl | does not hold (final) (mean over episodes: not resolved) |"),
+            "{r}"
+        );
+        assert!(r.contains("**Beside Sarsa(λ)**"), "{r}");
+        assert!(r.contains("a better than sl — **does not hold** in this run"), "{r}");
+        // Without a claim check there is nothing to compare.
+        sm.check = None;
+        assert!(baseline_check(&sm).is_none());
     }
 }
