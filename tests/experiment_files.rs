@@ -42,3 +42,33 @@ fn robot_experiments_run_500_episodes_and_record_policies() {
     assert!(shipped_spec("fig6-s1").unwrap().policy_map.is_some());
     assert!(shipped_spec("fig7-s2").unwrap().policy_map.is_some());
 }
+
+#[test]
+fn every_control_figure_runs_sarsa_lambda_last_and_mountain_car_tiles_end_at_the_goal() {
+    for id in [
+        "fig3-control-13",
+        "fig3-control-98",
+        "fig4-puddle",
+        "fig4-mountain-car",
+        "fig5-s1",
+        "fig5-s2",
+        "fig6-s1",
+        "fig7-s2",
+        "validate-sarsa-mountain-car",
+    ] {
+        let s = shipped_spec(id).unwrap();
+        let m = s.methods.last().unwrap();
+        assert_eq!(m.method, "sarsa-lambda", "{id}");
+        let p: emrl::agent::SarsaLambdaParams =
+            toml::Value::Table(m.params.clone()).try_into().unwrap();
+        assert_eq!((p.alpha, p.lambda, p.gamma), (0.5, 0.9, 1.0), "{id}");
+        if id.contains("mountain-car") {
+            assert_eq!((p.tiles.tilings, p.tiles.tiles.clone()), (8, vec![8, 8]));
+            assert_eq!(p.tiles.low, Some(vec![-1.2, -0.07]), "{id}");
+            assert_eq!(p.tiles.high, Some(vec![0.5, 0.07]), "{id}");
+        }
+        if let Some(c) = &s.check {
+            assert_ne!(c.than, m.label(), "{id}: the claim checks stay the paper's");
+        }
+    }
+}

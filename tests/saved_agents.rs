@@ -180,6 +180,42 @@ fn online_lspi_q_round_trips_exactly_woodbury_and_dense() {
 }
 
 #[test]
+fn sarsa_lambda_q_round_trips_exactly_and_checks_its_weights() {
+    let (agent, env, saved) = train_and_reload(
+        "mountain-car",
+        "",
+        None,
+        "sarsa-lambda",
+        "[tiles]\nlow = [-1.2, -0.07]\nhigh = [0.5, 0.07]",
+        3,
+    );
+    assert_eq!(saved.method, "sarsa-lambda");
+    assert_exact_q(agent.as_ref(), env.as_ref(), &saved);
+    let (agent, env, saved) = train_and_reload(
+        "puddle-world",
+        "",
+        None,
+        "sarsa-lambda",
+        "epsilon = { initial = 0.1, decay = 1.0 }\n[tiles]\ntilings = 4\ntiles = [6, 5]",
+        3,
+    );
+    assert_eq!(saved.policy_agent().unwrap().diagnostics().basis_size, 4 * 4 * 7 * 6);
+    assert_exact_q(agent.as_ref(), env.as_ref(), &saved);
+    // The weights' length and values are checked, and the tiling's parameters by field.
+    let good: serde_json::Value = serde_json::from_str(&saved.to_json()).unwrap();
+    assert_eq!(good["state"]["kind"], "tiles");
+    let mut v = good.clone();
+    v["state"]["weights"].as_array_mut().unwrap().pop();
+    assert_field(&load_err(&v), "state.weights", "671 numbers", "672 numbers");
+    let mut v = good.clone();
+    v["state"]["tiles"]["tilings"] = 0.into();
+    assert_field(&load_err(&v), "state.tiles.tilings", "0", ">= 1");
+    let mut v = good;
+    v["method"] = "online-lspi".into();
+    assert_field(&load_err(&v), "state.kind", "tiles", "linear");
+}
+
+#[test]
 fn lstd_q_round_trips_exactly_on_the_chain() {
     let (agent, env, saved) = train_and_reload(
         "boyan-chain",

@@ -46,7 +46,9 @@ pub struct SarsaLambdaParams {
     /// The tile coding (replicated per action).
     #[serde(default)]
     pub tiles: TileCodingParams,
-    /// The step size per tiling: each weight moves by `alpha / tilings · δ · z`.
+    /// The step size per tiling: each weight moves by `alpha / tilings · δ · z` (the
+    /// textbook's "α × number of tilings", which its Fig. 12.10 varies up to 2; a step too
+    /// large for the domain diverges, and stops the trial with a non-finite error).
     #[serde(default = "default_alpha")]
     pub alpha: f64,
     /// The trace decay λ.
@@ -117,11 +119,11 @@ impl SarsaLambdaParams {
         }
         let coding =
             TileCoding::new(&self.tiles, bounds, num_actions).map_err(|e| e.within("tiles"))?;
-        if !(self.alpha.is_finite() && self.alpha > 0.0 && self.alpha <= 1.0) {
+        if !(self.alpha.is_finite() && self.alpha > 0.0) {
             return Err(ParamError::new(
                 "alpha",
                 self.alpha,
-                "a number in (0, 1] (the step per tiling; the step is alpha / tilings)",
+                "a finite number > 0 (the step per tiling; each weight's step is alpha / tilings)",
             ));
         }
         let lambda = check_range("lambda", self.lambda, 0.0, 1.0)?;
