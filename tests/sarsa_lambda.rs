@@ -228,10 +228,7 @@ fn sparse_traces_agree_with_a_dense_reference_on_mountain_car() {
             }
         }
     }
-    assert!(
-        ends.1 >= 1,
-        "the test should see truncations too: {ends:?}"
-    );
+    assert!(ends.1 >= 1, "the test should see truncations too: {ends:?}");
 }
 
 fn max_diff(a: &[f64], b: &[f64]) -> f64 {
@@ -296,6 +293,9 @@ fn learns_mountain_car_in_60_episodes_on_4_seeds() {
                 goals += 1;
             }
         }
-        assert!(goals >= 18, "seed {seed}: {goals} of episodes 41–60 reached the goal");
+        assert!(
+            goals >= 18,
+            "seed {seed}: {goals} of episodes 41–60 reached the goal"
+        );
     }
 }

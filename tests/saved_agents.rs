@@ -199,7 +199,10 @@ fn sarsa_lambda_q_round_trips_exactly_and_checks_its_weights() {
         "epsilon = { initial = 0.1, decay = 1.0 }\n[tiles]\ntilings = 4\ntiles = [6, 5]",
         3,
     );
-    assert_eq!(saved.policy_agent().unwrap().diagnostics().basis_size, 4 * 4 * 7 * 6);
+    assert_eq!(
+        saved.policy_agent().unwrap().diagnostics().basis_size,
+        4 * 4 * 7 * 6
+    );
     assert_exact_q(agent.as_ref(), env.as_ref(), &saved);
     // The weights' length and values are checked, and the tiling's parameters by field.
     let good: serde_json::Value = serde_json::from_str(&saved.to_json()).unwrap();

@@ -524,7 +524,10 @@ mod tests {
     #[test]
     fn non_finite_inputs_are_errors() {
         let mut a = SarsaLambdaAgent::new(&SarsaLambdaParams::default(), &square(), 2, 1).unwrap();
-        assert_eq!(a.step(0.0, &[0.5, 0.5], false, false), Err(AgentError::NotInEpisode));
+        assert_eq!(
+            a.step(0.0, &[0.5, 0.5], false, false),
+            Err(AgentError::NotInEpisode)
+        );
         assert!(matches!(
             a.begin_episode(&[f64::NAN, 0.5]),
             Err(AgentError::NonFinite { .. })

@@ -499,14 +499,22 @@ impl SavedAgent {
             LearnedState::Tiles(l) => {
                 let b = bounds(&l.bounds_low, &l.bounds_high)?;
                 let coding = TileCoding::new(&l.tiles, &b, l.num_actions).map_err(|e| {
-                    field(file, &format!("state.tiles.{}", e.field), e.found, e.allowed)
+                    field(
+                        file,
+                        &format!("state.tiles.{}", e.field),
+                        e.found,
+                        e.allowed,
+                    )
                 })?;
                 if l.weights.len() != coding.num_features() {
                     return Err(field(
                         file,
                         "state.weights",
                         format!("{} numbers", l.weights.len()),
-                        format!("{} numbers (the tile coding's features)", coding.num_features()),
+                        format!(
+                            "{} numbers (the tile coding's features)",
+                            coding.num_features()
+                        ),
                     ));
                 }
                 if let Some(x) = l.weights.iter().find(|x| !x.is_finite()) {

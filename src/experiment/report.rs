@@ -7,8 +7,8 @@
 //! it by the same rule and on the same statistic ([`baseline_check`]).
 
 use super::results::{check_claim, CheckResult, Summary, Verdict};
-use super::spec::{CheckOn, ClaimCheck};
 use super::spec::ExperimentError;
+use super::spec::{CheckOn, ClaimCheck};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -45,10 +45,11 @@ pub const BASELINE_METHOD: &str = "sarsa-lambda";
 /// [`BASELINE_METHOD`] (same statistic, same verdict rule), when the summary has both.
 pub fn baseline_check(sm: &Summary) -> Option<CheckResult> {
     let c = sm.check.as_ref()?;
-    let label = sm
-        .method_order
-        .iter()
-        .find(|l| sm.methods.get(*l).is_some_and(|m| m.method == BASELINE_METHOD))?;
+    let label = sm.method_order.iter().find(|l| {
+        sm.methods
+            .get(*l)
+            .is_some_and(|m| m.method == BASELINE_METHOD)
+    })?;
     if *label == c.better {
         return None;
     }
@@ -405,13 +406,21 @@ mod tests {
         assert_eq!((b.better.as_str(), b.than.as_str()), ("a", "sl"));
         assert_eq!(b.verdict, Verdict::DoesNotHold);
         assert_eq!(b.other, Some((CheckOn::Mean, Verdict::NotResolved)));
-        let r = render(Path::new("/nonexistent"), &[Entry::Done(Box::new(sm.clone()))], 1.0, false);
+        let r = render(
+            Path::new("/nonexistent"),
+            &[Entry::Done(Box::new(sm.clone()))],
+            1.0,
+            false,
+        );
         assert!(
             r.contains("| ↳ beside Sarsa(λ) | a vs sl | does not hold (final) (mean over episodes: not resolved) |"),
             "{r}"
         );
         assert!(r.contains("**Beside Sarsa(λ)**"), "{r}");
-        assert!(r.contains("a better than sl — **does not hold** in this run"), "{r}");
+        assert!(
+            r.contains("a better than sl — **does not hold** in this run"),
+            "{r}"
+        );
         // Without a claim check there is nothing to compare.
         sm.check = None;
         assert!(baseline_check(&sm).is_none());
