@@ -50,7 +50,7 @@ fn finished_trials(dir: &Path) -> Vec<String> {
     let mut names: Vec<String> = entries
         .filter_map(|e| e.ok())
         .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.ends_with(".csv") && !n.starts_with("policy-"))
+        .filter(|n| n.ends_with(".csv") && !n.starts_with("policy-") && !n.starts_with('.'))
         .collect();
     names.sort();
     names

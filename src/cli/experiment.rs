@@ -122,6 +122,15 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
             .and_then(|spec| run_one(&spec, &file, &opts));
         match result {
             Ok(s) => entries.push(Entry::Done(Box::new(s))),
+            // Another run is writing into the same --out: leave it (and its report) alone.
+            Err(e)
+                if matches!(
+                    e.downcast_ref::<emrl::experiment::ExperimentError>(),
+                    Some(emrl::experiment::ExperimentError::Locked { .. })
+                ) =>
+            {
+                return Err(e)
+            }
             Err(e) => {
                 failures += 1;
                 eprintln!("{id}: failed: {e:#}");

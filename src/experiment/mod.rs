@@ -8,6 +8,7 @@
 //!
 //! Plots read from results files: see [`crate::plot`].
 
+pub mod files;
 pub mod registry;
 pub mod report;
 pub mod results;

@@ -36,15 +36,13 @@ pub struct EpisodeRecord {
 
 /// Writes records as CSV to `path` via a temporary file and a rename.
 pub fn write_records(path: &Path, records: &[EpisodeRecord]) -> Result<(), ExperimentError> {
-    let tmp = path.with_extension("csv.tmp");
-    {
-        let mut w = csv::Writer::from_path(&tmp).map_err(|e| csv_err(&tmp, e))?;
+    super::files::replace_with(path, |tmp| {
+        let mut w = csv::Writer::from_path(tmp).map_err(|e| csv_err(tmp, e))?;
         for r in records {
-            w.serialize(r).map_err(|e| csv_err(&tmp, e))?;
+            w.serialize(r).map_err(|e| csv_err(tmp, e))?;
         }
-        w.flush().map_err(|e| ExperimentError::io(&tmp, e))?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| ExperimentError::io(path, e))
+        w.flush().map_err(|e| ExperimentError::io(tmp, e))
+    })
 }
 
 /// Reads records written by [`write_records`].
@@ -211,8 +209,12 @@ pub fn curves(records: &[EpisodeRecord], order: &[String], measure: &Measure) ->
         .collect()
 }
 
-/// Writes `curve.csv`: `method,episode,mean,ci95_lo,ci95_hi`.
+/// Writes `curve.csv`: `method,episode,mean,ci95_lo,ci95_hi` (via a temporary file and a rename).
 pub fn write_curves(path: &Path, curves: &[Curve]) -> Result<(), ExperimentError> {
+    super::files::replace_with(path, |tmp| write_curves_to(tmp, curves))
+}
+
+fn write_curves_to(path: &Path, curves: &[Curve]) -> Result<(), ExperimentError> {
     let mut w = csv::Writer::from_path(path).map_err(|e| csv_err(path, e))?;
     w.write_record(["method", "episode", "mean", "ci95_lo", "ci95_hi"])
         .map_err(|e| csv_err(path, e))?;
@@ -397,7 +399,7 @@ impl Summary {
     pub fn write(&self, path: &Path) -> Result<(), ExperimentError> {
         let text = serde_json::to_string_pretty(self)
             .map_err(|e| ExperimentError::Other(e.to_string()))?;
-        std::fs::write(path, text + "\n").map_err(|e| ExperimentError::io(path, e))
+        super::files::replace(path, (text + "\n").as_bytes())
     }
     pub fn read(path: &Path) -> Result<Self, ExperimentError> {
         let text = std::fs::read_to_string(path).map_err(|e| ExperimentError::io(path, e))?;

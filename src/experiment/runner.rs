@@ -16,6 +16,7 @@
 //! run's apart from `wall_s` of the rerun trials. Different settings are refused
 //! rather than mixed: nothing written is overwritten by a different run.
 
+use super::files;
 use super::results::{self, EpisodeRecord, Summary};
 use super::spec::{ExperimentError, ExperimentSpec, MethodEntry};
 use crate::agent::Agent;
@@ -236,28 +237,56 @@ fn greedy_grid(
     out
 }
 
-/// Writes a policy grid as CSV (`x,y,action,dx,dy`; empty where not free).
+/// Writes a policy grid as CSV (`x,y,action,dx,dy`; empty where not free), via a
+/// temporary file and a rename.
 pub fn write_policy(path: &Path, points: &[PolicyPoint]) -> Result<(), ExperimentError> {
-    let tmp = path.with_extension("csv.tmp");
-    {
-        let mut w = csv::Writer::from_path(&tmp)
-            .map_err(|e| ExperimentError::Other(format!("{}: {e}", tmp.display())))?;
-        for p in points {
-            w.serialize(p)
-                .map_err(|e| ExperimentError::Other(format!("{}: {e}", tmp.display())))?;
-        }
-        w.flush().map_err(|e| ExperimentError::io(&tmp, e))?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| ExperimentError::io(path, e))
+    files::replace(path, &policy_bytes(path, points)?)
 }
 
-/// Reads a policy grid written by [`write_policy`].
-pub fn read_policy(path: &Path) -> Result<Vec<PolicyPoint>, ExperimentError> {
-    let mut r = csv::Reader::from_path(path)
-        .map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))?;
-    r.deserialize()
-        .collect::<Result<Vec<_>, _>>()
+/// A policy grid as the bytes of its CSV file.
+fn policy_bytes(path: &Path, points: &[PolicyPoint]) -> Result<Vec<u8>, ExperimentError> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    for p in points {
+        w.serialize(p)
+            .map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))?;
+    }
+    w.into_inner()
         .map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))
+}
+
+/// Reads a policy grid written by [`write_policy`]; refuses an empty grid and
+/// non-finite coordinates.
+pub fn read_policy(path: &Path) -> Result<Vec<PolicyPoint>, ExperimentError> {
+    let bytes = std::fs::read(path).map_err(|e| ExperimentError::io(path, e))?;
+    parse_policy(&bytes).map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))
+}
+
+/// Parses and checks the bytes of a policy-grid file.
+fn parse_policy(bytes: &[u8]) -> Result<Vec<PolicyPoint>, String> {
+    let mut r = csv::Reader::from_reader(bytes);
+    let header = r.headers().map_err(|e| e.to_string())?.clone();
+    if header.iter().collect::<Vec<_>>() != ["x", "y", "action", "dx", "dy"] {
+        return Err(
+            "not a policy grid written by emrl (expected the header x,y,action,dx,dy)".into(),
+        );
+    }
+    let points: Vec<PolicyPoint> = r
+        .deserialize()
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.to_string())?;
+    if points.is_empty() {
+        return Err("no grid points".into());
+    }
+    for (i, p) in points.iter().enumerate() {
+        let finite = p.x.is_finite()
+            && p.y.is_finite()
+            && p.dx.is_none_or(f64::is_finite)
+            && p.dy.is_none_or(f64::is_finite);
+        if !finite {
+            return Err(format!("row {}: non-finite value", i + 2));
+        }
+    }
+    Ok(points)
 }
 
 /// Writes a map raster as CSV: a header `x0,y0,x1,y1,nx,ny,target_x0,target_y0,target_x1,target_y1`
@@ -286,7 +315,7 @@ pub fn write_map(path: &Path, map: &MapRaster) -> Result<(), ExperimentError> {
             .join("");
         s.push('\n');
     }
-    std::fs::write(path, s).map_err(|e| ExperimentError::io(path, e))
+    files::replace(path, s.as_bytes())
 }
 
 /// Reads a map written by [`write_map`].
@@ -405,22 +434,72 @@ fn check_fingerprint(tdir: &Path, fp: &RunFingerprint) -> Result<(), ExperimentE
     }
 }
 
-/// A finished trial's records (and policy grid) from an earlier run, if complete.
-fn completed_trial(
+/// What an earlier run left of one trial.
+enum Earlier {
+    /// No trial file: the trial has not finished.
+    Missing,
+    /// A file that is not a complete trial of this run (why): the trial is rerun.
+    Damaged(String),
+    /// A complete trial: its records sorted by episode, and its policy grid where one is recorded.
+    Complete(Vec<EpisodeRecord>, Option<Vec<PolicyPoint>>),
+}
+
+/// Reads the files of a trial finished by an earlier run and checks that they hold
+/// exactly what this run would write: every episode once, and the whole policy grid.
+fn earlier_trial(
     records_path: &Path,
-    policy_path: Option<&Path>,
+    policy: Option<(&Path, [usize; 2])>,
     episodes: usize,
-) -> Option<Option<Vec<PolicyPoint>>> {
-    let records = results::read_records(records_path).ok()?;
-    let mut seen: Vec<usize> = records.iter().map(|r| r.episode).collect();
-    seen.sort_unstable();
-    if seen != (1..=episodes).collect::<Vec<_>>() {
-        return None;
+) -> Earlier {
+    let bytes = match std::fs::read(records_path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Earlier::Missing,
+        Err(e) => return Earlier::Damaged(format!("{}: {e}", records_path.display())),
+    };
+    let damaged = |path: &Path, why: String| Earlier::Damaged(format!("{}: {why}", path.display()));
+    let mut records: Vec<EpisodeRecord> = match csv::Reader::from_reader(&bytes[..])
+        .deserialize()
+        .collect::<Result<_, _>>()
+    {
+        Ok(r) => r,
+        Err(e) => return damaged(records_path, e.to_string()),
+    };
+    records.sort_by_key(|r| r.episode);
+    if records.len() != episodes || records.iter().enumerate().any(|(i, r)| r.episode != i + 1) {
+        return damaged(
+            records_path,
+            format!(
+                "{} rows, expected one per episode 1..={episodes}",
+                records.len()
+            ),
+        );
     }
-    match policy_path {
-        None => Some(None),
-        Some(p) => read_policy(p).ok().map(Some),
-    }
+    let grid = match policy {
+        None => None,
+        Some((path, g)) => {
+            let bytes = match std::fs::read(path) {
+                Ok(b) => b,
+                Err(e) => return damaged(path, e.to_string()),
+            };
+            match parse_policy(&bytes) {
+                Ok(p) if p.len() == g[0] * g[1] => Some(p),
+                Ok(p) => {
+                    return damaged(
+                        path,
+                        format!(
+                            "{} grid points, expected {} ({} x {})",
+                            p.len(),
+                            g[0] * g[1],
+                            g[0],
+                            g[1]
+                        ),
+                    )
+                }
+                Err(e) => return damaged(path, e),
+            }
+        }
+    };
+    Earlier::Complete(records, grid)
 }
 
 fn label_file(label: &str) -> String {
@@ -440,6 +519,9 @@ pub fn run_experiment(
     let seed = opts.seed.unwrap_or(spec.seed);
     let dir = opts.out.join(&spec.id);
     let tdir = dir.join("trials");
+    std::fs::create_dir_all(&dir).map_err(|e| ExperimentError::io(&dir, e))?;
+    // One run at a time per folder: a second one fails here, before it writes anything.
+    let _lock = files::lock_folder(&dir)?;
     std::fs::create_dir_all(&tdir).map_err(|e| ExperimentError::io(&tdir, e))?;
     let policy_trial = spec.policy_map.as_ref().map(|p| p.trial.min(trials - 1));
     check_fingerprint(&tdir, &RunFingerprint::of(spec, seed, episodes))?;
@@ -459,7 +541,7 @@ pub fn run_experiment(
         .num_threads(threads)
         .build()
         .map_err(|e| ExperimentError::Other(format!("cannot start {threads} threads: {e}")))?;
-    type JobResult = Result<(usize, Option<Vec<PolicyPoint>>), ExperimentError>;
+    type JobResult = Result<(Vec<EpisodeRecord>, Option<Vec<PolicyPoint>>), ExperimentError>;
     let outputs: Vec<JobResult> = pool.install(|| {
         jobs.par_iter()
             .map(|&(m, t)| {
@@ -472,12 +554,21 @@ pub fn run_experiment(
                 let records_path = tdir.join(format!("{}.{t}.csv", label_file(entry.label())));
                 let policy_path = grid
                     .map(|_| tdir.join(format!("policy-{}.{t}.csv", label_file(entry.label()))));
-                if let Some(policy) =
-                    completed_trial(&records_path, policy_path.as_deref(), episodes)
-                {
-                    resumed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    bar.inc(episodes as u64);
-                    return Ok((m, policy));
+                let policy = policy_path.as_deref().zip(grid);
+                match earlier_trial(&records_path, policy, episodes) {
+                    Earlier::Complete(records, policy) => {
+                        resumed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        bar.inc(episodes as u64);
+                        return Ok((records, policy));
+                    }
+                    Earlier::Damaged(why) => bar.suspend(|| {
+                        eprintln!(
+                            "{}: {why}; rerunning trial {t} of {}",
+                            spec.id,
+                            entry.label()
+                        )
+                    }),
+                    Earlier::Missing => {}
                 }
                 let out = run_trial(setup, &spec.id, entry, t, episodes, seed, grid, &tick)
                     .map_err(|message| ExperimentError::Trial {
@@ -491,29 +582,29 @@ pub fn run_experiment(
                     write_policy(path, p)?;
                 }
                 results::write_records(&records_path, &out.records)?;
-                Ok((m, out.policy))
+                Ok((out.records, out.policy))
             })
             .collect()
     });
     bar.finish_and_clear();
-    let mut policies = Vec::new();
+    let mut per_job = Vec::with_capacity(outputs.len());
     for o in outputs {
-        let (m, p) = o?;
-        if let Some(p) = p {
-            policies.push((m, p));
-        }
+        per_job.push(o?);
     }
 
-    // Assemble episodes.csv from the per-trial files, in (method order, trial, episode).
+    // Assemble episodes.csv from the trials (as written to their files), in
+    // (method order, trial, episode).
     let mut all = Vec::with_capacity(spec.methods.len() * trials * episodes);
     let mut methods = BTreeMap::new();
-    for entry in &spec.methods {
+    let mut policies = Vec::new();
+    let mut per_job = per_job.into_iter();
+    for (m, entry) in spec.methods.iter().enumerate() {
         let mut per_trial = Vec::with_capacity(trials);
-        for t in 0..trials {
-            let mut r = results::read_records(
-                &tdir.join(format!("{}.{t}.csv", label_file(entry.label()))),
-            )?;
-            r.sort_by_key(|r| r.episode);
+        for _ in 0..trials {
+            let (r, p) = per_job.next().expect("one output per (method, trial) job");
+            if let Some(p) = p {
+                policies.push((m, p));
+            }
             per_trial.push(r);
         }
         let params = serde_json::to_value(&entry.params).unwrap_or(serde_json::Value::Null);

@@ -62,6 +62,10 @@ pub enum ExperimentError {
         trial: usize,
         message: String,
     },
+    #[error(
+        "another emrl run holds {dir} (pid {pid}); wait for it to finish, or use another --out"
+    )]
+    Locked { dir: String, pid: String },
     #[error("{0}")]
     Other(String),
 }

@@ -69,15 +69,29 @@ pub fn plot_curves(
     register_fonts();
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
-    {
-        let root = BitMapBackend::new(&png, (900, 560)).into_drawing_area();
-        draw_curves(&root, title, y_label, curves, legend_upper).map_err(|e| err(&png, e))?;
-        root.present().map_err(|e| err(&png, e))?;
-    }
-    {
-        let root = SVGBackend::new(&svg, (900, 560)).into_drawing_area();
-        draw_curves(&root, title, y_label, curves, legend_upper).map_err(|e| err(&svg, e))?;
-        root.present().map_err(|e| err(&svg, e))?;
+    replace_plot(&png, |tmp| {
+        let root = BitMapBackend::new(tmp, (900, 560)).into_drawing_area();
+        draw_curves(&root, title, y_label, curves, legend_upper)?;
+        root.present().map_err(|e| e.to_string())
+    })?;
+    replace_plot(&svg, |tmp| {
+        let root = SVGBackend::new(tmp, (900, 560)).into_drawing_area();
+        draw_curves(&root, title, y_label, curves, legend_upper)?;
+        root.present().map_err(|e| e.to_string())
+    })
+}
+
+/// Draws a plot to a temporary file and renames it over `path` once complete, so
+/// a failed drawing leaves the earlier plot as it was.
+fn replace_plot(
+    path: &Path,
+    draw: impl FnOnce(&Path) -> Result<(), String>,
+) -> Result<(), PlotError> {
+    let tmp = crate::experiment::files::temp_path(path);
+    let result = draw(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| e.to_string()));
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(err(path, e));
     }
     Ok(())
 }
@@ -187,6 +201,9 @@ pub fn plot_policy(
     register_fonts();
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
+    if points.is_empty() {
+        return Err(err(&png, "no grid points to draw"));
+    }
     let (x0, y0, x1, y1) = match map {
         Some(m) => (
             m.bounds.low[0],
@@ -213,20 +230,25 @@ pub fn plot_policy(
             )
         }
     };
+    if ![x0, y0, x1, y1].iter().all(|v| v.is_finite()) || x1 <= x0 || y1 <= y0 {
+        return Err(err(
+            &png,
+            format!("the grid spans no area (x {x0}..{x1}, y {y0}..{y1})"),
+        ));
+    }
     let w = 860u32;
     let h =
         ((w as f64 - 80.0) * (y1 - y0) / (x1 - x0).max(1e-9) + 90.0).clamp(200.0, 1400.0) as u32;
-    {
-        let root = BitMapBackend::new(&png, (w, h)).into_drawing_area();
-        draw_policy(&root, title, map, points, (x0, y0, x1, y1)).map_err(|e| err(&png, e))?;
-        root.present().map_err(|e| err(&png, e))?;
-    }
-    {
-        let root = SVGBackend::new(&svg, (w, h)).into_drawing_area();
-        draw_policy(&root, title, map, points, (x0, y0, x1, y1)).map_err(|e| err(&svg, e))?;
-        root.present().map_err(|e| err(&svg, e))?;
-    }
-    Ok(())
+    replace_plot(&png, |tmp| {
+        let root = BitMapBackend::new(tmp, (w, h)).into_drawing_area();
+        draw_policy(&root, title, map, points, (x0, y0, x1, y1))?;
+        root.present().map_err(|e| e.to_string())
+    })?;
+    replace_plot(&svg, |tmp| {
+        let root = SVGBackend::new(tmp, (w, h)).into_drawing_area();
+        draw_policy(&root, title, map, points, (x0, y0, x1, y1))?;
+        root.present().map_err(|e| e.to_string())
+    })
 }
 
 fn draw_policy<DB: DrawingBackend>(

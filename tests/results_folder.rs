@@ -1,0 +1,222 @@
+//! A results folder that cannot be corrupted (issue 16): damaged or edited trial
+//! files are detected and their trials rerun, final outputs are replaced only
+//! whole, and two runs cannot share one experiment folder.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const FILE: &str = r#"
+id = "rf-puddle"
+title = "Puddle World, for the results-folder tests"
+trials = 2
+episodes = 3
+seed = 3
+[measure]
+kind = "return"
+window = 2
+[domain]
+env = "puddle-world"
+[[methods]]
+method = "random"
+[policy_map]
+grid = [6, 5]
+trial = 0
+"#;
+
+/// Runs emrl, killing it (and failing the test) if it has not ended within `secs`.
+fn emrl_within(secs: u64, args: &[&str]) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_emrl"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed() > Duration::from_secs(secs) {
+            child.kill().unwrap();
+            child.wait().unwrap();
+            panic!("emrl {args:?} still running after {secs} s (a hang)");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+struct Run {
+    _dir: tempfile::TempDir,
+    file: String,
+    out: PathBuf,
+}
+
+impl Run {
+    fn new(text: &str) -> Run {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("e.toml");
+        std::fs::write(&file, text).unwrap();
+        let out = dir.path().join("out");
+        Run {
+            file: file.to_str().unwrap().to_string(),
+            out,
+            _dir: dir,
+        }
+    }
+    fn run(&self) -> Output {
+        emrl_within(
+            120,
+            &[
+                "run",
+                &self.file,
+                "--jobs",
+                "1",
+                "--out",
+                self.out.to_str().unwrap(),
+            ],
+        )
+    }
+    fn exp(&self) -> PathBuf {
+        self.out.join("rf-puddle")
+    }
+}
+
+fn ok(o: &Output) -> String {
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{err}");
+    err
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn without_wall(text: &str) -> Vec<String> {
+    text.lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect()
+}
+
+/// The trial files of trial 0 of `random`: (records, policy grid).
+fn trial0(exp: &Path) -> (PathBuf, PathBuf) {
+    (
+        exp.join("trials/random.0.csv"),
+        exp.join("trials/policy-random.0.csv"),
+    )
+}
+
+#[test]
+fn a_damaged_policy_grid_is_rerun_and_the_good_output_is_kept() {
+    let r = Run::new(FILE);
+    ok(&r.run());
+    let exp = r.exp();
+    let good = read(&exp.join("policy-random.csv"));
+    assert_eq!(good.lines().count(), 1 + 6 * 5);
+    let (_, grid) = trial0(&exp);
+    let short: String = good.lines().take(5).map(|l| format!("{l}\n")).collect();
+    for damage in ["", "x,y,action,dx,dy\n", "garbage\n", short.as_str()] {
+        std::fs::write(&grid, damage).unwrap();
+        let err = ok(&r.run());
+        assert!(
+            err.contains("policy-random.0.csv") && err.contains("rerunning trial 0 of random"),
+            "damage {damage:?}: {err}"
+        );
+        assert_eq!(
+            read(&exp.join("policy-random.csv")),
+            good,
+            "damage {damage:?}"
+        );
+        assert_eq!(
+            read(&grid),
+            good,
+            "damage {damage:?}: the trial file is rewritten"
+        );
+    }
+}
+
+#[test]
+fn a_damaged_records_file_is_rerun() {
+    let r = Run::new(FILE);
+    ok(&r.run());
+    let exp = r.exp();
+    let episodes = read(&exp.join("episodes.csv"));
+    let (records, _) = trial0(&exp);
+    let text = read(&records);
+    let short: String = text.lines().take(2).map(|l| format!("{l}\n")).collect();
+    for damage in ["", "garbage\n", short.as_str()] {
+        std::fs::write(&records, damage).unwrap();
+        let err = ok(&r.run());
+        assert!(
+            err.contains("random.0.csv") && err.contains("rerunning trial 0 of random"),
+            "damage {damage:?}: {err}"
+        );
+        assert_eq!(
+            without_wall(&read(&exp.join("episodes.csv"))),
+            without_wall(&episodes),
+            "damage {damage:?}"
+        );
+    }
+}
+
+#[test]
+fn an_empty_policy_grid_is_an_error_not_a_hang() {
+    let dir = tempfile::tempdir().unwrap();
+    let e = emrl::plot::plot_policy(&dir.path().join("p"), "t", None, &[]).unwrap_err();
+    assert!(e.to_string().contains("no grid points"), "{e}");
+    assert!(!dir.path().join("p.png").exists());
+}
+
+/// Every file under `dir` with its bytes.
+fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let bytes = std::fs::read(&p).unwrap();
+                out.push((p, bytes));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn a_second_run_on_a_held_folder_fails_fast_and_changes_nothing() {
+    let r = Run::new(FILE);
+    ok(&r.run());
+    let exp = r.exp();
+    // Another run holds the folder (this process, as a stand-in for it).
+    let lock = emrl::experiment::files::lock_folder(&exp).unwrap();
+    let before = snapshot(&exp);
+    for extra in [&[][..], &["--episodes", "4"][..]] {
+        let mut args = vec![
+            "run",
+            &r.file,
+            "--jobs",
+            "1",
+            "--out",
+            r.out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let t0 = Instant::now();
+        let o = emrl_within(60, &args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success());
+        assert!(
+            err.contains(&format!(
+                "another emrl run holds {} (pid {})",
+                exp.display(),
+                std::process::id()
+            )),
+            "{err}"
+        );
+        assert!(t0.elapsed() < Duration::from_secs(20), "not fast");
+        assert_eq!(snapshot(&exp), before, "the losing run changed the folder");
+    }
+    drop(lock);
+    ok(&r.run());
+}
