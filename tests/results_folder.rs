@@ -220,3 +220,78 @@ fn a_second_run_on_a_held_folder_fails_fast_and_changes_nothing() {
     drop(lock);
     ok(&r.run());
 }
+
+fn manifest_path(exp: &Path) -> PathBuf {
+    exp.join("trials/manifest.json")
+}
+
+/// Replaces field `col` of the first data row of a trial's records file.
+fn edit_first_row(path: &Path, col: usize, value: &str) -> String {
+    let text = read(path);
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let mut fields: Vec<String> = lines[1].split(',').map(str::to_string).collect();
+    fields[col] = value.to_string();
+    lines[1] = fields.join(",");
+    let edited = lines.join("\n") + "\n";
+    std::fs::write(path, &edited).unwrap();
+    edited
+}
+
+/// Makes the manifest's digest of trial 0 of `random` match the file as it is now
+/// (an edit that also forges the digest).
+fn forge_digest(exp: &Path, records: &Path) {
+    let m = manifest_path(exp);
+    let mut json: serde_json::Value = serde_json::from_str(&read(&m)).unwrap();
+    let d = emrl::experiment::files::digest(&std::fs::read(records).unwrap());
+    json["trials"]["random/0"]["records"] = serde_json::Value::String(d);
+    std::fs::write(&m, serde_json::to_string(&json).unwrap()).unwrap();
+}
+
+#[test]
+fn an_edited_trial_file_is_detected_by_its_digest_keys_or_values_and_rerun() {
+    let r = Run::new(FILE);
+    ok(&r.run());
+    let exp = r.exp();
+    let episodes = read(&exp.join("episodes.csv"));
+    let summary = read(&exp.join("summary.json"));
+    let (records, _) = trial0(&exp);
+    let check = |forge: bool, col: usize, value: &str, expect: &str| {
+        edit_first_row(&records, col, value);
+        if forge {
+            forge_digest(&exp, &records);
+        }
+        let err = ok(&r.run());
+        assert!(
+            err.contains("random.0.csv")
+                && err.contains(expect)
+                && err.contains("rerunning trial 0 of random"),
+            "{value:?}: {err}"
+        );
+        assert_eq!(
+            without_wall(&read(&exp.join("episodes.csv"))),
+            without_wall(&episodes),
+            "{value:?}"
+        );
+        let s: serde_json::Value = serde_json::from_str(&read(&exp.join("summary.json"))).unwrap();
+        let s0: serde_json::Value = serde_json::from_str(&summary).unwrap();
+        assert_eq!(
+            s["methods"]["random"]["final_mean"], s0["methods"]["random"]["final_mean"],
+            "{value:?}"
+        );
+    };
+    // method,trial,episode,return,…
+    check(false, 3, "-999", "does not match the digest");
+    check(false, 3, "NaN", "expected finite numbers");
+    check(true, 3, "NaN", "expected finite numbers");
+    check(true, 3, "inf", "expected finite numbers");
+    check(true, 1, "1", "expected method 'random', trial 0");
+    check(true, 0, "other", "expected method 'random', trial 0");
+    check(true, 2, "2", "episodes not 1..=3 each once");
+
+    // A trial file the manifest does not know (e.g. killed between the two writes) is rerun.
+    std::fs::remove_file(manifest_path(&exp)).unwrap();
+    let err = ok(&r.run());
+    assert!(err.contains("not recorded as finished"), "{err}");
+    let err = ok(&r.run());
+    assert!(!err.contains("rerunning"), "{err}");
+}

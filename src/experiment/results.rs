@@ -45,6 +45,16 @@ pub fn write_records(path: &Path, records: &[EpisodeRecord]) -> Result<(), Exper
     })
 }
 
+/// Records as the bytes of their CSV file (`path` names it in errors).
+pub fn records_bytes(path: &Path, records: &[EpisodeRecord]) -> Result<Vec<u8>, ExperimentError> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    for r in records {
+        w.serialize(r).map_err(|e| csv_err(path, e))?;
+    }
+    w.into_inner()
+        .map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))
+}
+
 /// Reads records written by [`write_records`].
 pub fn read_records(path: &Path) -> Result<Vec<EpisodeRecord>, ExperimentError> {
     let mut r = csv::Reader::from_path(path).map_err(|e| csv_err(path, e))?;

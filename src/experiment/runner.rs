@@ -434,6 +434,105 @@ fn check_fingerprint(tdir: &Path, fp: &RunFingerprint) -> Result<(), ExperimentE
     }
 }
 
+/// The digests of the finished trial files (`manifest.json`), by `<label>/<trial>`.
+/// A trial is taken from an earlier run only when its files still have the digests
+/// recorded when they were written.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+struct Manifest {
+    trials: BTreeMap<String, TrialDigest>,
+}
+
+/// The SHA-256 digests of one trial's files.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+struct TrialDigest {
+    records: String,
+    policy: Option<String>,
+}
+
+fn manifest_key(label: &str, trial: usize) -> String {
+    format!("{label}/{trial}")
+}
+
+/// Reads the manifest of an earlier run (an empty one for a fresh run; an
+/// unreadable one is reported, and every trial is then rerun).
+fn read_manifest(path: &Path, id: &str) -> Result<Manifest, ExperimentError> {
+    match std::fs::read(path) {
+        Ok(bytes) => Ok(serde_json::from_slice(&bytes).unwrap_or_else(|e| {
+            eprintln!(
+                "{id}: {}: not a manifest written by emrl ({e}); every trial is rerun",
+                path.display()
+            );
+            Manifest::default()
+        })),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Manifest::default()),
+        Err(e) => Err(ExperimentError::io(path, e)),
+    }
+}
+
+fn write_manifest(path: &Path, m: &Manifest) -> Result<(), ExperimentError> {
+    let text =
+        serde_json::to_string_pretty(m).map_err(|e| ExperimentError::Other(e.to_string()))?;
+    files::replace(path, (text + "\n").as_bytes())
+}
+
+/// What one trial's records must be: its keys, and whether it measures the RMSE.
+struct Expected<'a> {
+    label: &'a str,
+    trial: usize,
+    episodes: usize,
+    rmse: bool,
+}
+
+/// Checks the records of one trial read back from its file: the keys
+/// (method, trial, every episode once), and finite values.
+fn check_records(records: &[EpisodeRecord], x: &Expected) -> Result<(), String> {
+    if records.len() != x.episodes {
+        return Err(format!(
+            "{} rows, expected one per episode 1..={}",
+            records.len(),
+            x.episodes
+        ));
+    }
+    for (i, r) in records.iter().enumerate() {
+        let row = format!("the row of episode {}", r.episode);
+        if r.method != x.label || r.trial != x.trial {
+            return Err(format!(
+                "{row}: method '{}', trial {}; expected method '{}', trial {}",
+                r.method, r.trial, x.label, x.trial
+            ));
+        }
+        if r.episode != i + 1 {
+            return Err(format!(
+                "episodes not 1..={} each once (found {} where {} was expected)",
+                x.episodes,
+                r.episode,
+                i + 1
+            ));
+        }
+        if !r.ret.is_finite() || !r.wall_s.is_finite() || r.wall_s < 0.0 {
+            return Err(format!(
+                "{row}: return {}, wall_s {}; expected finite numbers",
+                r.ret, r.wall_s
+            ));
+        }
+        match (r.rmse, x.rmse) {
+            (Some(v), true) if v.is_finite() && v >= 0.0 => {}
+            (None, false) => {}
+            (v, want) => {
+                return Err(format!(
+                    "{row}: rmse {v:?}; expected {}",
+                    if want {
+                        "a finite number >= 0"
+                    } else {
+                        "none (this experiment does not measure it)"
+                    }
+                ))
+            }
+        }
+    }
+    Ok(())
+}
+
 /// What an earlier run left of one trial.
 enum Earlier {
     /// No trial file: the trial has not finished.
@@ -445,11 +544,14 @@ enum Earlier {
 }
 
 /// Reads the files of a trial finished by an earlier run and checks that they hold
-/// exactly what this run would write: every episode once, and the whole policy grid.
+/// exactly what this run would write: the digests recorded in the manifest when they
+/// were written, every episode once with the right keys and finite values, and the
+/// whole policy grid.
 fn earlier_trial(
     records_path: &Path,
     policy: Option<(&Path, [usize; 2])>,
-    episodes: usize,
+    expected: &Expected,
+    recorded: Option<&TrialDigest>,
 ) -> Earlier {
     let bytes = match std::fs::read(records_path) {
         Ok(b) => b,
@@ -465,13 +567,20 @@ fn earlier_trial(
         Err(e) => return damaged(records_path, e.to_string()),
     };
     records.sort_by_key(|r| r.episode);
-    if records.len() != episodes || records.iter().enumerate().any(|(i, r)| r.episode != i + 1) {
+    if let Err(why) = check_records(&records, expected) {
+        return damaged(records_path, why);
+    }
+    let records_digest = files::digest(&bytes);
+    let Some(recorded) = recorded else {
         return damaged(
             records_path,
-            format!(
-                "{} rows, expected one per episode 1..={episodes}",
-                records.len()
-            ),
+            "not recorded as finished in the run's manifest.json".into(),
+        );
+    };
+    if recorded.records != records_digest {
+        return damaged(
+            records_path,
+            "does not match the digest recorded when it was written (edited or damaged)".into(),
         );
     }
     let grid = match policy {
@@ -481,6 +590,13 @@ fn earlier_trial(
                 Ok(b) => b,
                 Err(e) => return damaged(path, e.to_string()),
             };
+            if recorded.policy.as_deref() != Some(files::digest(&bytes).as_str()) {
+                return damaged(
+                    path,
+                    "does not match the digest recorded when it was written (edited or damaged)"
+                        .into(),
+                );
+            }
             match parse_policy(&bytes) {
                 Ok(p) if p.len() == g[0] * g[1] => Some(p),
                 Ok(p) => {
@@ -526,6 +642,17 @@ pub fn run_experiment(
     let policy_trial = spec.policy_map.as_ref().map(|p| p.trial.min(trials - 1));
     check_fingerprint(&tdir, &RunFingerprint::of(spec, seed, episodes))?;
     let resumed = std::sync::atomic::AtomicUsize::new(0);
+    let manifest_path = tdir.join("manifest.json");
+    let earlier = read_manifest(&manifest_path, &spec.id)?;
+    // The manifest of this run: the earlier one, and each trial as it finishes. An
+    // earlier entry whose file no longer matches is harmless: it is replaced when
+    // that trial has been rerun.
+    let manifest = std::sync::Mutex::new(earlier.clone());
+    let record = |key: String, d: TrialDigest| -> Result<(), ExperimentError> {
+        let mut m = manifest.lock().unwrap_or_else(|p| p.into_inner());
+        m.trials.insert(key, d);
+        write_manifest(&manifest_path, &m)
+    };
 
     let bar = progress_bar(
         opts.progress,
@@ -555,7 +682,14 @@ pub fn run_experiment(
                 let policy_path = grid
                     .map(|_| tdir.join(format!("policy-{}.{t}.csv", label_file(entry.label()))));
                 let policy = policy_path.as_deref().zip(grid);
-                match earlier_trial(&records_path, policy, episodes) {
+                let key = manifest_key(entry.label(), t);
+                let expected = Expected {
+                    label: entry.label(),
+                    trial: t,
+                    episodes,
+                    rmse: setup.reference.is_some(),
+                };
+                match earlier_trial(&records_path, policy, &expected, earlier.trials.get(&key)) {
                     Earlier::Complete(records, policy) => {
                         resumed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                         bar.inc(episodes as u64);
@@ -577,11 +711,21 @@ pub fn run_experiment(
                         trial: t,
                         message,
                     })?;
-                // The policy grid first: a trial counts as complete once its records exist.
+                // The files first, then their digests: a trial counts as finished once
+                // the manifest records them.
+                let mut digest = TrialDigest {
+                    records: String::new(),
+                    policy: None,
+                };
                 if let (Some(p), Some(path)) = (&out.policy, &policy_path) {
-                    write_policy(path, p)?;
+                    let bytes = policy_bytes(path, p)?;
+                    files::replace(path, &bytes)?;
+                    digest.policy = Some(files::digest(&bytes));
                 }
-                results::write_records(&records_path, &out.records)?;
+                let bytes = results::records_bytes(&records_path, &out.records)?;
+                files::replace(&records_path, &bytes)?;
+                digest.records = files::digest(&bytes);
+                record(key, digest)?;
                 Ok((out.records, out.policy))
             })
             .collect()
