@@ -119,6 +119,7 @@ impl LstdAgent {
         let gamma = check_range("gamma", params.gamma, 0.0, 1.0)?;
         let ridge = check_positive("ridge", params.ridge)?;
         let n = grid.num_features();
+        crate::features::rbf::check_dense_features(&grid)?;
         Ok(LstdAgent {
             grid,
             gamma,

@@ -242,6 +242,7 @@ impl OnlineLspiAgent {
         let refresh_rank = check_at_least("refresh_rank", params.refresh_rank, 1)?;
         let tol = check_positive("residual_tolerance", params.residual_tolerance)?;
         let n = grid.num_features();
+        crate::features::rbf::check_dense_features(&grid)?;
         let block = grid.block_len();
         let m = Mat::from_fn(n, n, |i, j| if i == j { ridge } else { 0.0 });
         let probes: Vec<f64> = {

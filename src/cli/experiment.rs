@@ -70,6 +70,7 @@ fn run_one(
     file: &str,
     opts: &RunOptions,
 ) -> Result<emrl::experiment::Summary> {
+    spec.checked_scale(file, opts.quick, opts.trials, opts.episodes)?;
     let setup = registry::validate(spec, file)?;
     let out = run_experiment(spec, &setup, opts)?;
     emrl::plot::plot_results(&out.dir)

@@ -206,6 +206,17 @@ pub fn validate(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentEr
         field: "domain".into(),
         message: m,
     })?;
+    if spec.policy_map.is_some() && env.bounds().dim() < 2 {
+        return Err(ExperimentError::Invalid {
+            file: file.into(),
+            field: "policy_map".into(),
+            message: format!(
+                "a policy map spans the first two state dimensions; {} has {} (allowed: domains with 2 or more)",
+                env.name(),
+                env.bounds().dim()
+            ),
+        });
+    }
     for (i, m) in spec.methods.iter().enumerate() {
         (setup.make_agent)(m, env.bounds(), env.num_actions(), 0).map_err(|msg| {
             ExperimentError::Invalid {

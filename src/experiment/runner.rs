@@ -140,6 +140,13 @@ fn run_trial(
         &[exp_id.into(), label.into(), trial.into(), "agent".into()],
     );
     let mut env = (setup.make_env)(env_seed)?;
+    if policy_grid.is_some() && env.bounds().dim() < 2 {
+        return Err(format!(
+            "a policy map needs 2 or more state dimensions; {} has {}",
+            env.name(),
+            env.bounds().dim()
+        ));
+    }
     let mut agent = (setup.make_agent)(entry, env.bounds(), env.num_actions(), agent_seed)?;
     let cap = env.time_limit().unwrap_or(100_000);
     let mut q = vec![0.0; agent.num_actions().max(1)];
@@ -631,7 +638,12 @@ pub fn run_experiment(
     opts: &RunOptions,
 ) -> Result<RunOutcome, ExperimentError> {
     let started = Instant::now();
-    let (trials, episodes) = spec.scale(opts.quick, opts.trials, opts.episodes);
+    let (trials, episodes) = spec.checked_scale(
+        &format!("experiment {}", spec.id),
+        opts.quick,
+        opts.trials,
+        opts.episodes,
+    )?;
     let seed = opts.seed.unwrap_or(spec.seed);
     let dir = opts.out.join(&spec.id);
     let tdir = dir.join("trials");

@@ -79,6 +79,16 @@ impl ExperimentError {
     }
 }
 
+/// The largest `trials` a run may have (the file's, `[quick]`'s or `--trials`).
+pub const MAX_TRIALS: usize = 100_000;
+/// The largest `episodes` a run may have.
+pub const MAX_EPISODES: usize = 10_000_000;
+/// The most episode records of a run (methods × trials × episodes): they are held in
+/// memory to assemble `episodes.csv` (about 150 bytes each, so about 1.5 GB at the limit).
+pub const MAX_RECORDS: usize = 10_000_000;
+/// The most points per dimension of a `[policy_map]` grid (as `emrl policy-map --grid`).
+pub const MAX_POLICY_GRID: usize = 500;
+
 /// What the experiment measures per episode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
@@ -245,6 +255,18 @@ impl ExperimentSpec {
                 return Err(bad("quick", "trials and episodes must be >= 1".into()));
             }
         }
+        let quick = self.quick.clone().unwrap_or_default();
+        for (t, e, t_field, e_field) in [
+            (self.trials, self.episodes, "trials", "episodes"),
+            (
+                quick.trials.unwrap_or(self.trials),
+                quick.episodes.unwrap_or(self.episodes),
+                "quick.trials",
+                "quick.episodes",
+            ),
+        ] {
+            check_scale(self.methods.len(), t, e, t_field, e_field).map_err(|(f, m)| bad(&f, m))?;
+        }
         if self.methods.is_empty() {
             return Err(bad(
                 "methods",
@@ -283,10 +305,13 @@ impl ExperimentSpec {
             }
         }
         if let Some(p) = &self.policy_map {
-            if p.grid[0] < 2 || p.grid[1] < 2 {
+            if p.grid.iter().any(|&g| !(2..=MAX_POLICY_GRID).contains(&g)) {
                 return Err(bad(
                     "policy_map.grid",
-                    format!("found {:?}, allowed two integers >= 2", p.grid),
+                    format!(
+                        "found {:?}, allowed two integers in 2..={MAX_POLICY_GRID}",
+                        p.grid
+                    ),
                 ));
             }
             if p.trial >= self.trials {
@@ -297,6 +322,43 @@ impl ExperimentSpec {
             }
         }
         Ok(())
+    }
+
+    /// The trials and episodes to run ([`Self::scale`]), checked against the limits
+    /// ([`MAX_TRIALS`], [`MAX_EPISODES`], [`MAX_RECORDS`]); an error names `file` and
+    /// the field, or the option (`--trials`, `--episodes`) the value came from.
+    pub fn checked_scale(
+        &self,
+        file: &str,
+        quick: bool,
+        trials: Option<usize>,
+        episodes: Option<usize>,
+    ) -> Result<(usize, usize), ExperimentError> {
+        let (t, e) = self.scale(quick, trials, episodes);
+        let from_quick = |q: Option<usize>| quick && q.is_some();
+        let q = self.quick.clone().unwrap_or_default();
+        let t_field = if trials.is_some() {
+            "--trials"
+        } else if from_quick(q.trials) {
+            "quick.trials"
+        } else {
+            "trials"
+        };
+        let e_field = if episodes.is_some() {
+            "--episodes"
+        } else if from_quick(q.episodes) {
+            "quick.episodes"
+        } else {
+            "episodes"
+        };
+        check_scale(self.methods.len(), t, e, t_field, e_field).map_err(|(field, message)| {
+            ExperimentError::Invalid {
+                file: file.to_string(),
+                field,
+                message,
+            }
+        })?;
+        Ok((t, e))
     }
 
     /// The trials and episodes to run: the file's, then `--quick`'s, then explicit options.
@@ -314,6 +376,39 @@ impl ExperimentSpec {
         }
         (trials.unwrap_or(t), episodes.unwrap_or(e))
     }
+}
+
+/// Checks a run's scale against the limits: `Err((field, message))`.
+fn check_scale(
+    methods: usize,
+    trials: usize,
+    episodes: usize,
+    t_field: &str,
+    e_field: &str,
+) -> Result<(), (String, String)> {
+    if trials > MAX_TRIALS {
+        return Err((
+            t_field.into(),
+            format!("found {trials}, allowed 1..={MAX_TRIALS}"),
+        ));
+    }
+    if episodes > MAX_EPISODES {
+        return Err((
+            e_field.into(),
+            format!("found {episodes}, allowed 1..={MAX_EPISODES}"),
+        ));
+    }
+    let records = methods.saturating_mul(trials).saturating_mul(episodes);
+    if records > MAX_RECORDS {
+        return Err((
+            format!("{t_field} x {e_field}"),
+            format!(
+                "{methods} methods x {trials} trials x {episodes} episodes = {records} episode records, \
+                 allowed at most {MAX_RECORDS} (they are held in memory); use fewer trials or episodes"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// The experiment files shipped with emrl, embedded: `(id, text)`.
@@ -422,6 +517,60 @@ method = "random"
         .unwrap_err()
         .to_string();
         assert!(e.contains("check.than"), "{e}");
+    }
+
+    #[test]
+    fn sizes_are_checked_against_the_limits_naming_the_field() {
+        let e = ExperimentSpec::parse("a.toml", &MIN.replace("trials = 3", "trials = 100000000"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("a.toml") && e.contains("`trials`") && e.contains("100000"),
+            "{e}"
+        );
+        let e = ExperimentSpec::parse(
+            "a.toml",
+            &MIN.replace("episodes = 5", "episodes = 1000000000"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("`episodes`") && e.contains("10000000"), "{e}");
+        let e = ExperimentSpec::parse(
+            "a.toml",
+            &MIN.replace("trials = 3", "trials = 10000")
+                .replace("episodes = 5", "episodes = 10000"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("`trials x episodes`") && e.contains("100000000 episode records"),
+            "{e}"
+        );
+        let e = ExperimentSpec::parse(
+            "a.toml",
+            &format!("{MIN}\n[policy_map]\ngrid = [100000, 100000]\n"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("policy_map.grid") && e.contains("2..=500"),
+            "{e}"
+        );
+        let s = ExperimentSpec::parse("a.toml", MIN).unwrap();
+        assert_eq!(
+            s.checked_scale("a.toml", false, None, None).unwrap(),
+            (3, 5)
+        );
+        let e = s
+            .checked_scale("a.toml", false, None, Some(1_000_000_000))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a.toml") && e.contains("`--episodes`"), "{e}");
+        let e = s
+            .checked_scale("a.toml", true, Some(200_000), None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`--trials`"), "{e}");
     }
 
     #[test]

@@ -29,6 +29,9 @@ use serde::{Deserialize, Serialize};
 /// The largest number of state dimensions a grid supports.
 pub const MAX_DIM: usize = 8;
 
+/// The most kernels (the product of the counts over the dimensions) a grid may have.
+pub const MAX_KERNELS: usize = 100_000;
+
 /// Parameters of an RBF grid (serde; validated by [`RbfGrid::new`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -108,6 +111,48 @@ pub struct RbfGrid {
     num_actions: usize,
 }
 
+/// The most features (kernels × actions, + bias) of a learner that keeps dense
+/// `n × n` matrices (LSTD, online LSPI): 4096 features take 128 MiB per matrix.
+pub const MAX_DENSE_FEATURES: usize = 4096;
+
+/// Refuses a grid too large for a learner with dense `n × n` matrices (the error
+/// names `counts`/`centres`, found the features, allowed [`MAX_DENSE_FEATURES`]).
+pub fn check_dense_features(grid: &RbfGrid) -> Result<(), ParamError> {
+    let n = grid.num_features();
+    if n <= MAX_DENSE_FEATURES {
+        return Ok(());
+    }
+    Err(ParamError::new(
+        "rbf.counts",
+        format!(
+            "{n} features ({} kernels x {} actions{})",
+            grid.num_kernels(),
+            grid.num_actions(),
+            if grid.has_bias() { ", with bias" } else { "" }
+        ),
+        format!("at most {MAX_DENSE_FEATURES} features (this learner keeps dense n x n matrices)"),
+    ))
+}
+
+/// Refuses a grid of more than [`MAX_KERNELS`] kernels (`per_dim` centres per dimension).
+fn check_kernels(field: &str, per_dim: &[usize]) -> Result<(), ParamError> {
+    let n = per_dim.iter().try_fold(1usize, |n, &c| n.checked_mul(c));
+    match n {
+        Some(n) if n <= MAX_KERNELS => Ok(()),
+        _ => Err(ParamError::new(
+            field,
+            format!(
+                "{per_dim:?} per dimension = {:e} kernels",
+                per_dim.iter().map(|&c| c as f64).product::<f64>()
+            ),
+            format!(
+                "at most {MAX_KERNELS} kernels (the product over the {} dimensions)",
+                per_dim.len()
+            ),
+        )),
+    }
+}
+
 impl RbfGrid {
     /// Validates `params` against the state `bounds` and builds the grid for `num_actions` blocks.
     pub fn new(
@@ -177,6 +222,9 @@ impl RbfGrid {
                         ))
                     }
                 };
+                if !counts.contains(&0) {
+                    check_kernels("counts", &counts)?;
+                }
                 let mut out = Vec::with_capacity(dim);
                 for d in 0..dim {
                     let (lo, hi) = (bounds.low[d], bounds.high[d]);
@@ -209,6 +257,8 @@ impl RbfGrid {
                 out
             }
         };
+        let per_dim: Vec<usize> = centres.iter().map(Vec::len).collect();
+        check_kernels("centres", &per_dim)?;
         let mut sigma = Vec::with_capacity(dim);
         for (d, axis) in centres.iter().enumerate() {
             let spacing = if axis.len() >= 2 {

@@ -1,0 +1,119 @@
+//! Sizes beyond the documented limits and a policy map on a 1-D domain are
+//! refused at load time with the file, field, value and limit named, instead of a
+//! panic or an allocation abort (issue 16, item 5).
+
+use std::process::Command;
+
+const CHAIN: &str = r#"
+id = "lim-chain"
+title = "t"
+trials = 2
+episodes = 2
+seed = 1
+[measure]
+kind = "return"
+window = 2
+[domain]
+env = "boyan-chain"
+n = 13
+[[methods]]
+method = "random"
+"#;
+
+const PUDDLE_LSPI: &str = r#"
+id = "lim-puddle"
+title = "t"
+trials = 1
+episodes = 1
+seed = 1
+[measure]
+kind = "return"
+window = 2
+[domain]
+env = "puddle-world"
+[[methods]]
+method = "online-lspi"
+[methods.params.rbf]
+counts = [200]
+"#;
+
+/// Runs `emrl run FILE extra…` on `text`; returns (success, stderr, whether the out folder exists).
+fn run(text: &str, extra: &[&str]) -> (bool, String, bool) {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("e.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = dir.path().join("out");
+    let mut args = vec![
+        "run",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let o = Command::new(env!("CARGO_BIN_EXE_emrl"))
+        .args(&args)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(!err.contains("memory allocation"), "{err}");
+    (o.status.success(), err, out.exists())
+}
+
+fn refused(text: &str, extra: &[&str], wants: &[&str]) {
+    let (ok, err, wrote) = run(text, extra);
+    assert!(!ok, "accepted: {err}");
+    for w in wants {
+        assert!(err.contains(w), "missing {w:?} in: {err}");
+    }
+    assert!(err.contains("e.toml"), "the file is not named: {err}");
+    assert!(!wrote, "the refused run wrote results");
+}
+
+#[test]
+fn a_policy_map_on_a_1d_domain_is_refused_before_training() {
+    refused(
+        &format!("{CHAIN}[policy_map]\ngrid = [5, 5]\n"),
+        &[],
+        &["policy_map", "2 or more", "has 1"],
+    );
+}
+
+#[test]
+fn an_rbf_grid_too_large_for_dense_matrices_is_refused() {
+    refused(
+        PUDDLE_LSPI,
+        &[],
+        &["rbf.counts", "160000 features", "at most 4096"],
+    );
+    // 20^8 kernels would overflow any allocation: refused by the kernel limit.
+    let eight = PUDDLE_LSPI.replace("counts = [200]", "counts = [100000000]");
+    refused(&eight, &[], &["counts", "at most 100000 kernels"]);
+}
+
+#[test]
+fn trials_episodes_and_policy_grids_beyond_the_limits_are_refused() {
+    refused(
+        &CHAIN.replace("trials = 2", "trials = 100000000"),
+        &[],
+        &["`trials`", "found 100000000", "allowed 1..=100000"],
+    );
+    refused(
+        CHAIN,
+        &["--episodes", "1000000000"],
+        &["`--episodes`", "found 1000000000", "allowed 1..=10000000"],
+    );
+    refused(
+        CHAIN,
+        &["--trials", "10000", "--episodes", "10000"],
+        &["`--trials x --episodes`", "at most 10000000"],
+    );
+    refused(
+        &format!(
+            "{}[policy_map]\ngrid = [100000, 100000]\n",
+            PUDDLE_LSPI.replace("counts = [200]", "counts = [4]")
+        ),
+        &[],
+        &["policy_map.grid", "found [100000, 100000]", "2..=500"],
+    );
+}
