@@ -284,7 +284,7 @@ fn per_trial_files_are_written_and_scale_overrides_apply() {
         (out.summary.trials, out.summary.episodes, out.summary.seed),
         (2, 3, 1)
     );
-    for f in ["a.0.csv", "a.1.csv", "b.0.csv", "b.1.csv"] {
+    for f in ["a/0.csv", "a/1.csv", "b/0.csv", "b/1.csv"] {
         assert_eq!(
             results::read_records(&d.path().join("walk/trials").join(f))
                 .unwrap()
@@ -292,7 +292,12 @@ fn per_trial_files_are_written_and_scale_overrides_apply() {
             3
         );
     }
-    assert!(!std::fs::read_dir(d.path().join("walk/trials"))
-        .unwrap()
-        .any(|e| e.unwrap().path().to_string_lossy().ends_with(".tmp")));
+    // No temporary file is left behind.
+    for l in ["a", "b"] {
+        let names: Vec<String> = std::fs::read_dir(d.path().join("walk/trials").join(l))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert!(names.iter().all(|n| !n.starts_with('.')), "{names:?}");
+    }
 }

@@ -99,8 +99,8 @@ fn without_wall(text: &str) -> Vec<String> {
 /// The trial files of trial 0 of `random`: (records, policy grid).
 fn trial0(exp: &Path) -> (PathBuf, PathBuf) {
     (
-        exp.join("trials/random.0.csv"),
-        exp.join("trials/policy-random.0.csv"),
+        exp.join("trials/random/0.csv"),
+        exp.join("trials/random/policy.0.csv"),
     )
 }
 
@@ -117,7 +117,7 @@ fn a_damaged_policy_grid_is_rerun_and_the_good_output_is_kept() {
         std::fs::write(&grid, damage).unwrap();
         let err = ok(&r.run());
         assert!(
-            err.contains("policy-random.0.csv") && err.contains("rerunning trial 0 of random"),
+            err.contains("random/policy.0.csv") && err.contains("rerunning trial 0 of random"),
             "damage {damage:?}: {err}"
         );
         assert_eq!(
@@ -146,7 +146,7 @@ fn a_damaged_records_file_is_rerun() {
         std::fs::write(&records, damage).unwrap();
         let err = ok(&r.run());
         assert!(
-            err.contains("random.0.csv") && err.contains("rerunning trial 0 of random"),
+            err.contains("random/0.csv") && err.contains("rerunning trial 0 of random"),
             "damage {damage:?}: {err}"
         );
         assert_eq!(
@@ -222,7 +222,7 @@ fn a_second_run_on_a_held_folder_fails_fast_and_changes_nothing() {
 }
 
 fn manifest_path(exp: &Path) -> PathBuf {
-    exp.join("trials/manifest.json")
+    exp.join("manifest.json")
 }
 
 /// Replaces field `col` of the first data row of a trial's records file.
@@ -262,7 +262,7 @@ fn an_edited_trial_file_is_detected_by_its_digest_keys_or_values_and_rerun() {
         }
         let err = ok(&r.run());
         assert!(
-            err.contains("random.0.csv")
+            err.contains("random/0.csv")
                 && err.contains(expect)
                 && err.contains("rerunning trial 0 of random"),
             "{value:?}: {err}"
@@ -294,4 +294,100 @@ fn an_edited_trial_file_is_detected_by_its_digest_keys_or_values_and_rerun() {
     assert!(err.contains("not recorded as finished"), "{err}");
     let err = ok(&r.run());
     assert!(!err.contains("rerunning"), "{err}");
+}
+
+/// Labels `x` and `policy-x` (and `x.0`, and ones differing in case) cannot share a
+/// trial file: each label has its own folder.
+#[test]
+fn labels_cannot_share_trial_files() {
+    let text = FILE.replace(
+        "[[methods]]\nmethod = \"random\"\n",
+        "[[methods]]\nmethod = \"random\"\nlabel = \"x\"\n\
+         [[methods]]\nmethod = \"random\"\nlabel = \"policy-x\"\n\
+         [[methods]]\nmethod = \"random\"\nlabel = \"x.0\"\n",
+    );
+    let r = Run::new(&text);
+    ok(&r.run());
+    let err = ok(&r.run());
+    assert!(err.contains("(6 trials resumed"), "{err}");
+    assert!(!err.contains("rerunning"), "{err}");
+    let exp = r.exp();
+    for l in ["x", "policy-x", "x.0"] {
+        assert!(exp.join(format!("trials/{l}/0.csv")).is_file(), "{l}");
+        assert!(
+            exp.join(format!("trials/{l}/policy.0.csv")).is_file(),
+            "{l}"
+        );
+        assert!(exp.join(format!("policy-{l}.csv")).is_file(), "{l}");
+    }
+    for bad in [
+        ".x",
+        "..",
+        "X\"\n[[methods]]\nmethod = \"random\"\nlabel = \"x",
+    ] {
+        let text = FILE.replace(
+            "method = \"random\"\n",
+            &format!("method = \"random\"\nlabel = \"{bad}\"\n"),
+        );
+        let r = Run::new(&text);
+        let o = r.run();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains(".label"),
+            "{bad}: {err}"
+        );
+    }
+}
+
+/// A results folder of the layout before per-label folders is refused with a
+/// message that says so, and left as it was.
+#[test]
+fn a_folder_of_the_old_layout_is_refused_saying_so() {
+    let r = Run::new(FILE);
+    let trials = r.exp().join("trials");
+    std::fs::create_dir_all(&trials).unwrap();
+    std::fs::write(trials.join("run.json"), "{\"version\": \"0.1.0\"}").unwrap();
+    std::fs::write(trials.join("random.0.csv"), "x").unwrap();
+    let o = r.run();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("older version of emrl") && err.contains("trials/run.json"),
+        "{err}"
+    );
+    assert!(!r.exp().join("run.json").exists());
+    // A run record without a layout (as older versions wrote) is refused the same way.
+    std::fs::remove_dir_all(&trials).unwrap();
+    std::fs::write(r.exp().join("run.json"), "{\"version\":\"0.1.0\",\"experiment\":\"rf-puddle\",\"seed\":3,\"episodes\":3,\"domain\":null,\"policy\":null,\"methods\":null,\"policy_map\":null}").unwrap();
+    let o = r.run();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("older version of emrl"),
+        "{err}"
+    );
+}
+
+/// A manifest left from another run (run.json removed and the run started anew
+/// with other settings) is not trusted.
+#[test]
+fn a_manifest_of_another_run_is_not_trusted() {
+    let r = Run::new(FILE);
+    ok(&r.run());
+    std::fs::remove_file(r.exp().join("run.json")).unwrap();
+    let o = emrl_within(
+        120,
+        &[
+            "run",
+            &r.file,
+            "--jobs",
+            "1",
+            "--seed",
+            "4",
+            "--out",
+            r.out.to_str().unwrap(),
+        ],
+    );
+    let err = ok(&o);
+    assert!(err.contains("written for another run record"), "{err}");
+    assert!(!err.contains("resumed"), "{err}");
 }

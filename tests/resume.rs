@@ -44,14 +44,21 @@ fn without_wall(path: &Path) -> Vec<String> {
 }
 
 fn finished_trials(dir: &Path) -> Vec<String> {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return Vec::new();
-    };
-    let mut names: Vec<String> = entries
-        .filter_map(|e| e.ok())
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.ends_with(".csv") && !n.starts_with("policy-") && !n.starts_with('.'))
-        .collect();
+    // trials/<label>/<trial>.csv (and policy.<trial>.csv, and .<name>.<pid>.tmp.csv while written)
+    let mut names = Vec::new();
+    for label in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let l = label.file_name().to_string_lossy().into_owned();
+        for e in std::fs::read_dir(label.path())
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            let n = e.file_name().to_string_lossy().into_owned();
+            if n.ends_with(".csv") && !n.starts_with("policy.") && !n.starts_with('.') {
+                names.push(format!("{l}/{n}"));
+            }
+        }
+    }
     names.sort();
     names
 }

@@ -365,9 +365,27 @@ pub struct RunOutcome {
     pub resumed: usize,
 }
 
+/// The layout of a results folder: `run.json`, `manifest.json`, `run.lock` and
+/// `trials/<label>/<trial>.csv`, `trials/<label>/policy.<trial>.csv`. (Layout 1,
+/// before it, had `trials/run.json` and `trials/<label>.<trial>.csv`; it is not resumed.)
+const LAYOUT: u32 = 2;
+
+/// The trial files of `label`, trial `t`, under `tdir`: (records, policy grid). A
+/// label is a folder name, so no two labels can share a file.
+fn trial_paths(tdir: &Path, label: &str, t: usize) -> (PathBuf, PathBuf) {
+    let d = tdir.join(label);
+    (
+        d.join(format!("{t}.csv")),
+        d.join(format!("policy.{t}.csv")),
+    )
+}
+
 /// What the trial files of a run depend on; a resumed run must match it exactly.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 struct RunFingerprint {
+    /// The layout of the results folder ([`LAYOUT`]); 0 in records of versions before it.
+    #[serde(default)]
+    layout: u32,
     version: String,
     experiment: String,
     seed: u64,
@@ -383,6 +401,7 @@ impl RunFingerprint {
         let json =
             |v: Result<serde_json::Value, serde_json::Error>| v.unwrap_or(serde_json::Value::Null);
         RunFingerprint {
+            layout: LAYOUT,
             version: env!("CARGO_PKG_VERSION").to_string(),
             experiment: spec.id.clone(),
             seed,
@@ -394,9 +413,15 @@ impl RunFingerprint {
         }
     }
 
+    /// A digest of the record, which binds a manifest to its run.
+    fn digest(&self) -> String {
+        files::digest(&serde_json::to_vec(self).unwrap_or_default())
+    }
+
     /// The first field that differs from `other`, for the error message.
     fn first_difference(&self, other: &RunFingerprint) -> Option<&'static str> {
         [
+            ("layout", self.layout != other.layout),
             ("version", self.version != other.version),
             ("experiment", self.experiment != other.experiment),
             ("seed", self.seed != other.seed),
@@ -412,30 +437,49 @@ impl RunFingerprint {
     }
 }
 
-/// Checks `trials/run.json` against this run (writing it for a fresh run).
-fn check_fingerprint(tdir: &Path, fp: &RunFingerprint) -> Result<(), ExperimentError> {
-    let path = tdir.join("run.json");
+/// Checks `<dir>/run.json` against this run (writing it for a fresh run).
+fn check_fingerprint(dir: &Path, fp: &RunFingerprint) -> Result<(), ExperimentError> {
+    let path = dir.join("run.json");
+    let older = |found: &Path| {
+        ExperimentError::Other(format!(
+            "{}: these results were written by an older version of emrl (results layout 1, \
+             trials/<label>.<trial>.csv), which this version ({}, layout {LAYOUT}) cannot resume; \
+             to keep them, use another --out; to discard them, remove {}",
+            found.display(),
+            env!("CARGO_PKG_VERSION"),
+            dir.display()
+        ))
+    };
+    let old_record = dir.join("trials").join("run.json");
+    if old_record.is_file() {
+        return Err(older(&old_record));
+    }
     match std::fs::read_to_string(&path) {
         Ok(text) => {
             let old: RunFingerprint = serde_json::from_str(&text).map_err(|e| {
-                ExperimentError::Other(format!("{}: not a run record written by emrl ({e}); remove the folder or use another --out", path.display()))
+                ExperimentError::Other(format!(
+                    "{}: not a run record written by emrl ({e}); remove {} or use another --out",
+                    path.display(),
+                    dir.display()
+                ))
             })?;
+            if old.layout < LAYOUT {
+                return Err(older(&path));
+            }
             match old.first_difference(fp) {
                 None => Ok(()),
                 Some(field) => Err(ExperimentError::Other(format!(
                     "{}: these trial results were written with a different `{field}`; \
                      to keep them, use another --out; to discard them, remove {}",
                     path.display(),
-                    tdir.display()
+                    dir.display()
                 ))),
             }
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            let tmp = path.with_extension("json.tmp");
             let text = serde_json::to_string_pretty(fp)
                 .map_err(|e| ExperimentError::Other(e.to_string()))?;
-            std::fs::write(&tmp, text).map_err(|e| ExperimentError::io(&tmp, e))?;
-            std::fs::rename(&tmp, &path).map_err(|e| ExperimentError::io(&path, e))
+            files::replace(&path, (text + "\n").as_bytes())
         }
         Err(e) => Err(ExperimentError::io(&path, e)),
     }
@@ -446,6 +490,8 @@ fn check_fingerprint(tdir: &Path, fp: &RunFingerprint) -> Result<(), ExperimentE
 /// recorded when they were written.
 #[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 struct Manifest {
+    /// The digest of the run record the trials belong to (see [`RunFingerprint::digest`]).
+    run: String,
     trials: BTreeMap<String, TrialDigest>,
 }
 
@@ -462,16 +508,30 @@ fn manifest_key(label: &str, trial: usize) -> String {
 
 /// Reads the manifest of an earlier run (an empty one for a fresh run; an
 /// unreadable one is reported, and every trial is then rerun).
-fn read_manifest(path: &Path, id: &str) -> Result<Manifest, ExperimentError> {
+fn read_manifest(path: &Path, id: &str, run: &str) -> Result<Manifest, ExperimentError> {
+    let fresh = Manifest {
+        run: run.to_string(),
+        trials: BTreeMap::new(),
+    };
     match std::fs::read(path) {
-        Ok(bytes) => Ok(serde_json::from_slice(&bytes).unwrap_or_else(|e| {
-            eprintln!(
-                "{id}: {}: not a manifest written by emrl ({e}); every trial is rerun",
-                path.display()
-            );
-            Manifest::default()
-        })),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Manifest::default()),
+        Ok(bytes) => Ok(match serde_json::from_slice::<Manifest>(&bytes) {
+            Ok(m) if m.run == run => m,
+            Ok(_) => {
+                eprintln!(
+                    "{id}: {}: written for another run record than run.json; every trial is rerun",
+                    path.display()
+                );
+                fresh
+            }
+            Err(e) => {
+                eprintln!(
+                    "{id}: {}: not a manifest written by emrl ({e}); every trial is rerun",
+                    path.display()
+                );
+                fresh
+            }
+        }),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(fresh),
         Err(e) => Err(ExperimentError::io(path, e)),
     }
 }
@@ -625,10 +685,6 @@ fn earlier_trial(
     Earlier::Complete(records, grid)
 }
 
-fn label_file(label: &str) -> String {
-    label.replace(['/', '\\'], "_")
-}
-
 /// Runs an experiment and writes `episodes.csv`, `curve.csv`, `summary.json` (and
 /// policy grids) under `<out>/<id>/`. Plots are drawn from these files by
 /// [`crate::plot`]; the CLI does both.
@@ -638,6 +694,8 @@ pub fn run_experiment(
     opts: &RunOptions,
 ) -> Result<RunOutcome, ExperimentError> {
     let started = Instant::now();
+    // Labels name folders and files: check them (and the rest) for a spec built in code.
+    spec.check_fields(&format!("experiment {}", spec.id))?;
     let (trials, episodes) = spec.checked_scale(
         &format!("experiment {}", spec.id),
         opts.quick,
@@ -652,10 +710,15 @@ pub fn run_experiment(
     let _lock = files::lock_folder(&dir)?;
     std::fs::create_dir_all(&tdir).map_err(|e| ExperimentError::io(&tdir, e))?;
     let policy_trial = spec.policy_map.as_ref().map(|p| p.trial.min(trials - 1));
-    check_fingerprint(&tdir, &RunFingerprint::of(spec, seed, episodes))?;
+    let fingerprint = RunFingerprint::of(spec, seed, episodes);
+    check_fingerprint(&dir, &fingerprint)?;
+    for entry in &spec.methods {
+        let d = tdir.join(entry.label());
+        std::fs::create_dir_all(&d).map_err(|e| ExperimentError::io(&d, e))?;
+    }
     let resumed = std::sync::atomic::AtomicUsize::new(0);
-    let manifest_path = tdir.join("manifest.json");
-    let earlier = read_manifest(&manifest_path, &spec.id)?;
+    let manifest_path = dir.join("manifest.json");
+    let earlier = read_manifest(&manifest_path, &spec.id, &fingerprint.digest())?;
     // The manifest of this run: the earlier one, and each trial as it finishes. An
     // earlier entry whose file no longer matches is harmless: it is replaced when
     // that trial has been rerun.
@@ -690,9 +753,8 @@ pub fn run_experiment(
                 } else {
                     None
                 };
-                let records_path = tdir.join(format!("{}.{t}.csv", label_file(entry.label())));
-                let policy_path = grid
-                    .map(|_| tdir.join(format!("policy-{}.{t}.csv", label_file(entry.label()))));
+                let (records_path, policy_path) = trial_paths(&tdir, entry.label(), t);
+                let policy_path = grid.map(|_| policy_path);
                 let policy = policy_path.as_deref().zip(grid);
                 let key = manifest_key(entry.label(), t);
                 let expected = Expected {
@@ -778,10 +840,7 @@ pub fn run_experiment(
     )?;
     for (m, p) in &policies {
         write_policy(
-            &dir.join(format!(
-                "policy-{}.csv",
-                label_file(spec.methods[*m].label())
-            )),
+            &dir.join(format!("policy-{}.csv", spec.methods[*m].label())),
             p,
         )?;
     }

@@ -273,7 +273,7 @@ impl ExperimentSpec {
                 "no [[methods]] entry; add at least one".into(),
             ));
         }
-        let mut labels = BTreeSet::new();
+        let mut labels: BTreeSet<String> = BTreeSet::new();
         for (i, m) in self.methods.iter().enumerate() {
             let l = m.label();
             if l.is_empty()
@@ -286,12 +286,24 @@ impl ExperimentSpec {
                     format!("found '{l}', allowed letters, digits, '-', '_', '.'"),
                 ));
             }
-            if !labels.insert(l.to_string()) {
+            if l.starts_with('.') {
                 return Err(bad(
                     &format!("methods[{i}].label"),
-                    format!("'{l}' is used twice; labels must be unique"),
+                    format!("found '{l}', allowed letters, digits, '-', '_', '.' not first (it names a folder)"),
                 ));
             }
+            // Labels name folders: unique also where file names ignore case.
+            if let Some(other) = labels.iter().find(|o| o.eq_ignore_ascii_case(l)) {
+                return Err(bad(
+                    &format!("methods[{i}].label"),
+                    if other == l {
+                        format!("'{l}' is used twice; labels must be unique")
+                    } else {
+                        format!("'{l}' and '{other}' differ only in case; labels must differ in more (they name folders)")
+                    },
+                ));
+            }
+            labels.insert(l.to_string());
         }
         if let Some(c) = &self.check {
             for (field, l) in [("check.better", &c.better), ("check.than", &c.than)] {
