@@ -130,6 +130,7 @@ fn setup() -> Setup {
             blocked: vec![vec![false; 4]; 4],
             target: Some([3.0, 3.0, 4.0, 4.0]),
         }),
+        inputs: Default::default(),
     }
 }
 

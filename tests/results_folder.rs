@@ -391,3 +391,58 @@ fn a_manifest_of_another_run_is_not_trusted() {
     assert!(err.contains("written for another run record"), "{err}");
     assert!(!err.contains("resumed"), "{err}");
 }
+
+/// The content of a custom map (YAML and image) is part of the run record: a
+/// changed map is not resumed with the old trials.
+#[test]
+fn a_changed_map_is_not_resumed() {
+    let text = r#"
+id = "rf-map"
+title = "t"
+trials = 1
+episodes = 1
+seed = 1
+[measure]
+kind = "return"
+window = 1
+[domain]
+env = "robot-nav"
+map = "m.yaml"
+time_limit = 5
+[[methods]]
+method = "random"
+"#;
+    let r = Run::new(text);
+    let folder = Path::new(&r.file).parent().unwrap().to_path_buf();
+    let maps = Path::new(env!("CARGO_MANIFEST_DIR")).join("maps");
+    let yaml = read(&maps.join("s1.yaml")).replace("image: s1.pgm", "image: m.pgm");
+    std::fs::write(folder.join("m.yaml"), &yaml).unwrap();
+    let mut pgm = std::fs::read(maps.join("s1.pgm")).unwrap();
+    std::fs::write(folder.join("m.pgm"), &pgm).unwrap();
+    ok(&r.run());
+    let json: serde_json::Value =
+        serde_json::from_str(&read(&r.out.join("rf-map/run.json"))).unwrap();
+    assert!(json["inputs"]["domain.map"].is_string(), "{json}");
+    let err = ok(&r.run());
+    assert!(err.contains("(1 trials resumed"), "{err}");
+
+    // One pixel of the image changed (still occupied): refused, naming the map.
+    let i = pgm.iter().rposition(|&b| b == 0).unwrap();
+    pgm[i] = 1;
+    std::fs::write(folder.join("m.pgm"), &pgm).unwrap();
+    let o = r.run();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("different `inputs` (the content of domain.map changed)"),
+        "{err}"
+    );
+    // Back as it was: resumed again; the YAML changed: refused.
+    pgm[i] = 0;
+    std::fs::write(folder.join("m.pgm"), &pgm).unwrap();
+    ok(&r.run());
+    std::fs::write(folder.join("m.yaml"), yaml + "# edited\n").unwrap();
+    let o = r.run();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("domain.map"));
+}

@@ -152,6 +152,10 @@ pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError
         }
         _ => None,
     };
+    let mut inputs = std::collections::BTreeMap::new();
+    if let Domain::Robot(c) = &domain {
+        inputs.insert("domain.map".to_string(), c.map().digest.clone());
+    }
     let (directions, map) = match &domain {
         Domain::Robot(c) => {
             let g = c.grid();
@@ -194,6 +198,7 @@ pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError
         reference,
         directions,
         map,
+        inputs,
     })
 }
 

@@ -71,6 +71,9 @@ pub struct Setup {
     pub directions: Option<Vec<[f64; 2]>>,
     /// The map for policy plots.
     pub map: Option<MapRaster>,
+    /// Digests of the content the domain reads from files (e.g. `domain.map`: its
+    /// YAML and image), recorded in `run.json` so that a changed file is not resumed.
+    pub inputs: BTreeMap<String, String>,
 }
 
 /// Options of a run (the CLI's flags).
@@ -394,10 +397,13 @@ struct RunFingerprint {
     policy: Option<String>,
     methods: serde_json::Value,
     policy_map: serde_json::Value,
+    /// Digests of the files the domain reads ([`Setup::inputs`]).
+    #[serde(default)]
+    inputs: BTreeMap<String, String>,
 }
 
 impl RunFingerprint {
-    fn of(spec: &ExperimentSpec, seed: u64, episodes: usize) -> Self {
+    fn of(spec: &ExperimentSpec, setup: &Setup, seed: u64, episodes: usize) -> Self {
         let json =
             |v: Result<serde_json::Value, serde_json::Error>| v.unwrap_or(serde_json::Value::Null);
         RunFingerprint {
@@ -410,6 +416,7 @@ impl RunFingerprint {
             policy: spec.policy.clone(),
             methods: json(serde_json::to_value(&spec.methods)),
             policy_map: json(serde_json::to_value(&spec.policy_map)),
+            inputs: setup.inputs.clone(),
         }
     }
 
@@ -430,11 +437,23 @@ impl RunFingerprint {
             ("policy", self.policy != other.policy),
             ("methods", self.methods != other.methods),
             ("policy_map", self.policy_map != other.policy_map),
+            ("inputs", self.inputs != other.inputs),
         ]
         .into_iter()
         .find(|(_, differs)| *differs)
         .map(|(name, _)| name)
     }
+}
+
+/// Which input files changed, for the message: ` (the content of domain.map changed)`.
+fn inputs_difference(old: &BTreeMap<String, String>, new: &BTreeMap<String, String>) -> String {
+    let keys: std::collections::BTreeSet<&String> = old.keys().chain(new.keys()).collect();
+    let changed: Vec<&str> = keys
+        .into_iter()
+        .filter(|k| old.get(*k) != new.get(*k))
+        .map(|k| k.as_str())
+        .collect();
+    format!(" (the content of {} changed)", changed.join(", "))
 }
 
 /// Checks `<dir>/run.json` against this run (writing it for a fresh run).
@@ -469,9 +488,14 @@ fn check_fingerprint(dir: &Path, fp: &RunFingerprint) -> Result<(), ExperimentEr
             match old.first_difference(fp) {
                 None => Ok(()),
                 Some(field) => Err(ExperimentError::Other(format!(
-                    "{}: these trial results were written with a different `{field}`; \
+                    "{}: these trial results were written with a different `{field}`{}; \
                      to keep them, use another --out; to discard them, remove {}",
                     path.display(),
+                    if field == "inputs" {
+                        inputs_difference(&old.inputs, &fp.inputs)
+                    } else {
+                        String::new()
+                    },
                     dir.display()
                 ))),
             }
@@ -710,7 +734,7 @@ pub fn run_experiment(
     let _lock = files::lock_folder(&dir)?;
     std::fs::create_dir_all(&tdir).map_err(|e| ExperimentError::io(&tdir, e))?;
     let policy_trial = spec.policy_map.as_ref().map(|p| p.trial.min(trials - 1));
-    let fingerprint = RunFingerprint::of(spec, seed, episodes);
+    let fingerprint = RunFingerprint::of(spec, setup, seed, episodes);
     check_fingerprint(&dir, &fingerprint)?;
     for entry in &spec.methods {
         let d = tdir.join(entry.label());
