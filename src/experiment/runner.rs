@@ -4,14 +4,18 @@
 //! from `(seed, experiment, method label, trial)` with [`derive_seed`] (roles
 //! `"agent"` and `"env"`), so results do not depend on the number of threads.
 //! Jobs run on a local rayon pool of `jobs` threads; each writes its records to
-//! `trials/<label>.<trial>.csv` (temporary name, then rename) as it finishes, and
-//! `episodes.csv` is assembled from those files in (method order, trial, episode)
-//! order at the end.
+//! `trials/<label>/<trial>.csv` (and its policy grid, where it records one, to
+//! `trials/<label>/policy.<trial>.csv`) as it finishes, then their SHA-256 digests to
+//! `manifest.json`; `episodes.csv` is assembled in (method order, trial, episode)
+//! order at the end. Every file is written to a temporary name and renamed
+//! ([`super::files`]), and a run holds an advisory lock on its folder (`run.lock`).
 //!
-//! **Resuming.** `trials/run.json` records what the trial files depend on (the
-//! version, seed, episodes, domain, policy, methods and policy grid). A rerun with
-//! the same `--out` and the same settings skips every trial whose file is complete
-//! (all its episodes, and its policy grid where one is recorded), so a killed run
+//! **Resuming.** `run.json` records what the trial files depend on (the layout,
+//! version, seed, episodes, domain, policy, methods, policy grid and the digests of
+//! the files the domain reads). A rerun with the same `--out` and the same settings
+//! skips every trial whose files match their digests in the manifest and hold
+//! exactly the trial (its keys, every episode, finite values, the whole policy
+//! grid); any other trial file is reported and its trial rerun. So a killed run
 //! loses at most the trials that were running; the final files equal an unbroken
 //! run's apart from `wall_s` of the rerun trials. Different settings are refused
 //! rather than mixed: nothing written is overwritten by a different run.
