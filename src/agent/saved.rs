@@ -331,8 +331,53 @@ impl SavedAgent {
         }
         saved.source = file.to_string();
         // Rebuilding checks every length and number.
-        saved.policy_agent()?;
+        let policy = saved.policy_agent()?;
+        saved.check_domain(&policy)?;
         Ok(saved)
+    }
+
+    /// Checks that the file's domain is the one the agent was trained on: the
+    /// same number of actions and the same state bounds (a file whose `domain` was
+    /// swapped for another would otherwise evaluate silently).
+    fn check_domain(&self, policy: &SavedPolicy) -> Result<(), SavedError> {
+        let env = self.build_env(0)?;
+        let (low, high) = match &self.state {
+            LearnedState::Clusters(c) => (&c.bounds_low, &c.bounds_high),
+            LearnedState::Linear(l) => (&l.bounds_low, &l.bounds_high),
+        };
+        if env.num_actions() != policy.num_actions {
+            return Err(field(
+                &self.source,
+                "domain",
+                format!("{} with {} actions", env.name(), env.num_actions()),
+                format!(
+                    "the domain the agent was trained on ({} actions, as its state)",
+                    policy.num_actions
+                ),
+            ));
+        }
+        let b = env.bounds();
+        let close = |a: &[f64], e: &[f64]| {
+            a.len() == e.len()
+                && a.iter()
+                    .zip(e)
+                    .enumerate()
+                    .all(|(d, (x, y))| (x - y).abs() <= 1e-9 * (1.0 + b.range(d).abs()))
+        };
+        if !(close(low, &b.low) && close(high, &b.high)) {
+            return Err(field(
+                &self.source,
+                "domain",
+                format!(
+                    "{} with state bounds {:?} .. {:?}",
+                    env.name(),
+                    b.low,
+                    b.high
+                ),
+                format!("the domain the agent was trained on (state bounds {low:?} .. {high:?})"),
+            ));
+        }
+        Ok(())
     }
 
     /// Rebuilds the environment the agent was trained on (the folded policy included),

@@ -73,15 +73,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         bail!("--episodes: found 0, expected at least 1");
     }
     // Fail before training, not after, when the file cannot be written there.
-    if let Some(dir) = args.save.parent().filter(|d| !d.as_os_str().is_empty()) {
-        if !dir.is_dir() {
-            bail!(
-                "--save {}: the folder {} does not exist",
-                args.save.display(),
-                dir.display()
-            );
-        }
-    }
+    check_writable(&args.save)?;
     let domain_table = nested_table(&args.set, "--set")?;
     let domain = DomainSpec::from_table(&args.env, &domain_table)?;
     let params = nested_table(&args.param, "--param")?;
@@ -142,6 +134,34 @@ pub fn run(args: TrainArgs) -> Result<()> {
         "mean_return_last_10": tail.iter().sum::<f64>() / tail.len() as f64,
     });
     println!("{line}");
+    Ok(())
+}
+
+/// Checks that the agent file `path` can be written, before any training: its
+/// folder exists, it is not a folder itself, and a file can be created beside it
+/// (the temporary file the save writes first; removed again).
+fn check_writable(path: &std::path::Path) -> Result<()> {
+    let shown = path.display();
+    if path.is_dir() {
+        bail!("--save {shown}: is a folder; give the agent file's name, e.g. {shown}/agent.json");
+    }
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(std::path::Path::new("."));
+    if !dir.is_dir() {
+        bail!(
+            "--save {shown}: the folder {} does not exist",
+            dir.display()
+        );
+    }
+    let probe = emrl::experiment::files::temp_path(path);
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+        .map_err(|e| anyhow::anyhow!("--save {shown}: cannot write in {}: {e}", dir.display()))?;
+    let _ = std::fs::remove_file(&probe);
     Ok(())
 }
 

@@ -724,6 +724,7 @@ impl Mixture {
                 }
             }
         }
+        check_meaning(&state, d)?;
         mix.k = k;
         mix.pi = state.pi;
         mix.mu = state.mu;
@@ -738,6 +739,98 @@ impl Mixture {
         mix.stat_scale = state.stat_scale;
         Ok(mix)
     }
+}
+
+/// Checks what a saved mixture's numbers mean, beyond their count and finiteness:
+/// π on the simplex, each Σ symmetric positive definite with the stored Cholesky
+/// factor and log-determinant its own, counts ≥ 0 and ρ in [0, 1].
+fn check_meaning(state: &MixtureState, d: usize) -> Result<(), ParamError> {
+    let k = state.k;
+    if k > 0 {
+        if let Some((j, p)) = state.pi.iter().enumerate().find(|(_, p)| **p < 0.0) {
+            return Err(ParamError::new(
+                "pi",
+                format!("{p} for cluster {j}"),
+                "mixing weights >= 0 that sum to 1",
+            ));
+        }
+        let sum: f64 = state.pi.iter().sum();
+        if (sum - 1.0).abs() > 1e-6 {
+            return Err(ParamError::new(
+                "pi",
+                format!("weights summing to {sum}"),
+                "mixing weights >= 0 that sum to 1",
+            ));
+        }
+    }
+    if let Some(x) = state.counts.iter().find(|x| **x < 0.0) {
+        return Err(ParamError::new("counts", x, "numbers >= 0 (action counts)"));
+    }
+    if let Some(x) = state.rho.iter().find(|x| !(0.0..=1.0).contains(*x)) {
+        return Err(ParamError::new("rho", x, "probabilities in [0, 1]"));
+    }
+    let mut l = vec![0.0; d * d];
+    for j in 0..k {
+        let sg = &state.sigma[j * d * d..(j + 1) * d * d];
+        let scale = (0..d).map(|p| sg[p * d + p].abs()).fold(0.0, f64::max);
+        for p in 0..d {
+            for q in 0..p {
+                if (sg[p * d + q] - sg[q * d + p]).abs() > 1e-9 * scale {
+                    return Err(ParamError::new(
+                        "sigma",
+                        format!("cluster {j}: entries ({p},{q}) and ({q},{p}) differ"),
+                        "symmetric positive-definite covariances",
+                    ));
+                }
+            }
+        }
+        // Cholesky of Σ_j: a pivot <= 0 means Σ_j is not positive definite.
+        let mut log_det = 0.0;
+        for p in 0..d {
+            for q in 0..=p {
+                let mut acc = sg[p * d + q];
+                for r in 0..q {
+                    acc -= l[p * d + r] * l[q * d + r];
+                }
+                if p == q {
+                    if !(acc > 0.0) {
+                        return Err(ParamError::new(
+                            "sigma",
+                            format!("cluster {j}: not positive definite (pivot {acc} at {p})"),
+                            "symmetric positive-definite covariances",
+                        ));
+                    }
+                    l[p * d + p] = acc.sqrt();
+                    log_det += acc.ln();
+                } else {
+                    l[p * d + q] = acc / l[q * d + q];
+                }
+            }
+            for q in p + 1..d {
+                l[p * d + q] = 0.0;
+            }
+        }
+        let stored = &state.chol[j * d * d..(j + 1) * d * d];
+        let lmax = l.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        if l.iter()
+            .zip(stored)
+            .any(|(a, b)| (a - b).abs() > 1e-9 * lmax)
+        {
+            return Err(ParamError::new(
+                "chol",
+                format!("cluster {j}: not the Cholesky factor of its sigma"),
+                "the lower Cholesky factor of sigma",
+            ));
+        }
+        if (state.log_det[j] - log_det).abs() > 1e-9 * (1.0 + log_det.abs()) {
+            return Err(ParamError::new(
+                "log_det",
+                format!("{} for cluster {j}", state.log_det[j]),
+                format!("ln det sigma = {log_det}"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Symmetric eigen-decomposition by cyclic Jacobi rotations (small d).
