@@ -235,9 +235,9 @@ impl SavedAgent {
     /// Reads and checks a file.
     pub fn load(path: &Path) -> Result<SavedAgent, SavedError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| SavedError::Io {
+        let text = read_capped(path, MAX_SAVED_BYTES).map_err(|message| SavedError::Io {
             file: file.clone(),
-            message: format!("cannot read the saved agent: {e}"),
+            message: format!("cannot read the saved agent: {message}"),
         })?;
         SavedAgent::from_json(&file, &text)
     }
@@ -542,6 +542,23 @@ impl SavedAgent {
             step_in_episode: 0,
         })
     }
+}
+
+/// The largest saved-agent file read (bytes): a device such as `/dev/zero` is refused.
+pub const MAX_SAVED_BYTES: u64 = 256 << 20;
+
+/// Reads a UTF-8 text file of at most `max` bytes.
+fn read_capped(path: &Path, max: u64) -> Result<String, String> {
+    use std::io::Read;
+    let f = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let mut bytes = Vec::new();
+    f.take(max + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| e.to_string())?;
+    if bytes.len() as u64 > max {
+        return Err(format!("more than the {max} bytes allowed"));
+    }
+    String::from_utf8(bytes).map_err(|e| format!("not UTF-8 text: {e}"))
 }
 
 /// The field at fault when the file does not deserialize: each part is tried on

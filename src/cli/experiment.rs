@@ -70,7 +70,12 @@ fn run_one(
     file: &str,
     opts: &RunOptions,
 ) -> Result<emrl::experiment::Summary> {
-    spec.checked_scale(file, opts.quick, opts.trials, opts.episodes)?;
+    let (trials, episodes) = spec.checked_scale(file, opts.quick, opts.trials, opts.episodes)?;
+    if opts.quick && spec.quick.is_none() {
+        eprintln!(
+            "{file}: no [quick] table; --quick runs {trials} trials x {episodes} episodes (the file's, at most 2 x 10)"
+        );
+    }
     let setup = registry::validate(spec, file)?;
     let out = run_experiment(spec, &setup, opts)?;
     emrl::plot::plot_results(&out.dir)
@@ -213,11 +218,14 @@ pub fn report(args: ReportArgs) -> Result<()> {
     Ok(())
 }
 
+/// The largest experiment file read (bytes): a device such as `/dev/zero` is refused.
+const MAX_EXPERIMENT_BYTES: u64 = 1 << 20;
+
 pub fn run(args: RunArgs) -> Result<()> {
     let opts = options(&args.common)?;
     let file = args.file.display().to_string();
-    let text = std::fs::read_to_string(Path::new(&args.file))
-        .with_context(|| format!("reading {file}"))?;
+    let bytes = emrl::experiment::files::read_capped(Path::new(&args.file), MAX_EXPERIMENT_BYTES)?;
+    let text = String::from_utf8(bytes).with_context(|| format!("{file}: not UTF-8 text"))?;
     let spec = ExperimentSpec::parse(&file, &text)?;
     run_one(&spec, &file, &opts)?;
     Ok(())

@@ -44,6 +44,22 @@ fn parse_grid(text: &str) -> Result<[usize; 2]> {
 
 pub fn run(args: PolicyMapArgs) -> Result<()> {
     let grid = parse_grid(&args.grid)?;
+    // Where the pictures go, checked before any work.
+    if args.out.is_dir() {
+        bail!(
+            "--out {0}: is a folder; give the pictures' name, e.g. {0}/policy.png (it writes .png and .svg)",
+            args.out.display()
+        );
+    }
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if !dir.is_dir() {
+            bail!(
+                "--out {}: the folder {} does not exist",
+                args.out.display(),
+                dir.display()
+            );
+        }
+    }
     let saved = SavedAgent::load(&args.agent)?;
     let agent = saved.policy_agent()?;
     let mut env = saved.build_env(0)?;

@@ -62,10 +62,16 @@ pub fn run(args: RolloutArgs) -> Result<()> {
     let records = rollout(env.as_mut(), args.seed, start.as_deref(), &actions)?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
-    for r in &records {
-        serde_json::to_writer(&mut out, r).context("writing the trajectory")?;
-        out.write_all(b"\n").context("writing the trajectory")?;
+    let written = (|| -> std::io::Result<()> {
+        for r in &records {
+            serde_json::to_writer(&mut out, r)?;
+            out.write_all(b"\n")?;
+        }
+        out.flush()
+    })();
+    match written {
+        // The reader stopped reading (e.g. `| head`): that is not an error.
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => r.context("writing the trajectory"),
     }
-    out.flush().context("writing the trajectory")?;
-    Ok(())
 }

@@ -50,11 +50,10 @@ pub enum ExperimentError {
         hint: String,
         known: String,
     },
-    #[error("{path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    /// The cause is part of the message and not an error source, so that a chain
+    /// of causes (`{:#}`) does not print it twice.
+    #[error("{path}: {cause}")]
+    Io { path: String, cause: std::io::Error },
     #[error("experiment {experiment}, method {label}, trial {trial}: {message}")]
     Trial {
         experiment: String,
@@ -71,10 +70,10 @@ pub enum ExperimentError {
 }
 
 impl ExperimentError {
-    pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
+    pub(crate) fn io(path: &std::path::Path, cause: std::io::Error) -> Self {
         ExperimentError::Io {
             path: path.display().to_string(),
-            source,
+            cause,
         }
     }
 }

@@ -87,6 +87,14 @@ fn replace_plot(
     path: &Path,
     draw: impl FnOnce(&Path) -> Result<(), String>,
 ) -> Result<(), PlotError> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if !dir.is_dir() {
+            return Err(err(
+                path,
+                format!("the folder {} does not exist", dir.display()),
+            ));
+        }
+    }
     let tmp = crate::experiment::files::temp_path(path);
     let result = draw(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| e.to_string()));
     if let Err(e) = result {
