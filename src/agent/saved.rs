@@ -252,9 +252,9 @@ impl SavedAgent {
     /// Reads and checks a file.
     pub fn load(path: &Path) -> Result<SavedAgent, SavedError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| SavedError::Io {
+        let text = read_capped(path, MAX_SAVED_BYTES).map_err(|message| SavedError::Io {
             file: file.clone(),
-            message: format!("cannot read the saved agent: {e}"),
+            message: format!("cannot read the saved agent: {message}"),
         })?;
         SavedAgent::from_json(&file, &text)
     }
@@ -348,8 +348,53 @@ impl SavedAgent {
         }
         saved.source = file.to_string();
         // Rebuilding checks every length and number.
-        saved.policy_agent()?;
+        let policy = saved.policy_agent()?;
+        saved.check_domain(&policy)?;
         Ok(saved)
+    }
+
+    /// Checks that the file's domain is the one the agent was trained on: the
+    /// same number of actions and the same state bounds (a file whose `domain` was
+    /// swapped for another would otherwise evaluate silently).
+    fn check_domain(&self, policy: &SavedPolicy) -> Result<(), SavedError> {
+        let env = self.build_env(0)?;
+        let (low, high) = match &self.state {
+            LearnedState::Clusters(c) => (&c.bounds_low, &c.bounds_high),
+            LearnedState::Linear(l) => (&l.bounds_low, &l.bounds_high),
+        };
+        if env.num_actions() != policy.num_actions {
+            return Err(field(
+                &self.source,
+                "domain",
+                format!("{} with {} actions", env.name(), env.num_actions()),
+                format!(
+                    "the domain the agent was trained on ({} actions, as its state)",
+                    policy.num_actions
+                ),
+            ));
+        }
+        let b = env.bounds();
+        let close = |a: &[f64], e: &[f64]| {
+            a.len() == e.len()
+                && a.iter()
+                    .zip(e)
+                    .enumerate()
+                    .all(|(d, (x, y))| (x - y).abs() <= 1e-9 * (1.0 + b.range(d).abs()))
+        };
+        if !(close(low, &b.low) && close(high, &b.high)) {
+            return Err(field(
+                &self.source,
+                "domain",
+                format!(
+                    "{} with state bounds {:?} .. {:?}",
+                    env.name(),
+                    b.low,
+                    b.high
+                ),
+                format!("the domain the agent was trained on (state bounds {low:?} .. {high:?})"),
+            ));
+        }
+        Ok(())
     }
 
     /// Rebuilds the environment the agent was trained on (the folded policy included),
@@ -544,6 +589,23 @@ impl SavedAgent {
             step_in_episode: 0,
         })
     }
+}
+
+/// The largest saved-agent file read (bytes): a device such as `/dev/zero` is refused.
+pub const MAX_SAVED_BYTES: u64 = 256 << 20;
+
+/// Reads a UTF-8 text file of at most `max` bytes.
+fn read_capped(path: &Path, max: u64) -> Result<String, String> {
+    use std::io::Read;
+    let f = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let mut bytes = Vec::new();
+    f.take(max + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| e.to_string())?;
+    if bytes.len() as u64 > max {
+        return Err(format!("more than the {max} bytes allowed"));
+    }
+    String::from_utf8(bytes).map_err(|e| format!("not UTF-8 text: {e}"))
 }
 
 /// The field at fault when the file does not deserialize: each part is tried on

@@ -4,18 +4,23 @@
 //! from `(seed, experiment, method label, trial)` with [`derive_seed`] (roles
 //! `"agent"` and `"env"`), so results do not depend on the number of threads.
 //! Jobs run on a local rayon pool of `jobs` threads; each writes its records to
-//! `trials/<label>.<trial>.csv` (temporary name, then rename) as it finishes, and
-//! `episodes.csv` is assembled from those files in (method order, trial, episode)
-//! order at the end.
+//! `trials/<label>/<trial>.csv` (and its policy grid, where it records one, to
+//! `trials/<label>/policy.<trial>.csv`) as it finishes, then their SHA-256 digests to
+//! `manifest.json`; `episodes.csv` is assembled in (method order, trial, episode)
+//! order at the end. Every file is written to a temporary name and renamed
+//! ([`super::files`]), and a run holds an advisory lock on its folder (`run.lock`).
 //!
-//! **Resuming.** `trials/run.json` records what the trial files depend on (the
-//! version, seed, episodes, domain, policy, methods and policy grid). A rerun with
-//! the same `--out` and the same settings skips every trial whose file is complete
-//! (all its episodes, and its policy grid where one is recorded), so a killed run
+//! **Resuming.** `run.json` records what the trial files depend on (the layout,
+//! version, seed, episodes, domain, policy, methods, policy grid and the digests of
+//! the files the domain reads). A rerun with the same `--out` and the same settings
+//! skips every trial whose files match their digests in the manifest and hold
+//! exactly the trial (its keys, every episode, finite values, the whole policy
+//! grid); any other trial file is reported and its trial rerun. So a killed run
 //! loses at most the trials that were running; the final files equal an unbroken
 //! run's apart from `wall_s` of the rerun trials. Different settings are refused
 //! rather than mixed: nothing written is overwritten by a different run.
 
+use super::files;
 use super::results::{self, EpisodeRecord, Summary};
 use super::spec::{ExperimentError, ExperimentSpec, MethodEntry};
 use crate::agent::Agent;
@@ -70,6 +75,9 @@ pub struct Setup {
     pub directions: Option<Vec<[f64; 2]>>,
     /// The map for policy plots.
     pub map: Option<MapRaster>,
+    /// Digests of the content the domain reads from files (e.g. `domain.map`: its
+    /// YAML and image), recorded in `run.json` so that a changed file is not resumed.
+    pub inputs: BTreeMap<String, String>,
 }
 
 /// Options of a run (the CLI's flags).
@@ -139,6 +147,13 @@ fn run_trial(
         &[exp_id.into(), label.into(), trial.into(), "agent".into()],
     );
     let mut env = (setup.make_env)(env_seed)?;
+    if policy_grid.is_some() && env.bounds().dim() < 2 {
+        return Err(format!(
+            "a policy map needs 2 or more state dimensions; {} has {}",
+            env.name(),
+            env.bounds().dim()
+        ));
+    }
     let mut agent = (setup.make_agent)(entry, env.bounds(), env.num_actions(), agent_seed)?;
     let cap = env.time_limit().unwrap_or(100_000);
     let mut q = vec![0.0; agent.num_actions().max(1)];
@@ -236,28 +251,56 @@ fn greedy_grid(
     out
 }
 
-/// Writes a policy grid as CSV (`x,y,action,dx,dy`; empty where not free).
+/// Writes a policy grid as CSV (`x,y,action,dx,dy`; empty where not free), via a
+/// temporary file and a rename.
 pub fn write_policy(path: &Path, points: &[PolicyPoint]) -> Result<(), ExperimentError> {
-    let tmp = path.with_extension("csv.tmp");
-    {
-        let mut w = csv::Writer::from_path(&tmp)
-            .map_err(|e| ExperimentError::Other(format!("{}: {e}", tmp.display())))?;
-        for p in points {
-            w.serialize(p)
-                .map_err(|e| ExperimentError::Other(format!("{}: {e}", tmp.display())))?;
-        }
-        w.flush().map_err(|e| ExperimentError::io(&tmp, e))?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| ExperimentError::io(path, e))
+    files::replace(path, &policy_bytes(path, points)?)
 }
 
-/// Reads a policy grid written by [`write_policy`].
-pub fn read_policy(path: &Path) -> Result<Vec<PolicyPoint>, ExperimentError> {
-    let mut r = csv::Reader::from_path(path)
-        .map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))?;
-    r.deserialize()
-        .collect::<Result<Vec<_>, _>>()
+/// A policy grid as the bytes of its CSV file.
+fn policy_bytes(path: &Path, points: &[PolicyPoint]) -> Result<Vec<u8>, ExperimentError> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    for p in points {
+        w.serialize(p)
+            .map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))?;
+    }
+    w.into_inner()
         .map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))
+}
+
+/// Reads a policy grid written by [`write_policy`]; refuses an empty grid and
+/// non-finite coordinates.
+pub fn read_policy(path: &Path) -> Result<Vec<PolicyPoint>, ExperimentError> {
+    let bytes = std::fs::read(path).map_err(|e| ExperimentError::io(path, e))?;
+    parse_policy(&bytes).map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))
+}
+
+/// Parses and checks the bytes of a policy-grid file.
+fn parse_policy(bytes: &[u8]) -> Result<Vec<PolicyPoint>, String> {
+    let mut r = csv::Reader::from_reader(bytes);
+    let header = r.headers().map_err(|e| e.to_string())?.clone();
+    if header.iter().collect::<Vec<_>>() != ["x", "y", "action", "dx", "dy"] {
+        return Err(
+            "not a policy grid written by emrl (expected the header x,y,action,dx,dy)".into(),
+        );
+    }
+    let points: Vec<PolicyPoint> = r
+        .deserialize()
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.to_string())?;
+    if points.is_empty() {
+        return Err("no grid points".into());
+    }
+    for (i, p) in points.iter().enumerate() {
+        let finite = p.x.is_finite()
+            && p.y.is_finite()
+            && p.dx.is_none_or(f64::is_finite)
+            && p.dy.is_none_or(f64::is_finite);
+        if !finite {
+            return Err(format!("row {}: non-finite value", i + 2));
+        }
+    }
+    Ok(points)
 }
 
 /// Writes a map raster as CSV: a header `x0,y0,x1,y1,nx,ny,target_x0,target_y0,target_x1,target_y1`
@@ -286,7 +329,7 @@ pub fn write_map(path: &Path, map: &MapRaster) -> Result<(), ExperimentError> {
             .join("");
         s.push('\n');
     }
-    std::fs::write(path, s).map_err(|e| ExperimentError::io(path, e))
+    files::replace(path, s.as_bytes())
 }
 
 /// Reads a map written by [`write_map`].
@@ -329,9 +372,27 @@ pub struct RunOutcome {
     pub resumed: usize,
 }
 
+/// The layout of a results folder: `run.json`, `manifest.json`, `run.lock` and
+/// `trials/<label>/<trial>.csv`, `trials/<label>/policy.<trial>.csv`. (Layout 1,
+/// before it, had `trials/run.json` and `trials/<label>.<trial>.csv`; it is not resumed.)
+const LAYOUT: u32 = 2;
+
+/// The trial files of `label`, trial `t`, under `tdir`: (records, policy grid). A
+/// label is a folder name, so no two labels can share a file.
+fn trial_paths(tdir: &Path, label: &str, t: usize) -> (PathBuf, PathBuf) {
+    let d = tdir.join(label);
+    (
+        d.join(format!("{t}.csv")),
+        d.join(format!("policy.{t}.csv")),
+    )
+}
+
 /// What the trial files of a run depend on; a resumed run must match it exactly.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 struct RunFingerprint {
+    /// The layout of the results folder ([`LAYOUT`]); 0 in records of versions before it.
+    #[serde(default)]
+    layout: u32,
     version: String,
     experiment: String,
     seed: u64,
@@ -340,13 +401,17 @@ struct RunFingerprint {
     policy: Option<String>,
     methods: serde_json::Value,
     policy_map: serde_json::Value,
+    /// Digests of the files the domain reads ([`Setup::inputs`]).
+    #[serde(default)]
+    inputs: BTreeMap<String, String>,
 }
 
 impl RunFingerprint {
-    fn of(spec: &ExperimentSpec, seed: u64, episodes: usize) -> Self {
+    fn of(spec: &ExperimentSpec, setup: &Setup, seed: u64, episodes: usize) -> Self {
         let json =
             |v: Result<serde_json::Value, serde_json::Error>| v.unwrap_or(serde_json::Value::Null);
         RunFingerprint {
+            layout: LAYOUT,
             version: env!("CARGO_PKG_VERSION").to_string(),
             experiment: spec.id.clone(),
             seed,
@@ -355,12 +420,19 @@ impl RunFingerprint {
             policy: spec.policy.clone(),
             methods: json(serde_json::to_value(&spec.methods)),
             policy_map: json(serde_json::to_value(&spec.policy_map)),
+            inputs: setup.inputs.clone(),
         }
+    }
+
+    /// A digest of the record, which binds a manifest to its run.
+    fn digest(&self) -> String {
+        files::digest(&serde_json::to_vec(self).unwrap_or_default())
     }
 
     /// The first field that differs from `other`, for the error message.
     fn first_difference(&self, other: &RunFingerprint) -> Option<&'static str> {
         [
+            ("layout", self.layout != other.layout),
             ("version", self.version != other.version),
             ("experiment", self.experiment != other.experiment),
             ("seed", self.seed != other.seed),
@@ -369,6 +441,7 @@ impl RunFingerprint {
             ("policy", self.policy != other.policy),
             ("methods", self.methods != other.methods),
             ("policy_map", self.policy_map != other.policy_map),
+            ("inputs", self.inputs != other.inputs),
         ]
         .into_iter()
         .find(|(_, differs)| *differs)
@@ -376,55 +449,268 @@ impl RunFingerprint {
     }
 }
 
-/// Checks `trials/run.json` against this run (writing it for a fresh run).
-fn check_fingerprint(tdir: &Path, fp: &RunFingerprint) -> Result<(), ExperimentError> {
-    let path = tdir.join("run.json");
+/// Which input files changed, for the message: ` (the content of domain.map changed)`.
+fn inputs_difference(old: &BTreeMap<String, String>, new: &BTreeMap<String, String>) -> String {
+    let keys: std::collections::BTreeSet<&String> = old.keys().chain(new.keys()).collect();
+    let changed: Vec<&str> = keys
+        .into_iter()
+        .filter(|k| old.get(*k) != new.get(*k))
+        .map(|k| k.as_str())
+        .collect();
+    format!(" (the content of {} changed)", changed.join(", "))
+}
+
+/// Checks `<dir>/run.json` against this run (writing it for a fresh run).
+fn check_fingerprint(dir: &Path, fp: &RunFingerprint) -> Result<(), ExperimentError> {
+    let path = dir.join("run.json");
+    let older = |found: &Path| {
+        ExperimentError::Other(format!(
+            "{}: these results were written by an older version of emrl (results layout 1, \
+             trials/<label>.<trial>.csv), which this version ({}, layout {LAYOUT}) cannot resume; \
+             to keep them, use another --out; to discard them, remove {}",
+            found.display(),
+            env!("CARGO_PKG_VERSION"),
+            dir.display()
+        ))
+    };
+    let old_record = dir.join("trials").join("run.json");
+    if old_record.is_file() {
+        return Err(older(&old_record));
+    }
     match std::fs::read_to_string(&path) {
         Ok(text) => {
             let old: RunFingerprint = serde_json::from_str(&text).map_err(|e| {
-                ExperimentError::Other(format!("{}: not a run record written by emrl ({e}); remove the folder or use another --out", path.display()))
+                ExperimentError::Other(format!(
+                    "{}: not a run record written by emrl ({e}); remove {} or use another --out",
+                    path.display(),
+                    dir.display()
+                ))
             })?;
+            if old.layout < LAYOUT {
+                return Err(older(&path));
+            }
             match old.first_difference(fp) {
                 None => Ok(()),
                 Some(field) => Err(ExperimentError::Other(format!(
-                    "{}: these trial results were written with a different `{field}`; \
+                    "{}: these trial results were written with a different `{field}`{}; \
                      to keep them, use another --out; to discard them, remove {}",
                     path.display(),
-                    tdir.display()
+                    if field == "inputs" {
+                        inputs_difference(&old.inputs, &fp.inputs)
+                    } else {
+                        String::new()
+                    },
+                    dir.display()
                 ))),
             }
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            let tmp = path.with_extension("json.tmp");
             let text = serde_json::to_string_pretty(fp)
                 .map_err(|e| ExperimentError::Other(e.to_string()))?;
-            std::fs::write(&tmp, text).map_err(|e| ExperimentError::io(&tmp, e))?;
-            std::fs::rename(&tmp, &path).map_err(|e| ExperimentError::io(&path, e))
+            files::replace(&path, (text + "\n").as_bytes())
         }
         Err(e) => Err(ExperimentError::io(&path, e)),
     }
 }
 
-/// A finished trial's records (and policy grid) from an earlier run, if complete.
-fn completed_trial(
-    records_path: &Path,
-    policy_path: Option<&Path>,
-    episodes: usize,
-) -> Option<Option<Vec<PolicyPoint>>> {
-    let records = results::read_records(records_path).ok()?;
-    let mut seen: Vec<usize> = records.iter().map(|r| r.episode).collect();
-    seen.sort_unstable();
-    if seen != (1..=episodes).collect::<Vec<_>>() {
-        return None;
-    }
-    match policy_path {
-        None => Some(None),
-        Some(p) => read_policy(p).ok().map(Some),
+/// The digests of the finished trial files (`manifest.json`), by `<label>/<trial>`.
+/// A trial is taken from an earlier run only when its files still have the digests
+/// recorded when they were written.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+struct Manifest {
+    /// The digest of the run record the trials belong to (see [`RunFingerprint::digest`]).
+    run: String,
+    trials: BTreeMap<String, TrialDigest>,
+}
+
+/// The SHA-256 digests of one trial's files.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+struct TrialDigest {
+    records: String,
+    policy: Option<String>,
+}
+
+fn manifest_key(label: &str, trial: usize) -> String {
+    format!("{label}/{trial}")
+}
+
+/// Reads the manifest of an earlier run (an empty one for a fresh run; an
+/// unreadable one is reported, and every trial is then rerun).
+fn read_manifest(path: &Path, id: &str, run: &str) -> Result<Manifest, ExperimentError> {
+    let fresh = Manifest {
+        run: run.to_string(),
+        trials: BTreeMap::new(),
+    };
+    match std::fs::read(path) {
+        Ok(bytes) => Ok(match serde_json::from_slice::<Manifest>(&bytes) {
+            Ok(m) if m.run == run => m,
+            Ok(_) => {
+                eprintln!(
+                    "{id}: {}: written for another run record than run.json; every trial is rerun",
+                    path.display()
+                );
+                fresh
+            }
+            Err(e) => {
+                eprintln!(
+                    "{id}: {}: not a manifest written by emrl ({e}); every trial is rerun",
+                    path.display()
+                );
+                fresh
+            }
+        }),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(fresh),
+        Err(e) => Err(ExperimentError::io(path, e)),
     }
 }
 
-fn label_file(label: &str) -> String {
-    label.replace(['/', '\\'], "_")
+fn write_manifest(path: &Path, m: &Manifest) -> Result<(), ExperimentError> {
+    let text =
+        serde_json::to_string_pretty(m).map_err(|e| ExperimentError::Other(e.to_string()))?;
+    files::replace(path, (text + "\n").as_bytes())
+}
+
+/// What one trial's records must be: its keys, and whether it measures the RMSE.
+struct Expected<'a> {
+    label: &'a str,
+    trial: usize,
+    episodes: usize,
+    rmse: bool,
+}
+
+/// Checks the records of one trial read back from its file: the keys
+/// (method, trial, every episode once), and finite values.
+fn check_records(records: &[EpisodeRecord], x: &Expected) -> Result<(), String> {
+    if records.len() != x.episodes {
+        return Err(format!(
+            "{} rows, expected one per episode 1..={}",
+            records.len(),
+            x.episodes
+        ));
+    }
+    for (i, r) in records.iter().enumerate() {
+        let row = format!("the row of episode {}", r.episode);
+        if r.method != x.label || r.trial != x.trial {
+            return Err(format!(
+                "{row}: method '{}', trial {}; expected method '{}', trial {}",
+                r.method, r.trial, x.label, x.trial
+            ));
+        }
+        if r.episode != i + 1 {
+            return Err(format!(
+                "episodes not 1..={} each once (found {} where {} was expected)",
+                x.episodes,
+                r.episode,
+                i + 1
+            ));
+        }
+        if !r.ret.is_finite() || !r.wall_s.is_finite() || r.wall_s < 0.0 {
+            return Err(format!(
+                "{row}: return {}, wall_s {}; expected finite numbers",
+                r.ret, r.wall_s
+            ));
+        }
+        match (r.rmse, x.rmse) {
+            (Some(v), true) if v.is_finite() && v >= 0.0 => {}
+            (None, false) => {}
+            (v, want) => {
+                return Err(format!(
+                    "{row}: rmse {v:?}; expected {}",
+                    if want {
+                        "a finite number >= 0"
+                    } else {
+                        "none (this experiment does not measure it)"
+                    }
+                ))
+            }
+        }
+    }
+    Ok(())
+}
+
+/// What an earlier run left of one trial.
+enum Earlier {
+    /// No trial file: the trial has not finished.
+    Missing,
+    /// A file that is not a complete trial of this run (why): the trial is rerun.
+    Damaged(String),
+    /// A complete trial: its records sorted by episode, and its policy grid where one is recorded.
+    Complete(Vec<EpisodeRecord>, Option<Vec<PolicyPoint>>),
+}
+
+/// Reads the files of a trial finished by an earlier run and checks that they hold
+/// exactly what this run would write: the digests recorded in the manifest when they
+/// were written, every episode once with the right keys and finite values, and the
+/// whole policy grid.
+fn earlier_trial(
+    records_path: &Path,
+    policy: Option<(&Path, [usize; 2])>,
+    expected: &Expected,
+    recorded: Option<&TrialDigest>,
+) -> Earlier {
+    let bytes = match std::fs::read(records_path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Earlier::Missing,
+        Err(e) => return Earlier::Damaged(format!("{}: {e}", records_path.display())),
+    };
+    let damaged = |path: &Path, why: String| Earlier::Damaged(format!("{}: {why}", path.display()));
+    let mut records: Vec<EpisodeRecord> = match csv::Reader::from_reader(&bytes[..])
+        .deserialize()
+        .collect::<Result<_, _>>()
+    {
+        Ok(r) => r,
+        Err(e) => return damaged(records_path, e.to_string()),
+    };
+    records.sort_by_key(|r| r.episode);
+    if let Err(why) = check_records(&records, expected) {
+        return damaged(records_path, why);
+    }
+    let records_digest = files::digest(&bytes);
+    let Some(recorded) = recorded else {
+        return damaged(
+            records_path,
+            "not recorded as finished in the run's manifest.json".into(),
+        );
+    };
+    if recorded.records != records_digest {
+        return damaged(
+            records_path,
+            "does not match the digest recorded when it was written (edited or damaged)".into(),
+        );
+    }
+    let grid = match policy {
+        None => None,
+        Some((path, g)) => {
+            let bytes = match std::fs::read(path) {
+                Ok(b) => b,
+                Err(e) => return damaged(path, e.to_string()),
+            };
+            if recorded.policy.as_deref() != Some(files::digest(&bytes).as_str()) {
+                return damaged(
+                    path,
+                    "does not match the digest recorded when it was written (edited or damaged)"
+                        .into(),
+                );
+            }
+            match parse_policy(&bytes) {
+                Ok(p) if p.len() == g[0] * g[1] => Some(p),
+                Ok(p) => {
+                    return damaged(
+                        path,
+                        format!(
+                            "{} grid points, expected {} ({} x {})",
+                            p.len(),
+                            g[0] * g[1],
+                            g[0],
+                            g[1]
+                        ),
+                    )
+                }
+                Err(e) => return damaged(path, e),
+            }
+        }
+    };
+    Earlier::Complete(records, grid)
 }
 
 /// Runs an experiment and writes `episodes.csv`, `curve.csv`, `summary.json` (and
@@ -436,14 +722,40 @@ pub fn run_experiment(
     opts: &RunOptions,
 ) -> Result<RunOutcome, ExperimentError> {
     let started = Instant::now();
-    let (trials, episodes) = spec.scale(opts.quick, opts.trials, opts.episodes);
+    // Labels name folders and files: check them (and the rest) for a spec built in code.
+    spec.check_fields(&format!("experiment {}", spec.id))?;
+    let (trials, episodes) = spec.checked_scale(
+        &format!("experiment {}", spec.id),
+        opts.quick,
+        opts.trials,
+        opts.episodes,
+    )?;
     let seed = opts.seed.unwrap_or(spec.seed);
     let dir = opts.out.join(&spec.id);
     let tdir = dir.join("trials");
+    std::fs::create_dir_all(&dir).map_err(|e| ExperimentError::io(&dir, e))?;
+    // One run at a time per folder: a second one fails here, before it writes anything.
+    let _lock = files::lock_folder(&dir)?;
     std::fs::create_dir_all(&tdir).map_err(|e| ExperimentError::io(&tdir, e))?;
     let policy_trial = spec.policy_map.as_ref().map(|p| p.trial.min(trials - 1));
-    check_fingerprint(&tdir, &RunFingerprint::of(spec, seed, episodes))?;
+    let fingerprint = RunFingerprint::of(spec, setup, seed, episodes);
+    check_fingerprint(&dir, &fingerprint)?;
+    for entry in &spec.methods {
+        let d = tdir.join(entry.label());
+        std::fs::create_dir_all(&d).map_err(|e| ExperimentError::io(&d, e))?;
+    }
     let resumed = std::sync::atomic::AtomicUsize::new(0);
+    let manifest_path = dir.join("manifest.json");
+    let earlier = read_manifest(&manifest_path, &spec.id, &fingerprint.digest())?;
+    // The manifest of this run: the earlier one, and each trial as it finishes. An
+    // earlier entry whose file no longer matches is harmless: it is replaced when
+    // that trial has been rerun.
+    let manifest = std::sync::Mutex::new(earlier.clone());
+    let record = |key: String, d: TrialDigest| -> Result<(), ExperimentError> {
+        let mut m = manifest.lock().unwrap_or_else(|p| p.into_inner());
+        m.trials.insert(key, d);
+        write_manifest(&manifest_path, &m)
+    };
 
     let bar = progress_bar(
         opts.progress,
@@ -459,7 +771,7 @@ pub fn run_experiment(
         .num_threads(threads)
         .build()
         .map_err(|e| ExperimentError::Other(format!("cannot start {threads} threads: {e}")))?;
-    type JobResult = Result<(usize, Option<Vec<PolicyPoint>>), ExperimentError>;
+    type JobResult = Result<(Vec<EpisodeRecord>, Option<Vec<PolicyPoint>>), ExperimentError>;
     let outputs: Vec<JobResult> = pool.install(|| {
         jobs.par_iter()
             .map(|&(m, t)| {
@@ -469,15 +781,30 @@ pub fn run_experiment(
                 } else {
                     None
                 };
-                let records_path = tdir.join(format!("{}.{t}.csv", label_file(entry.label())));
-                let policy_path = grid
-                    .map(|_| tdir.join(format!("policy-{}.{t}.csv", label_file(entry.label()))));
-                if let Some(policy) =
-                    completed_trial(&records_path, policy_path.as_deref(), episodes)
-                {
-                    resumed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    bar.inc(episodes as u64);
-                    return Ok((m, policy));
+                let (records_path, policy_path) = trial_paths(&tdir, entry.label(), t);
+                let policy_path = grid.map(|_| policy_path);
+                let policy = policy_path.as_deref().zip(grid);
+                let key = manifest_key(entry.label(), t);
+                let expected = Expected {
+                    label: entry.label(),
+                    trial: t,
+                    episodes,
+                    rmse: setup.reference.is_some(),
+                };
+                match earlier_trial(&records_path, policy, &expected, earlier.trials.get(&key)) {
+                    Earlier::Complete(records, policy) => {
+                        resumed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        bar.inc(episodes as u64);
+                        return Ok((records, policy));
+                    }
+                    Earlier::Damaged(why) => bar.suspend(|| {
+                        eprintln!(
+                            "{}: {why}; rerunning trial {t} of {}",
+                            spec.id,
+                            entry.label()
+                        )
+                    }),
+                    Earlier::Missing => {}
                 }
                 let out = run_trial(setup, &spec.id, entry, t, episodes, seed, grid, &tick)
                     .map_err(|message| ExperimentError::Trial {
@@ -486,34 +813,44 @@ pub fn run_experiment(
                         trial: t,
                         message,
                     })?;
-                // The policy grid first: a trial counts as complete once its records exist.
+                // The files first, then their digests: a trial counts as finished once
+                // the manifest records them.
+                let mut digest = TrialDigest {
+                    records: String::new(),
+                    policy: None,
+                };
                 if let (Some(p), Some(path)) = (&out.policy, &policy_path) {
-                    write_policy(path, p)?;
+                    let bytes = policy_bytes(path, p)?;
+                    files::replace(path, &bytes)?;
+                    digest.policy = Some(files::digest(&bytes));
                 }
-                results::write_records(&records_path, &out.records)?;
-                Ok((m, out.policy))
+                let bytes = results::records_bytes(&records_path, &out.records)?;
+                files::replace(&records_path, &bytes)?;
+                digest.records = files::digest(&bytes);
+                record(key, digest)?;
+                Ok((out.records, out.policy))
             })
             .collect()
     });
     bar.finish_and_clear();
-    let mut policies = Vec::new();
+    let mut per_job = Vec::with_capacity(outputs.len());
     for o in outputs {
-        let (m, p) = o?;
-        if let Some(p) = p {
-            policies.push((m, p));
-        }
+        per_job.push(o?);
     }
 
-    // Assemble episodes.csv from the per-trial files, in (method order, trial, episode).
+    // Assemble episodes.csv from the trials (as written to their files), in
+    // (method order, trial, episode).
     let mut all = Vec::with_capacity(spec.methods.len() * trials * episodes);
     let mut methods = BTreeMap::new();
-    for entry in &spec.methods {
+    let mut policies = Vec::new();
+    let mut per_job = per_job.into_iter();
+    for (m, entry) in spec.methods.iter().enumerate() {
         let mut per_trial = Vec::with_capacity(trials);
-        for t in 0..trials {
-            let mut r = results::read_records(
-                &tdir.join(format!("{}.{t}.csv", label_file(entry.label()))),
-            )?;
-            r.sort_by_key(|r| r.episode);
+        for _ in 0..trials {
+            let (r, p) = per_job.next().expect("one output per (method, trial) job");
+            if let Some(p) = p {
+                policies.push((m, p));
+            }
             per_trial.push(r);
         }
         let params = serde_json::to_value(&entry.params).unwrap_or(serde_json::Value::Null);
@@ -531,10 +868,7 @@ pub fn run_experiment(
     )?;
     for (m, p) in &policies {
         write_policy(
-            &dir.join(format!(
-                "policy-{}.csv",
-                label_file(spec.methods[*m].label())
-            )),
+            &dir.join(format!("policy-{}.csv", spec.methods[*m].label())),
             p,
         )?;
     }
