@@ -361,6 +361,7 @@ impl SavedAgent {
         let (low, high) = match &self.state {
             LearnedState::Clusters(c) => (&c.bounds_low, &c.bounds_high),
             LearnedState::Linear(l) => (&l.bounds_low, &l.bounds_high),
+            LearnedState::Tiles(t) => (&t.bounds_low, &t.bounds_high),
         };
         if env.num_actions() != policy.num_actions {
             return Err(field(
