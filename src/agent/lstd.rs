@@ -322,6 +322,7 @@ impl Agent for LstdAgent {
             max_abs_q: None,
             ill_conditioned_solves: self.ill_conditioned,
             total_steps: self.total_steps,
+            ..Diagnostics::default()
         }
     }
 

@@ -65,6 +65,12 @@ pub struct Diagnostics {
     pub ill_conditioned_solves: u64,
     /// Steps taken in all.
     pub total_steps: u64,
+    /// 10th / 90th percentiles of the clusters' values (online-EM).
+    pub value_p10: Option<f64>,
+    pub value_p90: Option<f64>,
+    /// Share of this episode's greedy choices that took an unknown action
+    /// (online-EM's optimistic readout).
+    pub unknown_share: Option<f64>,
 }
 
 /// The agent contract shared by `online-em`, `lstd` and `online-lspi`.

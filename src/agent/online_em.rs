@@ -66,10 +66,29 @@ pub enum Transitions {
 pub enum Readout {
     /// Eq. 25: `Q(s, a) = Σ_j K_j(s, a) w_j` (default; ≈ 0 far from every cluster).
     Kernel,
-    /// `Q(s, a) = Σ_j K_j(s, a) (Φw)_j / Σ_j K_j(s, a)`: a kernel-weighted average
-    /// of the clusters' values `(Φw)_j`, so Q stays within their range (0 where
-    /// every kernel vanishes).
+    /// `Q(s, a) = Σ_j K_j(s, a) v_j / Σ_j K_j(s, a)`: a kernel-weighted average
+    /// of the clusters' values (`v` of Eq. 21, or `(Φw)_j` with Eq. 24's solvers),
+    /// so Q stays within their range (0 where every kernel vanishes).
     Normalised,
+    /// Optimism where the model knows too little, decided per action at the query
+    /// state (after Fitted R-MAX, Jong & Stone 2007): with the known-ness
+    /// `W_a(s) = Σ_j g_j(s) min(n_{j,a}, m)` (state kernels times the clusters'
+    /// action counts of Eq. 20, each saturating at m), `Q(s, a) = (Σ_j g_j(s)
+    /// min(n_{j,a}, m) v_j + max(0, m − W_a) V_opt) / max(W_a, m)`, `m = known_count`,
+    /// `V_opt = optimistic_value`. Known
+    /// actions (`W_a ≥ m`) read the count-weighted average of the values; an
+    /// action tried little near s reads closer to `V_opt`.
+    Optimistic,
+}
+
+/// How the readout turns cluster values into Q (checked).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReadoutConfig {
+    pub readout: Readout,
+    /// `m` of the optimistic readout.
+    pub known_count: f64,
+    /// `V_opt` of the optimistic readout.
+    pub optimistic_value: f64,
 }
 
 /// Parameters of the online-EM agent (the `[online_em]` table of an experiment file).
@@ -113,8 +132,22 @@ pub struct OnlineEmParams {
     pub refactor_every: usize,
     /// Backward error above which an incremental solve is refined, default 1e-15.
     pub tolerance: f64,
-    /// `kernel` (Eq. 25, default) or `normalised` (`method.md` §4).
+    /// `kernel` (Eq. 25), `normalised` or `optimistic` (`docs/method.md` §4.3).
     pub readout: Readout,
+    /// `m`: the known-ness `Σ_j g_j(s) n_{j,a}` at which an action counts as known
+    /// (the optimistic readout), default 5.
+    pub known_count: f64,
+    /// `V_opt`: the value of an unknown action (the optimistic readout), default 0
+    /// (`R_max / (1 − γ)` with `R_max = 0`, the largest reward of every domain here).
+    pub optimistic_value: f64,
+    /// `values` solver: stop when every `|R̄ − Hv|_j ≤ value_tolerance · max|R̄|`,
+    /// default 1e-6 (then `‖v − H⁻¹R̄‖_∞ ≤ value_tolerance · max|R̄| / (1 − γ)`).
+    pub value_tolerance: f64,
+    /// `values` solver: backups per step at most, default 100 000.
+    pub max_backups: usize,
+    /// `values` solver: the exploration bonus b, `R̄_j + b t̄_j / √n_j` (MBIE-EB per
+    /// step of a segment), default 0 (none).
+    pub bonus: f64,
     /// At most this many incremental solves between checks of the residual against
     /// the true system (two passes over Φ); while solves need refining, and after a
     /// new cluster joins, every solve is checked. Default 4; 1 checks every solve.
@@ -147,6 +180,11 @@ impl Default for OnlineEmParams {
             refactor_every: 2000,
             tolerance: 1e-15,
             readout: Readout::Kernel,
+            known_count: 5.0,
+            optimistic_value: 0.0,
+            value_tolerance: 1e-6,
+            max_backups: 100_000,
+            bonus: 0.0,
             check_every: 4,
         }
     }
@@ -162,7 +200,7 @@ pub struct CheckedOnlineEm {
     pub gamma: f64,
     pub every_step: bool,
     pub solve_every: usize,
-    pub readout: Readout,
+    pub readout: ReadoutConfig,
 }
 
 impl OnlineEmParams {
@@ -193,11 +231,38 @@ impl OnlineEmParams {
             range.push(r);
         }
         check_at_least("num_actions", num_actions, 1)?;
-        if self.readout == Readout::Normalised && num_actions > MAX_READOUT_ACTIONS {
+        if self.readout != Readout::Kernel && num_actions > MAX_READOUT_ACTIONS {
             return Err(ParamError::new(
                 "readout",
-                format!("normalised with {num_actions} actions"),
-                format!("at most {MAX_READOUT_ACTIONS} actions for the normalised readout"),
+                format!("{:?} with {num_actions} actions", self.readout).to_lowercase(),
+                format!("at most {MAX_READOUT_ACTIONS} actions for the normalised and optimistic readouts"),
+            ));
+        }
+        if self.readout == Readout::Kernel && self.solver == Solver::Values {
+            return Err(ParamError::new(
+                "readout",
+                "kernel with solver = \"values\"",
+                "normalised or optimistic (Eq. 25's kernel readout needs the weights of Eq. 24: solver = \"incremental\" or \"dense\")",
+            ));
+        }
+        let known_count = check_positive("known_count", self.known_count)?;
+        if !self.optimistic_value.is_finite() {
+            return Err(ParamError::new(
+                "optimistic_value",
+                self.optimistic_value,
+                "a finite number",
+            ));
+        }
+        let value_tolerance = check_positive("value_tolerance", self.value_tolerance)?;
+        let max_backups = check_at_least("max_backups", self.max_backups, 1)?;
+        if !(self.bonus.is_finite() && self.bonus >= 0.0) {
+            return Err(ParamError::new("bonus", self.bonus, "a finite number >= 0"));
+        }
+        if self.bonus > 0.0 && self.solver != Solver::Values {
+            return Err(ParamError::new(
+                "bonus",
+                self.bonus,
+                "0 unless solver = \"values\" (the bonus enters the values of Eq. 21)",
             ));
         }
         let lambda = self.lambda.check("lambda")?;
@@ -246,15 +311,25 @@ impl OnlineEmParams {
                 beta,
                 solver: self.solver,
                 refactor_every,
-                tolerance,
+                tolerance: if self.solver == Solver::Values {
+                    value_tolerance
+                } else {
+                    tolerance
+                },
                 check_every,
+                max_backups,
+                bonus: self.bonus,
             },
             lambda,
             epsilon,
             gamma,
             every_step: self.transitions == Transitions::EveryStep,
             solve_every,
-            readout: self.readout,
+            readout: ReadoutConfig {
+                readout: self.readout,
+                known_count,
+                optimistic_value: self.optimistic_value,
+            },
         })
     }
 }
@@ -307,8 +382,14 @@ pub struct OnlineEmAgent {
     in_episode: bool,
     lambda_now: f64,
     q: Vec<f64>,
-    /// `(Φw)_j`, the clusters' values, kept for the normalised readout.
+    /// `(Φw)_j`, the clusters' values, kept for the readouts on values when the
+    /// weights of Eq. 24 are solved (the `values` solver holds `v` itself).
     cluster_values: Vec<f64>,
+    /// Known-ness `W_a(s)` of the last choice (the optimistic readout).
+    known: Vec<f64>,
+    /// This episode's greedy choices, and those of an unknown action (`W_a < m`).
+    episode_choices: u64,
+    episode_unknown: u64,
     max_abs_q: f64,
     timing: StepTiming,
     bounds: Bounds,
@@ -343,6 +424,9 @@ impl OnlineEmAgent {
             in_episode: false,
             q: vec![0.0; num_actions],
             cluster_values: Vec::new(),
+            known: vec![0.0; num_actions],
+            episode_choices: 0,
+            episode_unknown: 0,
             max_abs_q: 0.0,
             timing: StepTiming::default(),
             bounds: bounds.clone(),
@@ -397,37 +481,56 @@ impl OnlineEmAgent {
             .collect()
     }
 
-    /// Eq. 25: `Q(s, a) = Σ_j exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a} w_j`, or the
-    /// normalised readout.
-    fn q_into(&self, s: &[f64], out: &mut [f64]) {
-        match self.p.readout {
-            Readout::Kernel => cluster_q(
-                &self.learner.mixture,
-                self.learner.eval.weights(),
-                self.num_actions,
-                s,
-                out,
-            ),
-            Readout::Normalised => cluster_q_normalised(
-                &self.learner.mixture,
-                &self.cluster_values,
-                self.num_actions,
-                s,
-                out,
-            ),
+    /// The values the readouts on values read: `v` (solver `values`) or `(Φw)_j`.
+    fn values_for_readout(&self) -> &[f64] {
+        match &self.learner.values {
+            Some(v) => v.values(),
+            None => &self.cluster_values,
         }
     }
 
-    /// The clusters' values `(Φw)_j` (the normalised readout's), as of the last solve.
+    /// Q(s, ·) by the configured readout; `known` receives `W_a(s)` (optimistic only).
+    fn q_known_into(&self, s: &[f64], out: &mut [f64], known: Option<&mut [f64]>) {
+        cluster_readout(
+            &self.learner.mixture,
+            self.learner.eval.weights(),
+            self.values_for_readout(),
+            &self.p.readout,
+            self.num_actions,
+            s,
+            out,
+            known,
+        )
+    }
+
+    fn q_into(&self, s: &[f64], out: &mut [f64]) {
+        self.q_known_into(s, out, None)
+    }
+
+    /// The clusters' values: `v` of Eq. 21 (solver `values`) or `(Φw)_j`, as of the
+    /// last solve.
     pub fn cluster_values(&self) -> Vec<f64> {
         let mut c = Vec::new();
-        self.learner.eval.cluster_values(&mut c);
+        self.learner.cluster_values(&mut c);
         c
+    }
+
+    /// The 10th and 90th percentiles of the clusters' values (lock-in shows as a
+    /// narrow spread near −1/(1−γ)); `None` without clusters. Computes `(Φw)_j`
+    /// afresh (O(k²)) with Eq. 24's solvers: call it per episode, not per step.
+    pub fn values_spread(&self) -> Option<(f64, f64)> {
+        let mut v = self.cluster_values();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(|a, b| a.total_cmp(b));
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        Some((at(0.1), at(0.9)))
     }
 
     /// After the learner moved: refresh what the readout needs.
     fn refresh_readout(&mut self) {
-        if self.p.readout == Readout::Normalised {
+        if self.p.readout.readout != Readout::Kernel && self.learner.values.is_none() {
             self.learner.eval.cluster_values(&mut self.cluster_values);
         }
     }
@@ -443,7 +546,10 @@ impl OnlineEmAgent {
     /// ε-greedy argmax of Q(s, ·), ties broken at random.
     fn choose(&mut self, s: &[f64]) -> Result<usize, AgentError> {
         let mut q = std::mem::take(&mut self.q);
-        self.q_into(s, &mut q);
+        let mut known = std::mem::take(&mut self.known);
+        let optimistic = self.p.readout.readout == Readout::Optimistic;
+        self.q_known_into(s, &mut q, optimistic.then_some(&mut known[..]));
+        self.known = known;
         if q.iter().any(|x| !x.is_finite()) {
             self.q = q;
             return Err(self.non_finite("Q"));
@@ -469,6 +575,10 @@ impl OnlineEmAgent {
                     }
                     pick -= 1;
                 }
+            }
+            self.episode_choices += 1;
+            if optimistic && self.known[chosen] < self.p.readout.known_count {
+                self.episode_unknown += 1;
             }
             chosen
         };
@@ -546,6 +656,76 @@ pub fn cluster_q_normalised(
     }
 }
 
+/// The optimistic readout (`Readout::Optimistic`): with `c_{j,a} = g_j(s) min(n_{j,a}, m)`
+/// and `W_a = Σ_j c_{j,a}`, `out[a] = (Σ_j c_{j,a} v_j + max(0, m − W_a) V_opt) / max(W_a, m)`;
+/// `known[a] = W_a` when given. Shared with saved policies.
+#[allow(clippy::too_many_arguments)]
+pub fn cluster_q_optimistic(
+    mix: &crate::cluster::mixture::Mixture,
+    v: &[f64],
+    num_actions: usize,
+    known_count: f64,
+    optimistic_value: f64,
+    s: &[f64],
+    out: &mut [f64],
+    known: Option<&mut [f64]>,
+) {
+    let m = num_actions.min(out.len()).min(MAX_READOUT_ACTIONS);
+    let mut w = [0.0f64; MAX_READOUT_ACTIONS];
+    out.iter_mut().for_each(|x| *x = 0.0);
+    for (j, &vj) in v.iter().enumerate().take(mix.len()) {
+        let g = mix.gauss_kernel(s, j);
+        if g == 0.0 {
+            continue;
+        }
+        let n = mix.counts(j);
+        for a in 0..m {
+            // a cluster's evidence saturates at m: one cluster visited thousands
+            // of times must not make the states far out in its tails known
+            let k = g * n[a].min(known_count);
+            out[a] += k * vj;
+            w[a] += k;
+        }
+    }
+    for a in 0..m {
+        let missing = (known_count - w[a]).max(0.0);
+        out[a] = (out[a] + missing * optimistic_value) / w[a].max(known_count);
+    }
+    if let Some(kn) = known {
+        let n = kn.len().min(m);
+        kn[..n].copy_from_slice(&w[..n]);
+    }
+}
+
+/// Q(s, ·) by any readout: Eq. 25 on the weights `w`, or a readout on the
+/// clusters' values `v`. `known` receives the optimistic readout's `W_a(s)`.
+#[allow(clippy::too_many_arguments)]
+pub fn cluster_readout(
+    mix: &crate::cluster::mixture::Mixture,
+    w: &[f64],
+    v: &[f64],
+    cfg: &ReadoutConfig,
+    num_actions: usize,
+    s: &[f64],
+    out: &mut [f64],
+    known: Option<&mut [f64]>,
+) {
+    match cfg.readout {
+        Readout::Kernel => cluster_q(mix, w, num_actions, s, out),
+        Readout::Normalised => cluster_q_normalised(mix, v, num_actions, s, out),
+        Readout::Optimistic => cluster_q_optimistic(
+            mix,
+            v,
+            num_actions,
+            cfg.known_count,
+            cfg.optimistic_value,
+            s,
+            out,
+            known,
+        ),
+    }
+}
+
 /// Actions the normalised readout supports (its denominators live on the stack).
 pub const MAX_READOUT_ACTIONS: usize = 64;
 
@@ -564,6 +744,8 @@ impl Agent for OnlineEmAgent {
             self.in_episode = false;
         }
         self.step_in_episode = 0;
+        self.episode_choices = 0;
+        self.episode_unknown = 0;
         self.check_obs(observation)?;
         self.lambda_now = self.p.lambda.at(self.episode as u64);
         let a = self.choose(observation)?;
@@ -625,17 +807,25 @@ impl Agent for OnlineEmAgent {
     }
 
     fn diagnostics(&self) -> Diagnostics {
-        let st = self.learner.eval.stats();
+        let (solves, residual, ill) = match &self.learner.values {
+            Some(v) => (v.stats().solves, v.stats().residual, v.stats().capped),
+            None => {
+                let st = self.learner.eval.stats();
+                (st.solves, st.residual, st.ill_conditioned)
+            }
+        };
+        let values = self.values_spread();
         Diagnostics {
             basis_size: self.learner.mixture.len(),
-            residual: if st.solves > 0 {
-                Some(st.residual)
-            } else {
-                None
-            },
+            residual: (solves > 0).then_some(residual),
             max_abs_q: Some(self.max_abs_q),
-            ill_conditioned_solves: st.ill_conditioned,
+            ill_conditioned_solves: ill,
             total_steps: self.total_steps,
+            value_p10: values.map(|v| v.0),
+            value_p90: values.map(|v| v.1),
+            unknown_share: (self.p.readout.readout == Readout::Optimistic
+                && self.episode_choices > 0)
+                .then(|| self.episode_unknown as f64 / self.episode_choices as f64),
         }
     }
 
@@ -652,8 +842,8 @@ impl Agent for OnlineEmAgent {
                 mixture: mix.state(),
                 departures: (0..k).map(|j| self.learner.model.n(j)).collect(),
                 weights,
-                cluster_values: (self.p.readout == Readout::Normalised)
-                    .then(|| self.cluster_values.clone()),
+                cluster_values: (self.p.readout.readout != Readout::Kernel)
+                    .then(|| self.values_for_readout().to_vec()),
             },
         ))
     }

@@ -962,6 +962,7 @@ impl Agent for OnlineLspiAgent {
             max_abs_q: Some(self.max_abs_q),
             ill_conditioned_solves: self.ill_conditioned,
             total_steps: self.total_steps,
+            ..Diagnostics::default()
         }
     }
 

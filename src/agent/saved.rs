@@ -18,7 +18,7 @@
 //! Errors name the file, the field, what was found and what is expected.
 
 use super::{argmax_first, Agent, AgentError, Diagnostics};
-use crate::agent::online_em::{cluster_q, cluster_q_normalised, OnlineEmParams, Readout};
+use crate::agent::online_em::{cluster_q, cluster_readout, OnlineEmParams, Readout};
 use crate::agent::online_lspi::linear_q;
 use crate::cluster::mixture::{Mixture, MixtureState};
 use crate::env::{Bounds, DomainSpec, Environment, UniformPolicy};
@@ -87,7 +87,8 @@ pub struct ClusterState {
     pub departures: Vec<u64>,
     /// The weights `w` of Eq. 24.
     pub weights: Vec<f64>,
-    /// The clusters' values `(Φw)_j`, saved when the readout is `normalised`.
+    /// The clusters' values (`v` or `(Φw)_j`), saved when the readout reads them
+    /// (`normalised`, `optimistic`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_values: Option<Vec<f64>>,
 }
@@ -426,18 +427,18 @@ impl SavedAgent {
                         format!("{k} numbers (one per cluster)"),
                     ));
                 }
-                match params.readout {
+                match checked.readout.readout {
                     Readout::Kernel => SavedQ::Clusters {
                         mix: Box::new(mix),
                         w: c.weights.clone(),
                     },
-                    Readout::Normalised => {
+                    Readout::Normalised | Readout::Optimistic => {
                         let cv = c.cluster_values.as_ref().ok_or_else(|| {
                             field(
                                 file,
                                 "state.cluster_values",
                                 "nothing",
-                                format!("{k} numbers (the normalised readout needs them)"),
+                                format!("{k} numbers (the readout on cluster values needs them)"),
                             )
                         })?;
                         if cv.len() != k {
@@ -451,9 +452,10 @@ impl SavedAgent {
                         if let Some(x) = cv.iter().find(|x| !x.is_finite()) {
                             return Err(field(file, "state.cluster_values", x, "finite numbers"));
                         }
-                        SavedQ::NormalisedClusters {
+                        SavedQ::ValueClusters {
                             mix: Box::new(mix),
                             c: cv.clone(),
+                            readout: checked.readout,
                         }
                     }
                 }
@@ -481,7 +483,7 @@ impl SavedAgent {
             }
         };
         let (dim, num_actions) = match &q {
-            SavedQ::Clusters { mix, .. } | SavedQ::NormalisedClusters { mix, .. } => {
+            SavedQ::Clusters { mix, .. } | SavedQ::ValueClusters { mix, .. } => {
                 (mix.dim(), mix.num_actions())
             }
             SavedQ::Linear { grid, .. } => (grid.dim(), grid.num_actions()),
@@ -541,9 +543,20 @@ fn json_kind(v: &serde_json::Value) -> &'static str {
 
 #[derive(Debug, Clone)]
 enum SavedQ {
-    Clusters { mix: Box<Mixture>, w: Vec<f64> },
-    NormalisedClusters { mix: Box<Mixture>, c: Vec<f64> },
-    Linear { grid: RbfGrid, theta: Vec<f64> },
+    Clusters {
+        mix: Box<Mixture>,
+        w: Vec<f64>,
+    },
+    /// A readout on the clusters' values (normalised or optimistic).
+    ValueClusters {
+        mix: Box<Mixture>,
+        c: Vec<f64>,
+        readout: crate::agent::online_em::ReadoutConfig,
+    },
+    Linear {
+        grid: RbfGrid,
+        theta: Vec<f64>,
+    },
 }
 
 /// A loaded agent: the saved Q function, acting greedily (ties to the lowest
@@ -621,9 +634,16 @@ impl Agent for SavedPolicy {
         }
         match &self.q {
             SavedQ::Clusters { mix, w } => cluster_q(mix, w, self.num_actions, observation, out),
-            SavedQ::NormalisedClusters { mix, c } => {
-                cluster_q_normalised(mix, c, self.num_actions, observation, out)
-            }
+            SavedQ::ValueClusters { mix, c, readout } => cluster_readout(
+                mix,
+                &[],
+                c,
+                readout,
+                self.num_actions,
+                observation,
+                out,
+                None,
+            ),
             SavedQ::Linear { grid, theta } => linear_q(grid, theta, observation, out),
         }
     }
@@ -632,7 +652,7 @@ impl Agent for SavedPolicy {
     }
     fn diagnostics(&self) -> Diagnostics {
         let basis_size = match &self.q {
-            SavedQ::Clusters { mix, .. } | SavedQ::NormalisedClusters { mix, .. } => mix.len(),
+            SavedQ::Clusters { mix, .. } | SavedQ::ValueClusters { mix, .. } => mix.len(),
             SavedQ::Linear { grid, .. } => grid.num_features(),
         };
         Diagnostics {

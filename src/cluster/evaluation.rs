@@ -61,6 +61,9 @@ pub enum Solver {
     Incremental,
     /// A dense refactorisation at every solve (the reference; O(k³) per step).
     Dense,
+    /// No weights: the cluster values of Eq. 21 by prioritized sweeping on the
+    /// sparse H ([`super::values::ClusterValues`]), read out on `v`.
+    Values,
 }
 
 /// Checked configuration of the evaluation.
@@ -76,6 +79,10 @@ pub struct EvalConfig {
     /// At most this many incremental solves between residual checks against the
     /// true system (every solve is checked while solves need refining).
     pub check_every: usize,
+    /// `values` only: backups per solve at most.
+    pub max_backups: usize,
+    /// `values` only: the exploration bonus b (0: none).
+    pub bonus: f64,
 }
 
 impl Default for EvalConfig {
@@ -86,6 +93,8 @@ impl Default for EvalConfig {
             refactor_every: 2000,
             tolerance: 1e-15,
             check_every: 4,
+            max_backups: 100_000,
+            bonus: 0.0,
         }
     }
 }

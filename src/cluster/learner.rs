@@ -1,10 +1,15 @@
 //! The clustering, the transition model and the evaluation wired together in
 //! the order of Algorithm 1 (lines 6–15): cluster the sample, update the
 //! transition statistics, recompute the weights. The agent adds action selection.
+//!
+//! The evaluation is either Eq. 24's weights ([`Evaluation`], `solver =
+//! "incremental"` or `"dense"`) or the cluster values of Eq. 21 by a sparse solve
+//! ([`ClusterValues`], `solver = "values"`); the other one stays empty.
 
-use super::evaluation::{EvalConfig, Evaluation, NonFiniteWeights};
+use super::evaluation::{EvalConfig, Evaluation, NonFiniteWeights, Solver};
 use super::mixture::{ClusterStep, Mixture, MixtureConfig};
 use super::model::{ClusterModel, Next};
+use super::values::ClusterValues;
 use crate::params::ParamError;
 
 /// Mixture + cluster model + evaluation.
@@ -12,7 +17,10 @@ use crate::params::ParamError;
 pub struct ClusterLearner {
     pub mixture: Mixture,
     pub model: ClusterModel,
+    /// Eq. 24's weights (empty when `values` is in use).
     pub eval: Evaluation,
+    /// The cluster values by a sparse solve, with `solver = "values"`.
+    pub values: Option<ClusterValues>,
     solve_every: usize,
     since_solve: usize,
 }
@@ -28,6 +36,14 @@ impl ClusterLearner {
         Ok(ClusterLearner {
             mixture: Mixture::new(mix)?,
             model: ClusterModel::new(gamma, every_step),
+            values: (eval.solver == Solver::Values).then(|| {
+                ClusterValues::new(
+                    eval.tolerance,
+                    eval.max_backups,
+                    eval.check_every,
+                    eval.bonus,
+                )
+            }),
             eval: Evaluation::new(eval),
             solve_every: solve_every.max(1),
             since_solve: 0,
@@ -41,20 +57,44 @@ impl ClusterLearner {
         let step = self.mixture.observe(s, a, lambda);
         if step.created {
             self.model.add_cluster();
-            self.eval.grow();
+            match &mut self.values {
+                Some(v) => v.grow(),
+                None => self.eval.grow(),
+            }
         }
         match reward {
             None => self.model.begin_episode(step.winner),
             Some(r) => {
                 if let Some(p) = self.model.step(r, Next::Cluster(step.winner)) {
-                    self.eval.h_row_changed(p, &self.model);
+                    self.row_changed(p);
                 }
             }
         }
-        for &c in self.mixture.changed() {
-            self.eval.cluster_changed(c, &self.mixture);
+        // the values of Eq. 21 do not depend on μ, Σ, ρ; Φ (Eq. 23) does
+        if self.values.is_none() {
+            for &c in self.mixture.changed() {
+                self.eval.cluster_changed(c, &self.mixture);
+            }
         }
         step
+    }
+
+    fn row_changed(&mut self, p: usize) {
+        match &mut self.values {
+            Some(v) => v.h_row_changed(p, &self.model),
+            None => self.eval.h_row_changed(p, &self.model),
+        }
+    }
+
+    /// The clusters' values: `v` of Eq. 21 (`solver = "values"`) or `(Φw)_j` (Eq. 24).
+    pub fn cluster_values(&self, out: &mut Vec<f64>) {
+        match &self.values {
+            Some(v) => {
+                out.clear();
+                out.extend_from_slice(v.values());
+            }
+            None => self.eval.cluster_values(out),
+        }
     }
 
     /// An episode's first sample.
@@ -91,7 +131,7 @@ impl ClusterLearner {
             Next::Truncated
         };
         if let Some(p) = self.model.step(reward, next) {
-            self.eval.h_row_changed(p, &self.model);
+            self.row_changed(p);
         }
         self.maybe_solve()
     }
@@ -100,19 +140,36 @@ impl ClusterLearner {
         self.since_solve += 1;
         if self.since_solve >= self.solve_every {
             self.since_solve = 0;
-            self.eval.solve()?;
+            self.solve()?;
         }
         Ok(())
     }
 
-    /// Switches the evaluation's solver (e.g. to compare with a dense re-solve).
-    pub fn set_solver(&mut self, solver: super::evaluation::Solver) {
-        self.eval.set_solver(solver);
+    fn solve(&mut self) -> Result<(), NonFiniteWeights> {
+        match &mut self.values {
+            Some(v) => {
+                if v.solve() {
+                    Ok(())
+                } else {
+                    Err(NonFiniteWeights { k: v.len() })
+                }
+            }
+            None => self.eval.solve(),
+        }
+    }
+
+    /// Switches between Eq. 24's solvers (`incremental` / `dense`, e.g. to compare
+    /// with a dense re-solve). A learner built with `values` keeps it: the Eq. 24
+    /// system was never formed.
+    pub fn set_solver(&mut self, solver: Solver) {
+        if self.values.is_none() && solver != Solver::Values {
+            self.eval.set_solver(solver);
+        }
     }
 
     /// Forces a solve of everything pending.
     pub fn solve_now(&mut self) -> Result<(), NonFiniteWeights> {
         self.since_solve = 0;
-        self.eval.solve()
+        self.solve()
     }
 }

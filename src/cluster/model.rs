@@ -112,6 +112,15 @@ impl ClusterModel {
         let nj = self.n[j] as f64;
         self.out[j].iter().map(|e| e.n as f64 / nj * e.r_mean).sum()
     }
+    /// `t̄_j = Σ_{j'} P(j'|j) t̄_{j,j'}`: the mean length of a segment from j
+    /// (0 for a cluster never left).
+    pub fn mean_duration(&self, j: usize) -> f64 {
+        if self.n[j] == 0 {
+            return 0.0;
+        }
+        let nj = self.n[j] as f64;
+        self.out[j].iter().map(|e| e.n as f64 / nj * e.t_mean).sum()
+    }
     /// Row j of H (Eq. 22) as `(column, coefficient)` pairs, the diagonal first:
     /// `H_jj = 1`, `H_{j,j'} −= P(j'|j) γ^{t̄_{j,j'}}` (⊥ has no column).
     pub fn h_row(&self, j: usize, out: &mut Vec<(usize, f64)>) {

@@ -131,26 +131,42 @@ fn section(s: &mut String, sm: &Summary, out: &Path) {
             }
             None => String::new(),
         };
+        let paired = c
+            .paired_final
+            .map(|p| {
+                format!(
+                    " Paired over {} trials (same seeds), final {} − {}: {:+.3} {}.",
+                    p.n,
+                    c.better,
+                    c.than,
+                    p.mean,
+                    ci(p.ci95)
+                )
+            })
+            .unwrap_or_default();
         let _ = writeln!(
             s,
-            "**Check:** {} better than {} — {word} in this run: {}.{other}\n",
+            "**Check:** {} better than {} — {word} in this run: {}.{other}{paired}\n",
             c.better, c.than, c.explanation
         );
     }
     let _ = writeln!(
         s,
-        "| method | final {} (mean) | 95% CI | mean over episodes | 95% CI | basis size | terminated | steps (last) | wall s |",
+        "| method | final {} (mean) | 95% CI | median | stuck trials | mean over episodes | 95% CI | basis size | terminated | steps (last) | wall s |",
         sm.measure.label()
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
     for l in &sm.method_order {
         if let Some(m) = sm.methods.get(l) {
             let _ = writeln!(
                 s,
-                "| {l} ({}) | {:.3} | {} | {:.3} | {} | {:.1} | {:.0}% | {:.1} | {:.1} |",
+                "| {l} ({}) | {:.3} | {} | {:.3} | {}/{} | {:.3} | {} | {:.1} | {:.0}% | {:.1} | {:.1} |",
                 m.method,
                 m.final_mean,
                 ci(m.final_ci95),
+                m.final_median,
+                m.stuck_trials,
+                m.trials,
                 m.mean_over_episodes,
                 ci(m.mean_over_episodes_ci95),
                 m.mean_basis_size,
@@ -263,6 +279,9 @@ mod tests {
             terminated_fraction: 0.5,
             mean_steps_last: 10.0,
             wall_s: 1.0,
+            final_median: mean,
+            stuck_trials: 1,
+            trial_finals: vec![mean; 3],
         };
         let mut methods = BTreeMap::new();
         methods.insert("a".to_string(), m(-5.0));
@@ -289,6 +308,7 @@ mod tests {
                 verdict: Verdict::Holds,
                 explanation: "e".into(),
                 other: Some((CheckOn::Mean, Verdict::NotResolved)),
+                paired_final: None,
             }),
             wall_s: 2.5,
         }

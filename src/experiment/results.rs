@@ -32,6 +32,15 @@ pub struct EpisodeRecord {
     pub rmse: Option<f64>,
     /// Wall time of the episode in seconds.
     pub wall_s: f64,
+    /// Online-EM's lock-in diagnostics after the episode: the 10th / 90th
+    /// percentiles of the cluster values, and the share of greedy choices that
+    /// took an unknown action (optimistic readout). Empty for other methods.
+    #[serde(default)]
+    pub value_p10: Option<f64>,
+    #[serde(default)]
+    pub value_p90: Option<f64>,
+    #[serde(default)]
+    pub unknown_share: Option<f64>,
 }
 
 /// Writes records as CSV to `path` via a temporary file and a rename.
@@ -252,6 +261,66 @@ pub struct MethodSummary {
     pub mean_steps_last: f64,
     /// Total wall time of the method's trials (summed over trials).
     pub wall_s: f64,
+    /// The median over trials of the final measure (a mean hides a bimodal result).
+    #[serde(default)]
+    pub final_median: f64,
+    /// Trials stuck at the end: fewer than half of their last `window` episodes
+    /// (10 for RMSE) ended by termination ([`is_stuck`]).
+    #[serde(default)]
+    pub stuck_trials: usize,
+    /// The final measure of each trial, in trial order (for paired differences).
+    #[serde(default)]
+    pub trial_finals: Vec<f64>,
+}
+
+/// Whether a trial is stuck: fewer than half of its last `window` episodes ended by
+/// termination (the goal, or a crash) — it keeps running into the time limit.
+pub fn is_stuck(records: &[EpisodeRecord], window: usize) -> bool {
+    let tail = &records[records.len().saturating_sub(window.max(1))..];
+    2 * tail.iter().filter(|r| r.terminated).count() < tail.len()
+}
+
+/// The median of finite values (NaN when there are none).
+pub fn median(values: &[f64]) -> f64 {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// The paired difference `better − than` of the trials' final measures (common
+/// random numbers: trial t of both methods met the same starts and noise).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PairedDiff {
+    pub mean: f64,
+    pub ci95: Option<[f64; 2]>,
+    pub n: usize,
+}
+
+/// Paired difference of two methods' per-trial finals (over the trials both have).
+pub fn paired_diff(a: &MethodSummary, b: &MethodSummary) -> Option<PairedDiff> {
+    let d: Vec<f64> = a
+        .trial_finals
+        .iter()
+        .zip(&b.trial_finals)
+        .map(|(x, y)| x - y)
+        .collect();
+    if d.is_empty() {
+        return None;
+    }
+    let st = stat(&d);
+    Some(PairedDiff {
+        mean: st.mean,
+        ci95: st.ci95,
+        n: st.n,
+    })
 }
 
 impl MethodSummary {
@@ -294,6 +363,9 @@ pub struct CheckResult {
     /// The same comparison on the other statistic (final ↔ mean over episodes), for the record.
     #[serde(default)]
     pub other: Option<(CheckOn, Verdict)>,
+    /// The paired difference `better − than` of the final measure, trial by trial.
+    #[serde(default)]
+    pub paired_final: Option<PairedDiff>,
 }
 
 /// Compares two methods' statistics with their CIs (see [`super::spec::ClaimCheck`]).
@@ -316,6 +388,7 @@ pub fn check_claim(
         measure,
     )?;
     r.other = Some((other_on, o.verdict));
+    r.paired_final = paired_diff(methods.get(&check.better)?, methods.get(&check.than)?);
     Some(r)
 }
 
@@ -367,6 +440,7 @@ fn check_on(
         verdict,
         explanation,
         other: None,
+        paired_final: None,
     })
 }
 
@@ -454,6 +528,9 @@ pub fn summarise_method(
         terminated_fraction: term as f64 / all.max(1) as f64,
         mean_steps_last: stat(&steps).mean,
         wall_s: trials.iter().flat_map(|t| t.iter().map(|r| r.wall_s)).sum(),
+        final_median: median(&finals),
+        stuck_trials: trials.iter().filter(|t| is_stuck(t, last_n)).count(),
+        trial_finals: finals,
     }
 }
 
@@ -472,6 +549,9 @@ mod tests {
             basis_size: 3,
             rmse: None,
             wall_s: 0.0,
+            value_p10: None,
+            value_p90: None,
+            unknown_share: None,
         }
     }
 
@@ -528,6 +608,9 @@ mod tests {
             terminated_fraction: 1.0,
             mean_steps_last: 1.0,
             wall_s: 0.0,
+            final_median: m,
+            stuck_trials: 0,
+            trial_finals: vec![m],
         };
         let mut ms = BTreeMap::new();
         ms.insert("a".to_string(), mk(-10.0, -12.0, -8.0));

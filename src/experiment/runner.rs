@@ -1,8 +1,10 @@
 //! Seeded parallel trials.
 //!
 //! Each (method, trial) pair is one job. Its agent and environment streams derive
-//! from `(seed, experiment, method label, trial)` with [`derive_seed`] (roles
-//! `"agent"` and `"env"`), so results do not depend on the number of threads.
+//! from `(seed, experiment, trial)` with [`derive_seed`] (roles `"agent"` and
+//! `"env"`): common random numbers, so trial t of every method meets the same
+//! starts and noise and methods compare pairwise; results do not depend on the
+//! number of threads.
 //! Jobs run on a local rayon pool of `jobs` threads; each writes its records to
 //! `trials/<label>.<trial>.csv` (temporary name, then rename) as it finishes, and
 //! `episodes.csv` is assembled from those files in (method order, trial, episode)
@@ -130,14 +132,11 @@ fn run_trial(
     tick: &(dyn Fn() + Sync),
 ) -> Result<TrialOutput, String> {
     let label = entry.label();
-    let env_seed = derive_seed(
-        seed,
-        &[exp_id.into(), label.into(), trial.into(), "env".into()],
-    );
-    let agent_seed = derive_seed(
-        seed,
-        &[exp_id.into(), label.into(), trial.into(), "agent".into()],
-    );
+    // Common random numbers: trial t of every method sees the same environment
+    // stream (starts, noise) and the same agent stream, so methods are compared
+    // pairwise on equal terms (the label is not part of the seed).
+    let env_seed = derive_seed(seed, &[exp_id.into(), trial.into(), "env".into()]);
+    let agent_seed = derive_seed(seed, &[exp_id.into(), trial.into(), "agent".into()]);
     let mut env = (setup.make_env)(env_seed)?;
     let mut agent = (setup.make_agent)(entry, env.bounds(), env.num_actions(), agent_seed)?;
     let cap = env.time_limit().unwrap_or(100_000);
@@ -180,6 +179,7 @@ fn run_trial(
                 ));
             }
         }
+        let diag = agent.diagnostics();
         records.push(EpisodeRecord {
             method: label.to_string(),
             trial,
@@ -187,9 +187,12 @@ fn run_trial(
             ret,
             steps,
             terminated,
-            basis_size: agent.diagnostics().basis_size,
+            basis_size: diag.basis_size,
             rmse,
             wall_s: t0.elapsed().as_secs_f64(),
+            value_p10: diag.value_p10,
+            value_p90: diag.value_p90,
+            unknown_share: diag.unknown_share,
         });
         tick();
     }

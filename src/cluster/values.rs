@@ -1,0 +1,352 @@
+//! Cluster values by a sparse solve of the cluster Bellman equation (Eq. 21):
+//! `solver = "values"`.
+//!
+//! Eq. 21 over the clusters is `H v = R̄` (Eq. 22's H, `v_j = Q(j)`); the weights of
+//! Eq. 24 only serve to read `v` out through the kernels. This solver keeps `v`
+//! itself, and a readout on `v` (`docs/method.md` §4.3) replaces Eq. 25. H is very
+//! sparse (a row has as many entries as observed successors, 1–2 on the paper's
+//! domains) and per step only one row of H and one entry of R̄ change (the
+//! departing cluster's), or a new cluster joins with an empty row. So `v` is kept
+//! by **prioritized sweeping** (Moore & Atkeson 1993) on the residual:
+//!
+//! - the residual `r = R̄ − H v` is kept explicitly; a backup of cluster j sets
+//!   `v_j += r_j / H_jj` (a Gauss–Seidel step), zeroes `r_j` and adds
+//!   `−H_ij · Δ` to the residual of every predecessor i of j (clusters with an
+//!   observed transition i → j);
+//! - clusters whose `|r_j|` exceeds `τ = tolerance · max_j |R̄_j|` wait in a
+//!   first-in first-out work list (each at most once), and are backed up until
+//!   every `|r_j| ≤ τ`. (A priority heap — largest residual first — needed fewer
+//!   backups but cost ~10× more per backup; measured on Mountain Car, the work
+//!   list is faster per step.)
+//! - every `check_every` solves the residual is recomputed from H, R̄ and v
+//!   (O(k + nnz)), so the rounding of the incremental updates does not pile up.
+//!
+//! **Exploration bonus** (optional, `bonus = b > 0`): R̄ is replaced by
+//! `R̄_j + b · t̄_j / √n_j` (t̄_j the mean segment length, n_j the departures), the
+//! MBIE-EB bonus of Strehl & Littman (2008) per step of a segment. A cluster left
+//! rarely looks better than its data says; in a set of clusters the agent keeps
+//! circling, n_j grows and the values sink below those of the clusters at the
+//! edge of what was visited, so the greedy policy heads there. `b = 0` is Eq. 21.
+//!
+//! **Error bound.** With γ < 1 every segment lasts ≥ 1 step, so the off-diagonal
+//! row sums of `I − H` are ≤ γ: H is strictly row diagonally dominant and
+//! `‖v − H⁻¹R̄‖_∞ ≤ ‖r‖_∞ / (1 − γ)`. At convergence that is `τ / (1 − γ)`,
+//! i.e. a relative error of `tolerance` against the value scale `‖R̄‖_∞/(1−γ)`.
+//!
+//! **γ = 1.** A set of clusters seen only in episodes that timed out never
+//! reaches ⊥: H is singular on it and `H v = R̄` has no solution when its rewards
+//! are negative. Sweeping then never converges; each solve stops after
+//! `max_backups` backups (counted in [`ValueStats::capped`]) and the values of such
+//! a set keep falling from step to step, as value iteration's would. The residual
+//! in the diagnostics says so. γ < 1 (the control default, 0.99) has no such set.
+//!
+//! [`dense_values`] is an honest dense solve of the same system (faer LU), for tests.
+
+use super::model::ClusterModel;
+use faer::linalg::solvers::Solve;
+use faer::Mat;
+use std::collections::VecDeque;
+
+/// Counters and the quality of the last solve.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ValueStats {
+    pub solves: u64,
+    /// Backups in all.
+    pub backups: u64,
+    /// Backups of the last solve.
+    pub last_backups: u64,
+    /// Solves stopped by `max_backups` with work left.
+    pub capped: u64,
+    /// `‖R̄ − Hv‖_∞ / ‖R̄‖_∞` after the last solve (as kept; exact after a check).
+    pub residual: f64,
+}
+
+/// The cluster values `v` with `H v = R̄`, kept by prioritized sweeping.
+#[derive(Debug, Clone)]
+pub struct ClusterValues {
+    tolerance: f64,
+    max_backups: usize,
+    check_every: usize,
+    v: Vec<f64>,
+    /// `r = R̄ − H v`.
+    r: Vec<f64>,
+    rbar: Vec<f64>,
+    /// `H_jj` (1 minus the self-loop's `P γ^t̄`).
+    diag: Vec<f64>,
+    /// Off-diagonal entries of row j of H, `(column, H_j,col)` (negative).
+    rows: Vec<Vec<(usize, f64)>>,
+    /// Predecessors of j: `(i, H_ij)` for the rows i with an entry in column j.
+    preds: Vec<Vec<(usize, f64)>>,
+    /// Clusters whose residual may exceed τ, each at most once.
+    work: VecDeque<usize>,
+    queued: Vec<bool>,
+    /// Largest |R̄_j| seen (the scale of τ).
+    rbar_scale: f64,
+    bonus: f64,
+    since_check: usize,
+    stats: ValueStats,
+    hbuf: Vec<(usize, f64)>,
+}
+
+impl ClusterValues {
+    /// `tolerance` relative to `max |R̄|`; at most `max_backups` backups per solve;
+    /// an exact residual every `check_every` solves; the exploration `bonus` b (0: none).
+    pub fn new(tolerance: f64, max_backups: usize, check_every: usize, bonus: f64) -> Self {
+        ClusterValues {
+            tolerance,
+            max_backups: max_backups.max(1),
+            check_every: check_every.max(1),
+            v: Vec::new(),
+            r: Vec::new(),
+            rbar: Vec::new(),
+            diag: Vec::new(),
+            rows: Vec::new(),
+            preds: Vec::new(),
+            work: VecDeque::new(),
+            queued: Vec::new(),
+            rbar_scale: 0.0,
+            bonus,
+            since_check: 0,
+            stats: ValueStats::default(),
+            hbuf: Vec::new(),
+        }
+    }
+
+    /// Number of clusters.
+    pub fn len(&self) -> usize {
+        self.v.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.v.is_empty()
+    }
+    /// `R̄` as solved (with the exploration bonus, if any).
+    pub fn rbar(&self) -> &[f64] {
+        &self.rbar
+    }
+    /// The cluster values `v` (Eq. 21) as of the last solve.
+    pub fn values(&self) -> &[f64] {
+        &self.v
+    }
+    pub fn stats(&self) -> &ValueStats {
+        &self.stats
+    }
+    /// The threshold τ on every `|r_j|` at which a solve stops.
+    pub fn threshold(&self) -> f64 {
+        self.tolerance * self.rbar_scale
+    }
+
+    /// A new cluster: an empty row (`H_jj = 1`), `R̄ = 0`, value 0.
+    pub fn grow(&mut self) {
+        self.v.push(0.0);
+        self.r.push(0.0);
+        self.rbar.push(0.0);
+        self.diag.push(1.0);
+        self.rows.push(Vec::new());
+        self.preds.push(Vec::new());
+        self.queued.push(false);
+    }
+
+    /// Cluster `p`'s departures changed: its row of H and R̄(p) from the model.
+    pub fn h_row_changed(&mut self, p: usize, model: &ClusterModel) {
+        let mut buf = std::mem::take(&mut self.hbuf);
+        model.h_row(p, &mut buf);
+        debug_assert_eq!(buf[0].0, p);
+        // predecessor lists: p's coefficient in every column of its new row,
+        // dropped from columns that left the row
+        for &(c, h) in &buf[1..] {
+            match self.preds[c].iter_mut().find(|e| e.0 == p) {
+                Some(e) => e.1 = h,
+                None => self.preds[c].push((p, h)),
+            }
+        }
+        for &(o, _) in &self.rows[p] {
+            if !buf[1..].iter().any(|&(c, _)| c == o) {
+                self.preds[o].retain(|e| e.0 != p);
+            }
+        }
+        self.diag[p] = buf[0].1;
+        self.rows[p].clear();
+        self.rows[p].extend_from_slice(&buf[1..]);
+        self.hbuf = buf;
+        self.rbar[p] = model.rbar(p);
+        if self.bonus > 0.0 && model.n(p) > 0 {
+            self.rbar[p] += self.bonus * model.mean_duration(p) / (model.n(p) as f64).sqrt();
+        }
+        self.rbar_scale = self.rbar_scale.max(self.rbar[p].abs());
+        self.r[p] = self.row_residual(p);
+        self.push(p);
+    }
+
+    fn row_residual(&self, j: usize) -> f64 {
+        let hv: f64 = self.rows[j].iter().map(|&(c, h)| h * self.v[c]).sum();
+        self.rbar[j] - self.diag[j] * self.v[j] - hv
+    }
+
+    fn push(&mut self, j: usize) {
+        if !self.queued[j] && self.r[j].abs() > self.threshold() {
+            self.queued[j] = true;
+            self.work.push_back(j);
+        }
+    }
+
+    /// Backs up until every `|r_j| ≤ τ` (or `max_backups`). Returns false if a
+    /// value is not finite.
+    pub fn solve(&mut self) -> bool {
+        self.stats.solves += 1;
+        self.since_check += 1;
+        if self.since_check >= self.check_every {
+            self.since_check = 0;
+            self.refresh_residual();
+        }
+        let tau = self.threshold();
+        let mut backups = 0usize;
+        while let Some(&j) = self.work.front() {
+            if backups >= self.max_backups {
+                self.stats.capped += 1;
+                break; // j stays queued for the next solve
+            }
+            self.work.pop_front();
+            self.queued[j] = false;
+            if self.r[j].abs() <= tau {
+                continue;
+            }
+            backups += 1;
+            let delta = self.r[j] / self.diag[j];
+            self.v[j] += delta;
+            self.r[j] = 0.0;
+            for &(i, h) in &self.preds[j] {
+                let ri = self.r[i] - h * delta;
+                self.r[i] = ri;
+                if !self.queued[i] && ri.abs() > tau {
+                    self.queued[i] = true;
+                    self.work.push_back(i);
+                }
+            }
+        }
+        self.stats.backups += backups as u64;
+        self.stats.last_backups = backups as u64;
+        let rmax = self.r.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+        self.stats.residual = if self.rbar_scale > 0.0 {
+            rmax / self.rbar_scale
+        } else {
+            rmax
+        };
+        self.v.iter().all(|x| x.is_finite())
+    }
+
+    /// Recomputes `r = R̄ − H v` exactly and requeues what exceeds τ.
+    fn refresh_residual(&mut self) {
+        for j in 0..self.v.len() {
+            self.r[j] = self.row_residual(j);
+            self.push(j);
+        }
+    }
+
+    /// `‖R̄ − Hv‖_∞ / ‖R̄‖_∞` recomputed from H, R̄ and v (O(k + nnz), on demand).
+    pub fn exact_residual(&self) -> f64 {
+        let rmax = (0..self.v.len()).fold(0.0f64, |a, j| a.max(self.row_residual(j).abs()));
+        if self.rbar_scale > 0.0 {
+            rmax / self.rbar_scale
+        } else {
+            rmax
+        }
+    }
+}
+
+/// `v = H⁻¹ R̄` by a fresh dense solve (faer LU) from the model alone.
+pub fn dense_values(model: &ClusterModel) -> Vec<f64> {
+    let k = model.len();
+    let mut h = Mat::<f64>::zeros(k, k);
+    let mut rhs = Mat::<f64>::zeros(k, 1);
+    let mut row = Vec::new();
+    for i in 0..k {
+        model.h_row(i, &mut row);
+        for &(c, x) in &row {
+            h[(i, c)] += x;
+        }
+        rhs[(i, 0)] = model.rbar(i);
+    }
+    h.partial_piv_lu().solve_in_place(&mut rhs);
+    (0..k).map(|i| rhs[(i, 0)]).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cluster::model::Next;
+
+    /// A 3-cluster chain 0 → 1 → 2 → ⊥ with rewards −1 per step, one step per
+    /// segment: v = (−(1+γ+γ²), −(1+γ), −1).
+    #[test]
+    fn chain_values_match_the_closed_form() {
+        let gamma = 0.9;
+        let mut m = ClusterModel::new(gamma, false);
+        let mut cv = ClusterValues::new(1e-12, 10_000, 4, 0.0);
+        for _ in 0..3 {
+            m.add_cluster();
+            cv.grow();
+        }
+        for _ in 0..3 {
+            m.begin_episode(0);
+            for (next, from) in [
+                (Next::Cluster(1), 0),
+                (Next::Cluster(2), 1),
+                (Next::Terminal, 2),
+            ] {
+                assert_eq!(m.step(-1.0, next), Some(from));
+                cv.h_row_changed(from, &m);
+                assert!(cv.solve());
+            }
+        }
+        let v = cv.values();
+        let want = [-(1.0 + gamma + gamma * gamma), -(1.0 + gamma), -1.0];
+        for j in 0..3 {
+            assert!((v[j] - want[j]).abs() < 1e-11, "{v:?} vs {want:?}");
+        }
+        assert!(cv.exact_residual() < 1e-11);
+    }
+
+    /// A self-loop (every-step transitions) is folded into the diagonal:
+    /// v = r / (1 − γ p) for a cluster that stays with probability p.
+    #[test]
+    fn self_loops_fold_into_the_diagonal() {
+        let gamma = 0.95;
+        let mut m = ClusterModel::new(gamma, true);
+        let mut cv = ClusterValues::new(1e-13, 10_000, 1, 0.0);
+        m.add_cluster();
+        cv.grow();
+        m.begin_episode(0);
+        // 3 self-loops, then the end: P(stay) = 3/4
+        for _ in 0..3 {
+            m.step(-2.0, Next::Cluster(0));
+            cv.h_row_changed(0, &m);
+            cv.solve();
+        }
+        m.step(-2.0, Next::Terminal);
+        cv.h_row_changed(0, &m);
+        cv.solve();
+        let want = -2.0 / (1.0 - gamma * 0.75);
+        assert!((cv.values()[0] - want).abs() < 1e-12, "{}", cv.values()[0]);
+        assert!((dense_values(&m)[0] - want).abs() < 1e-12);
+    }
+
+    /// γ = 1 with a closed set that never ends: the solve stops at the cap.
+    #[test]
+    fn singular_sets_at_gamma_one_hit_the_backup_cap() {
+        let mut m = ClusterModel::new(1.0, false);
+        let mut cv = ClusterValues::new(1e-10, 50, 4, 0.0);
+        for _ in 0..2 {
+            m.add_cluster();
+            cv.grow();
+        }
+        m.begin_episode(0);
+        for t in 0..10 {
+            let (from, to) = if t % 2 == 0 { (0, 1) } else { (1, 0) };
+            assert_eq!(m.step(-1.0, Next::Cluster(to)), Some(from));
+            cv.h_row_changed(from, &m);
+            assert!(cv.solve());
+        }
+        assert!(cv.stats().capped > 0);
+        assert!(cv.values()[0] < -20.0, "{:?}", cv.values());
+    }
+}

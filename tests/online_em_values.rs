@@ -1,0 +1,234 @@
+//! `solver = "values"`: the cluster values of Eq. 21 by prioritized sweeping,
+//! against a dense solve of the same `H v = R̄` at every step of real runs; and the
+//! readouts on the values (normalised, optimistic).
+
+use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, Readout};
+use emrl::agent::Agent;
+use emrl::cluster::evaluation::Solver;
+use emrl::cluster::values::dense_values;
+use emrl::env::mountain_car::{MountainCar, MountainCarParams};
+use emrl::env::puddle_world::{PuddleWorld, PuddleWorldParams};
+use emrl::env::{Bounds, Environment};
+
+fn values_params(readout: Readout, tol: f64) -> OnlineEmParams {
+    OnlineEmParams {
+        solver: Solver::Values,
+        readout,
+        value_tolerance: tol,
+        ..OnlineEmParams::default()
+    }
+}
+
+/// Runs `steps` steps and, after every one, compares v with a dense LU solve of the
+/// model's H and R̄. Returns the worst relative difference and the clusters.
+fn check_against_dense(
+    env: &mut dyn Environment,
+    p: &OnlineEmParams,
+    steps: usize,
+) -> (f64, usize) {
+    let mut agent = OnlineEmAgent::new(p, env.bounds(), env.num_actions(), 3).unwrap();
+    let gamma = p.gamma;
+    let mut worst: f64 = 0.0;
+    let mut t = 0;
+    let mut episode = 0;
+    while t < steps {
+        let obs = env.reset(Some(episode));
+        episode += 1;
+        let mut a = agent.begin_episode(&obs).unwrap();
+        loop {
+            let o = env.step(a).unwrap();
+            t += 1;
+            let trunc = o.truncated || t % 400 == 0;
+            let next = agent
+                .step(o.reward, &o.observation, o.terminated, trunc)
+                .unwrap();
+            let l = agent.learner();
+            let v = l.values.as_ref().unwrap();
+            assert_eq!(v.stats().capped, 0, "step {t}: a solve hit max_backups");
+            let dense = dense_values(&l.model);
+            // the documented bound: ‖v − H⁻¹R̄‖_∞ ≤ τ / (1 − γ), τ = tolerance · max|R̄|
+            let bound = v.threshold() / (1.0 - gamma);
+            let vscale = dense.iter().fold(1e-300f64, |m, x| m.max(x.abs()));
+            for (x, y) in v.values().iter().zip(&dense) {
+                assert!(
+                    (x - y).abs() <= bound * 1.0001 + 1e-12 * vscale,
+                    "step {t}: |{x} − {y}| above the bound {bound}; exact residual {} tau {}",
+                    v.exact_residual() * v.threshold() / p.value_tolerance,
+                    v.threshold()
+                );
+                worst = worst.max((x - y).abs() / vscale);
+            }
+            match next {
+                Some(n) if !trunc => a = n,
+                _ => break,
+            }
+            if t >= steps {
+                break;
+            }
+        }
+    }
+    (worst, agent.num_clusters())
+}
+
+#[test]
+fn values_agree_with_a_dense_solve_at_every_step_on_mountain_car() {
+    let mut env = MountainCar::new(&MountainCarParams::default()).unwrap();
+    let (worst, k) = check_against_dense(&mut env, &values_params(Readout::Normalised, 1e-9), 1500);
+    assert!(k > 30, "{k} clusters");
+    assert!(worst <= 2e-8, "worst relative difference {worst:e}");
+}
+
+#[test]
+fn values_agree_with_a_dense_solve_at_every_step_on_puddle_world() {
+    let mut env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
+    let p = OnlineEmParams {
+        bonus: 0.5,
+        ..values_params(Readout::Optimistic, 1e-9)
+    };
+    // with the bonus, the dense solve is of H v = R̄ + bonus: checked through rbar()
+    let mut agent = OnlineEmAgent::new(&p, env.bounds(), env.num_actions(), 4).unwrap();
+    let mut obs = env.reset(Some(1));
+    let mut a = agent.begin_episode(&obs).unwrap();
+    for t in 0..1200 {
+        let o = env.step(a).unwrap();
+        let end = o.terminated || o.truncated || t % 300 == 299;
+        let next = agent
+            .step(o.reward, &o.observation, o.terminated, end && !o.terminated)
+            .unwrap();
+        let l = agent.learner();
+        let v = l.values.as_ref().unwrap();
+        for j in 0..l.model.len() {
+            let n = l.model.n(j);
+            let want = if n == 0 {
+                0.0
+            } else {
+                l.model.rbar(j) + 0.5 * l.model.mean_duration(j) / (n as f64).sqrt()
+            };
+            assert!((v.rbar()[j] - want).abs() <= 1e-12 * want.abs().max(1.0));
+        }
+        // residual of the bonus system, from the model's rows
+        let mut row = Vec::new();
+        for j in 0..l.model.len() {
+            l.model.h_row(j, &mut row);
+            let hv: f64 = row.iter().map(|&(c, h)| h * v.values()[c]).sum();
+            assert!(
+                (v.rbar()[j] - hv).abs() <= 1.0001 * v.threshold() + 1e-13,
+                "step {t}, row {j}: residual {}",
+                v.rbar()[j] - hv
+            );
+        }
+        match next {
+            Some(n) if !end => a = n,
+            _ => {
+                obs = env.reset(None);
+                a = agent.begin_episode(&obs).unwrap();
+            }
+        }
+    }
+    // and without the bonus, the dense comparison
+    let mut env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
+    let (worst, k) = check_against_dense(&mut env, &values_params(Readout::Optimistic, 1e-8), 1200);
+    assert!(k > 30, "{k} clusters");
+    assert!(worst <= 2e-7, "worst relative difference {worst:e}");
+}
+
+/// A 1-D toy: states in [0, 10], 2 actions; every episode walks right from 0 with
+/// action 0 and ends at the goal, reward −1 per step.
+fn toy_agent(readout: Readout, known: f64, v_opt: f64) -> OnlineEmAgent {
+    let p = OnlineEmParams {
+        known_count: known,
+        optimistic_value: v_opt,
+        epsilon: emrl::schedule::Geometric::constant(0.0),
+        ..values_params(readout, 1e-12)
+    };
+    let mut agent = OnlineEmAgent::new(&p, &Bounds::new(vec![0.0], vec![10.0]), 2, 0).unwrap();
+    for _ in 0..3 {
+        agent.begin_episode(&[0.0]).unwrap();
+        for i in 1..=6 {
+            let s = [f64::from(i)];
+            agent.step(-1.0, &s, i == 6, false).unwrap();
+        }
+    }
+    agent
+}
+
+/// The optimistic readout's closed form: `Q(s, a) = (Σ_j c_ja v_j + max(0, m − W_a) V_opt)
+/// / max(W_a, m)` with `c_ja = g_j(s) min(n_ja, m)`, `W_a = Σ_j c_ja`.
+#[test]
+fn optimistic_readout_has_its_closed_form() {
+    let (m, v_opt) = (4.0, -2.5);
+    let agent = toy_agent(Readout::Optimistic, m, v_opt);
+    let mix = &agent.learner().mixture;
+    let v = agent.cluster_values();
+    assert!(mix.len() >= 3, "{} clusters", mix.len());
+    let mut q = [0.0; 2];
+    for s in [0.0, 1.5, 3.0, 5.5, 9.0] {
+        agent.q_values(&[s], &mut q);
+        for a in 0..2 {
+            let (mut num, mut w) = (0.0, 0.0);
+            for j in 0..mix.len() {
+                let c = mix.gauss_kernel(&[s], j) * mix.counts(j)[a].min(m);
+                num += c * v[j];
+                w += c;
+            }
+            let want = (num + (m - w).max(0.0) * v_opt) / w.max(m);
+            assert!(
+                (q[a] - want).abs() <= 1e-12 * want.abs().max(1.0),
+                "s {s}, a {a}"
+            );
+        }
+    }
+    // far from every cluster: exactly V_opt
+    agent.q_values(&[1e6], &mut q);
+    assert_eq!(q, [v_opt, v_opt]);
+}
+
+/// Both readouts on values stay within the range of the values (and V_opt).
+#[test]
+fn readouts_on_values_are_bounded_by_the_cluster_values() {
+    for (readout, v_opt) in [
+        (Readout::Normalised, 0.0),
+        (Readout::Optimistic, 0.0),
+        (Readout::Optimistic, -7.0),
+    ] {
+        let agent = toy_agent(readout, 3.0, v_opt);
+        let v = agent.cluster_values();
+        let lo = v.iter().cloned().fold(f64::INFINITY, f64::min).min(v_opt);
+        let hi = v
+            .iter()
+            .cloned()
+            .fold(f64::NEG_INFINITY, f64::max)
+            .max(v_opt);
+        let hi = if readout == Readout::Normalised {
+            hi.max(0.0)
+        } else {
+            hi
+        };
+        let mut q = [0.0; 2];
+        for i in 0..=100 {
+            let s = f64::from(i) * 0.1;
+            agent.q_values(&[s], &mut q);
+            for x in q {
+                assert!(
+                    x >= lo - 1e-9 && x <= hi + 1e-9,
+                    "{readout:?}: Q {x} outside [{lo}, {hi}]"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_kernel_readout_needs_the_weights_of_eq_24() {
+    let p = values_params(Readout::Kernel, 1e-6);
+    let e = OnlineEmAgent::new(&p, &Bounds::new(vec![0.0], vec![1.0]), 2, 0).unwrap_err();
+    assert_eq!(e.field, "readout");
+    let p = OnlineEmParams {
+        solver: Solver::Incremental,
+        readout: Readout::Kernel,
+        bonus: 1.0,
+        ..OnlineEmParams::default()
+    };
+    let e = OnlineEmAgent::new(&p, &Bounds::new(vec![0.0], vec![1.0]), 2, 0).unwrap_err();
+    assert_eq!(e.field, "bonus");
+}
