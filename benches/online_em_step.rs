@@ -89,7 +89,7 @@ fn warmed(stream: &Stream, k: usize, actions: usize) -> (OnlineEmAgent, usize) {
         sigma0: PerDim::All(floor),
         floor: PerDim::All(floor),
         max_clusters: Some(k),
-        ..OnlineEmParams::default()
+        ..OnlineEmParams::paper()
     };
     let env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
     let mut agent = OnlineEmAgent::new(&p, env.bounds(), actions, 1).unwrap();

@@ -17,7 +17,7 @@ fn main() {
         Box::new(MountainCar::new(&MountainCarParams::default()).unwrap())
     };
     let mut agent = OnlineEmAgent::new(
-        &OnlineEmParams::default(),
+        &OnlineEmParams::paper(),
         env.bounds(),
         env.num_actions(),
         seed,

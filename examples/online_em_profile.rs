@@ -26,7 +26,7 @@ fn main() {
         sigma0: PerDim::All(floor),
         floor: PerDim::All(floor),
         max_clusters: Some(k),
-        ..OnlineEmParams::default()
+        ..OnlineEmParams::paper()
     };
     let mut env = PuddleWorld::new(&PuddleWorldParams {
         time_limit: 400,

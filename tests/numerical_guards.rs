@@ -17,7 +17,7 @@ fn bounds() -> Bounds {
 fn agents(num_actions: usize) -> Vec<Box<dyn Agent>> {
     let b = bounds();
     let mut v: Vec<Box<dyn Agent>> = vec![
-        Box::new(OnlineEmAgent::new(&OnlineEmParams::default(), &b, num_actions, 1).unwrap()),
+        Box::new(OnlineEmAgent::new(&OnlineEmParams::paper(), &b, num_actions, 1).unwrap()),
         Box::new(
             OnlineLspiAgent::new(
                 &OnlineLspiParams {
@@ -247,7 +247,7 @@ fn online_em_counts_a_singular_system_and_stays_finite() {
     );
     assert!(agent.value(&[1.5]).is_finite());
     // A well-posed run (the default parameters, episodes that terminate) is not counted.
-    let mut agent = OnlineEmAgent::new(&OnlineEmParams::default(), &bounds(), 1, 0).unwrap();
+    let mut agent = OnlineEmAgent::new(&OnlineEmParams::paper(), &bounds(), 1, 0).unwrap();
     for _ in 0..3 {
         agent.begin_episode(&[2.5]).unwrap();
         agent.step(-1.0, &[1.5], false, false).unwrap();
@@ -267,7 +267,7 @@ fn a_loaded_agent_stops_on_non_finite_input_too() {
     use emrl::env::DomainSpec;
     let domain = DomainSpec::from_table("puddle-world", &toml::Table::new()).unwrap();
     let mut env = domain.build().unwrap();
-    let mut agent = OnlineEmAgent::new(&OnlineEmParams::default(), env.bounds(), 4, 0).unwrap();
+    let mut agent = OnlineEmAgent::new(&OnlineEmParams::paper(), env.bounds(), 4, 0).unwrap();
     run_episode(&mut agent, env.as_mut(), Some(0), 200).unwrap();
     let saved = SavedAgent::new(
         &agent,

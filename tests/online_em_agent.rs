@@ -90,13 +90,8 @@ fn dense_check<'a>(
 #[test]
 fn puddle_world_weights_match_a_dense_solve_at_every_step() {
     let mut env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
-    let mut agent = OnlineEmAgent::new(
-        &OnlineEmParams::default(),
-        env.bounds(),
-        env.num_actions(),
-        5,
-    )
-    .unwrap();
+    let mut agent =
+        OnlineEmAgent::new(&OnlineEmParams::paper(), env.bounds(), env.num_actions(), 5).unwrap();
     let (mut worst, mut worst_cond) = (0.0, 0.0);
     run(
         &mut env,
@@ -121,7 +116,7 @@ fn chain_eval_params(n: usize) -> OnlineEmParams {
         floor: PerDim::All(0.05),
         max_clusters: Some(n),
         gamma: 1.0,
-        ..OnlineEmParams::default()
+        ..OnlineEmParams::paper()
     }
 }
 
@@ -203,7 +198,7 @@ fn chain_13_control_greedy_policy_becomes_optimal() {
             sigma0: PerDim::All(0.05),
             floor: PerDim::All(0.05),
             max_clusters: Some(2 * n),
-            ..OnlineEmParams::default()
+            ..OnlineEmParams::paper()
         };
         let mut agent = OnlineEmAgent::new(&p, env.bounds(), 2, seed).unwrap();
         let returns = run(&mut env, &mut agent, 1500, seed, |_, _| {});
@@ -254,7 +249,7 @@ fn random_mountain_car(episodes: u64, seed: u64) -> f64 {
 fn mountain_car_run(seed: u64, episodes: usize) -> (Vec<f64>, usize) {
     let mut env = MountainCar::new(&MountainCarParams::default()).unwrap();
     let mut agent = OnlineEmAgent::new(
-        &OnlineEmParams::default(),
+        &OnlineEmParams::paper(),
         env.bounds(),
         env.num_actions(),
         seed,

@@ -154,8 +154,29 @@ pub struct OnlineEmParams {
     pub check_every: usize,
 }
 
+/// The named parameter sets of `preset = "…"` in an experiment file's online-em table.
+pub const PRESETS: &[&str] = &["default", "paper"];
+
 impl Default for OnlineEmParams {
+    /// The reliable learner (`docs/method.md` §5.1): the cluster values of Eq. 21 by
+    /// the sparse solver, the optimistic readout and the exploration bonus b = 1 —
+    /// chosen over the paper's rule by the 30-trial paired comparisons
+    /// `compare-exploration-mountain-car` and `-puddle`.
     fn default() -> Self {
+        OnlineEmParams {
+            solver: Solver::Values,
+            readout: Readout::Optimistic,
+            bonus: 1.0,
+            ..OnlineEmParams::paper()
+        }
+    }
+}
+
+impl OnlineEmParams {
+    /// The paper as printed (`preset = "paper"`): Eq. 24's weights recomputed every
+    /// step (incremental solver), Eq. 25's kernel readout, exploration by ε-greedy
+    /// and the optimism of Q ≈ 0 far from the clusters only.
+    pub fn paper() -> Self {
         OnlineEmParams {
             k_min: 0.7,
             xi: 0.9,
@@ -187,6 +208,34 @@ impl Default for OnlineEmParams {
             bonus: 0.0,
             check_every: 4,
         }
+    }
+
+    /// Parses an online-em table: `preset = "default" | "paper"` (default: "default")
+    /// chooses the base, every other key overrides it. Errors name the key.
+    pub fn from_table(table: &toml::Table) -> Result<OnlineEmParams, String> {
+        let mut t = table.clone();
+        let base = match t.remove("preset") {
+            None => OnlineEmParams::default(),
+            Some(toml::Value::String(p)) if p == "default" => OnlineEmParams::default(),
+            Some(toml::Value::String(p)) if p == "paper" => OnlineEmParams::paper(),
+            Some(other) => {
+                return Err(format!(
+                    "preset: found {other}, expected one of {}",
+                    PRESETS
+                        .iter()
+                        .map(|p| format!("\"{p}\""))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ))
+            }
+        };
+        let mut full = toml::Table::try_from(&base).map_err(|e| e.to_string())?;
+        for (k, v) in t {
+            full.insert(k, v);
+        }
+        toml::Value::Table(full)
+            .try_into()
+            .map_err(|e: toml::de::Error| e.to_string().trim().to_string())
     }
 }
 
@@ -902,7 +951,7 @@ mod tests {
     fn normalised_readout_is_the_kernel_weighted_average_of_the_cluster_values() {
         let p = OnlineEmParams {
             readout: Readout::Normalised,
-            ..OnlineEmParams::default()
+            ..OnlineEmParams::paper()
         };
         let mut a = OnlineEmAgent::new(&p, &unit_box(), 3, 5).unwrap();
         let mut rng = rng_from_seed(9);

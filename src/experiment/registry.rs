@@ -52,7 +52,8 @@ pub fn build_agent(
             ))
         }
         "online-em" => {
-            let p: OnlineEmParams = params(method, table)?;
+            let p = OnlineEmParams::from_table(table)
+                .map_err(|e| format!("[methods.params] of '{method}': {e}"))?;
             Ok(Box::new(
                 OnlineEmAgent::new(&p, bounds, num_actions, seed)
                     .map_err(|e| format!("[methods.params] of 'online-em': {e}"))?,

@@ -334,12 +334,21 @@ pub fn shipped() -> &'static [(&'static str, &'static str)] {
         "sweep-lspi-width-mountain-car",
         "compare-readout-puddle",
         "compare-readout-mountain-car",
+        "compare-exploration-puddle",
+        "compare-exploration-mountain-car",
     )
 }
 
-/// The ids `reproduce all` runs, in order (the figures, the sweeps, the comparisons).
+/// The ids `reproduce all` runs, in order: the figures and the LSPI width sweeps.
+/// The `compare-*` experiments (the evidence behind online-EM's defaults) are
+/// shipped too and run by id (`emrl reproduce compare-exploration-mountain-car`):
+/// with their Eq. 24 variants at the figures' scale they alone take ~15 minutes.
 pub fn all_ids() -> Vec<&'static str> {
-    shipped().iter().map(|(id, _)| *id).collect()
+    shipped()
+        .iter()
+        .map(|(id, _)| *id)
+        .filter(|id| !id.starts_with("compare-"))
+        .collect()
 }
 
 /// The shipped experiment `id`, parsed.
