@@ -105,7 +105,7 @@ impl Measure {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MethodEntry {
-    /// The method's name: `random`, `online-em`, `lstd`, `online-lspi`.
+    /// The method's name: `random`, `online-em`, `lstd`, `online-lspi`, `sarsa-lambda`.
     pub method: String,
     /// The name in results (defaults to `method`); unique within the experiment.
     #[serde(default)]
@@ -336,13 +336,15 @@ pub fn shipped() -> &'static [(&'static str, &'static str)] {
         "compare-readout-mountain-car",
         "compare-exploration-puddle",
         "compare-exploration-mountain-car",
+        "validate-sarsa-mountain-car",
     )
 }
 
-/// The ids `reproduce all` runs, in order: the figures and the LSPI width sweeps.
-/// The `compare-*` experiments (the evidence behind online-EM's defaults) are
-/// shipped too and run by id (`emrl reproduce compare-exploration-mountain-car`):
-/// with their Eq. 24 variants at the figures' scale they alone take ~15 minutes.
+/// The ids `reproduce all` runs, in order: the figures, the LSPI width sweeps and the
+/// Sarsa(λ) validation. The `compare-*` experiments (the evidence behind online-EM's
+/// defaults) are shipped too and run by id (`emrl reproduce
+/// compare-exploration-mountain-car`): with their Eq. 24 variants at the figures'
+/// scale they alone take ~15 minutes.
 pub fn all_ids() -> Vec<&'static str> {
     shipped()
         .iter()
