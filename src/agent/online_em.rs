@@ -159,14 +159,14 @@ pub const PRESETS: &[&str] = &["default", "paper"];
 
 impl Default for OnlineEmParams {
     /// The reliable learner (`docs/method.md` §5.1): the cluster values of Eq. 21 by
-    /// the sparse solver, the optimistic readout and the exploration bonus b = 1 —
+    /// the sparse solver, the optimistic readout and the exploration bonus b = 3 —
     /// chosen over the paper's rule by the 30-trial paired comparisons
     /// `compare-exploration-mountain-car` and `-puddle`.
     fn default() -> Self {
         OnlineEmParams {
             solver: Solver::Values,
             readout: Readout::Optimistic,
-            bonus: 1.0,
+            bonus: 3.0,
             ..OnlineEmParams::paper()
         }
     }
