@@ -645,11 +645,11 @@ mod tests {
         let text = std::fs::read_to_string(&p).unwrap();
         assert!(
             text.starts_with(
-                "method,trial,episode,return,steps,terminated,basis_size,rmse,wall_s\n"
+                "method,trial,episode,return,steps,terminated,basis_size,rmse,wall_s,value_p10,value_p90,unknown_share\n"
             ),
             "{text}"
         );
-        assert!(text.contains("m,0,1,-3.5,1,true,3,,0.0"), "{text}");
+        assert!(text.contains("m,0,1,-3.5,1,true,3,,0.0,,,"), "{text}");
         assert_eq!(read_records(&p).unwrap(), r);
     }
 }
