@@ -415,6 +415,7 @@ impl Agent for SarsaLambdaAgent {
             max_abs_q: Some(self.max_abs_q),
             ill_conditioned_solves: 0,
             total_steps: self.total_steps,
+            ..Diagnostics::default()
         }
     }
 
