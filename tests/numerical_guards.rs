@@ -227,7 +227,7 @@ fn online_em_counts_a_singular_system_and_stays_finite() {
         sigma0: PerDim::All(10.0),
         floor: PerDim::All(10.0),
         k_min: 0.01,
-        ..Default::default()
+        ..OnlineEmParams::paper()
     };
     let mut agent = OnlineEmAgent::new(&p, &bounds(), 1, 0).unwrap();
     agent.begin_episode(&[1.0]).unwrap();
@@ -245,6 +245,27 @@ fn online_em_counts_a_singular_system_and_stays_finite() {
         "{:?}",
         agent.weights()
     );
+    assert!(agent.value(&[1.5]).is_finite());
+    // The values solver meets the same singular row (H_jj = 0): it skips the
+    // backup, counts it and stays finite.
+    let p = OnlineEmParams {
+        gamma: 1.0,
+        transitions: Transitions::EveryStep,
+        sigma0: PerDim::All(10.0),
+        floor: PerDim::All(10.0),
+        k_min: 0.01,
+        ..OnlineEmParams::default()
+    };
+    let mut agent = OnlineEmAgent::new(&p, &bounds(), 1, 0).unwrap();
+    agent.begin_episode(&[1.0]).unwrap();
+    for i in 0..20 {
+        agent
+            .step(-1.0, &[1.0 + 0.05 * i as f64], false, false)
+            .unwrap();
+    }
+    let d = agent.diagnostics();
+    assert!(d.ill_conditioned_solves > 0, "{d:?}");
+    assert!(agent.cluster_values().iter().all(|v| v.is_finite()));
     assert!(agent.value(&[1.5]).is_finite());
     // A well-posed run (the default parameters, episodes that terminate) is not counted.
     let mut agent = OnlineEmAgent::new(&OnlineEmParams::paper(), &bounds(), 1, 0).unwrap();
@@ -271,7 +292,7 @@ fn a_loaded_agent_stops_on_non_finite_input_too() {
     run_episode(&mut agent, env.as_mut(), Some(0), 200).unwrap();
     let saved = SavedAgent::new(
         &agent,
-        toml::Table::new(),
+        toml::from_str("preset = \"paper\"").unwrap(),
         domain,
         None,
         TrainingInfo {

@@ -15,6 +15,7 @@ fn values_params(readout: Readout, tol: f64) -> OnlineEmParams {
         solver: Solver::Values,
         readout,
         value_tolerance: tol,
+        bonus: 0.0,
         ..OnlineEmParams::default()
     }
 }

@@ -857,7 +857,11 @@ impl Agent for OnlineEmAgent {
 
     fn diagnostics(&self) -> Diagnostics {
         let (solves, residual, ill) = match &self.learner.values {
-            Some(v) => (v.stats().solves, v.stats().residual, v.stats().capped),
+            Some(v) => (
+                v.stats().solves,
+                v.stats().residual,
+                v.stats().capped + v.stats().singular_rows,
+            ),
             None => {
                 let st = self.learner.eval.stats();
                 (st.solves, st.residual, st.ill_conditioned)

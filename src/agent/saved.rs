@@ -449,16 +449,8 @@ impl SavedAgent {
         let q = match &self.state {
             LearnedState::Clusters(c) => {
                 let b = bounds(&c.bounds_low, &c.bounds_high)?;
-                let params: OnlineEmParams = toml::Value::Table(self.params.clone())
-                    .try_into()
-                    .map_err(|e| {
-                        field(
-                            file,
-                            "params",
-                            e.to_string().trim(),
-                            "the parameters of online-em",
-                        )
-                    })?;
+                let params = OnlineEmParams::from_table(&self.params)
+                    .map_err(|e| field(file, "params", e, "the parameters of online-em"))?;
                 let checked = params
                     .check(&b, c.num_actions)
                     .map_err(|e| field(file, &format!("params.{}", e.field), e.found, e.allowed))?;

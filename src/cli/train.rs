@@ -108,6 +108,15 @@ pub fn run(args: TrainArgs) -> Result<()> {
         returns.push(r.ret);
     }
     let d = agent.diagnostics();
+    // online-em's table is saved resolved (preset and defaults written out), so a
+    // later change of the defaults does not change what a saved file means
+    let params = if args.method == "online-em" {
+        let p = emrl::agent::online_em::OnlineEmParams::from_table(&params)
+            .map_err(|e| anyhow::anyhow!("--param: {e}"))?;
+        toml::Table::try_from(&p)?
+    } else {
+        params
+    };
     let saved = SavedAgent::new(
         agent.as_ref(),
         params,

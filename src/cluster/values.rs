@@ -47,6 +47,9 @@ use faer::linalg::solvers::Solve;
 use faer::Mat;
 use std::collections::VecDeque;
 
+/// `H_jj` at or below which a row is singular (a pure self-loop at γ = 1).
+const SINGULAR_DIAGONAL: f64 = 1e-12;
+
 /// Counters and the quality of the last solve.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ValueStats {
@@ -57,6 +60,8 @@ pub struct ValueStats {
     pub last_backups: u64,
     /// Solves stopped by `max_backups` with work left.
     pub capped: u64,
+    /// Backups skipped because `H_jj ≈ 0` (γ = 1, a cluster that only loops on itself).
+    pub singular_rows: u64,
     /// `‖R̄ − Hv‖_∞ / ‖R̄‖_∞` after the last solve (as kept; exact after a check).
     pub residual: f64,
 }
@@ -208,6 +213,12 @@ impl ClusterValues {
             self.work.pop_front();
             self.queued[j] = false;
             if self.r[j].abs() <= tau {
+                continue;
+            }
+            if self.diag[j] <= SINGULAR_DIAGONAL {
+                // γ = 1 and j only loops on itself: `v_j = R̄_j + v_j` has no
+                // solution. Leave v_j, count it, and keep the rest of the solve.
+                self.stats.singular_rows += 1;
                 continue;
             }
             backups += 1;

@@ -30,17 +30,15 @@ pub struct EpisodeRecord {
     pub basis_size: usize,
     /// RMSE of V after the episode, where the experiment measures it.
     pub rmse: Option<f64>,
-    /// Wall time of the episode in seconds.
-    pub wall_s: f64,
     /// Online-EM's lock-in diagnostics after the episode: the 10th / 90th
     /// percentiles of the cluster values, and the share of greedy choices that
     /// took an unknown action (optimistic readout). Empty for other methods.
-    #[serde(default)]
     pub value_p10: Option<f64>,
-    #[serde(default)]
     pub value_p90: Option<f64>,
-    #[serde(default)]
     pub unknown_share: Option<f64>,
+    /// Wall time of the episode in seconds (the last column: the only one that
+    /// differs between runs).
+    pub wall_s: f64,
 }
 
 /// Writes records as CSV to `path` via a temporary file and a rename.
@@ -657,11 +655,11 @@ mod tests {
         let text = std::fs::read_to_string(&p).unwrap();
         assert!(
             text.starts_with(
-                "method,trial,episode,return,steps,terminated,basis_size,rmse,wall_s,value_p10,value_p90,unknown_share\n"
+                "method,trial,episode,return,steps,terminated,basis_size,rmse,value_p10,value_p90,unknown_share,wall_s\n"
             ),
             "{text}"
         );
-        assert!(text.contains("m,0,1,-3.5,1,true,3,,0.0,,,"), "{text}");
+        assert!(text.contains("m,0,1,-3.5,1,true,3,,,,,0.0"), "{text}");
         assert_eq!(read_records(&p).unwrap(), r);
     }
 }
