@@ -1,7 +1,9 @@
 //! Time per step of the online-EM agent (`OnlineEmAgent::step`) on a recorded
 //! Puddle World stream, at k ≈ 100 and k ≈ 400 clusters, with 4 and 8 actions,
-//! for the incremental solve of Eq. 24 (exact, every step) and for a dense
-//! re-solve at every step, so that the ratio is measured in one run.
+//! for the incremental solve of Eq. 24 (exact, every step), for a dense
+//! re-solve at every step, and for the values solver of Eq. 21 (`solver =
+//! "values"`: the default, with the optimistic readout and the bonus, and
+//! without the bonus), so that the ratios are measured in one run.
 //!
 //! The stream (observations, rewards, ends) is recorded once from the uniformly
 //! random policy; the agent's own action choices are clustered but do not steer
@@ -83,13 +85,18 @@ impl Replay<'_> {
     }
 }
 
-fn warmed(stream: &Stream, k: usize, actions: usize) -> (OnlineEmAgent, usize) {
+fn warmed(
+    stream: &Stream,
+    k: usize,
+    actions: usize,
+    base: OnlineEmParams,
+) -> (OnlineEmAgent, usize) {
     let floor = if k <= 100 { 0.1 } else { 0.05 };
     let p = OnlineEmParams {
         sigma0: PerDim::All(floor),
         floor: PerDim::All(floor),
         max_clusters: Some(k),
-        ..OnlineEmParams::paper()
+        ..base
     };
     let env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
     let mut agent = OnlineEmAgent::new(&p, env.bounds(), actions, 1).unwrap();
@@ -115,15 +122,23 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("online_em_step");
     group.warm_up_time(Duration::from_secs(1));
     for &(k, actions) in &[(100usize, 4usize), (100, 8), (400, 4), (400, 8)] {
-        let (warm, pos) = warmed(&stream, k, actions);
-        for solver in [Solver::Incremental, Solver::Dense] {
-            let mut agent = warm.clone();
-            agent.set_solver(solver);
-            let name = match solver {
-                Solver::Incremental => "incremental",
-                Solver::Dense => "dense",
+        let (warm, pos) = warmed(&stream, k, actions, OnlineEmParams::paper());
+        let (warm_values, pos_values) = warmed(&stream, k, actions, OnlineEmParams::default());
+        let no_bonus = OnlineEmParams {
+            bonus: 0.0,
+            ..OnlineEmParams::default()
+        };
+        let (warm_values0, pos_values0) = warmed(&stream, k, actions, no_bonus);
+        for name in ["incremental", "dense", "values", "values-nobonus"] {
+            let (mut agent, pos) = match name {
+                "values" => (warm_values.clone(), pos_values),
+                "values-nobonus" => (warm_values0.clone(), pos_values0),
+                _ => (warm.clone(), pos),
             };
-            if solver == Solver::Dense {
+            if name == "dense" {
+                agent.set_solver(Solver::Dense);
+            }
+            if name == "dense" {
                 group
                     .sample_size(10)
                     .measurement_time(Duration::from_secs(8));
@@ -156,6 +171,14 @@ fn bench(c: &mut Criterion) {
                     dt
                 })
             });
+            if let Some(v) = &agent.learner().values {
+                eprintln!(
+                    "  [{name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve in all, {} capped",
+                    v.stats().backups as f64 / v.stats().solves.max(1) as f64,
+                    v.stats().capped
+                );
+                continue;
+            }
             let after = *agent.learner().eval.stats();
             eprintln!(
                 "  [{name} k{k}_a{actions}] measured {steps} steps: solves {}, refactors {}, refinements {}, rejected {}",

@@ -77,7 +77,7 @@ fn run_writes_results_independent_of_jobs() {
     assert_eq!(e1.lines().count(), 1 + 2 * 3 * 8);
     assert_eq!(
         e1.lines().next().unwrap(),
-        "method,trial,episode,return,steps,terminated,basis_size,rmse,wall_s"
+        "method,trial,episode,return,steps,terminated,basis_size,rmse,value_p10,value_p90,unknown_share,wall_s"
     );
     // LSTD's basis is the 13 RBFs; every row has an RMSE.
     assert!(e1

@@ -188,8 +188,9 @@ fn results_do_not_depend_on_jobs_and_files_are_complete() {
     assert_eq!(keys, want);
     // Random agents give Q = 0, so the RMSE against V = -2 at one state is exactly 2.
     assert!(recs.iter().all(|r| r.rmse == Some(2.0)));
-    // Labels a and b share the method but not their streams.
-    assert_ne!(
+    // Common random numbers: labels a and b (the same method and parameters) meet the
+    // same trial streams, so their records agree trial by trial.
+    assert_eq!(
         recs[..24].iter().map(|r| r.ret).collect::<Vec<_>>(),
         recs[24..].iter().map(|r| r.ret).collect::<Vec<_>>()
     );
