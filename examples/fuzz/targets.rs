@@ -17,6 +17,13 @@
 //!   maybe a random `set_state`, and random steps.
 //! * `set`: arbitrary `KEY=VALUE` strings through `settings_table`, then as
 //!   `domains`.
+//! * `experiments`: a shipped experiment file with mutated lines (values replaced
+//!   by random numbers, strings and tables, lines dropped, duplicated or cut)
+//!   through `ExperimentSpec::parse` and `registry::validate`; a file that passes
+//!   builds every method's agent on its domain and runs a few steps.
+//! * `saved`: a saved agent of each method (trained briefly once) as JSON with
+//!   mutated values or bytes through `SavedAgent::from_json`; a file that loads
+//!   plays a short episode with its greedy policy.
 
 #![allow(dead_code)]
 
@@ -27,7 +34,7 @@ use emrl::env::{DomainSpec, Environment, ENV_NAMES};
 use emrl::seed::Rng;
 use rand::Rng as _;
 
-pub const TARGETS: &[&str] = &["yaml", "maps", "domains", "set"];
+pub const TARGETS: &[&str] = &["yaml", "maps", "domains", "set", "experiments", "saved"];
 
 /// A small good map: 12 × 10 cells of 0.5 m, free inside a black border, a block.
 pub fn good_pgm() -> Vec<u8> {
@@ -56,6 +63,8 @@ pub struct Fuzz {
     pub steps: u64,
     /// Rejections by kind (the error's variant, and the field for field errors).
     pub rejected: std::collections::BTreeMap<String, u64>,
+    /// Valid saved agents to mutate (built on first use).
+    saved_agents: Vec<String>,
 }
 
 impl Fuzz {
@@ -72,6 +81,7 @@ impl Fuzz {
             built: 0,
             steps: 0,
             rejected: Default::default(),
+            saved_agents: Vec::new(),
         }
     }
 
@@ -99,6 +109,8 @@ impl Fuzz {
             "maps" => self.maps(rng),
             "domains" => self.domains(rng),
             "set" => self.set(rng),
+            "experiments" => self.experiments(rng),
+            "saved" => self.saved(rng),
             other => panic!("unknown target {other}"),
         }
     }
@@ -214,6 +226,245 @@ impl Fuzz {
                 .unwrap_or_else(|e| panic!("{spec:?} parsed but does not build: {e}"));
             self.built += 1;
             self.steps += exercise(env.as_mut(), rng);
+        }
+    }
+}
+
+impl Fuzz {
+    // ---------- (e) mutated experiment files ----------
+
+    fn experiments(&mut self, rng: &mut Rng) {
+        let shipped = emrl::experiment::spec::shipped();
+        let (_, text) = choose(rng, shipped);
+        let text = mutated_lines(rng, text);
+        let spec = match emrl::experiment::spec::ExperimentSpec::parse("fuzz.toml", &text) {
+            Ok(s) => s,
+            Err(e) => return one_line_or_toml(&e.to_string()),
+        };
+        let setup = match emrl::experiment::registry::validate(&spec, "fuzz.toml") {
+            Ok(s) => s,
+            Err(e) => return one_line_or_toml(&e.to_string()),
+        };
+        self.accepted += 1;
+        let mut env = match (setup.make_env)(rng.gen()) {
+            Ok(e) => e,
+            Err(_) => return,
+        };
+        self.built += 1;
+        for entry in &spec.methods {
+            if let Ok(mut agent) =
+                (setup.make_agent)(entry, env.bounds(), env.num_actions(), rng.gen())
+            {
+                self.steps += play(agent.as_mut(), env.as_mut(), rng.gen_range(1..30));
+            }
+        }
+    }
+
+    // ---------- (f) mutated saved agents ----------
+
+    fn saved(&mut self, rng: &mut Rng) {
+        if self.saved_agents.is_empty() {
+            self.saved_agents = saved_agent_texts();
+        }
+        let text = choose(rng, &self.saved_agents).clone();
+        let text = if rng.gen_bool(0.7) {
+            mutated_json(rng, &text)
+        } else {
+            let mut b = text.into_bytes();
+            for _ in 0..rng.gen_range(1..6) {
+                if b.is_empty() {
+                    break;
+                }
+                let i = rng.gen_range(0..b.len());
+                match rng.gen_range(0..3) {
+                    0 => b[i] = rng.gen(),
+                    1 => {
+                        b.remove(i);
+                    }
+                    _ => b.truncate(i),
+                }
+            }
+            String::from_utf8_lossy(&b).into_owned()
+        };
+        match emrl::agent::saved::SavedAgent::from_json("fuzz.json", &text) {
+            Ok(saved) => {
+                self.accepted += 1;
+                let mut policy = saved.policy_agent().expect("a loaded agent rebuilds");
+                if let Ok(mut env) = saved.build_env(rng.gen()) {
+                    self.built += 1;
+                    self.steps += play(&mut policy, env.as_mut(), 20);
+                }
+            }
+            Err(e) => one_line(&e.to_string()),
+        }
+    }
+}
+
+const WORDS: &[&str] = &[
+    "online-em", "paper", "default", "values", "optimistic", "normalised", "kernel", "dense",
+    "incremental", "mountain-car", "puddle-world", "robot-nav", "boyan-chain", "s1", "", "x",
+    "return", "rmse", "final", "mean", "winner", "soft", "gymnasium", "rl-glue", "nan",
+];
+
+/// TOML parse errors quote the offending line over several lines; every other
+/// error is one line.
+fn one_line_or_toml(msg: &str) {
+    if !msg.contains("TOML parse error") && !msg.contains(" --> ") && !msg.contains("\n  |") {
+        one_line(msg);
+    }
+}
+
+/// Plays up to `steps` steps of `agent` on `env`; every Q value must be finite.
+fn play(agent: &mut dyn emrl::agent::Agent, env: &mut dyn Environment, steps: u64) -> u64 {
+    let obs = env.reset(None);
+    let Ok(mut a) = agent.begin_episode(&obs) else {
+        return 0;
+    };
+    let mut q = vec![0.0; agent.num_actions()];
+    for t in 0..steps {
+        let Ok(o) = env.step(a) else { return t };
+        agent.q_values(&o.observation, &mut q);
+        assert!(q.iter().all(|x| x.is_finite()), "non-finite Q {q:?}");
+        match agent.step(o.reward, &o.observation, o.terminated, o.truncated) {
+            Ok(Some(n)) => a = n,
+            _ => return t + 1,
+        }
+    }
+    steps
+}
+
+/// A file's lines with a few mutated: a value replaced, a line dropped,
+/// duplicated or cut, a stray key added.
+pub fn mutated_lines(rng: &mut Rng, text: &str) -> String {
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    for _ in 0..rng.gen_range(1..4) {
+        if lines.is_empty() {
+            break;
+        }
+        let i = rng.gen_range(0..lines.len());
+        match rng.gen_range(0..6) {
+            0 | 1 => {
+                if let Some(eq) = lines[i].find(" = ") {
+                    let key = lines[i][..eq].to_string();
+                    lines[i] = format!("{key} = {}", toml_value(rng));
+                }
+            }
+            2 => {
+                lines.remove(i);
+            }
+            3 => {
+                let l = lines[i].clone();
+                lines.insert(i, l);
+            }
+            4 => {
+                let cut = rng.gen_range(0..=lines[i].len());
+                let cut = (0..=cut).rev().find(|&c| lines[i].is_char_boundary(c)).unwrap_or(0);
+                lines[i].truncate(cut);
+            }
+            _ => lines.insert(i, format!("{} = {}", choose(rng, WORDS), toml_value(rng))),
+        }
+    }
+    lines.join("\n")
+}
+
+fn toml_value(rng: &mut Rng) -> String {
+    match rng.gen_range(0..7) {
+        0 => format!("{:?}", pick_f64(rng)).replace("NaN", "nan").replace("inf", "inf"),
+        1 => pick_i64(rng).to_string(),
+        2 => format!("\"{}\"", choose(rng, WORDS)),
+        3 => "true".into(),
+        4 => format!("[{}, {}]", rng.gen_range(0..300), rng.gen_range(0..300)),
+        5 => format!("{{ initial = {:?}, decay = {:?} }}", pick_f64(rng), pick_f64(rng))
+            .replace("NaN", "nan"),
+        _ => rng.gen_range(0..100_000).to_string(),
+    }
+}
+
+/// Saved agents of every saveable method, trained for a few hundred steps.
+fn saved_agent_texts() -> Vec<String> {
+    use emrl::agent::saved::{run_episode, SavedAgent, TrainingInfo};
+    let mut out = Vec::new();
+    for (env_name, method, params) in [
+        ("puddle-world", "online-em", ""),
+        ("mountain-car", "online-em", "preset = \"paper\""),
+        ("puddle-world", "online-lspi", ""),
+        ("mountain-car", "sarsa-lambda", ""),
+        ("boyan-chain", "lstd", ""),
+        ("robot-nav", "online-em", ""),
+    ] {
+        let domain = DomainSpec::from_table(env_name, &toml::Table::new()).expect("a domain");
+        let mut env = domain.build().expect("it builds");
+        let table: toml::Table = toml::from_str(params).expect("params");
+        let mut agent = emrl::experiment::registry::build_agent(
+            method,
+            &table,
+            env.bounds(),
+            env.num_actions(),
+            3,
+        )
+        .expect("an agent");
+        for e in 0..3 {
+            run_episode(agent.as_mut(), env.as_mut(), Some(e), 150).expect("an episode");
+        }
+        let saved = SavedAgent::new(
+            agent.as_ref(),
+            table,
+            domain,
+            None,
+            TrainingInfo {
+                episodes: 3,
+                seed: 3,
+                total_steps: 450,
+            },
+        )
+        .expect("saveable");
+        out.push(saved.to_json());
+    }
+    out
+}
+
+/// JSON text with a few values replaced (numbers by odd numbers, arrays shortened,
+/// strings swapped, keys dropped).
+pub fn mutated_json(rng: &mut Rng, text: &str) -> String {
+    let mut v: serde_json::Value = serde_json::from_str(text).expect("valid JSON");
+    for _ in 0..rng.gen_range(1..4) {
+        mutate_value(rng, &mut v, 0);
+    }
+    serde_json::to_string(&v).expect("serializes")
+}
+
+fn mutate_value(rng: &mut Rng, v: &mut serde_json::Value, depth: u32) {
+    use serde_json::Value;
+    match v {
+        Value::Object(m) if !m.is_empty() && (depth < 6 && rng.gen_bool(0.85)) => {
+            let keys: Vec<String> = m.keys().cloned().collect();
+            let k = choose(rng, &keys).clone();
+            if rng.gen_bool(0.05) {
+                m.remove(&k);
+            } else {
+                mutate_value(rng, m.get_mut(&k).expect("present"), depth + 1);
+            }
+        }
+        Value::Array(a) if !a.is_empty() && (depth < 6 && rng.gen_bool(0.85)) => {
+            if rng.gen_bool(0.1) {
+                let n = rng.gen_range(0..a.len());
+                a.truncate(n);
+            } else {
+                let i = rng.gen_range(0..a.len());
+                mutate_value(rng, &mut a[i], depth + 1);
+            }
+        }
+        _ => {
+            *v = match rng.gen_range(0..6) {
+                0 | 1 => {
+                    let x = pick_f64(rng);
+                    serde_json::Number::from_f64(x).map_or(Value::Null, Value::Number)
+                }
+                2 => Value::from(pick_i64(rng)),
+                3 => Value::from(choose(rng, WORDS).to_string()),
+                4 => Value::from(-v.as_f64().unwrap_or(1.0)),
+                _ => Value::Null,
+            }
         }
     }
 }
