@@ -50,6 +50,16 @@ fn fuzz_domain_tables_small() {
 }
 
 #[test]
+fn fuzz_mutated_experiment_files_small() {
+    assert_eq!(run("experiments", 400), vec![]);
+}
+
+#[test]
+fn fuzz_mutated_saved_agents_small() {
+    assert_eq!(run("saved", 300), vec![]);
+}
+
+#[test]
 fn fuzz_set_strings_small() {
     assert_eq!(run("set", 1000), vec![]);
 }

@@ -117,3 +117,34 @@ fn trials_episodes_and_policy_grids_beyond_the_limits_are_refused() {
         &["policy_map.grid", "found [100000, 100000]", "2..=500"],
     );
 }
+
+/// Found by the `experiments` fuzz target: a huge chain and a huge Woodbury rank
+/// aborted with an allocation failure; a wrong type gave a two-line message.
+#[test]
+fn fuzz_found_sizes_and_messages_are_refused_in_one_line() {
+    refused(
+        &CHAIN.replace("n = 13", "n = 100000000000"),
+        &[],
+        &["n", "at most 1000000 states"],
+    );
+    refused(
+        &PUDDLE_LSPI
+            .replace("counts = [200]", "counts = [4]")
+            .replace(
+                "[methods.params.rbf]",
+                "[methods.params]\nrefresh_rank = 1000000000\n[methods.params.rbf]",
+            ),
+        &[],
+        &["refresh_rank", "at most 4096"],
+    );
+    let (ok, err, _) = run(&PUDDLE_LSPI.replace("counts = [200]", "counts = 7"), &[]);
+    assert!(!ok);
+    let line = err
+        .lines()
+        .find(|l| l.contains("invalid type"))
+        .unwrap_or("");
+    assert!(
+        line.contains("counts"),
+        "the key is not on the error's line: {err}"
+    );
+}

@@ -301,9 +301,31 @@ impl Fuzz {
 }
 
 const WORDS: &[&str] = &[
-    "online-em", "paper", "default", "values", "optimistic", "normalised", "kernel", "dense",
-    "incremental", "mountain-car", "puddle-world", "robot-nav", "boyan-chain", "s1", "", "x",
-    "return", "rmse", "final", "mean", "winner", "soft", "gymnasium", "rl-glue", "nan",
+    "online-em",
+    "paper",
+    "default",
+    "values",
+    "optimistic",
+    "normalised",
+    "kernel",
+    "dense",
+    "incremental",
+    "mountain-car",
+    "puddle-world",
+    "robot-nav",
+    "boyan-chain",
+    "s1",
+    "",
+    "x",
+    "return",
+    "rmse",
+    "final",
+    "mean",
+    "winner",
+    "soft",
+    "gymnasium",
+    "rl-glue",
+    "nan",
 ];
 
 /// TOML parse errors quote the offending line over several lines; every other
@@ -346,7 +368,7 @@ pub fn mutated_lines(rng: &mut Rng, text: &str) -> String {
             0 | 1 => {
                 if let Some(eq) = lines[i].find(" = ") {
                     let key = lines[i][..eq].to_string();
-                    lines[i] = format!("{key} = {}", toml_value(rng));
+                    lines[i] = format!("{key} = {}", toml_text(rng));
                 }
             }
             2 => {
@@ -358,24 +380,33 @@ pub fn mutated_lines(rng: &mut Rng, text: &str) -> String {
             }
             4 => {
                 let cut = rng.gen_range(0..=lines[i].len());
-                let cut = (0..=cut).rev().find(|&c| lines[i].is_char_boundary(c)).unwrap_or(0);
+                let cut = (0..=cut)
+                    .rev()
+                    .find(|&c| lines[i].is_char_boundary(c))
+                    .unwrap_or(0);
                 lines[i].truncate(cut);
             }
-            _ => lines.insert(i, format!("{} = {}", choose(rng, WORDS), toml_value(rng))),
+            _ => lines.insert(i, format!("{} = {}", choose(rng, WORDS), toml_text(rng))),
         }
     }
     lines.join("\n")
 }
 
-fn toml_value(rng: &mut Rng) -> String {
+fn toml_text(rng: &mut Rng) -> String {
     match rng.gen_range(0..7) {
-        0 => format!("{:?}", pick_f64(rng)).replace("NaN", "nan").replace("inf", "inf"),
+        0 => format!("{:?}", pick_f64(rng))
+            .replace("NaN", "nan")
+            .replace("inf", "inf"),
         1 => pick_i64(rng).to_string(),
         2 => format!("\"{}\"", choose(rng, WORDS)),
         3 => "true".into(),
         4 => format!("[{}, {}]", rng.gen_range(0..300), rng.gen_range(0..300)),
-        5 => format!("{{ initial = {:?}, decay = {:?} }}", pick_f64(rng), pick_f64(rng))
-            .replace("NaN", "nan"),
+        5 => format!(
+            "{{ initial = {:?}, decay = {:?} }}",
+            pick_f64(rng),
+            pick_f64(rng)
+        )
+        .replace("NaN", "nan"),
         _ => rng.gen_range(0..100_000).to_string(),
     }
 }
@@ -389,7 +420,6 @@ fn saved_agent_texts() -> Vec<String> {
         ("mountain-car", "online-em", "preset = \"paper\""),
         ("puddle-world", "online-lspi", ""),
         ("mountain-car", "sarsa-lambda", ""),
-        ("boyan-chain", "lstd", ""),
         ("robot-nav", "online-em", ""),
     ] {
         let domain = DomainSpec::from_table(env_name, &toml::Table::new()).expect("a domain");

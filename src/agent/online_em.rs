@@ -235,7 +235,7 @@ impl OnlineEmParams {
         }
         toml::Value::Table(full)
             .try_into()
-            .map_err(|e: toml::de::Error| e.to_string().trim().to_string())
+            .map_err(|e: toml::de::Error| crate::params::one_line(&e))
     }
 }
 

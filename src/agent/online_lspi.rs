@@ -120,6 +120,10 @@ fn default_epsilon() -> Geometric {
 fn default_true() -> bool {
     true
 }
+/// The largest Woodbury rank between refreshes (`refresh_rank` rounded up to a
+/// multiple of `update_every`): its buffers are n × rank and rank × rank.
+pub const MAX_WOODBURY_RANK: usize = 4096;
+
 fn default_refresh_rank() -> usize {
     100
 }
@@ -240,6 +244,22 @@ impl OnlineLspiAgent {
         let update_every = check_at_least("update_every", params.update_every, 1)?;
         let epsilon = params.epsilon.check("epsilon")?;
         let refresh_rank = check_at_least("refresh_rank", params.refresh_rank, 1)?;
+        // the Woodbury buffers are n × cap and cap × cap, cap = refresh_rank rounded
+        // up to a multiple of update_every
+        if params.solver == LspiSolver::Woodbury
+            && refresh_rank
+                .div_ceil(update_every)
+                .saturating_mul(update_every)
+                > MAX_WOODBURY_RANK
+        {
+            return Err(ParamError::new(
+                "refresh_rank",
+                format!("{refresh_rank} (with update_every = {update_every})"),
+                format!(
+                    "refresh_rank rounded up to a multiple of update_every at most {MAX_WOODBURY_RANK} (the Woodbury buffers are n x that), or solver = \"dense\""
+                ),
+            ));
+        }
         let tol = check_positive("residual_tolerance", params.residual_tolerance)?;
         let n = grid.num_features();
         crate::features::rbf::check_dense_features(&grid)?;

@@ -34,10 +34,20 @@ impl Default for BoyanChainParams {
     }
 }
 
+/// The longest chain: its true and optimal values are tables of `n + 1` entries.
+pub const MAX_STATES: usize = 1_000_000;
+
 impl BoyanChainParams {
-    /// Validates the parameters: `n ≥ 3`, `time_limit ≥ 1`.
+    /// Validates the parameters: `3 ≤ n ≤` [`MAX_STATES`], `time_limit ≥ 1`.
     pub fn check(&self) -> Result<BoyanChainParams, ParamError> {
         check_at_least("n", self.n, 3)?;
+        if self.n > MAX_STATES {
+            return Err(ParamError::new(
+                "n",
+                self.n,
+                format!("at most {MAX_STATES} states (value tables of n + 1 entries are built)"),
+            ));
+        }
         check_at_least("time_limit", self.time_limit, 1)?;
         Ok(self.clone())
     }

@@ -29,7 +29,12 @@ pub const METHODS: &[&str] = &["random", "online-em", "lstd", "online-lspi", "sa
 fn params<P: DeserializeOwned>(method: &str, table: &toml::Table) -> Result<P, String> {
     toml::Value::Table(table.clone())
         .try_into::<P>()
-        .map_err(|e| format!("[methods.params] of '{method}': {}", e.to_string().trim()))
+        .map_err(|e| {
+            format!(
+                "[methods.params] of '{method}': {}",
+                crate::params::one_line(&e)
+            )
+        })
 }
 
 /// Builds the agent `method` with `params` for an environment with `bounds` and `num_actions`.
@@ -123,9 +128,12 @@ pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError
     let domain = if env_name == "robot-nav" {
         let mut rest = spec.domain.clone();
         rest.remove("env");
-        let p: RobotNavParams = toml::Value::Table(rest)
-            .try_into()
-            .map_err(|e| bad("domain", format!("robot-nav: {}", e.to_string().trim())))?;
+        let p: RobotNavParams = toml::Value::Table(rest).try_into().map_err(|e| {
+            bad(
+                "domain",
+                format!("robot-nav: {}", crate::params::one_line(&e)),
+            )
+        })?;
         let base = std::path::Path::new(file)
             .parent()
             .filter(|d| d.is_dir() && std::path::Path::new(file).is_file());
