@@ -108,6 +108,17 @@ fn levenshtein(a: &str, b: &str) -> usize {
     prev[b.len()]
 }
 
+/// A deserialisation error as one line: toml puts the path of the offending key
+/// ("in `tiles.tiles`") on a line of its own; messages here are one line each.
+pub fn one_line(e: &impl std::fmt::Display) -> String {
+    e.to_string()
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -131,15 +142,4 @@ mod tests {
         );
         assert_eq!(did_you_mean("zzzzzzzz", &["noise", "n"]), None);
     }
-}
-
-/// A deserialisation error as one line: toml puts the path of the offending key
-/// ("in `tiles.tiles`") on a line of its own; messages here are one line each.
-pub fn one_line(e: &impl std::fmt::Display) -> String {
-    e.to_string()
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .collect::<Vec<_>>()
-        .join(" ")
 }

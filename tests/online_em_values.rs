@@ -155,6 +155,7 @@ fn toy_agent(readout: Readout, known: f64, v_opt: f64) -> OnlineEmAgent {
 
 /// The optimistic readout's closed form: `Q(s, a) = (Σ_j c_ja v_j + max(0, m − W_a) V_opt)
 /// / max(W_a, m)` with `c_ja = g_j(s) min(n_ja, m)`, `W_a = Σ_j c_ja`.
+#[allow(clippy::needless_range_loop)] // the sums are written as the formula reads
 #[test]
 fn optimistic_readout_has_its_closed_form() {
     let (m, v_opt) = (4.0, -2.5);

@@ -394,9 +394,7 @@ pub fn mutated_lines(rng: &mut Rng, text: &str) -> String {
 
 fn toml_text(rng: &mut Rng) -> String {
     match rng.gen_range(0..7) {
-        0 => format!("{:?}", pick_f64(rng))
-            .replace("NaN", "nan")
-            .replace("inf", "inf"),
+        0 => format!("{:?}", pick_f64(rng)).replace("NaN", "nan"),
         1 => pick_i64(rng).to_string(),
         2 => format!("\"{}\"", choose(rng, WORDS)),
         3 => "true".into(),
