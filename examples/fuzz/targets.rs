@@ -346,9 +346,14 @@ fn play(agent: &mut dyn emrl::agent::Agent, env: &mut dyn Environment, steps: u6
     for t in 0..steps {
         let Ok(o) = env.step(a) else { return t };
         agent.q_values(&o.observation, &mut q);
-        assert!(q.iter().all(|x| x.is_finite()), "non-finite Q {q:?}");
+        let finite = q.iter().all(|x| x.is_finite());
+        // A parameter set may drive Q out of range (say optimistic_value = 1e308):
+        // the agent must then stop with an error, not act on it.
         match agent.step(o.reward, &o.observation, o.terminated, o.truncated) {
-            Ok(Some(n)) => a = n,
+            Ok(Some(n)) => {
+                assert!(finite, "the agent acted on a non-finite Q {q:?}");
+                a = n
+            }
             _ => return t + 1,
         }
     }
