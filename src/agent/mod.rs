@@ -138,6 +138,24 @@ pub(crate) fn check_observation(
     Ok(())
 }
 
+/// Index of the largest value, ties broken uniformly at random from `rng` (one draw,
+/// only when there is a tie). The greedy choice of every learning agent.
+pub(crate) fn argmax_random_ties(values: &[f64], rng: &mut crate::seed::Rng) -> usize {
+    use rand::Rng as _;
+    let best = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let ties = values.iter().filter(|&&v| v == best).count();
+    let mut pick = if ties > 1 { rng.gen_range(0..ties) } else { 0 };
+    for (a, &v) in values.iter().enumerate() {
+        if v == best {
+            if pick == 0 {
+                return a;
+            }
+            pick -= 1;
+        }
+    }
+    argmax_first(values)
+}
+
 /// Index of the largest value, the first on ties; NaN values are never chosen.
 pub fn argmax_first(values: &[f64]) -> usize {
     let mut best = 0;

@@ -607,24 +607,8 @@ impl OnlineEmAgent {
         let a = if self.num_actions > 1 && self.rng.gen::<f64>() < eps {
             self.rng.gen_range(0..self.num_actions)
         } else {
-            let best = q.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-            self.max_abs_q = self.max_abs_q.max(best.abs());
-            let ties = q.iter().filter(|&&x| x == best).count();
-            let mut pick = if ties > 1 {
-                self.rng.gen_range(0..ties)
-            } else {
-                0
-            };
-            let mut chosen = 0;
-            for (i, &x) in q.iter().enumerate() {
-                if x == best {
-                    if pick == 0 {
-                        chosen = i;
-                        break;
-                    }
-                    pick -= 1;
-                }
-            }
+            let chosen = crate::agent::argmax_random_ties(&q, &mut self.rng);
+            self.max_abs_q = self.max_abs_q.max(q[chosen].abs());
             self.episode_choices += 1;
             if optimistic && self.known[chosen] < self.p.readout.known_count {
                 self.episode_unknown += 1;

@@ -404,23 +404,9 @@ impl OnlineLspiAgent {
         if eps > 0.0 && self.rng.gen::<f64>() < eps {
             return self.rng.gen_range(0..self.num_actions);
         }
-        let best = self.q.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        self.max_abs_q = self.max_abs_q.max(best.abs());
-        let ties = self.q.iter().filter(|v| **v == best).count();
-        let mut pick = if ties > 1 {
-            self.rng.gen_range(0..ties)
-        } else {
-            0
-        };
-        for (a, v) in self.q.iter().enumerate() {
-            if *v == best {
-                if pick == 0 {
-                    return a;
-                }
-                pick -= 1;
-            }
-        }
-        argmax_first(&self.q)
+        let a = crate::agent::argmax_random_ties(&self.q, &mut self.rng);
+        self.max_abs_q = self.max_abs_q.max(self.q[a].abs());
+        a
     }
 
     /// Adds one transition to `M`, `z` and the Woodbury state (u = φ(s,a), v = u − γ φ').

@@ -28,7 +28,7 @@
 //! Non-finite rewards, observations, Q values or TD errors stop the trial with
 //! [`AgentError::NonFinite`] naming the episode and step.
 
-use crate::agent::{argmax_first, Agent, AgentError, Diagnostics};
+use crate::agent::{Agent, AgentError, Diagnostics};
 use crate::env::Bounds;
 use crate::features::{TileCoding, TileCodingParams};
 use crate::params::{check_range, ParamError};
@@ -287,23 +287,9 @@ impl SarsaLambdaAgent {
         if eps > 0.0 && self.rng.gen::<f64>() < eps {
             return Ok(self.rng.gen_range(0..self.num_actions));
         }
-        let best = self.q.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        self.max_abs_q = self.max_abs_q.max(best.abs());
-        let ties = self.q.iter().filter(|v| **v == best).count();
-        let mut pick = if ties > 1 {
-            self.rng.gen_range(0..ties)
-        } else {
-            0
-        };
-        for (a, v) in self.q.iter().enumerate() {
-            if *v == best {
-                if pick == 0 {
-                    return Ok(a);
-                }
-                pick -= 1;
-            }
-        }
-        Ok(argmax_first(&self.q))
+        let a = crate::agent::argmax_random_ties(&self.q, &mut self.rng);
+        self.max_abs_q = self.max_abs_q.max(self.q[a].abs());
+        Ok(a)
     }
 }
 
