@@ -61,6 +61,7 @@ impl Environment for Corridor {
             reward: -1.0,
             terminated,
             truncated,
+            success: terminated,
         })
     }
 

@@ -62,6 +62,7 @@ impl Environment for Walk {
             reward: if terminated { 0.0 } else { -1.0 },
             terminated,
             truncated: false,
+            success: terminated,
         })
     }
     fn num_actions(&self) -> usize {

@@ -1,4 +1,4 @@
-//! The on-line mixture (method.md §1–2): invariants after thousands of random
+//! The on-line mixture (`docs/method.md` §1–2): invariants after thousands of random
 //! samples, the creation rule at the K_min boundary, the new cluster's Σ and ρ,
 //! M = 1, and kernels / Φ entries against hand-computed values.
 

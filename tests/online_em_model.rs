@@ -1,4 +1,4 @@
-//! The cluster transition model (method.md §3) on a hand-made trajectory, and
+//! The cluster transition model (`docs/method.md` §3) on a hand-made trajectory, and
 //! Eq. 21's solution through Eq. 24 against dynamic programming on a small
 //! known semi-MDP built directly as clusters.
 

@@ -1,4 +1,4 @@
-//! The paper's agent (`online-em`, Algorithm 1, `method.md` §5).
+//! The paper's agent (`online-em`, Algorithm 1, `docs/method.md` §5).
 //!
 //! Each step: observe `s'`, choose `a' = argmax_l Q(s', l)` ε-greedily (ties at
 //! random), cluster `x' = (s', a')` (create or update, Eqs. 14–20), update the
@@ -14,6 +14,10 @@ use super::{Agent, AgentError, Diagnostics};
 use crate::cluster::evaluation::{EvalConfig, Solver};
 use crate::cluster::learner::ClusterLearner;
 use crate::cluster::mixture::{MixtureConfig, UpdateMode};
+pub use crate::cluster::readout::{
+    cluster_q, cluster_q_normalised, cluster_q_optimistic, cluster_readout, Readout, ReadoutConfig,
+    MAX_READOUT_ACTIONS,
+};
 use crate::env::Bounds;
 use crate::params::{check_at_least, check_positive, check_range, ParamError};
 use crate::schedule::Geometric;
@@ -50,7 +54,7 @@ impl PerDim {
     }
 }
 
-/// How transitions between clusters are counted (`method.md` §3).
+/// How transitions between clusters are counted (`docs/method.md` §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Transitions {
@@ -58,37 +62,6 @@ pub enum Transitions {
     Segments,
     /// Every step is a transition, self-loops included.
     EveryStep,
-}
-
-/// How Q(s, a) is read out of the clusters (`method.md` §4).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Readout {
-    /// Eq. 25: `Q(s, a) = Σ_j K_j(s, a) w_j` (default; ≈ 0 far from every cluster).
-    Kernel,
-    /// `Q(s, a) = Σ_j K_j(s, a) v_j / Σ_j K_j(s, a)`: a kernel-weighted average
-    /// of the clusters' values (`v` of Eq. 21, or `(Φw)_j` with Eq. 24's solvers),
-    /// so Q stays within their range (0 where every kernel vanishes).
-    Normalised,
-    /// Optimism where the model knows too little, decided per action at the query
-    /// state (after Fitted R-MAX, Jong & Stone 2007): with the known-ness
-    /// `W_a(s) = Σ_j g_j(s) min(n_{j,a}, m)` (state kernels times the clusters'
-    /// action counts of Eq. 20, each saturating at m), `Q(s, a) = (Σ_j g_j(s)
-    /// min(n_{j,a}, m) v_j + max(0, m − W_a) V_opt) / max(W_a, m)`, `m = known_count`,
-    /// `V_opt = optimistic_value`. Known
-    /// actions (`W_a ≥ m`) read the count-weighted average of the values; an
-    /// action tried little near s reads closer to `V_opt`.
-    Optimistic,
-}
-
-/// How the readout turns cluster values into Q (checked).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ReadoutConfig {
-    pub readout: Readout,
-    /// `m` of the optimistic readout.
-    pub known_count: f64,
-    /// `V_opt` of the optimistic readout.
-    pub optimistic_value: f64,
 }
 
 /// Parameters of the online-EM agent (the `[online_em]` table of an experiment file).
@@ -114,7 +87,7 @@ pub struct OnlineEmParams {
     pub update: UpdateMode,
     /// Posterior threshold of the soft and stepwise updates, default 1e-3.
     pub soft_threshold: f64,
-    /// Include π in the E-step (default false, `method.md` §2.1).
+    /// Include π in the E-step (default false, `docs/method.md` §2.1).
     pub estep_uses_pi: bool,
     /// `segments` (default) or `every-step`.
     pub transitions: Transitions,
@@ -632,136 +605,6 @@ impl OnlineEmAgent {
     }
 }
 
-/// Eq. 25 over a mixture and weights: `out[a] = Σ_j exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a} w_j`
-/// for `a < min(num_actions, out.len())`. The trained agent and a loaded
-/// [`SavedPolicy`](super::saved::SavedPolicy) both call this, so their Q values agree exactly.
-pub fn cluster_q(
-    mix: &crate::cluster::mixture::Mixture,
-    w: &[f64],
-    num_actions: usize,
-    s: &[f64],
-    out: &mut [f64],
-) {
-    out.iter_mut().for_each(|x| *x = 0.0);
-    let m = num_actions.min(out.len());
-    for (j, &wj) in w.iter().enumerate().take(mix.len()) {
-        if wj == 0.0 {
-            continue;
-        }
-        let g = mix.gauss_kernel(s, j) * wj;
-        if g == 0.0 {
-            continue;
-        }
-        let rho = mix.rho(j);
-        for a in 0..m {
-            out[a] += g * rho[a];
-        }
-    }
-}
-
-/// The normalised readout (`method.md` §4): `out[a] = Σ_j K_j c_j / Σ_j K_j` with
-/// `K_j = exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a}` and `c_j = (Φw)_j`; 0 where every
-/// `K_j` vanishes. Shared with [`SavedPolicy`](super::saved::SavedPolicy).
-pub fn cluster_q_normalised(
-    mix: &crate::cluster::mixture::Mixture,
-    c: &[f64],
-    num_actions: usize,
-    s: &[f64],
-    out: &mut [f64],
-) {
-    let m = num_actions.min(out.len()).min(MAX_READOUT_ACTIONS);
-    let mut den = [0.0f64; MAX_READOUT_ACTIONS];
-    out.iter_mut().for_each(|x| *x = 0.0);
-    for (j, &cj) in c.iter().enumerate().take(mix.len()) {
-        let g = mix.gauss_kernel(s, j);
-        if g == 0.0 {
-            continue;
-        }
-        let rho = mix.rho(j);
-        for a in 0..m {
-            let k = g * rho[a];
-            out[a] += k * cj;
-            den[a] += k;
-        }
-    }
-    for a in 0..m {
-        out[a] = if den[a] > 0.0 { out[a] / den[a] } else { 0.0 };
-    }
-}
-
-/// The optimistic readout (`Readout::Optimistic`): with `c_{j,a} = g_j(s) min(n_{j,a}, m)`
-/// and `W_a = Σ_j c_{j,a}`, `out[a] = (Σ_j c_{j,a} v_j + max(0, m − W_a) V_opt) / max(W_a, m)`;
-/// `known[a] = W_a` when given. Shared with saved policies.
-#[allow(clippy::too_many_arguments)]
-pub fn cluster_q_optimistic(
-    mix: &crate::cluster::mixture::Mixture,
-    v: &[f64],
-    num_actions: usize,
-    known_count: f64,
-    optimistic_value: f64,
-    s: &[f64],
-    out: &mut [f64],
-    known: Option<&mut [f64]>,
-) {
-    let m = num_actions.min(out.len()).min(MAX_READOUT_ACTIONS);
-    let mut w = [0.0f64; MAX_READOUT_ACTIONS];
-    out.iter_mut().for_each(|x| *x = 0.0);
-    for (j, &vj) in v.iter().enumerate().take(mix.len()) {
-        let g = mix.gauss_kernel(s, j);
-        if g == 0.0 {
-            continue;
-        }
-        let n = mix.counts(j);
-        for a in 0..m {
-            // a cluster's evidence saturates at m: one cluster visited thousands
-            // of times must not make the states far out in its tails known
-            let k = g * n[a].min(known_count);
-            out[a] += k * vj;
-            w[a] += k;
-        }
-    }
-    for a in 0..m {
-        let missing = (known_count - w[a]).max(0.0);
-        out[a] = (out[a] + missing * optimistic_value) / w[a].max(known_count);
-    }
-    if let Some(kn) = known {
-        let n = kn.len().min(m);
-        kn[..n].copy_from_slice(&w[..n]);
-    }
-}
-
-/// Q(s, ·) by any readout: Eq. 25 on the weights `w`, or a readout on the
-/// clusters' values `v`. `known` receives the optimistic readout's `W_a(s)`.
-#[allow(clippy::too_many_arguments)]
-pub fn cluster_readout(
-    mix: &crate::cluster::mixture::Mixture,
-    w: &[f64],
-    v: &[f64],
-    cfg: &ReadoutConfig,
-    num_actions: usize,
-    s: &[f64],
-    out: &mut [f64],
-    known: Option<&mut [f64]>,
-) {
-    match cfg.readout {
-        Readout::Kernel => cluster_q(mix, w, num_actions, s, out),
-        Readout::Normalised => cluster_q_normalised(mix, v, num_actions, s, out),
-        Readout::Optimistic => cluster_q_optimistic(
-            mix,
-            v,
-            num_actions,
-            cfg.known_count,
-            cfg.optimistic_value,
-            s,
-            out,
-            known,
-        ),
-    }
-}
-
-/// Actions the normalised readout supports (its denominators live on the stack).
-pub const MAX_READOUT_ACTIONS: usize = 64;
-
 crate::agent::saved::saved_agent_methods!(OnlineEmAgent, OnlineEmParams, "online-em");
 
 impl Agent for OnlineEmAgent {
@@ -932,7 +775,7 @@ mod tests {
         assert_eq!(bad(|p| p.max_clusters = Some(0)), "max_clusters");
     }
 
-    /// The normalised readout (`method.md` §4) at hand-computed sums: a
+    /// The normalised readout (`docs/method.md` §4) at hand-computed sums: a
     /// kernel-weighted average of the clusters' values `(Φw)_j`, which are Φ's
     /// rows (Eq. 23) times the weights of Eq. 24.
     #[test]

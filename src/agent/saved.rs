@@ -778,8 +778,17 @@ pub struct EpisodeResult {
     pub ret: f64,
     pub steps: usize,
     pub terminated: bool,
-    /// The last reward (to tell a goal from a collision on robot-nav).
-    pub last_reward: f64,
+    /// The episode reached its goal (the last step's `Outcome::success`).
+    pub success: bool,
+}
+
+/// Why an episode could not be run to its end.
+#[derive(Debug, Error)]
+pub enum EpisodeError {
+    #[error(transparent)]
+    Agent(#[from] crate::agent::AgentError),
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
 }
 
 /// Runs one episode of `agent` on `env` (reset with `seed`, or continuing the
@@ -789,28 +798,25 @@ pub fn run_episode(
     env: &mut dyn Environment,
     seed: Option<u64>,
     max_steps: usize,
-) -> Result<EpisodeResult, String> {
+) -> Result<EpisodeResult, EpisodeError> {
     let obs = env.reset(seed);
-    let mut a = agent.begin_episode(&obs).map_err(|e| e.to_string())?;
+    let mut a = agent.begin_episode(&obs)?;
     let mut res = EpisodeResult {
         ret: 0.0,
         steps: 0,
         terminated: false,
-        last_reward: 0.0,
+        success: false,
     };
     loop {
-        let o = env.step(a).map_err(|e| e.to_string())?;
+        let o = env.step(a)?;
         res.ret += o.reward;
         res.steps += 1;
-        res.last_reward = o.reward;
         let truncated = o.truncated || (!o.terminated && res.steps >= max_steps);
-        match agent
-            .step(o.reward, &o.observation, o.terminated, truncated)
-            .map_err(|e| e.to_string())?
-        {
+        match agent.step(o.reward, &o.observation, o.terminated, truncated)? {
             Some(next) => a = next,
             None => {
                 res.terminated = o.terminated;
+                res.success = o.success;
                 return Ok(res);
             }
         }

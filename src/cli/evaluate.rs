@@ -2,12 +2,10 @@
 //! agent's greedy policy (learning disabled) on the domain it was trained on and
 //! prints the mean return with its 95% CI, the mean steps and the goal rate (one
 //! JSON line, or a short table with `--table`). An episode reaches the goal when
-//! it terminates (on robot-nav: not by a collision).
+//! its last step says so (`Outcome::success`: a robot-nav crash terminates without it).
 
 use anyhow::{bail, Result};
 use emrl::agent::saved::{run_episode, SavedAgent};
-use emrl::env::robot_nav::HIT_REWARD;
-use emrl::env::DomainSpec;
 use emrl::experiment::results::stat;
 use emrl::seed::derive_seed;
 use std::path::PathBuf;
@@ -36,7 +34,6 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
     let env_seed = derive_seed(args.seed, &["evaluate".into(), "env".into()]);
     let mut env = saved.build_env(env_seed)?;
     let mut agent = saved.policy_agent()?;
-    let robot = matches!(saved.domain, DomainSpec::RobotNav(_));
     let max_steps = env.time_limit().unwrap_or(1_000_000);
     let (mut returns, mut steps, mut goals) = (Vec::new(), Vec::new(), 0usize);
     for ep in 0..args.episodes {
@@ -49,7 +46,7 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("{}: evaluation episode {ep}: {e}", args.agent.display()))?;
         returns.push(r.ret);
         steps.push(r.steps as f64);
-        if r.terminated && !(robot && r.last_reward == HIT_REWARD) {
+        if r.success {
             goals += 1;
         }
     }

@@ -1,11 +1,11 @@
-//! On-line EM over state-action pairs (Eqs. 11–20, `method.md` §1–2).
+//! On-line EM over state-action pairs (Eqs. 11–20, `docs/method.md` §1–2).
 //!
 //! Each cluster is a Gaussian over the state times a multinomial over the
 //! action (Eq. 12). A sample is assigned by the E-step (Eq. 14, in log space,
 //! without π by default), the winner is the largest posterior (Eq. 15), and a
 //! new cluster is created when the winner's kernel (Eq. 16) falls below `K_min`;
 //! otherwise the winner is moved by the λ-weighted updates (Eqs. 17–20, read as
-//! an exponentially weighted mean and covariance, `method.md` §2.4). Every
+//! an exponentially weighted mean and covariance, `docs/method.md` §2.4). Every
 //! covariance is kept at or above a floor in Loewner order, which sets the
 //! cluster size.
 //!
@@ -51,7 +51,7 @@ pub struct MixtureConfig {
     pub update: UpdateMode,
     /// Posterior threshold of the soft and stepwise modes.
     pub soft_threshold: f64,
-    /// Whether the E-step includes π (off by default, `method.md` §2.1).
+    /// Whether the E-step includes π (off by default, `docs/method.md` §2.1).
     pub estep_uses_pi: bool,
 }
 
@@ -312,7 +312,7 @@ impl Mixture {
         -0.5 * (self.mahalanobis(s, j) + self.log_det[j] + self.cfg.dim as f64 * LN_2PI)
     }
 
-    /// One step of on-line clustering (`method.md` §2) for the sample `(s, a)`
+    /// One step of on-line clustering (`docs/method.md` §2) for the sample `(s, a)`
     /// with step size `lambda`. `s` must be finite and have `dim` entries and
     /// `a < num_actions` (the agent checks both).
     pub fn observe(&mut self, s: &[f64], a: usize, lambda: f64) -> ClusterStep {
@@ -466,7 +466,7 @@ impl Mixture {
         }
     }
 
-    /// Eqs. 18–20 as exponentially weighted moments with step `eta = λ z` (`method.md` §2.4).
+    /// Eqs. 18–20 as exponentially weighted moments with step `eta = λ z` (`docs/method.md` §2.4).
     fn update_cluster(&mut self, j: usize, s: &[f64], a: usize, eta: f64, zj: f64) {
         let d = self.cfg.dim;
         let m = self.cfg.num_actions;

@@ -1,4 +1,4 @@
-//! The cluster transition model (Section III-A, `method.md` §3).
+//! The cluster transition model (Section III-A, `docs/method.md` §3).
 //!
 //! Clusters are the nodes of a directed graph and the model is a semi-MDP over
 //! them. Within an episode the model keeps the current cluster `c`, the steps

@@ -141,6 +141,7 @@ impl Environment for BoyanChain {
             reward,
             terminated,
             truncated,
+            success: terminated,
         })
     }
 

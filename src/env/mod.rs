@@ -53,6 +53,9 @@ pub struct Outcome {
     pub terminated: bool,
     /// The time limit cut the episode: its future is unknown.
     pub truncated: bool,
+    /// The episode reached its goal on this step (Gymnasium's `info["is_success"]`):
+    /// true only with `terminated`; a crash (robot-nav) terminates without success.
+    pub success: bool,
 }
 
 /// One observed transition `(s, a, r, s', terminated, truncated)`.

@@ -174,6 +174,7 @@ impl Environment for MountainCar {
             reward,
             terminated,
             truncated,
+            success: terminated,
         })
     }
 
@@ -413,7 +414,7 @@ mod tests {
     }
 
     /// Steps to the goal from (−0.5, 0) pushing in the direction of the velocity
-    /// (forward when v = 0); domains.md gives about 124, and Gymnasium 1.4.0 takes
+    /// (forward when v = 0); docs/domains.md gives about 124, and Gymnasium 1.4.0 takes
     /// exactly 124 (same script as above, `a = 2 if v >= 0 else 0`).
     #[test]
     fn velocity_policy_reaches_goal_in_about_124_steps() {

@@ -202,6 +202,7 @@ impl Environment for PuddleWorld {
             reward: reward_at(x, y),
             terminated,
             truncated,
+            success: terminated,
         })
     }
 
@@ -435,7 +436,7 @@ mod tests {
     /// The noise-free optimal return from (0.2, 0.5), by dynamic programming over
     /// the domain's own moves: from (0.2, 0.5) the reachable points are the grid
     /// of spacing 0.05 (clamping lands on the walls, which are grid lines).
-    /// domains.md gives about −31 (computed independently).
+    /// docs/domains.md gives about −31 (computed independently).
     #[test]
     fn noise_free_optimal_return_from_the_reference_start() {
         let mut env = world(0.0);

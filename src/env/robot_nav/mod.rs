@@ -421,12 +421,13 @@ impl Environment for RobotNav {
         };
         let b = [a[0] + d[0], a[1] + d[1]];
         self.steps += 1;
-        let (reward, terminated) = if collision::sweep_hits(&c.map.grid, a, b, c.radius) {
-            (HIT_REWARD, true) // the robot stays where it was
+        let (reward, terminated, success) = if collision::sweep_hits(&c.map.grid, a, b, c.radius) {
+            (HIT_REWARD, true, false) // the robot stays where it was
         } else {
             self.state[0] = b[0];
             self.state[1] = b[1];
-            (STEP_REWARD, c.target.contains(b[0], b[1]))
+            let at_target = c.target.contains(b[0], b[1]);
+            (STEP_REWARD, at_target, at_target)
         };
         let truncated = !terminated && self.steps >= c.time_limit;
         self.active = !(terminated || truncated);
@@ -435,6 +436,7 @@ impl Environment for RobotNav {
             reward,
             terminated,
             truncated,
+            success,
         })
     }
 

@@ -1,0 +1,164 @@
+//! Readouts: Q(s, a) from the clusters (`docs/method.md` §4, §4.3).
+//!
+//! Eq. 25 reads Q through the kernels and the weights of Eq. 24; the readouts on
+//! the clusters' values (normalised, optimistic) read it from `v`. The trained
+//! agent and a loaded saved policy call the same functions, so their Q values
+//! agree exactly.
+
+use super::mixture::Mixture;
+use serde::{Deserialize, Serialize};
+
+/// How Q(s, a) is read out of the clusters (`docs/method.md` §4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Readout {
+    /// Eq. 25: `Q(s, a) = Σ_j K_j(s, a) w_j` (default; ≈ 0 far from every cluster).
+    Kernel,
+    /// `Q(s, a) = Σ_j K_j(s, a) v_j / Σ_j K_j(s, a)`: a kernel-weighted average
+    /// of the clusters' values (`v` of Eq. 21, or `(Φw)_j` with Eq. 24's solvers),
+    /// so Q stays within their range (0 where every kernel vanishes).
+    Normalised,
+    /// Optimism where the model knows too little, decided per action at the query
+    /// state (after Fitted R-MAX, Jong & Stone 2007): with the known-ness
+    /// `W_a(s) = Σ_j g_j(s) min(n_{j,a}, m)` (state kernels times the clusters'
+    /// action counts of Eq. 20, each saturating at m), `Q(s, a) = (Σ_j g_j(s)
+    /// min(n_{j,a}, m) v_j + max(0, m − W_a) V_opt) / max(W_a, m)`, `m = known_count`,
+    /// `V_opt = optimistic_value`. Known
+    /// actions (`W_a ≥ m`) read the count-weighted average of the values; an
+    /// action tried little near s reads closer to `V_opt`.
+    Optimistic,
+}
+
+/// How the readout turns cluster values into Q (checked).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReadoutConfig {
+    pub readout: Readout,
+    /// `m` of the optimistic readout.
+    pub known_count: f64,
+    /// `V_opt` of the optimistic readout.
+    pub optimistic_value: f64,
+}
+
+/// Eq. 25 over a mixture and weights: `out[a] = Σ_j exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a} w_j`
+/// for `a < min(num_actions, out.len())`. The trained agent and a loaded
+/// [`SavedPolicy`](crate::agent::saved::SavedPolicy) both call this, so their Q values agree exactly.
+pub fn cluster_q(mix: &Mixture, w: &[f64], num_actions: usize, s: &[f64], out: &mut [f64]) {
+    out.iter_mut().for_each(|x| *x = 0.0);
+    let m = num_actions.min(out.len());
+    for (j, &wj) in w.iter().enumerate().take(mix.len()) {
+        if wj == 0.0 {
+            continue;
+        }
+        let g = mix.gauss_kernel(s, j) * wj;
+        if g == 0.0 {
+            continue;
+        }
+        let rho = mix.rho(j);
+        for a in 0..m {
+            out[a] += g * rho[a];
+        }
+    }
+}
+
+/// The normalised readout (`docs/method.md` §4): `out[a] = Σ_j K_j c_j / Σ_j K_j` with
+/// `K_j = exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a}` and `c_j = (Φw)_j`; 0 where every
+/// `K_j` vanishes. Shared with [`SavedPolicy`](crate::agent::saved::SavedPolicy).
+pub fn cluster_q_normalised(
+    mix: &Mixture,
+    c: &[f64],
+    num_actions: usize,
+    s: &[f64],
+    out: &mut [f64],
+) {
+    let m = num_actions.min(out.len()).min(MAX_READOUT_ACTIONS);
+    let mut den = [0.0f64; MAX_READOUT_ACTIONS];
+    out.iter_mut().for_each(|x| *x = 0.0);
+    for (j, &cj) in c.iter().enumerate().take(mix.len()) {
+        let g = mix.gauss_kernel(s, j);
+        if g == 0.0 {
+            continue;
+        }
+        let rho = mix.rho(j);
+        for a in 0..m {
+            let k = g * rho[a];
+            out[a] += k * cj;
+            den[a] += k;
+        }
+    }
+    for a in 0..m {
+        out[a] = if den[a] > 0.0 { out[a] / den[a] } else { 0.0 };
+    }
+}
+
+/// The optimistic readout (`Readout::Optimistic`): with `c_{j,a} = g_j(s) min(n_{j,a}, m)`
+/// and `W_a = Σ_j c_{j,a}`, `out[a] = (Σ_j c_{j,a} v_j + max(0, m − W_a) V_opt) / max(W_a, m)`;
+/// `known[a] = W_a` when given. Shared with saved policies.
+#[allow(clippy::too_many_arguments)]
+pub fn cluster_q_optimistic(
+    mix: &Mixture,
+    v: &[f64],
+    num_actions: usize,
+    known_count: f64,
+    optimistic_value: f64,
+    s: &[f64],
+    out: &mut [f64],
+    known: Option<&mut [f64]>,
+) {
+    let m = num_actions.min(out.len()).min(MAX_READOUT_ACTIONS);
+    let mut w = [0.0f64; MAX_READOUT_ACTIONS];
+    out.iter_mut().for_each(|x| *x = 0.0);
+    for (j, &vj) in v.iter().enumerate().take(mix.len()) {
+        let g = mix.gauss_kernel(s, j);
+        if g == 0.0 {
+            continue;
+        }
+        let n = mix.counts(j);
+        for a in 0..m {
+            // a cluster's evidence saturates at m: one cluster visited thousands
+            // of times must not make the states far out in its tails known
+            let k = g * n[a].min(known_count);
+            out[a] += k * vj;
+            w[a] += k;
+        }
+    }
+    for a in 0..m {
+        let missing = (known_count - w[a]).max(0.0);
+        out[a] = (out[a] + missing * optimistic_value) / w[a].max(known_count);
+    }
+    if let Some(kn) = known {
+        let n = kn.len().min(m);
+        kn[..n].copy_from_slice(&w[..n]);
+    }
+}
+
+/// Q(s, ·) by any readout: Eq. 25 on the weights `w`, or a readout on the
+/// clusters' values `v`. `known` receives the optimistic readout's `W_a(s)`.
+#[allow(clippy::too_many_arguments)]
+pub fn cluster_readout(
+    mix: &Mixture,
+    w: &[f64],
+    v: &[f64],
+    cfg: &ReadoutConfig,
+    num_actions: usize,
+    s: &[f64],
+    out: &mut [f64],
+    known: Option<&mut [f64]>,
+) {
+    match cfg.readout {
+        Readout::Kernel => cluster_q(mix, w, num_actions, s, out),
+        Readout::Normalised => cluster_q_normalised(mix, v, num_actions, s, out),
+        Readout::Optimistic => cluster_q_optimistic(
+            mix,
+            v,
+            num_actions,
+            cfg.known_count,
+            cfg.optimistic_value,
+            s,
+            out,
+            known,
+        ),
+    }
+}
+
+/// Actions the normalised readout supports (its denominators live on the stack).
+pub const MAX_READOUT_ACTIONS: usize = 64;
