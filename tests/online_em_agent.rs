@@ -153,7 +153,10 @@ fn chain_98_weights_match_a_dense_solve_at_every_step() {
         .sum::<f64>()
         / n as f64)
         .sqrt();
-    eprintln!("chain 98: RMSE of V after 2000 steps {rmse:.3}");
+    let zero_rmse = ((1..=n).map(|s| v[s].powi(2)).sum::<f64>() / n as f64).sqrt();
+    eprintln!("chain 98: RMSE of V after 2000 steps {rmse:.3} (V = 0: {zero_rmse:.1})");
+    // measured 4.98 against 112 for V = 0 (clusters of ~5 states here, k = 18)
+    assert!(rmse < 0.1 * zero_rmse, "RMSE {rmse} vs {zero_rmse} for V = 0");
 }
 
 #[test]
@@ -304,14 +307,5 @@ fn mountain_car_improves_over_random_within_a_few_dozen_episodes() {
     );
 }
 
-/// The full claim (a few hundred episodes); run with `cargo test --release -- --ignored`.
-#[test]
-#[ignore]
-fn mountain_car_full_claim() {
-    let random = random_mountain_car(100, 78);
-    for seed in 0..4u64 {
-        let (returns, k) = mountain_car_run(seed, 300);
-        let last: f64 = returns.iter().rev().take(30).sum::<f64>() / 30.0;
-        println!("mountain car seed {seed}: k = {k}, mean return of the last 30 of 300 episodes {last:.1} (random policy {random:.1})");
-    }
-}
+// The full claim (online-EM against online LSPI on Mountain Car, 30 trials) is the
+// experiment `fig4-mountain-car` with its `[check]`: `emrl reproduce fig4-mountain-car`.

@@ -355,17 +355,8 @@ fn chain_control_trials(n: usize, episodes: usize, gammas: &[f64], decay: f64) -
     found
 }
 
-/// The 98-state chain (run with `--ignored`): reported, not asserted.
-#[test]
-#[ignore]
-fn chain_control_98_report() {
-    for decay in [0.9962, 0.999] {
-        let found = chain_control_trials(98, 300, &[0.99, 1.0], decay);
-        eprintln!(
-            "98-state chain, eps decay {decay}: optimal in {found:?} of 5 trials (gamma 0.99, 1)"
-        );
-    }
-}
+// The 98-state chain at full scale is the experiment `fig3-control-98` (online LSPI
+// beside online-EM, 30 trials): `emrl reproduce fig3-control-98`.
 
 #[test]
 fn chain_control_finds_the_optimal_policy() {
@@ -468,21 +459,5 @@ fn mountain_car_learns_far_beyond_random() {
     );
 }
 
-/// The full claim (run with `--ignored`): 20×20 × 3 RBFs, a few hundred episodes.
-#[test]
-#[ignore]
-fn mountain_car_full_20x20() {
-    for width in [0.7, 1.0, 1.5] {
-        for seed in 0..2 {
-            let (agent, returns) = mountain_car_train(20, width, 300, seed);
-            let learned = mountain_car_eval(Some(&agent), &MC_STARTS, 0);
-            let last30: f64 = returns[270..].iter().sum::<f64>() / 30.0;
-            let first30: f64 = returns[..30].iter().sum::<f64>() / 30.0;
-            eprintln!("MC 20x20 width {width} seed {seed}: training mean return first 30 {first30:.1}, last 30 {last30:.1}; greedy from 8 starts {learned:.1}; fallbacks {}", agent.diagnostics().ill_conditioned_solves);
-        }
-    }
-    eprintln!(
-        "random policy from the 8 starts: {}",
-        mountain_car_eval(None, &MC_STARTS, 0)
-    );
-}
+// Online LSPI on Mountain Car at full scale, across RBF widths, is the experiment
+// `sweep-lspi-width-mountain-car` (30 trials per width): `emrl reproduce sweep-lspi-width-mountain-car`.
