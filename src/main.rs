@@ -23,6 +23,8 @@ enum Command {
     Run(cli::experiment::RunArgs),
     /// Rewrite <out>/REPORT.md and the plots from the results files already written.
     Report(cli::experiment::ReportArgs),
+    /// Print (or --write) an sbatch script that runs a sharded run as a SLURM job array, then merges it.
+    Slurm(cli::experiment::SlurmArgs),
     /// Train one agent on one domain and save it as JSON (--save agent.json).
     Train(cli::train::TrainArgs),
     /// Run a saved agent's greedy policy and print mean return ± CI, steps and goal rate.
@@ -38,6 +40,7 @@ fn main() {
         Command::Reproduce(args) => cli::experiment::reproduce(args),
         Command::Run(args) => cli::experiment::run(args),
         Command::Report(args) => cli::experiment::report(args),
+        Command::Slurm(args) => cli::experiment::slurm(args),
         Command::Train(args) => cli::train::run(args),
         Command::Evaluate(args) => cli::evaluate::run(args),
         Command::PolicyMap(args) => cli::policy_map::run(args),

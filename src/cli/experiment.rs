@@ -3,7 +3,9 @@
 
 use anyhow::{Context, Result};
 use emrl::experiment::report::{self, Entry};
-use emrl::experiment::{registry, run_experiment, ExperimentSpec, RunOptions};
+use emrl::experiment::runner::{merge_experiment, read_shard_plan, run_shard};
+use emrl::experiment::shard::{self, Shard, ShardRun};
+use emrl::experiment::{registry, run_experiment, ExperimentError, ExperimentSpec, RunOptions};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -28,6 +30,14 @@ pub struct CommonArgs {
     /// Smoke scale: the files' [quick] trials and episodes (all experiments in about a minute).
     #[arg(long)]
     pub quick: bool,
+    /// Run only shard K of N (0 <= K < N) of the run's trials, into the shared --out
+    /// (assemble them afterwards with --merge).
+    #[arg(long, value_name = "K/N", conflicts_with = "merge")]
+    pub shard: Option<String>,
+    /// Assemble a sharded run's results from its trial files (every trial must be
+    /// finished; missing ones are named). Runs no trial.
+    #[arg(long)]
+    pub merge: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -64,11 +74,12 @@ fn options(c: &CommonArgs) -> Result<RunOptions> {
     })
 }
 
-/// Runs one experiment, plots it and prints its one-line summary.
+/// Runs (or, with `merge`, assembles) one experiment, plots it and prints its one-line summary.
 fn run_one(
     spec: &ExperimentSpec,
     file: &str,
     opts: &RunOptions,
+    merge: bool,
 ) -> Result<emrl::experiment::Summary> {
     let (trials, episodes) = spec.checked_scale(file, opts.quick, opts.trials, opts.episodes)?;
     if opts.quick && spec.quick.is_none() {
@@ -77,7 +88,11 @@ fn run_one(
         );
     }
     let setup = registry::validate(spec, file)?;
-    let out = run_experiment(spec, &setup, opts)?;
+    let out = if merge {
+        merge_experiment(spec, &setup, opts)?
+    } else {
+        run_experiment(spec, &setup, opts)?
+    };
     emrl::plot::plot_results(&out.dir)
         .with_context(|| format!("plotting {}", out.dir.display()))?;
     let s = &out.summary;
@@ -91,16 +106,17 @@ fn run_one(
         .as_ref()
         .map(|c| format!("; claim {}", c.verdict.text()))
         .unwrap_or_default();
-    let resumed = if out.resumed > 0 {
+    let resumed = if out.resumed > 0 && !merge {
         format!(" ({} trials resumed from an earlier run)", out.resumed)
     } else {
         String::new()
     };
     eprintln!(
-        "{}: {} trials x {} episodes in {:.1} s{resumed}; final {}: {}{verdict} -> {}",
+        "{}: {} trials x {} episodes {} {:.1} s{resumed}; final {}: {}{verdict} -> {}",
         s.experiment,
         s.trials,
         s.episodes,
+        if merge { "merged, trials' time" } else { "in" },
         s.wall_s,
         s.measure.label(),
         parts.join(", "),
@@ -109,11 +125,86 @@ fn run_one(
     Ok(out.summary)
 }
 
+/// Runs shard `shard` of `specs` (each with its file name for messages): the split is
+/// over all of them, so one shard index covers a share of every experiment.
+fn run_shards(specs: &[(ExperimentSpec, String)], shard: Shard, opts: &RunOptions) -> Result<()> {
+    let mut runs = Vec::with_capacity(specs.len());
+    for (spec, file) in specs {
+        let (t, e) = spec.checked_scale(file, opts.quick, opts.trials, opts.episodes)?;
+        runs.push((spec, t, e));
+    }
+    let assignment = shard::assignment(&runs, shard);
+    let scope: Vec<String> = specs.iter().map(|(s, _)| s.id.clone()).collect();
+    let mut failures = 0;
+    for (spec, file) in specs {
+        let Some(units) = assignment.get(&spec.id) else {
+            eprintln!("{}: shard {shard}: no trials of this experiment", spec.id);
+            continue;
+        };
+        let run = ShardRun {
+            shard,
+            scope: scope.clone(),
+            units: units.clone(),
+        };
+        let result =
+            registry::validate(spec, file).and_then(|setup| run_shard(spec, &setup, opts, &run));
+        match result {
+            Ok(o) => eprintln!(
+                "{}: shard {shard}: {} trials ({} run, {} resumed) -> {}",
+                spec.id,
+                units.len(),
+                o.ran,
+                o.resumed,
+                o.dir.display()
+            ),
+            Err(e @ ExperimentError::Locked { .. }) => return Err(e.into()),
+            Err(e) => {
+                failures += 1;
+                eprintln!("{}: shard {shard}: failed: {e:#}", spec.id);
+            }
+        }
+    }
+    if failures > 0 {
+        anyhow::bail!(
+            "shard {shard}: {failures} experiment(s) failed; rerun this shard with the same \
+             command (finished trials are kept), then merge"
+        );
+    }
+    eprintln!(
+        "shard {shard}: done; when every shard is, assemble with the same command and --merge \
+         instead of --shard"
+    );
+    Ok(())
+}
+
 pub fn reproduce(args: ReproduceArgs) -> Result<()> {
     let opts = options(&args.common)?;
+    let merge = args.common.merge;
+    if let Some(text) = &args.common.shard {
+        let shard = Shard::parse(text)?;
+        let ids: Vec<String> = if args.id == "all" {
+            emrl::experiment::spec::all_ids()
+                .into_iter()
+                .map(String::from)
+                .collect()
+        } else {
+            vec![args.id.clone()]
+        };
+        let mut specs = Vec::with_capacity(ids.len());
+        for id in ids {
+            let spec = emrl::experiment::spec::shipped_spec(&id)?;
+            specs.push((spec, format!("experiments/{id}.toml")));
+        }
+        return run_shards(&specs, shard, &opts);
+    }
     if args.id != "all" {
         let spec = emrl::experiment::spec::shipped_spec(&args.id)?;
-        run_one(&spec, &format!("experiments/{}.toml", args.id), &opts)?;
+        run_one(
+            &spec,
+            &format!("experiments/{}.toml", args.id),
+            &opts,
+            merge,
+        )?;
         return Ok(());
     }
     let started = Instant::now();
@@ -125,7 +216,7 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
         let file = format!("experiments/{id}.toml");
         let result = emrl::experiment::spec::shipped_spec(id)
             .map_err(anyhow::Error::from)
-            .and_then(|spec| run_one(&spec, &file, &opts));
+            .and_then(|spec| run_one(&spec, &file, &opts, merge));
         match result {
             Ok(s) => entries.push(Entry::Done(Box::new(s))),
             // Another run is writing into the same --out: leave it (and its report) alone.
@@ -156,11 +247,11 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
         report::write(
             &opts.out,
             &shown,
-            started.elapsed().as_secs_f64(),
+            total_time(&entries, started, merge),
             opts.quick,
         )?;
     }
-    let total = started.elapsed().as_secs_f64();
+    let total = total_time(&entries, started, merge);
     let path = opts.out.join("REPORT.md");
     report::write(&opts.out, &entries, total, opts.quick)?;
     eprintln!(
@@ -174,6 +265,20 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
     Ok(())
 }
 
+/// The report's total run time: this process's, or for a merge the experiments' (their trials' time).
+fn total_time(entries: &[Entry], started: Instant, merge: bool) -> f64 {
+    if !merge {
+        return started.elapsed().as_secs_f64();
+    }
+    entries
+        .iter()
+        .filter_map(|e| match e {
+            Entry::Done(s) => Some(s.wall_s),
+            _ => None,
+        })
+        .sum()
+}
+
 #[derive(clap::Args, Debug)]
 pub struct ReportArgs {
     /// Results root holding <id>/summary.json of the shipped experiments.
@@ -183,13 +288,40 @@ pub struct ReportArgs {
 
 /// Rewrites `<out>/REPORT.md` and every plot from the results already on disk
 /// (experiments run one by one, or an interrupted `reproduce all`); missing experiments
-/// are listed as not run.
+/// are listed as not run. An experiment written by shards (`shards.json`) is merged
+/// first, with the shards' settings; if trials are missing they are named and the
+/// command fails (after writing the report of the rest).
 pub fn report(args: ReportArgs) -> Result<()> {
     let mut entries = Vec::new();
     let mut total = 0.0;
     let mut quick = false;
+    let mut failures = Vec::new();
     for id in emrl::experiment::spec::all_ids() {
-        let p = args.out.join(id).join("summary.json");
+        let dir = args.out.join(id);
+        if let Some(plan) = read_shard_plan(&dir)? {
+            let opts = RunOptions {
+                trials: Some(plan.trials),
+                episodes: Some(plan.episodes),
+                seed: Some(plan.seed),
+                jobs: None,
+                quick: plan.quick,
+                out: args.out.clone(),
+                progress: false,
+            };
+            let merged = emrl::experiment::spec::shipped_spec(id)
+                .map_err(anyhow::Error::from)
+                .and_then(|spec| run_one(&spec, &format!("experiments/{id}.toml"), &opts, true));
+            if let Err(e) = merged {
+                eprintln!("{id}: {e:#}");
+                failures.push(id);
+                entries.push(Entry::Failed {
+                    id: id.to_string(),
+                    error: format!("{e:#}"),
+                });
+                continue;
+            }
+        }
+        let p = dir.join("summary.json");
         if p.exists() {
             let mut s = emrl::experiment::Summary::read(&p)?;
             // Re-derive the check from the methods' statistics (summaries of older versions lack parts of it).
@@ -215,6 +347,13 @@ pub fn report(args: ReportArgs) -> Result<()> {
         "report: {} (run time = the sum of the experiments' run times)",
         args.out.join("REPORT.md").display()
     );
+    if !failures.is_empty() {
+        anyhow::bail!(
+            "{} sharded experiment(s) could not be merged: {}",
+            failures.len(),
+            failures.join(", ")
+        );
+    }
     Ok(())
 }
 
@@ -227,6 +366,133 @@ pub fn run(args: RunArgs) -> Result<()> {
     let bytes = emrl::experiment::files::read_capped(Path::new(&args.file), MAX_EXPERIMENT_BYTES)?;
     let text = String::from_utf8(bytes).with_context(|| format!("{file}: not UTF-8 text"))?;
     let spec = ExperimentSpec::parse(&file, &text)?;
-    run_one(&spec, &file, &opts)?;
+    if let Some(text) = &args.common.shard {
+        let shard = Shard::parse(text)?;
+        return run_shards(&[(spec, file)], shard, &opts);
+    }
+    run_one(&spec, &file, &opts, args.common.merge)?;
+    Ok(())
+}
+
+#[derive(clap::Args, Debug)]
+pub struct SlurmArgs {
+    /// An experiment id, `all`, or an experiment file (.toml) of your own.
+    pub target: String,
+    /// Number of shards N (the job array's size).
+    #[arg(long)]
+    pub shards: usize,
+    /// SLURM partition (sbatch --partition).
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// Time limit of each job (sbatch --time, e.g. 01:00:00).
+    #[arg(long)]
+    pub time: Option<String>,
+    /// CPUs per shard (sbatch --cpus-per-task; also the shard's --jobs).
+    #[arg(long, default_value_t = 1)]
+    pub cpus: usize,
+    /// Trials per method (passed to every shard and the merge).
+    #[arg(long)]
+    pub trials: Option<usize>,
+    /// Episodes per trial.
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Base seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Smoke scale.
+    #[arg(long)]
+    pub quick: bool,
+    /// The shared results root (made absolute).
+    #[arg(long, default_value = "results")]
+    pub out: PathBuf,
+    /// The emrl binary the nodes run (default: this one), on the shared filesystem.
+    #[arg(long)]
+    pub emrl: Option<PathBuf>,
+    /// Write the script to FILE (executable) instead of printing it.
+    #[arg(long, value_name = "FILE")]
+    pub write: Option<PathBuf>,
+}
+
+/// Prints (or writes) the sbatch submit script of a sharded run.
+pub fn slurm(args: SlurmArgs) -> Result<()> {
+    if args.shards == 0 || args.shards > shard::MAX_SHARDS {
+        anyhow::bail!(
+            "--shards: found {}, allowed 1..={}",
+            args.shards,
+            shard::MAX_SHARDS
+        );
+    }
+    if args.cpus == 0 {
+        anyhow::bail!("--cpus: found 0, allowed an integer >= 1");
+    }
+    if args.trials == Some(0) || args.episodes == Some(0) {
+        anyhow::bail!("--trials and --episodes must be >= 1");
+    }
+    let cwd = std::env::current_dir().context("the current directory")?;
+    let absolute = |p: &Path| {
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            cwd.join(p)
+        }
+    };
+    let mut command = Vec::new();
+    if args.target == "all" || !args.target.ends_with(".toml") {
+        if args.target != "all" {
+            // An unknown id fails here, with a suggestion, not on the cluster.
+            emrl::experiment::spec::shipped_spec(&args.target)?;
+        }
+        command.extend(["reproduce".to_string(), args.target.clone()]);
+    } else {
+        let file = absolute(Path::new(&args.target));
+        let bytes = emrl::experiment::files::read_capped(&file, MAX_EXPERIMENT_BYTES)?;
+        let text = String::from_utf8(bytes)
+            .with_context(|| format!("{}: not UTF-8 text", file.display()))?;
+        ExperimentSpec::parse(&file.display().to_string(), &text)?;
+        command.extend(["run".to_string(), file.display().to_string()]);
+    }
+    if let Some(t) = args.trials {
+        command.extend(["--trials".into(), t.to_string()]);
+    }
+    if let Some(e) = args.episodes {
+        command.extend(["--episodes".into(), e.to_string()]);
+    }
+    if let Some(s) = args.seed {
+        command.extend(["--seed".into(), s.to_string()]);
+    }
+    if args.quick {
+        command.push("--quick".into());
+    }
+    let emrl = match &args.emrl {
+        Some(p) => absolute(p),
+        None => std::env::current_exe().context("the path of this emrl binary")?,
+    };
+    let script = shard::slurm_script(&shard::SlurmJob {
+        emrl,
+        command,
+        out: absolute(&args.out),
+        shards: args.shards,
+        partition: args.partition.clone(),
+        time: args.time.clone(),
+        cpus: args.cpus,
+    });
+    match &args.write {
+        None => print!("{script}"),
+        Some(path) => {
+            emrl::experiment::files::replace(path, script.as_bytes())?;
+            #[cfg(unix)]
+            {
+                use std::os::unix::fs::PermissionsExt;
+                std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o755))
+                    .with_context(|| path.display().to_string())?;
+            }
+            eprintln!(
+                "wrote {}; submit with: bash {} (after a failure: bash {} K to rerun shard K and the merge)",
+                path.display(),
+                path.display(),
+                path.display()
+            );
+        }
+    }
     Ok(())
 }

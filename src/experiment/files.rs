@@ -122,6 +122,66 @@ pub fn lock_folder(dir: &Path) -> Result<FolderLock, ExperimentError> {
     Ok(FolderLock { _file: file })
 }
 
+/// The name of the lock file that guards `manifest.json` and `run.json` while shards
+/// write into one experiment folder.
+pub const MANIFEST_LOCK_FILE: &str = "manifest.lock";
+
+/// Opens (creating) the lock file `path`.
+fn open_lock(path: &Path) -> Result<std::fs::File, ExperimentError> {
+    std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(path)
+        .map_err(|e| ExperimentError::io(path, e))
+}
+
+/// Takes a *shared* lock on `dir`'s `run.lock` without waiting, as shards do: any number
+/// of shards hold it together, while an unsharded run or a merge (which take it
+/// exclusively) cannot start, and a shard cannot start while one of them runs
+/// ([`ExperimentError::Locked`]).
+pub fn lock_folder_shared(dir: &Path) -> Result<FolderLock, ExperimentError> {
+    let path = dir.join(LOCK_FILE);
+    let file = open_lock(&path)?;
+    match fs4::fs_std::FileExt::try_lock_shared(&file) {
+        Ok(true) => Ok(FolderLock { _file: file }),
+        Ok(false) => {
+            let pid = std::fs::read_to_string(&path)
+                .ok()
+                .and_then(|t| t.trim().parse::<u32>().ok());
+            Err(ExperimentError::Locked {
+                dir: dir.display().to_string(),
+                pid: pid.map_or_else(|| "unknown".to_string(), |p| p.to_string()),
+            })
+        }
+        Err(e) => Err(ExperimentError::io(&path, e)),
+    }
+}
+
+/// Takes an exclusive lock on the file `path` without waiting (`what` names the holder
+/// in the error: e.g. `shard 1/4`).
+pub fn try_lock_file(path: &Path, what: &str) -> Result<FolderLock, ExperimentError> {
+    let file = open_lock(path)?;
+    match fs4::fs_std::FileExt::try_lock_exclusive(&file) {
+        Ok(true) => Ok(FolderLock { _file: file }),
+        Ok(false) => Err(ExperimentError::Other(format!(
+            "{}: {what} is already running into this folder (another process holds this lock); \
+             wait for it to finish",
+            path.display()
+        ))),
+        Err(e) => Err(ExperimentError::io(path, e)),
+    }
+}
+
+/// Takes an exclusive lock on the file `path`, waiting for it: held for the short
+/// read-modify-write of a shared file (a manifest), released on drop.
+pub fn lock_file_waiting(path: &Path) -> Result<FolderLock, ExperimentError> {
+    let file = open_lock(path)?;
+    fs4::fs_std::FileExt::lock_exclusive(&file).map_err(|e| ExperimentError::io(path, e))?;
+    Ok(FolderLock { _file: file })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -4,6 +4,7 @@
 //! * [`registry`] — method and domain names → agents and environments;
 //! * [`runner`] — seeded parallel trials writing per-trial files;
 //! * [`results`] — records, curves, confidence intervals, `summary.json`, claim checks;
+//! * [`shard`] — a run split into shards (SLURM job arrays) and merged;
 //! * [`report`] — `REPORT.md` over a set of finished experiments.
 //!
 //! Plots read from results files: see [`crate::plot`].
@@ -13,6 +14,7 @@ pub mod registry;
 pub mod report;
 pub mod results;
 pub mod runner;
+pub mod shard;
 pub mod spec;
 
 pub use registry::{build_agent, setup, validate};

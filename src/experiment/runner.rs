@@ -24,6 +24,7 @@
 
 use super::files;
 use super::results::{self, EpisodeRecord, Summary};
+use super::shard::ShardRun;
 use super::spec::{ExperimentError, ExperimentSpec, MethodEntry};
 use crate::agent::Agent;
 use crate::env::{Bounds, Environment};
@@ -724,6 +725,168 @@ pub fn run_experiment(
     setup: &Setup,
     opts: &RunOptions,
 ) -> Result<RunOutcome, ExperimentError> {
+    match execute(spec, setup, opts, &Mode::Whole)? {
+        Executed::Assembled(o) => Ok(o),
+        Executed::Shard(_) => Err(ExperimentError::Other(
+            "internal: a whole run returned a shard's outcome".into(),
+        )),
+    }
+}
+
+/// Runs shard `run.shard` of an experiment: only its units (`run.units`), each into
+/// its own trial files, with the manifest updated under `manifest.lock`; nothing is
+/// assembled (see [`merge_experiment`]). Any number of shards may run into one
+/// folder at once; each refuses settings that differ from those the folder's other
+/// shards recorded in `shards.json`.
+pub fn run_shard(
+    spec: &ExperimentSpec,
+    setup: &Setup,
+    opts: &RunOptions,
+    run: &ShardRun,
+) -> Result<ShardOutcome, ExperimentError> {
+    match execute(spec, setup, opts, &Mode::Shard(run))? {
+        Executed::Shard(o) => Ok(o),
+        Executed::Assembled(_) => Err(ExperimentError::Other(
+            "internal: a shard returned an assembled outcome".into(),
+        )),
+    }
+}
+
+/// Assembles an experiment whose trials were run by shards: the same files as
+/// [`run_experiment`] (equal but for `wall_s`; the summary's `wall_s` is then the
+/// sum of the trials' times), from the trial files alone — no trial is run. If any
+/// trial is not finished (or its file does not match the manifest), nothing is
+/// written and the error ([`ExperimentError::MissingTrials`]) names them.
+pub fn merge_experiment(
+    spec: &ExperimentSpec,
+    setup: &Setup,
+    opts: &RunOptions,
+) -> Result<RunOutcome, ExperimentError> {
+    match execute(spec, setup, opts, &Mode::Merge)? {
+        Executed::Assembled(o) => Ok(o),
+        Executed::Shard(_) => Err(ExperimentError::Other(
+            "internal: a merge returned a shard's outcome".into(),
+        )),
+    }
+}
+
+/// What one shard did in one experiment.
+#[derive(Debug, Clone)]
+pub struct ShardOutcome {
+    pub dir: PathBuf,
+    /// Trials this shard ran.
+    pub ran: usize,
+    /// Trials of this shard read back from an earlier run of it.
+    pub resumed: usize,
+}
+
+enum Mode<'a> {
+    Whole,
+    Shard(&'a ShardRun),
+    Merge,
+}
+
+enum Executed {
+    Assembled(RunOutcome),
+    Shard(ShardOutcome),
+}
+
+/// The settings of the shards that write into one experiment folder (`shards.json`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ShardPlan {
+    /// N, the number of shards.
+    pub shards: usize,
+    /// The experiments the run was split over, in order.
+    pub scope: Vec<String>,
+    pub trials: usize,
+    pub episodes: usize,
+    pub seed: u64,
+    pub quick: bool,
+}
+
+/// The shard plan of an experiment folder (`<dir>/shards.json`), if shards wrote into it.
+pub fn read_shard_plan(dir: &Path) -> Result<Option<ShardPlan>, ExperimentError> {
+    let path = dir.join(SHARD_PLAN_FILE);
+    match std::fs::read_to_string(&path) {
+        Ok(text) => serde_json::from_str(&text).map(Some).map_err(|e| {
+            ExperimentError::Other(format!(
+                "{}: not a shard plan written by emrl ({e})",
+                path.display()
+            ))
+        }),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(ExperimentError::io(&path, e)),
+    }
+}
+
+/// The name of the shard plan record in an experiment folder.
+pub const SHARD_PLAN_FILE: &str = "shards.json";
+
+/// Checks `<dir>/shards.json` against this run: a shard writes it when it is absent and
+/// otherwise must match it in every field; an unsharded run or a merge must match its
+/// trials, episodes, seed and quick (when there is one).
+fn check_plan(dir: &Path, plan: &ShardPlan, sharded: bool) -> Result<(), ExperimentError> {
+    let path = dir.join(SHARD_PLAN_FILE);
+    match std::fs::read_to_string(&path) {
+        Ok(text) => {
+            let old: ShardPlan = serde_json::from_str(&text).map_err(|e| {
+                ExperimentError::Other(format!(
+                    "{}: not a shard plan written by emrl ({e}); remove {} or use another --out",
+                    path.display(),
+                    dir.display()
+                ))
+            })?;
+            let show_scope = |s: &[String]| s.join(", ");
+            let mut diffs: Vec<(&str, String, String)> = vec![
+                ("trials", old.trials.to_string(), plan.trials.to_string()),
+                (
+                    "episodes",
+                    old.episodes.to_string(),
+                    plan.episodes.to_string(),
+                ),
+                ("seed", old.seed.to_string(), plan.seed.to_string()),
+                ("quick", old.quick.to_string(), plan.quick.to_string()),
+            ];
+            if sharded {
+                diffs.push(("shards", old.shards.to_string(), plan.shards.to_string()));
+                diffs.push(("scope", show_scope(&old.scope), show_scope(&plan.scope)));
+            }
+            match diffs.into_iter().find(|(_, a, b)| a != b) {
+                None => Ok(()),
+                Some((field, was, now)) => Err(ExperimentError::Other(format!(
+                    "{}: the shards of this folder were run with `{field}` = {was}, this run has \
+                     {now}; run every shard and the merge with the same settings (--trials, \
+                     --episodes, --seed, --quick, the N of --shard K/N and the same experiments), \
+                     or use another --out",
+                    path.display()
+                ))),
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            if !sharded {
+                return Ok(());
+            }
+            let text = serde_json::to_string_pretty(plan)
+                .map_err(|e| ExperimentError::Other(e.to_string()))?;
+            files::replace(&path, (text + "\n").as_bytes())
+        }
+        Err(e) => Err(ExperimentError::io(&path, e)),
+    }
+}
+
+/// What one job gives: its trial, or (in a merge) why it is not there.
+enum JobOut {
+    Done(Vec<EpisodeRecord>, Option<Vec<PolicyPoint>>),
+    Skipped,
+    Missing(String),
+}
+
+fn execute(
+    spec: &ExperimentSpec,
+    setup: &Setup,
+    opts: &RunOptions,
+    mode: &Mode,
+) -> Result<Executed, ExperimentError> {
     let started = Instant::now();
     // Labels name folders and files: check them (and the rest) for a spec built in code.
     spec.check_fields(&format!("experiment {}", spec.id))?;
@@ -737,26 +900,89 @@ pub fn run_experiment(
     let dir = opts.out.join(&spec.id);
     let tdir = dir.join("trials");
     std::fs::create_dir_all(&dir).map_err(|e| ExperimentError::io(&dir, e))?;
-    // One run at a time per folder: a second one fails here, before it writes anything.
-    let _lock = files::lock_folder(&dir)?;
+    // One whole run (or merge) at a time per folder, or any number of shards: a run
+    // that meets the other kind fails here, before it writes anything.
+    let _locks = match mode {
+        Mode::Whole | Mode::Merge => vec![files::lock_folder(&dir)?],
+        Mode::Shard(r) => {
+            let shared = files::lock_folder_shared(&dir)?;
+            let own = files::try_lock_file(
+                &dir.join(format!("shard-{}-of-{}.lock", r.shard.index, r.shard.count)),
+                &format!("shard {}", r.shard),
+            )?;
+            vec![shared, own]
+        }
+    };
+    let sharded = matches!(mode, Mode::Shard(_));
+    let manifest_lock = dir.join(files::MANIFEST_LOCK_FILE);
+    // Shards share run.json, shards.json and manifest.json: they read and write them
+    // under manifest.lock only (a whole run or a merge holds the folder alone).
+    let shared_files = || -> Result<Option<files::FolderLock>, ExperimentError> {
+        if sharded {
+            files::lock_file_waiting(&manifest_lock).map(Some)
+        } else {
+            Ok(None)
+        }
+    };
     std::fs::create_dir_all(&tdir).map_err(|e| ExperimentError::io(&tdir, e))?;
     let policy_trial = spec.policy_map.as_ref().map(|p| p.trial.min(trials - 1));
     let fingerprint = RunFingerprint::of(spec, setup, seed, episodes);
-    check_fingerprint(&dir, &fingerprint)?;
+    let plan = ShardPlan {
+        shards: match mode {
+            Mode::Shard(r) => r.shard.count,
+            _ => 1,
+        },
+        scope: match mode {
+            Mode::Shard(r) => r.scope.clone(),
+            _ => Vec::new(),
+        },
+        trials,
+        episodes,
+        seed,
+        quick: opts.quick,
+    };
+    let manifest_path = dir.join("manifest.json");
+    let earlier = {
+        let _g = shared_files()?;
+        check_fingerprint(&dir, &fingerprint)?;
+        check_plan(&dir, &plan, sharded)?;
+        read_manifest(&manifest_path, &spec.id, &fingerprint.digest())?
+    };
     for entry in &spec.methods {
         let d = tdir.join(entry.label());
         std::fs::create_dir_all(&d).map_err(|e| ExperimentError::io(&d, e))?;
     }
     let resumed = std::sync::atomic::AtomicUsize::new(0);
-    let manifest_path = dir.join("manifest.json");
-    let earlier = read_manifest(&manifest_path, &spec.id, &fingerprint.digest())?;
+    let ran = std::sync::atomic::AtomicUsize::new(0);
     // The manifest of this run: the earlier one, and each trial as it finishes. An
     // earlier entry whose file no longer matches is harmless: it is replaced when
-    // that trial has been rerun.
+    // that trial has been rerun. A shard writes its trial files and their digests
+    // under manifest.lock, into the manifest as it is on disk then (other shards
+    // add theirs), so a trial file always matches its recorded digest.
     let manifest = std::sync::Mutex::new(earlier.clone());
-    let record = |key: String, d: TrialDigest| -> Result<(), ExperimentError> {
+    let fp_digest = fingerprint.digest();
+    let commit = |key: String,
+                  policy: Option<(&Path, Vec<u8>)>,
+                  records: (&Path, Vec<u8>)|
+     -> Result<(), ExperimentError> {
+        let _g = shared_files()?;
+        let mut digest = TrialDigest {
+            records: String::new(),
+            policy: None,
+        };
+        // The files first, then their digests: a trial counts as finished once
+        // the manifest records them.
+        if let Some((path, bytes)) = &policy {
+            files::replace(path, bytes)?;
+            digest.policy = Some(files::digest(bytes));
+        }
+        files::replace(records.0, &records.1)?;
+        digest.records = files::digest(&records.1);
         let mut m = manifest.lock().unwrap_or_else(|p| p.into_inner());
-        m.trials.insert(key, d);
+        if sharded {
+            *m = read_manifest(&manifest_path, &spec.id, &fp_digest)?;
+        }
+        m.trials.insert(key, digest);
         write_manifest(&manifest_path, &m)
     };
 
@@ -774,11 +1000,16 @@ pub fn run_experiment(
         .num_threads(threads)
         .build()
         .map_err(|e| ExperimentError::Other(format!("cannot start {threads} threads: {e}")))?;
-    type JobResult = Result<(Vec<EpisodeRecord>, Option<Vec<PolicyPoint>>), ExperimentError>;
-    let outputs: Vec<JobResult> = pool.install(|| {
+    let outputs: Vec<Result<JobOut, ExperimentError>> = pool.install(|| {
         jobs.par_iter()
             .map(|&(m, t)| {
                 let entry = &spec.methods[m];
+                if let Mode::Shard(r) = mode {
+                    if !r.units.contains(&(entry.label().to_string(), t)) {
+                        bar.inc(episodes as u64);
+                        return Ok(JobOut::Skipped);
+                    }
+                }
                 let grid = if Some(t) == policy_trial {
                     spec.policy_map.as_ref().map(|p| p.grid)
                 } else {
@@ -798,7 +1029,16 @@ pub fn run_experiment(
                     Earlier::Complete(records, policy) => {
                         resumed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                         bar.inc(episodes as u64);
-                        return Ok((records, policy));
+                        return Ok(JobOut::Done(records, policy));
+                    }
+                    Earlier::Damaged(why) if matches!(mode, Mode::Merge) => {
+                        return Ok(JobOut::Missing(why))
+                    }
+                    Earlier::Missing if matches!(mode, Mode::Merge) => {
+                        return Ok(JobOut::Missing(format!(
+                            "{}: no such file",
+                            records_path.display()
+                        )))
                     }
                     Earlier::Damaged(why) => bar.suspend(|| {
                         eprintln!(
@@ -816,22 +1056,14 @@ pub fn run_experiment(
                         trial: t,
                         message,
                     })?;
-                // The files first, then their digests: a trial counts as finished once
-                // the manifest records them.
-                let mut digest = TrialDigest {
-                    records: String::new(),
-                    policy: None,
+                let policy_file = match (&out.policy, &policy_path) {
+                    (Some(p), Some(path)) => Some((path.as_path(), policy_bytes(path, p)?)),
+                    _ => None,
                 };
-                if let (Some(p), Some(path)) = (&out.policy, &policy_path) {
-                    let bytes = policy_bytes(path, p)?;
-                    files::replace(path, &bytes)?;
-                    digest.policy = Some(files::digest(&bytes));
-                }
                 let bytes = results::records_bytes(&records_path, &out.records)?;
-                files::replace(&records_path, &bytes)?;
-                digest.records = files::digest(&bytes);
-                record(key, digest)?;
-                Ok((out.records, out.policy))
+                commit(key, policy_file, (&records_path, bytes))?;
+                ran.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                Ok(JobOut::Done(out.records, out.policy))
             })
             .collect()
     });
@@ -839,6 +1071,33 @@ pub fn run_experiment(
     let mut per_job = Vec::with_capacity(outputs.len());
     for o in outputs {
         per_job.push(o?);
+    }
+    if sharded {
+        return Ok(Executed::Shard(ShardOutcome {
+            dir,
+            ran: ran.into_inner(),
+            resumed: resumed.into_inner(),
+        }));
+    }
+    // A merge needs every trial.
+    let mut missing: Vec<(String, Vec<usize>)> = Vec::new();
+    let mut first_why = None;
+    for (&(m, t), o) in jobs.iter().zip(&per_job) {
+        if let JobOut::Missing(why) = o {
+            let label = spec.methods[m].label();
+            match missing.last_mut() {
+                Some((l, ts)) if l == label => ts.push(t),
+                _ => missing.push((label.to_string(), vec![t])),
+            }
+            first_why.get_or_insert_with(|| why.clone());
+        }
+    }
+    if !missing.is_empty() {
+        return Err(ExperimentError::MissingTrials {
+            experiment: spec.id.clone(),
+            missing,
+            why: first_why.unwrap_or_default(),
+        });
     }
 
     // Assemble episodes.csv from the trials (as written to their files), in
@@ -850,7 +1109,11 @@ pub fn run_experiment(
     for (m, entry) in spec.methods.iter().enumerate() {
         let mut per_trial = Vec::with_capacity(trials);
         for _ in 0..trials {
-            let (r, p) = per_job.next().expect("one output per (method, trial) job");
+            let Some(JobOut::Done(r, p)) = per_job.next() else {
+                return Err(ExperimentError::Other(
+                    "internal: a (method, trial) job without its trial".into(),
+                ));
+            };
             if let Some(p) = p {
                 policies.push((m, p));
             }
@@ -882,6 +1145,11 @@ pub fn run_experiment(
         .check
         .as_ref()
         .and_then(|c| results::check_claim(c, &methods, &spec.measure));
+    let wall_s = match mode {
+        // The shards ran elsewhere: their trials' summed time (on one core).
+        Mode::Merge => all.iter().map(|r| r.wall_s).sum(),
+        _ => started.elapsed().as_secs_f64(),
+    };
     let summary = Summary {
         experiment: spec.id.clone(),
         title: spec.title.clone(),
@@ -898,14 +1166,14 @@ pub fn run_experiment(
         method_order: order,
         methods,
         check,
-        wall_s: started.elapsed().as_secs_f64(),
+        wall_s,
     };
     summary.write(&dir.join("summary.json"))?;
-    Ok(RunOutcome {
+    Ok(Executed::Assembled(RunOutcome {
         dir,
         summary,
         resumed: resumed.into_inner(),
-    })
+    }))
 }
 
 fn progress_bar(show: bool, total: u64, id: &str) -> indicatif::ProgressBar {

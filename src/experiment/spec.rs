@@ -65,8 +65,37 @@ pub enum ExperimentError {
         "another emrl run holds {dir} (pid {pid}); wait for it to finish, or use another --out"
     )]
     Locked { dir: String, pid: String },
+    /// A merge found trials that no shard has finished: by method label, the trial
+    /// numbers (and, where known, the shard of each), with why the first one is missing.
+    #[error("{}", missing_message(experiment, missing, why))]
+    MissingTrials {
+        experiment: String,
+        missing: Vec<(String, Vec<usize>)>,
+        why: String,
+    },
     #[error("{0}")]
     Other(String),
+}
+
+fn missing_message(experiment: &str, missing: &[(String, Vec<usize>)], why: &str) -> String {
+    let n: usize = missing.iter().map(|(_, t)| t.len()).sum();
+    let parts: Vec<String> = missing
+        .iter()
+        .map(|(label, trials)| {
+            let list: Vec<String> = trials.iter().map(|t| t.to_string()).collect();
+            format!(
+                "method {label} trial{} {}",
+                if trials.len() == 1 { "" } else { "s" },
+                list.join(", ")
+            )
+        })
+        .collect();
+    format!(
+        "experiment {experiment}: {n} trial{} not finished: {} ({why}); rerun the shards that \
+         hold them with the same settings, then merge again",
+        if n == 1 { "" } else { "s" },
+        parts.join("; ")
+    )
 }
 
 impl ExperimentError {
