@@ -251,6 +251,10 @@ fn a_partial_shard_resumes_and_a_merge_names_the_missing_trials() {
         err.contains("experiment shard-chain: 4 trials not finished"),
         "{err}"
     );
+    assert!(
+        err.contains("they belong to shard 1 of 2 (on SLURM: resubmit array index 1)"),
+        "{err}"
+    );
     for label in ["lstd", "random"] {
         let ts: Vec<String> = theirs
             .iter()

@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # A real SLURM test of `emrl slurm`: a single-node cluster on this machine (munged,
 # slurmctld and slurmd on localhost, from a slurm.conf generated in a temporary folder),
-# the script of `emrl slurm all --quick --shards 4` submitted to it, then the merged
-# results compared with an unsharded `emrl reproduce all --quick` (every file equal but
+# the script of `emrl slurm all --quick --shards 4` submitted to it — first shards 0-2
+# only, whose merge must fail naming shard 3, then shard 3 alone (as after a lost
+# shard), whose merge must succeed — and the merged results compared with an unsharded `emrl reproduce all --quick` (every file equal but
 # the wall_s column and fields, and the run times in REPORT.md).
 #
 # Usage: tools/slurm-test.sh          (as root; installs slurm-wlm and munge with apt-get
 #                                      when they are missing)
 # Env:   EMRL=path/to/emrl            (default: target/debug/emrl, built if missing)
-#        SLURM_TEST_TIMEOUT=seconds   (default 480: the wait for the merge job)
+#        SLURM_TEST_TIMEOUT=seconds   (default 480: the wait for the jobs)
 #        SLURM_TEST_KEEP=1            (keep the temporary folder, for its logs)
 # Everything it starts (munged, slurmctld, slurmd) is stopped at the end, by pid,
 # however the script ends; it touches no system configuration (/etc/slurm, /etc/munge).
@@ -125,25 +126,42 @@ say "cluster up: $(sinfo -h -N -o '%N %T %c CPUs' 2>&1)"
 out="$d/out"
 "$emrl" slurm all --quick --shards 4 --cpus 1 --time 00:10:00 --out "$out" \
     --write "$d/submit.sh"
-bash "$d/submit.sh" >"$d/submit.log"
-cat "$d/submit.log" >&2
-merge=$(sed -n 's/.*merge: job \([0-9]*\).*/\1/p' "$d/submit.log")
+# A shard lost: submit shards 0-2 only. Their merge must fail, naming shard 3's trials.
+wait_job() { # job id -> its final state (or "timeout")
+    local st=""
+    while [ "$(date +%s)" -lt "$deadline" ]; do
+        st=$(scontrol show job "$1" 2>/dev/null | sed -n 's/.*JobState=\([A-Z_]*\).*/\1/p')
+        case "$st" in
+            COMPLETED|FAILED|CANCELLED|TIMEOUT|NODE_FAIL|OUT_OF_MEMORY) echo "$st"; return ;;
+        esac
+        sleep 1
+    done
+    echo timeout
+}
+merge_of() { sed -n 's/.*merge: job \([0-9]*\).*/\1/p' "$1"; }
+deadline=$(( $(date +%s) + timeout_s ))
+bash "$d/submit.sh" 0-2 >"$d/submit1.log"
+cat "$d/submit1.log" >&2
+merge=$(merge_of "$d/submit1.log")
 [ -n "$merge" ] || { say "no merge job id in the submit output"; exit 1; }
 
 # Meanwhile, the unsharded run to compare with.
 whole="$d/whole"
 "$emrl" reproduce all --quick --jobs 1 --out "$whole" 2>"$d/whole.log"
 
-state=""
-deadline=$(( $(date +%s) + timeout_s ))
-while [ "$(date +%s)" -lt "$deadline" ]; do
-    state=$(scontrol show job "$merge" 2>/dev/null | sed -n 's/.*JobState=\([A-Z_]*\).*/\1/p')
-    case "$state" in
-        COMPLETED|FAILED|CANCELLED|TIMEOUT|NODE_FAIL|OUT_OF_MEMORY) break ;;
-    esac
-    sleep 2
-done
-say "merge job $merge: ${state:-unknown}; shards: $(squeue -h -o '%i %T' 2>/dev/null | tr '\n' ' ')"
+state=$(wait_job "$merge")
+say "merge job $merge without shard 3: $state"
+[ "$state" = FAILED ] || { say "the merge without shard 3 should have failed"; exit 1; }
+grep -q "resubmit array index 3" "$out/slurm-logs/merge.out" \
+    || { say "the failed merge does not name shard 3"; exit 1; }
+say "it said: $(grep -m1 'not finished' "$out/slurm-logs/merge.out" | cut -c1-160)..."
+
+# Resubmit only array index 3, and a new merge.
+bash "$d/submit.sh" 3 >"$d/submit2.log"
+cat "$d/submit2.log" >&2
+merge=$(merge_of "$d/submit2.log")
+state=$(wait_job "$merge")
+say "merge job $merge after resubmitting shard 3: $state"
 [ "$state" = COMPLETED ] || { say "the merge job did not complete"; exit 1; }
 for k in 0 1 2 3; do
     grep -q "shard $k/4: done" "$out/slurm-logs/shard-$k.out" \

@@ -89,7 +89,7 @@ fn run_one(
     }
     let setup = registry::validate(spec, file)?;
     let out = if merge {
-        merge_experiment(spec, &setup, opts)?
+        merge_experiment(spec, &setup, opts).map_err(|e| with_holders(e, spec, opts))?
     } else {
         run_experiment(spec, &setup, opts)?
     };
@@ -123,6 +123,53 @@ fn run_one(
         out.dir.display()
     );
     Ok(out.summary)
+}
+
+/// A merge's missing trials, with the shards that hold them (the array indices to
+/// resubmit), from the folder's `shards.json` and the merge's own settings.
+fn with_holders(e: ExperimentError, spec: &ExperimentSpec, opts: &RunOptions) -> anyhow::Error {
+    let ExperimentError::MissingTrials {
+        experiment,
+        missing,
+        ..
+    } = &e
+    else {
+        return e.into();
+    };
+    let Ok(Some(plan)) = read_shard_plan(&opts.out.join(experiment)) else {
+        return e.into();
+    };
+    // The experiments the shards were split over: this one, or shipped ones.
+    let mut specs = Vec::new();
+    for id in &plan.scope {
+        if *id == spec.id {
+            specs.push(spec.clone());
+        } else if let Ok(s) = emrl::experiment::spec::shipped_spec(id) {
+            specs.push(s);
+        } else {
+            return e.into();
+        }
+    }
+    let runs: Vec<(&ExperimentSpec, usize, usize)> = specs
+        .iter()
+        .map(|s| {
+            let (t, e) = s.scale(opts.quick, opts.trials, opts.episodes);
+            (s, t, e)
+        })
+        .collect();
+    let held = shard::holders(&runs, plan.shards, experiment, missing);
+    if held.is_empty() {
+        return e.into();
+    }
+    let list: Vec<String> = held.iter().map(|k| k.to_string()).collect();
+    anyhow::anyhow!(
+        "{e}; they belong to shard{} {} of {} (on SLURM: resubmit array index{} {})",
+        if held.len() == 1 { "" } else { "s" },
+        list.join(", "),
+        plan.shards,
+        if held.len() == 1 { "" } else { "es" },
+        list.join(",")
+    )
 }
 
 /// Runs shard `shard` of `specs` (each with its file name for messages): the split is

@@ -180,6 +180,29 @@ pub fn owners(runs: &[(&ExperimentSpec, usize, usize)], count: usize) -> BTreeMa
         .collect()
 }
 
+/// The shards (of `count`, split over `runs`) that hold the `missing` trials of
+/// `experiment` (by label, as [`ExperimentError::MissingTrials`] lists them): the array
+/// indices to resubmit.
+pub fn holders(
+    runs: &[(&ExperimentSpec, usize, usize)],
+    count: usize,
+    experiment: &str,
+    missing: &[(String, Vec<usize>)],
+) -> BTreeSet<usize> {
+    let owners = owners(runs, count);
+    missing
+        .iter()
+        .flat_map(|(label, trials)| {
+            trials.iter().map(move |&trial| Unit {
+                experiment: experiment.to_string(),
+                label: label.clone(),
+                trial,
+            })
+        })
+        .filter_map(|u| owners.get(&u).copied())
+        .collect()
+}
+
 /// What a shard of a run is: the shard, the experiments the run was split over (its
 /// scope, in order), and this experiment's units of it.
 #[derive(Debug, Clone)]
