@@ -82,7 +82,8 @@ pub const LOCK_FILE: &str = "run.lock";
 /// assembled outputs. Trial files are each written whole (temporary file and
 /// rename) and recorded in the manifest with their digest, so a later scheme in
 /// which several processes each run a share of the trials needs only to take the
-/// lock around the manifest and the assembly, not around the trials.
+/// lock around the manifest and the assembly, not around the trials — which is what
+/// shards do ([`lock_folder_shared`], [`MANIFEST_LOCK_FILE`]).
 #[derive(Debug)]
 pub struct FolderLock {
     _file: std::fs::File,

@@ -21,6 +21,16 @@
 //! loses at most the trials that were running; the final files equal an unbroken
 //! run's apart from `wall_s` of the rerun trials. Different settings are refused
 //! rather than mixed: nothing written is overwritten by a different run.
+//!
+//! **Shards** ([`run_shard`], [`merge_experiment`]; the split is in [`super::shard`]).
+//! A shard runs only its units, takes `run.lock` shared (so shards run together, but
+//! not beside a whole run or a merge, which take it exclusively) and its own
+//! `shard-K-of-N.lock`, and reads and writes what the shards share — `run.json`,
+//! `shards.json` (their settings, which every later shard, merge or whole run must
+//! match) and `manifest.json` (read-modify-write, with each trial file) — only under
+//! `manifest.lock`. It assembles nothing. The merge runs no trial: it takes every
+//! trial from its files by the resume rules, names any that are missing, and writes
+//! what [`run_experiment`] writes.
 
 use super::files;
 use super::results::{self, EpisodeRecord, Summary};
@@ -726,7 +736,7 @@ pub fn run_experiment(
     opts: &RunOptions,
 ) -> Result<RunOutcome, ExperimentError> {
     match execute(spec, setup, opts, &Mode::Whole)? {
-        Executed::Assembled(o) => Ok(o),
+        Executed::Assembled(o) => Ok(*o),
         Executed::Shard(_) => Err(ExperimentError::Other(
             "internal: a whole run returned a shard's outcome".into(),
         )),
@@ -763,7 +773,7 @@ pub fn merge_experiment(
     opts: &RunOptions,
 ) -> Result<RunOutcome, ExperimentError> {
     match execute(spec, setup, opts, &Mode::Merge)? {
-        Executed::Assembled(o) => Ok(o),
+        Executed::Assembled(o) => Ok(*o),
         Executed::Shard(_) => Err(ExperimentError::Other(
             "internal: a merge returned a shard's outcome".into(),
         )),
@@ -787,7 +797,7 @@ enum Mode<'a> {
 }
 
 enum Executed {
-    Assembled(RunOutcome),
+    Assembled(Box<RunOutcome>),
     Shard(ShardOutcome),
 }
 
@@ -1169,11 +1179,11 @@ fn execute(
         wall_s,
     };
     summary.write(&dir.join("summary.json"))?;
-    Ok(Executed::Assembled(RunOutcome {
+    Ok(Executed::Assembled(Box::new(RunOutcome {
         dir,
         summary,
         resumed: resumed.into_inner(),
-    }))
+    })))
 }
 
 fn progress_bar(show: bool, total: u64, id: &str) -> indicatif::ProgressBar {
