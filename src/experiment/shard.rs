@@ -7,10 +7,12 @@
 //! split without talking to the others.
 //!
 //! **Expected cost.** Each unit is weighted by [`expected_cost`]: episodes × expected
-//! steps per episode (by domain) × a per-method cost per step. The figures are rough
-//! relative estimates from the measured full run (`docs/reproduction-report.md`): a
-//! step of online-EM costs about 10 of Sarsa(λ)'s, online LSPI about 5, LSTD 1. They
-//! only balance the shards; results never depend on them.
+//! steps per episode ([`expected_steps`], by domain) × the method's cost per step
+//! ([`step_cost`], µs on one core, fitted to the measured full run in
+//! `docs/reproduction-report.md`: online-EM 50; LSTD and online LSPI 2 + 10⁻⁴·F² for F
+//! RBF features, which fits their dense F × F updates from the chain's 196 features to
+//! Puddle World's 1600; Sarsa(λ) 1; random 0.1). It only balances the shards; results
+//! never depend on it.
 //!
 //! **Balance.** [`split`] is longest-processing-time first: units in decreasing cost
 //! (ties by key) each go to the least-loaded shard (ties to the lowest index). So every
@@ -85,21 +87,70 @@ pub fn expected_steps(domain: &toml::Table) -> f64 {
     limit.map_or(typical, |l| typical.min(l.max(1.0)))
 }
 
-/// Relative cost of one step of a method (see the module docs).
-pub fn method_weight(entry: &MethodEntry) -> f64 {
-    match entry.method.as_str() {
-        "online-em" => 10.0,
-        "online-lspi" => 5.0,
-        "lstd" => 1.0,
-        "sarsa-lambda" => 1.0,
-        "random" => 0.1,
-        _ => 1.0,
+/// State dimensions and actions of a domain table (for the feature count of RBF methods).
+fn domain_shape(domain: &toml::Table) -> (usize, usize) {
+    match domain.get("env").and_then(|v| v.as_str()) {
+        Some("boyan-chain") => (1, 2),
+        Some("puddle-world") => (2, 4),
+        Some("mountain-car") => (2, 3),
+        Some("robot-nav") => (2, 8),
+        _ => (2, 4),
     }
 }
 
-/// The expected cost of one trial of `entry` in `spec` with `episodes` episodes.
+/// The features of an RBF method: kernels (the grid's `counts`, one for every dimension
+/// or one per dimension, default 20; or the lengths of `centres`) × actions.
+fn rbf_features(entry: &MethodEntry, dim: usize, actions: usize) -> f64 {
+    let rbf = entry.params.get("rbf").and_then(|v| v.as_table());
+    let list = |k: &str| {
+        rbf.and_then(|t| t.get(k))
+            .and_then(|v| v.as_array())
+            .cloned()
+            .unwrap_or_default()
+    };
+    let centres = list("centres");
+    let kernels: f64 = if !centres.is_empty() {
+        centres
+            .iter()
+            .map(|c| c.as_array().map_or(1.0, |a| a.len().max(1) as f64))
+            .product()
+    } else {
+        let counts: Vec<f64> = list("counts")
+            .iter()
+            .filter_map(|v| v.as_integer())
+            .map(|c| c.max(1) as f64)
+            .collect();
+        match counts.len() {
+            0 => 20f64.powi(dim as i32),
+            1 => counts[0].powi(dim as i32),
+            _ => counts.iter().product(),
+        }
+    };
+    kernels * actions as f64
+}
+
+/// Expected cost of one step of a method in µs on one core (see the module docs):
+/// online-EM 50; LSTD and online LSPI 2 + 10⁻⁴·F² for F features (their dense F × F
+/// updates); Sarsa(λ) 1; random 0.1.
+pub fn step_cost(spec: &ExperimentSpec, entry: &MethodEntry) -> f64 {
+    let (dim, actions) = domain_shape(&spec.domain);
+    // Policy evaluation folds the policy into the domain: one action.
+    let actions = if spec.policy.is_some() { 1 } else { actions };
+    match entry.method.as_str() {
+        "online-em" => 50.0,
+        "online-lspi" | "lstd" => {
+            let f = rbf_features(entry, dim, actions).min(1e5);
+            2.0 + 1e-4 * f * f
+        }
+        "sarsa-lambda" => 1.0,
+        "random" => 0.1,
+        _ => 10.0,
+    }
+}
+
+/// The expected cost of one trial of `entry` in `spec` with `episodes` episodes (µs).
 pub fn expected_cost(spec: &ExperimentSpec, entry: &MethodEntry, episodes: usize) -> f64 {
-    episodes as f64 * expected_steps(&spec.domain) * method_weight(entry)
+    episodes as f64 * expected_steps(&spec.domain) * step_cost(spec, entry)
 }
 
 /// The units of one experiment with their expected costs, in (method order, trial) order.
