@@ -219,6 +219,29 @@ mod tests {
     }
 
     #[test]
+    fn shards_share_the_folder_but_not_with_a_whole_run() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = lock_folder_shared(dir.path()).unwrap();
+        let b = lock_folder_shared(dir.path()).unwrap();
+        let e = lock_folder(dir.path()).unwrap_err();
+        assert!(matches!(e, ExperimentError::Locked { .. }), "{e}");
+        drop((a, b));
+        let whole = lock_folder(dir.path()).unwrap();
+        let e = lock_folder_shared(dir.path()).unwrap_err();
+        assert!(matches!(e, ExperimentError::Locked { .. }), "{e}");
+        drop(whole);
+        // One process per shard index; the manifest lock waits and is released on drop.
+        let p = dir.path().join("shard-0-of-2.lock");
+        let own = try_lock_file(&p, "shard 0/2").unwrap();
+        let e = try_lock_file(&p, "shard 0/2").unwrap_err().to_string();
+        assert!(e.contains("shard 0/2 is already running"), "{e}");
+        drop(own);
+        let m = dir.path().join(MANIFEST_LOCK_FILE);
+        drop(lock_file_waiting(&m).unwrap());
+        drop(lock_file_waiting(&m).unwrap());
+    }
+
+    #[test]
     fn digest_is_sha256_hex() {
         assert_eq!(
             digest(b"abc"),
