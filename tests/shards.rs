@@ -376,3 +376,65 @@ fn ok_out(o: &Output) -> Vec<u8> {
     ok(o);
     o.stdout.clone()
 }
+
+#[test]
+fn a_killed_shard_resumes_where_it_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, out) = (dir.path().join("whole"), dir.path().join("out"));
+    let scale = ["--trials", "3", "--episodes", "40", "--jobs", "1"];
+    let mut args = vec![
+        "reproduce",
+        "fig3-control-98",
+        "--out",
+        whole.to_str().unwrap(),
+    ];
+    args.extend(scale);
+    ok(&emrl(&args));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_emrl"))
+        .args(["reproduce", "fig3-control-98", "--shard", "0/1", "--out"])
+        .arg(&out)
+        .args(scale)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it (SIGKILL: no cleanup) once two trials are recorded in the manifest.
+    let manifest = out.join("fig3-control-98/manifest.json");
+    let recorded = || {
+        std::fs::read_to_string(&manifest)
+            .map(|t| t.matches("\"records\"").count())
+            .unwrap_or(0)
+    };
+    let t0 = std::time::Instant::now();
+    while recorded() < 2 && t0.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let killed = child.try_wait().unwrap().is_none();
+    let _ = child.kill();
+    child.wait().unwrap();
+    let done = recorded();
+    assert!(done >= 2, "{done} trials recorded");
+    // Rerun the same shard: the recorded trials are kept, the rest run.
+    let mut args = vec!["reproduce", "fig3-control-98", "--shard", "0/1", "--out"];
+    args.push(out.to_str().unwrap());
+    args.extend(scale);
+    let err = ok(&emrl(&args));
+    let counts = err
+        .split("18 trials (")
+        .nth(1)
+        .and_then(|r| r.split_once(" resumed)"))
+        .map(|(c, _)| c.to_string())
+        .unwrap_or_else(|| panic!("{err}"));
+    let (ran, resumed) = counts.split_once(" run, ").unwrap();
+    let (ran, resumed): (usize, usize) = (ran.parse().unwrap(), resumed.parse().unwrap());
+    eprintln!("killed: {killed}, {done} trials recorded before; then {ran} run, {resumed} resumed");
+    assert_eq!(ran + resumed, 18, "{err}");
+    assert!(resumed >= done, "{err}");
+    if killed && done < 18 {
+        assert!(ran >= 1, "{err}");
+    }
+    let mut args = vec!["reproduce", "fig3-control-98", "--merge", "--out"];
+    args.push(out.to_str().unwrap());
+    args.extend(scale);
+    ok(&emrl(&args));
+    assert_same_but_wall(&whole, &out);
+}
