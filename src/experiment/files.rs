@@ -82,7 +82,8 @@ pub const LOCK_FILE: &str = "run.lock";
 /// assembled outputs. Trial files are each written whole (temporary file and
 /// rename) and recorded in the manifest with their digest, so a later scheme in
 /// which several processes each run a share of the trials needs only to take the
-/// lock around the manifest and the assembly, not around the trials.
+/// lock around the manifest and the assembly, not around the trials — which is what
+/// shards do ([`lock_folder_shared`], [`MANIFEST_LOCK_FILE`]).
 #[derive(Debug)]
 pub struct FolderLock {
     _file: std::fs::File,
@@ -122,6 +123,66 @@ pub fn lock_folder(dir: &Path) -> Result<FolderLock, ExperimentError> {
     Ok(FolderLock { _file: file })
 }
 
+/// The name of the lock file that guards `manifest.json` and `run.json` while shards
+/// write into one experiment folder.
+pub const MANIFEST_LOCK_FILE: &str = "manifest.lock";
+
+/// Opens (creating) the lock file `path`.
+fn open_lock(path: &Path) -> Result<std::fs::File, ExperimentError> {
+    std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(path)
+        .map_err(|e| ExperimentError::io(path, e))
+}
+
+/// Takes a *shared* lock on `dir`'s `run.lock` without waiting, as shards do: any number
+/// of shards hold it together, while an unsharded run or a merge (which take it
+/// exclusively) cannot start, and a shard cannot start while one of them runs
+/// ([`ExperimentError::Locked`]).
+pub fn lock_folder_shared(dir: &Path) -> Result<FolderLock, ExperimentError> {
+    let path = dir.join(LOCK_FILE);
+    let file = open_lock(&path)?;
+    match fs4::fs_std::FileExt::try_lock_shared(&file) {
+        Ok(true) => Ok(FolderLock { _file: file }),
+        Ok(false) => {
+            let pid = std::fs::read_to_string(&path)
+                .ok()
+                .and_then(|t| t.trim().parse::<u32>().ok());
+            Err(ExperimentError::Locked {
+                dir: dir.display().to_string(),
+                pid: pid.map_or_else(|| "unknown".to_string(), |p| p.to_string()),
+            })
+        }
+        Err(e) => Err(ExperimentError::io(&path, e)),
+    }
+}
+
+/// Takes an exclusive lock on the file `path` without waiting (`what` names the holder
+/// in the error: e.g. `shard 1/4`).
+pub fn try_lock_file(path: &Path, what: &str) -> Result<FolderLock, ExperimentError> {
+    let file = open_lock(path)?;
+    match fs4::fs_std::FileExt::try_lock_exclusive(&file) {
+        Ok(true) => Ok(FolderLock { _file: file }),
+        Ok(false) => Err(ExperimentError::Other(format!(
+            "{}: {what} is already running into this folder (another process holds this lock); \
+             wait for it to finish",
+            path.display()
+        ))),
+        Err(e) => Err(ExperimentError::io(path, e)),
+    }
+}
+
+/// Takes an exclusive lock on the file `path`, waiting for it: held for the short
+/// read-modify-write of a shared file (a manifest), released on drop.
+pub fn lock_file_waiting(path: &Path) -> Result<FolderLock, ExperimentError> {
+    let file = open_lock(path)?;
+    fs4::fs_std::FileExt::lock_exclusive(&file).map_err(|e| ExperimentError::io(path, e))?;
+    Ok(FolderLock { _file: file })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -155,6 +216,29 @@ mod tests {
         );
         drop(lock);
         lock_folder(dir.path()).unwrap();
+    }
+
+    #[test]
+    fn shards_share_the_folder_but_not_with_a_whole_run() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = lock_folder_shared(dir.path()).unwrap();
+        let b = lock_folder_shared(dir.path()).unwrap();
+        let e = lock_folder(dir.path()).unwrap_err();
+        assert!(matches!(e, ExperimentError::Locked { .. }), "{e}");
+        drop((a, b));
+        let whole = lock_folder(dir.path()).unwrap();
+        let e = lock_folder_shared(dir.path()).unwrap_err();
+        assert!(matches!(e, ExperimentError::Locked { .. }), "{e}");
+        drop(whole);
+        // One process per shard index; the manifest lock waits and is released on drop.
+        let p = dir.path().join("shard-0-of-2.lock");
+        let own = try_lock_file(&p, "shard 0/2").unwrap();
+        let e = try_lock_file(&p, "shard 0/2").unwrap_err().to_string();
+        assert!(e.contains("shard 0/2 is already running"), "{e}");
+        drop(own);
+        let m = dir.path().join(MANIFEST_LOCK_FILE);
+        drop(lock_file_waiting(&m).unwrap());
+        drop(lock_file_waiting(&m).unwrap());
     }
 
     #[test]
