@@ -359,11 +359,7 @@ impl SavedAgent {
     /// swapped for another would otherwise evaluate silently).
     fn check_domain(&self, policy: &SavedPolicy) -> Result<(), SavedError> {
         let env = self.build_env(0)?;
-        let (low, high) = match &self.state {
-            LearnedState::Clusters(c) => (&c.bounds_low, &c.bounds_high),
-            LearnedState::Linear(l) => (&l.bounds_low, &l.bounds_high),
-            LearnedState::Tiles(t) => (&t.bounds_low, &t.bounds_high),
-        };
+        let (low, high) = self.state_bounds();
         if env.num_actions() != policy.num_actions {
             return Err(field(
                 &self.source,
@@ -397,6 +393,15 @@ impl SavedAgent {
             ));
         }
         Ok(())
+    }
+
+    /// The state bounds `(low, high)` the agent was built for (as its state holds them).
+    pub fn state_bounds(&self) -> (&[f64], &[f64]) {
+        match &self.state {
+            LearnedState::Clusters(c) => (&c.bounds_low, &c.bounds_high),
+            LearnedState::Linear(l) => (&l.bounds_low, &l.bounds_high),
+            LearnedState::Tiles(t) => (&t.bounds_low, &t.bounds_high),
+        }
     }
 
     /// Rebuilds the environment the agent was trained on (the folded policy included),

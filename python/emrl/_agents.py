@@ -1,0 +1,94 @@
+"""The agents: emrl's Rust agents built from Gymnasium spaces."""
+
+import numpy as np
+
+from . import _emrl
+
+Agent = _emrl.Agent
+
+
+def _spaces(observation_space, action_space):
+    """(low, high, num_actions) of a Box observation space and a Discrete action space."""
+    from gymnasium import spaces
+
+    if not isinstance(observation_space, spaces.Box):
+        raise TypeError(
+            f"observation_space: found {type(observation_space).__name__}, "
+            "expected gymnasium.spaces.Box (a vector of numbers)"
+        )
+    if len(observation_space.shape) != 1:
+        raise ValueError(
+            f"observation_space: found a Box of shape {observation_space.shape}, "
+            "expected a flat Box of shape (d,) (flatten it, e.g. with "
+            "gymnasium.wrappers.FlattenObservation)"
+        )
+    if not isinstance(action_space, spaces.Discrete):
+        raise TypeError(
+            f"action_space: found {type(action_space).__name__}, "
+            "expected gymnasium.spaces.Discrete"
+        )
+    if int(action_space.start) != 0:
+        raise ValueError(
+            f"action_space: found Discrete(start={int(action_space.start)}), "
+            "expected actions numbered from 0"
+        )
+    low = np.asarray(observation_space.low, dtype=np.float64)
+    high = np.asarray(observation_space.high, dtype=np.float64)
+    return low.tolist(), high.tolist(), int(action_space.n)
+
+
+class _Method(Agent):
+    __slots__ = ()
+    _method = ""
+
+    def __new__(cls, observation_space, action_space, *, seed=0, **params):
+        low, high, n = _spaces(observation_space, action_space)
+        return super().__new__(cls, cls._method, low, high, n, seed, params)
+
+    def __init__(self, *args, **kwargs):
+        pass
+
+
+class OnlineEM(_Method):
+    """The paper's agent: on-line EM clustering of state-action pairs, a semi-MDP over
+    the clusters and a least-squares value function (``online-em``).
+
+    ``OnlineEM(observation_space, action_space, seed=0, **params)``: the parameters
+    are those of an experiment file's ``[methods.params]`` for ``online-em``
+    (``preset="paper"``, ``gamma``, ``k_min``, ``sigma0``, ``solver``, ...; see
+    docs/method.md), checked by emrl with the same messages. The Box's bounds scale
+    the clustering (Σ₀) as the Rust domains' bounds do."""
+
+    __slots__ = ()
+    _method = "online-em"
+
+
+class OnlineLSPI(_Method):
+    """Online LSPI over a Gaussian RBF grid (``online-lspi``); parameters as an
+    experiment file's (``rbf={"counts": [...], "width": ...}``, ``gamma``, ``epsilon``...)."""
+
+    __slots__ = ()
+    _method = "online-lspi"
+
+
+class LSTD(_Method):
+    """LSTD(0) policy evaluation over a Gaussian RBF grid (``lstd``) of the uniformly
+    random policy: the agent draws the actions itself and ``q_values`` gives the one
+    value ``V(obs)``. Parameters: ``rbf``, ``gamma``, ``ridge``, ``solve_every``."""
+
+    __slots__ = ()
+    _method = "lstd"
+
+
+class SarsaLambda(_Method):
+    """Sarsa(λ) with replacing traces over a tile coding (``sarsa-lambda``);
+    parameters: ``tiles``, ``alpha``, ``lambda``, ``gamma``, ``epsilon``..."""
+
+    __slots__ = ()
+    _method = "sarsa-lambda"
+
+
+def load(path):
+    """Loads a saved agent (``emrl train --save`` or ``Agent.save``): a read-only
+    ``emrl.Agent`` acting greedily, whose Q values equal the trained agent's."""
+    return _emrl.load(str(path))
