@@ -32,9 +32,17 @@ def _spaces(observation_space, action_space):
             f"action_space: found Discrete(start={int(action_space.start)}), "
             "expected actions numbered from 0"
         )
-    low = np.asarray(observation_space.low, dtype=np.float64)
-    high = np.asarray(observation_space.high, dtype=np.float64)
-    return low.tolist(), high.tolist(), int(action_space.n)
+    return _bounds(observation_space.low), _bounds(observation_space.high), int(action_space.n)
+
+
+def _bounds(a):
+    """Box bounds as float64. A float32 (float16) bound is read as the shortest decimal
+    that rounds to it -- Gymnasium's MountainCar-v0 bound -1.2 is float32 -1.2000000477,
+    and becomes -1.2 again -- so the agent scales exactly as on the Rust domain."""
+    a = np.asarray(a)
+    if a.dtype in (np.float32, np.float16):
+        return [float(str(x)) if np.isfinite(x) else float(x) for x in a]
+    return np.asarray(a, dtype=np.float64).tolist()
 
 
 class _Method(Agent):

@@ -1,5 +1,7 @@
 """emrl's domains as Gymnasium environments."""
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -20,8 +22,10 @@ ENVS = [
 @pytest.mark.parametrize("env_id,kwargs", ENVS)
 def test_check_env(env_id, kwargs):
     env = gym.make(env_id, **kwargs)
-    check_env(env.unwrapped, skip_render_check=True)
-    check_env(env, skip_render_check=True)
+    # any warning of the checker is a failure
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped, skip_render_check=True)
     env.close()
 
 
@@ -31,7 +35,9 @@ def test_check_env(env_id, kwargs):
 )
 def test_rgb_array_frames(env_id, kwargs):
     env = gym.make(env_id, render_mode="rgb_array", **kwargs)
-    check_env(env.unwrapped)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
     env.reset(seed=3)
     frame = env.render()
     assert isinstance(frame, np.ndarray)
