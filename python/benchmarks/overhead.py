@@ -57,7 +57,7 @@ def main():
     print(f"# per-step overhead, {n} steps, fixed observation")
     for label, make in [
         ("sarsa-lambda (1 tiling x 1 tile)", lambda: emrl.SarsaLambda(
-            box, acts, seed=0, tiles={"tilings": 1, "tiles": [1, 1]}, epsilon={"initial": 0.0})),
+            box, acts, seed=0, tiles={"tilings": 1, "tiles": [1, 1]}, epsilon={"initial": 0.0, "decay": 1.0, "min": 0.0})),
         ("sarsa-lambda (default tiles)", lambda: emrl.SarsaLambda(box, acts, seed=0)),
     ]:
         rust = _emrl.bench_agent_steps(make(), list(obs64), n)
