@@ -358,12 +358,15 @@ impl PyAgent {
         Ok(PyArray1::from_vec(py, q))
     }
 
-    /// The greedy action at `obs` (ties to the lowest index).
+    /// The greedy action at `obs` (ties to the lowest index), no learning. LSTD, which
+    /// evaluates the uniformly random policy, gives that policy's action (as
+    /// `emrl evaluate` folds it into the domain).
     fn greedy_action(&mut self, obs: &Bound<'_, PyAny>) -> PyResult<usize> {
         let s = self.st();
         read_obs(obs, &mut s.obs)?;
         check_obs(&s.obs, s.bounds.dim())?;
-        Ok(s.agent.greedy_action(&s.obs))
+        let a = s.agent.greedy_action(&s.obs);
+        Ok(s.act(a))
     }
 
     /// The method's name (`online-em`, `online-lspi`, `lstd`, `sarsa-lambda`).
@@ -424,7 +427,11 @@ impl PyAgent {
     /// cannot rebuild: `save` will refuse). The domain's bounds and actions must be
     /// the agent's.
     #[pyo3(signature = (env = None, params = None))]
-    fn set_domain(&mut self, env: Option<&str>, params: Option<&Bound<'_, PyDict>>) -> PyResult<()> {
+    fn set_domain(
+        &mut self,
+        env: Option<&str>,
+        params: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<()> {
         let table = table_of(params)?;
         let s = self.st();
         let Some(env) = env else {
@@ -788,7 +795,10 @@ fn bench_agent_steps(agent: &Bound<'_, PyAgent>, obs: Vec<f64>, n: usize) -> PyR
     s.agent.begin_episode(&obs).map_err(agent_error)?;
     let t = std::time::Instant::now();
     for _ in 0..n {
-        let a = s.agent.step(-1.0, &obs, false, false).map_err(agent_error)?;
+        let a = s
+            .agent
+            .step(-1.0, &obs, false, false)
+            .map_err(agent_error)?;
         std::hint::black_box(a);
     }
     Ok(t.elapsed().as_secs_f64() / n.max(1) as f64)

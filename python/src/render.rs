@@ -79,7 +79,12 @@ pub fn frame(spec: &DomainSpec, state: &[f64], w: usize, h: usize) -> Result<Vec
                 }
             });
             let (x, y) = (state[0], state[1]);
-            c.disc(x * w as f64, (1.0 - y) * h as f64, w.min(h) as f64 / 60.0, AGENT);
+            c.disc(
+                x * w as f64,
+                (1.0 - y) * h as f64,
+                w.min(h) as f64 / 60.0,
+                AGENT,
+            );
         }
         DomainSpec::MountainCar(_) => {
             let span = MAX_POSITION - MIN_POSITION;
