@@ -703,7 +703,7 @@ impl PyEnv {
         let state = self.env().state().to_vec();
         let pixels = render::frame(&spec, &state, width, height).map_err(PyValueError::new_err)?;
         let arr = PyArray1::from_vec(py, pixels);
-        Ok(arr.reshape([height, width, 3])?)
+        arr.reshape([height, width, 3])
     }
 }
 
