@@ -35,6 +35,8 @@ def reproduce(
     ``emrl reproduce ID`` does: the same files under ``<out>/<id>/`` (records, curves,
     ``summary.json``, plots). Returns the summary as a dict. ``trials``, ``episodes``,
     ``seed`` and ``jobs`` override the file's; ``quick`` runs its smoke scale.
+    ``id="all"`` runs every figure, writes ``<out>/REPORT.md`` as ``emrl reproduce all``
+    does, and returns the summaries by id.
     The GIL is released while it runs."""
     return _emrl.reproduce(
         id,

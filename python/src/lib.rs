@@ -739,7 +739,9 @@ fn derive_seed(base: u64, parts: &Bound<'_, PyList>) -> PyResult<u64> {
 }
 
 /// Runs the shipped experiment `id` as `emrl reproduce ID` does (the same files under
-/// `<out>/<id>/`, plots included) and returns its summary (`summary.json`) as a dict.
+/// `<out>/<id>/`, plots included) and returns its summary (`summary.json`) as a dict;
+/// `id = "all"` runs every figure and writes `<out>/REPORT.md` too, and returns the
+/// summaries by id.
 #[pyfunction]
 #[pyo3(signature = (id, trials = None, episodes = None, seed = None, jobs = None, out = "results".into(), quick = false))]
 #[allow(clippy::too_many_arguments)]
@@ -773,17 +775,89 @@ fn reproduce<'py>(
     let id = id.to_string();
     let text = py
         .allow_threads(move || -> Result<String, String> {
-            let spec = emrl::experiment::spec::shipped_spec(&id).map_err(|e| e.to_string())?;
-            let file = format!("experiments/{id}.toml");
-            let setup = emrl::experiment::validate(&spec, &file).map_err(|e| e.to_string())?;
-            let outcome = emrl::experiment::run_experiment(&spec, &setup, &opts)
-                .map_err(|e| e.to_string())?;
-            emrl::plot::plot_results(&outcome.dir)
-                .map_err(|e| format!("plotting {}: {e}", outcome.dir.display()))?;
-            serde_json::to_string(&outcome.summary).map_err(|e| e.to_string())
+            if id == "all" {
+                return reproduce_all(&opts);
+            }
+            let summary = reproduce_one(&id, &opts).map_err(|e| e.to_string())?;
+            serde_json::to_string(&summary).map_err(|e| e.to_string())
         })
         .map_err(PyValueError::new_err)?;
     json_to_py(py, &text)
+}
+
+/// One shipped experiment, run and plotted as `emrl reproduce ID` does.
+fn reproduce_one(
+    id: &str,
+    opts: &emrl::experiment::RunOptions,
+) -> Result<emrl::experiment::Summary, emrl::experiment::ExperimentError> {
+    let spec = emrl::experiment::spec::shipped_spec(id)?;
+    let file = format!("experiments/{id}.toml");
+    let setup = emrl::experiment::validate(&spec, &file)?;
+    let outcome = emrl::experiment::run_experiment(&spec, &setup, opts)?;
+    emrl::plot::plot_results(&outcome.dir)?;
+    Ok(outcome.summary)
+}
+
+/// `reproduce all`: every figure in turn, `REPORT.md` rewritten after each (as the CLI
+/// does); the summaries as one JSON object by id. A failed experiment is listed in
+/// the report and, after the others have run, is the error.
+fn reproduce_all(opts: &emrl::experiment::RunOptions) -> Result<String, String> {
+    use emrl::experiment::report::{self, Entry};
+    let started = std::time::Instant::now();
+    let ids = emrl::experiment::spec::all_ids();
+    std::fs::create_dir_all(&opts.out).map_err(|e| format!("{}: {e}", opts.out.display()))?;
+    let mut entries = Vec::new();
+    let mut summaries = serde_json::Map::new();
+    let mut failures = Vec::new();
+    for (i, id) in ids.iter().enumerate() {
+        match reproduce_one(id, opts) {
+            Ok(s) => {
+                summaries.insert(
+                    id.to_string(),
+                    serde_json::to_value(&s).map_err(|e| e.to_string())?,
+                );
+                entries.push(Entry::Done(Box::new(s)));
+            }
+            // another run is writing into the same folder: leave it alone
+            Err(e @ emrl::experiment::ExperimentError::Locked { .. }) => return Err(e.to_string()),
+            Err(e) => {
+                failures.push(format!("{id}: {e}"));
+                entries.push(Entry::Failed {
+                    id: id.to_string(),
+                    error: e.to_string(),
+                });
+            }
+        }
+        let mut shown: Vec<Entry> = entries.iter().map(Entry::clone_entry).collect();
+        shown.extend(
+            ids[i + 1..]
+                .iter()
+                .map(|id| Entry::Pending { id: id.to_string() }),
+        );
+        report::write(
+            &opts.out,
+            &shown,
+            started.elapsed().as_secs_f64(),
+            opts.quick,
+        )
+        .map_err(|e| e.to_string())?;
+    }
+    report::write(
+        &opts.out,
+        &entries,
+        started.elapsed().as_secs_f64(),
+        opts.quick,
+    )
+    .map_err(|e| e.to_string())?;
+    if !failures.is_empty() {
+        return Err(format!(
+            "{} experiment(s) failed (see {}): {}",
+            failures.len(),
+            opts.out.join("REPORT.md").display(),
+            failures.join("; ")
+        ));
+    }
+    serde_json::to_string(&summaries).map_err(|e| e.to_string())
 }
 
 /// For the overhead benchmark: `n` steps of `agent` at the fixed observation `obs`

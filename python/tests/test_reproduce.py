@@ -52,3 +52,12 @@ def test_reproduce_errors(tmp_path):
     with pytest.raises(ValueError, match="jobs"):
         emrl.reproduce("fig4-puddle", jobs=0, out=tmp_path)
     assert "fig4-puddle" in emrl.experiment_ids()
+
+
+def test_reproduce_all_quick(tmp_path):
+    summaries = emrl.reproduce("all", quick=True, out=tmp_path, jobs=2)
+    assert "fig4-puddle" in summaries and "fig7-s2" in summaries
+    assert (tmp_path / "REPORT.md").exists()
+    for id, s in summaries.items():
+        assert s["experiment"] == id and s["quick"] is True
+        assert (tmp_path / id / "summary.json").exists()
