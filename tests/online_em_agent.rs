@@ -156,7 +156,10 @@ fn chain_98_weights_match_a_dense_solve_at_every_step() {
     let zero_rmse = ((1..=n).map(|s| v[s].powi(2)).sum::<f64>() / n as f64).sqrt();
     eprintln!("chain 98: RMSE of V after 2000 steps {rmse:.3} (V = 0: {zero_rmse:.1})");
     // measured 4.98 against 112 for V = 0 (clusters of ~5 states here, k = 18)
-    assert!(rmse < 0.1 * zero_rmse, "RMSE {rmse} vs {zero_rmse} for V = 0");
+    assert!(
+        rmse < 0.1 * zero_rmse,
+        "RMSE {rmse} vs {zero_rmse} for V = 0"
+    );
 }
 
 #[test]

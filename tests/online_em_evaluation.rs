@@ -192,3 +192,57 @@ fn solve_every_four_steps_catches_up_with_the_dense_solve() {
         l.mixture.len()
     );
 }
+
+/// The portable kernels and the AVX2 + FMA ones (where this CPU has them) give the
+/// same weights on one stream, step for step, up to rounding (FMA rounds once per
+/// multiply-add, so the two differ in the last bits and by cond(A) at most).
+#[test]
+fn portable_and_fused_kernels_agree() {
+    let mut cfg = mix_cfg(2, 4, 0.1f64.powi(2));
+    cfg.update = UpdateMode::Winner;
+    let mut fused =
+        ClusterLearner::new(cfg.clone(), 0.99, false, EvalConfig::default(), 1).unwrap();
+    let mut plain = ClusterLearner::new(cfg, 0.99, false, EvalConfig::default(), 1).unwrap();
+    plain.eval.use_portable_kernels();
+    assert!(!plain.eval.uses_fused_kernels());
+    if !fused.eval.uses_fused_kernels() {
+        eprintln!(
+            "no AVX2 + FMA here (or EMRL_NO_SIMD is set): both learners run the portable kernels"
+        );
+    }
+    let mut rng = rng_from_seed(21);
+    let mut worst: f64 = 0.0;
+    let mut t = 0;
+    while t < 1500 {
+        let mut s = [rng.gen::<f64>() * 0.5, rng.gen::<f64>() * 0.5];
+        let a0 = rng.gen_range(0..4);
+        fused.begin(&s, a0, 0.09).unwrap();
+        plain.begin(&s, a0, 0.09).unwrap();
+        for len in 1..=300 {
+            t += 1;
+            let a = rng.gen_range(0..4);
+            let (dx, dy) = [(0.05, 0.0), (-0.05, 0.0), (0.0, 0.05), (0.0, -0.05)][a];
+            s = [(s[0] + dx).clamp(0.0, 1.0), (s[1] + dy).clamp(0.0, 1.0)];
+            let terminal = s[0] + s[1] > 1.7;
+            if terminal || len == 300 || t >= 1500 {
+                fused.end(-1.0, terminal).unwrap();
+                plain.end(-1.0, terminal).unwrap();
+            } else {
+                let b = rng.gen_range(0..4);
+                fused.next(-1.0, &s, b, 0.09).unwrap();
+                plain.next(-1.0, &s, b, 0.09).unwrap();
+            }
+            assert_eq!(fused.mixture.len(), plain.mixture.len());
+            worst = worst.max(rel_diff(fused.eval.weights(), plain.eval.weights()));
+            if terminal || len == 300 || t >= 1500 {
+                break;
+            }
+        }
+    }
+    eprintln!(
+        "portable vs fused kernels: k = {}, worst relative difference {worst:e}",
+        plain.mixture.len()
+    );
+    assert!(plain.mixture.len() > 30, "k = {}", plain.mixture.len());
+    assert!(worst <= 1e-8, "worst relative difference {worst:e}");
+}

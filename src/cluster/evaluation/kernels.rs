@@ -353,11 +353,24 @@ mod simd {
     }
 }
 
+/// Proof that this CPU has AVX2 and FMA: its field is private to this module,
+/// so the only way to get one is [`simd_available`]'s run-time detection. The
+/// fused kernels are entered only through a match on it, which is what makes
+/// their `unsafe` calls sound.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+pub(super) struct Avx2Fma {
+    _detected: (),
+}
+
+/// The kernels in use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub(super) enum Simd {
+    /// The portable scalar loops.
     None,
-    Avx2,
+    /// AVX2 + FMA, with the proof of detection.
+    Avx2(Avx2Fma),
 }
 
 pub(super) fn simd_available() -> Simd {
@@ -369,7 +382,7 @@ pub(super) fn simd_available() -> Simd {
     {
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
-            return Simd::Avx2;
+            return Simd::Avx2(Avx2Fma { _detected: () });
         }
         Simd::None
     }

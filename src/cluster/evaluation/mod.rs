@@ -153,8 +153,9 @@ macro_rules! simd_dispatch {
         pub fn $name(&mut self, $($arg: $ty),*) $(-> $ret)? {
             #[cfg(target_arch = "x86_64")]
             match self.simd {
-                // SAFETY: `simd` is set only when the CPU has the features.
-                Simd::Avx2 => return unsafe { self.$fma($($arg),*) },
+                // SAFETY: an `Avx2Fma` exists only when run-time detection found
+                // AVX2 and FMA on this CPU (its field is private to `kernels`).
+                Simd::Avx2(_) => return unsafe { self.$fma($($arg),*) },
                 Simd::None => {}
             }
             self.$imp::<Plain>($($arg),*)
@@ -308,6 +309,15 @@ impl Evaluation {
             self.cfg.solver = solver;
             self.need_refactor = true;
         }
+    }
+    /// Uses the portable kernels from now on (as `EMRL_NO_SIMD` does at
+    /// construction), e.g. to compare them with the fused ones on one stream.
+    pub fn use_portable_kernels(&mut self) {
+        self.simd = Simd::None;
+    }
+    /// Whether the AVX2 + FMA kernels are in use (detected on this CPU, not disabled).
+    pub fn uses_fused_kernels(&self) -> bool {
+        matches!(self.simd, Simd::Avx2(_))
     }
     /// Number of clusters k.
     pub fn len(&self) -> usize {
