@@ -16,6 +16,9 @@ fn values_params(readout: Readout, tol: f64) -> OnlineEmParams {
         readout,
         value_tolerance: tol,
         bonus: 0.0,
+        // the tests' tolerances are 100–1000× tighter than the default 1e-6, and a
+        // few solves then need more backups than the default cap
+        max_backups: 10_000_000,
         ..OnlineEmParams::default()
     }
 }

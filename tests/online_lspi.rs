@@ -338,22 +338,6 @@ fn chain_control(
     (agent, returns)
 }
 
-fn chain_control_trials(n: usize, episodes: usize, gammas: &[f64], decay: f64) -> Vec<usize> {
-    let mut found = Vec::new();
-    for &gamma in gammas {
-        let mut optimal_trials = 0;
-        for seed in 0..5 {
-            let (agent, _) = chain_control(n, gamma, episodes, seed, decay);
-            let ret = greedy_chain_return(&agent, n);
-            if (ret - optimal_value(n)[n]).abs() < 1e-9 {
-                optimal_trials += 1;
-            }
-            eprintln!("chain {n}, gamma {gamma}, eps decay {decay}, {episodes} episodes, seed {seed}: greedy return {ret} (optimal {})", optimal_value(n)[n]);
-        }
-        found.push(optimal_trials);
-    }
-    found
-}
 
 // The 98-state chain at full scale is the experiment `fig3-control-98` (online LSPI
 // beside online-EM, 30 trials): `emrl reproduce fig3-control-98`.

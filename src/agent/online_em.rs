@@ -76,9 +76,11 @@ pub struct OnlineEmParams {
     pub pseudo_count: f64,
     /// Step size λ per episode, `max(min, initial · decay^episode)`; default constant 0.09.
     pub lambda: Geometric,
-    /// Σ₀ per dimension as a fraction of the state range (std. dev.), default 0.1.
+    /// Σ₀ per dimension as a fraction of the state range (std. dev.), default 0.07
+    /// (the paper preset: 0.1).
     pub sigma0: PerDim,
-    /// Covariance floor per dimension as a fraction of the state range (std. dev.), default 0.1.
+    /// Covariance floor per dimension as a fraction of the state range (std. dev.),
+    /// default 0.07 (the paper preset: 0.1).
     pub floor: PerDim,
     /// Cap on the number of clusters, default none.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -134,12 +136,17 @@ impl Default for OnlineEmParams {
     /// The reliable learner (`docs/method.md` §5.1): the cluster values of Eq. 21 by
     /// the sparse solver, the optimistic readout and the exploration bonus b = 3 —
     /// chosen over the paper's rule by the 30-trial paired comparisons
-    /// `compare-exploration-mountain-car` and `-puddle`.
+    /// `compare-exploration-mountain-car` and `-puddle` — and clusters of width
+    /// Σ₀ = floor = 0.07 of each state range (0.1 in the paper preset), chosen by
+    /// `compare-width-mountain-car`, `-puddle` and the robot maps
+    /// (`docs/evidence/compare-width.md`).
     fn default() -> Self {
         OnlineEmParams {
             solver: Solver::Values,
             readout: Readout::Optimistic,
             bonus: 3.0,
+            sigma0: PerDim::All(0.07),
+            floor: PerDim::All(0.07),
             ..OnlineEmParams::paper()
         }
     }

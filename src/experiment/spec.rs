@@ -475,6 +475,8 @@ pub fn shipped() -> &'static [(&'static str, &'static str)] {
         "compare-readout-mountain-car",
         "compare-exploration-puddle",
         "compare-exploration-mountain-car",
+        "compare-width-puddle",
+        "compare-width-mountain-car",
         "validate-sarsa-mountain-car",
     )
 }
