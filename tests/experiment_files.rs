@@ -1,7 +1,7 @@
 //! The shipped experiment files parse, and their domains and the methods built
 //! into this version validate.
 
-use emrl::experiment::spec::{all_ids, shipped_spec};
+use emrl::experiment::spec::{all_ids, shipped_ids, shipped_spec};
 
 #[test]
 fn every_shipped_file_parses_with_its_id_and_paper_scale() {
@@ -27,7 +27,7 @@ fn every_shipped_file_parses_with_its_id_and_paper_scale() {
         assert!(!s.claim.is_empty(), "{id}: no claim");
         assert!(s.quick.is_some(), "{id}: no [quick] scale");
     }
-    for id in ids {
+    for id in shipped_ids() {
         let s = shipped_spec(id).unwrap();
         let setup = emrl::experiment::registry::validate(&s, &format!("experiments/{id}.toml"));
         assert!(setup.is_ok(), "{id}: {}", setup.err().unwrap());

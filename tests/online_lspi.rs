@@ -338,7 +338,6 @@ fn chain_control(
     (agent, returns)
 }
 
-
 // The 98-state chain at full scale is the experiment `fig3-control-98` (online LSPI
 // beside online-EM, 30 trials): `emrl reproduce fig3-control-98`.
 

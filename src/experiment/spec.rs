@@ -481,17 +481,22 @@ pub fn shipped() -> &'static [(&'static str, &'static str)] {
     )
 }
 
-/// The ids `reproduce all` runs, in order: the figures, the LSPI width sweeps and the
-/// Sarsa(λ) validation. The `compare-*` experiments (the evidence behind online-EM's
-/// defaults) are shipped too and run by id (`emrl reproduce
-/// compare-exploration-mountain-car`): with their Eq. 24 variants at the figures'
-/// scale they alone take ~15 minutes.
+/// The ids `reproduce all` runs, in order: the figures (3–7) and the Sarsa(λ)
+/// validation. The evidence behind the settings is shipped too and run by id: the
+/// `compare-*` experiments (online-EM's defaults; with their Eq. 24 variants at the
+/// figures' scale they alone take ~15 minutes) and the `sweep-*` experiments (online
+/// LSPI's RBF width, ~3.5 minutes), e.g. `emrl reproduce sweep-lspi-width-puddle`.
 pub fn all_ids() -> Vec<&'static str> {
     shipped()
         .iter()
         .map(|(id, _)| *id)
-        .filter(|id| !id.starts_with("compare-"))
+        .filter(|id| !id.starts_with("compare-") && !id.starts_with("sweep-"))
         .collect()
+}
+
+/// Every shipped id: `all_ids()` and the evidence run by id.
+pub fn shipped_ids() -> Vec<&'static str> {
+    shipped().iter().map(|(id, _)| *id).collect()
 }
 
 /// The shipped experiment `id`, parsed.
@@ -499,7 +504,7 @@ pub fn shipped_spec(id: &str) -> Result<ExperimentSpec, ExperimentError> {
     match shipped().iter().find(|(i, _)| *i == id) {
         Some((i, text)) => ExperimentSpec::parse(&format!("experiments/{i}.toml"), text),
         None => {
-            let ids = all_ids();
+            let ids = shipped_ids();
             let hint = crate::params::did_you_mean(id, &ids)
                 .map(|s| format!(" (did you mean '{s}'?)"))
                 .unwrap_or_default();
