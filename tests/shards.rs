@@ -195,7 +195,10 @@ fn two_concurrent_shards_of_reproduce_all_merge_into_the_unsharded_files() {
     args.extend(scale);
     let err = ok(&emrl(&args));
     assert!(
-        err.contains("all: 11 experiments") && err.contains("(0 failed)"),
+        err.contains(&format!(
+            "all: {} experiments",
+            emrl::experiment::spec::all_ids().len()
+        )) && err.contains("(0 failed)"),
         "{err}"
     );
     let n = assert_same_but_wall(&whole, &sharded);

@@ -167,7 +167,7 @@ for k in 0 1 2 3; do
     grep -q "shard $k/4: done" "$out/slurm-logs/shard-$k.out" \
         || { say "shard $k did not finish (see its log)"; exit 1; }
 done
-grep -q "all: 13 experiments" "$out/slurm-logs/merge.out" \
+grep -Eq "all: [0-9]+ experiments in .* \(0 failed\)" "$out/slurm-logs/merge.out" \
     || { say "the merge job did not assemble the run"; exit 1; }
 
 # Compare every file but the lock files, the manifests (digests of files with wall_s)
