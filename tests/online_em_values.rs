@@ -16,6 +16,13 @@ fn values_params(readout: Readout, tol: f64) -> OnlineEmParams {
         readout,
         value_tolerance: tol,
         bonus: 0.0,
+        // the paper's ε-greedy, as when the tolerances below were measured (the
+        // default is now greedy): these runs test the solver, not the explorer
+        epsilon: emrl::schedule::Geometric {
+            initial: 0.1,
+            decay: 0.999,
+            min: 0.001,
+        },
         // the tests' tolerances are 100–1000× tighter than the default 1e-6, and a
         // few solves then need more backups than the default cap
         max_backups: 10_000_000,
@@ -236,4 +243,44 @@ fn the_kernel_readout_needs_the_weights_of_eq_24() {
     };
     let e = OnlineEmAgent::new(&p, &Bounds::new(vec![0.0], vec![1.0]), 2, 0).unwrap_err();
     assert_eq!(e.field, "bonus");
+}
+
+/// The exploration bonus in closed form on a tiny chain (docs/method.md §5.1):
+/// R̄_j ← R̄_j + b · t̄_j / √n_j. Cluster 0 is left after 2 steps for cluster 1,
+/// cluster 1 after 1 step for ⊥, every step costs −1, and the chain was run `n`
+/// times, so v₁ = −1 + b/√n and v₀ = −(1 + γ) + 2b/√n + γ² v₁. The bonus decays
+/// as the chain is repeated: a path taken often is worth less than a new one.
+#[test]
+fn the_exploration_bonus_has_its_closed_form_on_a_tiny_chain() {
+    use emrl::cluster::model::{ClusterModel, Next};
+    use emrl::cluster::values::ClusterValues;
+    let (gamma, b) = (0.95, 3.0);
+    let mut m = ClusterModel::new(gamma, false);
+    let mut cv = ClusterValues::new(1e-13, 1_000_000, 8, b);
+    for _ in 0..2 {
+        m.add_cluster();
+        cv.grow();
+    }
+    let mut last_v0 = f64::INFINITY;
+    for n in 1..=50u32 {
+        m.begin_episode(0);
+        assert_eq!(m.step(-1.0, Next::Cluster(0)), None); // still in cluster 0
+        assert_eq!(m.step(-1.0, Next::Cluster(1)), Some(0));
+        cv.h_row_changed(0, &m);
+        assert!(cv.solve());
+        assert_eq!(m.step(-1.0, Next::Terminal), Some(1));
+        cv.h_row_changed(1, &m);
+        assert!(cv.solve());
+        let root_n = f64::from(n).sqrt();
+        let v1 = -1.0 + b / root_n;
+        let v0 = -(1.0 + gamma) + 2.0 * b / root_n + gamma * gamma * v1;
+        let v = cv.values();
+        assert!((v[1] - v1).abs() < 1e-9, "n {n}: v₁ {} vs {v1}", v[1]);
+        assert!((v[0] - v0).abs() < 1e-9, "n {n}: v₀ {} vs {v0}", v[0]);
+        assert!(v[0] < last_v0, "n {n}: the bonus must decay with visits");
+        last_v0 = v[0];
+    }
+    // without the bonus, the plain discounted cost
+    let v0_plain = -(1.0 + gamma) - gamma * gamma;
+    assert!(last_v0 > v0_plain && last_v0 - v0_plain < 3.0 * b / 50f64.sqrt());
 }

@@ -141,7 +141,7 @@ fn a_saved_mixture_must_mean_a_mixture() {
             *v = serde_json::json!(2.0 * v.as_f64().unwrap());
         }
     });
-    refused(dir.path(), &scaled_pi, &["pi", "summing to 2"]);
+    refused(dir.path(), &scaled_pi, &["pi", "summing to 2.000000000"]);
     let other_chol = edit(&|m| {
         let c = m["chol"].as_array_mut().unwrap();
         c[0] = serde_json::json!(2.0 * c[0].as_f64().unwrap());

@@ -26,11 +26,8 @@ def main():
     out.mkdir(exist_ok=True)
 
     env = gym.make("MountainCar-v0")
-    # known_count = 20: on the 200-step Gymnasium variant the default (5) leaves some
-    # seeds without a single goal (docs/python.md)
-    agent = emrl.OnlineEM(
-        env.observation_space, env.action_space, seed=args.seed, gamma=0.99, known_count=20.0
-    )
+    # the defaults learn the 200-step Gymnasium variant (docs/python.md)
+    agent = emrl.OnlineEM(env.observation_space, env.action_space, seed=args.seed)
     history = emrl.train(agent, env, episodes=args.episodes, seed=args.seed)
     for e in history[:: max(1, args.episodes // 10)]:
         print(f"episode return {e['return']:7.1f}  steps {e['steps']:4d}  goal {e['terminated']}")

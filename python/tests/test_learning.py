@@ -1,8 +1,8 @@
 """OnlineEM driven by emrl.train learns far beyond a random policy.
 
-Thresholds from 10 seeds each (docs/python.md): on Gymnasium's MountainCar-v0 with
-known_count = 20, 300 episodes, every seed reached the goal in 33-98 of the last 100
-episodes (a random policy: none in 200 steps); on emrl/PuddleWorld-v0 with the
+Thresholds from 10 trials each (docs/python.md): on Gymnasium's MountainCar-v0 with
+the defaults, 300 episodes, every trial reached the goal in 51-100 of the last 100
+episodes, mean return -119 to -176 (a random policy: none in 200 steps); on emrl/PuddleWorld-v0 with the
 defaults, 150 episodes, every seed reached the goal in all of the last 20, with a mean
 return of -14 to -107 over them (a random policy: about -4000).
 """
@@ -36,9 +36,7 @@ def test_online_em_learns_gymnasium_mountain_car(seed):
     env = gym.make("MountainCar-v0")
     rnd = random_returns(env, 50, seed)
     assert sum(g for _, g in rnd) <= 2 and np.mean([r for r, _ in rnd]) < -198
-    # known_count = 20: with the default (5), 2 of 10 seeds never reached the goal in
-    # 400 episodes of the 200-step Gymnasium variant (docs/python.md)
-    agent = emrl.OnlineEM(env.observation_space, env.action_space, seed=seed, known_count=20.0)
+    agent = emrl.OnlineEM(env.observation_space, env.action_space, seed=seed)
     h = emrl.train(agent, env, episodes=300, seed=seed)
     last = h[-100:]
     goals = sum(e["terminated"] for e in last)

@@ -95,7 +95,7 @@ pub struct OnlineEmParams {
     pub transitions: Transitions,
     /// Ridge β relative to the mean absolute diagonal of ΦᵀHΦ, default 1e-6.
     pub beta: f64,
-    /// ε per step, default `max(0.001, 0.1 · 0.999^t)`.
+    /// ε per step, default 0 (greedy; the paper preset: `max(0.001, 0.1 · 0.999^t)`).
     pub epsilon: Geometric,
     /// Discount γ, default 0.99 (control; the chain evaluation sets 1).
     pub gamma: f64,
@@ -134,17 +134,23 @@ pub const PRESETS: &[&str] = &["default", "paper"];
 
 impl Default for OnlineEmParams {
     /// The reliable learner (`docs/method.md` §5.1): the cluster values of Eq. 21 by
-    /// the sparse solver, the optimistic readout and the exploration bonus b = 3 —
-    /// chosen over the paper's rule by the 30-trial paired comparisons
-    /// `compare-exploration-mountain-car` and `-puddle` — and clusters of width
-    /// Σ₀ = floor = 0.07 of each state range (0.1 in the paper preset), chosen by
-    /// `compare-width-mountain-car`, `-puddle` and the robot maps
-    /// (`docs/evidence/compare-width.md`).
+    /// the sparse solver, the optimistic readout, the exploration bonus b = 1 and no
+    /// ε-greedy dithering (ε = 0: exploration comes from the optimism of the readout
+    /// and the bonus) — chosen by the 30-trial paired comparisons of
+    /// `docs/evidence/default-*.toml` (`docs/evidence/compare-default.md`) after those of
+    /// `compare-exploration-*` — and clusters of width Σ₀ = floor = 0.07 of each state
+    /// range (0.1 in the paper preset), chosen by `compare-width-mountain-car`,
+    /// `-puddle` and the robot maps (`docs/evidence/compare-width.md`).
     fn default() -> Self {
         OnlineEmParams {
             solver: Solver::Values,
             readout: Readout::Optimistic,
-            bonus: 3.0,
+            bonus: 1.0,
+            epsilon: Geometric {
+                initial: 0.0,
+                decay: 1.0,
+                min: 0.0,
+            },
             sigma0: PerDim::All(0.07),
             floor: PerDim::All(0.07),
             ..OnlineEmParams::paper()

@@ -758,7 +758,7 @@ fn check_meaning(state: &MixtureState, d: usize) -> Result<(), ParamError> {
         if (sum - 1.0).abs() > 1e-6 {
             return Err(ParamError::new(
                 "pi",
-                format!("weights summing to {sum}"),
+                format!("weights summing to {sum:.9}"),
                 "mixing weights >= 0 that sum to 1",
             ));
         }

@@ -662,4 +662,32 @@ mod tests {
         assert!(text.contains("m,0,1,-3.5,1,true,3,,,,,0.0"), "{text}");
         assert_eq!(read_records(&p).unwrap(), r);
     }
+
+    /// A trial is stuck when fewer than half of its last `window` episodes ended by
+    /// termination: a learner that reaches the goal early and then only runs into the
+    /// time limit is stuck; one that reaches it in exactly half is not.
+    #[test]
+    fn stuck_means_fewer_than_half_of_the_last_window_terminated() {
+        let trial = |ends: &[bool]| -> Vec<EpisodeRecord> {
+            ends.iter()
+                .enumerate()
+                .map(|(i, &t)| EpisodeRecord {
+                    terminated: t,
+                    ..rec(0, i + 1, if t { -100.0 } else { -1000.0 })
+                })
+                .collect()
+        };
+        // learned early, then locked in: the last 4 of 4 hit the time limit
+        let locked = trial(&[true, true, true, true, false, false, false, false]);
+        assert!(is_stuck(&locked, 4));
+        // the whole run counts: 4 of 8 terminated is not fewer than half
+        assert!(!is_stuck(&locked, 8));
+        // exactly half of the window terminated: not stuck; one fewer: stuck
+        let half = trial(&[false, false, true, false, true, false]);
+        assert!(!is_stuck(&half, 4));
+        assert!(is_stuck(&half, 6));
+        // a window longer than the trial looks at every episode
+        assert!(!is_stuck(&trial(&[true, false]), 30));
+        assert!(is_stuck(&trial(&[false, false, true]), 30));
+    }
 }
