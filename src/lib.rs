@@ -22,6 +22,27 @@
 //!
 //! Randomness is always explicit: see [`seed`]. Parameters are plain serde structs
 //! validated once into checked values: see [`params`].
+//!
+//! The command line, its progress bars and the plots ([`plot`]) come with the default
+//! `cli` feature; `emrl = { version = "0.1", default-features = false }` builds the
+//! agents, the domains and the experiments alone.
+//!
+//! An agent on a domain, for a few episodes:
+//!
+//! ```
+//! use emrl::env::{PuddleWorld, PuddleWorldParams};
+//! use emrl::{run_episode, Agent, Environment, OnlineEmAgent, OnlineEmParams, TimeLimit};
+//!
+//! let world = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
+//! let mut env = TimeLimit::new(world, 300);
+//! let params = OnlineEmParams::default();
+//! let mut agent = OnlineEmAgent::new(&params, env.bounds(), env.num_actions(), 7).unwrap();
+//! for episode in 0..3 {
+//!     let r = run_episode(&mut agent, &mut env, (episode == 0).then_some(7)).unwrap();
+//!     assert!(r.steps >= 1 && r.steps <= 300 && r.ret <= 0.0);
+//! }
+//! assert!(agent.diagnostics().basis_size > 0);
+//! ```
 
 // `!(x <= tol)` is used on purpose so that a NaN counts as a failure, and the
 // numeric kernels index several arrays in step as the equations do.
@@ -33,7 +54,15 @@ pub mod env;
 pub mod experiment;
 pub mod features;
 pub mod params;
+#[cfg(feature = "cli")]
 pub mod plot;
 pub mod schedule;
 pub mod seed;
 pub mod settings;
+
+pub use agent::{
+    run_episode, Agent, AgentError, EpisodeError, EpisodeResult, LstdAgent, LstdParams,
+    OnlineEmAgent, OnlineEmParams, OnlineLspiAgent, OnlineLspiParams, RandomAgent,
+    SarsaLambdaAgent, SarsaLambdaParams,
+};
+pub use env::{Bounds, DomainSpec, EnvError, Environment, Outcome, TimeLimit};

@@ -84,28 +84,44 @@ pub fn check_at_least(field: &str, value: usize, min: usize) -> Result<usize, Pa
 }
 
 /// The closest of `candidates` to `word` by edit distance, if it is close enough
-/// to be a plausible typo ("did you mean …").
+/// to be a plausible typo ("did you mean …"; Levenshtein distance, from `strsim`).
 pub fn did_you_mean<'a>(word: &str, candidates: &[&'a str]) -> Option<&'a str> {
     candidates
         .iter()
-        .map(|c| (levenshtein(word, c), *c))
+        .map(|c| (strsim::levenshtein(word, c), *c))
         .filter(|(d, c)| *d <= (c.len().max(word.len()) / 3).max(2))
         .min_by_key(|(d, _)| *d)
         .map(|(_, c)| c)
 }
 
-fn levenshtein(a: &str, b: &str) -> usize {
-    let b: Vec<char> = b.chars().collect();
-    let mut prev: Vec<usize> = (0..=b.len()).collect();
-    for (i, ca) in a.chars().enumerate() {
-        let mut cur = vec![i + 1; b.len() + 1];
-        for (j, cb) in b.iter().enumerate() {
-            let cost = usize::from(ca != *cb);
-            cur[j + 1] = (prev[j] + cost).min(prev[j + 1] + 1).min(cur[j] + 1);
-        }
-        prev = cur;
+/// A parameter table that does not deserialise into its struct: where
+/// (`serde_path_to_error`'s path of the value at fault, e.g. `rbf.counts[1]`; `.` for
+/// the table itself) and serde's message (`invalid type: …, expected …`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{message}{}", if path == "." { String::new() } else { format!(" in `{path}`") })]
+pub struct TableError {
+    pub path: String,
+    pub message: String,
+}
+
+impl TableError {
+    /// The top-level key at fault, if the fault is inside one.
+    pub fn key(&self) -> Option<&str> {
+        (self.path != ".").then(|| {
+            let end = self.path.find(['.', '[']).unwrap_or(self.path.len());
+            &self.path[..end]
+        })
     }
-    prev[b.len()]
+}
+
+/// Deserialises `table` into `T`; the error names the path of the value at fault.
+pub fn from_table<T: serde::de::DeserializeOwned>(table: &toml::Table) -> Result<T, TableError> {
+    serde_path_to_error::deserialize(toml::Value::Table(table.clone())).map_err(
+        |e: serde_path_to_error::Error<toml::de::Error>| TableError {
+            path: e.path().to_string(),
+            message: one_line(&e.inner().message()),
+        },
+    )
 }
 
 /// A deserialisation error as one line: toml puts the path of the offending key

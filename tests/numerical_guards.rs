@@ -284,12 +284,14 @@ fn online_em_counts_a_singular_system_and_stays_finite() {
 
 #[test]
 fn a_loaded_agent_stops_on_non_finite_input_too() {
-    use emrl::agent::saved::{run_episode, SavedAgent, TrainingInfo};
+    use emrl::agent::run_episode;
+    use emrl::agent::saved::{SavedAgent, TrainingInfo};
     use emrl::env::DomainSpec;
+    use emrl::env::TimeLimit;
     let domain = DomainSpec::from_table("puddle-world", &toml::Table::new()).unwrap();
     let mut env = domain.build().unwrap();
     let mut agent = OnlineEmAgent::new(&OnlineEmParams::paper(), env.bounds(), 4, 0).unwrap();
-    run_episode(&mut agent, env.as_mut(), Some(0), 200).unwrap();
+    run_episode(&mut agent, &mut TimeLimit::new(env.as_mut(), 200), Some(0)).unwrap();
     let saved = SavedAgent::new(
         &agent,
         toml::from_str("preset = \"paper\"").unwrap(),

@@ -3,9 +3,10 @@
 //! implementation of the §12.7 box on Mountain Car, the live traces bounded
 //! independently of the number of tiles, and learning on Mountain Car.
 
-use emrl::agent::saved::run_episode;
+use emrl::agent::run_episode;
 use emrl::agent::{Agent, SarsaLambdaAgent, SarsaLambdaParams};
 use emrl::env::mountain_car::Variant;
+use emrl::env::TimeLimit;
 use emrl::env::{Bounds, Environment, MountainCar, MountainCarParams};
 use emrl::features::{TileCoding, TileCodingParams};
 use emrl::schedule::Geometric;
@@ -288,7 +289,8 @@ fn learns_mountain_car_in_60_episodes_on_4_seeds() {
         let mut ag = SarsaLambdaAgent::new(&mountain_car_params(), env.bounds(), 3, seed).unwrap();
         let mut goals = 0;
         for ep in 0..60 {
-            let r = run_episode(&mut ag, &mut env, (ep == 0).then_some(100 + seed), 1000).unwrap();
+            let mut capped = TimeLimit::new(&mut env, 1000);
+            let r = run_episode(&mut ag, &mut capped, (ep == 0).then_some(100 + seed)).unwrap();
             if ep >= 40 && r.terminated {
                 goals += 1;
             }

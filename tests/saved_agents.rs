@@ -1,9 +1,10 @@
 //! Saved agents: exact Q round trips per method, clear errors for bad files, and the
 //! CLI `train → evaluate → policy-map` at tiny scale.
 
-use emrl::agent::saved::{run_episode, SavedAgent, SavedError, TrainingInfo};
+use emrl::agent::run_episode;
+use emrl::agent::saved::{SavedAgent, SavedError, TrainingInfo};
 use emrl::agent::Agent;
-use emrl::env::{DomainSpec, Environment, UniformPolicy};
+use emrl::env::{DomainSpec, Environment, TimeLimit, UniformPolicy};
 use emrl::experiment::build_agent;
 use std::process::Command;
 
@@ -30,7 +31,12 @@ fn train_and_reload(
     let mut agent = build_agent(method, &params, env.bounds(), env.num_actions(), 11).unwrap();
     let max = env.time_limit().unwrap_or(10_000);
     for ep in 0..episodes {
-        run_episode(agent.as_mut(), env.as_mut(), (ep == 0).then_some(5), max).unwrap();
+        run_episode(
+            agent.as_mut(),
+            &mut TimeLimit::new(env.as_mut(), max),
+            (ep == 0).then_some(5),
+        )
+        .unwrap();
     }
     let saved = SavedAgent::new(
         agent.as_ref(),
@@ -660,9 +666,7 @@ fn cli_train_evaluate_policy_map_end_to_end() {
 
 #[test]
 fn per_agent_to_saved_and_from_saved_check_the_method() {
-    use emrl::agent::lstd::LstdAgent;
     use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams};
-    use emrl::agent::online_lspi::OnlineLspiAgent;
     let domain = DomainSpec::from_table("puddle-world", &toml::Table::new()).unwrap();
     let mut env = domain.build().unwrap();
     let params = OnlineEmParams {
@@ -670,30 +674,30 @@ fn per_agent_to_saved_and_from_saved_check_the_method() {
         ..Default::default()
     };
     let mut agent = OnlineEmAgent::new(&params, env.bounds(), 4, 2).unwrap();
-    run_episode(&mut agent, env.as_mut(), Some(1), 300).unwrap();
-    let saved = agent
-        .to_saved(
-            &params,
-            domain,
-            None,
-            TrainingInfo {
-                episodes: 1,
-                seed: 1,
-                total_steps: 300,
-            },
-        )
-        .unwrap();
+    run_episode(&mut agent, &mut TimeLimit::new(env.as_mut(), 300), Some(1)).unwrap();
+    let saved = SavedAgent::with_params(
+        &agent,
+        &params,
+        domain,
+        None,
+        TrainingInfo {
+            episodes: 1,
+            seed: 1,
+            total_steps: 300,
+        },
+    )
+    .unwrap();
     assert_eq!(saved.params["k_min"].as_float(), Some(0.65));
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("em.json");
     saved.save(&path).unwrap();
     let back = SavedAgent::load(&path).unwrap();
-    let policy = OnlineEmAgent::from_saved(&back).unwrap();
+    let policy = back.policy_agent_for("online-em").unwrap();
     let mut q = [[0.0; 4]; 2];
     agent.q_values(&[0.3, 0.7], &mut q[0]);
     policy.q_values(&[0.3, 0.7], &mut q[1]);
     assert_eq!(q[0].map(f64::to_bits), q[1].map(f64::to_bits));
-    let e = LstdAgent::from_saved(&back).unwrap_err().to_string();
+    let e = back.policy_agent_for("lstd").unwrap_err().to_string();
     assert_eq!(
         e,
         format!(
@@ -701,7 +705,7 @@ fn per_agent_to_saved_and_from_saved_check_the_method() {
             path.display()
         )
     );
-    assert!(OnlineLspiAgent::from_saved(&back).is_err());
+    assert!(back.policy_agent_for("online-lspi").is_err());
 }
 
 #[test]

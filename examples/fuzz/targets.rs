@@ -416,7 +416,9 @@ fn toml_text(rng: &mut Rng) -> String {
 
 /// Saved agents of every saveable method, trained for a few hundred steps.
 fn saved_agent_texts() -> Vec<String> {
-    use emrl::agent::saved::{run_episode, SavedAgent, TrainingInfo};
+    use emrl::agent::run_episode;
+    use emrl::agent::saved::{SavedAgent, TrainingInfo};
+    use emrl::env::TimeLimit;
     let mut out = Vec::new();
     for (env_name, method, params) in [
         ("puddle-world", "online-em", ""),
@@ -437,7 +439,12 @@ fn saved_agent_texts() -> Vec<String> {
         )
         .expect("an agent");
         for e in 0..3 {
-            run_episode(agent.as_mut(), env.as_mut(), Some(e), 150).expect("an episode");
+            run_episode(
+                agent.as_mut(),
+                &mut TimeLimit::new(env.as_mut(), 150),
+                Some(e),
+            )
+            .expect("an episode");
         }
         let saved = SavedAgent::new(
             agent.as_ref(),

@@ -273,7 +273,7 @@ impl PyAgent {
         };
         let agent =
             emrl::experiment::build_agent(method, &table, &bounds, inner_actions, agent_seed)
-                .map_err(PyValueError::new_err)?;
+                .map_err(|e| PyValueError::new_err(e.to_string()))?;
         let dim = bounds.dim();
         Ok(PyAgent {
             state: Mutex::new(AgentState {
@@ -499,7 +499,7 @@ impl PyAgent {
         // online-em's table is saved resolved (preset and defaults written out), as the CLI does.
         let params = if s.method == "online-em" {
             let p = emrl::agent::online_em::OnlineEmParams::from_table(&s.params)
-                .map_err(PyValueError::new_err)?;
+                .map_err(|e| PyValueError::new_err(e.to_string()))?;
             toml::Table::try_from(&p).map_err(value_error)?
         } else {
             s.params.clone()
@@ -798,57 +798,27 @@ fn reproduce_one(
     Ok(outcome.summary)
 }
 
-/// `reproduce all`: every figure in turn, `REPORT.md` rewritten after each (as the CLI
-/// does); the summaries as one JSON object by id. A failed experiment is listed in
-/// the report and, after the others have run, is the error.
+/// `reproduce all`: every figure in turn, `REPORT.md` rewritten after each (the
+/// library's [`emrl::experiment::reproduce_all`], as the CLI); the summaries as one JSON
+/// object by id. A failed experiment is listed in the report and, after the others have
+/// run, is the error.
 fn reproduce_all(opts: &emrl::experiment::RunOptions) -> Result<String, String> {
-    use emrl::experiment::report::{self, Entry};
-    let started = std::time::Instant::now();
-    let ids = emrl::experiment::spec::all_ids();
-    std::fs::create_dir_all(&opts.out).map_err(|e| format!("{}: {e}", opts.out.display()))?;
-    let mut entries = Vec::new();
-    let mut summaries = serde_json::Map::new();
-    let mut failures = Vec::new();
-    for (i, id) in ids.iter().enumerate() {
-        match reproduce_one(id, opts) {
-            Ok(s) => {
-                summaries.insert(
-                    id.to_string(),
-                    serde_json::to_value(&s).map_err(|e| e.to_string())?,
-                );
-                entries.push(Entry::Done(Box::new(s)));
-            }
-            // another run is writing into the same folder: leave it alone
-            Err(e @ emrl::experiment::ExperimentError::Locked { .. }) => return Err(e.to_string()),
-            Err(e) => {
-                failures.push(format!("{id}: {e}"));
-                entries.push(Entry::Failed {
-                    id: id.to_string(),
-                    error: e.to_string(),
-                });
-            }
-        }
-        let mut shown: Vec<Entry> = entries.iter().map(Entry::clone_entry).collect();
-        shown.extend(
-            ids[i + 1..]
-                .iter()
-                .map(|id| Entry::Pending { id: id.to_string() }),
-        );
-        report::write(
-            &opts.out,
-            &shown,
-            started.elapsed().as_secs_f64(),
-            opts.quick,
-        )
-        .map_err(|e| e.to_string())?;
-    }
-    report::write(
-        &opts.out,
-        &entries,
-        started.elapsed().as_secs_f64(),
-        opts.quick,
+    use emrl::experiment::report::Entry;
+    use emrl::experiment::{ExperimentError, ReproduceError};
+    let all = emrl::experiment::reproduce_all(
+        opts,
+        false,
+        |spec, _file| reproduce_one(&spec.id, opts),
+        // another run is writing into the same folder: leave it alone
+        |e| matches!(e, ExperimentError::Locked { .. }),
+        |e| e,
     )
-    .map_err(|e| e.to_string())?;
+    .map_err(|e: ReproduceError<ExperimentError>| e.to_string())?;
+    let failures: Vec<String> = all
+        .failures()
+        .iter()
+        .map(|(id, e)| format!("{id}: {e}"))
+        .collect();
     if !failures.is_empty() {
         return Err(format!(
             "{} experiment(s) failed (see {}): {}",
@@ -856,6 +826,15 @@ fn reproduce_all(opts: &emrl::experiment::RunOptions) -> Result<String, String> 
             opts.out.join("REPORT.md").display(),
             failures.join("; ")
         ));
+    }
+    let mut summaries = serde_json::Map::new();
+    for e in &all.entries {
+        if let Entry::Done(s) = e {
+            summaries.insert(
+                s.experiment.clone(),
+                serde_json::to_value(s).map_err(|e| e.to_string())?,
+            );
+        }
     }
     serde_json::to_string(&summaries).map_err(|e| e.to_string())
 }

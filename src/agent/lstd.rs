@@ -237,8 +237,6 @@ impl LstdAgent {
     }
 }
 
-crate::agent::saved::saved_agent_methods!(LstdAgent, LstdParams, "lstd");
-
 impl Agent for LstdAgent {
     fn method(&self) -> &str {
         "lstd"
@@ -327,9 +325,9 @@ impl Agent for LstdAgent {
         }
     }
 
-    fn saved_state(&self) -> Option<crate::agent::saved::LearnedState> {
-        Some(crate::agent::saved::LearnedState::Linear(
-            crate::agent::saved::LinearState {
+    fn saved_state(&self) -> Option<crate::agent::learned::LearnedState> {
+        Some(crate::agent::learned::LearnedState::Linear(
+            crate::agent::learned::LinearState {
                 bounds_low: self.bounds.low.clone(),
                 bounds_high: self.bounds.high.clone(),
                 num_actions: 1,

@@ -11,6 +11,8 @@
 //! Policy evaluation uses the same interface: the evaluated policy is folded into
 //! the environment, which then has a single action, and `V(s) = Q(s, 0)`.
 
+pub mod episode;
+pub mod learned;
 pub mod online_em;
 pub mod random;
 pub mod saved;
@@ -22,8 +24,12 @@ pub mod lstd;
 pub mod online_lspi;
 pub mod sarsa_lambda;
 
+pub use episode::{run_episode, EpisodeError, EpisodeResult};
+pub use learned::LearnedState;
 pub use lstd::{LstdAgent, LstdParams};
+pub use online_em::{OnlineEmAgent, OnlineEmParams};
 pub use online_lspi::{LspiSolver, OnlineLspiAgent, OnlineLspiParams};
+pub use random::RandomAgent;
 pub use sarsa_lambda::{SarsaLambdaAgent, SarsaLambdaParams};
 
 /// Errors raised while an agent runs.
@@ -57,6 +63,7 @@ impl AgentError {
 
 /// What an agent reports about itself for the experiment records.
 #[derive(Debug, Clone, Default, PartialEq)]
+#[non_exhaustive]
 pub struct Diagnostics {
     /// Clusters (online-EM) or features (the baselines) in use.
     pub basis_size: usize,
@@ -113,7 +120,7 @@ pub trait Agent: Send {
 
     /// What the agent learned, for a saved-agent file ([`saved::SavedAgent`]);
     /// `None` for a method that cannot be saved.
-    fn saved_state(&self) -> Option<saved::LearnedState> {
+    fn saved_state(&self) -> Option<LearnedState> {
         None
     }
 }

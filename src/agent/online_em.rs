@@ -192,44 +192,65 @@ impl OnlineEmParams {
 
     /// Parses an online-em table: `preset = "default" | "paper"` (default: "default")
     /// chooses the base, every other key overrides it. Errors name the key.
-    pub fn from_table(table: &toml::Table) -> Result<OnlineEmParams, String> {
+    pub fn from_table(table: &toml::Table) -> Result<OnlineEmParams, crate::params::TableError> {
         let mut t = table.clone();
         let base = match t.remove("preset") {
             None => OnlineEmParams::default(),
             Some(toml::Value::String(p)) if p == "default" => OnlineEmParams::default(),
             Some(toml::Value::String(p)) if p == "paper" => OnlineEmParams::paper(),
             Some(other) => {
-                return Err(format!(
-                    "preset: found {other}, expected one of {}",
-                    PRESETS
-                        .iter()
-                        .map(|p| format!("\"{p}\""))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ))
+                return Err(crate::params::TableError {
+                    path: "preset".into(),
+                    message: format!(
+                        "found {other}, expected one of {}",
+                        PRESETS
+                            .iter()
+                            .map(|p| format!("\"{p}\""))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                })
             }
         };
-        let mut full = toml::Table::try_from(&base).map_err(|e| e.to_string())?;
+        let mut full = toml::Table::try_from(&base).expect("the presets serialise to a table");
         for (k, v) in t {
             full.insert(k, v);
         }
-        toml::Value::Table(full)
-            .try_into()
-            .map_err(|e: toml::de::Error| crate::params::one_line(&e))
+        crate::params::from_table(&full)
     }
 }
 
-/// Validated parameters for one environment (bounds and action count resolved).
+/// Validated parameters for one environment (bounds and action count resolved);
+/// made only by [`OnlineEmParams::check`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct CheckedOnlineEm {
-    pub mixture: MixtureConfig,
-    pub eval: EvalConfig,
-    pub lambda: Geometric,
-    pub epsilon: Geometric,
-    pub gamma: f64,
-    pub every_step: bool,
-    pub solve_every: usize,
-    pub readout: ReadoutConfig,
+    mixture: MixtureConfig,
+    eval: EvalConfig,
+    lambda: Geometric,
+    epsilon: Geometric,
+    gamma: f64,
+    every_step: bool,
+    solve_every: usize,
+    readout: ReadoutConfig,
+}
+
+impl CheckedOnlineEm {
+    /// The mixture's configuration (Σ₀ and the floor scaled to the bounds).
+    pub fn mixture(&self) -> &MixtureConfig {
+        &self.mixture
+    }
+    /// The least-squares evaluation's configuration.
+    pub fn eval(&self) -> &EvalConfig {
+        &self.eval
+    }
+    /// The readout of Q from the clusters.
+    pub fn readout(&self) -> &ReadoutConfig {
+        &self.readout
+    }
+    /// The discount γ.
+    pub fn gamma(&self) -> f64 {
+        self.gamma
+    }
 }
 
 impl OnlineEmParams {
@@ -612,8 +633,6 @@ impl OnlineEmAgent {
     }
 }
 
-crate::agent::saved::saved_agent_methods!(OnlineEmAgent, OnlineEmParams, "online-em");
-
 impl Agent for OnlineEmAgent {
     fn method(&self) -> &str {
         "online-em"
@@ -716,13 +735,13 @@ impl Agent for OnlineEmAgent {
         }
     }
 
-    fn saved_state(&self) -> Option<super::saved::LearnedState> {
+    fn saved_state(&self) -> Option<super::learned::LearnedState> {
         let mix = &self.learner.mixture;
         let k = mix.len();
         let mut weights = self.learner.eval.weights().to_vec();
         weights.resize(k, 0.0);
-        Some(super::saved::LearnedState::Clusters(
-            super::saved::ClusterState {
+        Some(super::learned::LearnedState::Clusters(
+            super::learned::ClusterState {
                 bounds_low: self.bounds.low.clone(),
                 bounds_high: self.bounds.high.clone(),
                 num_actions: self.num_actions,

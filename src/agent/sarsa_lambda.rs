@@ -293,8 +293,6 @@ impl SarsaLambdaAgent {
     }
 }
 
-crate::agent::saved::saved_agent_methods!(SarsaLambdaAgent, SarsaLambdaParams, "sarsa-lambda");
-
 impl Agent for SarsaLambdaAgent {
     fn method(&self) -> &str {
         "sarsa-lambda"
@@ -405,14 +403,16 @@ impl Agent for SarsaLambdaAgent {
         }
     }
 
-    fn saved_state(&self) -> Option<super::saved::LearnedState> {
-        Some(super::saved::LearnedState::Tiles(super::saved::TileState {
-            bounds_low: self.bounds.low.clone(),
-            bounds_high: self.bounds.high.clone(),
-            num_actions: self.num_actions,
-            tiles: self.tiles.clone(),
-            weights: self.w.clone(),
-        }))
+    fn saved_state(&self) -> Option<super::learned::LearnedState> {
+        Some(super::learned::LearnedState::Tiles(
+            super::learned::TileState {
+                bounds_low: self.bounds.low.clone(),
+                bounds_high: self.bounds.high.clone(),
+                num_actions: self.num_actions,
+                tiles: self.tiles.clone(),
+                weights: self.w.clone(),
+            },
+        ))
     }
 }
 

@@ -18,6 +18,7 @@
 //!
 //! Errors name the file, the field, what was found and what is expected.
 
+pub use super::learned::{ClusterState, LearnedState, LinearState, TileState};
 use super::{argmax_first, Agent, AgentError, Diagnostics};
 use crate::agent::online_em::{cluster_q, cluster_readout, OnlineEmParams, Readout};
 use crate::agent::online_lspi::linear_q;
@@ -75,68 +76,6 @@ pub struct TrainingInfo {
     pub episodes: usize,
     pub seed: u64,
     pub total_steps: u64,
-}
-
-/// The clusters and weights of an `online-em` agent.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ClusterState {
-    pub bounds_low: Vec<f64>,
-    pub bounds_high: Vec<f64>,
-    pub num_actions: usize,
-    pub mixture: MixtureState,
-    /// `n_j`: departures recorded from each cluster (Section III-A).
-    pub departures: Vec<u64>,
-    /// The weights `w` of Eq. 24.
-    pub weights: Vec<f64>,
-    /// The clusters' values (`v` or `(Φw)_j`), saved when the readout reads them
-    /// (`normalised`, `optimistic`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub cluster_values: Option<Vec<f64>>,
-}
-
-/// The feature map and weights of a linear agent (`lstd`, `online-lspi`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LinearState {
-    pub bounds_low: Vec<f64>,
-    pub bounds_high: Vec<f64>,
-    pub num_actions: usize,
-    pub rbf: RbfGridParams,
-    /// θ (online LSPI) or w (LSTD), `num_actions` blocks.
-    pub theta: Vec<f64>,
-}
-
-/// The tile coding and weights of a `sarsa-lambda` agent.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TileState {
-    pub bounds_low: Vec<f64>,
-    pub bounds_high: Vec<f64>,
-    pub num_actions: usize,
-    pub tiles: TileCodingParams,
-    /// w, `num_actions` blocks of `tilings × tiles per tiling`.
-    pub weights: Vec<f64>,
-}
-
-/// What an agent learned, as much as its Q function needs.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "kebab-case")]
-#[allow(clippy::large_enum_variant)] // built once per save / load
-pub enum LearnedState {
-    Clusters(ClusterState),
-    Linear(LinearState),
-    Tiles(TileState),
-}
-
-impl LearnedState {
-    fn kind(&self) -> &'static str {
-        match self {
-            LearnedState::Clusters(_) => "clusters",
-            LearnedState::Linear(_) => "linear",
-            LearnedState::Tiles(_) => "tiles",
-        }
-    }
 }
 
 /// The methods that can be saved, and the kind of state each saves.
@@ -331,11 +270,26 @@ impl SavedAgent {
                 format!("one of: {}", names.join(", ")),
             ));
         };
-        let located = locate_error(obj);
-        let mut saved: SavedAgent = serde_json::from_value(value).map_err(|e| {
+        // A key missing or unknown at the top level is the file's own error (serde's
+        // path is then the root): name the key.
+        let top = FIELDS
+            .iter()
+            .find(|k| !obj.contains_key(**k) && !OPTIONAL.contains(k))
+            .map(|k| (k.to_string(), format!("missing field `{k}`")))
+            .or_else(|| {
+                obj.keys().find(|k| !FIELDS.contains(&k.as_str())).map(|k| {
+                    let known: Vec<String> = FIELDS.iter().map(|f| format!("`{f}`")).collect();
+                    let found =
+                        format!("unknown field `{k}`, expected one of {}", known.join(", "));
+                    (k.clone(), found)
+                })
+            });
+        let located = top.or_else(|| locate_error(obj));
+        let mut saved: SavedAgent = serde_path_to_error::deserialize(value).map_err(|e| {
             let (f, msg) = located.unwrap_or_else(|| {
-                let msg = e.to_string();
-                (msg.split('`').nth(1).unwrap_or("(layout)").to_string(), msg)
+                let path = e.path().to_string();
+                let f = if path == "." { "(layout)".into() } else { path };
+                (f, e.into_inner().to_string())
             });
             field(file, &f, msg, "the layout of format version 1")
         })?;
@@ -459,14 +413,15 @@ impl SavedAgent {
                 let checked = params
                     .check(&b, c.num_actions)
                     .map_err(|e| field(file, &format!("params.{}", e.field), e.found, e.allowed))?;
-                let mix = Mixture::from_state(checked.mixture, c.mixture.clone()).map_err(|e| {
-                    field(
-                        file,
-                        &format!("state.mixture.{}", e.field),
-                        e.found,
-                        e.allowed,
-                    )
-                })?;
+                let mix = Mixture::from_state(checked.mixture().clone(), c.mixture.clone())
+                    .map_err(|e| {
+                        field(
+                            file,
+                            &format!("state.mixture.{}", e.field),
+                            e.found,
+                            e.allowed,
+                        )
+                    })?;
                 let k = mix.len();
                 if c.weights.len() != k {
                     return Err(field(
@@ -487,7 +442,7 @@ impl SavedAgent {
                         format!("{k} numbers (one per cluster)"),
                     ));
                 }
-                match checked.readout.readout {
+                match checked.readout().readout {
                     Readout::Kernel => SavedQ::Clusters {
                         mix: Box::new(mix),
                         w: c.weights.clone(),
@@ -515,7 +470,7 @@ impl SavedAgent {
                         SavedQ::ValueClusters {
                             mix: Box::new(mix),
                             c: cv.clone(),
-                            readout: checked.readout,
+                            readout: checked.readout().clone(),
                         }
                     }
                 }
@@ -590,6 +545,20 @@ impl SavedAgent {
         })
     }
 }
+
+/// The keys of a saved-agent file, and those of them that may be left out.
+const FIELDS: &[&str] = &[
+    "format",
+    "format_version",
+    "emrl_version",
+    "method",
+    "params",
+    "domain",
+    "policy",
+    "training",
+    "state",
+];
+const OPTIONAL: &[&str] = &["policy"];
 
 /// The largest saved-agent file read (bytes): a device such as `/dev/zero` is refused.
 pub const MAX_SAVED_BYTES: u64 = 256 << 20;
@@ -776,82 +745,3 @@ impl Agent for SavedPolicy {
         }
     }
 }
-
-/// What one episode gave.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EpisodeResult {
-    pub ret: f64,
-    pub steps: usize,
-    pub terminated: bool,
-    /// The episode reached its goal (the last step's `Outcome::success`).
-    pub success: bool,
-}
-
-/// Why an episode could not be run to its end.
-#[derive(Debug, Error)]
-pub enum EpisodeError {
-    #[error(transparent)]
-    Agent(#[from] crate::agent::AgentError),
-    #[error(transparent)]
-    Env(#[from] crate::env::EnvError),
-}
-
-/// Runs one episode of `agent` on `env` (reset with `seed`, or continuing the
-/// stream with `None`), at most `max_steps` steps.
-pub fn run_episode(
-    agent: &mut dyn Agent,
-    env: &mut dyn Environment,
-    seed: Option<u64>,
-    max_steps: usize,
-) -> Result<EpisodeResult, EpisodeError> {
-    let obs = env.reset(seed);
-    let mut a = agent.begin_episode(&obs)?;
-    let mut res = EpisodeResult {
-        ret: 0.0,
-        steps: 0,
-        terminated: false,
-        success: false,
-    };
-    loop {
-        let o = env.step(a)?;
-        res.ret += o.reward;
-        res.steps += 1;
-        let truncated = o.truncated || (!o.terminated && res.steps >= max_steps);
-        match agent.step(o.reward, &o.observation, o.terminated, truncated)? {
-            Some(next) => a = next,
-            None => {
-                res.terminated = o.terminated;
-                res.success = o.success;
-                return Ok(res);
-            }
-        }
-    }
-}
-
-/// `to_saved` / `from_saved` for an agent type, its params type and its method name.
-macro_rules! saved_agent_methods {
-    ($agent:ty, $params:ty, $method:literal) => {
-        impl $agent {
-            /// The saved form of this agent (`params` as it was built with; the domain and
-            /// training record for the file).
-            pub fn to_saved(
-                &self,
-                params: &$params,
-                domain: crate::env::DomainSpec,
-                policy: Option<String>,
-                training: crate::agent::saved::TrainingInfo,
-            ) -> Result<crate::agent::saved::SavedAgent, crate::agent::saved::SavedError> {
-                crate::agent::saved::SavedAgent::with_params(self, params, domain, policy, training)
-            }
-
-            #[doc = concat!("The read-only agent (learning disabled) of a saved `", $method, "` agent; its Q")]
-            /// values equal the trained agent's exactly. A file of another method is an error.
-            pub fn from_saved(
-                saved: &crate::agent::saved::SavedAgent,
-            ) -> Result<crate::agent::saved::SavedPolicy, crate::agent::saved::SavedError> {
-                saved.policy_agent_for($method)
-            }
-        }
-    };
-}
-pub(crate) use saved_agent_methods;

@@ -5,7 +5,9 @@
 //! its last step says so (`Outcome::success`: a robot-nav crash terminates without it).
 
 use anyhow::{bail, Result};
-use emrl::agent::saved::{run_episode, SavedAgent};
+use emrl::agent::run_episode;
+use emrl::agent::saved::SavedAgent;
+use emrl::env::TimeLimit;
 use emrl::experiment::results::stat;
 use emrl::seed::derive_seed;
 use std::path::PathBuf;
@@ -32,18 +34,13 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
     }
     let saved = SavedAgent::load(&args.agent)?;
     let env_seed = derive_seed(args.seed, &["evaluate".into(), "env".into()]);
-    let mut env = saved.build_env(env_seed)?;
+    let mut env = TimeLimit::or_cap(saved.build_env(env_seed)?, super::STEP_CAP);
     let mut agent = saved.policy_agent()?;
-    let max_steps = env.time_limit().unwrap_or(1_000_000);
     let (mut returns, mut steps, mut goals) = (Vec::new(), Vec::new(), 0usize);
     for ep in 0..args.episodes {
-        let r = run_episode(
-            &mut agent,
-            env.as_mut(),
-            (ep == 0).then_some(env_seed),
-            max_steps,
-        )
-        .map_err(|e| anyhow::anyhow!("{}: evaluation episode {ep}: {e}", args.agent.display()))?;
+        let r = run_episode(&mut agent, &mut env, (ep == 0).then_some(env_seed)).map_err(|e| {
+            anyhow::anyhow!("{}: evaluation episode {ep}: {e}", args.agent.display())
+        })?;
         returns.push(r.ret);
         steps.push(r.steps as f64);
         if r.success {

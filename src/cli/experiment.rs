@@ -7,11 +7,11 @@ use emrl::experiment::runner::{merge_experiment, read_shard_plan, run_shard};
 use emrl::experiment::shard::{self, Shard, ShardRun};
 use emrl::experiment::{registry, run_experiment, ExperimentError, ExperimentSpec, RunOptions};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
-/// Options shared by `reproduce` and `run`.
+/// A run's scale and results root: shared by `reproduce`, `run` and `slurm` (which
+/// passes them to every shard and the merge).
 #[derive(clap::Args, Debug, Clone)]
-pub struct CommonArgs {
+pub struct ScaleArgs {
     /// Trials per method (overrides the file and --quick).
     #[arg(long)]
     pub trials: Option<usize>,
@@ -21,15 +21,32 @@ pub struct CommonArgs {
     /// Base seed (overrides the file).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Worker threads (default: all cores). Results do not depend on it.
-    #[arg(long)]
-    pub jobs: Option<usize>,
-    /// Results root; each experiment writes to <out>/<id>/.
+    /// Results root; each experiment writes to <out>/<id>/ (for slurm: the shared root,
+    /// made absolute).
     #[arg(long, default_value = "results")]
     pub out: PathBuf,
     /// Smoke scale: the files' [quick] trials and episodes (all experiments in about a minute).
     #[arg(long)]
     pub quick: bool,
+}
+
+impl ScaleArgs {
+    fn check(&self) -> Result<()> {
+        if self.trials == Some(0) || self.episodes == Some(0) {
+            anyhow::bail!("--trials and --episodes must be >= 1");
+        }
+        Ok(())
+    }
+}
+
+/// Options shared by `reproduce` and `run`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct CommonArgs {
+    #[command(flatten)]
+    pub scale: ScaleArgs,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    pub jobs: Option<usize>,
     /// Run only shard K of N (0 <= K < N) of the run's trials, into the shared --out
     /// (assemble them afterwards with --merge).
     #[arg(long, value_name = "K/N", conflicts_with = "merge")]
@@ -60,16 +77,14 @@ fn options(c: &CommonArgs) -> Result<RunOptions> {
     if c.jobs == Some(0) {
         anyhow::bail!("--jobs: found 0, allowed an integer >= 1");
     }
-    if c.trials == Some(0) || c.episodes == Some(0) {
-        anyhow::bail!("--trials and --episodes must be >= 1");
-    }
+    c.scale.check()?;
     Ok(RunOptions {
-        trials: c.trials,
-        episodes: c.episodes,
-        seed: c.seed,
+        trials: c.scale.trials,
+        episodes: c.scale.episodes,
+        seed: c.scale.seed,
         jobs: c.jobs,
-        quick: c.quick,
-        out: c.out.clone(),
+        quick: c.scale.quick,
+        out: c.scale.out.clone(),
         progress: true,
     })
 }
@@ -254,53 +269,29 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
         )?;
         return Ok(());
     }
-    let started = Instant::now();
-    let ids = emrl::experiment::spec::all_ids();
-    let mut entries = Vec::new();
-    let mut failures = 0;
-    std::fs::create_dir_all(&opts.out).with_context(|| opts.out.display().to_string())?;
-    for (i, id) in ids.iter().enumerate() {
-        let file = format!("experiments/{id}.toml");
-        let result = emrl::experiment::spec::shipped_spec(id)
-            .map_err(anyhow::Error::from)
-            .and_then(|spec| run_one(&spec, &file, &opts, merge));
-        match result {
-            Ok(s) => entries.push(Entry::Done(Box::new(s))),
-            // Another run is writing into the same --out: leave it (and its report) alone.
-            Err(e)
-                if matches!(
-                    e.downcast_ref::<emrl::experiment::ExperimentError>(),
-                    Some(emrl::experiment::ExperimentError::Locked { .. })
-                ) =>
-            {
-                return Err(e)
+    let all = emrl::experiment::reproduce_all(
+        &opts,
+        merge,
+        |spec, file| {
+            let r = run_one(spec, file, &opts, merge);
+            if let Err(e) = &r {
+                if !is_locked(e) {
+                    eprintln!("{}: failed: {e:#}", spec.id);
+                }
             }
-            Err(e) => {
-                failures += 1;
-                eprintln!("{id}: failed: {e:#}");
-                entries.push(Entry::Failed {
-                    id: id.to_string(),
-                    error: format!("{e:#}"),
-                });
-            }
-        }
-        // The report is rewritten after every experiment, so an interrupted run still has one.
-        let mut shown: Vec<Entry> = entries.iter().map(Entry::clone_entry).collect();
-        shown.extend(
-            ids[i + 1..]
-                .iter()
-                .map(|id| Entry::Pending { id: id.to_string() }),
-        );
-        report::write(
-            &opts.out,
-            &shown,
-            total_time(&entries, started, merge),
-            opts.quick,
-        )?;
-    }
-    let total = total_time(&entries, started, merge);
+            r
+        },
+        // Another run is writing into the same --out: leave it (and its report) alone.
+        is_locked,
+        anyhow::Error::from,
+    )
+    .map_err(|e| match e {
+        emrl::experiment::ReproduceError::Locked(e) => e,
+        emrl::experiment::ReproduceError::Report(e) => e.into(),
+    })?;
+    let (entries, total) = (&all.entries, all.total_wall_s);
+    let failures = all.failures().len();
     let path = opts.out.join("REPORT.md");
-    report::write(&opts.out, &entries, total, opts.quick)?;
     eprintln!(
         "all: {} experiments in {total:.1} s ({failures} failed); report: {}",
         entries.len(),
@@ -312,18 +303,12 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
     Ok(())
 }
 
-/// The report's total run time: this process's, or for a merge the experiments' (their trials' time).
-fn total_time(entries: &[Entry], started: Instant, merge: bool) -> f64 {
-    if !merge {
-        return started.elapsed().as_secs_f64();
-    }
-    entries
-        .iter()
-        .filter_map(|e| match e {
-            Entry::Done(s) => Some(s.wall_s),
-            _ => None,
-        })
-        .sum()
+/// Another run holds the experiment's folder.
+fn is_locked(e: &anyhow::Error) -> bool {
+    matches!(
+        e.downcast_ref::<emrl::experiment::ExperimentError>(),
+        Some(emrl::experiment::ExperimentError::Locked { .. })
+    )
 }
 
 #[derive(clap::Args, Debug)]
@@ -437,21 +422,8 @@ pub struct SlurmArgs {
     /// CPUs per shard (sbatch --cpus-per-task; also the shard's --jobs).
     #[arg(long, default_value_t = 1)]
     pub cpus: usize,
-    /// Trials per method (passed to every shard and the merge).
-    #[arg(long)]
-    pub trials: Option<usize>,
-    /// Episodes per trial.
-    #[arg(long)]
-    pub episodes: Option<usize>,
-    /// Base seed.
-    #[arg(long)]
-    pub seed: Option<u64>,
-    /// Smoke scale.
-    #[arg(long)]
-    pub quick: bool,
-    /// The shared results root (made absolute).
-    #[arg(long, default_value = "results")]
-    pub out: PathBuf,
+    #[command(flatten)]
+    pub scale: ScaleArgs,
     /// The emrl binary the nodes run (default: this one), on the shared filesystem.
     #[arg(long)]
     pub emrl: Option<PathBuf>,
@@ -472,9 +444,7 @@ pub fn slurm(args: SlurmArgs) -> Result<()> {
     if args.cpus == 0 {
         anyhow::bail!("--cpus: found 0, allowed an integer >= 1");
     }
-    if args.trials == Some(0) || args.episodes == Some(0) {
-        anyhow::bail!("--trials and --episodes must be >= 1");
-    }
+    args.scale.check()?;
     let cwd = std::env::current_dir().context("the current directory")?;
     let absolute = |p: &Path| {
         if p.is_absolute() {
@@ -498,16 +468,16 @@ pub fn slurm(args: SlurmArgs) -> Result<()> {
         ExperimentSpec::parse(&file.display().to_string(), &text)?;
         command.extend(["run".to_string(), file.display().to_string()]);
     }
-    if let Some(t) = args.trials {
+    if let Some(t) = args.scale.trials {
         command.extend(["--trials".into(), t.to_string()]);
     }
-    if let Some(e) = args.episodes {
+    if let Some(e) = args.scale.episodes {
         command.extend(["--episodes".into(), e.to_string()]);
     }
-    if let Some(s) = args.seed {
+    if let Some(s) = args.scale.seed {
         command.extend(["--seed".into(), s.to_string()]);
     }
-    if args.quick {
+    if args.scale.quick {
         command.push("--quick".into());
     }
     let emrl = match &args.emrl {
@@ -517,7 +487,7 @@ pub fn slurm(args: SlurmArgs) -> Result<()> {
     let script = shard::slurm_script(&shard::SlurmJob {
         emrl,
         command,
-        out: absolute(&args.out),
+        out: absolute(&args.scale.out),
         shards: args.shards,
         partition: args.partition.clone(),
         time: args.time.clone(),

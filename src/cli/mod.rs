@@ -5,3 +5,7 @@ pub mod experiment;
 pub mod policy_map;
 pub mod rollout;
 pub mod train;
+
+/// The step cap of `train` and `evaluate` for a domain without a time limit of its own
+/// (a [`TimeLimit`](emrl::env::TimeLimit)).
+pub const STEP_CAP: usize = 1_000_000;

@@ -7,8 +7,10 @@
 //! `derive_seed(seed, ["train", "env"])`, the agent's from `["train", "agent"]`.
 
 use anyhow::{bail, Context, Result};
-use emrl::agent::saved::{run_episode, SavedAgent, TrainingInfo};
+use emrl::agent::run_episode;
+use emrl::agent::saved::{SavedAgent, TrainingInfo};
 use emrl::env::DomainSpec;
+use emrl::env::TimeLimit;
 use emrl::seed::derive_seed;
 use std::path::PathBuf;
 
@@ -84,7 +86,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         domain: domain.clone(),
         policy: args.policy.clone(),
     };
-    let mut env = probe.build_env(env_seed)?;
+    let env = probe.build_env(env_seed)?;
     let mut agent = emrl::experiment::build_agent(
         &args.method,
         &params,
@@ -99,11 +101,11 @@ pub fn run(args: TrainArgs) -> Result<()> {
             args.method
         );
     }
-    let max_steps = env.time_limit().unwrap_or(1_000_000);
+    let mut env = TimeLimit::or_cap(env, super::STEP_CAP);
     let mut returns = Vec::with_capacity(args.episodes);
     for ep in 0..args.episodes {
         let seed = (ep == 0).then_some(env_seed);
-        let r = run_episode(agent.as_mut(), env.as_mut(), seed, max_steps)
+        let r = run_episode(agent.as_mut(), &mut env, seed)
             .map_err(|e| anyhow::anyhow!("training episode {ep}: {e}"))?;
         returns.push(r.ret);
     }

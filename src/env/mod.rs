@@ -139,6 +139,33 @@ impl<E: Environment + ?Sized> Environment for Box<E> {
     }
 }
 
+impl<E: Environment + ?Sized> Environment for &mut E {
+    fn reset(&mut self, seed: Option<u64>) -> Vec<f64> {
+        (**self).reset(seed)
+    }
+    fn step(&mut self, action: usize) -> Result<Outcome, EnvError> {
+        (**self).step(action)
+    }
+    fn num_actions(&self) -> usize {
+        (**self).num_actions()
+    }
+    fn bounds(&self) -> &Bounds {
+        (**self).bounds()
+    }
+    fn time_limit(&self) -> Option<usize> {
+        (**self).time_limit()
+    }
+    fn state(&self) -> &[f64] {
+        (**self).state()
+    }
+    fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
+        (**self).set_state(state)
+    }
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+}
+
 pub mod boyan_chain;
 pub mod mountain_car;
 pub mod policy;
@@ -146,6 +173,7 @@ pub mod puddle_world;
 pub mod registry;
 pub mod robot_nav;
 pub mod rollout;
+pub mod time_limit;
 
 pub use boyan_chain::{BoyanChain, BoyanChainParams};
 pub use mountain_car::{MountainCar, MountainCarParams};
@@ -153,3 +181,4 @@ pub use policy::UniformPolicy;
 pub use puddle_world::{PuddleWorld, PuddleWorldParams};
 pub use registry::{DomainError, DomainSpec, ENV_NAMES};
 pub use rollout::{rollout, RolloutError, StepRecord};
+pub use time_limit::TimeLimit;

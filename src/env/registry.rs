@@ -206,44 +206,22 @@ fn parse_params<T: DeserializeOwned>(env: &str, table: &toml::Table) -> Result<T
             });
         }
     }
-    match toml::Value::Table(table.clone()).try_into::<T>() {
-        Ok(params) => Ok(params),
-        Err(whole) => {
-            // Find the key at fault by trying each key on its own (a probe that
-            // fails only for lack of a required field says nothing about its key).
-            for (key, value) in table {
-                let mut one = toml::Table::new();
-                one.insert(key.clone(), value.clone());
-                if let Err(e) = toml::Value::Table(one).try_into::<T>() {
-                    let message = one_line(&e);
-                    if message.starts_with("missing field") {
-                        continue;
-                    }
-                    // toml ends its message with " in `key`"; the key leads ours already.
-                    let message = message
-                        .strip_suffix(&format!(" in `{key}`"))
-                        .unwrap_or(&message)
-                        .to_owned();
-                    return Err(DomainError::BadValue {
-                        env: env.into(),
-                        key: key.clone(),
-                        message,
-                    });
-                }
-            }
-            Err(DomainError::BadTable {
-                env: env.into(),
-                message: one_line(&whole),
-            })
-        }
-    }
-}
-
-fn one_line(e: &impl fmt::Display) -> String {
-    e.to_string()
-        .split_whitespace()
-        .collect::<Vec<_>>()
-        .join(" ")
+    crate::params::from_table::<T>(table).map_err(|e| match e.key() {
+        // The key at fault leads the message; serde's path names the value inside it.
+        Some(key) => DomainError::BadValue {
+            env: env.into(),
+            key: key.to_string(),
+            message: if e.path == key {
+                e.message
+            } else {
+                format!("{} in `{}`", e.message, e.path)
+            },
+        },
+        None => DomainError::BadTable {
+            env: env.into(),
+            message: e.message,
+        },
+    })
 }
 
 /// The field names of a struct with derived `Deserialize`, read from the

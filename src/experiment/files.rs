@@ -64,10 +64,10 @@ pub fn read_capped(path: &Path, limit: u64) -> Result<Vec<u8>, ExperimentError> 
         .read_to_end(&mut buf)
         .map_err(|e| ExperimentError::io(path, e))?;
     if buf.len() as u64 > limit {
-        return Err(ExperimentError::Other(format!(
-            "{}: larger than {limit} bytes, the limit for this kind of file",
-            path.display()
-        )));
+        return Err(ExperimentError::TooLarge {
+            path: path.display().to_string(),
+            limit,
+        });
     }
     Ok(buf)
 }
@@ -166,11 +166,10 @@ pub fn try_lock_file(path: &Path, what: &str) -> Result<FolderLock, ExperimentEr
     let file = open_lock(path)?;
     match fs4::fs_std::FileExt::try_lock_exclusive(&file) {
         Ok(true) => Ok(FolderLock { _file: file }),
-        Ok(false) => Err(ExperimentError::Other(format!(
-            "{}: {what} is already running into this folder (another process holds this lock); \
-             wait for it to finish",
-            path.display()
-        ))),
+        Ok(false) => Err(ExperimentError::Busy {
+            path: path.display().to_string(),
+            holder: what.to_string(),
+        }),
         Err(e) => Err(ExperimentError::io(path, e)),
     }
 }
@@ -194,7 +193,7 @@ mod tests {
         std::fs::write(&p, "old").unwrap();
         let r = replace_with(&p, |tmp| {
             std::fs::write(tmp, "half").unwrap();
-            Err(ExperimentError::Other("failed midway".into()))
+            Err(ExperimentError::Internal("failed midway"))
         });
         assert!(r.is_err());
         assert_eq!(std::fs::read_to_string(&p).unwrap(), "old");

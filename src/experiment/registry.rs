@@ -18,23 +18,50 @@ use crate::env::boyan_chain::random_policy_value;
 use crate::env::robot_nav::{
     action_heading, RobotNav, RobotNavConfig, RobotNavParams, ACTION_NAMES,
 };
+use crate::env::DomainError;
 use crate::env::{Bounds, Environment};
 use crate::env::{DomainSpec, UniformPolicy};
+use crate::params::{ParamError, TableError};
 use serde::de::DeserializeOwned;
+use thiserror::Error;
 
 /// Methods known to this registry.
 pub const METHODS: &[&str] = &["random", "online-em", "lstd", "online-lspi", "sarsa-lambda"];
 
+/// Why [`build_agent`] could not build an agent.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum MethodError {
+    /// A method this registry does not know (with the closest known name, if any).
+    #[error(
+        "unknown method '{name}'{}; known methods: {}",
+        suggestion.as_ref().map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default(),
+        METHODS.join(", ")
+    )]
+    Unknown {
+        name: String,
+        suggestion: Option<String>,
+    },
+    /// The parameter table does not deserialise into the method's parameters.
+    #[error("[methods.params] of '{method}': {error}")]
+    Table { method: String, error: TableError },
+    /// A parameter value the method does not allow.
+    #[error("[methods.params] of '{method}': {error}")]
+    Invalid { method: String, error: ParamError },
+}
+
 /// Deserialises a params table into a params struct; the error names the field.
-fn params<P: DeserializeOwned>(method: &str, table: &toml::Table) -> Result<P, String> {
-    toml::Value::Table(table.clone())
-        .try_into::<P>()
-        .map_err(|e| {
-            format!(
-                "[methods.params] of '{method}': {}",
-                crate::params::one_line(&e)
-            )
-        })
+fn params<P: DeserializeOwned>(method: &str, table: &toml::Table) -> Result<P, MethodError> {
+    crate::params::from_table(table).map_err(|error| MethodError::Table {
+        method: method.to_string(),
+        error,
+    })
+}
+
+fn invalid(method: &str) -> impl FnOnce(ParamError) -> MethodError + '_ {
+    move |error| MethodError::Invalid {
+        method: method.to_string(),
+        error,
+    }
 }
 
 /// Builds the agent `method` with `params` for an environment with `bounds` and `num_actions`.
@@ -44,7 +71,7 @@ pub fn build_agent(
     bounds: &Bounds,
     num_actions: usize,
     seed: u64,
-) -> Result<Box<dyn Agent>, String> {
+) -> Result<Box<dyn Agent>, MethodError> {
     match method {
         "random" => {
             let p: RandomParams = params(method, table)?;
@@ -53,41 +80,34 @@ pub fn build_agent(
         "lstd" => {
             let p: LstdParams = params(method, table)?;
             Ok(Box::new(
-                LstdAgent::new(&p, bounds, num_actions, seed)
-                    .map_err(|e| format!("[methods.params] of 'lstd': {e}"))?,
+                LstdAgent::new(&p, bounds, num_actions, seed).map_err(invalid(method))?,
             ))
         }
         "online-em" => {
-            let p = OnlineEmParams::from_table(table)
-                .map_err(|e| format!("[methods.params] of '{method}': {e}"))?;
+            let p = OnlineEmParams::from_table(table).map_err(|error| MethodError::Table {
+                method: method.to_string(),
+                error,
+            })?;
             Ok(Box::new(
-                OnlineEmAgent::new(&p, bounds, num_actions, seed)
-                    .map_err(|e| format!("[methods.params] of 'online-em': {e}"))?,
+                OnlineEmAgent::new(&p, bounds, num_actions, seed).map_err(invalid(method))?,
             ))
         }
         "online-lspi" => {
             let p: OnlineLspiParams = params(method, table)?;
             Ok(Box::new(
-                OnlineLspiAgent::new(&p, bounds, num_actions, seed)
-                    .map_err(|e| format!("[methods.params] of 'online-lspi': {e}"))?,
+                OnlineLspiAgent::new(&p, bounds, num_actions, seed).map_err(invalid(method))?,
             ))
         }
         "sarsa-lambda" => {
             let p: SarsaLambdaParams = params(method, table)?;
             Ok(Box::new(
-                SarsaLambdaAgent::new(&p, bounds, num_actions, seed)
-                    .map_err(|e| format!("[methods.params] of 'sarsa-lambda': {e}"))?,
+                SarsaLambdaAgent::new(&p, bounds, num_actions, seed).map_err(invalid(method))?,
             ))
         }
-        other => {
-            let hint = crate::params::did_you_mean(other, METHODS)
-                .map(|s| format!(" (did you mean '{s}'?)"))
-                .unwrap_or_default();
-            Err(format!(
-                "unknown method '{other}'{hint}; known methods: {}",
-                METHODS.join(", ")
-            ))
-        }
+        other => Err(MethodError::Unknown {
+            name: other.to_string(),
+            suggestion: crate::params::did_you_mean(other, METHODS).map(str::to_owned),
+        }),
     }
 }
 
@@ -103,9 +123,9 @@ enum Domain {
 }
 
 impl Domain {
-    fn build(&self, seed: u64) -> Result<Box<dyn Environment>, String> {
+    fn build(&self, seed: u64) -> Result<Box<dyn Environment>, DomainError> {
         match self {
-            Domain::Spec(d) => d.build().map_err(|e| e.to_string()),
+            Domain::Spec(d) => d.build(),
             Domain::Robot(c) => Ok(Box::new(RobotNav::new(c.clone(), seed))),
         }
     }
@@ -128,12 +148,8 @@ pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError
     let domain = if env_name == "robot-nav" {
         let mut rest = spec.domain.clone();
         rest.remove("env");
-        let p: RobotNavParams = toml::Value::Table(rest).try_into().map_err(|e| {
-            bad(
-                "domain",
-                format!("robot-nav: {}", crate::params::one_line(&e)),
-            )
-        })?;
+        let p: RobotNavParams = crate::params::from_table(&rest)
+            .map_err(|e| bad("domain", format!("robot-nav: {e}")))?;
         let base = std::path::Path::new(file)
             .parent()
             .filter(|d| d.is_dir() && std::path::Path::new(file).is_file());
@@ -223,10 +239,10 @@ pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError
 /// method once, so a typo fails at load time with the file and field named.
 pub fn validate(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError> {
     let setup = setup(spec, file)?;
-    let env = (setup.make_env)(0).map_err(|m| ExperimentError::Invalid {
+    let env = (setup.make_env)(0).map_err(|e| ExperimentError::Invalid {
         file: file.into(),
         field: "domain".into(),
-        message: m,
+        message: e.to_string(),
     })?;
     if spec.policy_map.is_some() && env.bounds().dim() < 2 {
         return Err(ExperimentError::Invalid {
@@ -240,11 +256,11 @@ pub fn validate(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentEr
         });
     }
     for (i, m) in spec.methods.iter().enumerate() {
-        (setup.make_agent)(m, env.bounds(), env.num_actions(), 0).map_err(|msg| {
+        (setup.make_agent)(m, env.bounds(), env.num_actions(), 0).map_err(|e| {
             ExperimentError::Invalid {
                 file: file.into(),
                 field: format!("methods[{i}]"),
-                message: msg,
+                message: e.to_string(),
             }
         })?;
     }
@@ -269,11 +285,15 @@ mod tests {
         assert_eq!(a.method(), "random");
         let mut t = toml::Table::new();
         t.insert("epsilon".into(), toml::Value::Float(0.1));
-        let e = build_agent("random", &t, &b, 2, 1).err().unwrap();
+        let e = build_agent("random", &t, &b, 2, 1)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("epsilon"), "{e}");
         let e = build_agent("online-emm", &toml::Table::new(), &b, 2, 1)
             .err()
-            .unwrap();
+            .unwrap()
+            .to_string();
         assert!(e.contains("did you mean 'online-em'"), "{e}");
     }
 }

@@ -13,6 +13,7 @@ use std::path::Path;
 
 /// One episode of one trial of one method: a row of `episodes.csv`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct EpisodeRecord {
     /// The method's label in the experiment.
     pub method: String,
@@ -59,7 +60,7 @@ pub fn records_bytes(path: &Path, records: &[EpisodeRecord]) -> Result<Vec<u8>, 
         w.serialize(r).map_err(|e| csv_err(path, e))?;
     }
     w.into_inner()
-        .map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))
+        .map_err(|e| ExperimentError::csv_into_inner(path, e))
 }
 
 /// Reads records written by [`write_records`].
@@ -71,7 +72,7 @@ pub fn read_records(path: &Path) -> Result<Vec<EpisodeRecord>, ExperimentError> 
 }
 
 fn csv_err(path: &Path, e: csv::Error) -> ExperimentError {
-    ExperimentError::Other(format!("{}: {e}", path.display()))
+    ExperimentError::csv(path, e)
 }
 
 /// The measure of one trial per episode (its records sorted by episode).
@@ -456,6 +457,7 @@ fn check_on(
 
 /// `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct Summary {
     pub experiment: String,
     pub title: String,
@@ -479,14 +481,13 @@ pub struct Summary {
 
 impl Summary {
     pub fn write(&self, path: &Path) -> Result<(), ExperimentError> {
-        let text = serde_json::to_string_pretty(self)
-            .map_err(|e| ExperimentError::Other(e.to_string()))?;
+        let text =
+            serde_json::to_string_pretty(self).map_err(|e| ExperimentError::json(path, e))?;
         super::files::replace(path, (text + "\n").as_bytes())
     }
     pub fn read(path: &Path) -> Result<Self, ExperimentError> {
         let text = std::fs::read_to_string(path).map_err(|e| ExperimentError::io(path, e))?;
-        serde_json::from_str(&text)
-            .map_err(|e| ExperimentError::Other(format!("{}: {e}", path.display())))
+        serde_json::from_str(&text).map_err(|e| ExperimentError::json(path, e))
     }
 }
 

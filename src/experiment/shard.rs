@@ -38,11 +38,10 @@ pub struct Shard {
 impl Shard {
     /// Parses `K/N` (`0 <= K < N <= MAX_SHARDS`); the error says what is allowed.
     pub fn parse(text: &str) -> Result<Shard, ExperimentError> {
-        let bad = |why: &str| {
-            ExperimentError::Other(format!(
-                "--shard: found '{text}', {why}; allowed K/N with 0 <= K < N <= {MAX_SHARDS} \
-                 (e.g. 0/4 … 3/4)"
-            ))
+        let bad = |why: &str| ExperimentError::ShardArgument {
+            text: text.to_string(),
+            why: why.to_string(),
+            max: MAX_SHARDS,
         };
         let (k, n) = text.split_once('/').ok_or_else(|| bad("no '/'"))?;
         let k: usize = k.trim().parse().map_err(|_| bad("K is not an integer"))?;

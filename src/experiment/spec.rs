@@ -54,12 +54,12 @@ pub enum ExperimentError {
     /// of causes (`{:#}`) does not print it twice.
     #[error("{path}: {cause}")]
     Io { path: String, cause: std::io::Error },
-    #[error("experiment {experiment}, method {label}, trial {trial}: {message}")]
+    #[error("experiment {experiment}, method {label}, trial {trial}: {error}")]
     Trial {
         experiment: String,
         label: String,
         trial: usize,
-        message: String,
+        error: Box<super::runner::TrialError>,
     },
     #[error(
         "another emrl run holds {dir} (pid {pid}); wait for it to finish, or use another --out"
@@ -73,8 +73,83 @@ pub enum ExperimentError {
         missing: Vec<(String, Vec<usize>)>,
         why: String,
     },
-    #[error("{0}")]
-    Other(String),
+    /// A file too large to be one emrl wrote.
+    #[error("{path}: larger than {limit} bytes, the limit for this kind of file")]
+    TooLarge { path: String, limit: u64 },
+    /// Another process holds the lock file `path` (`holder` names it: `shard 1/4`).
+    #[error(
+        "{path}: {holder} is already running into this folder (another process holds this lock); \
+         wait for it to finish"
+    )]
+    Busy { path: String, holder: String },
+    /// A CSV file that cannot be written or read as records.
+    #[error("{path}: {cause}")]
+    Csv { path: String, cause: csv::Error },
+    /// A JSON file that cannot be written or read as what emrl writes there.
+    #[error("{path}: {cause}")]
+    Json {
+        path: String,
+        cause: serde_json::Error,
+    },
+    /// A file that is not what emrl writes there (`why` says what is wrong).
+    #[error("{path}: {why}")]
+    Damaged { path: String, why: String },
+    /// The folder holds results of an older layout, which this version cannot resume.
+    #[error(
+        "{found}: these results were written by an older version of emrl (results layout 1, \
+         trials/<label>.<trial>.csv), which this version ({version}, layout {layout}) cannot \
+         resume; to keep them, use another --out; to discard them, remove {dir}"
+    )]
+    OlderLayout {
+        found: String,
+        version: String,
+        layout: u32,
+        dir: String,
+    },
+    /// The folder's trial results were written with different settings.
+    #[error(
+        "{path}: these trial results were written with a different `{field}`{detail}; to keep \
+         them, use another --out; to discard them, remove {dir}"
+    )]
+    DifferentRun {
+        path: String,
+        field: String,
+        detail: String,
+        dir: String,
+    },
+    /// The folder's shards were run with different settings.
+    #[error(
+        "{path}: the shards of this folder were run with `{field}` = {was}, this run has {now}; \
+         run every shard and the merge with the same settings (--trials, --episodes, --seed, \
+         --quick, the N of --shard K/N and the same experiments), or use another --out"
+    )]
+    DifferentShards {
+        path: String,
+        field: String,
+        was: String,
+        now: String,
+    },
+    /// `--shard K/N` that is not one.
+    #[error(
+        "--shard: found '{text}', {why}; allowed K/N with 0 <= K < N <= {max} (e.g. 0/4 … 3/4)"
+    )]
+    ShardArgument {
+        text: String,
+        why: String,
+        max: usize,
+    },
+    /// The trials' thread pool could not start.
+    #[error("cannot start {threads} threads: {cause}")]
+    Threads {
+        threads: usize,
+        cause: rayon::ThreadPoolBuildError,
+    },
+    /// A plot that could not be drawn.
+    #[error("plot {path}: {message}")]
+    Plot { path: String, message: String },
+    /// A broken invariant of emrl itself (a bug).
+    #[error("internal: {0}")]
+    Internal(&'static str),
 }
 
 fn missing_message(experiment: &str, missing: &[(String, Vec<usize>)], why: &str) -> String {
@@ -104,6 +179,28 @@ impl ExperimentError {
             path: path.display().to_string(),
             cause,
         }
+    }
+    pub(crate) fn csv(path: &std::path::Path, cause: csv::Error) -> Self {
+        ExperimentError::Csv {
+            path: path.display().to_string(),
+            cause,
+        }
+    }
+    pub(crate) fn json(path: &std::path::Path, cause: serde_json::Error) -> Self {
+        ExperimentError::Json {
+            path: path.display().to_string(),
+            cause,
+        }
+    }
+    pub(crate) fn damaged(path: &std::path::Path, why: impl Into<String>) -> Self {
+        ExperimentError::Damaged {
+            path: path.display().to_string(),
+            why: why.into(),
+        }
+    }
+    /// The CSV writer's buffer could not be taken back (an I/O error in effect).
+    pub(crate) fn csv_into_inner<W>(path: &std::path::Path, e: csv::IntoInnerError<W>) -> Self {
+        ExperimentError::io(path, e.into_error())
     }
 }
 

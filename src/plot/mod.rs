@@ -374,7 +374,10 @@ pub fn plot_results(
     let records = results::read_records(&dir.join("episodes.csv"))?;
     let curves = results::curves(&records, &summary.method_order, &summary.measure);
     let title = format!("{}: {}", summary.experiment, summary.title);
-    let to_err = |e: PlotError| ExperimentError::Other(e.to_string());
+    let to_err = |e: PlotError| ExperimentError::Plot {
+        path: e.path,
+        message: e.message,
+    };
     plot_curves(
         &dir.join("curve"),
         &title,

@@ -44,7 +44,7 @@
 
 mod woodbury;
 
-use woodbury::{Woodbury, PROBES, PROBE_ACCEPT, SINGULAR_RESIDUAL};
+use woodbury::{SolverState, Woodbury, PROBES, PROBE_ACCEPT, SINGULAR_RESIDUAL};
 
 use crate::agent::linalg::DenseLu;
 use crate::agent::{argmax_first, Agent, AgentError, Diagnostics};
@@ -162,14 +162,14 @@ pub struct OnlineLspiAgent {
     ridge: f64,
     update_every: usize,
     epsilon: Geometric,
-    solver: LspiSolver,
     refresh_rank: usize,
     tol: f64,
     /// `M = Γ − γΛ + δI` (dense, column-major).
     m: Mat<f64>,
     z: Vec<f64>,
     theta: Vec<f64>,
-    wb: Option<Box<Woodbury>>,
+    /// The solver (`dense`, or `woodbury` with its inverse).
+    solver: SolverState,
     rng: Rng,
     /// Kernels at the current state (block-0 indices) and the current action.
     cur: SparseVec,
@@ -237,11 +237,11 @@ impl OnlineLspiAgent {
                 .map(|_| if prng.gen::<bool>() { 1.0 } else { -1.0 })
                 .collect()
         };
-        let wb = match params.solver {
-            LspiSolver::Dense => None,
+        let solver = match params.solver {
+            LspiSolver::Dense => SolverState::Dense,
             LspiSolver::Woodbury => {
                 let cap = refresh_rank.div_ceil(update_every) * update_every;
-                Some(Box::new(Woodbury {
+                SolverState::Woodbury(Box::new(Woodbury {
                     b: Mat::from_fn(n, n, |i, j| if i == j { 1.0 / ridge } else { 0.0 }),
                     w: Mat::zeros(n, cap),
                     c: vec![0.0; cap * cap],
@@ -276,13 +276,12 @@ impl OnlineLspiAgent {
             ridge,
             update_every,
             epsilon,
-            solver: params.solver,
             refresh_rank,
             tol,
             m,
             z: vec![0.0; n],
             theta: vec![0.0; n],
-            wb,
+            solver,
             rng: rng_from_seed(seed),
             cur: SparseVec::with_capacity(grid.num_kernels()),
             nxt: SparseVec::with_capacity(grid.num_kernels()),
@@ -384,7 +383,7 @@ impl OnlineLspiAgent {
         for (i, ui) in self.u.iter() {
             self.z[i] += ui * reward;
         }
-        if let Some(wb) = self.wb.as_deref_mut() {
+        if let SolverState::Woodbury(wb) = &mut self.solver {
             let j = wb.rank;
             debug_assert!(j < wb.cap);
             wb.us[j].clone_from(&self.u);
@@ -440,8 +439,8 @@ impl OnlineLspiAgent {
     /// Solves `M θ = z` (and refreshes the inverse when due).
     fn solve(&mut self) -> Result<(), AgentError> {
         self.solves += 1;
-        match self.solver {
-            LspiSolver::Dense => {
+        match &mut self.solver {
+            SolverState::Dense => {
                 let lu = self.m.partial_piv_lu();
                 let mut rhs = Mat::from_fn(self.n, 1, |i, _| self.z[i]);
                 lu.solve_in_place(rhs.as_mut());
@@ -453,37 +452,35 @@ impl OnlineLspiAgent {
                     self.raise_ridge();
                 }
             }
-            LspiSolver::Woodbury => {
-                let refresh_due = self
-                    .wb
-                    .as_ref()
-                    .is_some_and(|wb| wb.rank >= self.refresh_rank);
-                if !self.woodbury_solve() {
+            SolverState::Woodbury(wb) => {
+                let refresh_due = wb.rank >= self.refresh_rank;
+                if !wb.solve(&mut self.theta) {
                     self.rebuild_inverse();
                 } else {
                     // Every solve: a probe estimate of ‖Mθ − z‖/‖z‖ (O(n)); at a refresh,
                     // or when the estimate is above the tolerance, the exact residual.
                     let mut exact = refresh_due;
                     if self.check_every_solve && !refresh_due {
-                        let est = self.probe_residual();
+                        let est = wb.probe_residual(&self.theta, &self.z);
                         self.residual = Some(est);
                         exact = !(est <= self.tol);
                     }
                     if exact {
                         // Refine with the current inverse (θ += M_W⁻¹ (z − Mθ)) up to
                         // twice; rebuild densely if still above the tolerance.
-                        let mut res = self.relative_residual();
+                        let mut res = wb.relative_residual(&self.m, &self.theta, &self.z);
                         let mut k = 0;
                         while !(res <= self.tol) && res.is_finite() && k < 2 {
-                            self.refine();
+                            self.refinements += 1;
+                            wb.refine(&mut self.theta, &self.z);
                             // A refinement usually lands far below the tolerance: the
                             // O(n) probe estimate confirms it, and only a doubtful
                             // estimate costs another exact product with M.
-                            let est = self.probe_residual();
+                            let est = wb.probe_residual(&self.theta, &self.z);
                             res = if est <= PROBE_ACCEPT * self.tol {
                                 est
                             } else {
-                                self.relative_residual()
+                                wb.relative_residual(&self.m, &self.theta, &self.z)
                             };
                             k += 1;
                         }
@@ -494,7 +491,7 @@ impl OnlineLspiAgent {
                         }
                     }
                     if refresh_due {
-                        self.refresh();
+                        wb.refresh(&self.theta, &self.m, &self.z);
                     }
                 }
             }
@@ -522,8 +519,6 @@ pub fn linear_q(grid: &RbfGrid, theta: &[f64], observation: &[f64], out: &mut [f
         }
     });
 }
-
-crate::agent::saved::saved_agent_methods!(OnlineLspiAgent, OnlineLspiParams, "online-lspi");
 
 impl Agent for OnlineLspiAgent {
     fn method(&self) -> &str {
@@ -661,9 +656,9 @@ impl Agent for OnlineLspiAgent {
         }
     }
 
-    fn saved_state(&self) -> Option<super::saved::LearnedState> {
-        Some(super::saved::LearnedState::Linear(
-            super::saved::LinearState {
+    fn saved_state(&self) -> Option<super::learned::LearnedState> {
+        Some(super::learned::LearnedState::Linear(
+            super::learned::LinearState {
                 bounds_low: self.bounds.low.clone(),
                 bounds_high: self.bounds.high.clone(),
                 num_actions: self.num_actions,

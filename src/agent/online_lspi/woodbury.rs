@@ -45,12 +45,21 @@ pub(super) const PROBES: usize = 8;
 /// without an exact residual (8 probes estimate ‖r‖ within a factor of ~2).
 pub(super) const PROBE_ACCEPT: f64 = 0.25;
 
-impl OnlineLspiAgent {
+/// The solver of `M θ = z` and its state.
+#[derive(Debug, Clone)]
+pub(super) enum SolverState {
+    /// A dense LU solve of `M` at every update.
+    Dense,
+    /// The Woodbury inverse of `M`, updated at every transition.
+    Woodbury(Box<Woodbury>),
+}
+
+impl Woodbury {
     /// `θ = g − W C⁻¹ (Vᵀ g)`. Returns `false` if `C` is singular.
-    pub(super) fn woodbury_solve(&mut self) -> bool {
-        let wb = self.wb.as_deref_mut().expect("woodbury state");
+    pub(super) fn solve(&mut self, theta: &mut [f64]) -> bool {
+        let wb = self;
         let r = wb.rank;
-        self.theta.copy_from_slice(&wb.g);
+        theta.copy_from_slice(&wb.g);
         if r == 0 {
             return true;
         }
@@ -67,17 +76,18 @@ impl OnlineLspiAgent {
         wb.lu.solve(&mut wb.y);
         for l in 0..r {
             let yl = wb.y[l];
-            for (t, w) in self.theta.iter_mut().zip(wb.w.col_as_slice(l)) {
+            for (t, w) in theta.iter_mut().zip(wb.w.col_as_slice(l)) {
                 *t -= yl * w;
             }
         }
         true
     }
 
-    /// Folds the rank-`r` correction into the inverse: `B ← B − W C⁻¹ (Vᵀ B)`.
-    pub(super) fn refresh(&mut self) {
-        let n = self.n;
-        let wb = self.wb.as_deref_mut().expect("woodbury state");
+    /// Folds the rank-`r` correction into the inverse: `B ← B − W C⁻¹ (Vᵀ B)`; `θ` is
+    /// the current solve of `M θ = z`.
+    pub(super) fn refresh(&mut self, theta: &[f64], m: &Mat<f64>, z: &[f64]) {
+        let n = theta.len();
+        let wb = self;
         let r = wb.rank;
         // The rows of B that Vᵀ touches: S = ∪ supp(v_l).
         wb.stamp = wb.stamp.wrapping_add(1);
@@ -121,20 +131,20 @@ impl OnlineLspiAgent {
         let w = wb.w.as_ref().submatrix(0, 0, n, r);
         matmul(wb.b.as_mut(), Accum::Add, w, h.as_ref(), -1.0, Par::Seq);
         // g = B_new z = θ.
-        wb.g.copy_from_slice(&self.theta);
+        wb.g.copy_from_slice(theta);
         wb.rank = 0;
         wb.refreshes += 1;
         if wb.refreshes % 10 == 0 {
-            self.reset_probes();
+            wb.reset_probes(m, z);
         }
     }
 
     /// `sqrt(mean_p (w_pᵀ z − (Mᵀ w_p)ᵀ θ)²) / ‖z‖`: an unbiased estimate of the relative
     /// residual's square (`E[(wᵀr)²] = ‖r‖²` for Rademacher `w`) from `PROBES` probes.
-    pub(super) fn probe_residual(&self) -> f64 {
-        let wb = self.wb.as_deref().expect("woodbury state");
+    pub(super) fn probe_residual(&self, theta: &[f64], z: &[f64]) -> f64 {
+        let wb = self;
         let mut acc = [0.0; PROBES];
-        for (j, t) in self.theta.iter().enumerate() {
+        for (j, t) in theta.iter().enumerate() {
             let row = &wb.pm[j * PROBES..(j + 1) * PROBES];
             for p in 0..PROBES {
                 acc[p] += row[p] * t;
@@ -144,7 +154,7 @@ impl OnlineLspiAgent {
             .map(|p| (wb.pz[p] - acc[p]).powi(2))
             .sum::<f64>()
             / PROBES as f64;
-        let z2: f64 = self.z.iter().map(|v| v * v).sum();
+        let z2: f64 = z.iter().map(|v| v * v).sum();
         if z2 > 0.0 {
             (ms / z2).sqrt()
         } else {
@@ -153,34 +163,26 @@ impl OnlineLspiAgent {
     }
 
     /// Recomputes the probes' `Mᵀ W` and `Wᵀ z` exactly (removes accumulated rounding).
-    pub(super) fn reset_probes(&mut self) {
-        let n = self.n;
-        let wb = self.wb.as_deref_mut().expect("woodbury state");
+    pub(super) fn reset_probes(&mut self, m: &Mat<f64>, z: &[f64]) {
+        let n = z.len();
+        let wb = self;
         let w = MatRef::from_row_major_slice(&wb.probes, n, PROBES);
         let pm = faer::MatMut::from_row_major_slice_mut(&mut wb.pm, n, PROBES);
-        matmul(
-            pm,
-            Accum::Replace,
-            self.m.as_ref().transpose(),
-            w,
-            1.0,
-            Par::Seq,
-        );
+        matmul(pm, Accum::Replace, m.as_ref().transpose(), w, 1.0, Par::Seq);
         for p in 0..PROBES {
-            wb.pz[p] = (0..n).map(|i| wb.probes[i * PROBES + p] * self.z[i]).sum();
+            wb.pz[p] = (0..n).map(|i| wb.probes[i * PROBES + p] * z[i]).sum();
         }
     }
 
     /// `θ += M_W⁻¹ (z − M θ)` with the current Woodbury inverse
     /// `M_W⁻¹ = B − W C⁻¹ Vᵀ B` (C's factors are those of the last solve), `M θ`
     /// being already in the residual buffer.
-    pub(super) fn refine(&mut self) {
-        self.refinements += 1;
-        let n = self.n;
-        let wb = self.wb.as_deref_mut().expect("woodbury state");
+    pub(super) fn refine(&mut self, theta: &mut [f64], z: &[f64]) {
+        let n = z.len();
+        let wb = self;
         {
             let r = wb.resid.col_as_slice_mut(0);
-            for (ri, zi) in r.iter_mut().zip(&self.z) {
+            for (ri, zi) in r.iter_mut().zip(z) {
                 *ri = zi - *ri;
             }
         }
@@ -199,7 +201,7 @@ impl OnlineLspiAgent {
                 }
             }
         }
-        for (t, c) in self.theta.iter_mut().zip(&wb.tmp) {
+        for (t, c) in theta.iter_mut().zip(&wb.tmp) {
             *t += c;
         }
         // Carry the correction δ into g, so that the next Woodbury solves start
@@ -219,6 +221,22 @@ impl OnlineLspiAgent {
         }
     }
 
+    /// `‖M θ − z‖ / ‖z‖` (‖M θ − z‖ when z = 0), computed in the residual buffer.
+    pub(super) fn relative_residual(&mut self, m: &Mat<f64>, theta: &[f64], z: &[f64]) -> f64 {
+        let theta = MatRef::from_column_major_slice(theta, theta.len(), 1);
+        matmul(
+            self.resid.as_mut(),
+            Accum::Replace,
+            m.as_ref(),
+            theta,
+            1.0,
+            Par::Seq,
+        );
+        rel(self.resid.col_as_slice(0), z)
+    }
+}
+
+impl OnlineLspiAgent {
     /// Raises the ridge of `M` for good until a dense solve is sound (finite θ,
     /// relative residual at most [`SINGULAR_RESIDUAL`]); θ is that solve. Tries
     /// `δ' = max(δ, 1e-12 s) · 10^k`, `k = 0..=12`, and keeps the last if none is sound.
@@ -241,7 +259,7 @@ impl OnlineLspiAgent {
             for i in 0..n {
                 self.m[(i, i)] += extra;
             }
-            if let Some(wb) = self.wb.as_deref_mut() {
+            if let SolverState::Woodbury(wb) = &mut self.solver {
                 // Mᵀ W of the probes gains extra · W.
                 for (pm, w) in wb.pm.iter_mut().zip(&wb.probes) {
                     *pm += extra * w;
@@ -272,33 +290,20 @@ impl OnlineLspiAgent {
             self.raise_ridge();
             lu = self.m.partial_piv_lu();
         }
-        if let Some(wb) = self.wb.as_deref_mut() {
+        if let SolverState::Woodbury(wb) = &mut self.solver {
             wb.b = lu.inverse();
             wb.g.copy_from_slice(&self.theta);
             wb.rank = 0;
-        }
-        if self.wb.is_some() {
-            self.reset_probes();
+            wb.reset_probes(&self.m, &self.z);
         }
         self.residual = Some(self.relative_residual());
     }
 
     /// `‖M θ − z‖ / ‖z‖` (‖M θ − z‖ when z = 0), using the Woodbury buffer.
     pub(super) fn relative_residual(&mut self) -> f64 {
-        match self.wb.as_deref_mut() {
-            Some(wb) => {
-                let theta = MatRef::from_column_major_slice(&self.theta, self.n, 1);
-                matmul(
-                    wb.resid.as_mut(),
-                    Accum::Replace,
-                    self.m.as_ref(),
-                    theta,
-                    1.0,
-                    Par::Seq,
-                );
-                rel(wb.resid.col_as_slice(0), &self.z)
-            }
-            None => self.relative_residual_alloc(),
+        match &mut self.solver {
+            SolverState::Woodbury(wb) => wb.relative_residual(&self.m, &self.theta, &self.z),
+            SolverState::Dense => self.relative_residual_alloc(),
         }
     }
 

@@ -1,0 +1,234 @@
+//! One trial: a fresh agent on a fresh environment for a number of episodes, its
+//! records and (for a policy map) the greedy actions over a grid; and what the runner
+//! needs to build them ([`Setup`]: factories and per-domain extras).
+
+use super::registry::MethodError;
+use super::results::EpisodeRecord;
+use super::spec::MethodEntry;
+use crate::agent::{run_episode, Agent, AgentError, EpisodeError, EpisodeResult};
+use crate::env::{Bounds, DomainError, EnvError, Environment, TimeLimit};
+use crate::seed::derive_seed;
+use std::collections::BTreeMap;
+use std::time::Instant;
+use thiserror::Error;
+
+/// The true values at reference states, for the RMSE measure.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValueReference {
+    pub states: Vec<Vec<f64>>,
+    pub values: Vec<f64>,
+}
+
+impl ValueReference {
+    /// RMSE of `V(s) = Q(s, 0)` against the reference.
+    pub fn rmse(&self, agent: &dyn Agent, q: &mut [f64]) -> f64 {
+        let mut sum = 0.0;
+        for (s, v) in self.states.iter().zip(&self.values) {
+            agent.q_values(s, q);
+            sum += (q[0] - v).powi(2);
+        }
+        (sum / self.states.len().max(1) as f64).sqrt()
+    }
+}
+
+/// Raster of a 2-d map for policy plots: `blocked[iy][ix]` over `bounds`, plus an
+/// optional target rectangle `[x0, y0, x1, y1]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapRaster {
+    pub bounds: Bounds,
+    pub blocked: Vec<Vec<bool>>,
+    pub target: Option<[f64; 4]>,
+}
+
+/// Builds a trial's environment from its seed.
+pub type EnvFactory = Box<dyn Fn(u64) -> Result<Box<dyn Environment>, DomainError> + Send + Sync>;
+/// Builds a trial's agent from its method entry, the domain's bounds and actions, and its seed.
+pub type AgentFactory = Box<
+    dyn Fn(&MethodEntry, &Bounds, usize, u64) -> Result<Box<dyn Agent>, MethodError> + Send + Sync,
+>;
+
+/// Why a trial stopped before its last episode.
+#[derive(Debug, Error)]
+pub enum TrialError {
+    /// The trial's environment could not be built.
+    #[error("{0}")]
+    Domain(DomainError),
+    /// The trial's agent could not be built.
+    #[error("{0}")]
+    Method(MethodError),
+    /// A policy map over a domain of one state dimension.
+    #[error("a policy map needs 2 or more state dimensions; {env} has {dim}")]
+    PolicyMapDims { env: String, dim: usize },
+    /// The environment refused a step.
+    #[error("episode {episode}, step {step}: {error}")]
+    Env {
+        episode: usize,
+        step: usize,
+        error: EnvError,
+    },
+    /// The agent failed (a non-finite value, a wrong observation).
+    #[error("episode {episode}: {error}")]
+    Agent { episode: usize, error: AgentError },
+    /// An episode's return is not finite.
+    #[error("episode {episode}: non-finite return {ret}")]
+    NonFiniteReturn { episode: usize, ret: f64 },
+    /// A value estimate's RMSE is not finite.
+    #[error("episode {episode}: non-finite value estimate (RMSE {rmse})")]
+    NonFiniteRmse { episode: usize, rmse: f64 },
+}
+
+/// What the runner needs to run an experiment: factories and per-domain extras.
+pub struct Setup {
+    /// Builds a fresh environment for a trial (the argument is the trial's env seed).
+    pub make_env: EnvFactory,
+    /// Builds a fresh agent for a trial.
+    pub make_agent: AgentFactory,
+    /// True values for the RMSE measure, if the domain has them.
+    pub reference: Option<ValueReference>,
+    /// The direction `(dx, dy)` of each action, for policy arrows.
+    pub directions: Option<Vec<[f64; 2]>>,
+    /// The map for policy plots.
+    pub map: Option<MapRaster>,
+    /// Digests of the content the domain reads from files (e.g. `domain.map`: its
+    /// YAML and image), recorded in `run.json` so that a changed file is not resumed.
+    pub inputs: BTreeMap<String, String>,
+}
+
+/// The greedy action at one grid point (`action = None` where the position is not free).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PolicyPoint {
+    pub x: f64,
+    pub y: f64,
+    pub action: Option<usize>,
+    pub dx: Option<f64>,
+    pub dy: Option<f64>,
+}
+
+/// What one trial gives.
+pub(super) struct TrialOutput {
+    pub(super) records: Vec<EpisodeRecord>,
+    pub(super) policy: Option<Vec<PolicyPoint>>,
+}
+
+/// The step cap of a trial on a domain without a time limit of its own (a
+/// [`TimeLimit`]).
+pub const TRIAL_STEP_CAP: usize = 100_000;
+
+/// Runs one trial of `entry`: `episodes` episodes of a fresh agent on a fresh environment.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn run_trial(
+    setup: &Setup,
+    exp_id: &str,
+    entry: &MethodEntry,
+    trial: usize,
+    episodes: usize,
+    seed: u64,
+    policy_grid: Option<[usize; 2]>,
+    tick: &(dyn Fn() + Sync),
+) -> Result<TrialOutput, TrialError> {
+    let label = entry.label();
+    // Common random numbers: trial t of every method sees the same environment
+    // stream (starts, noise) and the same agent stream, so methods are compared
+    // pairwise on equal terms (the label is not part of the seed).
+    let env_seed = derive_seed(seed, &[exp_id.into(), trial.into(), "env".into()]);
+    let agent_seed = derive_seed(seed, &[exp_id.into(), trial.into(), "agent".into()]);
+    let env = (setup.make_env)(env_seed).map_err(TrialError::Domain)?;
+    if policy_grid.is_some() && env.bounds().dim() < 2 {
+        return Err(TrialError::PolicyMapDims {
+            env: env.name().to_string(),
+            dim: env.bounds().dim(),
+        });
+    }
+    let mut agent = (setup.make_agent)(entry, env.bounds(), env.num_actions(), agent_seed)
+        .map_err(TrialError::Method)?;
+    // A cap for environments without a time limit of their own.
+    let mut env = TimeLimit::or_cap(env, TRIAL_STEP_CAP);
+    let mut q = vec![0.0; agent.num_actions().max(1)];
+    let mut records = Vec::with_capacity(episodes);
+    for episode in 1..=episodes {
+        let t0 = Instant::now();
+        let seed = if episode == 1 { Some(env_seed) } else { None };
+        let EpisodeResult {
+            ret,
+            steps,
+            terminated,
+            ..
+        } = run_episode(agent.as_mut(), &mut env, seed).map_err(|e| match e {
+            EpisodeError::Env { step, source } => TrialError::Env {
+                episode,
+                step,
+                error: source,
+            },
+            EpisodeError::Agent(error) => TrialError::Agent { episode, error },
+        })?;
+        if !ret.is_finite() {
+            return Err(TrialError::NonFiniteReturn { episode, ret });
+        }
+        let rmse = setup
+            .reference
+            .as_ref()
+            .map(|r| r.rmse(agent.as_ref(), &mut q));
+        if let Some(v) = rmse {
+            if !v.is_finite() {
+                return Err(TrialError::NonFiniteRmse { episode, rmse: v });
+            }
+        }
+        let diag = agent.diagnostics();
+        records.push(EpisodeRecord {
+            method: label.to_string(),
+            trial,
+            episode,
+            ret,
+            steps,
+            terminated,
+            basis_size: diag.basis_size,
+            rmse,
+            wall_s: t0.elapsed().as_secs_f64(),
+            value_p10: diag.value_p10,
+            value_p90: diag.value_p90,
+            unknown_share: diag.unknown_share,
+        });
+        tick();
+    }
+    let policy =
+        policy_grid.map(|g| greedy_grid(&mut env, agent.as_ref(), g, setup.directions.as_deref()));
+    Ok(TrialOutput { records, policy })
+}
+
+/// The greedy action at the centres of a `g[0] × g[1]` grid over the first two
+/// dimensions of the bounds; a position is free when `set_state` accepts it.
+fn greedy_grid(
+    env: &mut dyn Environment,
+    agent: &dyn Agent,
+    g: [usize; 2],
+    dirs: Option<&[[f64; 2]]>,
+) -> Vec<PolicyPoint> {
+    let b = env.bounds().clone();
+    let mut out = Vec::with_capacity(g[0] * g[1]);
+    for iy in 0..g[1] {
+        for ix in 0..g[0] {
+            let x = b.low[0] + (ix as f64 + 0.5) * b.range(0) / g[0] as f64;
+            let y = b.low[1] + (iy as f64 + 0.5) * b.range(1) / g[1] as f64;
+            let mut s = b
+                .low
+                .iter()
+                .zip(&b.high)
+                .map(|(l, h)| 0.5 * (l + h))
+                .collect::<Vec<_>>();
+            s[0] = x;
+            s[1] = y;
+            env.reset(None);
+            let free = env.set_state(&s).is_ok();
+            let action = free.then(|| agent.greedy_action(&s));
+            let d = action.and_then(|a| dirs.and_then(|d| d.get(a)).copied());
+            out.push(PolicyPoint {
+                x,
+                y,
+                action,
+                dx: d.map(|d| d[0]),
+                dy: d.map(|d| d[1]),
+            });
+        }
+    }
+    out
+}
