@@ -470,7 +470,7 @@ impl SavedAgent {
                         SavedQ::ValueClusters {
                             mix: Box::new(mix),
                             c: cv.clone(),
-                            readout: checked.readout().clone(),
+                            readout: *checked.readout(),
                         }
                     }
                 }

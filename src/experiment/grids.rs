@@ -2,8 +2,9 @@
 //! the map raster for policy plots).
 
 use super::files;
+use super::setup::MapRaster;
 use super::spec::ExperimentError;
-use super::trial::{MapRaster, PolicyPoint};
+use super::trial::PolicyPoint;
 use crate::env::Bounds;
 use std::path::Path;
 

@@ -10,6 +10,7 @@
 //!
 //! Plots read from results files: see [`crate::plot`].
 
+mod errors;
 pub mod files;
 mod grids;
 pub mod registry;
@@ -18,6 +19,7 @@ pub mod reproduce;
 pub mod results;
 mod resume;
 pub mod runner;
+mod setup;
 pub mod shard;
 pub mod spec;
 mod trial;

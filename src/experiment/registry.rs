@@ -3,10 +3,10 @@
 //! [`build_agent`] turns `method` + its `[methods.params]` table into a boxed
 //! [`Agent`]; [`setup`] turns an experiment's `[domain]` (+ `policy`) into the
 //! factories the runner uses. A Rust user can bypass both and hand the runner
-//! their own factories (see [`super::runner::Setup`]).
+//! their own factories (see [`super::Setup`]).
 
-use super::runner::MapRaster;
-use super::runner::{AgentFactory, Setup, ValueReference};
+pub use super::errors::MethodError;
+use super::setup::{AgentFactory, EnvFactory, MapRaster, Setup, ValueReference};
 use super::spec::{ExperimentError, ExperimentSpec, Measure, MethodEntry};
 use crate::agent::lstd::{LstdAgent, LstdParams};
 use crate::agent::online_em::{OnlineEmAgent, OnlineEmParams};
@@ -21,33 +21,11 @@ use crate::env::robot_nav::{
 use crate::env::DomainError;
 use crate::env::{Bounds, Environment};
 use crate::env::{DomainSpec, UniformPolicy};
-use crate::params::{ParamError, TableError};
+use crate::params::ParamError;
 use serde::de::DeserializeOwned;
-use thiserror::Error;
 
 /// Methods known to this registry.
 pub const METHODS: &[&str] = &["random", "online-em", "lstd", "online-lspi", "sarsa-lambda"];
-
-/// Why [`build_agent`] could not build an agent.
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum MethodError {
-    /// A method this registry does not know (with the closest known name, if any).
-    #[error(
-        "unknown method '{name}'{}; known methods: {}",
-        suggestion.as_ref().map(|s| format!(" (did you mean '{s}'?)")).unwrap_or_default(),
-        METHODS.join(", ")
-    )]
-    Unknown {
-        name: String,
-        suggestion: Option<String>,
-    },
-    /// The parameter table does not deserialise into the method's parameters.
-    #[error("[methods.params] of '{method}': {error}")]
-    Table { method: String, error: TableError },
-    /// A parameter value the method does not allow.
-    #[error("[methods.params] of '{method}': {error}")]
-    Invalid { method: String, error: ParamError },
-}
 
 /// Deserialises a params table into a params struct; the error names the field.
 fn params<P: DeserializeOwned>(method: &str, table: &toml::Table) -> Result<P, MethodError> {
@@ -107,6 +85,7 @@ pub fn build_agent(
         other => Err(MethodError::Unknown {
             name: other.to_string(),
             suggestion: crate::params::did_you_mean(other, METHODS).map(str::to_owned),
+            known: METHODS,
         }),
     }
 }
@@ -218,7 +197,7 @@ pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError
             "a policy map needs a control experiment (no `policy`)".into(),
         ));
     }
-    let make_env: super::runner::EnvFactory = Box::new(move |seed: u64| {
+    let make_env: EnvFactory = Box::new(move |seed: u64| {
         let env = domain.build(seed)?;
         Ok(match policy {
             Some(_) => Box::new(UniformPolicy::new(env, seed)) as Box<dyn Environment>,

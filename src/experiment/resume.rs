@@ -6,9 +6,10 @@
 use super::files;
 use super::grids::parse_policy;
 use super::results::EpisodeRecord;
+use super::setup::Setup;
 use super::spec::ExperimentError;
 use super::spec::ExperimentSpec;
-use super::trial::{PolicyPoint, Setup};
+use super::trial::PolicyPoint;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 

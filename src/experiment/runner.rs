@@ -48,12 +48,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 // The runner's parts, where they were before the split by concern.
+pub use super::errors::TrialError;
 pub use super::grids::{read_map, read_policy, write_map, write_policy};
 pub use super::resume::{read_shard_plan, ShardPlan, SHARD_PLAN_FILE};
-pub use super::trial::{
-    AgentFactory, EnvFactory, MapRaster, PolicyPoint, Setup, TrialError, ValueReference,
-    TRIAL_STEP_CAP,
-};
+pub use super::setup::{AgentFactory, EnvFactory, MapRaster, Setup, ValueReference};
+pub use super::trial::{PolicyPoint, TRIAL_STEP_CAP};
 
 /// Options of a run (the CLI's flags).
 #[derive(Debug, Clone)]

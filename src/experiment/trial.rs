@@ -1,98 +1,14 @@
 //! One trial: a fresh agent on a fresh environment for a number of episodes, its
-//! records and (for a policy map) the greedy actions over a grid; and what the runner
-//! needs to build them ([`Setup`]: factories and per-domain extras).
+//! records and (for a policy map) the greedy actions over a grid.
 
-use super::registry::MethodError;
+use super::errors::TrialError;
 use super::results::EpisodeRecord;
+use super::setup::Setup;
 use super::spec::MethodEntry;
-use crate::agent::{run_episode, Agent, AgentError, EpisodeError, EpisodeResult};
-use crate::env::{Bounds, DomainError, EnvError, Environment, TimeLimit};
+use crate::agent::{run_episode, Agent, EpisodeError, EpisodeResult};
+use crate::env::{Environment, TimeLimit};
 use crate::seed::derive_seed;
-use std::collections::BTreeMap;
 use std::time::Instant;
-use thiserror::Error;
-
-/// The true values at reference states, for the RMSE measure.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ValueReference {
-    pub states: Vec<Vec<f64>>,
-    pub values: Vec<f64>,
-}
-
-impl ValueReference {
-    /// RMSE of `V(s) = Q(s, 0)` against the reference.
-    pub fn rmse(&self, agent: &dyn Agent, q: &mut [f64]) -> f64 {
-        let mut sum = 0.0;
-        for (s, v) in self.states.iter().zip(&self.values) {
-            agent.q_values(s, q);
-            sum += (q[0] - v).powi(2);
-        }
-        (sum / self.states.len().max(1) as f64).sqrt()
-    }
-}
-
-/// Raster of a 2-d map for policy plots: `blocked[iy][ix]` over `bounds`, plus an
-/// optional target rectangle `[x0, y0, x1, y1]`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MapRaster {
-    pub bounds: Bounds,
-    pub blocked: Vec<Vec<bool>>,
-    pub target: Option<[f64; 4]>,
-}
-
-/// Builds a trial's environment from its seed.
-pub type EnvFactory = Box<dyn Fn(u64) -> Result<Box<dyn Environment>, DomainError> + Send + Sync>;
-/// Builds a trial's agent from its method entry, the domain's bounds and actions, and its seed.
-pub type AgentFactory = Box<
-    dyn Fn(&MethodEntry, &Bounds, usize, u64) -> Result<Box<dyn Agent>, MethodError> + Send + Sync,
->;
-
-/// Why a trial stopped before its last episode.
-#[derive(Debug, Error)]
-pub enum TrialError {
-    /// The trial's environment could not be built.
-    #[error("{0}")]
-    Domain(DomainError),
-    /// The trial's agent could not be built.
-    #[error("{0}")]
-    Method(MethodError),
-    /// A policy map over a domain of one state dimension.
-    #[error("a policy map needs 2 or more state dimensions; {env} has {dim}")]
-    PolicyMapDims { env: String, dim: usize },
-    /// The environment refused a step.
-    #[error("episode {episode}, step {step}: {error}")]
-    Env {
-        episode: usize,
-        step: usize,
-        error: EnvError,
-    },
-    /// The agent failed (a non-finite value, a wrong observation).
-    #[error("episode {episode}: {error}")]
-    Agent { episode: usize, error: AgentError },
-    /// An episode's return is not finite.
-    #[error("episode {episode}: non-finite return {ret}")]
-    NonFiniteReturn { episode: usize, ret: f64 },
-    /// A value estimate's RMSE is not finite.
-    #[error("episode {episode}: non-finite value estimate (RMSE {rmse})")]
-    NonFiniteRmse { episode: usize, rmse: f64 },
-}
-
-/// What the runner needs to run an experiment: factories and per-domain extras.
-pub struct Setup {
-    /// Builds a fresh environment for a trial (the argument is the trial's env seed).
-    pub make_env: EnvFactory,
-    /// Builds a fresh agent for a trial.
-    pub make_agent: AgentFactory,
-    /// True values for the RMSE measure, if the domain has them.
-    pub reference: Option<ValueReference>,
-    /// The direction `(dx, dy)` of each action, for policy arrows.
-    pub directions: Option<Vec<[f64; 2]>>,
-    /// The map for policy plots.
-    pub map: Option<MapRaster>,
-    /// Digests of the content the domain reads from files (e.g. `domain.map`: its
-    /// YAML and image), recorded in `run.json` so that a changed file is not resumed.
-    pub inputs: BTreeMap<String, String>,
-}
 
 /// The greedy action at one grid point (`action = None` where the position is not free).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
