@@ -10,7 +10,7 @@
 //!
 //! The data flow runs one way, and the modules follow it:
 //!
-//! * [`env`] — the environment contract (Gymnasium's `reset` / `step`) and the domains;
+//! * [`env`](mod@env) — the environment contract (Gymnasium's `reset` / `step`) and the domains;
 //! * [`features`] — Gaussian RBF grids and tile codings for the baselines;
 //! * [`cluster`] — the paper's Section III: the on-line mixture, the cluster
 //!   transition model and the least-squares evaluation (Eqs. 11–25);

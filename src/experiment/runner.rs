@@ -1,7 +1,7 @@
 //! Seeded parallel trials.
 //!
 //! Each (method, trial) pair is one job. Its agent and environment streams derive
-//! from `(seed, experiment, trial)` with [`derive_seed`] (roles `"agent"` and
+//! from `(seed, experiment, trial)` with [`derive_seed`](crate::seed::derive_seed) (roles `"agent"` and
 //! `"env"`): common random numbers, so trial t of every method meets the same
 //! starts and noise and methods compare pairwise; results do not depend on the
 //! number of threads.
