@@ -31,81 +31,8 @@
 
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
-use thiserror::Error;
 
-/// Errors of loading, validating and running experiments.
-#[derive(Debug, Error)]
-pub enum ExperimentError {
-    #[error("{file}: {message}")]
-    Parse { file: String, message: String },
-    #[error("{file}: field `{field}`: {message}")]
-    Invalid {
-        file: String,
-        field: String,
-        message: String,
-    },
-    #[error("unknown experiment '{id}'{hint}; shipped experiments: {known}")]
-    UnknownId {
-        id: String,
-        hint: String,
-        known: String,
-    },
-    /// The cause is part of the message and not an error source, so that a chain
-    /// of causes (`{:#}`) does not print it twice.
-    #[error("{path}: {cause}")]
-    Io { path: String, cause: std::io::Error },
-    #[error("experiment {experiment}, method {label}, trial {trial}: {message}")]
-    Trial {
-        experiment: String,
-        label: String,
-        trial: usize,
-        message: String,
-    },
-    #[error(
-        "another emrl run holds {dir} (pid {pid}); wait for it to finish, or use another --out"
-    )]
-    Locked { dir: String, pid: String },
-    /// A merge found trials that no shard has finished: by method label, the trial
-    /// numbers (and, where known, the shard of each), with why the first one is missing.
-    #[error("{}", missing_message(experiment, missing, why))]
-    MissingTrials {
-        experiment: String,
-        missing: Vec<(String, Vec<usize>)>,
-        why: String,
-    },
-    #[error("{0}")]
-    Other(String),
-}
-
-fn missing_message(experiment: &str, missing: &[(String, Vec<usize>)], why: &str) -> String {
-    let n: usize = missing.iter().map(|(_, t)| t.len()).sum();
-    let parts: Vec<String> = missing
-        .iter()
-        .map(|(label, trials)| {
-            let list: Vec<String> = trials.iter().map(|t| t.to_string()).collect();
-            format!(
-                "method {label} trial{} {}",
-                if trials.len() == 1 { "" } else { "s" },
-                list.join(", ")
-            )
-        })
-        .collect();
-    format!(
-        "experiment {experiment}: {n} trial{} not finished: {} ({why}); rerun the shards that \
-         hold them with the same settings, then merge again",
-        if n == 1 { "" } else { "s" },
-        parts.join("; ")
-    )
-}
-
-impl ExperimentError {
-    pub(crate) fn io(path: &std::path::Path, cause: std::io::Error) -> Self {
-        ExperimentError::Io {
-            path: path.display().to_string(),
-            cause,
-        }
-    }
-}
+pub use super::errors::ExperimentError;
 
 /// The largest `trials` a run may have (the file's, `[quick]`'s or `--trials`).
 pub const MAX_TRIALS: usize = 100_000;
