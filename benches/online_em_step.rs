@@ -10,6 +10,17 @@
 //! the replay. The agent is warmed up on the stream until it holds `k` clusters
 //! (the cap), then each measured iteration is one further step.
 //!
+//! `synthetic_*` (the cost curve, `docs/method.md` §2.6): the default agent
+//! (`solver = "values"`, the optimistic readout) on a synthetic 2-D stream —
+//! episodes of a noisy walk towards a goal corner of the unit square, reward −1
+//! per step — with Σ₀ = floor = `(1/√k)²` and the cap `max_clusters = k`, for
+//! k = 100 … 10⁴, with the index (the default) and with the full scan (both from
+//! the same warmed state). Per step it reports the whole step (`synthetic_step`)
+//! and its parts apart: the readout of Q(s, ·) at the stream's states
+//! (`synthetic_readout`) and the E-step with the winner and the creation test
+//! (`synthetic_estep`, `Mixture::assign` on a copy of the mixture); the rest of a
+//! step (the M-step, the model, the value update) is printed as the difference.
+//!
 //! The time reported is the measuring thread's CPU time (Linux
 //! `/proc/thread-self/schedstat`; wall time where that is unavailable), so that
 //! other processes on a shared machine do not inflate it; set
@@ -19,7 +30,9 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, PerDim};
 use emrl::agent::Agent;
 use emrl::cluster::evaluation::Solver;
+use emrl::cluster::mixture::Search;
 use emrl::env::puddle_world::{PuddleWorld, PuddleWorldParams};
+use emrl::env::Bounds;
 use emrl::env::Environment;
 use emrl::seed::rng_from_seed;
 use rand::Rng;
@@ -118,6 +131,9 @@ fn warmed(
 }
 
 fn bench(c: &mut Criterion) {
+    if std::env::var_os("EMRL_BENCH_SYNTHETIC_ONLY").is_some() {
+        return;
+    }
     let stream = record(200_000);
     let mut group = c.benchmark_group("online_em_step");
     group.warm_up_time(Duration::from_secs(1));
@@ -153,7 +169,7 @@ fn bench(c: &mut Criterion) {
                 stream: &stream,
                 pos,
             };
-            let before = *agent.learner().eval.stats();
+            let before = *agent.learner().eval().stats();
             let mut steps = 0u64;
             group.bench_function(BenchmarkId::new(name, format!("k{k}_a{actions}")), |b| {
                 b.iter_custom(|iters| {
@@ -171,7 +187,7 @@ fn bench(c: &mut Criterion) {
                     dt
                 })
             });
-            if let Some(v) = &agent.learner().values {
+            if let Some(v) = agent.learner().values() {
                 eprintln!(
                     "  [{name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve in all, {} capped",
                     v.stats().backups as f64 / v.stats().solves.max(1) as f64,
@@ -179,7 +195,7 @@ fn bench(c: &mut Criterion) {
                 );
                 continue;
             }
-            let after = *agent.learner().eval.stats();
+            let after = *agent.learner().eval().stats();
             eprintln!(
                 "  [{name} k{k}_a{actions}] measured {steps} steps: solves {}, refactors {}, refinements {}, rejected {}",
                 after.solves - before.solves,
@@ -192,5 +208,158 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench);
+/// The synthetic stream: episodes from a uniformly random start, each step
+/// `0.5 w` towards the goal corner (1, 1) plus noise `0.4 w` per coordinate
+/// (`w = 1/√k`), clamped to the unit square, ending within 0.05 of the goal
+/// (terminal) or after `4/w` steps (truncated).
+fn synthetic(k: usize, n: usize) -> Stream {
+    let w = 1.0 / (k as f64).sqrt();
+    let mut rng = rng_from_seed(k as u64);
+    let mut steps = Vec::with_capacity(n);
+    let limit = (4.0 / w) as usize;
+    while steps.len() < n {
+        let mut s = [rng.gen::<f64>(), rng.gen::<f64>()];
+        steps.push((s.to_vec(), 0.0, false, false, true));
+        for t in 1..=limit {
+            let (dx, dy) = (1.0 - s[0], 1.0 - s[1]);
+            let norm = (dx * dx + dy * dy).sqrt().max(1e-12);
+            s[0] = (s[0] + 0.5 * w * dx / norm + 0.4 * w * (2.0 * rng.gen::<f64>() - 1.0))
+                .clamp(0.0, 1.0);
+            s[1] = (s[1] + 0.5 * w * dy / norm + 0.4 * w * (2.0 * rng.gen::<f64>() - 1.0))
+                .clamp(0.0, 1.0);
+            let goal = ((1.0 - s[0]).powi(2) + (1.0 - s[1]).powi(2)).sqrt() < 0.05;
+            steps.push((s.to_vec(), -1.0, goal, !goal && t == limit, false));
+            if goal {
+                break;
+            }
+        }
+    }
+    Stream { steps }
+}
+
+fn synthetic_warmed(stream: &Stream, k: usize, actions: usize) -> (OnlineEmAgent, usize) {
+    let w = 1.0 / (k as f64).sqrt();
+    let p = OnlineEmParams {
+        sigma0: PerDim::All(w),
+        floor: PerDim::All(w),
+        max_clusters: Some(k),
+        ..OnlineEmParams::default()
+    };
+    let bounds = Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0]);
+    let mut agent = OnlineEmAgent::new(&p, &bounds, actions, 1).unwrap();
+    let mut replay = Replay { stream, pos: 0 };
+    let mut extra = 0;
+    while extra < 2000 {
+        replay.step(&mut agent);
+        if agent.num_clusters() >= k {
+            extra += 1;
+        }
+        assert!(
+            replay.pos != 0,
+            "synthetic stream too short to reach k = {k}"
+        );
+    }
+    while !stream.steps[replay.pos].4 {
+        replay.step(&mut agent);
+    }
+    (agent, replay.pos)
+}
+
+/// Times `f` per iteration in the thread's CPU time.
+fn cpu_timed(iters: u64, mut f: impl FnMut()) -> Duration {
+    let cpu0 = thread_cpu();
+    let start = Instant::now();
+    for _ in 0..iters {
+        f();
+    }
+    match (cpu0, thread_cpu()) {
+        (Some(a), Some(b)) => b.saturating_sub(a),
+        _ => start.elapsed(),
+    }
+}
+
+fn bench_synthetic(c: &mut Criterion) {
+    let actions = 8;
+    let ks: Vec<usize> = match std::env::var("EMRL_BENCH_KS") {
+        Ok(v) => v.split(',').filter_map(|x| x.trim().parse().ok()).collect(),
+        Err(_) => vec![100, 400, 1000, 3000, 10_000],
+    };
+    for &k in &ks {
+        let stream = synthetic(k, 100 * k + 100_000);
+        let (warm, pos) = synthetic_warmed(&stream, k, actions);
+        for search in [Search::Index, Search::FullScan] {
+            let name = match search {
+                Search::Index => "index",
+                Search::FullScan => "full-scan",
+            };
+            let id = BenchmarkId::new(name, format!("k{k}_a{actions}"));
+            let mut agent = warm.clone();
+            agent.set_search(search);
+            // readout: Q(s, ·) at the stream's next states (no learning)
+            let mut group = c.benchmark_group("synthetic_readout");
+            group
+                .sample_size(20)
+                .warm_up_time(Duration::from_millis(500))
+                .measurement_time(Duration::from_secs(2));
+            let mut q = vec![0.0; actions];
+            let mut at = pos;
+            group.bench_function(id.clone(), |b| {
+                b.iter_custom(|iters| {
+                    cpu_timed(iters, || {
+                        agent.q_values(&stream.steps[at].0, &mut q);
+                        at = (at + 1) % stream.steps.len();
+                    })
+                })
+            });
+            group.finish();
+            // E-step, winner and creation test on a copy of the mixture
+            let mut group = c.benchmark_group("synthetic_estep");
+            group
+                .sample_size(20)
+                .warm_up_time(Duration::from_millis(500))
+                .measurement_time(Duration::from_secs(2));
+            let mut mix = agent.learner().mixture().clone();
+            let mut at = pos;
+            group.bench_function(id.clone(), |b| {
+                b.iter_custom(|iters| {
+                    cpu_timed(iters, || {
+                        let s = &stream.steps[at].0;
+                        std::hint::black_box(mix.assign(s, at % actions));
+                        at = (at + 1) % stream.steps.len();
+                    })
+                })
+            });
+            group.finish();
+            // the whole step (readout, clustering, model, values)
+            let mut group = c.benchmark_group("synthetic_step");
+            group
+                .sample_size(20)
+                .warm_up_time(Duration::from_millis(500))
+                .measurement_time(Duration::from_secs(if k >= 3000 { 6 } else { 3 }));
+            let mut replay = Replay {
+                stream: &stream,
+                pos,
+            };
+            let mut steps = 0u64;
+            group.bench_function(id, |b| {
+                b.iter_custom(|iters| {
+                    let dt = cpu_timed(iters, || replay.step(&mut agent));
+                    steps += iters;
+                    assert_eq!(agent.num_clusters(), k);
+                    dt
+                })
+            });
+            group.finish();
+            if let Some(v) = agent.learner().values() {
+                eprintln!(
+                    "  [synthetic {name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve in all, {} capped",
+                    v.stats().backups as f64 / v.stats().solves.max(1) as f64,
+                    v.stats().capped
+                );
+            }
+        }
+    }
+}
+
+criterion_group!(benches, bench, bench_synthetic);
 criterion_main!(benches);

@@ -4,15 +4,15 @@
 
 use emrl::cluster::evaluation::{dense_reference, dense_system, EvalConfig};
 use emrl::cluster::learner::ClusterLearner;
-use emrl::cluster::mixture::{MixtureConfig, UpdateMode};
+use emrl::cluster::mixture::{MixtureParams, Search, UpdateMode};
 use emrl::seed::rng_from_seed;
 use rand::Rng;
 
 mod common;
 use common::rel_diff;
 
-fn mix_cfg(dim: usize, m: usize, floor: f64) -> MixtureConfig {
-    MixtureConfig {
+fn mix_cfg(dim: usize, m: usize, floor: f64) -> MixtureParams {
+    MixtureParams {
         dim,
         num_actions: m,
         k_min: 0.7,
@@ -24,12 +24,13 @@ fn mix_cfg(dim: usize, m: usize, floor: f64) -> MixtureConfig {
         update: UpdateMode::Winner,
         soft_threshold: 1e-3,
         estep_uses_pi: false,
+        search: Search::FullScan,
     }
 }
 
 /// 2-norm condition number from the singular values.
 fn cond(l: &ClusterLearner) -> f64 {
-    let (a, _) = dense_system(&l.mixture, &l.model, l.eval.beta_in_use());
+    let (a, _) = dense_system(l.mixture(), l.model(), l.eval().beta_in_use());
     let sv = a.singular_values().unwrap();
     sv.iter().cloned().fold(0.0, f64::max) / sv.iter().cloned().fold(f64::INFINITY, f64::min)
 }
@@ -49,7 +50,7 @@ fn run_synthetic_with(
 ) -> (usize, f64, f64) {
     let mut cfg = mix_cfg(2, 4, 0.1f64.powi(2));
     cfg.update = mode;
-    let mut l = ClusterLearner::new(cfg, gamma, false, eval, 1).unwrap();
+    let mut l = ClusterLearner::new(cfg.check().unwrap(), gamma, false, eval, 1);
     let mut rng = rng_from_seed(seed);
     let mut worst: f64 = 0.0;
     let mut worst_cond: f64 = 0.0;
@@ -75,8 +76,8 @@ fn run_synthetic_with(
             } else {
                 l.next(r, &s, rng.gen_range(0..4), 0.09).unwrap();
             }
-            let w_ref = dense_reference(&l.mixture, &l.model, l.eval.beta_in_use());
-            let d = rel_diff(l.eval.weights(), &w_ref);
+            let w_ref = dense_reference(l.mixture(), l.model(), l.eval().beta_in_use());
+            let d = rel_diff(l.eval().weights(), &w_ref);
             if d > 1e-8 {
                 // Two backward-stable solves of one system may differ by up to about
                 // cond(A) × their backward errors: on these stress streams cond(A)
@@ -88,8 +89,8 @@ fn run_synthetic_with(
                 assert!(
                     d <= limit,
                     "{mode:?} step {t}: k = {}, relative difference {d:e} above 1e-8 and above the conditioning limit {limit:e} (cond {c:e}), stats {:?}",
-                    l.mixture.len(),
-                    l.eval.stats()
+                    l.mixture().len(),
+                    l.eval().stats()
                 );
                 beyond += 1;
             }
@@ -104,14 +105,14 @@ fn run_synthetic_with(
     }
     eprintln!(
         "{mode:?} γ={gamma}: k = {}, worst relative difference {worst:e}, steps above 1e-8 (within the conditioning limit) {beyond}, largest cond(A) {worst_cond:e}, stats {:?}",
-        l.mixture.len(),
-        l.eval.stats()
+        l.mixture().len(),
+        l.eval().stats()
     );
     assert!(
         beyond * 100 <= steps,
         "{beyond} of {steps} steps above 1e-8"
     );
-    (l.mixture.len(), worst, worst_cond)
+    (l.mixture().len(), worst, worst_cond)
 }
 
 #[test]
@@ -149,13 +150,12 @@ fn incremental_matches_dense_with_soft_and_stepwise_updates() {
 #[test]
 fn solve_every_four_steps_catches_up_with_the_dense_solve() {
     let mut l = ClusterLearner::new(
-        mix_cfg(2, 4, 0.1f64.powi(2)),
+        mix_cfg(2, 4, 0.1f64.powi(2)).check().unwrap(),
         0.99,
         false,
         EvalConfig::default(),
         4,
-    )
-    .unwrap();
+    );
     let mut rng = rng_from_seed(21);
     let mut checked = 0;
     let mut calls = 0usize;
@@ -176,8 +176,8 @@ fn solve_every_four_steps_catches_up_with_the_dense_solve() {
             }
             calls += 1;
             if calls % 4 == 0 {
-                let w_ref = dense_reference(&l.mixture, &l.model, l.eval.beta_in_use());
-                let d = rel_diff(l.eval.weights(), &w_ref);
+                let w_ref = dense_reference(l.mixture(), l.model(), l.eval().beta_in_use());
+                let d = rel_diff(l.eval().weights(), &w_ref);
                 assert!(d <= 1e-8, "call {calls}: relative difference {d:e}");
                 checked += 1;
             }
@@ -187,9 +187,9 @@ fn solve_every_four_steps_catches_up_with_the_dense_solve() {
         }
     }
     assert!(
-        checked > 100 && l.mixture.len() > 20,
+        checked > 100 && l.mixture().len() > 20,
         "checked {checked}, k = {}",
-        l.mixture.len()
+        l.mixture().len()
     );
 }
 
@@ -200,12 +200,12 @@ fn solve_every_four_steps_catches_up_with_the_dense_solve() {
 fn portable_and_fused_kernels_agree() {
     let mut cfg = mix_cfg(2, 4, 0.1f64.powi(2));
     cfg.update = UpdateMode::Winner;
-    let mut fused =
-        ClusterLearner::new(cfg.clone(), 0.99, false, EvalConfig::default(), 1).unwrap();
-    let mut plain = ClusterLearner::new(cfg, 0.99, false, EvalConfig::default(), 1).unwrap();
-    plain.eval.use_portable_kernels();
-    assert!(!plain.eval.uses_fused_kernels());
-    if !fused.eval.uses_fused_kernels() {
+    let cfg = cfg.check().unwrap();
+    let mut fused = ClusterLearner::new(cfg.clone(), 0.99, false, EvalConfig::default(), 1);
+    let mut plain = ClusterLearner::new(cfg, 0.99, false, EvalConfig::default(), 1);
+    plain.use_portable_kernels();
+    assert!(!plain.eval().uses_fused_kernels());
+    if !fused.eval().uses_fused_kernels() {
         eprintln!(
             "no AVX2 + FMA here (or EMRL_NO_SIMD is set): both learners run the portable kernels"
         );
@@ -232,8 +232,8 @@ fn portable_and_fused_kernels_agree() {
                 fused.next(-1.0, &s, b, 0.09).unwrap();
                 plain.next(-1.0, &s, b, 0.09).unwrap();
             }
-            assert_eq!(fused.mixture.len(), plain.mixture.len());
-            worst = worst.max(rel_diff(fused.eval.weights(), plain.eval.weights()));
+            assert_eq!(fused.mixture().len(), plain.mixture().len());
+            worst = worst.max(rel_diff(fused.eval().weights(), plain.eval().weights()));
             if terminal || len == 300 || t >= 1500 {
                 break;
             }
@@ -241,8 +241,8 @@ fn portable_and_fused_kernels_agree() {
     }
     eprintln!(
         "portable vs fused kernels: k = {}, worst relative difference {worst:e}",
-        plain.mixture.len()
+        plain.mixture().len()
     );
-    assert!(plain.mixture.len() > 30, "k = {}", plain.mixture.len());
+    assert!(plain.mixture().len() > 30, "k = {}", plain.mixture().len());
     assert!(worst <= 1e-8, "worst relative difference {worst:e}");
 }

@@ -2,12 +2,12 @@
 //! samples, the creation rule at the K_min boundary, the new cluster's Σ and ρ,
 //! M = 1, and kernels / Φ entries against hand-computed values.
 
-use emrl::cluster::mixture::{Mixture, MixtureConfig, UpdateMode};
+use emrl::cluster::mixture::{Mixture, MixtureParams, Search, UpdateMode};
 use emrl::seed::rng_from_seed;
 use rand::Rng;
 
-fn cfg(dim: usize, m: usize, floor: f64) -> MixtureConfig {
-    MixtureConfig {
+fn cfg(dim: usize, m: usize, floor: f64) -> MixtureParams {
+    MixtureParams {
         dim,
         num_actions: m,
         k_min: 0.7,
@@ -19,6 +19,7 @@ fn cfg(dim: usize, m: usize, floor: f64) -> MixtureConfig {
         update: UpdateMode::Winner,
         soft_threshold: 1e-3,
         estep_uses_pi: false,
+        search: Search::FullScan,
     }
 }
 
@@ -58,7 +59,7 @@ fn invariants_hold_after_thousands_of_random_samples() {
         let floor = 0.05f64.powi(2);
         let mut c = cfg(2, 4, floor);
         c.update = mode;
-        let mut mix = Mixture::new(c).unwrap();
+        let mut mix = Mixture::new(c.check().unwrap());
         let mut rng = rng_from_seed(seed);
         // a random walk with jumps, so that both creation and updates happen
         let mut s = [0.5, 0.5];
@@ -99,7 +100,7 @@ fn creation_rule_at_the_k_min_boundary() {
     let sigma2 = 0.01f64;
     let delta_star = (sigma2 * -2.0 * (0.7f64 / 0.9).ln()).sqrt();
     for (offset, expect_create) in [(-1e-9, false), (1e-9, true)] {
-        let mut mix = Mixture::new(cfg(1, 3, sigma2)).unwrap();
+        let mut mix = Mixture::new(cfg(1, 3, sigma2).check().unwrap());
         let first = mix.observe(&[0.0], 1, 0.09);
         assert!(first.created);
         assert_eq!(mix.sigma(0), &[sigma2]);
@@ -119,7 +120,7 @@ fn new_cluster_gets_half_the_winner_sigma_floored_and_xi_rho() {
     // Σ₀ = 0.04 above a floor 0.01: the new cluster gets ½ Σ_{j*} = 0.02 (above the floor).
     let mut c = cfg(1, 4, 0.01);
     c.sigma0 = vec![0.04];
-    let mut mix = Mixture::new(c).unwrap();
+    let mut mix = Mixture::new(c.check().unwrap());
     mix.observe(&[0.0], 0, 0.09);
     let step = mix.observe(&[1.0], 2, 0.09);
     assert!(step.created && step.winner == 1);
@@ -142,7 +143,7 @@ fn new_cluster_gets_half_the_winner_sigma_floored_and_xi_rho() {
 
 #[test]
 fn one_action_gives_rho_one_and_state_only_clusters() {
-    let mut mix = Mixture::new(cfg(1, 1, 0.25)).unwrap();
+    let mut mix = Mixture::new(cfg(1, 1, 0.25).check().unwrap());
     mix.observe(&[3.0], 0, 0.09);
     mix.observe(&[9.0], 0, 0.09);
     assert_eq!(mix.rho(0), &[1.0]);
@@ -157,7 +158,7 @@ fn kernel_and_phi_match_hand_computed_values() {
     // Two clusters in 2-D with known μ, Σ, ρ (created from Σ₀ = diag(0.04, 0.09), no updates).
     let mut c = cfg(2, 2, 0.01);
     c.sigma0 = vec![0.04, 0.09];
-    let mut mix = Mixture::new(c).unwrap();
+    let mut mix = Mixture::new(c.check().unwrap());
     mix.observe(&[0.0, 0.0], 0, 0.09);
     mix.observe(&[1.0, 1.0], 1, 0.09); // far away: created, Σ = ½ Σ₀ = diag(0.02, 0.045)
     assert_eq!(mix.len(), 2);
@@ -175,7 +176,7 @@ fn kernel_and_phi_match_hand_computed_values() {
     // correlated Σ: Mahalanobis distance by hand
     let mut c = cfg(2, 1, 0.001);
     c.sigma0 = vec![0.04, 0.04];
-    let mut mix = Mixture::new(c).unwrap();
+    let mut mix = Mixture::new(c.check().unwrap());
     mix.observe(&[0.0, 0.0], 0, 0.5);
     // accept a sample along (1,1): Σ ← (1−η)(Σ + η δδᵀ), η = λ z = 0.5
     let s = [0.05, 0.05];
@@ -199,7 +200,7 @@ fn kernel_and_phi_match_hand_computed_values() {
 fn cap_stops_creation_and_updates_the_winner() {
     let mut c = cfg(1, 1, 0.01);
     c.max_clusters = Some(2);
-    let mut mix = Mixture::new(c).unwrap();
+    let mut mix = Mixture::new(c.check().unwrap());
     mix.observe(&[0.0], 0, 0.09);
     mix.observe(&[5.0], 0, 0.09);
     let step = mix.observe(&[10.0], 0, 0.09);

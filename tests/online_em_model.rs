@@ -4,7 +4,7 @@
 
 use emrl::cluster::evaluation::{EvalConfig, Solver};
 use emrl::cluster::learner::ClusterLearner;
-use emrl::cluster::mixture::{MixtureConfig, UpdateMode};
+use emrl::cluster::mixture::{MixtureParams, Search, UpdateMode};
 use emrl::cluster::model::{ClusterModel, Next, TERMINAL};
 
 fn close(a: f64, b: f64) -> bool {
@@ -79,7 +79,7 @@ fn every_step_option_counts_self_loops() {
 #[test]
 fn eq21_solution_equals_dynamic_programming() {
     let gamma: f64 = 0.9;
-    let mix = MixtureConfig {
+    let mix = MixtureParams {
         dim: 1,
         num_actions: 1,
         k_min: 0.7,
@@ -91,14 +91,17 @@ fn eq21_solution_equals_dynamic_programming() {
         update: UpdateMode::Winner,
         soft_threshold: 1e-3,
         estep_uses_pi: false,
-    };
+        search: Search::FullScan,
+    }
+    .check()
+    .unwrap();
     for solver in [Solver::Dense, Solver::Incremental] {
         let eval = EvalConfig {
             beta: 1e-13,
             solver,
             ..EvalConfig::default()
         };
-        let mut l = ClusterLearner::new(mix.clone(), gamma, false, eval, 1).unwrap();
+        let mut l = ClusterLearner::new(mix.clone(), gamma, false, eval, 1);
         // (states, rewards after each state); every episode terminates
         let (a, b, c) = (0.0, 10.0, 20.0);
         let episodes: Vec<(Vec<f64>, Vec<f64>)> = vec![
@@ -115,9 +118,9 @@ fn eq21_solution_equals_dynamic_programming() {
             }
             l.end(*rewards.last().unwrap(), true).unwrap();
         }
-        assert_eq!(l.mixture.len(), 3);
+        assert_eq!(l.mixture().len(), 3);
         // cluster indices by creation order: A = 0, B = 1, C = 2
-        let p = |from: usize, to: usize| l.model.p(from, to);
+        let p = |from: usize, to: usize| l.model().p(from, to);
         assert!(close(p(0, 1), 0.5) && close(p(0, 2), 0.5) && close(p(2, 0), 0.25));
         // dynamic programming on the known semi-MDP
         let mut v = [0.0f64; 3];
@@ -128,10 +131,10 @@ fn eq21_solution_equals_dynamic_programming() {
             v = [va, vb, vc];
         }
         // Q at the cluster centres: (Φ w)_j with Φ = I here (far apart, M = 1)
-        let w = l.eval.weights();
+        let w = l.eval().weights();
         for (j, &centre) in [a, b, c].iter().enumerate() {
             let q: f64 = (0..3)
-                .map(|i| l.mixture.kernel(&[centre], 0, i) * w[i])
+                .map(|i| l.mixture().kernel(&[centre], 0, i) * w[i])
                 .sum();
             assert!(
                 (q - v[j]).abs() < 1e-9 * v[j].abs(),

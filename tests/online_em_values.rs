@@ -47,9 +47,9 @@ fn check_against_dense(
                 .step(o.reward, &o.observation, o.terminated, trunc)
                 .unwrap();
             let l = agent.learner();
-            let v = l.values.as_ref().unwrap();
+            let v = l.values().unwrap();
             assert_eq!(v.stats().capped, 0, "step {t}: a solve hit max_backups");
-            let dense = dense_values(&l.model);
+            let dense = dense_values(l.model());
             // the documented bound: ‖v − H⁻¹R̄‖_∞ ≤ τ / (1 − γ), τ = tolerance · max|R̄|
             let bound = v.threshold() / (1.0 - gamma);
             let vscale = dense.iter().fold(1e-300f64, |m, x| m.max(x.abs()));
@@ -100,20 +100,20 @@ fn values_agree_with_a_dense_solve_at_every_step_on_puddle_world() {
             .step(o.reward, &o.observation, o.terminated, end && !o.terminated)
             .unwrap();
         let l = agent.learner();
-        let v = l.values.as_ref().unwrap();
-        for j in 0..l.model.len() {
-            let n = l.model.n(j);
+        let v = l.values().unwrap();
+        for j in 0..l.model().len() {
+            let n = l.model().n(j);
             let want = if n == 0 {
                 0.0
             } else {
-                l.model.rbar(j) + 0.5 * l.model.mean_duration(j) / (n as f64).sqrt()
+                l.model().rbar(j) + 0.5 * l.model().mean_duration(j) / (n as f64).sqrt()
             };
             assert!((v.rbar()[j] - want).abs() <= 1e-12 * want.abs().max(1.0));
         }
         // residual of the bonus system, from the model's rows
         let mut row = Vec::new();
-        for j in 0..l.model.len() {
-            l.model.h_row(j, &mut row);
+        for j in 0..l.model().len() {
+            l.model().h_row(j, &mut row);
             let hv: f64 = row.iter().map(|&(c, h)| h * v.values()[c]).sum();
             assert!(
                 (v.rbar()[j] - hv).abs() <= 1.0001 * v.threshold() + 1e-13,
@@ -163,7 +163,7 @@ fn toy_agent(readout: Readout, known: f64, v_opt: f64) -> OnlineEmAgent {
 fn optimistic_readout_has_its_closed_form() {
     let (m, v_opt) = (4.0, -2.5);
     let agent = toy_agent(Readout::Optimistic, m, v_opt);
-    let mix = &agent.learner().mixture;
+    let mix = agent.learner().mixture();
     let v = agent.cluster_values();
     assert!(mix.len() >= 3, "{} clusters", mix.len());
     let mut q = [0.0; 2];

@@ -13,7 +13,7 @@
 use super::{Agent, AgentError, Diagnostics};
 use crate::cluster::evaluation::{EvalConfig, Solver};
 use crate::cluster::learner::ClusterLearner;
-use crate::cluster::mixture::{MixtureConfig, UpdateMode};
+use crate::cluster::mixture::{MixtureConfig, MixtureParams, Search, UpdateMode};
 pub use crate::cluster::readout::{
     cluster_q, cluster_q_normalised, cluster_q_optimistic, cluster_readout, Readout, ReadoutConfig,
     MAX_READOUT_ACTIONS,
@@ -320,7 +320,7 @@ impl OnlineEmParams {
         };
         let sigma0 = var(self.sigma0.resolve("sigma0", dim)?);
         let floor = var(self.floor.resolve("floor", dim)?);
-        let mixture = MixtureConfig {
+        let mixture = MixtureParams {
             dim,
             num_actions,
             k_min: self.k_min,
@@ -332,6 +332,12 @@ impl OnlineEmParams {
             update: self.update,
             soft_threshold: self.soft_threshold,
             estep_uses_pi: self.estep_uses_pi,
+            // Eq. 24's solvers keep the full scan (their numbers unchanged)
+            search: if self.solver == Solver::Values {
+                Search::Index
+            } else {
+                Search::FullScan
+            },
         }
         .check()?;
         Ok(CheckedOnlineEm {
@@ -440,7 +446,7 @@ impl OnlineEmAgent {
             p.every_step,
             p.eval,
             p.solve_every,
-        )?;
+        );
         Ok(OnlineEmAgent {
             lambda_now: p.lambda.at(0),
             p,
@@ -468,20 +474,25 @@ impl OnlineEmAgent {
     }
     /// The weights of Eq. 24.
     pub fn weights(&self) -> &[f64] {
-        self.learner.eval.weights()
+        self.learner.eval().weights()
     }
     /// The ridge β in use (for a dense reference solve of the same system).
     pub fn beta_in_use(&self) -> f64 {
-        self.learner.eval.beta_in_use()
+        self.learner.eval().beta_in_use()
     }
     /// Switches the solver of Eq. 24 (`incremental` / `dense`), e.g. to time a
     /// dense re-solve from the same state.
     pub fn set_solver(&mut self, solver: Solver) {
         self.learner.set_solver(solver);
     }
+    /// Switches the mixture's search (full scan or the spatial index,
+    /// `docs/method.md` §2.6), e.g. to time the two from the same state.
+    pub fn set_search(&mut self, search: Search) {
+        self.learner.set_search(search);
+    }
     /// Number of clusters.
     pub fn num_clusters(&self) -> usize {
-        self.learner.mixture.len()
+        self.learner.mixture().len()
     }
     /// Wall-clock time per step.
     pub fn timing(&self) -> StepTiming {
@@ -495,16 +506,17 @@ impl OnlineEmAgent {
     }
     /// The clusters (μ, Σ, ρ, π, counts, departures, weight) for plots.
     pub fn clusters(&self) -> Vec<ClusterSnapshot> {
-        let mix = &self.learner.mixture;
-        let w = self.learner.eval.weights();
+        let mix = self.learner.mixture();
+        let w = self.learner.eval().weights();
+        let pi = mix.pi();
         (0..mix.len())
             .map(|j| ClusterSnapshot {
                 mu: mix.mu(j).to_vec(),
                 sigma: mix.sigma(j).to_vec(),
                 rho: mix.rho(j).to_vec(),
-                pi: mix.pi()[j],
+                pi: pi[j],
                 counts: mix.counts(j).to_vec(),
-                departures: self.learner.model.n(j),
+                departures: self.learner.model().n(j),
                 weight: w.get(j).copied().unwrap_or(0.0),
             })
             .collect()
@@ -512,7 +524,7 @@ impl OnlineEmAgent {
 
     /// The values the readouts on values read: `v` (solver `values`) or `(Φw)_j`.
     fn values_for_readout(&self) -> &[f64] {
-        match &self.learner.values {
+        match self.learner.values() {
             Some(v) => v.values(),
             None => &self.cluster_values,
         }
@@ -521,8 +533,8 @@ impl OnlineEmAgent {
     /// Q(s, ·) by the configured readout; `known` receives `W_a(s)` (optimistic only).
     fn q_known_into(&self, s: &[f64], out: &mut [f64], known: Option<&mut [f64]>) {
         cluster_readout(
-            &self.learner.mixture,
-            self.learner.eval.weights(),
+            self.learner.mixture(),
+            self.learner.eval().weights(),
             self.values_for_readout(),
             &self.p.readout,
             self.num_actions,
@@ -559,13 +571,18 @@ impl OnlineEmAgent {
 
     /// After the learner moved: refresh what the readout needs.
     fn refresh_readout(&mut self) {
-        if self.p.readout.readout != Readout::Kernel && self.learner.values.is_none() {
-            self.learner.eval.cluster_values(&mut self.cluster_values);
+        if self.p.readout.readout != Readout::Kernel && self.learner.values().is_none() {
+            self.learner.eval().cluster_values(&mut self.cluster_values);
         }
     }
 
     fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
-        crate::agent::check_observation(obs, self.p.mixture.dim, self.episode, self.step_in_episode)
+        crate::agent::check_observation(
+            obs,
+            self.p.mixture.dim(),
+            self.episode,
+            self.step_in_episode,
+        )
     }
 
     fn non_finite(&self, quantity: &str) -> AgentError {
@@ -678,7 +695,7 @@ impl Agent for OnlineEmAgent {
     }
 
     fn q_values(&self, observation: &[f64], out: &mut [f64]) {
-        if observation.len() != self.p.mixture.dim {
+        if observation.len() != self.p.mixture.dim() {
             out.iter_mut().for_each(|x| *x = f64::NAN);
             return;
         }
@@ -690,20 +707,20 @@ impl Agent for OnlineEmAgent {
     }
 
     fn diagnostics(&self) -> Diagnostics {
-        let (solves, residual, ill) = match &self.learner.values {
+        let (solves, residual, ill) = match self.learner.values() {
             Some(v) => (
                 v.stats().solves,
                 v.stats().residual,
                 v.stats().capped + v.stats().singular_rows,
             ),
             None => {
-                let st = self.learner.eval.stats();
+                let st = self.learner.eval().stats();
                 (st.solves, st.residual, st.ill_conditioned)
             }
         };
         let values = self.values_spread();
         Diagnostics {
-            basis_size: self.learner.mixture.len(),
+            basis_size: self.learner.mixture().len(),
             residual: (solves > 0).then_some(residual),
             max_abs_q: Some(self.max_abs_q),
             ill_conditioned_solves: ill,
@@ -717,9 +734,9 @@ impl Agent for OnlineEmAgent {
     }
 
     fn saved_state(&self) -> Option<super::saved::LearnedState> {
-        let mix = &self.learner.mixture;
+        let mix = self.learner.mixture();
         let k = mix.len();
-        let mut weights = self.learner.eval.weights().to_vec();
+        let mut weights = self.learner.eval().weights().to_vec();
         weights.resize(k, 0.0);
         Some(super::saved::LearnedState::Clusters(
             super::saved::ClusterState {
@@ -727,7 +744,7 @@ impl Agent for OnlineEmAgent {
                 bounds_high: self.bounds.high.clone(),
                 num_actions: self.num_actions,
                 mixture: mix.state(),
-                departures: (0..k).map(|j| self.learner.model.n(j)).collect(),
+                departures: (0..k).map(|j| self.learner.model().n(j)).collect(),
                 weights,
                 cluster_values: (self.p.readout.readout != Readout::Kernel)
                     .then(|| self.values_for_readout().to_vec()),
@@ -756,10 +773,10 @@ mod tests {
         .unwrap();
         let c = p.check(&unit_box(), 4).unwrap();
         assert!(
-            (c.mixture.floor[0] - 0.0025).abs() < 1e-15
-                && (c.mixture.floor[1] - 0.01).abs() < 1e-15
+            (c.mixture.floor()[0] - 0.0025).abs() < 1e-15
+                && (c.mixture.floor()[1] - 0.01).abs() < 1e-15
         );
-        assert_eq!(c.mixture.max_clusters, Some(26));
+        assert_eq!(c.mixture.max_clusters(), Some(26));
         let e = toml::from_str::<OnlineEmParams>("k_minn = 0.5").unwrap_err();
         assert!(e.to_string().contains("k_minn"));
     }
@@ -807,7 +824,7 @@ mod tests {
                 }
             }
         }
-        let mix = &a.learner().mixture;
+        let mix = a.learner().mixture();
         let k = mix.len();
         assert!(k > 5, "{k} clusters");
         let w = a.weights();

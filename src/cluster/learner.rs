@@ -7,20 +7,19 @@
 //! ([`ClusterValues`], `solver = "values"`); the other one stays empty.
 
 use super::evaluation::{EvalConfig, Evaluation, NonFiniteWeights, Solver};
-use super::mixture::{ClusterStep, Mixture, MixtureConfig};
+use super::mixture::{ClusterStep, Mixture, MixtureConfig, Search};
 use super::model::{ClusterModel, Next};
 use super::values::ClusterValues;
-use crate::params::ParamError;
 
 /// Mixture + cluster model + evaluation.
 #[derive(Debug, Clone)]
 pub struct ClusterLearner {
-    pub mixture: Mixture,
-    pub model: ClusterModel,
+    mixture: Mixture,
+    model: ClusterModel,
     /// Eq. 24's weights (empty when `values` is in use).
-    pub eval: Evaluation,
+    eval: Evaluation,
     /// The cluster values by a sparse solve, with `solver = "values"`.
-    pub values: Option<ClusterValues>,
+    values: Option<ClusterValues>,
     solve_every: usize,
     since_solve: usize,
 }
@@ -32,9 +31,9 @@ impl ClusterLearner {
         every_step: bool,
         eval: EvalConfig,
         solve_every: usize,
-    ) -> Result<Self, ParamError> {
-        Ok(ClusterLearner {
-            mixture: Mixture::new(mix)?,
+    ) -> Self {
+        ClusterLearner {
+            mixture: Mixture::new(mix),
             model: ClusterModel::new(gamma, every_step),
             values: (eval.solver == Solver::Values).then(|| {
                 ClusterValues::new(
@@ -47,7 +46,33 @@ impl ClusterLearner {
             eval: Evaluation::new(eval),
             solve_every: solve_every.max(1),
             since_solve: 0,
-        })
+        }
+    }
+
+    /// The on-line mixture.
+    pub fn mixture(&self) -> &Mixture {
+        &self.mixture
+    }
+    /// The cluster transition model.
+    pub fn model(&self) -> &ClusterModel {
+        &self.model
+    }
+    /// Eq. 24's weights and their solver (empty with `solver = "values"`).
+    pub fn eval(&self) -> &Evaluation {
+        &self.eval
+    }
+    /// The cluster values by the sparse solve (`solver = "values"`), else `None`.
+    pub fn values(&self) -> Option<&ClusterValues> {
+        self.values.as_ref()
+    }
+    /// Makes the Eq. 24 evaluation use the portable kernels (tests compare them
+    /// with the fused ones).
+    pub fn use_portable_kernels(&mut self) {
+        self.eval.use_portable_kernels();
+    }
+    /// Switches the mixture's search (full scan or index, `docs/method.md` §2.6).
+    pub fn set_search(&mut self, search: Search) {
+        self.mixture.set_search(search);
     }
 
     /// Clusters `(s, a)` and propagates the change to the model and the evaluation.

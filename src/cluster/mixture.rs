@@ -7,13 +7,25 @@
 //! otherwise the winner is moved by the λ-weighted updates (Eqs. 17–20, read as
 //! an exponentially weighted mean and covariance, `docs/method.md` §2.4). Every
 //! covariance is kept at or above a floor in Loewner order, which sets the
-//! cluster size.
+//! cluster size (the math is in [`super::gauss`]).
+//!
+//! The E-step either scans every cluster ([`Search::FullScan`]) or visits the
+//! clusters a spatial index ([`super::index`]) finds near the sample
+//! ([`Search::Index`], `docs/method.md` §2.6): the winner and the creation test
+//! are exact, the posteriors of the clusters it skips (below a documented
+//! threshold) are 0.
 //!
 //! [`Mixture::observe`] reports the winner, whether it was created, and which
 //! clusters changed their (μ, Σ, ρ) — the evaluation uses that to update the
 //! kernel design matrix incrementally.
 
+use super::gauss::{self, FloorScratch, MAX_DIM};
+use super::index::GridIndex;
 use crate::params::ParamError;
+
+mod estep;
+mod state;
+pub use state::MixtureState;
 
 /// How the Gaussian and action parts are updated on an accepted sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -28,10 +40,25 @@ pub enum UpdateMode {
     Stepwise,
 }
 
-/// Checked parameters of the mixture.
+/// How the E-step and the readouts on values find the clusters near a state
+/// (`docs/method.md` §2.6).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Search {
+    /// Every cluster, in index order: the posteriors of Eq. 14 over all of them.
+    /// Eq. 24's solvers use it (their numbers are those of the full scan).
+    FullScan,
+    /// A grid over the floor-whitened centres: the winner and the creation test
+    /// are those of the full scan; clusters whose kernels are provably below
+    /// [`INDEX_TOLERANCE`]` / k` (relative to the winner's) are skipped. The
+    /// values solver's default.
+    Index,
+}
+
+/// The parameters of a mixture as given (unchecked); [`MixtureParams::check`]
+/// turns them into a [`MixtureConfig`].
 #[derive(Debug, Clone, PartialEq)]
-pub struct MixtureConfig {
-    /// State dimension d.
+pub struct MixtureParams {
+    /// State dimension d (1 to [`MAX_DIM`] = 16).
     pub dim: usize,
     /// Number of actions M.
     pub num_actions: usize,
@@ -53,13 +80,38 @@ pub struct MixtureConfig {
     pub soft_threshold: f64,
     /// Whether the E-step includes π (off by default, `docs/method.md` §2.1).
     pub estep_uses_pi: bool,
+    /// Full scan or spatial index.
+    pub search: Search,
 }
 
-impl MixtureConfig {
-    /// Validates the configuration (field names as in `OnlineEmParams`).
-    pub fn check(self) -> Result<Self, ParamError> {
-        if self.dim == 0 {
-            return Err(ParamError::new("dim", 0, "at least one state dimension"));
+impl MixtureParams {
+    /// The spec's defaults for a `dim`-dimensional state and `num_actions` actions
+    /// with `Σ₀ = floor` (diagonal variances), the full scan.
+    pub fn new(dim: usize, num_actions: usize, floor: Vec<f64>) -> Self {
+        MixtureParams {
+            dim,
+            num_actions,
+            k_min: 0.7,
+            xi: 0.9,
+            pseudo_count: 1.0,
+            sigma0: floor.clone(),
+            floor,
+            max_clusters: None,
+            update: UpdateMode::Winner,
+            soft_threshold: 1e-3,
+            estep_uses_pi: false,
+            search: Search::FullScan,
+        }
+    }
+
+    /// Validates the parameters (field names as in `OnlineEmParams`).
+    pub fn check(self) -> Result<MixtureConfig, ParamError> {
+        if self.dim == 0 || self.dim > MAX_DIM {
+            return Err(ParamError::new(
+                "dim",
+                format!("{} state dimensions", self.dim),
+                format!("1 to {MAX_DIM} state dimensions"),
+            ));
         }
         if self.num_actions == 0 {
             return Err(ParamError::new("num_actions", 0, "at least one action"));
@@ -111,7 +163,56 @@ impl MixtureConfig {
                 "a number in [0, 1)",
             ));
         }
-        Ok(self)
+        Ok(MixtureConfig(self))
+    }
+}
+
+/// Checked parameters of the mixture (built by [`MixtureParams::check`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MixtureConfig(MixtureParams);
+
+impl MixtureConfig {
+    /// The parameters as checked.
+    pub fn params(&self) -> &MixtureParams {
+        &self.0
+    }
+    /// State dimension d.
+    pub fn dim(&self) -> usize {
+        self.0.dim
+    }
+    /// Number of actions M.
+    pub fn num_actions(&self) -> usize {
+        self.0.num_actions
+    }
+    pub fn k_min(&self) -> f64 {
+        self.0.k_min
+    }
+    pub fn xi(&self) -> f64 {
+        self.0.xi
+    }
+    pub fn pseudo_count(&self) -> f64 {
+        self.0.pseudo_count
+    }
+    pub fn sigma0(&self) -> &[f64] {
+        &self.0.sigma0
+    }
+    pub fn floor(&self) -> &[f64] {
+        &self.0.floor
+    }
+    pub fn max_clusters(&self) -> Option<usize> {
+        self.0.max_clusters
+    }
+    pub fn update(&self) -> UpdateMode {
+        self.0.update
+    }
+    pub fn soft_threshold(&self) -> f64 {
+        self.0.soft_threshold
+    }
+    pub fn estep_uses_pi(&self) -> bool {
+        self.0.estep_uses_pi
+    }
+    pub fn search(&self) -> Search {
+        self.0.search
     }
 }
 
@@ -138,12 +239,23 @@ pub struct ClusterView {
 
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
 
+/// `π_j` is stored as `pi[j] · pi_scale` with the index; below this the scale is
+/// folded back into the weights.
+const MIN_PI_SCALE: f64 = 1e-150;
+
+/// Added to the first radius of an indexed E-step, in units of the squared
+/// whitened distance, so that one pass usually suffices: it covers a winner
+/// at squared distance ~1 with `ρ_{j,a}` down to ~e^{-3.5}.
+const FIRST_PASS_MARGIN: f64 = 8.0;
+
 /// The on-line mixture of Gaussian × multinomial clusters.
 #[derive(Debug, Clone)]
 pub struct Mixture {
     cfg: MixtureConfig,
     k: usize,
+    /// With the index, `π_j = pi[j] · pi_scale`; with the full scan `pi_scale = 1`.
     pi: Vec<f64>,
+    pi_scale: f64,
     mu: Vec<f64>,
     sigma: Vec<f64>,
     chol: Vec<f64>,
@@ -155,26 +267,34 @@ pub struct Mixture {
     s1: Vec<f64>,
     s2: Vec<f64>,
     stat_scale: f64,
+    index: Option<GridIndex>,
+    /// `Σ_p ln f_p`, the smallest `ln det Σ_j` the floor allows.
+    log_det_floor: f64,
     // scratch
     logp: Vec<f64>,
     z: Vec<f64>,
+    /// With the index: the clusters whose entry of `z` may be nonzero (in the
+    /// order visited), or `None` after a full scan (every entry).
+    support: Option<Vec<usize>>,
+    /// The winner of the last E-step.
+    estep_winner: usize,
+    cand: Vec<(usize, f64)>,
     changed: Vec<usize>,
     tmp_d: Vec<f64>,
-    tmp_dd: Vec<f64>,
-    tmp_eig: Vec<f64>,
+    floor_scratch: FloorScratch,
     tmp_new: Vec<f64>,
     inv_sqrt_floor: Vec<f64>,
 }
 
 impl Mixture {
     /// An empty mixture; the first sample creates cluster 0 with `Σ₀`.
-    pub fn new(cfg: MixtureConfig) -> Result<Self, ParamError> {
-        let cfg = cfg.check()?;
-        let d = cfg.dim;
-        let inv_sqrt_floor = cfg.floor.iter().map(|f| 1.0 / f.sqrt()).collect();
-        Ok(Mixture {
+    pub fn new(cfg: MixtureConfig) -> Self {
+        let d = cfg.dim();
+        let inv_sqrt_floor: Vec<f64> = cfg.floor().iter().map(|f| 1.0 / f.sqrt()).collect();
+        Mixture {
             k: 0,
             pi: Vec::new(),
+            pi_scale: 1.0,
             mu: Vec::new(),
             sigma: Vec::new(),
             chol: Vec::new(),
@@ -185,16 +305,20 @@ impl Mixture {
             s1: Vec::new(),
             s2: Vec::new(),
             stat_scale: 1.0,
+            index: (cfg.search() == Search::Index).then(|| GridIndex::new(&inv_sqrt_floor)),
+            log_det_floor: cfg.floor().iter().map(|f| f.ln()).sum(),
             logp: Vec::new(),
             z: Vec::new(),
+            support: None,
+            estep_winner: 0,
+            cand: Vec::new(),
             changed: Vec::new(),
             tmp_d: vec![0.0; d],
-            tmp_dd: vec![0.0; d * d],
-            tmp_eig: vec![0.0; d * d + d],
+            floor_scratch: FloorScratch::new(d),
             tmp_new: Vec::with_capacity(d * d),
             inv_sqrt_floor,
             cfg,
-        })
+        }
     }
 
     pub fn config(&self) -> &MixtureConfig {
@@ -208,33 +332,75 @@ impl Mixture {
         self.k == 0
     }
     pub fn dim(&self) -> usize {
-        self.cfg.dim
+        self.cfg.dim()
     }
     pub fn num_actions(&self) -> usize {
-        self.cfg.num_actions
+        self.cfg.num_actions()
     }
-    pub fn pi(&self) -> &[f64] {
-        &self.pi
+    /// The mixing weights π (Eq. 17).
+    pub fn pi(&self) -> Vec<f64> {
+        if self.pi_scale == 1.0 {
+            return self.pi.clone();
+        }
+        self.pi.iter().map(|p| p * self.pi_scale).collect()
+    }
+    /// The search in use.
+    pub fn search(&self) -> Search {
+        if self.index.is_some() {
+            Search::Index
+        } else {
+            Search::FullScan
+        }
+    }
+    /// Switches between the full scan and the index (e.g. to compare them on one
+    /// state); the clusters are unchanged.
+    pub fn set_search(&mut self, search: Search) {
+        if search == self.search() {
+            return;
+        }
+        self.fold_pi_scale();
+        self.support = None;
+        self.index = match search {
+            Search::FullScan => None,
+            Search::Index => Some(self.build_index()),
+        };
+    }
+    fn build_index(&self) -> GridIndex {
+        let mut idx = GridIndex::new(&self.inv_sqrt_floor);
+        for j in 0..self.k {
+            idx.push(self.mu(j), self.spectral(j));
+        }
+        idx
+    }
+    fn spectral(&self, j: usize) -> f64 {
+        gauss::whitened_spectral_bound(self.sigma(j), &self.inv_sqrt_floor)
+    }
+    fn fold_pi_scale(&mut self) {
+        if self.pi_scale != 1.0 {
+            let c = self.pi_scale;
+            self.pi.iter_mut().for_each(|p| *p *= c);
+            self.pi_scale = 1.0;
+        }
     }
     pub fn mu(&self, j: usize) -> &[f64] {
-        let d = self.cfg.dim;
+        let d = self.cfg.dim();
         &self.mu[j * d..(j + 1) * d]
     }
     /// Row-major d×d covariance of cluster j.
     pub fn sigma(&self, j: usize) -> &[f64] {
-        let dd = self.cfg.dim * self.cfg.dim;
+        let dd = self.cfg.dim() * self.cfg.dim();
         &self.sigma[j * dd..(j + 1) * dd]
     }
     pub fn rho(&self, j: usize) -> &[f64] {
-        let m = self.cfg.num_actions;
+        let m = self.cfg.num_actions();
         &self.rho[j * m..(j + 1) * m]
     }
     pub fn counts(&self, j: usize) -> &[f64] {
-        let m = self.cfg.num_actions;
+        let m = self.cfg.num_actions();
         &self.counts[j * m..(j + 1) * m]
     }
     /// The posteriors z of the last sample (Eq. 14), over the clusters that
-    /// existed before it.
+    /// existed before it (0 for the clusters the index skipped).
     pub fn posteriors(&self) -> &[f64] {
         &self.z
     }
@@ -244,7 +410,7 @@ impl Mixture {
     }
     pub fn cluster(&self, j: usize) -> ClusterView {
         ClusterView {
-            pi: self.pi[j],
+            pi: self.pi[j] * self.pi_scale,
             mu: self.mu(j).to_vec(),
             sigma: self.sigma(j).to_vec(),
             rho: self.rho(j).to_vec(),
@@ -255,31 +421,12 @@ impl Mixture {
     /// Squared Mahalanobis distance `(s−μ_j)ᵀ Σ_j⁻¹ (s−μ_j)`, via the Cholesky factor.
     #[inline]
     pub fn mahalanobis(&self, s: &[f64], j: usize) -> f64 {
-        let d = self.cfg.dim;
-        let mu = &self.mu[j * d..(j + 1) * d];
-        let l = &self.chol[j * d * d..(j + 1) * d * d];
-        if d == 1 {
-            let y = (s[0] - mu[0]) / l[0];
-            return y * y;
-        }
-        if d == 2 {
-            let y0 = (s[0] - mu[0]) / l[0];
-            let y1 = (s[1] - mu[1] - l[2] * y0) / l[3];
-            return y0 * y0 + y1 * y1;
-        }
-        // forward substitution L y = δ, without scratch (d small)
-        let mut acc = 0.0;
-        let mut y = [0.0f64; 16];
-        assert!(d <= 16, "state dimension above 16 is not supported");
-        for a in 0..d {
-            let mut v = s[a] - mu[a];
-            for b in 0..a {
-                v -= l[a * d + b] * y[b];
-            }
-            y[a] = v / l[a * d + a];
-            acc += y[a] * y[a];
-        }
-        acc
+        let d = self.cfg.dim();
+        gauss::mahalanobis(
+            s,
+            &self.mu[j * d..(j + 1) * d],
+            &self.chol[j * d * d..(j + 1) * d * d],
+        )
     }
 
     /// The state part of the kernel, `exp(−½ (s−μ_j)ᵀ Σ_j⁻¹ (s−μ_j))`.
@@ -291,13 +438,13 @@ impl Mixture {
     /// Eq. 16: `K(x, j) = exp(−½ (s−μ_j)ᵀ Σ_j⁻¹ (s−μ_j)) · ρ_{j,a}`, also the basis φ_j(s, a).
     #[inline]
     pub fn kernel(&self, s: &[f64], a: usize, j: usize) -> f64 {
-        self.gauss_kernel(s, j) * self.rho[j * self.cfg.num_actions + a]
+        self.gauss_kernel(s, j) * self.rho[j * self.cfg.num_actions() + a]
     }
 
     /// Eq. 23: `[Φ]_{j j'} = exp(−½ (μ_j−μ_j')ᵀ Σ_j'⁻¹ (μ_j−μ_j')) · ρ_jᵀ ρ_j'`.
     #[inline]
     pub fn phi_entry(&self, j: usize, jp: usize) -> f64 {
-        let m = self.cfg.num_actions;
+        let m = self.cfg.num_actions();
         let rj = &self.rho[j * m..(j + 1) * m];
         let rp = &self.rho[jp * m..(jp + 1) * m];
         let dot: f64 = rj.iter().zip(rp).map(|(a, b)| a * b).sum();
@@ -309,25 +456,27 @@ impl Mixture {
 
     /// Log density `ln N(s; μ_j, Σ_j)`.
     pub fn log_gauss(&self, s: &[f64], j: usize) -> f64 {
-        -0.5 * (self.mahalanobis(s, j) + self.log_det[j] + self.cfg.dim as f64 * LN_2PI)
+        -0.5 * (self.mahalanobis(s, j) + self.log_det[j] + self.cfg.dim() as f64 * LN_2PI)
     }
 
     /// One step of on-line clustering (`docs/method.md` §2) for the sample `(s, a)`
     /// with step size `lambda`. `s` must be finite and have `dim` entries and
     /// `a < num_actions` (the agent checks both).
     pub fn observe(&mut self, s: &[f64], a: usize, lambda: f64) -> ClusterStep {
-        debug_assert_eq!(s.len(), self.cfg.dim);
-        debug_assert!(a < self.cfg.num_actions);
+        debug_assert_eq!(s.len(), self.cfg.dim());
+        debug_assert!(a < self.cfg.num_actions());
         self.changed.clear();
         if self.k == 0 {
-            let sigma0 = self.cfg.sigma0.clone();
-            let mut sig = vec![0.0; self.cfg.dim * self.cfg.dim];
-            for (i, v) in sigma0.iter().enumerate() {
-                sig[i * self.cfg.dim + i] = *v;
+            let d = self.cfg.dim();
+            let mut sig = vec![0.0; d * d];
+            for (i, v) in self.cfg.sigma0().iter().enumerate() {
+                sig[i * d + i] = *v;
             }
             self.z.clear();
+            self.support = None;
             self.push_cluster(s, a, &sig, 1.0);
             self.pi[0] = 1.0;
+            self.pi_scale = 1.0;
             self.changed.push(0);
             return ClusterStep {
                 winner: 0,
@@ -335,53 +484,11 @@ impl Mixture {
             };
         }
         let k = self.k;
-        let m = self.cfg.num_actions;
-        // E-step (Eq. 14) in log space.
-        self.logp.resize(k, 0.0);
-        self.z.resize(k, 0.0);
-        let mut best = 0;
-        let mut best_lp = f64::NEG_INFINITY;
-        let mut best_gauss = 0;
-        let mut best_g = f64::NEG_INFINITY;
-        for j in 0..k {
-            let lg = self.log_gauss(s, j);
-            let mut lp = lg + self.rho[j * m + a].ln();
-            if self.cfg.estep_uses_pi {
-                lp += self.pi[j].ln();
-            }
-            self.logp[j] = lp;
-            if lp > best_lp {
-                best_lp = lp;
-                best = j;
-            }
-            if lg > best_g {
-                best_g = lg;
-                best_gauss = j;
-            }
-        }
-        if best_lp.is_finite() {
-            let mut sum = 0.0;
-            for j in 0..k {
-                let e = (self.logp[j] - best_lp).exp();
-                self.z[j] = e;
-                sum += e;
-            }
-            for zj in &mut self.z[..k] {
-                *zj /= sum;
-            }
-        } else {
-            // Every cluster gives the action probability 0 (or the sample is
-            // unreachable): the nearest Gaussian wins with posterior 1.
-            best = best_gauss;
-            self.z[..k].iter_mut().for_each(|z| *z = 0.0);
-            self.z[best] = 1.0;
-        }
-        let winner = best;
-        // Creation rule (Eq. 16 against K_min), subject to the cap.
-        let kern = self.kernel(s, a, winner);
-        let capped = self.cfg.max_clusters.is_some_and(|c| k >= c);
-        if !(kern >= self.cfg.k_min) && !capped {
-            let dd = self.cfg.dim * self.cfg.dim;
+        let step = self.assign(s, a);
+        if step.created {
+            // Σ = ½ Σ_{j*} of the E-step's winner (`assign` reports the new index)
+            let winner = self.estep_winner;
+            let dd = self.cfg.dim() * self.cfg.dim();
             let mut sig = std::mem::take(&mut self.tmp_new);
             sig.clear();
             sig.extend(
@@ -391,46 +498,98 @@ impl Mixture {
             );
             // weights: the new one starts at λ, then renormalise
             let total = 1.0 + lambda;
-            self.pi.iter_mut().for_each(|p| *p /= total);
-            self.push_cluster(s, a, &sig, lambda / total);
+            if self.index.is_some() {
+                self.pi_scale /= total;
+                let w = (lambda / total) / self.pi_scale;
+                self.push_cluster(s, a, &sig, w);
+                if self.pi_scale < MIN_PI_SCALE {
+                    self.fold_pi_scale();
+                }
+            } else {
+                self.pi.iter_mut().for_each(|p| *p /= total);
+                self.push_cluster(s, a, &sig, lambda / total);
+            }
             self.tmp_new = sig;
             self.changed.push(k);
-            return ClusterStep {
-                winner: k,
-                created: true,
-            };
+            return step;
         }
+        let winner = step.winner;
         // M-step (Eqs. 17–20).
-        for j in 0..k {
-            self.pi[j] = (1.0 - lambda) * self.pi[j] + lambda * self.z[j];
-        }
-        match self.cfg.update {
+        self.update_pi(lambda);
+        match self.cfg.update() {
             UpdateMode::Winner => {
                 self.update_cluster(winner, s, a, lambda * self.z[winner], self.z[winner]);
                 self.changed.push(winner);
             }
             UpdateMode::Soft => {
-                for j in 0..k {
+                let thr = self.cfg.soft_threshold();
+                for j in self.above_threshold(winner, thr) {
                     let zj = self.z[j];
-                    if j == winner || zj > self.cfg.soft_threshold {
-                        self.update_cluster(j, s, a, lambda * zj, zj);
-                        self.changed.push(j);
-                    }
+                    self.update_cluster(j, s, a, lambda * zj, zj);
+                    self.changed.push(j);
                 }
             }
             UpdateMode::Stepwise => {
                 self.stepwise(s, a, lambda, winner);
             }
         }
-        ClusterStep {
-            winner,
-            created: false,
+        step
+    }
+
+    /// The clusters the soft and stepwise modes update: the winner and every
+    /// cluster with `z_j > thr`, in index order.
+    fn above_threshold(&self, winner: usize, thr: f64) -> Vec<usize> {
+        let mut out: Vec<usize> = match &self.support {
+            Some(sup) => sup
+                .iter()
+                .copied()
+                .filter(|&j| j == winner || self.z[j] > thr)
+                .collect(),
+            None => (0..self.k)
+                .filter(|&j| j == winner || self.z[j] > thr)
+                .collect(),
+        };
+        out.sort_unstable();
+        out
+    }
+
+    /// Eq. 17, `π_j ← (1−λ) π_j + λ z_j`: for every j with the full scan, by the
+    /// common scale and the nonzero posteriors with the index.
+    fn update_pi(&mut self, lambda: f64) {
+        match &self.support {
+            None if self.index.is_none() => {
+                for j in 0..self.k {
+                    self.pi[j] = (1.0 - lambda) * self.pi[j] + lambda * self.z[j];
+                }
+            }
+            _ => {
+                let next = self.pi_scale * (1.0 - lambda);
+                if next >= MIN_PI_SCALE {
+                    self.pi_scale = next;
+                } else {
+                    self.fold_pi_scale();
+                    self.pi.iter_mut().for_each(|p| *p *= 1.0 - lambda);
+                }
+                let g = lambda / self.pi_scale;
+                match &self.support {
+                    Some(sup) => {
+                        for &j in sup {
+                            self.pi[j] += g * self.z[j];
+                        }
+                    }
+                    None => {
+                        for j in 0..self.k {
+                            self.pi[j] += g * self.z[j];
+                        }
+                    }
+                }
+            }
         }
     }
 
     fn push_cluster(&mut self, s: &[f64], a: usize, sigma: &[f64], weight: f64) {
-        let d = self.cfg.dim;
-        let m = self.cfg.num_actions;
+        let d = self.cfg.dim();
+        let m = self.cfg.num_actions();
         self.pi.push(weight);
         self.mu.extend_from_slice(s);
         self.sigma.extend_from_slice(sigma);
@@ -444,15 +603,15 @@ impl Mixture {
             let r = if m == 1 {
                 1.0
             } else if i == a {
-                self.cfg.xi
+                self.cfg.xi()
             } else {
-                (1.0 - self.cfg.xi) / (m - 1) as f64
+                (1.0 - self.cfg.xi()) / (m - 1) as f64
             };
             self.rho.push(r);
-            self.counts.push(self.cfg.pseudo_count * r);
+            self.counts.push(self.cfg.pseudo_count() * r);
         }
         // stepwise statistics start from the cluster itself with mass `weight`
-        let w0 = weight.max(1e-12);
+        let w0 = (weight * self.pi_scale).max(1e-12);
         self.s0.push(w0 / self.stat_scale);
         for p in 0..d {
             let x = self.mu[j * d + p];
@@ -464,12 +623,19 @@ impl Mixture {
                 self.s2.push(w0 * v / self.stat_scale);
             }
         }
+        if self.index.is_some() {
+            let lam = self.spectral(j);
+            let mu = self.mu[j * d..(j + 1) * d].to_vec();
+            if let Some(idx) = &mut self.index {
+                idx.push(&mu, lam);
+            }
+        }
     }
 
     /// Eqs. 18–20 as exponentially weighted moments with step `eta = λ z` (`docs/method.md` §2.4).
     fn update_cluster(&mut self, j: usize, s: &[f64], a: usize, eta: f64, zj: f64) {
-        let d = self.cfg.dim;
-        let m = self.cfg.num_actions;
+        let d = self.cfg.dim();
+        let m = self.cfg.num_actions();
         for p in 0..d {
             self.tmp_d[p] = s[p] - self.mu[j * d + p];
         }
@@ -485,6 +651,20 @@ impl Mixture {
         }
         self.floor_and_factor(j);
         self.add_action(j, a, zj, m);
+        self.reindex(j);
+    }
+
+    /// Refiles cluster j after its μ or Σ changed.
+    fn reindex(&mut self, j: usize) {
+        if self.index.is_none() {
+            return;
+        }
+        let d = self.cfg.dim();
+        let lam = self.spectral(j);
+        let (mu, idx) = (&self.mu[j * d..(j + 1) * d], self.index.as_mut());
+        if let Some(idx) = idx {
+            idx.update(j, mu, lam);
+        }
     }
 
     fn add_action(&mut self, j: usize, a: usize, zj: f64, m: usize) {
@@ -499,8 +679,8 @@ impl Mixture {
     /// `Σ = S2/S0 − μμᵀ`. The common decay is kept in a global scale so that
     /// clusters below the threshold cost nothing (their μ, Σ do not change).
     fn stepwise(&mut self, s: &[f64], a: usize, lambda: f64, winner: usize) {
-        let d = self.cfg.dim;
-        let m = self.cfg.num_actions;
+        let d = self.cfg.dim();
+        let m = self.cfg.num_actions();
         self.stat_scale *= 1.0 - lambda;
         if self.stat_scale < 1e-200 {
             let c = self.stat_scale;
@@ -512,11 +692,8 @@ impl Mixture {
             self.stat_scale = 1.0;
         }
         let inv = 1.0 / self.stat_scale;
-        for j in 0..self.k {
+        for j in self.above_threshold(winner, self.cfg.soft_threshold()) {
             let zj = self.z[j];
-            if !(j == winner || zj > self.cfg.soft_threshold) {
-                continue;
-            }
             let g = lambda * zj * inv;
             self.s0[j] += g;
             for p in 0..d {
@@ -547,6 +724,7 @@ impl Mixture {
             }
             self.floor_and_factor(j);
             self.add_action(j, a, zj, m);
+            self.reindex(j);
             self.changed.push(j);
         }
     }
@@ -554,339 +732,15 @@ impl Mixture {
     /// Applies the floor in Loewner order (whiten by the floor, clip the
     /// eigenvalues at 1, transform back) and refreshes the Cholesky factor.
     fn floor_and_factor(&mut self, j: usize) {
-        let d = self.cfg.dim;
-        let off = j * d * d;
-        if d == 1 {
-            let v = self.sigma[off];
-            let f = self.cfg.floor[0];
-            let v = if v >= f { v } else { f }; // NaN -> floor
-            self.sigma[off] = v;
-            self.chol[off] = v.sqrt();
-            self.log_det[j] = v.ln();
-            return;
-        }
-        // exact symmetry (rounding of the updates can break it in the last bit)
-        for p in 0..d {
-            for q in 0..p {
-                let v = 0.5 * (self.sigma[off + p * d + q] + self.sigma[off + q * d + p]);
-                self.sigma[off + p * d + q] = v;
-                self.sigma[off + q * d + p] = v;
-            }
-        }
-        // whitened W = F^{-1/2} Σ F^{-1/2}
-        let w = &mut self.tmp_dd;
-        for p in 0..d {
-            for q in 0..d {
-                let v =
-                    self.sigma[off + p * d + q] * (self.inv_sqrt_floor[p] * self.inv_sqrt_floor[q]);
-                w[p * d + q] = if v.is_finite() {
-                    v
-                } else if p == q {
-                    1.0
-                } else {
-                    0.0
-                };
-            }
-        }
-        let (vecs, vals) = self.tmp_eig.split_at_mut(d * d);
-        jacobi_eigen(w, vecs, vals, d);
-        if vals.iter().any(|&l| l < 1.0) {
-            for l in vals.iter_mut() {
-                if *l < 1.0 {
-                    *l = 1.0;
-                }
-            }
-            // Σ = F^{1/2} V diag(λ) Vᵀ F^{1/2}
-            for p in 0..d {
-                for q in 0..=p {
-                    let mut acc = 0.0;
-                    for r in 0..d {
-                        acc += vecs[p * d + r] * vals[r] * vecs[q * d + r];
-                    }
-                    let v = acc / (self.inv_sqrt_floor[p] * self.inv_sqrt_floor[q]);
-                    self.sigma[off + p * d + q] = v;
-                    self.sigma[off + q * d + p] = v;
-                }
-            }
-        }
-        // Cholesky; the floor guarantees positive definiteness up to rounding.
-        let l = &mut self.chol[off..off + d * d];
-        let sgm = &self.sigma[off..off + d * d];
-        let mut log_det = 0.0;
-        for p in 0..d {
-            for q in 0..=p {
-                let mut acc = sgm[p * d + q];
-                for r in 0..q {
-                    acc -= l[p * d + r] * l[q * d + r];
-                }
-                if p == q {
-                    let dia = acc.max(self.cfg.floor[p] * 1e-12).sqrt();
-                    l[p * d + p] = dia;
-                    log_det += 2.0 * dia.ln();
-                } else {
-                    l[p * d + q] = acc / l[q * d + q];
-                }
-            }
-            for q in p + 1..d {
-                l[p * d + q] = 0.0;
-            }
-        }
-        self.log_det[j] = log_det;
-    }
-}
-
-/// The learned state of a [`Mixture`], for saving an agent: every stored number
-/// (the Cholesky factors and log-determinants included), so that a restored
-/// mixture evaluates its kernels bit for bit as the original did.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct MixtureState {
-    /// Number of clusters k.
-    pub k: usize,
-    pub pi: Vec<f64>,
-    /// k·d, cluster-major.
-    pub mu: Vec<f64>,
-    /// k·d², row-major per cluster.
-    pub sigma: Vec<f64>,
-    /// The lower Cholesky factors of Σ, k·d².
-    pub chol: Vec<f64>,
-    pub log_det: Vec<f64>,
-    /// k·M action counts (Eq. 20).
-    pub counts: Vec<f64>,
-    /// k·M action probabilities ρ.
-    pub rho: Vec<f64>,
-    /// Stepwise sufficient statistics (divided by `stat_scale`).
-    pub s0: Vec<f64>,
-    pub s1: Vec<f64>,
-    pub s2: Vec<f64>,
-    pub stat_scale: f64,
-}
-
-impl Mixture {
-    /// The learned state (see [`MixtureState`]).
-    pub fn state(&self) -> MixtureState {
-        MixtureState {
-            k: self.k,
-            pi: self.pi.clone(),
-            mu: self.mu.clone(),
-            sigma: self.sigma.clone(),
-            chol: self.chol.clone(),
-            log_det: self.log_det.clone(),
-            counts: self.counts.clone(),
-            rho: self.rho.clone(),
-            s0: self.s0.clone(),
-            s1: self.s1.clone(),
-            s2: self.s2.clone(),
-            stat_scale: self.stat_scale,
-        }
-    }
-
-    /// Rebuilds a mixture from `cfg` and a saved state. Every vector must have
-    /// the length `k`, `d` and `M` imply and hold finite numbers; the error
-    /// names the field, what was found and what is expected.
-    pub fn from_state(cfg: MixtureConfig, state: MixtureState) -> Result<Self, ParamError> {
-        let mut mix = Mixture::new(cfg)?;
-        let (k, d, m) = (state.k, mix.cfg.dim, mix.cfg.num_actions);
-        let fields: [(&str, &Vec<f64>, usize); 11] = [
-            ("pi", &state.pi, k),
-            ("mu", &state.mu, k * d),
-            ("sigma", &state.sigma, k * d * d),
-            ("chol", &state.chol, k * d * d),
-            ("log_det", &state.log_det, k),
-            ("counts", &state.counts, k * m),
-            ("rho", &state.rho, k * m),
-            ("s0", &state.s0, k),
-            ("s1", &state.s1, k * d),
-            ("s2", &state.s2, k * d * d),
-            ("stat_scale", &vec![state.stat_scale], 1),
-        ];
-        for (name, v, len) in fields {
-            if v.len() != len {
-                return Err(ParamError::new(
-                    name,
-                    format!("{} numbers", v.len()),
-                    format!("{len} numbers (k = {k} clusters, d = {d}, M = {m})"),
-                ));
-            }
-            if let Some(x) = v.iter().find(|x| !x.is_finite()) {
-                return Err(ParamError::new(name, x, "finite numbers"));
-            }
-        }
-        for j in 0..k {
-            for p in 0..d {
-                let l = state.chol[j * d * d + p * d + p];
-                if l <= 0.0 {
-                    return Err(ParamError::new(
-                        "chol",
-                        format!("diagonal {l} in cluster {j}"),
-                        "positive diagonals (a Cholesky factor)",
-                    ));
-                }
-            }
-        }
-        check_meaning(&state, d)?;
-        mix.k = k;
-        mix.pi = state.pi;
-        mix.mu = state.mu;
-        mix.sigma = state.sigma;
-        mix.chol = state.chol;
-        mix.log_det = state.log_det;
-        mix.counts = state.counts;
-        mix.rho = state.rho;
-        mix.s0 = state.s0;
-        mix.s1 = state.s1;
-        mix.s2 = state.s2;
-        mix.stat_scale = state.stat_scale;
-        Ok(mix)
-    }
-}
-
-/// Checks what a saved mixture's numbers mean, beyond their count and finiteness:
-/// π on the simplex, each Σ symmetric positive definite with the stored Cholesky
-/// factor and log-determinant its own, counts ≥ 0 and ρ in [0, 1].
-fn check_meaning(state: &MixtureState, d: usize) -> Result<(), ParamError> {
-    let k = state.k;
-    if k > 0 {
-        if let Some((j, p)) = state.pi.iter().enumerate().find(|(_, p)| **p < 0.0) {
-            return Err(ParamError::new(
-                "pi",
-                format!("{p} for cluster {j}"),
-                "mixing weights >= 0 that sum to 1",
-            ));
-        }
-        let sum: f64 = state.pi.iter().sum();
-        if (sum - 1.0).abs() > 1e-6 {
-            return Err(ParamError::new(
-                "pi",
-                format!("weights summing to {sum}"),
-                "mixing weights >= 0 that sum to 1",
-            ));
-        }
-    }
-    if let Some(x) = state.counts.iter().find(|x| **x < 0.0) {
-        return Err(ParamError::new("counts", x, "numbers >= 0 (action counts)"));
-    }
-    if let Some(x) = state.rho.iter().find(|x| !(0.0..=1.0).contains(*x)) {
-        return Err(ParamError::new("rho", x, "probabilities in [0, 1]"));
-    }
-    let mut l = vec![0.0; d * d];
-    for j in 0..k {
-        let sg = &state.sigma[j * d * d..(j + 1) * d * d];
-        let scale = (0..d).map(|p| sg[p * d + p].abs()).fold(0.0, f64::max);
-        for p in 0..d {
-            for q in 0..p {
-                if (sg[p * d + q] - sg[q * d + p]).abs() > 1e-9 * scale {
-                    return Err(ParamError::new(
-                        "sigma",
-                        format!("cluster {j}: entries ({p},{q}) and ({q},{p}) differ"),
-                        "symmetric positive-definite covariances",
-                    ));
-                }
-            }
-        }
-        // Cholesky of Σ_j: a pivot <= 0 means Σ_j is not positive definite.
-        let mut log_det = 0.0;
-        for p in 0..d {
-            for q in 0..=p {
-                let mut acc = sg[p * d + q];
-                for r in 0..q {
-                    acc -= l[p * d + r] * l[q * d + r];
-                }
-                if p == q {
-                    if !(acc > 0.0) {
-                        return Err(ParamError::new(
-                            "sigma",
-                            format!("cluster {j}: not positive definite (pivot {acc} at {p})"),
-                            "symmetric positive-definite covariances",
-                        ));
-                    }
-                    l[p * d + p] = acc.sqrt();
-                    log_det += acc.ln();
-                } else {
-                    l[p * d + q] = acc / l[q * d + q];
-                }
-            }
-            for q in p + 1..d {
-                l[p * d + q] = 0.0;
-            }
-        }
-        let stored = &state.chol[j * d * d..(j + 1) * d * d];
-        let lmax = l.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-        if l.iter()
-            .zip(stored)
-            .any(|(a, b)| (a - b).abs() > 1e-9 * lmax)
-        {
-            return Err(ParamError::new(
-                "chol",
-                format!("cluster {j}: not the Cholesky factor of its sigma"),
-                "the lower Cholesky factor of sigma",
-            ));
-        }
-        if (state.log_det[j] - log_det).abs() > 1e-9 * (1.0 + log_det.abs()) {
-            return Err(ParamError::new(
-                "log_det",
-                format!("{} for cluster {j}", state.log_det[j]),
-                format!("ln det sigma = {log_det}"),
-            ));
-        }
-    }
-    Ok(())
-}
-
-/// Symmetric eigen-decomposition by cyclic Jacobi rotations (small d).
-/// `a` (row-major d×d) is destroyed; `vecs` gets the eigenvectors as columns.
-pub(crate) fn jacobi_eigen(a: &mut [f64], vecs: &mut [f64], vals: &mut [f64], d: usize) {
-    for p in 0..d {
-        for q in 0..d {
-            vecs[p * d + q] = if p == q { 1.0 } else { 0.0 };
-        }
-    }
-    for _sweep in 0..50 {
-        let mut off = 0.0;
-        let mut diag = 0.0;
-        for p in 0..d {
-            diag += a[p * d + p] * a[p * d + p];
-            for q in p + 1..d {
-                off += a[p * d + q] * a[p * d + q];
-            }
-        }
-        if off <= 1e-30 * diag || off == 0.0 {
-            break;
-        }
-        for p in 0..d {
-            for q in p + 1..d {
-                let apq = a[p * d + q];
-                if apq == 0.0 {
-                    continue;
-                }
-                let theta = (a[q * d + q] - a[p * d + p]) / (2.0 * apq);
-                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let t = if theta == 0.0 { 1.0 } else { t };
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                for r in 0..d {
-                    let arp = a[r * d + p];
-                    let arq = a[r * d + q];
-                    a[r * d + p] = c * arp - s * arq;
-                    a[r * d + q] = s * arp + c * arq;
-                }
-                for r in 0..d {
-                    let apr = a[p * d + r];
-                    let aqr = a[q * d + r];
-                    a[p * d + r] = c * apr - s * aqr;
-                    a[q * d + r] = s * apr + c * aqr;
-                }
-                for r in 0..d {
-                    let vrp = vecs[r * d + p];
-                    let vrq = vecs[r * d + q];
-                    vecs[r * d + p] = c * vrp - s * vrq;
-                    vecs[r * d + q] = s * vrp + c * vrq;
-                }
-            }
-        }
-    }
-    for p in 0..d {
-        vals[p] = a[p * d + p];
+        let dd = self.cfg.dim() * self.cfg.dim();
+        let off = j * dd;
+        self.log_det[j] = gauss::floor_and_factor(
+            &mut self.sigma[off..off + dd],
+            &mut self.chol[off..off + dd],
+            &self.cfg.0.floor,
+            &self.inv_sqrt_floor,
+            &mut self.floor_scratch,
+        );
     }
 }
 
@@ -895,35 +749,12 @@ mod tests {
     use super::*;
 
     fn cfg(dim: usize, m: usize) -> MixtureConfig {
-        MixtureConfig {
-            dim,
-            num_actions: m,
-            k_min: 0.7,
-            xi: 0.9,
-            pseudo_count: 1.0,
-            sigma0: vec![0.01; dim],
-            floor: vec![0.01; dim],
-            max_clusters: None,
-            update: UpdateMode::Winner,
-            soft_threshold: 1e-3,
-            estep_uses_pi: false,
-        }
-    }
-
-    #[test]
-    fn jacobi_recovers_a_known_spectrum() {
-        let mut a = vec![2.0, 1.0, 1.0, 2.0];
-        let mut v = vec![0.0; 4];
-        let mut l = vec![0.0; 2];
-        jacobi_eigen(&mut a, &mut v, &mut l, 2);
-        let mut l2 = l.clone();
-        l2.sort_by(f64::total_cmp);
-        assert!((l2[0] - 1.0).abs() < 1e-14 && (l2[1] - 3.0).abs() < 1e-14);
+        MixtureParams::new(dim, m, vec![0.01; dim]).check().unwrap()
     }
 
     #[test]
     fn floor_clips_in_loewner_order() {
-        let mut mix = Mixture::new(cfg(2, 2)).unwrap();
+        let mut mix = Mixture::new(cfg(2, 2));
         mix.observe(&[0.0, 0.0], 0, 0.09);
         // an elongated covariance: large along (1,1), tiny along (1,−1)
         let s = [0.05, 0.049, 0.049, 0.05];
@@ -941,14 +772,20 @@ mod tests {
 
     #[test]
     fn invalid_config_names_the_field() {
-        let mut c = cfg(2, 4);
+        let p = || MixtureParams::new(2, 4, vec![0.01; 2]);
+        let mut c = p();
         c.xi = 0.1;
-        assert_eq!(Mixture::new(c).unwrap_err().field, "xi");
-        let mut c = cfg(2, 4);
+        assert_eq!(c.check().unwrap_err().field, "xi");
+        let mut c = p();
         c.floor = vec![0.01];
-        assert_eq!(Mixture::new(c).unwrap_err().field, "floor");
-        let mut c = cfg(2, 4);
+        assert_eq!(c.check().unwrap_err().field, "floor");
+        let mut c = p();
         c.k_min = 1.5;
-        assert_eq!(Mixture::new(c).unwrap_err().field, "k_min");
+        assert_eq!(c.check().unwrap_err().field, "k_min");
+        let e = MixtureParams::new(17, 4, vec![0.01; 17])
+            .check()
+            .unwrap_err();
+        assert_eq!(e.field, "dim");
+        assert!(e.allowed.contains("1 to 16"), "{e}");
     }
 }

@@ -5,6 +5,7 @@
 //! agent and a loaded saved policy call the same functions, so their Q values
 //! agree exactly.
 
+use super::index::INDEX_TOLERANCE;
 use super::mixture::Mixture;
 use serde::{Deserialize, Serialize};
 
@@ -63,6 +64,11 @@ pub fn cluster_q(mix: &Mixture, w: &[f64], num_actions: usize, s: &[f64], out: &
 /// The normalised readout (`docs/method.md` §4): `out[a] = Σ_j K_j c_j / Σ_j K_j` with
 /// `K_j = exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a}` and `c_j = (Φw)_j`; 0 where every
 /// `K_j` vanishes. Shared with [`SavedPolicy`](crate::agent::saved::SavedPolicy).
+///
+/// With the mixture's index (`docs/method.md` §2.6) the clusters skipped have
+/// `Σ_skipped g_j ≤ INDEX_TOLERANCE · min_a Σ_j K_j` (the radius is enlarged
+/// once if needed, else the full scan), so `|Q − Q_full| ≤ 2 · INDEX_TOLERANCE ·
+/// max_j |c_j|`.
 pub fn cluster_q_normalised(
     mix: &Mixture,
     c: &[f64],
@@ -72,18 +78,32 @@ pub fn cluster_q_normalised(
 ) {
     let m = num_actions.min(out.len()).min(MAX_READOUT_ACTIONS);
     let mut den = [0.0f64; MAX_READOUT_ACTIONS];
-    out.iter_mut().for_each(|x| *x = 0.0);
-    for (j, &cj) in c.iter().enumerate().take(mix.len()) {
-        let g = mix.gauss_kernel(s, j);
-        if g == 0.0 {
-            continue;
+    let mut g_out = INDEX_TOLERANCE / mix.len().max(1) as f64;
+    for _pass in 0..3 {
+        out.iter_mut().for_each(|x| *x = 0.0);
+        den[..m].iter_mut().for_each(|x| *x = 0.0);
+        let skipped = mix.for_each_kernel(s, g_out, |j, g| {
+            let Some(&cj) = c.get(j) else { return };
+            let rho = mix.rho(j);
+            for a in 0..m {
+                let k = g * rho[a];
+                out[a] += k * cj;
+                den[a] += k;
+            }
+        });
+        if skipped == 0 {
+            break;
         }
-        let rho = mix.rho(j);
-        for a in 0..m {
-            let k = g * rho[a];
-            out[a] += k * cj;
-            den[a] += k;
+        let min_den = den[..m].iter().cloned().fold(f64::INFINITY, f64::min);
+        if skipped as f64 * g_out <= INDEX_TOLERANCE * min_den {
+            break;
         }
+        // the radius the found kernel mass needs; none found: the full scan
+        g_out = if min_den > 0.0 {
+            INDEX_TOLERANCE * min_den / skipped as f64
+        } else {
+            0.0
+        };
     }
     for a in 0..m {
         out[a] = if den[a] > 0.0 { out[a] / den[a] } else { 0.0 };
@@ -93,6 +113,11 @@ pub fn cluster_q_normalised(
 /// The optimistic readout (`Readout::Optimistic`): with `c_{j,a} = g_j(s) min(n_{j,a}, m)`
 /// and `W_a = Σ_j c_{j,a}`, `out[a] = (Σ_j c_{j,a} v_j + max(0, m − W_a) V_opt) / max(W_a, m)`;
 /// `known[a] = W_a` when given. Shared with saved policies.
+///
+/// With the mixture's index (`docs/method.md` §2.6) the clusters skipped have
+/// `g_j < INDEX_TOLERANCE / k` each, so their known-ness sums to less than
+/// `INDEX_TOLERANCE · m` and `|Q − Q_full| ≤ 2 · INDEX_TOLERANCE · max(max_j |v_j|, |V_opt|)`,
+/// `|W_a − W_a,full| ≤ INDEX_TOLERANCE · m`.
 #[allow(clippy::too_many_arguments)]
 pub fn cluster_q_optimistic(
     mix: &Mixture,
@@ -107,11 +132,9 @@ pub fn cluster_q_optimistic(
     let m = num_actions.min(out.len()).min(MAX_READOUT_ACTIONS);
     let mut w = [0.0f64; MAX_READOUT_ACTIONS];
     out.iter_mut().for_each(|x| *x = 0.0);
-    for (j, &vj) in v.iter().enumerate().take(mix.len()) {
-        let g = mix.gauss_kernel(s, j);
-        if g == 0.0 {
-            continue;
-        }
+    let g_out = INDEX_TOLERANCE / mix.len().max(1) as f64;
+    mix.for_each_kernel(s, g_out, |j, g| {
+        let Some(&vj) = v.get(j) else { return };
         let n = mix.counts(j);
         for a in 0..m {
             // a cluster's evidence saturates at m: one cluster visited thousands
@@ -120,7 +143,7 @@ pub fn cluster_q_optimistic(
             out[a] += k * vj;
             w[a] += k;
         }
-    }
+    });
     for a in 0..m {
         let missing = (known_count - w[a]).max(0.0);
         out[a] = (out[a] + missing * optimistic_value) / w[a].max(known_count);
