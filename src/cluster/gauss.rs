@@ -4,7 +4,7 @@
 //! spectrum (for the spatial index, [`super::index`]) and a small symmetric
 //! eigen-solver.
 
-/// The largest state dimension supported (the stack buffer of [`mahalanobis`]).
+/// The largest state dimension supported (the stack buffer of `mahalanobis`).
 pub const MAX_DIM: usize = 16;
 
 /// Squared Mahalanobis distance `(s−μ)ᵀ Σ⁻¹ (s−μ)` with `l` the lower Cholesky

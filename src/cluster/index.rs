@@ -10,7 +10,7 @@
 //! `‖u − ν_j‖² / Λ ≤ (s−μ_j)ᵀ Σ_j⁻¹ (s−μ_j) ≤ ‖u − ν_j‖²`,   `Λ ≥ max_j λ_j`,
 //!
 //! (ν_j the whitened μ_j). The index keeps Λ as a function of the current Σ's
-//! (each `λ_j` bounded by [`whitened_spectral_bound`](super::gauss::whitened_spectral_bound),
+//! (each `λ_j` bounded by `gauss::whitened_spectral_bound`,
 //! rounded up to a ladder of `2^{b/16}` and counted per rung), so it falls again
 //! when a wide cluster narrows. With the default `Σ₀ = floor` the clusters keep
 //! the floor's shape and `Λ = 2^{1/16}`.

@@ -50,7 +50,7 @@ pub enum Search {
     FullScan,
     /// A grid over the floor-whitened centres: the winner and the creation test
     /// are those of the full scan; clusters whose kernels are provably below
-    /// [`INDEX_TOLERANCE`]` / k` (relative to the winner's) are skipped. An
+    /// [`INDEX_TOLERANCE`](crate::cluster::index::INDEX_TOLERANCE)` / k` (relative to the winner's) are skipped. An
     /// option of the values solver (`search = "index"`): at the few hundred
     /// clusters of the figures it is no faster than the full scan.
     Index,
