@@ -31,6 +31,7 @@ use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, PerDim};
 use emrl::agent::Agent;
 use emrl::cluster::evaluation::Solver;
 use emrl::cluster::mixture::Search;
+use emrl::cluster::values::ValueMethod;
 use emrl::env::puddle_world::{PuddleWorld, PuddleWorldParams};
 use emrl::env::Bounds;
 use emrl::env::Environment;
@@ -145,9 +146,20 @@ fn bench(c: &mut Criterion) {
             ..OnlineEmParams::default()
         };
         let (warm_values0, pos_values0) = warmed(&stream, k, actions, no_bonus);
-        for name in ["incremental", "dense", "values", "values-nobonus"] {
+        for name in [
+            "incremental",
+            "dense",
+            "values",
+            "values-factored",
+            "values-nobonus",
+        ] {
             let (mut agent, pos) = match name {
                 "values" => (warm_values.clone(), pos_values),
+                "values-factored" => {
+                    let mut a = warm_values.clone();
+                    a.set_value_method(ValueMethod::Factored);
+                    (a, pos_values)
+                }
                 "values-nobonus" => (warm_values0.clone(), pos_values0),
                 _ => (warm.clone(), pos),
             };
@@ -170,6 +182,7 @@ fn bench(c: &mut Criterion) {
                 pos,
             };
             let before = *agent.learner().eval().stats();
+            let vbefore = agent.learner().values().map(|v| *v.stats()).unwrap_or_default();
             let mut steps = 0u64;
             group.bench_function(BenchmarkId::new(name, format!("k{k}_a{actions}")), |b| {
                 b.iter_custom(|iters| {
@@ -188,10 +201,13 @@ fn bench(c: &mut Criterion) {
                 })
             });
             if let Some(v) = agent.learner().values() {
+                let (a, b) = (v.stats(), vbefore);
                 eprintln!(
-                    "  [{name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve in all, {} capped",
-                    v.stats().backups as f64 / v.stats().solves.max(1) as f64,
-                    v.stats().capped
+                    "  [{name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve, {} capped, {} factorisations ({} failed)",
+                    (a.backups - b.backups) as f64 / (a.solves - b.solves).max(1) as f64,
+                    a.capped - b.capped,
+                    a.factorisations - b.factorisations,
+                    a.failed_factorisations - b.failed_factorisations
                 );
                 continue;
             }
@@ -287,14 +303,20 @@ fn bench_synthetic(c: &mut Criterion) {
     for &k in &ks {
         let stream = synthetic(k, 100 * k + 100_000);
         let (warm, pos) = synthetic_warmed(&stream, k, actions);
-        for search in [Search::Index, Search::FullScan] {
-            let name = match search {
-                Search::Index => "index",
-                Search::FullScan => "full-scan",
+        for (search, method) in [
+            (Search::Index, ValueMethod::Sweep),
+            (Search::FullScan, ValueMethod::Sweep),
+            (Search::Index, ValueMethod::Factored),
+        ] {
+            let name = match (search, method) {
+                (Search::Index, ValueMethod::Sweep) => "index",
+                (Search::FullScan, _) => "full-scan",
+                _ => "index-factored",
             };
             let id = BenchmarkId::new(name, format!("k{k}_a{actions}"));
             let mut agent = warm.clone();
             agent.set_search(search);
+            agent.set_value_method(method);
             // readout: Q(s, ·) at the stream's next states (no learning)
             let mut group = c.benchmark_group("synthetic_readout");
             group
@@ -341,6 +363,7 @@ fn bench_synthetic(c: &mut Criterion) {
                 pos,
             };
             let mut steps = 0u64;
+            let vbefore = agent.learner().values().map(|v| *v.stats()).unwrap_or_default();
             group.bench_function(id, |b| {
                 b.iter_custom(|iters| {
                     let dt = cpu_timed(iters, || replay.step(&mut agent));
@@ -351,10 +374,13 @@ fn bench_synthetic(c: &mut Criterion) {
             });
             group.finish();
             if let Some(v) = agent.learner().values() {
+                let (a, b) = (v.stats(), vbefore);
                 eprintln!(
-                    "  [synthetic {name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve in all, {} capped",
-                    v.stats().backups as f64 / v.stats().solves.max(1) as f64,
-                    v.stats().capped
+                    "  [synthetic {name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve, {} capped, {} factorisations ({} failed)",
+                    (a.backups - b.backups) as f64 / (a.solves - b.solves).max(1) as f64,
+                    a.capped - b.capped,
+                    a.factorisations - b.factorisations,
+                    a.failed_factorisations - b.failed_factorisations
                 );
             }
         }

@@ -143,6 +143,63 @@ fn values_agree_with_a_dense_solve_at_every_step_on_puddle_world() {
     assert!(worst <= 2e-7, "worst relative difference {worst:e}");
 }
 
+/// `value_method = "factored"`: the sparse LU and Woodbury updates solve H v = R̄
+/// directly, so at the default tolerance (1e-6) v agrees with a dense solve far
+/// inside the bound, and sweeping is left almost nothing to do.
+#[test]
+fn factored_values_agree_with_a_dense_solve_at_every_step() {
+    use emrl::cluster::values::ValueMethod;
+    for (domain, steps) in [("mountain-car", 1500), ("puddle-world", 1200)] {
+        let p = OnlineEmParams {
+            value_method: ValueMethod::Factored,
+            ..values_params(Readout::Optimistic, 1e-6)
+        };
+        let (worst, k) = if domain == "mountain-car" {
+            let mut env = MountainCar::new(&MountainCarParams::default()).unwrap();
+            check_against_dense(&mut env, &p, steps)
+        } else {
+            let mut env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
+            check_against_dense(&mut env, &p, steps)
+        };
+        assert!(k > 30, "{domain}: {k} clusters");
+        assert!(worst <= 1e-10, "{domain}: worst relative difference {worst:e}");
+    }
+    // the direct solve leaves nothing above τ: (almost) no backups, and H was
+    // refactorised as rows changed
+    let mut env = MountainCar::new(&MountainCarParams::default()).unwrap();
+    let p = OnlineEmParams {
+        value_method: ValueMethod::Factored,
+        ..OnlineEmParams::default()
+    };
+    let mut agent = OnlineEmAgent::new(&p, env.bounds(), env.num_actions(), 3).unwrap();
+    let mut t = 0;
+    for episode in 0.. {
+        let obs = env.reset(Some(episode));
+        let mut a = agent.begin_episode(&obs).unwrap();
+        loop {
+            let o = env.step(a).unwrap();
+            t += 1;
+            let next = agent
+                .step(o.reward, &o.observation, o.terminated, o.truncated)
+                .unwrap();
+            match next {
+                Some(n) if t < 3000 => a = n,
+                _ => break,
+            }
+        }
+        if t >= 3000 {
+            break;
+        }
+    }
+    let st = *agent.learner().values().unwrap().stats();
+    assert!(st.factorisations >= 5, "{st:?}");
+    assert_eq!(st.failed_factorisations, 0, "{st:?}");
+    assert!(
+        (st.backups as f64) < 0.01 * st.solves as f64,
+        "sweeping after the direct solve: {st:?}"
+    );
+}
+
 /// A 1-D toy: states in [0, 10], 2 actions; every episode walks right from 0 with
 /// action 0 and ends at the goal, reward −1 per step.
 fn toy_agent(readout: Readout, known: f64, v_opt: f64) -> OnlineEmAgent {

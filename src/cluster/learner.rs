@@ -49,6 +49,25 @@ impl ClusterLearner {
         }
     }
 
+    /// The transition model's count decay (`ClusterModel::with_decay`).
+    pub fn with_model_decay(mut self, decay: f64) -> Self {
+        self.model = self.model.with_decay(decay);
+        self
+    }
+
+    /// How the values solver keeps `v` (no effect with Eq. 24's solvers).
+    pub fn with_value_method(mut self, method: crate::cluster::values::ValueMethod) -> Self {
+        self.set_value_method(method);
+        self
+    }
+    /// Switches how the values solver keeps `v`; a factored solve factorises the
+    /// current H at its first solve.
+    pub fn set_value_method(&mut self, method: crate::cluster::values::ValueMethod) {
+        if let Some(v) = &mut self.values {
+            v.set_method(method);
+        }
+    }
+
     /// The on-line mixture.
     pub fn mixture(&self) -> &Mixture {
         &self.mixture

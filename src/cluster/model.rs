@@ -14,6 +14,9 @@
 /// The absorbing end `⊥` as a successor index.
 pub const TERMINAL: usize = usize::MAX;
 
+/// A successor's decayed weight below which it is dropped (`model_decay < 1`).
+const FORGOTTEN: f64 = 1e-3;
+
 /// One observed successor of a cluster.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Edge {
@@ -21,6 +24,10 @@ pub struct Edge {
     pub to: usize,
     /// `n_{j,j'}`.
     pub n: u64,
+    /// The weight of the successor: `n_{j,j'}` with `model_decay = 1`, else the
+    /// exponentially decayed count (each departure of j first multiplies every
+    /// weight of j by the decay).
+    pub w: f64,
     /// `t̄_{j,j'}`: the mean number of steps of the segment.
     pub t_mean: f64,
     /// `R̄(j,j')`: the mean discounted reward of the segment.
@@ -45,6 +52,10 @@ pub struct ClusterModel {
     every_step: bool,
     out: Vec<Vec<Edge>>,
     n: Vec<u64>,
+    /// `Σ_{j'} w_{j,j'}` (equal to `n_j` with decay 1).
+    weight: Vec<f64>,
+    /// The decay of the transition counts per departure (1: Eq. 20's counts).
+    decay: f64,
     current: Option<usize>,
     tau: u32,
     g: f64,
@@ -60,11 +71,23 @@ impl ClusterModel {
             every_step,
             out: Vec::new(),
             n: Vec::new(),
+            weight: Vec::new(),
+            decay: 1.0,
             current: None,
             tau: 0,
             g: 0.0,
             disc: 1.0,
         }
+    }
+
+    /// With `decay < 1` every departure of a cluster first multiplies its
+    /// transition weights by `decay`: `P`, `R̄` and `t̄` become exponentially
+    /// weighted over its last ~`1/(1 − decay)` departures, so the model follows the
+    /// changing greedy policy instead of averaging over every policy of the past.
+    /// `n_j` (the bonus's count) still counts every departure.
+    pub fn with_decay(mut self, decay: f64) -> Self {
+        self.decay = decay;
+        self
     }
 
     pub fn gamma(&self) -> f64 {
@@ -81,6 +104,7 @@ impl ClusterModel {
     pub fn add_cluster(&mut self) {
         self.out.push(Vec::new());
         self.n.push(0);
+        self.weight.push(0.0);
     }
     /// The current cluster of the open segment, if any.
     pub fn current(&self) -> Option<usize> {
@@ -102,15 +126,15 @@ impl ClusterModel {
         self.out[j]
             .iter()
             .find(|e| e.to == to)
-            .map_or(0.0, |e| e.n as f64 / self.n[j] as f64)
+            .map_or(0.0, |e| e.w / self.weight[j])
     }
     /// `R̄(j) = Σ_{j'} P(j'|j) R̄(j,j')`, ⊥ included; 0 for a cluster never left.
     pub fn rbar(&self, j: usize) -> f64 {
         if self.n[j] == 0 {
             return 0.0;
         }
-        let nj = self.n[j] as f64;
-        self.out[j].iter().map(|e| e.n as f64 / nj * e.r_mean).sum()
+        let nj = self.weight[j];
+        self.out[j].iter().map(|e| e.w / nj * e.r_mean).sum()
     }
     /// `t̄_j = Σ_{j'} P(j'|j) t̄_{j,j'}`: the mean length of a segment from j
     /// (0 for a cluster never left).
@@ -118,8 +142,8 @@ impl ClusterModel {
         if self.n[j] == 0 {
             return 0.0;
         }
-        let nj = self.n[j] as f64;
-        self.out[j].iter().map(|e| e.n as f64 / nj * e.t_mean).sum()
+        let nj = self.weight[j];
+        self.out[j].iter().map(|e| e.w / nj * e.t_mean).sum()
     }
     /// Row j of H (Eq. 22) as `(column, coefficient)` pairs, the diagonal first:
     /// `H_jj = 1`, `H_{j,j'} −= P(j'|j) γ^{t̄_{j,j'}}` (⊥ has no column).
@@ -129,12 +153,12 @@ impl ClusterModel {
         if self.n[j] == 0 {
             return;
         }
-        let nj = self.n[j] as f64;
+        let nj = self.weight[j];
         for e in &self.out[j] {
             if e.to == TERMINAL {
                 continue;
             }
-            let c = e.n as f64 / nj * self.gamma.powf(e.t_mean);
+            let c = e.w / nj * self.gamma.powf(e.t_mean);
             if e.to == j {
                 out[0].1 -= c;
             } else {
@@ -183,6 +207,23 @@ impl ClusterModel {
     fn record(&mut self, c: usize, to: usize) {
         let (tau, g) = (f64::from(self.tau), self.g);
         self.n[c] += 1;
+        if self.decay < 1.0 {
+            let d = self.decay;
+            self.weight[c] = 0.0;
+            let mut total = 0.0;
+            self.out[c].retain_mut(|e| {
+                e.w *= d;
+                // a successor whose weight decayed below this is forgotten
+                // (keeps H's rows as sparse as the recent transitions)
+                let keep = e.w >= FORGOTTEN || e.to == to;
+                if keep {
+                    total += e.w;
+                }
+                keep
+            });
+            self.weight[c] = total;
+        }
+        self.weight[c] += 1.0;
         let edges = &mut self.out[c];
         let e = match edges.iter().position(|e| e.to == to) {
             Some(i) => &mut edges[i],
@@ -190,6 +231,7 @@ impl ClusterModel {
                 edges.push(Edge {
                     to,
                     n: 0,
+                    w: 0.0,
                     t_mean: 0.0,
                     r_mean: 0.0,
                 });
@@ -197,8 +239,53 @@ impl ClusterModel {
             }
         };
         e.n += 1;
-        let inv = 1.0 / e.n as f64;
+        e.w += 1.0;
+        let inv = 1.0 / e.w;
         e.t_mean += (tau - e.t_mean) * inv;
         e.r_mean += (g - e.r_mean) * inv;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// With decay d, three departures to 1 then one to 2 weigh `d + d² + d³` and 1:
+    /// `P(2|0) = 1 / (1 + d + d² + d³)`, and the mean reward is weighted the same way.
+    /// With d = 1 the weights are the counts of Eq. 20.
+    #[test]
+    fn decayed_counts_weigh_recent_departures_more() {
+        for d in [1.0, 0.9, 0.5] {
+            let mut m = ClusterModel::new(1.0, false).with_decay(d);
+            for _ in 0..3 {
+                m.add_cluster();
+            }
+            for to in [1, 1, 1, 2] {
+                m.begin_episode(0);
+                let r = if to == 1 { -1.0 } else { -3.0 };
+                assert_eq!(m.step(r, Next::Cluster(to)), Some(0));
+            }
+            let w1 = d + d * d + d * d * d;
+            let want = 1.0 / (1.0 + w1);
+            assert!((m.p(0, 2) - want).abs() < 1e-15, "d {d}: {}", m.p(0, 2));
+            assert!((m.p(0, 1) - w1 * want).abs() < 1e-15);
+            let rbar = (-w1 - 3.0) * want;
+            assert!((m.rbar(0) - rbar).abs() < 1e-14, "d {d}: {}", m.rbar(0));
+            assert_eq!(m.n(0), 4, "n_j counts every departure");
+        }
+        // a successor whose weight decays below 1e-3 is dropped from the row
+        let mut m = ClusterModel::new(1.0, false).with_decay(0.5);
+        for _ in 0..3 {
+            m.add_cluster();
+        }
+        m.begin_episode(0);
+        m.step(-1.0, Next::Cluster(2));
+        for _ in 0..12 {
+            m.begin_episode(0);
+            m.step(-1.0, Next::Cluster(1));
+        }
+        assert!(m.edges(0).iter().all(|e| e.to == 1), "{:?}", m.edges(0));
+        assert!((m.p(0, 1) - 1.0).abs() < 1e-15);
+    }
+}
+

@@ -104,7 +104,9 @@ impl OnlineEmAgent {
             p.every_step,
             p.eval,
             p.solve_every,
-        );
+        )
+        .with_model_decay(p.model_decay)
+        .with_value_method(p.value_method);
         Ok(OnlineEmAgent {
             lambda_now: p.lambda.at(0),
             p,
@@ -147,6 +149,11 @@ impl OnlineEmAgent {
     /// `docs/method.md` §2.6), e.g. to time the two from the same state.
     pub fn set_search(&mut self, search: Search) {
         self.learner.set_search(search);
+    }
+    /// Switches how the values solver keeps `v` (sweeping or factored), e.g. to
+    /// time the two from the same state; no effect with Eq. 24's solvers.
+    pub fn set_value_method(&mut self, method: crate::cluster::values::ValueMethod) {
+        self.learner.set_value_method(method);
     }
     /// Number of clusters.
     pub fn num_clusters(&self) -> usize {

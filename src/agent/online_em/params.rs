@@ -3,6 +3,7 @@
 //! [`OnlineEmParams::check`] so that an invalid configuration cannot start running.
 
 use crate::cluster::evaluation::{EvalConfig, Solver};
+use crate::cluster::values::ValueMethod;
 use crate::cluster::mixture::{MixtureConfig, MixtureParams, Search, UpdateMode};
 use crate::cluster::readout::{Readout, ReadoutConfig, MAX_READOUT_ACTIONS};
 use crate::env::Bounds;
@@ -107,6 +108,14 @@ pub struct OnlineEmParams {
     /// `values` solver: the exploration bonus b, `R̄_j + b t̄_j / √n_j` (MBIE-EB per
     /// step of a segment), default 0 (none).
     pub bonus: f64,
+    /// The decay of a cluster's transition counts per departure, in (0, 1]: 1 (the
+    /// default) is Eq. 20's counts, every departure weighing the same; `d < 1`
+    /// weighs the last ~`1/(1 − d)` departures (`docs/method.md` §3), so `P`, `R̄`
+    /// and `t̄` follow the changing greedy policy.
+    pub model_decay: f64,
+    /// `values` solver: how `v` is kept: `sweep` (prioritized sweeping, the default)
+    /// or `factored` (a sparse LU of H updated by the Woodbury identity; γ < 1).
+    pub value_method: ValueMethod,
     /// At most this many incremental solves between checks of the residual against
     /// the true system (two passes over Φ); while solves need refining, and after a
     /// new cluster joins, every solve is checked. Default 4; 1 checks every solve.
@@ -134,6 +143,8 @@ impl Default for OnlineEmParams {
             solver: Solver::Values,
             readout: Readout::Optimistic,
             bonus: 1.0,
+            model_decay: 1.0,
+            value_method: ValueMethod::Sweep,
             epsilon: Geometric {
                 initial: 0.0,
                 decay: 1.0,
@@ -180,6 +191,8 @@ impl OnlineEmParams {
             value_tolerance: 1e-6,
             max_backups: 100_000,
             bonus: 0.0,
+            model_decay: 1.0,
+            value_method: ValueMethod::Sweep,
             check_every: 4,
             search: Search::FullScan,
         }
@@ -225,6 +238,8 @@ pub struct CheckedOnlineEm {
     pub(super) epsilon: Geometric,
     pub(super) gamma: f64,
     pub(super) every_step: bool,
+    pub(super) model_decay: f64,
+    pub(super) value_method: ValueMethod,
     pub(super) solve_every: usize,
     pub(super) readout: ReadoutConfig,
 }
@@ -317,6 +332,20 @@ impl OnlineEmParams {
                 "\"full-scan\" unless solver = \"values\" (Eq. 24's solvers use every kernel)",
             ));
         }
+        if !(self.model_decay > 0.0 && self.model_decay <= 1.0) {
+            return Err(ParamError::new(
+                "model_decay",
+                self.model_decay,
+                "a number in (0, 1]",
+            ));
+        }
+        if self.value_method == ValueMethod::Factored && self.solver != Solver::Values {
+            return Err(ParamError::new(
+                "value_method",
+                "\"factored\"",
+                "\"sweep\" unless solver = \"values\"",
+            ));
+        }
         let lambda = self.lambda.check("lambda")?;
         if lambda.initial <= 0.0 {
             return Err(ParamError::new(
@@ -377,6 +406,8 @@ impl OnlineEmParams {
             epsilon,
             gamma,
             every_step: self.transitions == Transitions::EveryStep,
+            model_decay: self.model_decay,
+            value_method: self.value_method,
             solve_every,
             readout: ReadoutConfig {
                 readout: self.readout,

@@ -40,12 +40,36 @@
 //! a set keep falling from step to step, as value iteration's would. The residual
 //! in the diagnostics says so. γ < 1 (the control default, 0.99) has no such set.
 //!
+//! **`value_method = "factored"`** ([`factored`]) solves the same system directly
+//! instead: a sparse LU of an earlier H and the Woodbury identity for the rows that
+//! changed since; the residual is then checked exactly and whatever exceeds τ is
+//! swept away as above, so the bound holds the same way.
+//!
 //! [`dense_values`] is an honest dense solve of the same system (faer LU), for tests.
 
+mod factored;
+
 use super::model::ClusterModel;
+use factored::Factored;
 use faer::linalg::solvers::Solve;
 use faer::Mat;
 use std::collections::VecDeque;
+
+/// How the values solver keeps `v` (`value_method`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ValueMethod {
+    /// Prioritized sweeping on the residual (warm-started each step).
+    #[default]
+    Sweep,
+    /// A sparse LU of H and the Woodbury identity for the rows changed since
+    /// (refactorised every [`FACTORED_UPDATES`] changed rows), then sweeping of
+    /// what rounding leaves above τ.
+    Factored,
+}
+
+/// Changed rows of H between two factorisations (`value_method = "factored"`).
+pub const FACTORED_UPDATES: usize = 32;
 
 /// `H_jj` at or below which a row is singular (a pure self-loop at γ = 1).
 const SINGULAR_DIAGONAL: f64 = 1e-12;
@@ -64,6 +88,10 @@ pub struct ValueStats {
     pub singular_rows: u64,
     /// `‖R̄ − Hv‖_∞ / ‖R̄‖_∞` after the last solve (as kept; exact after a check).
     pub residual: f64,
+    /// `value_method = "factored"`: sparse LU factorisations of H, and those that
+    /// failed (H singular: the solve fell back to sweeping).
+    pub factorisations: u64,
+    pub failed_factorisations: u64,
 }
 
 /// The cluster values `v` with `H v = R̄`, kept by prioritized sweeping.
@@ -91,6 +119,8 @@ pub struct ClusterValues {
     since_check: usize,
     stats: ValueStats,
     hbuf: Vec<(usize, f64)>,
+    /// The direct solve (`value_method = "factored"`), or sweeping alone.
+    factored: Option<Factored>,
 }
 
 impl ClusterValues {
@@ -114,6 +144,34 @@ impl ClusterValues {
             since_check: 0,
             stats: ValueStats::default(),
             hbuf: Vec::new(),
+            factored: None,
+        }
+    }
+
+    /// Solves directly (`value_method = "factored"`): a sparse LU of H, refactorised
+    /// once `max_updates` rows have changed since, and the Woodbury identity between.
+    pub fn with_factored(mut self, max_updates: usize) -> Self {
+        let mut f = Factored::new(max_updates);
+        for _ in 0..self.v.len() {
+            f.grow();
+        }
+        self.factored = Some(f);
+        self
+    }
+
+    /// Switches between sweeping and the factored solve (which factorises the
+    /// current H at its next solve).
+    pub fn set_method(&mut self, method: ValueMethod) {
+        match method {
+            ValueMethod::Sweep => self.factored = None,
+            ValueMethod::Factored if self.factored.is_none() => {
+                let mut f = Factored::new(FACTORED_UPDATES);
+                for _ in 0..self.v.len() {
+                    f.grow();
+                }
+                self.factored = Some(f);
+            }
+            ValueMethod::Factored => {}
         }
     }
 
@@ -149,6 +207,9 @@ impl ClusterValues {
         self.rows.push(Vec::new());
         self.preds.push(Vec::new());
         self.queued.push(false);
+        if let Some(f) = &mut self.factored {
+            f.grow();
+        }
     }
 
     /// Cluster `p`'s departures changed: its row of H and R̄(p) from the model.
@@ -178,6 +239,9 @@ impl ClusterValues {
             self.rbar[p] += self.bonus * model.mean_duration(p) / (model.n(p) as f64).sqrt();
         }
         self.rbar_scale = self.rbar_scale.max(self.rbar[p].abs());
+        if let Some(f) = &mut self.factored {
+            f.row_changed(p, self.diag[p], &self.rows[p], self.rbar[p]);
+        }
         self.r[p] = self.row_residual(p);
         self.push(p);
     }
@@ -199,6 +263,20 @@ impl ClusterValues {
     pub fn solve(&mut self) -> bool {
         self.stats.solves += 1;
         self.since_check += 1;
+        if let Some(mut f) = self.factored.take() {
+            // the exact residual of the direct solution (or, if H was singular, of
+            // the values as they were); sweeping below removes whatever exceeds τ
+            // (rounding, normally nothing)
+            f.solve(&self.diag, &self.rows, &self.rbar, &mut self.v);
+            self.stats.factorisations = f.factorisations;
+            self.stats.failed_factorisations = f.failed;
+            self.factored = Some(f);
+            for j in self.work.drain(..) {
+                self.queued[j] = false;
+            }
+            self.since_check = 0;
+            self.refresh_residual();
+        }
         if self.since_check >= self.check_every {
             self.since_check = 0;
             self.refresh_residual();
@@ -339,6 +417,66 @@ mod tests {
         let want = -2.0 / (1.0 - gamma * 0.75);
         assert!((cv.values()[0] - want).abs() < 1e-12, "{}", cv.values()[0]);
         assert!((dense_values(&m)[0] - want).abs() < 1e-12);
+    }
+
+    /// The factored solve of the chain: exact, with no backup left for sweeping,
+    /// also when the rows change after the factorisation (Woodbury updates) and when
+    /// more rows change than `max_updates` (a refactorisation).
+    #[test]
+    fn factored_chain_values_match_the_closed_form() {
+        let gamma = 0.9;
+        for max_updates in [1, 2, 32] {
+            let mut m = ClusterModel::new(gamma, false);
+            let mut cv = ClusterValues::new(1e-12, 10_000, 4, 0.0).with_factored(max_updates);
+            for _ in 0..3 {
+                m.add_cluster();
+                cv.grow();
+            }
+            for _ in 0..3 {
+                m.begin_episode(0);
+                for (next, from) in [
+                    (Next::Cluster(1), 0),
+                    (Next::Cluster(2), 1),
+                    (Next::Terminal, 2),
+                ] {
+                    assert_eq!(m.step(-1.0, next), Some(from));
+                    cv.h_row_changed(from, &m);
+                    assert!(cv.solve());
+                    let dense = dense_values(&m);
+                    for (x, y) in cv.values().iter().zip(&dense) {
+                        assert!((x - y).abs() < 1e-13, "{:?} vs {dense:?}", cv.values());
+                    }
+                }
+            }
+            let want = [-(1.0 + gamma + gamma * gamma), -(1.0 + gamma), -1.0];
+            for j in 0..3 {
+                assert!((cv.values()[j] - want[j]).abs() < 1e-13);
+            }
+            assert_eq!(cv.stats().backups, 0, "max_updates {max_updates}: {:?}", cv.stats());
+            assert!(cv.stats().factorisations >= 1);
+        }
+    }
+
+    /// γ = 1 with a closed set that never ends: H is singular, the factorisation
+    /// fails and the solve falls back to sweeping, which stops at the cap.
+    #[test]
+    fn factored_falls_back_to_sweeping_on_a_singular_h() {
+        let mut m = ClusterModel::new(1.0, false);
+        let mut cv = ClusterValues::new(1e-10, 50, 4, 0.0).with_factored(4);
+        for _ in 0..2 {
+            m.add_cluster();
+            cv.grow();
+        }
+        m.begin_episode(0);
+        for t in 0..10 {
+            let (from, to) = if t % 2 == 0 { (0, 1) } else { (1, 0) };
+            assert_eq!(m.step(-1.0, Next::Cluster(to)), Some(from));
+            cv.h_row_changed(from, &m);
+            assert!(cv.solve());
+        }
+        assert!(cv.stats().failed_factorisations > 0, "{:?}", cv.stats());
+        assert!(cv.stats().capped > 0);
+        assert!(cv.values()[0] < -20.0, "{:?}", cv.values());
     }
 
     /// γ = 1 with a closed set that never ends: the solve stops at the cap.
