@@ -163,6 +163,52 @@ pub(crate) fn argmax_random_ties(values: &[f64], rng: &mut crate::seed::Rng) -> 
     argmax_first(values)
 }
 
+/// One ε-greedy decision ([`epsilon_greedy`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Choice {
+    /// The action taken.
+    pub action: usize,
+    /// Drawn uniformly at random (the ε branch) rather than the greedy argmax. The
+    /// agents record greedy choices only (online-EM's `max_abs_q`, unknown share).
+    pub explored: bool,
+}
+
+/// ε-greedy over `q`, the behaviour policy of every learning agent.
+///
+/// With more than one action, **exactly one** uniform draw `u` decides at every
+/// decision, whatever `eps` (also at `eps = 0`): `u < eps` explores with a uniformly
+/// random action (one more draw); otherwise the greedy argmax is taken, ties broken
+/// at random ([`argmax_random_ties`]: one more draw, only on a tie). With one action
+/// the result is action 0 (greedy) and nothing is drawn.
+///
+/// Why the draw at `eps = 0`: the draws a decision takes do not depend on the value
+/// of `eps`, only on what is decided. Variants that differ only in their ε schedule
+/// (ε = 0 against a small ε, two decay rates) therefore consume the same random
+/// stream, and see the same `u` at each decision, until the first decision at which
+/// one explores and the other does not (common random numbers): their comparison is
+/// not blurred by streams that drift apart merely because one of them skipped the
+/// draw.
+pub(crate) fn epsilon_greedy(q: &[f64], eps: f64, rng: &mut crate::seed::Rng) -> Choice {
+    use rand::Rng as _;
+    if q.len() <= 1 {
+        return Choice {
+            action: 0,
+            explored: false,
+        };
+    }
+    if rng.gen::<f64>() < eps {
+        Choice {
+            action: rng.gen_range(0..q.len()),
+            explored: true,
+        }
+    } else {
+        Choice {
+            action: argmax_random_ties(q, rng),
+            explored: false,
+        }
+    }
+}
+
 /// Index of the largest value, the first on ties; NaN values are never chosen.
 pub fn argmax_first(values: &[f64]) -> usize {
     let mut best = 0;
@@ -183,5 +229,82 @@ mod tests {
         assert_eq!(argmax_first(&[1.0, 3.0, 3.0]), 1);
         assert_eq!(argmax_first(&[f64::NAN, -1.0]), 1);
         assert_eq!(argmax_first(&[-2.0]), 0);
+    }
+
+    /// The helper's draws, replayed by hand: one uniform per decision, one more
+    /// when it explores (q has no ties, so the argmax draws nothing).
+    fn replay(rng: &mut crate::seed::Rng, eps: f64, n: usize) -> usize {
+        use rand::Rng as _;
+        let mut explored = 0;
+        for _ in 0..n {
+            if rng.gen::<f64>() < eps {
+                rng.gen_range(0..3usize);
+                explored += 1;
+            }
+        }
+        explored
+    }
+
+    #[test]
+    fn epsilon_greedy_draws_once_per_decision_whatever_epsilon() {
+        use crate::seed::rng_from_seed;
+        use rand::Rng as _;
+        let q = [0.1, 0.5, -0.3];
+        let n = 1000;
+        for eps in [0.0, 1e-300, 0.5] {
+            let mut rng = rng_from_seed(7);
+            let mut reference = rng_from_seed(7);
+            let mut explored = 0;
+            for _ in 0..n {
+                let c = epsilon_greedy(&q, eps, &mut rng);
+                if c.explored {
+                    explored += 1;
+                } else {
+                    assert_eq!(c.action, 1, "eps {eps}: a greedy choice is the argmax");
+                }
+            }
+            assert_eq!(replay(&mut reference, eps, n), explored, "eps {eps}");
+            assert_eq!(rng.get_word_pos(), reference.get_word_pos(), "eps {eps}");
+            assert_eq!(rng.gen::<u64>(), reference.gen::<u64>(), "eps {eps}");
+            if eps == 0.5 {
+                assert!((400..600).contains(&explored), "{explored} explorations");
+            } else {
+                assert_eq!(explored, 0);
+            }
+        }
+        // ε = 0 and a tiny ε leave the stream in the same place: the draw is there
+        // at ε = 0 too (n decisions, n uniforms).
+        let (mut a, mut b, mut c) = (rng_from_seed(3), rng_from_seed(3), rng_from_seed(3));
+        for _ in 0..n {
+            assert_eq!(epsilon_greedy(&q, 0.0, &mut a).action, 1);
+            assert_eq!(epsilon_greedy(&q, 1e-300, &mut b).action, 1);
+            c.gen::<f64>();
+        }
+        assert_eq!(a.get_word_pos(), c.get_word_pos());
+        assert_eq!(b.get_word_pos(), c.get_word_pos());
+    }
+
+    #[test]
+    fn epsilon_greedy_with_one_action_draws_nothing() {
+        let mut rng = crate::seed::rng_from_seed(5);
+        let before = rng.get_word_pos();
+        for eps in [0.0, 0.5, 1.0] {
+            let c = epsilon_greedy(&[2.0], eps, &mut rng);
+            assert_eq!((c.action, c.explored), (0, false));
+        }
+        assert_eq!(rng.get_word_pos(), before);
+    }
+
+    #[test]
+    fn epsilon_greedy_at_zero_breaks_ties_at_random() {
+        let mut rng = crate::seed::rng_from_seed(11);
+        let mut seen = [0usize; 3];
+        for _ in 0..300 {
+            let c = epsilon_greedy(&[1.0, 0.0, 1.0], 0.0, &mut rng);
+            assert!(!c.explored);
+            seen[c.action] += 1;
+        }
+        assert_eq!(seen[1], 0);
+        assert!(seen[0] > 100 && seen[2] > 100, "{seen:?}");
     }
 }

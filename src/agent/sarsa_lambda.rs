@@ -34,7 +34,6 @@ use crate::features::{TileCoding, TileCodingParams};
 use crate::params::{check_range, ParamError};
 use crate::schedule::Geometric;
 use crate::seed::{rng_from_seed, Rng};
-use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
 /// Parameters of Sarsa(λ) (serde; validated by [`SarsaLambdaParams::check`]). The
@@ -284,12 +283,11 @@ impl SarsaLambdaAgent {
             return Err(self.non_finite("Q"));
         }
         let eps = self.epsilon.at(self.total_steps);
-        if eps > 0.0 && self.rng.gen::<f64>() < eps {
-            return Ok(self.rng.gen_range(0..self.num_actions));
+        let choice = crate::agent::epsilon_greedy(&self.q, eps, &mut self.rng);
+        if !choice.explored {
+            self.max_abs_q = self.max_abs_q.max(self.q[choice.action].abs());
         }
-        let a = crate::agent::argmax_random_ties(&self.q, &mut self.rng);
-        self.max_abs_q = self.max_abs_q.max(self.q[a].abs());
-        Ok(a)
+        Ok(choice.action)
     }
 }
 

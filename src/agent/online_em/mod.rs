@@ -25,7 +25,6 @@ pub use crate::cluster::readout::{
 use crate::env::Bounds;
 use crate::params::ParamError;
 use crate::seed::{rng_from_seed, Rng};
-use rand::Rng as _;
 use std::time::Instant;
 /// One cluster as the plots read it.
 #[derive(Debug, Clone, PartialEq)]
@@ -259,17 +258,15 @@ impl OnlineEmAgent {
             return Err(self.non_finite("Q"));
         }
         let eps = self.p.epsilon.at(self.total_steps);
-        let a = if self.num_actions > 1 && self.rng.gen::<f64>() < eps {
-            self.rng.gen_range(0..self.num_actions)
-        } else {
-            let chosen = crate::agent::argmax_random_ties(&q, &mut self.rng);
-            self.max_abs_q = self.max_abs_q.max(q[chosen].abs());
+        let choice = crate::agent::epsilon_greedy(&q, eps, &mut self.rng);
+        let a = choice.action;
+        if !choice.explored {
+            self.max_abs_q = self.max_abs_q.max(q[a].abs());
             self.episode_choices += 1;
-            if optimistic && self.known[chosen] < self.p.readout.known_count {
+            if optimistic && self.known[a] < self.p.readout.known_count {
                 self.episode_unknown += 1;
             }
-            chosen
-        };
+        }
         self.q = q;
         Ok(a)
     }
@@ -412,6 +409,7 @@ impl Agent for OnlineEmAgent {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::Rng as _;
 
     fn unit_box() -> Bounds {
         Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0])

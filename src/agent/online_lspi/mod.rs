@@ -363,12 +363,11 @@ impl OnlineLspiAgent {
         let kernels = if use_cur { &self.cur } else { &self.nxt };
         Self::fill_q(&self.theta, kernels, self.block, &mut self.q);
         let eps = self.epsilon.at(self.total_steps);
-        if eps > 0.0 && self.rng.gen::<f64>() < eps {
-            return self.rng.gen_range(0..self.num_actions);
+        let choice = crate::agent::epsilon_greedy(&self.q, eps, &mut self.rng);
+        if !choice.explored {
+            self.max_abs_q = self.max_abs_q.max(self.q[choice.action].abs());
         }
-        let a = crate::agent::argmax_random_ties(&self.q, &mut self.rng);
-        self.max_abs_q = self.max_abs_q.max(self.q[a].abs());
-        a
+        choice.action
     }
 
     /// Adds one transition to `M`, `z` and the Woodbury state (u = φ(s,a), v = u − γ φ').
