@@ -2,7 +2,7 @@
 //! clusters, H and R̄ from the model, ΦᵀHΦ formed densely, faer LU) of the same
 //! system, at every step: relative difference ≤ 1e-8.
 
-use emrl::cluster::evaluation::{dense_reference, dense_system, EvalConfig};
+use emrl::cluster::evaluation::{dense_reference, dense_system, EvalConfig, EvalParams};
 use emrl::cluster::learner::ClusterLearner;
 use emrl::cluster::mixture::{MixtureParams, Search, UpdateMode};
 use emrl::seed::rng_from_seed;
@@ -130,10 +130,12 @@ fn incremental_matches_dense_on_a_synthetic_stream() {
 #[test]
 fn residual_check_interval_keeps_the_agreement() {
     for check_every in [1, 16] {
-        let eval = EvalConfig {
+        let eval = EvalParams {
             check_every,
-            ..EvalConfig::default()
-        };
+            ..EvalParams::default()
+        }
+        .check()
+        .unwrap();
         let (_, worst, _) = run_synthetic_with(UpdateMode::Winner, 0.99, 14, 1200, eval);
         assert!(worst <= 1e-8, "check_every {check_every}: {worst:e}");
     }

@@ -2,7 +2,7 @@
 //! Eq. 21's solution through Eq. 24 against dynamic programming on a small
 //! known semi-MDP built directly as clusters.
 
-use emrl::cluster::evaluation::{EvalConfig, Solver};
+use emrl::cluster::evaluation::{EvalParams, Solver};
 use emrl::cluster::learner::ClusterLearner;
 use emrl::cluster::mixture::{MixtureParams, Search, UpdateMode};
 use emrl::cluster::model::{ClusterModel, Next, TERMINAL};
@@ -96,11 +96,13 @@ fn eq21_solution_equals_dynamic_programming() {
     .check()
     .unwrap();
     for solver in [Solver::Dense, Solver::Incremental] {
-        let eval = EvalConfig {
+        let eval = EvalParams {
             beta: 1e-13,
             solver,
-            ..EvalConfig::default()
-        };
+            ..EvalParams::default()
+        }
+        .check()
+        .unwrap();
         let mut l = ClusterLearner::new(mix.clone(), gamma, false, eval, 1);
         // (states, rewards after each state); every episode terminates
         let (a, b, c) = (0.0, 10.0, 20.0);

@@ -35,12 +35,12 @@ impl ClusterLearner {
         ClusterLearner {
             mixture: Mixture::new(mix),
             model: ClusterModel::new(gamma, every_step),
-            values: (eval.solver == Solver::Values).then(|| {
+            values: (eval.solver() == Solver::Values).then(|| {
                 ClusterValues::new(
-                    eval.tolerance,
-                    eval.max_backups,
-                    eval.check_every,
-                    eval.bonus,
+                    eval.tolerance(),
+                    eval.max_backups(),
+                    eval.check_every(),
+                    eval.bonus(),
                 )
             }),
             eval: Evaluation::new(eval),

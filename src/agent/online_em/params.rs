@@ -2,7 +2,7 @@
 //! "paper") and their checked form [`CheckedOnlineEm`], validated once by
 //! [`OnlineEmParams::check`] so that an invalid configuration cannot start running.
 
-use crate::cluster::evaluation::{EvalConfig, Solver};
+use crate::cluster::evaluation::{EvalConfig, EvalParams, Solver};
 use crate::cluster::mixture::{MixtureConfig, MixtureParams, Search, UpdateMode};
 use crate::cluster::readout::{Readout, ReadoutConfig, MAX_READOUT_ACTIONS};
 use crate::env::Bounds;
@@ -358,21 +358,25 @@ impl OnlineEmParams {
             search: self.search,
         }
         .check()?;
+        // Every field was checked above under its own name (`value_tolerance` for
+        // the values solver's tolerance), so this check cannot fail.
+        let eval = EvalParams {
+            beta,
+            solver: self.solver,
+            refactor_every,
+            tolerance: if self.solver == Solver::Values {
+                value_tolerance
+            } else {
+                tolerance
+            },
+            check_every,
+            max_backups,
+            bonus: self.bonus,
+        }
+        .check()?;
         Ok(CheckedOnlineEm {
             mixture,
-            eval: EvalConfig {
-                beta,
-                solver: self.solver,
-                refactor_every,
-                tolerance: if self.solver == Solver::Values {
-                    value_tolerance
-                } else {
-                    tolerance
-                },
-                check_every,
-                max_backups,
-                bonus: self.bonus,
-            },
+            eval,
             lambda,
             epsilon,
             gamma,

@@ -58,6 +58,7 @@ use kernels::{cross, invert_small, rows_axpy, simd_available, Fused, Madd, Plain
 
 use super::mixture::Mixture;
 use super::model::ClusterModel;
+use crate::params::{check_at_least, check_non_negative, check_positive, ParamError};
 use faer::linalg::solvers::{DenseSolveCore, Solve};
 use faer::{Accum, Mat, Par};
 
@@ -74,15 +75,17 @@ pub enum Solver {
     Values,
 }
 
-/// Checked configuration of the evaluation.
+/// The parameters of the evaluation as given (unchecked); [`EvalParams::check`]
+/// turns them into an [`EvalConfig`]. The defaults are the agent's.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EvalConfig {
+pub struct EvalParams {
     /// Ridge β relative to the mean absolute diagonal of ΦᵀHΦ (default 1e-6).
     pub beta: f64,
     pub solver: Solver,
     /// Incremental solves between forced dense refactorisations.
     pub refactor_every: usize,
-    /// Normwise backward error `‖b−Aw‖/(‖A‖_F‖w‖+‖b‖)` above which a solve is refined.
+    /// Normwise backward error `‖b−Aw‖/(‖A‖_F‖w‖+‖b‖)` above which a solve is refined
+    /// (`values`: the tolerance of the sweeps, relative to `max |R̄|`).
     pub tolerance: f64,
     /// At most this many incremental solves between residual checks against the
     /// true system (every solve is checked while solves need refining).
@@ -93,9 +96,9 @@ pub struct EvalConfig {
     pub bonus: f64,
 }
 
-impl Default for EvalConfig {
+impl Default for EvalParams {
     fn default() -> Self {
-        EvalConfig {
+        EvalParams {
             beta: 1e-6,
             solver: Solver::Incremental,
             refactor_every: 2000,
@@ -104,6 +107,71 @@ impl Default for EvalConfig {
             max_backups: 100_000,
             bonus: 0.0,
         }
+    }
+}
+
+impl EvalParams {
+    /// Validates each field: `beta` and `tolerance` finite and > 0, `refactor_every`,
+    /// `check_every` and `max_backups` at least 1, `bonus` finite and ≥ 0. The error
+    /// names the field as `OnlineEmParams` does.
+    pub fn check(self) -> Result<EvalConfig, ParamError> {
+        check_positive("beta", self.beta)?;
+        check_positive("tolerance", self.tolerance)?;
+        check_at_least("refactor_every", self.refactor_every, 1)?;
+        check_at_least("check_every", self.check_every, 1)?;
+        check_at_least("max_backups", self.max_backups, 1)?;
+        check_non_negative("bonus", self.bonus)?;
+        Ok(EvalConfig(self))
+    }
+}
+
+/// Checked configuration of the evaluation (built by [`EvalParams::check`]; the
+/// default is [`EvalParams::default`], checked).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalConfig(EvalParams);
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig(EvalParams::default())
+    }
+}
+
+impl EvalConfig {
+    /// The parameters as checked.
+    pub fn params(&self) -> &EvalParams {
+        &self.0
+    }
+    /// The same configuration with another solver (every solver is valid).
+    pub fn with_solver(mut self, solver: Solver) -> Self {
+        self.0.solver = solver;
+        self
+    }
+    /// Ridge β relative to the mean absolute diagonal of ΦᵀHΦ.
+    pub fn beta(&self) -> f64 {
+        self.0.beta
+    }
+    pub fn solver(&self) -> Solver {
+        self.0.solver
+    }
+    /// Incremental solves between forced dense refactorisations.
+    pub fn refactor_every(&self) -> usize {
+        self.0.refactor_every
+    }
+    /// Backward error above which a solve is refined (`values`: the sweeps' tolerance).
+    pub fn tolerance(&self) -> f64 {
+        self.0.tolerance
+    }
+    /// At most this many incremental solves between residual checks.
+    pub fn check_every(&self) -> usize {
+        self.0.check_every
+    }
+    /// `values` only: backups per solve at most.
+    pub fn max_backups(&self) -> usize {
+        self.0.max_backups
+    }
+    /// `values` only: the exploration bonus b.
+    pub fn bonus(&self) -> f64 {
+        self.0.bonus
     }
 }
 
@@ -258,7 +326,7 @@ impl Evaluation {
             q: Vec::new(),
             b: Vec::new(),
             diag_a: Vec::new(),
-            beta_in_use: cfg.beta,
+            beta_in_use: cfg.beta(),
             scale_in_use: 1.0,
             anorm: 1.0,
             ucol: Vec::new(),
@@ -305,8 +373,8 @@ impl Evaluation {
     }
     /// Switches the solver (the next solve refactorises densely).
     pub fn set_solver(&mut self, solver: Solver) {
-        if solver != self.cfg.solver {
-            self.cfg.solver = solver;
+        if solver != self.cfg.solver() {
+            self.cfg = self.cfg.with_solver(solver);
             self.need_refactor = true;
         }
     }
@@ -437,7 +505,7 @@ impl Evaluation {
     }
 
     fn pairs_enabled(&self) -> bool {
-        self.cfg.solver == Solver::Incremental && !self.need_refactor
+        self.cfg.solver() == Solver::Incremental && !self.need_refactor
     }
 
     /// Appends a Woodbury pair from the scratch buffers `u`, `v` (length k).
@@ -677,5 +745,35 @@ impl Evaluation {
     simd_dispatch! {
         /// Recomputes the weights of Eq. 24 for the current Φ, H and R̄.
         solve / solve_fma => solve_impl() -> Result<(), NonFiniteWeights>
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn eval_params_check_names_the_bad_field() {
+        assert_eq!(
+            EvalParams::default().check().unwrap(),
+            EvalConfig::default()
+        );
+        let d = EvalParams::default;
+        let bad: [(fn(&mut EvalParams), &str); 6] = [
+            (|p| p.beta = 0.0, "beta"),
+            (|p| p.tolerance = f64::NAN, "tolerance"),
+            (|p| p.refactor_every = 0, "refactor_every"),
+            (|p| p.check_every = 0, "check_every"),
+            (|p| p.max_backups = 0, "max_backups"),
+            (|p| p.bonus = -1.0, "bonus"),
+        ];
+        for (spoil, field) in bad {
+            let mut p = d();
+            spoil(&mut p);
+            assert_eq!(p.check().unwrap_err().field, field);
+        }
+        let c = EvalConfig::default().with_solver(Solver::Dense);
+        assert_eq!(c.solver(), Solver::Dense);
+        assert_eq!(c.params().beta, EvalParams::default().beta);
     }
 }

@@ -10,10 +10,10 @@ impl Evaluation {
             return Ok(());
         }
         self.stats.solves += 1;
-        let forced = self.cfg.solver == Solver::Dense
+        let forced = self.cfg.solver() == Solver::Dense
             || self.need_refactor
             || self.k <= SMALL_K
-            || self.since_refactor >= self.cfg.refactor_every;
+            || self.since_refactor >= self.cfg.refactor_every();
         if forced || !self.incremental::<M>() {
             if !forced {
                 self.stats.rejected += 1;
@@ -157,7 +157,7 @@ impl Evaluation {
             self.force_check = false;
             let mut bwd = self.residual::<M>();
             let mut sweeps = 0;
-            while bwd > self.cfg.tolerance && sweeps < MAX_REFINE {
+            while bwd > self.cfg.tolerance() && sweeps < MAX_REFINE {
                 self.refine::<M>();
                 bwd = self.residual::<M>();
                 sweeps += 1;
@@ -166,7 +166,7 @@ impl Evaluation {
             // Checks grow sparser (up to `check_every`) while the Woodbury solves
             // meet the tolerance unrefined, and return to every solve when they do not.
             self.check_interval = if sweeps == 0 {
-                (2 * self.check_interval).min(self.cfg.check_every)
+                (2 * self.check_interval).min(self.cfg.check_every())
             } else {
                 1
             };
@@ -452,7 +452,7 @@ impl Evaluation {
             scale = 1.0;
         }
         self.scale_in_use = scale;
-        self.beta_in_use = self.cfg.beta * scale;
+        self.beta_in_use = self.cfg.beta() * scale;
         for i in 0..k {
             a[(i, i)] += self.beta_in_use;
             self.diag_a[i] = a[(i, i)];
@@ -467,7 +467,7 @@ impl Evaluation {
                 .fold(f64::INFINITY, f64::min)
                 <= 10.0 * self.beta_in_use
         };
-        if self.cfg.solver == Solver::Incremental {
+        if self.cfg.solver() == Solver::Incremental {
             let inv = lu.inverse();
             for i in 0..k {
                 for j in 0..k {
@@ -482,8 +482,8 @@ impl Evaluation {
         }
         let mut bwd = self.residual::<Plain>();
         let mut sweeps = 0;
-        while self.cfg.solver == Solver::Incremental
-            && bwd > self.cfg.tolerance
+        while self.cfg.solver() == Solver::Incremental
+            && bwd > self.cfg.tolerance()
             && sweeps < 1
             && bwd.is_finite()
         {
