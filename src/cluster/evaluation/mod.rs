@@ -127,14 +127,8 @@ impl EvalParams {
 
 /// Checked configuration of the evaluation (built by [`EvalParams::check`]; the
 /// default is [`EvalParams::default`], checked).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct EvalConfig(EvalParams);
-
-impl Default for EvalConfig {
-    fn default() -> Self {
-        EvalConfig(EvalParams::default())
-    }
-}
 
 impl EvalConfig {
     /// The parameters as checked.
@@ -759,7 +753,8 @@ mod tests {
             EvalConfig::default()
         );
         let d = EvalParams::default;
-        let bad: [(fn(&mut EvalParams), &str); 6] = [
+        type Spoil = fn(&mut EvalParams);
+        let bad: [(Spoil, &str); 6] = [
             (|p| p.beta = 0.0, "beta"),
             (|p| p.tolerance = f64::NAN, "tolerance"),
             (|p| p.refactor_every = 0, "refactor_every"),
