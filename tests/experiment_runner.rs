@@ -253,7 +253,14 @@ fn results_do_not_depend_on_jobs_and_files_are_complete() {
     );
 
     // Plots from the files.
-    let written = emrl::plot::plot_results(&d1.path().join("walk")).unwrap();
+    #[cfg(all(feature = "cli", feature = "png"))]
+    check_plots(&d1.path().join("walk"));
+}
+
+/// The plots of an experiment's folder are written and valid (PNG and SVG).
+#[cfg(all(feature = "cli", feature = "png"))]
+fn check_plots(dir: &std::path::Path) {
+    let written = emrl::plot::plot_results(dir).unwrap();
     if let Ok(k) = std::env::var("EMRL_KEEP_PLOTS") {
         for p in &written {
             std::fs::copy(p, std::path::Path::new(&k).join(p.file_name().unwrap())).unwrap();

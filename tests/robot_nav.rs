@@ -31,6 +31,7 @@ fn write_pgm(path: &Path, w: usize, h: usize, value: impl Fn(usize, usize) -> u8
     std::fs::write(path, bytes).unwrap();
 }
 
+#[cfg(feature = "png")]
 fn write_png(path: &Path, w: usize, h: usize, value: impl Fn(usize, usize) -> u8) {
     let mut img = image::GrayImage::new(w as u32, h as u32);
     for row in 0..h {
@@ -154,6 +155,7 @@ fn shipped_map_files_match_the_built_in_ones() {
 
 /// A user map, 30 × 20 cells, origin (−1.5, 2): an obstacle at the image's top-left
 /// pixel, an unknown pixel, a free rest, a black bottom row.
+#[cfg(feature = "png")]
 fn user_value(ix: usize, iy: usize) -> u8 {
     match (ix, iy) {
         (0, 19) => 0,   // image row 0, column 0: the map's top-left cell
@@ -164,6 +166,7 @@ fn user_value(ix: usize, iy: usize) -> u8 {
 }
 
 #[test]
+#[cfg(feature = "png")]
 fn user_maps_load_from_pgm_and_png_with_negate_0_and_1() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::create_dir(dir.path().join("img")).unwrap();
@@ -229,6 +232,7 @@ fn user_maps_load_from_pgm_and_png_with_negate_0_and_1() {
 }
 
 #[test]
+#[cfg(feature = "png")]
 fn raw_and_scale_modes_follow_ros() {
     let dir = tempfile::tempdir().unwrap();
     // raw: the grey value is the occupancy in percent; > 100 is unknown.

@@ -6,6 +6,7 @@ use emrl::agent::saved::{SavedAgent, SavedError, TrainingInfo};
 use emrl::agent::Agent;
 use emrl::env::{DomainSpec, Environment, TimeLimit, UniformPolicy};
 use emrl::experiment::build_agent;
+#[cfg(all(feature = "cli", feature = "png"))]
 use std::process::Command;
 
 fn table(text: &str) -> toml::Table {
@@ -441,6 +442,7 @@ fn unsaveable_agents_are_refused() {
     );
 }
 
+#[cfg(all(feature = "cli", feature = "png"))]
 fn emrl(dir: &std::path::Path, args: &[&str]) -> (bool, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_emrl"))
         .current_dir(dir)
@@ -454,6 +456,7 @@ fn emrl(dir: &std::path::Path, args: &[&str]) -> (bool, String, String) {
     )
 }
 
+#[cfg(all(feature = "cli", feature = "png"))]
 fn check_images(stem: &std::path::Path) {
     let png = std::fs::read(stem.with_extension("png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
@@ -465,6 +468,7 @@ fn check_images(stem: &std::path::Path) {
 }
 
 #[test]
+#[cfg(all(feature = "cli", feature = "png"))]
 fn cli_train_evaluate_policy_map_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

@@ -1001,12 +1001,7 @@ pub fn random_image(rng: &mut Rng) -> Vec<u8> {
                     }
                 })
                 .collect();
-            let mut out = Vec::new();
-            use image::ImageEncoder;
-            image::codecs::png::PngEncoder::new(&mut out)
-                .write_image(&data, w, h, ct)
-                .expect("encoding a PNG");
-            out
+            png_bytes(&data, w, h, ct)
         }
     };
     // Corrupt a few bytes sometimes.
@@ -1021,6 +1016,27 @@ pub fn random_image(rng: &mut Rng) -> Vec<u8> {
         bytes.truncate(cut);
     }
     bytes
+}
+
+/// `data` encoded as a PNG.
+#[cfg(feature = "png")]
+fn png_bytes(data: &[u8], w: u32, h: u32, ct: image::ExtendedColorType) -> Vec<u8> {
+    let mut out = Vec::new();
+    use image::ImageEncoder;
+    image::codecs::png::PngEncoder::new(&mut out)
+        .write_image(data, w, h, ct)
+        .expect("encoding a PNG");
+    out
+}
+
+/// Without the `png` feature there is no encoder: the PNG signature and the raw
+/// pixels (an undecodable PNG, which the map loader must refuse without panicking).
+/// The random draws are the same as with the feature.
+#[cfg(not(feature = "png"))]
+fn png_bytes(data: &[u8], _w: u32, _h: u32, _ct: image::ExtendedColorType) -> Vec<u8> {
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    out.extend_from_slice(data);
+    out
 }
 
 pub fn env_name(rng: &mut Rng) -> String {
