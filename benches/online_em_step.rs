@@ -182,7 +182,11 @@ fn bench(c: &mut Criterion) {
                 pos,
             };
             let before = *agent.learner().eval().stats();
-            let vbefore = agent.learner().values().map(|v| *v.stats()).unwrap_or_default();
+            let vbefore = agent
+                .learner()
+                .values()
+                .map(|v| *v.stats())
+                .unwrap_or_default();
             let mut steps = 0u64;
             group.bench_function(BenchmarkId::new(name, format!("k{k}_a{actions}")), |b| {
                 b.iter_custom(|iters| {
@@ -363,7 +367,11 @@ fn bench_synthetic(c: &mut Criterion) {
                 pos,
             };
             let mut steps = 0u64;
-            let vbefore = agent.learner().values().map(|v| *v.stats()).unwrap_or_default();
+            let vbefore = agent
+                .learner()
+                .values()
+                .map(|v| *v.stats())
+                .unwrap_or_default();
             group.bench_function(id, |b| {
                 b.iter_custom(|iters| {
                     let dt = cpu_timed(iters, || replay.step(&mut agent));

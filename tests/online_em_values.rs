@@ -162,7 +162,10 @@ fn factored_values_agree_with_a_dense_solve_at_every_step() {
             check_against_dense(&mut env, &p, steps)
         };
         assert!(k > 30, "{domain}: {k} clusters");
-        assert!(worst <= 1e-10, "{domain}: worst relative difference {worst:e}");
+        assert!(
+            worst <= 1e-10,
+            "{domain}: worst relative difference {worst:e}"
+        );
     }
     // the direct solve leaves nothing above τ: (almost) no backups, and H was
     // refactorised as rows changed

@@ -288,4 +288,3 @@ mod tests {
         assert!((m.p(0, 1) - 1.0).abs() < 1e-15);
     }
 }
-

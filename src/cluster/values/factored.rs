@@ -302,7 +302,10 @@ mod tests {
         // [[0, 2], [1, 1]] x = [2, 3] → x = [2, 1] (needs the pivot swap)
         let mut a = vec![0.0, 2.0, 2.0, 1.0, 1.0, 3.0];
         assert!(gauss_solve(&mut a, 2));
-        assert!((a[2] - 2.0).abs() < 1e-15 && (a[5] - 1.0).abs() < 1e-15, "{a:?}");
+        assert!(
+            (a[2] - 2.0).abs() < 1e-15 && (a[5] - 1.0).abs() < 1e-15,
+            "{a:?}"
+        );
         let mut singular = vec![1.0, 2.0, 1.0, 2.0, 4.0, 2.0];
         assert!(!gauss_solve(&mut singular, 2));
     }

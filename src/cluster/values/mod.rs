@@ -452,7 +452,12 @@ mod tests {
             for j in 0..3 {
                 assert!((cv.values()[j] - want[j]).abs() < 1e-13);
             }
-            assert_eq!(cv.stats().backups, 0, "max_updates {max_updates}: {:?}", cv.stats());
+            assert_eq!(
+                cv.stats().backups,
+                0,
+                "max_updates {max_updates}: {:?}",
+                cv.stats()
+            );
             assert!(cv.stats().factorisations >= 1);
         }
     }
