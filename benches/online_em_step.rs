@@ -3,7 +3,8 @@
 //! for the incremental solve of Eq. 24 (exact, every step), for a dense
 //! re-solve at every step, and for the values solver of Eq. 21 (`solver =
 //! "values"`: the default, with the optimistic readout and the bonus, and
-//! without the bonus), so that the ratios are measured in one run.
+//! without the bonus; `values-factored` is the default with `value_method =
+//! "factored"` from the same warmed state), so that the ratios are measured in one run.
 //!
 //! The stream (observations, rewards, ends) is recorded once from the uniformly
 //! random policy; the agent's own action choices are clustered but do not steer
@@ -14,8 +15,8 @@
 //! (`solver = "values"`, the optimistic readout) on a synthetic 2-D stream —
 //! episodes of a noisy walk towards a goal corner of the unit square, reward −1
 //! per step — with Σ₀ = floor = `(1/√k)²` and the cap `max_clusters = k`, for
-//! k = 100 … 10⁴, with the index (the default) and with the full scan (both from
-//! the same warmed state). Per step it reports the whole step (`synthetic_step`)
+//! k = 100 … 10⁴, with the index and with the full scan, and with the index and
+//! `value_method = "factored"` (all from the same warmed state). Per step it reports the whole step (`synthetic_step`)
 //! and its parts apart: the readout of Q(s, ·) at the stream's states
 //! (`synthetic_readout`) and the E-step with the winner and the creation test
 //! (`synthetic_estep`, `Mixture::assign` on a copy of the mixture); the rest of a
