@@ -3,7 +3,8 @@
 //! for the incremental solve of Eq. 24 (exact, every step), for a dense
 //! re-solve at every step, and for the values solver of Eq. 21 (`solver =
 //! "values"`: the default, with the optimistic readout and the bonus, and
-//! without the bonus), so that the ratios are measured in one run.
+//! without the bonus; `values-factored` is the default with `value_method =
+//! "factored"` from the same warmed state), so that the ratios are measured in one run.
 //!
 //! The stream (observations, rewards, ends) is recorded once from the uniformly
 //! random policy; the agent's own action choices are clustered but do not steer
@@ -14,8 +15,8 @@
 //! (`solver = "values"`, the optimistic readout) on a synthetic 2-D stream —
 //! episodes of a noisy walk towards a goal corner of the unit square, reward −1
 //! per step — with Σ₀ = floor = `(1/√k)²` and the cap `max_clusters = k`, for
-//! k = 100 … 10⁴, with the index (the default) and with the full scan (both from
-//! the same warmed state). Per step it reports the whole step (`synthetic_step`)
+//! k = 100 … 10⁴, with the index and with the full scan, and with the index and
+//! `value_method = "factored"` (all from the same warmed state). Per step it reports the whole step (`synthetic_step`)
 //! and its parts apart: the readout of Q(s, ·) at the stream's states
 //! (`synthetic_readout`) and the E-step with the winner and the creation test
 //! (`synthetic_estep`, `Mixture::assign` on a copy of the mixture); the rest of a
@@ -31,6 +32,7 @@ use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, PerDim};
 use emrl::agent::Agent;
 use emrl::cluster::evaluation::Solver;
 use emrl::cluster::mixture::Search;
+use emrl::cluster::values::ValueMethod;
 use emrl::env::puddle_world::{PuddleWorld, PuddleWorldParams};
 use emrl::env::Bounds;
 use emrl::env::Environment;
@@ -145,9 +147,20 @@ fn bench(c: &mut Criterion) {
             ..OnlineEmParams::default()
         };
         let (warm_values0, pos_values0) = warmed(&stream, k, actions, no_bonus);
-        for name in ["incremental", "dense", "values", "values-nobonus"] {
+        for name in [
+            "incremental",
+            "dense",
+            "values",
+            "values-factored",
+            "values-nobonus",
+        ] {
             let (mut agent, pos) = match name {
                 "values" => (warm_values.clone(), pos_values),
+                "values-factored" => {
+                    let mut a = warm_values.clone();
+                    a.set_value_method(ValueMethod::Factored);
+                    (a, pos_values)
+                }
                 "values-nobonus" => (warm_values0.clone(), pos_values0),
                 _ => (warm.clone(), pos),
             };
@@ -170,6 +183,11 @@ fn bench(c: &mut Criterion) {
                 pos,
             };
             let before = *agent.learner().eval().stats();
+            let vbefore = agent
+                .learner()
+                .values()
+                .map(|v| *v.stats())
+                .unwrap_or_default();
             let mut steps = 0u64;
             group.bench_function(BenchmarkId::new(name, format!("k{k}_a{actions}")), |b| {
                 b.iter_custom(|iters| {
@@ -188,10 +206,13 @@ fn bench(c: &mut Criterion) {
                 })
             });
             if let Some(v) = agent.learner().values() {
+                let (a, b) = (v.stats(), vbefore);
                 eprintln!(
-                    "  [{name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve in all, {} capped",
-                    v.stats().backups as f64 / v.stats().solves.max(1) as f64,
-                    v.stats().capped
+                    "  [{name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve, {} capped, {} factorisations ({} failed)",
+                    (a.backups - b.backups) as f64 / (a.solves - b.solves).max(1) as f64,
+                    a.capped - b.capped,
+                    a.factorisations - b.factorisations,
+                    a.failed_factorisations - b.failed_factorisations
                 );
                 continue;
             }
@@ -287,14 +308,20 @@ fn bench_synthetic(c: &mut Criterion) {
     for &k in &ks {
         let stream = synthetic(k, 100 * k + 100_000);
         let (warm, pos) = synthetic_warmed(&stream, k, actions);
-        for search in [Search::Index, Search::FullScan] {
-            let name = match search {
-                Search::Index => "index",
-                Search::FullScan => "full-scan",
+        for (search, method) in [
+            (Search::Index, ValueMethod::Sweep),
+            (Search::FullScan, ValueMethod::Sweep),
+            (Search::Index, ValueMethod::Factored),
+        ] {
+            let name = match (search, method) {
+                (Search::Index, ValueMethod::Sweep) => "index",
+                (Search::FullScan, _) => "full-scan",
+                _ => "index-factored",
             };
             let id = BenchmarkId::new(name, format!("k{k}_a{actions}"));
             let mut agent = warm.clone();
             agent.set_search(search);
+            agent.set_value_method(method);
             // readout: Q(s, ·) at the stream's next states (no learning)
             let mut group = c.benchmark_group("synthetic_readout");
             group
@@ -341,6 +368,11 @@ fn bench_synthetic(c: &mut Criterion) {
                 pos,
             };
             let mut steps = 0u64;
+            let vbefore = agent
+                .learner()
+                .values()
+                .map(|v| *v.stats())
+                .unwrap_or_default();
             group.bench_function(id, |b| {
                 b.iter_custom(|iters| {
                     let dt = cpu_timed(iters, || replay.step(&mut agent));
@@ -351,10 +383,13 @@ fn bench_synthetic(c: &mut Criterion) {
             });
             group.finish();
             if let Some(v) = agent.learner().values() {
+                let (a, b) = (v.stats(), vbefore);
                 eprintln!(
-                    "  [synthetic {name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve in all, {} capped",
-                    v.stats().backups as f64 / v.stats().solves.max(1) as f64,
-                    v.stats().capped
+                    "  [synthetic {name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve, {} capped, {} factorisations ({} failed)",
+                    (a.backups - b.backups) as f64 / (a.solves - b.solves).max(1) as f64,
+                    a.capped - b.capped,
+                    a.factorisations - b.factorisations,
+                    a.failed_factorisations - b.failed_factorisations
                 );
             }
         }
