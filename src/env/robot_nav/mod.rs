@@ -19,12 +19,14 @@
 //! * Start: uniform over the positions where the disc fits (no obstacle cell or
 //!   map edge within the radius) outside the target: a uniform free cell, a
 //!   uniform point in it, rejected until valid.
-//! * Maps: [`map`] (ROS map_server format); `s1` and `s2` are built in.
+//! * Maps: [`map`] (ROS map_server format; PGM images read by [`pgm`], PNG with
+//!   the `png` feature); `s1` and `s2` are built in.
 //!
 //! Each environment owns its ChaCha8 stream ([`crate::seed::Rng`]).
 
 pub mod collision;
 pub mod map;
+pub mod pgm;
 
 use std::f64::consts::FRAC_1_SQRT_2;
 use std::path::Path;
