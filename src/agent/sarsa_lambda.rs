@@ -94,15 +94,45 @@ impl Default for SarsaLambdaParams {
 }
 
 /// Validated parameters for one environment (the tile coding built).
+///
+/// Built only by [`SarsaLambdaParams::check`]; the fields are read through the accessors.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CheckedSarsaLambda {
-    pub coding: TileCoding,
+    coding: TileCoding,
     /// `alpha / T`.
-    pub step: f64,
-    pub lambda: f64,
-    pub gamma: f64,
-    pub epsilon: Geometric,
-    pub trace_min: f64,
+    step: f64,
+    lambda: f64,
+    gamma: f64,
+    epsilon: Geometric,
+    trace_min: f64,
+}
+
+impl CheckedSarsaLambda {
+    /// The tile coding built for the environment.
+    pub fn coding(&self) -> &TileCoding {
+        &self.coding
+    }
+
+    /// Each weight's step, `alpha / tilings`.
+    pub fn step(&self) -> f64 {
+        self.step
+    }
+
+    pub fn lambda(&self) -> f64 {
+        self.lambda
+    }
+
+    pub fn gamma(&self) -> f64 {
+        self.gamma
+    }
+
+    pub fn epsilon(&self) -> Geometric {
+        self.epsilon
+    }
+
+    pub fn trace_min(&self) -> f64 {
+        self.trace_min
+    }
 }
 
 impl SarsaLambdaParams {
