@@ -442,7 +442,7 @@ impl SavedAgent {
                         format!("{k} numbers (one per cluster)"),
                     ));
                 }
-                match checked.readout().readout {
+                match checked.readout().readout() {
                     Readout::Kernel => SavedQ::Clusters {
                         mix: Box::new(mix),
                         w: c.weights.clone(),

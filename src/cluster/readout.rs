@@ -31,13 +31,42 @@ pub enum Readout {
 }
 
 /// How the readout turns cluster values into Q (checked).
+///
+/// Built by the online-EM parameters' check
+/// ([`OnlineEmParams::check`](crate::agent::online_em::OnlineEmParams::check));
+/// the fields are read through the accessors.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ReadoutConfig {
-    pub readout: Readout,
+    readout: Readout,
     /// `m` of the optimistic readout.
-    pub known_count: f64,
+    known_count: f64,
     /// `V_opt` of the optimistic readout.
-    pub optimistic_value: f64,
+    optimistic_value: f64,
+}
+
+impl ReadoutConfig {
+    /// The caller has checked `known_count > 0` and `optimistic_value` finite.
+    pub(crate) fn new(readout: Readout, known_count: f64, optimistic_value: f64) -> Self {
+        ReadoutConfig {
+            readout,
+            known_count,
+            optimistic_value,
+        }
+    }
+
+    pub fn readout(&self) -> Readout {
+        self.readout
+    }
+
+    /// `m` of the optimistic readout.
+    pub fn known_count(&self) -> f64 {
+        self.known_count
+    }
+
+    /// `V_opt` of the optimistic readout.
+    pub fn optimistic_value(&self) -> f64 {
+        self.optimistic_value
+    }
 }
 
 /// Eq. 25 over a mixture and weights: `out[a] = Σ_j exp(−½ (s−μ_j)ᵀΣ_j⁻¹(s−μ_j)) ρ_{j,a} w_j`

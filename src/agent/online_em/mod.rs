@@ -228,7 +228,7 @@ impl OnlineEmAgent {
 
     /// After the learner moved: refresh what the readout needs.
     fn refresh_readout(&mut self) {
-        if self.p.readout.readout != Readout::Kernel && self.learner.values().is_none() {
+        if self.p.readout.readout() != Readout::Kernel && self.learner.values().is_none() {
             self.learner.eval().cluster_values(&mut self.cluster_values);
         }
     }
@@ -250,7 +250,7 @@ impl OnlineEmAgent {
     fn choose(&mut self, s: &[f64]) -> Result<usize, AgentError> {
         let mut q = std::mem::take(&mut self.q);
         let mut known = std::mem::take(&mut self.known);
-        let optimistic = self.p.readout.readout == Readout::Optimistic;
+        let optimistic = self.p.readout.readout() == Readout::Optimistic;
         self.q_known_into(s, &mut q, optimistic.then_some(&mut known[..]));
         self.known = known;
         if q.iter().any(|x| !x.is_finite()) {
@@ -263,7 +263,7 @@ impl OnlineEmAgent {
         if !choice.explored {
             self.max_abs_q = self.max_abs_q.max(q[a].abs());
             self.episode_choices += 1;
-            if optimistic && self.known[a] < self.p.readout.known_count {
+            if optimistic && self.known[a] < self.p.readout.known_count() {
                 self.episode_unknown += 1;
             }
         }
@@ -380,7 +380,7 @@ impl Agent for OnlineEmAgent {
             total_steps: self.total_steps,
             value_p10: values.map(|v| v.0),
             value_p90: values.map(|v| v.1),
-            unknown_share: (self.p.readout.readout == Readout::Optimistic
+            unknown_share: (self.p.readout.readout() == Readout::Optimistic
                 && self.episode_choices > 0)
                 .then(|| self.episode_unknown as f64 / self.episode_choices as f64),
         }
@@ -399,7 +399,7 @@ impl Agent for OnlineEmAgent {
                 mixture: mix.state(),
                 departures: (0..k).map(|j| self.learner.model().n(j)).collect(),
                 weights,
-                cluster_values: (self.p.readout.readout != Readout::Kernel)
+                cluster_values: (self.p.readout.readout() != Readout::Kernel)
                     .then(|| self.values_for_readout().to_vec()),
             },
         ))

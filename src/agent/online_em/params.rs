@@ -382,11 +382,7 @@ impl OnlineEmParams {
             gamma,
             every_step: self.transitions == Transitions::EveryStep,
             solve_every,
-            readout: ReadoutConfig {
-                readout: self.readout,
-                known_count,
-                optimistic_value: self.optimistic_value,
-            },
+            readout: ReadoutConfig::new(self.readout, known_count, self.optimistic_value),
         })
     }
 }
