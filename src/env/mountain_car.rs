@@ -57,10 +57,23 @@ pub struct MountainCarParams {
 }
 
 /// Validated Mountain Car parameters.
+///
+/// Built only by [`MountainCarParams::check`]; the fields are read through the accessors.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MountainCarConfig {
-    pub variant: Variant,
-    pub time_limit: usize,
+    variant: Variant,
+    time_limit: usize,
+}
+
+impl MountainCarConfig {
+    pub fn variant(&self) -> Variant {
+        self.variant
+    }
+
+    /// Steps after which an episode is truncated (`>= 1`).
+    pub fn time_limit(&self) -> usize {
+        self.time_limit
+    }
 }
 
 impl MountainCarParams {
