@@ -510,3 +510,43 @@ fn messages_stay_on_one_line_for_names_with_newlines() {
     assert!(matches!(&e, MapError::UnknownKey { .. }), "{e:?}");
     assert_eq!(e.to_string().lines().count(), 1, "{e}");
 }
+
+#[test]
+fn pgm_errors_name_the_file_and_other_formats_name_the_feature() {
+    let d = Dir::new();
+    // A PGM sample above its maxval: the strict reader says where.
+    std::fs::write(d.0.path().join("over.pgm"), b"P5\n2 1\n100\n\x00\x65").unwrap();
+    let (_, e) = d.load("over", &with("image", "image: over.pgm"));
+    let msg = e.to_string();
+    assert!(
+        matches!(&e, MapError::Image { file, image, .. } if file.ends_with("over.yaml") && image == "over.pgm")
+            && msg.contains("row 0, column 1: found 101, allowed an integer in 0..=100"),
+        "{msg}"
+    );
+    // A PPM: decoded with the `png` feature, refused naming it without.
+    let mut ppm = b"P6\n40 30\n255\n".to_vec();
+    ppm.extend(std::iter::repeat_n(254u8, 40 * 30 * 3));
+    std::fs::write(d.0.path().join("colour.ppm"), ppm).unwrap();
+    let y = d.0.path().join("colour.yaml");
+    std::fs::write(&y, with("image", "image: colour.ppm")).unwrap();
+    let r = load_map(&y);
+    if cfg!(feature = "png") {
+        assert!(r.is_ok(), "{:?}", r.err());
+    } else {
+        let e = r.unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("map format PPM needs emrl's `png` feature"),
+            "{e}"
+        );
+    }
+    std::fs::write(d.0.path().join("pic.png"), b"\x89PNG\r\n\x1a\n\x00\x00").unwrap();
+    let (_, e) = d.load("pic", &with("image", "image: pic.png"));
+    assert!(matches!(&e, MapError::Image { .. }), "{e}");
+    assert_eq!(
+        e.to_string()
+            .contains("map format PNG needs emrl's `png` feature"),
+        !cfg!(feature = "png"),
+        "{e}"
+    );
+}

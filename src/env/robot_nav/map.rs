@@ -1,6 +1,8 @@
 //! Occupancy-grid maps in the format of the ROS map_server.
 //!
-//! A map is a YAML file naming an image (PGM or PNG, the path relative to the
+//! A map is a YAML file naming an image (a PGM, read by [`super::pgm`]; or, with
+//! the `png` feature, a PNG, PBM, PPM or PAM, decoded by the `image` crate —
+//! without it those are refused naming the feature; the path is relative to the
 //! YAML file) with `resolution` (m per pixel), `origin` `[x, y, yaw]` (the pose
 //! of the image's lower-left pixel), `occupied_thresh`, `free_thresh`, `negate`
 //! and optionally `mode` (`trinary`, the default, `scale` or `raw`). The pixel
