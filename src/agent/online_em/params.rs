@@ -413,11 +413,7 @@ impl OnlineEmParams {
             model_decay: self.model_decay,
             value_method: self.value_method,
             solve_every,
-            readout: ReadoutConfig {
-                readout: self.readout,
-                known_count,
-                optimistic_value: self.optimistic_value,
-            },
+            readout: ReadoutConfig::new(self.readout, known_count, self.optimistic_value),
         })
     }
 }
