@@ -18,12 +18,12 @@
 //!   `sarsa-lambda`);
 //! * [`schedule`] — ε and λ schedules;
 //! * [`experiment`] — experiment files, seeded parallel trials, results;
-//! * [`plot`] — learning curves and policy maps, read from results.
+//! * `plot` — learning curves and policy maps, read from results.
 //!
 //! Randomness is always explicit: see [`seed`]. Parameters are plain serde structs
 //! validated once into checked values: see [`params`].
 //!
-//! The command line, its progress bars and the plots ([`plot`]) come with the default
+//! The command line, its progress bars and the plots (`plot`) come with the default
 //! `cli` feature; `emrl = { version = "0.1", default-features = false }` builds the
 //! agents, the domains and the experiments alone.
 //!

@@ -8,7 +8,7 @@
 //! * [`report`] — `REPORT.md` over a set of finished experiments;
 //! * [`reproduce`] — `reproduce all`: every shipped experiment, the report after each.
 //!
-//! Plots read from results files: see [`crate::plot`].
+//! Plots read from results files: see `crate::plot` (feature `cli`).
 
 mod errors;
 pub mod files;

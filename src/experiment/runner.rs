@@ -95,7 +95,7 @@ pub struct RunOutcome {
 
 /// Runs an experiment and writes `episodes.csv`, `curve.csv`, `summary.json` (and
 /// policy grids) under `<out>/<id>/`. Plots are drawn from these files by
-/// [`crate::plot`]; the CLI does both.
+/// `crate::plot` (feature `cli`); the CLI does both.
 pub fn run_experiment(
     spec: &ExperimentSpec,
     setup: &Setup,

@@ -40,7 +40,7 @@
 //! a set keep falling from step to step, as value iteration's would. The residual
 //! in the diagnostics says so. γ < 1 (the control default, 0.99) has no such set.
 //!
-//! **`value_method = "factored"`** ([`factored`]) solves the same system directly
+//! **`value_method = "factored"`** (`src/cluster/values/factored.rs`) solves the same system directly
 //! instead: a sparse LU of an earlier H and the Woodbury identity for the rows that
 //! changed since; the residual is then checked exactly and whatever exceeds τ is
 //! swept away as above, so the bound holds the same way.
