@@ -364,13 +364,14 @@ mod tests {
     use super::*;
     use crate::cluster::model::Next;
 
-    /// A 3-cluster chain 0 → 1 → 2 → ⊥ with rewards −1 per step, one step per
-    /// segment: v = (−(1+γ+γ²), −(1+γ), −1).
-    #[test]
-    fn chain_values_match_the_closed_form() {
-        let gamma = 0.9;
+    /// Three episodes of the chain 0 → 1 → 2 → ⊥ (reward −1 per step, one step per
+    /// segment), solving after every departure and calling `check` on the result.
+    fn run_chain(
+        gamma: f64,
+        mut cv: ClusterValues,
+        mut check: impl FnMut(&ClusterValues, &ClusterModel),
+    ) -> ClusterValues {
         let mut m = ClusterModel::new(gamma, false);
-        let mut cv = ClusterValues::new(1e-12, 10_000, 4, 0.0);
         for _ in 0..3 {
             m.add_cluster();
             cv.grow();
@@ -385,8 +386,17 @@ mod tests {
                 assert_eq!(m.step(-1.0, next), Some(from));
                 cv.h_row_changed(from, &m);
                 assert!(cv.solve());
+                check(&cv, &m);
             }
         }
+        cv
+    }
+
+    /// The chain's values: v = (−(1+γ+γ²), −(1+γ), −1).
+    #[test]
+    fn chain_values_match_the_closed_form() {
+        let gamma = 0.9;
+        let cv = run_chain(gamma, ClusterValues::new(1e-12, 10_000, 4, 0.0), |_, _| {});
         let v = cv.values();
         let want = [-(1.0 + gamma + gamma * gamma), -(1.0 + gamma), -1.0];
         for j in 0..3 {
@@ -426,28 +436,13 @@ mod tests {
     fn factored_chain_values_match_the_closed_form() {
         let gamma = 0.9;
         for max_updates in [1, 2, 32] {
-            let mut m = ClusterModel::new(gamma, false);
-            let mut cv = ClusterValues::new(1e-12, 10_000, 4, 0.0).with_factored(max_updates);
-            for _ in 0..3 {
-                m.add_cluster();
-                cv.grow();
-            }
-            for _ in 0..3 {
-                m.begin_episode(0);
-                for (next, from) in [
-                    (Next::Cluster(1), 0),
-                    (Next::Cluster(2), 1),
-                    (Next::Terminal, 2),
-                ] {
-                    assert_eq!(m.step(-1.0, next), Some(from));
-                    cv.h_row_changed(from, &m);
-                    assert!(cv.solve());
-                    let dense = dense_values(&m);
-                    for (x, y) in cv.values().iter().zip(&dense) {
-                        assert!((x - y).abs() < 1e-13, "{:?} vs {dense:?}", cv.values());
-                    }
+            let cv = ClusterValues::new(1e-12, 10_000, 4, 0.0).with_factored(max_updates);
+            let cv = run_chain(gamma, cv, |cv, m| {
+                let dense = dense_values(m);
+                for (x, y) in cv.values().iter().zip(&dense) {
+                    assert!((x - y).abs() < 1e-13, "{:?} vs {dense:?}", cv.values());
                 }
-            }
+            });
             let want = [-(1.0 + gamma + gamma * gamma), -(1.0 + gamma), -1.0];
             for j in 0..3 {
                 assert!((cv.values()[j] - want[j]).abs() < 1e-13);
@@ -462,12 +457,9 @@ mod tests {
         }
     }
 
-    /// γ = 1 with a closed set that never ends: H is singular, the factorisation
-    /// fails and the solve falls back to sweeping, which stops at the cap.
-    #[test]
-    fn factored_falls_back_to_sweeping_on_a_singular_h() {
+    /// γ = 1 and two clusters that leave each other for ever (never ⊥): 10 solves.
+    fn run_closed_pair(mut cv: ClusterValues) -> ClusterValues {
         let mut m = ClusterModel::new(1.0, false);
-        let mut cv = ClusterValues::new(1e-10, 50, 4, 0.0).with_factored(4);
         for _ in 0..2 {
             m.add_cluster();
             cv.grow();
@@ -479,6 +471,14 @@ mod tests {
             cv.h_row_changed(from, &m);
             assert!(cv.solve());
         }
+        cv
+    }
+
+    /// γ = 1 with a closed set that never ends: H is singular, the factorisation
+    /// fails and the solve falls back to sweeping, which stops at the cap.
+    #[test]
+    fn factored_falls_back_to_sweeping_on_a_singular_h() {
+        let cv = run_closed_pair(ClusterValues::new(1e-10, 50, 4, 0.0).with_factored(4));
         assert!(cv.stats().failed_factorisations > 0, "{:?}", cv.stats());
         assert!(cv.stats().capped > 0);
         assert!(cv.values()[0] < -20.0, "{:?}", cv.values());
@@ -487,19 +487,7 @@ mod tests {
     /// γ = 1 with a closed set that never ends: the solve stops at the cap.
     #[test]
     fn singular_sets_at_gamma_one_hit_the_backup_cap() {
-        let mut m = ClusterModel::new(1.0, false);
-        let mut cv = ClusterValues::new(1e-10, 50, 4, 0.0);
-        for _ in 0..2 {
-            m.add_cluster();
-            cv.grow();
-        }
-        m.begin_episode(0);
-        for t in 0..10 {
-            let (from, to) = if t % 2 == 0 { (0, 1) } else { (1, 0) };
-            assert_eq!(m.step(-1.0, Next::Cluster(to)), Some(from));
-            cv.h_row_changed(from, &m);
-            assert!(cv.solve());
-        }
+        let cv = run_closed_pair(ClusterValues::new(1e-10, 50, 4, 0.0));
         assert!(cv.stats().capped > 0);
         assert!(cv.values()[0] < -20.0, "{:?}", cv.values());
     }
