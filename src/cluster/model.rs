@@ -209,7 +209,6 @@ impl ClusterModel {
         self.n[c] += 1;
         if self.decay < 1.0 {
             let d = self.decay;
-            self.weight[c] = 0.0;
             let mut total = 0.0;
             self.out[c].retain_mut(|e| {
                 e.w *= d;

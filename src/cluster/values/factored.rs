@@ -57,18 +57,19 @@ pub(super) struct Factored {
 }
 
 impl Factored {
-    pub(super) fn new(max_updates: usize) -> Self {
+    /// The state for `k` clusters (identity rows until the first solve factorises H).
+    pub(super) fn new(max_updates: usize, k: usize) -> Self {
         Factored {
             max_updates: max_updates.max(1),
             lu: None,
             k0: 0,
             base_rows: Vec::new(),
             changed: Vec::new(),
-            slot: Vec::new(),
+            slot: vec![None; k],
             z: Vec::new(),
             d: Vec::new(),
-            y: Vec::new(),
-            rbar_in_y: Vec::new(),
+            y: vec![0.0; k],
+            rbar_in_y: vec![0.0; k],
             stale: true,
             retry_in: 0,
             factorisations: 0,
@@ -192,10 +193,15 @@ impl Factored {
             }
         }
         self.buf = c;
-        ok || self.factorise(diag, rows, rbar) && {
-            v.copy_from_slice(&self.y);
-            true
+        if ok {
+            return true;
         }
+        // C is singular to working precision: factorise the current H afresh
+        if !self.factorise(diag, rows, rbar) {
+            return false;
+        }
+        v.copy_from_slice(&self.y);
+        true
     }
 
     /// Factorises the current H (B = H, no changed rows) and sets `y = H⁻¹ R̄`.

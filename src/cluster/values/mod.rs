@@ -151,11 +151,7 @@ impl ClusterValues {
     /// Solves directly (`value_method = "factored"`): a sparse LU of H, refactorised
     /// once `max_updates` rows have changed since, and the Woodbury identity between.
     pub fn with_factored(mut self, max_updates: usize) -> Self {
-        let mut f = Factored::new(max_updates);
-        for _ in 0..self.v.len() {
-            f.grow();
-        }
-        self.factored = Some(f);
+        self.factored = Some(Factored::new(max_updates, self.v.len()));
         self
     }
 
@@ -165,11 +161,7 @@ impl ClusterValues {
         match method {
             ValueMethod::Sweep => self.factored = None,
             ValueMethod::Factored if self.factored.is_none() => {
-                let mut f = Factored::new(FACTORED_UPDATES);
-                for _ in 0..self.v.len() {
-                    f.grow();
-                }
-                self.factored = Some(f);
+                self.factored = Some(Factored::new(FACTORED_UPDATES, self.v.len()));
             }
             ValueMethod::Factored => {}
         }
@@ -239,11 +231,14 @@ impl ClusterValues {
             self.rbar[p] += self.bonus * model.mean_duration(p) / (model.n(p) as f64).sqrt();
         }
         self.rbar_scale = self.rbar_scale.max(self.rbar[p].abs());
-        if let Some(f) = &mut self.factored {
-            f.row_changed(p, self.diag[p], &self.rows[p], self.rbar[p]);
+        match &mut self.factored {
+            // the solve recomputes the whole residual after the direct solve
+            Some(f) => f.row_changed(p, self.diag[p], &self.rows[p], self.rbar[p]),
+            None => {
+                self.r[p] = self.row_residual(p);
+                self.push(p);
+            }
         }
-        self.r[p] = self.row_residual(p);
-        self.push(p);
     }
 
     fn row_residual(&self, j: usize) -> f64 {
