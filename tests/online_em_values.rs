@@ -344,3 +344,55 @@ fn the_exploration_bonus_has_its_closed_form_on_a_tiny_chain() {
     let v0_plain = -(1.0 + gamma) - gamma * gamma;
     assert!(last_v0 > v0_plain && last_v0 - v0_plain < 3.0 * b / 50f64.sqrt());
 }
+
+/// `backup = "greedy"` / `"greedy-known"`: after every solve of a Mountain Car run
+/// every Bellman residual of the greedy backup is within τ (the slack bookkeeping
+/// that decides what to back up is sound), so `‖v − v*‖_∞ ≤ τ / (1 − γ)` for the
+/// stencils in use; and no solve hit the cap.
+#[test]
+fn greedy_backups_leave_every_residual_within_the_tolerance() {
+    use emrl::cluster::values::Backup;
+    for backup in [Backup::Greedy, Backup::GreedyKnown] {
+        let p = OnlineEmParams {
+            backup,
+            bonus: 1.0,
+            value_tolerance: 1e-6,
+            // stencils rebuilt during the run, so the refresh is checked too
+            stencil_refresh: 150,
+            ..values_params(Readout::Optimistic, 1e-6)
+        };
+        let mut env = MountainCar::new(&MountainCarParams::default()).unwrap();
+        let mut agent = OnlineEmAgent::new(&p, env.bounds(), env.num_actions(), 3).unwrap();
+        let mut t = 0;
+        'run: for episode in 0.. {
+            let obs = env.reset(Some(episode));
+            let mut a = agent.begin_episode(&obs).unwrap();
+            loop {
+                let o = env.step(a).unwrap();
+                t += 1;
+                let trunc = o.truncated || t % 300 == 0;
+                let next = agent
+                    .step(o.reward, &o.observation, o.terminated, trunc)
+                    .unwrap();
+                let v = agent.learner().values().unwrap();
+                assert!(v.is_greedy());
+                assert_eq!(v.stats().capped, 0, "{backup:?} step {t}");
+                let res = v.greedy_residual();
+                assert!(
+                    res <= 1e-6 * (1.0 + 1e-9) + 1e-12,
+                    "{backup:?} step {t}: residual {res:e} above the tolerance"
+                );
+                if t >= 900 {
+                    break 'run;
+                }
+                match next {
+                    Some(n) if !trunc => a = n,
+                    _ => break,
+                }
+            }
+        }
+        let v = agent.learner().values().unwrap();
+        assert!(agent.num_clusters() > 30, "{}", agent.num_clusters());
+        assert!(v.stencils_built() > agent.num_clusters() as u64 * 4);
+    }
+}

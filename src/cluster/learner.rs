@@ -55,6 +55,13 @@ impl ClusterLearner {
         self
     }
 
+    /// Greedy backups of the cluster values (`backup = "greedy"`, no effect with
+    /// Eq. 24's solvers).
+    pub fn with_greedy_backup(mut self, greedy: crate::cluster::values::GreedyBackup) -> Self {
+        self.values = self.values.map(|v| v.with_greedy(greedy));
+        self
+    }
+
     /// How the values solver keeps `v` (no effect with Eq. 24's solvers).
     pub fn with_value_method(mut self, method: crate::cluster::values::ValueMethod) -> Self {
         self.set_value_method(method);
@@ -102,7 +109,10 @@ impl ClusterLearner {
         if step.created {
             self.model.add_cluster();
             match &mut self.values {
-                Some(v) => v.grow(),
+                Some(v) => {
+                    v.grow();
+                    v.greedy_cluster_created(&self.mixture, step.winner);
+                }
                 None => self.eval.grow(),
             }
         }
@@ -192,7 +202,7 @@ impl ClusterLearner {
     fn solve(&mut self) -> Result<(), NonFiniteWeights> {
         match &mut self.values {
             Some(v) => {
-                if v.solve() {
+                if v.solve_with(&self.mixture) {
                     Ok(())
                 } else {
                     Err(NonFiniteWeights { k: v.len() })

@@ -22,6 +22,7 @@ pub use crate::cluster::readout::{
     cluster_q, cluster_q_normalised, cluster_q_optimistic, cluster_readout, Readout, ReadoutConfig,
     MAX_READOUT_ACTIONS,
 };
+use crate::cluster::values::{GreedyBackup, STENCIL_FLOOR};
 use crate::env::Bounds;
 use crate::params::ParamError;
 use crate::seed::{rng_from_seed, Rng};
@@ -106,6 +107,19 @@ impl OnlineEmAgent {
         )
         .with_model_decay(p.model_decay)
         .with_value_method(p.value_method);
+        let learner = match p.greedy_refresh {
+            Some((refresh, known_only)) => learner.with_greedy_backup(
+                GreedyBackup::new(
+                    p.readout.known_count(),
+                    p.readout.optimistic_value(),
+                    num_actions,
+                    STENCIL_FLOOR,
+                    refresh,
+                )
+                .known_only(known_only),
+            ),
+            None => learner,
+        };
         Ok(OnlineEmAgent {
             lambda_now: p.lambda.at(0),
             p,
@@ -458,6 +472,23 @@ mod tests {
         assert_eq!(bad(|p| p.beta = f64::NAN), "beta");
         assert_eq!(bad(|p| p.epsilon.decay = 2.0), "epsilon.decay");
         assert_eq!(bad(|p| p.max_clusters = Some(0)), "max_clusters");
+        use crate::cluster::values::Backup;
+        assert_eq!(bad(|p| p.stencil_refresh = 0), "stencil_refresh");
+        // greedy backups read the optimistic readout and need γ < 1
+        assert_eq!(
+            bad(|p| {
+                p.backup = Backup::Greedy;
+                p.readout = Readout::Normalised
+            }),
+            "backup"
+        );
+        assert_eq!(
+            bad(|p| {
+                p.backup = Backup::GreedyKnown;
+                p.gamma = 1.0
+            }),
+            "backup"
+        );
     }
 
     /// The normalised readout (`docs/method.md` §4) at hand-computed sums: a

@@ -5,7 +5,7 @@
 use crate::cluster::evaluation::{EvalConfig, EvalParams, Solver};
 use crate::cluster::mixture::{MixtureConfig, MixtureParams, Search, UpdateMode};
 use crate::cluster::readout::{Readout, ReadoutConfig, MAX_READOUT_ACTIONS};
-use crate::cluster::values::ValueMethod;
+use crate::cluster::values::{Backup, ValueMethod};
 use crate::env::Bounds;
 use crate::params::{check_at_least, check_positive, check_range, ParamError};
 use crate::schedule::Geometric;
@@ -116,6 +116,13 @@ pub struct OnlineEmParams {
     /// `values` solver: how `v` is kept: `sweep` (prioritized sweeping, the default)
     /// or `factored` (a sparse LU of H updated by the Woodbury identity; γ < 1).
     pub value_method: ValueMethod,
+    /// `values` solver: what a successor contributes to a cluster's value: `policy`
+    /// (Eq. 21, the default) or `greedy` (the best action of the optimistic readout
+    /// at the successor, as Fitted R-MAX plans; `docs/method.md` §4.4; γ < 1).
+    pub backup: Backup,
+    /// `backup = "greedy"`: solves between rebuilds of every stencil (the readout
+    /// of a successor's value as weights on `v`), default 200.
+    pub stencil_refresh: usize,
     /// At most this many incremental solves between checks of the residual against
     /// the true system (two passes over Φ); while solves need refining, and after a
     /// new cluster joins, every solve is checked. Default 4; 1 checks every solve.
@@ -193,6 +200,8 @@ impl OnlineEmParams {
             bonus: 0.0,
             model_decay: 1.0,
             value_method: ValueMethod::Sweep,
+            backup: Backup::Policy,
+            stencil_refresh: 200,
             check_every: 4,
             search: Search::FullScan,
         }
@@ -240,6 +249,8 @@ pub struct CheckedOnlineEm {
     pub(super) every_step: bool,
     pub(super) model_decay: f64,
     pub(super) value_method: ValueMethod,
+    /// `Some((refresh, known only))` with greedy backups.
+    pub(super) greedy_refresh: Option<(usize, bool)>,
     pub(super) solve_every: usize,
     pub(super) readout: ReadoutConfig,
 }
@@ -346,6 +357,27 @@ impl OnlineEmParams {
                 "\"sweep\" unless solver = \"values\"",
             ));
         }
+        let stencil_refresh = check_at_least("stencil_refresh", self.stencil_refresh, 1)?;
+        if self.backup != Backup::Policy {
+            let why = if self.solver != Solver::Values {
+                Some("solver = \"values\"")
+            } else if self.readout != Readout::Optimistic {
+                Some("readout = \"optimistic\" (the successor's value is its readout)")
+            } else if self.value_method != ValueMethod::Sweep {
+                Some("value_method = \"sweep\" (the greedy equation is not linear)")
+            } else if !(self.gamma < 1.0) {
+                Some("gamma < 1 (the greedy backup is a contraction only then)")
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                return Err(ParamError::new(
+                    "backup",
+                    format!("{:?}", self.backup).to_lowercase(),
+                    format!("\"policy\" unless {why}"),
+                ));
+            }
+        }
         let lambda = self.lambda.check("lambda")?;
         if lambda.initial <= 0.0 {
             return Err(ParamError::new(
@@ -412,6 +444,8 @@ impl OnlineEmParams {
             every_step: self.transitions == Transitions::EveryStep,
             model_decay: self.model_decay,
             value_method: self.value_method,
+            greedy_refresh: (self.backup != Backup::Policy)
+                .then_some((stencil_refresh, self.backup == Backup::GreedyKnown)),
             solve_every,
             readout: ReadoutConfig::new(self.readout, known_count, self.optimistic_value),
         })

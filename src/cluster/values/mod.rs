@@ -48,11 +48,14 @@
 //! [`dense_values`] is an honest dense solve of the same system (faer LU), for tests.
 
 mod factored;
+mod greedy;
 
+use super::mixture::Mixture;
 use super::model::ClusterModel;
 use factored::Factored;
 use faer::linalg::solvers::Solve;
 use faer::Mat;
+pub use greedy::{GreedyBackup, STENCIL_FLOOR};
 use std::collections::VecDeque;
 
 /// How the values solver keeps `v` (`value_method`).
@@ -66,6 +69,21 @@ pub enum ValueMethod {
     /// (refactorised every [`FACTORED_UPDATES`] changed rows), then sweeping of
     /// what rounding leaves above τ.
     Factored,
+}
+
+/// What a cluster's successor contributes to its value (`backup`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Backup {
+    /// Eq. 21: the successor cluster's own value (the behaviour's action there).
+    #[default]
+    Policy,
+    /// The best action of the optimistic readout at the successor's centre, as
+    /// Fitted R-MAX plans ([`GreedyBackup`], `docs/method.md` §4.4).
+    Greedy,
+    /// The best *known* action at the successor's centre (no optimism travels;
+    /// a successor with no known action enters with its own value).
+    GreedyKnown,
 }
 
 /// Changed rows of H between two factorisations (`value_method = "factored"`).
@@ -121,6 +139,8 @@ pub struct ClusterValues {
     hbuf: Vec<(usize, f64)>,
     /// The direct solve (`value_method = "factored"`), or sweeping alone.
     factored: Option<Factored>,
+    /// Greedy backups instead of Eq. 21 (`backup = "greedy"`, [`GreedyBackup`]).
+    greedy: Option<GreedyBackup>,
 }
 
 impl ClusterValues {
@@ -145,6 +165,7 @@ impl ClusterValues {
             stats: ValueStats::default(),
             hbuf: Vec::new(),
             factored: None,
+            greedy: None,
         }
     }
 
@@ -231,6 +252,11 @@ impl ClusterValues {
             self.rbar[p] += self.bonus * model.mean_duration(p) / (model.n(p) as f64).sqrt();
         }
         self.rbar_scale = self.rbar_scale.max(self.rbar[p].abs());
+        if self.greedy.is_some() {
+            // the target of p changed: back it up at the next solve
+            self.queue(p);
+            return;
+        }
         match &mut self.factored {
             // the solve recomputes the whole residual after the direct solve
             Some(f) => f.row_changed(p, self.diag[p], &self.rows[p], self.rbar[p]),
@@ -253,8 +279,19 @@ impl ClusterValues {
         }
     }
 
-    /// Backs up until every `|r_j| ≤ τ` (or `max_backups`). Returns false if a
-    /// value is not finite.
+    /// One solve: greedy backups (which read the mixture's kernels) when
+    /// configured, else [`solve`](Self::solve). Returns false if a value is not finite.
+    pub fn solve_with(&mut self, mix: &Mixture) -> bool {
+        if self.greedy.is_some() {
+            self.stats.solves += 1;
+            self.solve_greedy(mix)
+        } else {
+            self.solve()
+        }
+    }
+
+    /// Backs up until every `|r_j| ≤ τ` (or `max_backups`) for Eq. 21. Returns
+    /// false if a value is not finite.
     pub fn solve(&mut self) -> bool {
         self.stats.solves += 1;
         self.since_check += 1;
