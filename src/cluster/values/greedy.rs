@@ -366,7 +366,7 @@ impl ClusterValues {
 mod tests {
     use super::*;
     use crate::cluster::mixture::MixtureParams;
-    use crate::cluster::model::{ClusterModel, Next};
+    use crate::cluster::model::ClusterModel;
     use crate::cluster::readout::cluster_q_optimistic;
     use crate::seed::rng_from_seed;
     use rand::Rng;
@@ -393,16 +393,7 @@ mod tests {
             cv.greedy_cluster_created(&mix, j);
         }
         assert!((mix.counts(0)[0] - 0.9).abs() < 1e-15 && (mix.counts(0)[1] - 0.1).abs() < 1e-15);
-        m.begin_episode(0);
-        for (next, from) in [
-            (Next::Cluster(1), 0),
-            (Next::Cluster(2), 1),
-            (Next::Terminal, 2),
-        ] {
-            assert_eq!(m.step(-1.0, next), Some(from));
-            cv.h_row_changed(from, &m);
-            assert!(cv.solve_with(&mix));
-        }
+        super::super::chain_episode(&mut m, &mut cv, |cv| cv.solve_with(&mix), |_, _| {});
         assert!(cv.greedy_residual() < 1e-12);
         cv.values().to_vec()
     }

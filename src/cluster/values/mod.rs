@@ -45,6 +45,12 @@
 //! changed since; the residual is then checked exactly and whatever exceeds τ is
 //! swept away as above, so the bound holds the same way.
 //!
+//! **`backup = "greedy"` / `"greedy-known"`** (`src/cluster/values/greedy.rs`) change
+//! the equation instead: a successor enters with the best action of the optimistic
+//! readout at its centre (Fitted R-MAX's planning), kept by prioritized backups with
+//! a sound residual bound. Measured worse than Eq. 21 on Mountain Car
+//! (`docs/method.md` §4.4); an option.
+//!
 //! [`dense_values`] is an honest dense solve of the same system (faer LU), for tests.
 
 mod factored;
@@ -391,6 +397,29 @@ pub fn dense_values(model: &ClusterModel) -> Vec<f64> {
     (0..k).map(|i| rhs[(i, 0)]).collect()
 }
 
+/// Tests: one episode of the chain 0 → 1 → 2 → ⊥ (reward −1 per step, one step per
+/// segment), solving by `solve` after every departure and calling `check` on the result.
+#[cfg(test)]
+fn chain_episode(
+    m: &mut ClusterModel,
+    cv: &mut ClusterValues,
+    mut solve: impl FnMut(&mut ClusterValues) -> bool,
+    mut check: impl FnMut(&ClusterValues, &ClusterModel),
+) {
+    use super::model::Next;
+    m.begin_episode(0);
+    for (next, from) in [
+        (Next::Cluster(1), 0),
+        (Next::Cluster(2), 1),
+        (Next::Terminal, 2),
+    ] {
+        assert_eq!(m.step(-1.0, next), Some(from));
+        cv.h_row_changed(from, m);
+        assert!(solve(cv));
+        check(cv, m);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -409,17 +438,7 @@ mod tests {
             cv.grow();
         }
         for _ in 0..3 {
-            m.begin_episode(0);
-            for (next, from) in [
-                (Next::Cluster(1), 0),
-                (Next::Cluster(2), 1),
-                (Next::Terminal, 2),
-            ] {
-                assert_eq!(m.step(-1.0, next), Some(from));
-                cv.h_row_changed(from, &m);
-                assert!(cv.solve());
-                check(&cv, &m);
-            }
+            chain_episode(&mut m, &mut cv, |cv| cv.solve(), &mut check);
         }
         cv
     }
