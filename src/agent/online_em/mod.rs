@@ -22,7 +22,7 @@ pub use crate::cluster::readout::{
     cluster_q, cluster_q_normalised, cluster_q_optimistic, cluster_readout, Readout, ReadoutConfig,
     MAX_READOUT_ACTIONS,
 };
-use crate::cluster::values::{GreedyBackup, STENCIL_FLOOR};
+use crate::cluster::values::{Backup, GreedyBackup, STENCIL_FLOOR};
 use crate::env::Bounds;
 use crate::params::ParamError;
 use crate::seed::{rng_from_seed, Rng};
@@ -107,18 +107,18 @@ impl OnlineEmAgent {
         )
         .with_model_decay(p.model_decay)
         .with_value_method(p.value_method);
-        let learner = match p.greedy_refresh {
-            Some((refresh, known_only)) => learner.with_greedy_backup(
+        let learner = match p.backup {
+            Backup::Policy => learner,
+            greedy => learner.with_greedy_backup(
                 GreedyBackup::new(
                     p.readout.known_count(),
                     p.readout.optimistic_value(),
                     num_actions,
                     STENCIL_FLOOR,
-                    refresh,
+                    p.stencil_refresh,
                 )
-                .known_only(known_only),
+                .known_only(greedy == Backup::GreedyKnown),
             ),
-            None => learner,
         };
         Ok(OnlineEmAgent {
             lambda_now: p.lambda.at(0),
@@ -472,7 +472,6 @@ mod tests {
         assert_eq!(bad(|p| p.beta = f64::NAN), "beta");
         assert_eq!(bad(|p| p.epsilon.decay = 2.0), "epsilon.decay");
         assert_eq!(bad(|p| p.max_clusters = Some(0)), "max_clusters");
-        use crate::cluster::values::Backup;
         assert_eq!(bad(|p| p.stencil_refresh = 0), "stencil_refresh");
         // greedy backups read the optimistic readout and need γ < 1
         assert_eq!(

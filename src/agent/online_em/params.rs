@@ -249,8 +249,8 @@ pub struct CheckedOnlineEm {
     pub(super) every_step: bool,
     pub(super) model_decay: f64,
     pub(super) value_method: ValueMethod,
-    /// `Some((refresh, known only))` with greedy backups.
-    pub(super) greedy_refresh: Option<(usize, bool)>,
+    pub(super) backup: Backup,
+    pub(super) stencil_refresh: usize,
     pub(super) solve_every: usize,
     pub(super) readout: ReadoutConfig,
 }
@@ -444,8 +444,8 @@ impl OnlineEmParams {
             every_step: self.transitions == Transitions::EveryStep,
             model_decay: self.model_decay,
             value_method: self.value_method,
-            greedy_refresh: (self.backup != Backup::Policy)
-                .then_some((stencil_refresh, self.backup == Backup::GreedyKnown)),
+            backup: self.backup,
+            stencil_refresh,
             solve_every,
             readout: ReadoutConfig::new(self.readout, known_count, self.optimistic_value),
         })

@@ -122,9 +122,8 @@ impl GreedyBackup {
         st.idx.clear();
         st.w.clear();
         let mut wsum = [0.0f64; MAX_READOUT_ACTIONS];
-        let x = mix.mu(u).to_vec();
         let floor = self.floor;
-        mix.for_each_kernel(&x, floor.max(f64::MIN_POSITIVE), |i, g| {
+        mix.for_each_kernel(mix.mu(u), floor.max(f64::MIN_POSITIVE), |i, g| {
             if g < floor || i >= self.stencils.len() {
                 return;
             }
@@ -290,13 +289,6 @@ impl ClusterValues {
         }
         if self.diag[u] < 1.0 {
             self.queue(u);
-        }
-    }
-
-    pub(super) fn queue(&mut self, j: usize) {
-        if !self.queued[j] {
-            self.queued[j] = true;
-            self.work.push_back(j);
         }
     }
 

@@ -110,7 +110,8 @@ pub struct ValueStats {
     pub capped: u64,
     /// Backups skipped because `H_jj ≈ 0` (γ = 1, a cluster that only loops on itself).
     pub singular_rows: u64,
-    /// `‖R̄ − Hv‖_∞ / ‖R̄‖_∞` after the last solve (as kept; exact after a check).
+    /// `‖R̄ − Hv‖_∞ / ‖R̄‖_∞` after the last solve (as kept; exact after a check);
+    /// with greedy backups the largest residual bound (slack) over `‖R̄‖_∞`.
     pub residual: f64,
     /// `value_method = "factored"`: sparse LU factorisations of H, and those that
     /// failed (H singular: the solve fell back to sweeping).
@@ -278,8 +279,16 @@ impl ClusterValues {
         self.rbar[j] - self.diag[j] * self.v[j] - hv
     }
 
+    /// Queues `j` if its residual exceeds τ.
     fn push(&mut self, j: usize) {
-        if !self.queued[j] && self.r[j].abs() > self.threshold() {
+        if self.r[j].abs() > self.threshold() {
+            self.queue(j);
+        }
+    }
+
+    /// Queues `j` (once).
+    fn queue(&mut self, j: usize) {
+        if !self.queued[j] {
             self.queued[j] = true;
             self.work.push_back(j);
         }

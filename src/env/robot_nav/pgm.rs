@@ -488,22 +488,19 @@ mod tests {
                 ..
             }
         ));
-        assert!(matches!(
-            err(b"P2 2 1 255\n1 x"),
-            PgmError::BadSample { .. }
-        ));
-        assert!(matches!(
-            err(b"P2 2 1 255\n1 -2"),
-            PgmError::BadSample { .. }
-        ));
-        assert!(matches!(
-            err(b"P2 2 1 65535\n1 99999"),
-            PgmError::BadSample { .. }
-        ));
-        assert!(matches!(
-            err(b"P2 2 1 255\n1 # c\n 2"),
-            PgmError::BadSample { .. }
-        ));
+        // a sample that is no number, negative, above maxval, or split by a comment
+        for bad in [
+            &b"P2 2 1 255\n1 x"[..],
+            &b"P2 2 1 255\n1 -2"[..],
+            &b"P2 2 1 65535\n1 99999"[..],
+            &b"P2 2 1 255\n1 # c\n 2"[..],
+        ] {
+            assert!(
+                matches!(err(bad), PgmError::BadSample { .. }),
+                "{}",
+                String::from_utf8_lossy(bad)
+            );
+        }
         assert_eq!(
             err(b"P5 1 1 255\n\x00xyz\n"),
             PgmError::TrailingData { bytes: 3 }
