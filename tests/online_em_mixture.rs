@@ -207,3 +207,68 @@ fn cap_stops_creation_and_updates_the_winner() {
     assert!(!step.created && mix.len() == 2 && step.winner == 1);
     assert!(mix.mu(1)[0] > 5.0);
 }
+
+/// The distances a readout prepares for the E-step of the same state
+/// (`Mixture::prepare_query`) change nothing: the readouts (Eq. 25, normalised,
+/// optimistic), the posteriors and the clusters are bit for bit those of a mixture
+/// that never prepared one, in every update mode and with 1–5 and 9 actions (the
+/// specialised and the general sums). A query prepared for one state is not
+/// used for another, nor after the clusters moved.
+#[test]
+fn prepared_query_distances_change_nothing() {
+    use emrl::cluster::readout::{cluster_q, cluster_q_normalised, cluster_q_optimistic};
+    for (mode, m, seed) in [
+        (UpdateMode::Winner, 4, 11u64),
+        (UpdateMode::Soft, 3, 12),
+        (UpdateMode::Stepwise, 2, 13),
+        (UpdateMode::Winner, 1, 14),
+        (UpdateMode::Winner, 5, 15),
+        (UpdateMode::Winner, 9, 16),
+    ] {
+        let mut c = cfg(2, m, 0.05f64.powi(2));
+        c.update = mode;
+        let mut plain = Mixture::new(c.check().unwrap());
+        let mut prepared = plain.clone();
+        let mut rng = rng_from_seed(seed);
+        let mut s = [0.5, 0.5];
+        let v: Vec<f64> = (0..2000).map(|j| -((j % 17) as f64)).collect();
+        let (mut qa, mut qb) = (vec![0.0; m], vec![0.0; m]);
+        let (mut wa, mut wb) = (vec![0.0; m], vec![0.0; m]);
+        for t in 0..1500 {
+            if t % 97 == 0 {
+                s = [rng.gen::<f64>(), rng.gen::<f64>()];
+            }
+            s[0] = (s[0] + rng.gen_range(-0.02..0.02f64)).clamp(0.0, 1.0);
+            s[1] = (s[1] + rng.gen_range(-0.02..0.02f64)).clamp(0.0, 1.0);
+            let a = rng.gen_range(0..m);
+            if t % 5 == 0 {
+                // prepared for another state: must not be used for s
+                prepared.prepare_query(&[s[1], s[0]]);
+            } else {
+                prepared.prepare_query(&s);
+            }
+            assert_eq!(
+                prepared.cached_distances(&s).is_some(),
+                t % 5 != 0 && !plain.is_empty()
+            );
+            let k = plain.len();
+            cluster_q(&plain, &v[..k], m, &s, &mut qa);
+            cluster_q(&prepared, &v[..k], m, &s, &mut qb);
+            assert_eq!(qa, qb, "Eq. 25, step {t}");
+            cluster_q_normalised(&plain, &v[..k], m, &s, &mut qa);
+            cluster_q_normalised(&prepared, &v[..k], m, &s, &mut qb);
+            assert_eq!(qa, qb, "normalised, step {t}");
+            cluster_q_optimistic(&plain, &v[..k], m, 5.0, 0.0, &s, &mut qa, Some(&mut wa));
+            cluster_q_optimistic(&prepared, &v[..k], m, 5.0, 0.0, &s, &mut qb, Some(&mut wb));
+            assert_eq!((&qa, &wa), (&qb, &wb), "optimistic, step {t}");
+            let (x, y) = (plain.observe(&s, a, 0.09), prepared.observe(&s, a, 0.09));
+            assert_eq!((x.winner, x.created), (y.winner, y.created), "step {t}");
+            assert_eq!(plain.posteriors(), prepared.posteriors(), "step {t}");
+            // the clusters moved: the prepared distances are gone
+            assert!(prepared.cached_distances(&s).is_none());
+        }
+        for j in 0..plain.len() {
+            assert_eq!(plain.cluster(j), prepared.cluster(j), "cluster {j}");
+        }
+    }
+}

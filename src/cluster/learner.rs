@@ -101,6 +101,13 @@ impl ClusterLearner {
         self.mixture.set_search(search);
     }
 
+    /// Prepares the distances of `s` to every cluster for the readout that
+    /// chooses the action at `s` and the E-step of the sample that follows
+    /// ([`Mixture::prepare_query`]; the same numbers, computed once).
+    pub fn prepare_query(&mut self, s: &[f64]) {
+        self.mixture.prepare_query(s);
+    }
+
     /// Clusters `(s, a)` and propagates the change to the model and the evaluation.
     /// `reward` is the reward gathered since the previous sample of the episode
     /// (`None` for an episode's first sample).

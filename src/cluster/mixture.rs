@@ -250,6 +250,15 @@ const MIN_PI_SCALE: f64 = 1e-150;
 /// at squared distance ~1 with `ρ_{j,a}` down to ~e^{-3.5}.
 const FIRST_PASS_MARGIN: f64 = 8.0;
 
+/// The squared distances of one query state to every cluster (see
+/// [`Mixture::prepare_query`]).
+#[derive(Debug, Clone, Default)]
+struct QueryCache {
+    valid: bool,
+    s: Vec<f64>,
+    d2: Vec<f64>,
+}
+
 /// The on-line mixture of Gaussian × multinomial clusters.
 #[derive(Debug, Clone)]
 pub struct Mixture {
@@ -264,6 +273,14 @@ pub struct Mixture {
     log_det: Vec<f64>,
     counts: Vec<f64>,
     rho: Vec<f64>,
+    /// `ln ρ_{j,a}`, kept with ρ (the E-step's term, one `ln` per change instead
+    /// of one per cluster and sample).
+    log_rho: Vec<f64>,
+    /// The squared distances of the last prepared query state to every cluster
+    /// ([`Mixture::prepare_query`]), so that the readout that chooses the action
+    /// and the E-step of the same state compute them once; valid until the
+    /// clusters move (the next [`Mixture::observe`]).
+    query: QueryCache,
     // stepwise statistics, stored divided by `stat_scale`
     s0: Vec<f64>,
     s1: Vec<f64>,
@@ -303,6 +320,8 @@ impl Mixture {
             log_det: Vec::new(),
             counts: Vec::new(),
             rho: Vec::new(),
+            log_rho: Vec::new(),
+            query: QueryCache::default(),
             s0: Vec::new(),
             s1: Vec::new(),
             s2: Vec::new(),
@@ -437,6 +456,32 @@ impl Mixture {
         (-0.5 * self.mahalanobis(s, j)).exp()
     }
 
+    /// Computes the squared distances of `s` to every cluster and keeps them for
+    /// the readouts and the E-step of the same state until the clusters move
+    /// (the full scan only: with the index each query visits its own clusters,
+    /// and nothing is kept). The results are bit for bit those without it.
+    pub fn prepare_query(&mut self, s: &[f64]) {
+        if self.index.is_some() {
+            self.query.valid = false;
+            return;
+        }
+        let mut q = std::mem::take(&mut self.query);
+        q.s.clear();
+        q.s.extend_from_slice(s);
+        q.d2.clear();
+        q.d2.extend((0..self.k).map(|j| self.mahalanobis(s, j)));
+        q.valid = true;
+        self.query = q;
+    }
+
+    /// The squared distances of `s` to every cluster if [`Mixture::prepare_query`]
+    /// computed them for this state and the clusters have not moved since.
+    #[inline]
+    pub fn cached_distances(&self, s: &[f64]) -> Option<&[f64]> {
+        let q = &self.query;
+        (q.valid && q.d2.len() == self.k && q.s == s).then_some(&q.d2[..])
+    }
+
     /// Eq. 16: `K(x, j) = exp(−½ (s−μ_j)ᵀ Σ_j⁻¹ (s−μ_j)) · ρ_{j,a}`, also the basis φ_j(s, a).
     #[inline]
     pub fn kernel(&self, s: &[f64], a: usize, j: usize) -> f64 {
@@ -469,6 +514,7 @@ impl Mixture {
         debug_assert!(a < self.cfg.num_actions());
         self.changed.clear();
         if self.k == 0 {
+            self.query.valid = false;
             let d = self.cfg.dim();
             let mut sig = vec![0.0; d * d];
             for (i, v) in self.cfg.sigma0().iter().enumerate() {
@@ -487,6 +533,8 @@ impl Mixture {
         }
         let k = self.k;
         let step = self.assign(s, a);
+        // everything below moves the clusters
+        self.query.valid = false;
         if step.created {
             // Σ = ½ Σ_{j*} of the E-step's winner (`assign` reports the new index)
             let winner = self.estep_winner;
@@ -610,6 +658,7 @@ impl Mixture {
                 (1.0 - self.cfg.xi()) / (m - 1) as f64
             };
             self.rho.push(r);
+            self.log_rho.push(r.ln());
             self.counts.push(self.cfg.pseudo_count() * r);
         }
         // stepwise statistics start from the cluster itself with mass `weight`
@@ -673,7 +722,9 @@ impl Mixture {
         self.counts[j * m + a] += zj;
         let total: f64 = self.counts[j * m..(j + 1) * m].iter().sum();
         for i in 0..m {
-            self.rho[j * m + i] = self.counts[j * m + i] / total;
+            let r = self.counts[j * m + i] / total;
+            self.rho[j * m + i] = r;
+            self.log_rho[j * m + i] = r.ln();
         }
     }
 

@@ -75,11 +75,16 @@ impl ReadoutConfig {
 pub fn cluster_q(mix: &Mixture, w: &[f64], num_actions: usize, s: &[f64], out: &mut [f64]) {
     out.iter_mut().for_each(|x| *x = 0.0);
     let m = num_actions.min(out.len());
+    let d2 = mix.cached_distances(s);
     for (j, &wj) in w.iter().enumerate().take(mix.len()) {
         if wj == 0.0 {
             continue;
         }
-        let g = mix.gauss_kernel(s, j) * wj;
+        let g = match d2 {
+            // `gauss_kernel` from the prepared distances (the same numbers)
+            Some(d2) => (-0.5 * d2[j]).exp() * wj,
+            None => mix.gauss_kernel(s, j) * wj,
+        };
         if g == 0.0 {
             continue;
         }
@@ -161,18 +166,31 @@ pub fn cluster_q_optimistic(
     let m = num_actions.min(out.len()).min(MAX_READOUT_ACTIONS);
     let mut w = [0.0f64; MAX_READOUT_ACTIONS];
     out.iter_mut().for_each(|x| *x = 0.0);
-    let g_out = INDEX_TOLERANCE / mix.len().max(1) as f64;
-    mix.for_each_kernel(s, g_out, |j, g| {
-        let Some(&vj) = v.get(j) else { return };
-        let n = mix.counts(j);
-        for a in 0..m {
-            // a cluster's evidence saturates at m: one cluster visited thousands
-            // of times must not make the states far out in its tails known
-            let k = g * n[a].min(known_count);
-            out[a] += k * vj;
-            w[a] += k;
+    // the sums, with the action count a constant where it is small (the same
+    // operations in the same order, unrolled)
+    match m {
+        1 => optimistic_sums::<1>(mix, v, known_count, s, out, &mut w),
+        2 => optimistic_sums::<2>(mix, v, known_count, s, out, &mut w),
+        3 => optimistic_sums::<3>(mix, v, known_count, s, out, &mut w),
+        4 => optimistic_sums::<4>(mix, v, known_count, s, out, &mut w),
+        5 => optimistic_sums::<5>(mix, v, known_count, s, out, &mut w),
+        8 => optimistic_sums::<8>(mix, v, known_count, s, out, &mut w),
+        _ => {
+            let g_out = INDEX_TOLERANCE / mix.len().max(1) as f64;
+            mix.for_each_kernel(s, g_out, |j, g| {
+                let Some(&vj) = v.get(j) else { return };
+                let n = mix.counts(j);
+                for a in 0..m {
+                    // a cluster's evidence saturates at m: one cluster visited
+                    // thousands of times must not make the states far out in
+                    // its tails known
+                    let k = g * n[a].min(known_count);
+                    out[a] += k * vj;
+                    w[a] += k;
+                }
+            });
         }
-    });
+    }
     for a in 0..m {
         let missing = (known_count - w[a]).max(0.0);
         out[a] = (out[a] + missing * optimistic_value) / w[a].max(known_count);
@@ -181,6 +199,35 @@ pub fn cluster_q_optimistic(
         let n = kn.len().min(m);
         kn[..n].copy_from_slice(&w[..n]);
     }
+}
+
+/// The optimistic readout's sums `out[a] = Σ_j c_{j,a} v_j`, `w[a] = Σ_j c_{j,a}`
+/// for `M` actions (`out.len() ≥ M`, `w.len() ≥ M`).
+#[inline]
+fn optimistic_sums<const M: usize>(
+    mix: &Mixture,
+    v: &[f64],
+    known_count: f64,
+    s: &[f64],
+    out: &mut [f64],
+    w: &mut [f64],
+) {
+    let mut o = [0.0f64; M];
+    let mut ws = [0.0f64; M];
+    let g_out = INDEX_TOLERANCE / mix.len().max(1) as f64;
+    mix.for_each_kernel(s, g_out, |j, g| {
+        let Some(&vj) = v.get(j) else { return };
+        let n: &[f64; M] = mix.counts(j).try_into().expect("M counts per cluster");
+        for a in 0..M {
+            // a cluster's evidence saturates at m: one cluster visited thousands
+            // of times must not make the states far out in its tails known
+            let k = g * n[a].min(known_count);
+            o[a] += k * vj;
+            ws[a] += k;
+        }
+    });
+    out[..M].copy_from_slice(&o);
+    w[..M].copy_from_slice(&ws);
 }
 
 /// Q(s, ·) by any readout: Eq. 25 on the weights `w`, or a readout on the

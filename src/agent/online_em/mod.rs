@@ -272,6 +272,8 @@ impl OnlineEmAgent {
         let mut q = std::mem::take(&mut self.q);
         let mut known = std::mem::take(&mut self.known);
         let optimistic = self.p.readout.readout() == Readout::Optimistic;
+        // the E-step of (s, a) follows on the same clusters: compute the distances once
+        self.learner.prepare_query(s);
         self.q_known_into(s, &mut q, optimistic.then_some(&mut known[..]));
         self.known = known;
         if q.iter().any(|x| !x.is_finite()) {

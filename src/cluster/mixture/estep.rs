@@ -25,6 +25,16 @@ impl Mixture {
                 return self.k - n;
             }
         }
+        if let Some(d2) = self.cached_distances(s) {
+            // the same kernels as `gauss_kernel`, from the prepared distances
+            for (j, &d) in d2.iter().enumerate() {
+                let g = (-0.5 * d).exp();
+                if g != 0.0 {
+                    f(j, g);
+                }
+            }
+            return 0;
+        }
         for j in 0..self.k {
             let g = self.gauss_kernel(s, j);
             if g != 0.0 {
@@ -76,9 +86,16 @@ impl Mixture {
         let mut best_lp = f64::NEG_INFINITY;
         let mut best_gauss = 0;
         let mut best_g = f64::NEG_INFINITY;
+        let cached = self.cached_distances(s).is_some();
+        let norm = self.cfg.dim() as f64 * LN_2PI;
         for j in 0..k {
-            let lg = self.log_gauss(s, j);
-            let mut lp = lg + self.rho[j * m + a].ln();
+            // `log_gauss`, from the distances the readout prepared when there are
+            let lg = if cached {
+                -0.5 * (self.query.d2[j] + self.log_det[j] + norm)
+            } else {
+                self.log_gauss(s, j)
+            };
+            let mut lp = lg + self.log_rho[j * m + a];
             if self.cfg.estep_uses_pi() {
                 lp += (self.pi[j] * self.pi_scale).ln();
             }
@@ -134,7 +151,7 @@ impl Mixture {
             let (mut best, mut best_lp) = (usize::MAX, f64::NEG_INFINITY);
             let uses_pi = self.cfg.estep_uses_pi();
             let Some(visited) = idx.for_each_near(s, r2.sqrt(), |j| {
-                let mut lp = self.log_gauss(s, j) + self.rho[j * m + a].ln();
+                let mut lp = self.log_gauss(s, j) + self.log_rho[j * m + a];
                 if uses_pi {
                     lp += (self.pi[j] * self.pi_scale).ln();
                 }

@@ -100,6 +100,7 @@ impl Mixture {
         mix.chol = state.chol;
         mix.log_det = state.log_det;
         mix.counts = state.counts;
+        mix.log_rho = state.rho.iter().map(|r| r.ln()).collect();
         mix.rho = state.rho;
         mix.s0 = state.s0;
         mix.s1 = state.s1;
