@@ -62,7 +62,6 @@ use factored::Factored;
 use faer::linalg::solvers::Solve;
 use faer::Mat;
 pub use greedy::{GreedyBackup, STENCIL_FLOOR};
-use std::collections::VecDeque;
 
 /// How the values solver keeps `v` (`value_method`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -136,7 +135,7 @@ pub struct ClusterValues {
     /// Predecessors of j: `(i, H_ij)` for the rows i with an entry in column j.
     preds: Vec<Vec<(usize, f64)>>,
     /// Clusters whose residual may exceed τ, each at most once.
-    work: VecDeque<usize>,
+    work: WorkList,
     queued: Vec<bool>,
     /// Largest |R̄_j| seen (the scale of τ).
     rbar_scale: f64,
@@ -164,7 +163,7 @@ impl ClusterValues {
             diag: Vec::new(),
             rows: Vec::new(),
             preds: Vec::new(),
-            work: VecDeque::new(),
+            work: WorkList::default(),
             queued: Vec::new(),
             rbar_scale: 0.0,
             bonus,
@@ -318,7 +317,7 @@ impl ClusterValues {
             self.stats.factorisations = f.factorisations;
             self.stats.failed_factorisations = f.failed;
             self.factored = Some(f);
-            for j in self.work.drain(..) {
+            while let Some(j) = self.work.pop_front() {
                 self.queued[j] = false;
             }
             self.since_check = 0;
@@ -329,36 +328,7 @@ impl ClusterValues {
             self.refresh_residual();
         }
         let tau = self.threshold();
-        let mut backups = 0usize;
-        while let Some(&j) = self.work.front() {
-            if backups >= self.max_backups {
-                self.stats.capped += 1;
-                break; // j stays queued for the next solve
-            }
-            self.work.pop_front();
-            self.queued[j] = false;
-            if self.r[j].abs() <= tau {
-                continue;
-            }
-            if self.diag[j] <= SINGULAR_DIAGONAL {
-                // γ = 1 and j only loops on itself: `v_j = R̄_j + v_j` has no
-                // solution. Leave v_j, count it, and keep the rest of the solve.
-                self.stats.singular_rows += 1;
-                continue;
-            }
-            backups += 1;
-            let delta = self.r[j] / self.diag[j];
-            self.v[j] += delta;
-            self.r[j] = 0.0;
-            for &(i, h) in &self.preds[j] {
-                let ri = self.r[i] - h * delta;
-                self.r[i] = ri;
-                if !self.queued[i] && ri.abs() > tau {
-                    self.queued[i] = true;
-                    self.work.push_back(i);
-                }
-            }
-        }
+        let backups = self.sweep(tau);
         self.stats.backups += backups as u64;
         self.stats.last_backups = backups as u64;
         let rmax = self.r.iter().fold(0.0f64, |a, x| a.max(x.abs()));
@@ -368,6 +338,63 @@ impl ClusterValues {
             rmax
         };
         self.v.iter().all(|x| x.is_finite())
+    }
+
+    /// Backs up the queued clusters in first-in first-out order until every
+    /// `|r_j| ≤ τ` or `max_backups`; returns the number of backups.
+    fn sweep(&mut self, tau: f64) -> usize {
+        // the fields apart, so that the loop keeps them in registers
+        let ClusterValues {
+            v,
+            r,
+            diag,
+            preds,
+            work,
+            queued,
+            stats,
+            max_backups,
+            ..
+        } = self;
+        let (v, r, diag, preds, queued) = (
+            &mut v[..],
+            &mut r[..],
+            &diag[..],
+            &preds[..],
+            &mut queued[..],
+        );
+        let mut backups = 0usize;
+        while let Some(&j) = work.front() {
+            if backups >= *max_backups {
+                stats.capped += 1;
+                break; // j stays queued for the next solve
+            }
+            work.pop_front();
+            queued[j] = false;
+            let rj = r[j];
+            if rj.abs() <= tau {
+                continue;
+            }
+            let dj = diag[j];
+            if dj <= SINGULAR_DIAGONAL {
+                // γ = 1 and j only loops on itself: `v_j = R̄_j + v_j` has no
+                // solution. Leave v_j, count it, and keep the rest of the solve.
+                stats.singular_rows += 1;
+                continue;
+            }
+            backups += 1;
+            let delta = rj / dj;
+            v[j] += delta;
+            r[j] = 0.0;
+            for &(i, h) in &preds[j] {
+                let ri = r[i] - h * delta;
+                r[i] = ri;
+                if !queued[i] && ri.abs() > tau {
+                    queued[i] = true;
+                    work.push_back(i);
+                }
+            }
+        }
+        backups
     }
 
     /// Recomputes `r = R̄ − H v` exactly and requeues what exceeds τ.
@@ -386,6 +413,58 @@ impl ClusterValues {
         } else {
             rmax
         }
+    }
+}
+
+/// The first-in first-out work list of the sweeps. A cluster is in it at most
+/// once (the `queued` flags), so it never holds more than k entries: a ring of a
+/// power-of-two capacity ≥ k, grown (in order) when k passes it, with no check
+/// per push beyond that (a `VecDeque` cost a sixth of a backup).
+#[derive(Debug, Clone, Default)]
+struct WorkList {
+    buf: Vec<usize>,
+    head: usize,
+    len: usize,
+}
+
+impl WorkList {
+    #[inline]
+    fn front(&self) -> Option<&usize> {
+        (self.len > 0).then(|| &self.buf[self.head])
+    }
+
+    #[inline]
+    fn pop_front(&mut self) -> Option<usize> {
+        if self.len == 0 {
+            return None;
+        }
+        let j = self.buf[self.head];
+        self.head = (self.head + 1) & (self.buf.len() - 1);
+        self.len -= 1;
+        Some(j)
+    }
+
+    #[inline]
+    fn push_back(&mut self, j: usize) {
+        if self.len == self.buf.len() {
+            self.grow();
+        }
+        let at = (self.head + self.len) & (self.buf.len() - 1);
+        self.buf[at] = j;
+        self.len += 1;
+    }
+
+    #[cold]
+    fn grow(&mut self) {
+        let cap = (self.buf.len() * 2).max(64);
+        let mut buf = Vec::with_capacity(cap);
+        while let Some(j) = self.pop_front() {
+            buf.push(j);
+        }
+        self.len = buf.len();
+        buf.resize(cap, 0);
+        self.buf = buf;
+        self.head = 0;
     }
 }
 
@@ -450,6 +529,30 @@ mod tests {
             chain_episode(&mut m, &mut cv, |cv| cv.solve(), &mut check);
         }
         cv
+    }
+
+    /// The work list is first in, first out across wrap-arounds and growth.
+    #[test]
+    fn work_list_is_fifo_through_wraps_and_growth() {
+        let mut w = WorkList::default();
+        let mut want = std::collections::VecDeque::new();
+        let mut next = 0usize;
+        for round in 0..50 {
+            for _ in 0..(round * 7 % 53) {
+                w.push_back(next);
+                want.push_back(next);
+                next += 1;
+            }
+            for _ in 0..(round * 5 % 41) {
+                assert_eq!(w.front().copied(), want.front().copied());
+                assert_eq!(w.pop_front(), want.pop_front());
+            }
+        }
+        while let Some(j) = want.pop_front() {
+            assert_eq!(w.pop_front(), Some(j));
+        }
+        assert_eq!(w.pop_front(), None);
+        assert!(w.front().is_none());
     }
 
     /// The chain's values: v = (−(1+γ+γ²), −(1+γ), −1).
