@@ -101,7 +101,7 @@ pub struct OnlineEmParams {
     /// (`R_max / (1 − γ)` with `R_max = 0`, the largest reward of every domain here).
     pub optimistic_value: f64,
     /// `values` solver: stop when every `|R̄ − Hv|_j ≤ value_tolerance · max|R̄|`,
-    /// default 1e-6 (then `‖v − H⁻¹R̄‖_∞ ≤ value_tolerance · max|R̄| / (1 − γ)`).
+    /// default 1e-5 (then `‖v − H⁻¹R̄‖_∞ ≤ value_tolerance · max|R̄| / (1 − γ)`).
     pub value_tolerance: f64,
     /// `values` solver: backups per step at most, default 100 000.
     pub max_backups: usize,
@@ -152,6 +152,9 @@ impl Default for OnlineEmParams {
             bonus: 1.0,
             model_decay: 1.0,
             value_method: ValueMethod::Sweep,
+            // 1e-6 before 2026-12-18; 1e-5 learns as well on all four figure
+            // domains at 1.8–2.6× less time per step (docs/evidence/value-tolerance-*.toml)
+            value_tolerance: 1e-5,
             epsilon: Geometric {
                 initial: 0.0,
                 decay: 1.0,
