@@ -55,6 +55,12 @@ impl ClusterLearner {
         self
     }
 
+    /// The transition model's cut of long stays (`ClusterModel::with_max_stay`).
+    pub fn with_max_stay(mut self, max_stay: u32) -> Self {
+        self.model = self.model.with_max_stay(max_stay);
+        self
+    }
+
     /// Greedy backups of the cluster values (`backup = "greedy"`, no effect with
     /// Eq. 24's solvers).
     pub fn with_greedy_backup(mut self, greedy: crate::cluster::values::GreedyBackup) -> Self {

@@ -56,6 +56,9 @@ pub struct ClusterModel {
     weight: Vec<f64>,
     /// The decay of the transition counts per departure (1: Eq. 20's counts).
     decay: f64,
+    /// A stay in one cluster that reaches this many steps is recorded as `c → c`
+    /// and a new segment starts (0: never; `docs/method.md` §3).
+    max_stay: u32,
     current: Option<usize>,
     tau: u32,
     g: f64,
@@ -73,6 +76,7 @@ impl ClusterModel {
             n: Vec::new(),
             weight: Vec::new(),
             decay: 1.0,
+            max_stay: 0,
             current: None,
             tau: 0,
             g: 0.0,
@@ -167,6 +171,13 @@ impl ClusterModel {
         }
     }
 
+    /// Cuts a stay in one cluster at `max_stay` steps (0: never): the stay is
+    /// recorded as the self-transition `c → c` and a new segment starts in `c`.
+    pub fn with_max_stay(mut self, max_stay: u32) -> Self {
+        self.max_stay = max_stay;
+        self
+    }
+
     /// Starts a segment in cluster `c` (the winner of an episode's first sample).
     pub fn begin_episode(&mut self, c: usize) {
         self.current = Some(c);
@@ -184,7 +195,7 @@ impl ClusterModel {
         self.tau += 1;
         match next {
             Next::Cluster(j) => {
-                if j != c || self.every_step {
+                if j != c || self.every_step || (self.max_stay > 0 && self.tau >= self.max_stay) {
                     self.record(c, j);
                     self.begin_episode(j);
                     Some(c)
@@ -248,6 +259,51 @@ impl ClusterModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A stay of 2L + 3 steps in cluster 0 (reward −1 each) before moving to 1: with
+    /// `max_stay = L` it is two self-transitions of L steps and one of 3 steps to 1,
+    /// so `P(0|0) = 2/3`, `H_00 = 1 − (2/3) γ^L`, `R̄(0,0) = −Σ_{i<L} γ^i`; without
+    /// the cut it is one segment of 2L + 3 steps.
+    #[test]
+    fn a_long_stay_is_cut_into_self_transitions() {
+        let (gamma, l) = (0.9_f64, 4u32);
+        let run = |max_stay: u32| {
+            let mut m = ClusterModel::new(gamma, false).with_max_stay(max_stay);
+            m.add_cluster();
+            m.add_cluster();
+            m.begin_episode(0);
+            let mut changed = Vec::new();
+            for _ in 0..(2 * l + 2) {
+                changed.push(m.step(-1.0, Next::Cluster(0)));
+            }
+            changed.push(m.step(-1.0, Next::Cluster(1)));
+            (m, changed)
+        };
+        let (m, changed) = run(l);
+        assert_eq!(m.n(0), 3);
+        let cut: Vec<usize> = (0..changed.len()).filter(|&i| changed[i].is_some()).collect();
+        assert_eq!(cut, vec![l as usize - 1, 2 * l as usize - 1, 2 * l as usize + 2]);
+        assert!((m.p(0, 0) - 2.0 / 3.0).abs() < 1e-15);
+        let seg = |t: u32| -(0..t).map(|i| gamma.powi(i as i32)).sum::<f64>();
+        let self_edge = m.edges(0).iter().find(|e| e.to == 0).unwrap();
+        assert_eq!((self_edge.n, self_edge.t_mean), (2, f64::from(l)));
+        assert!((self_edge.r_mean - seg(l)).abs() < 1e-12);
+        let on = m.edges(0).iter().find(|e| e.to == 1).unwrap();
+        assert_eq!((on.n, on.t_mean), (1, 3.0));
+        assert!((m.rbar(0) - (2.0 * seg(l) + seg(3)) / 3.0).abs() < 1e-12);
+        let mut row = Vec::new();
+        m.h_row(0, &mut row);
+        assert_eq!(row[0].0, 0);
+        assert!((row[0].1 - (1.0 - 2.0 / 3.0 * gamma.powi(l as i32))).abs() < 1e-15);
+        assert_eq!(row.len(), 2);
+        assert!((row[1].1 + gamma.powi(3) / 3.0).abs() < 1e-15);
+        // max_stay 0: the semi-MDP rule as printed, one segment of 2L + 3 steps
+        let (m, changed) = run(0);
+        assert_eq!(m.n(0), 1);
+        assert_eq!(changed.iter().filter(|c| c.is_some()).count(), 1);
+        assert_eq!(m.edges(0)[0].t_mean, f64::from(2 * l + 3));
+        assert!((m.rbar(0) - seg(2 * l + 3)).abs() < 1e-12);
+    }
 
     /// With decay d, three departures to 1 then one to 2 weigh `d + d² + d³` and 1:
     /// `P(2|0) = 1 / (1 + d + d² + d³)`, and the mean reward is weighted the same way.

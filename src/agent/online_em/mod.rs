@@ -106,6 +106,7 @@ impl OnlineEmAgent {
             p.solve_every,
         )
         .with_model_decay(p.model_decay)
+        .with_max_stay(p.max_stay)
         .with_value_method(p.value_method);
         let learner = match p.backup {
             Backup::Policy => learner,

@@ -113,6 +113,12 @@ pub struct OnlineEmParams {
     /// weighs the last ~`1/(1 − d)` departures (`docs/method.md` §3), so `P`, `R̄`
     /// and `t̄` follow the changing greedy policy.
     pub model_decay: f64,
+    /// A stay of this many steps in one cluster is recorded as the transition
+    /// `c → c` and a new segment starts (`docs/method.md` §3): without it a greedy
+    /// agent that never leaves a cluster (Mountain Car's car rocking at the valley
+    /// bottom) records nothing, its values never change and it stays until the time
+    /// limit. 0 (the default) never cuts a stay (the semi-MDP rule as printed).
+    pub max_stay: u32,
     /// `values` solver: how `v` is kept: `sweep` (prioritized sweeping, the default)
     /// or `factored` (a sparse LU of H updated by the Woodbury identity; γ < 1).
     pub value_method: ValueMethod,
@@ -151,6 +157,7 @@ impl Default for OnlineEmParams {
             readout: Readout::Optimistic,
             bonus: 1.0,
             model_decay: 1.0,
+            max_stay: 0,
             value_method: ValueMethod::Sweep,
             // 1e-6 before 2026-12-18; 1e-5 learns as well on all four figure
             // domains at 1.8–2.6× less time per step (docs/evidence/value-tolerance-*.toml)
@@ -202,6 +209,7 @@ impl OnlineEmParams {
             max_backups: 100_000,
             bonus: 0.0,
             model_decay: 1.0,
+            max_stay: 0,
             value_method: ValueMethod::Sweep,
             backup: Backup::Policy,
             stencil_refresh: 200,
@@ -251,6 +259,7 @@ pub struct CheckedOnlineEm {
     pub(super) gamma: f64,
     pub(super) every_step: bool,
     pub(super) model_decay: f64,
+    pub(super) max_stay: u32,
     pub(super) value_method: ValueMethod,
     pub(super) backup: Backup,
     pub(super) stencil_refresh: usize,
@@ -446,6 +455,7 @@ impl OnlineEmParams {
             gamma,
             every_step: self.transitions == Transitions::EveryStep,
             model_decay: self.model_decay,
+            max_stay: self.max_stay,
             value_method: self.value_method,
             backup: self.backup,
             stencil_refresh,
