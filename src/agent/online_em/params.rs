@@ -117,7 +117,8 @@ pub struct OnlineEmParams {
     /// `c → c` and a new segment starts (`docs/method.md` §3): without it a greedy
     /// agent that never leaves a cluster (Mountain Car's car rocking at the valley
     /// bottom) records nothing, its values never change and it stays until the time
-    /// limit. 0 (the default) never cuts a stay (the semi-MDP rule as printed).
+    /// limit. Default 50; 0 never cuts a stay (the semi-MDP rule as printed, and the
+    /// paper preset).
     pub max_stay: u32,
     /// `values` solver: how `v` is kept: `sweep` (prioritized sweeping, the default)
     /// or `factored` (a sparse LU of H updated by the Woodbury identity; γ < 1).
@@ -157,7 +158,9 @@ impl Default for OnlineEmParams {
             readout: Readout::Optimistic,
             bonus: 1.0,
             model_decay: 1.0,
-            max_stay: 0,
+            // 0 (never cut) before 2026-12-19; 50 ends Mountain Car's whole-episode stays
+            // in one cluster and is no worse elsewhere (docs/evidence/max-stay-*.toml)
+            max_stay: 50,
             value_method: ValueMethod::Sweep,
             // 1e-6 before 2026-12-18; 1e-5 learns as well on all four figure
             // domains at 1.8–2.6× less time per step (docs/evidence/value-tolerance-*.toml)
