@@ -30,7 +30,11 @@ fn a_stay_in_one_cluster_is_seen_by_the_values_only_when_cut() {
     assert_eq!(OnlineEmParams::default().gamma, gamma);
     assert_eq!(OnlineEmParams::default().bonus, b);
     assert_eq!(OnlineEmParams::default().max_stay, 50);
-    assert_eq!(OnlineEmParams::paper().max_stay, 0, "the paper preset never cuts");
+    assert_eq!(
+        OnlineEmParams::paper().max_stay,
+        0,
+        "the paper preset never cuts"
+    );
 
     // never cut: 1000 steps in one cluster leave no departure, and its value is 0
     let agent = stay(0, 1000);
@@ -49,7 +53,10 @@ fn a_stay_in_one_cluster_is_seen_by_the_values_only_when_cut() {
         let v = agent.cluster_values()[0];
         // the sweep stops at τ = 1e-5 · max|R̄|, within τ / (1 − γ) of the solve
         let bound = 1e-5 * rbar.abs() / (1.0 - gamma);
-        assert!((v - want).abs() <= bound, "L {l}: v {v}, closed form {want}");
+        assert!(
+            (v - want).abs() <= bound,
+            "L {l}: v {v}, closed form {want}"
+        );
         assert!(v < -30.0, "L {l}: the loop's value sinks well below 0: {v}");
     }
 }

@@ -281,8 +281,13 @@ mod tests {
         };
         let (m, changed) = run(l);
         assert_eq!(m.n(0), 3);
-        let cut: Vec<usize> = (0..changed.len()).filter(|&i| changed[i].is_some()).collect();
-        assert_eq!(cut, vec![l as usize - 1, 2 * l as usize - 1, 2 * l as usize + 2]);
+        let cut: Vec<usize> = (0..changed.len())
+            .filter(|&i| changed[i].is_some())
+            .collect();
+        assert_eq!(
+            cut,
+            vec![l as usize - 1, 2 * l as usize - 1, 2 * l as usize + 2]
+        );
         assert!((m.p(0, 0) - 2.0 / 3.0).abs() < 1e-15);
         let seg = |t: u32| -(0..t).map(|i| gamma.powi(i as i32)).sum::<f64>();
         let self_edge = m.edges(0).iter().find(|e| e.to == 0).unwrap();

@@ -163,7 +163,7 @@ impl Default for OnlineEmParams {
             max_stay: 50,
             value_method: ValueMethod::Sweep,
             // 1e-6 before 2026-12-18; 1e-5 learns as well on all four figure
-            // domains at 1.8–2.6× less time per step (docs/evidence/value-tolerance-*.toml)
+            // domains at 1.6–2.6× less time per step (docs/evidence/value-tolerance-*.toml)
             value_tolerance: 1e-5,
             epsilon: Geometric {
                 initial: 0.0,
