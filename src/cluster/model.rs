@@ -49,7 +49,6 @@ pub enum Next {
 #[derive(Debug, Clone)]
 pub struct ClusterModel {
     gamma: f64,
-    every_step: bool,
     out: Vec<Vec<Edge>>,
     n: Vec<u64>,
     /// `Σ_{j'} w_{j,j'}` (equal to `n_j` with decay 1).
@@ -57,8 +56,9 @@ pub struct ClusterModel {
     /// The decay of the transition counts per departure (1: Eq. 20's counts).
     decay: f64,
     /// A stay in one cluster that reaches this many steps is recorded as `c → c`
-    /// and a new segment starts (0: never; `docs/method.md` §3).
-    max_stay: u32,
+    /// and a new segment starts (`docs/method.md` §3): 1 counts every step as a
+    /// transition (`every_step`), `u32::MAX` never cuts (the segment rule).
+    stay_limit: u32,
     current: Option<usize>,
     tau: u32,
     g: f64,
@@ -71,12 +71,11 @@ impl ClusterModel {
     pub fn new(gamma: f64, every_step: bool) -> Self {
         ClusterModel {
             gamma,
-            every_step,
             out: Vec::new(),
             n: Vec::new(),
             weight: Vec::new(),
             decay: 1.0,
-            max_stay: 0,
+            stay_limit: if every_step { 1 } else { u32::MAX },
             current: None,
             tau: 0,
             g: 0.0,
@@ -173,8 +172,11 @@ impl ClusterModel {
 
     /// Cuts a stay in one cluster at `max_stay` steps (0: never): the stay is
     /// recorded as the self-transition `c → c` and a new segment starts in `c`.
+    /// With `every_step` the limit stays 1.
     pub fn with_max_stay(mut self, max_stay: u32) -> Self {
-        self.max_stay = max_stay;
+        if max_stay > 0 {
+            self.stay_limit = self.stay_limit.min(max_stay);
+        }
         self
     }
 
@@ -195,7 +197,7 @@ impl ClusterModel {
         self.tau += 1;
         match next {
             Next::Cluster(j) => {
-                if j != c || self.every_step || (self.max_stay > 0 && self.tau >= self.max_stay) {
+                if j != c || self.tau >= self.stay_limit {
                     self.record(c, j);
                     self.begin_episode(j);
                     Some(c)
