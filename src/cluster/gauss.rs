@@ -7,6 +7,18 @@
 /// The largest state dimension supported (the stack buffer of `mahalanobis`).
 pub const MAX_DIM: usize = 16;
 
+/// `exp(x)`, bit for bit, without libm's slow path for results that underflow:
+/// below −746 the exact result is less than half the smallest subnormal
+/// (`exp(−744.4)`) and rounds to 0; far clusters' kernels are mostly there.
+#[inline(always)]
+pub(crate) fn exp_kernel(x: f64) -> f64 {
+    if x < -746.0 {
+        0.0
+    } else {
+        x.exp()
+    }
+}
+
 /// Squared Mahalanobis distance `(s−μ)ᵀ Σ⁻¹ (s−μ)` with `l` the lower Cholesky
 /// factor of Σ (row-major d×d), `d = mu.len() ≤ MAX_DIM` (checked by the config).
 #[inline]

@@ -453,7 +453,7 @@ impl Mixture {
     /// The state part of the kernel, `exp(−½ (s−μ_j)ᵀ Σ_j⁻¹ (s−μ_j))`.
     #[inline]
     pub fn gauss_kernel(&self, s: &[f64], j: usize) -> f64 {
-        (-0.5 * self.mahalanobis(s, j)).exp()
+        gauss::exp_kernel(-0.5 * self.mahalanobis(s, j))
     }
 
     /// Computes the squared distances of `s` to every cluster and keeps them for

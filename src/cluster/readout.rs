@@ -82,7 +82,7 @@ pub fn cluster_q(mix: &Mixture, w: &[f64], num_actions: usize, s: &[f64], out: &
         }
         let g = match d2 {
             // `gauss_kernel` from the prepared distances (the same numbers)
-            Some(d2) => (-0.5 * d2[j]).exp() * wj,
+            Some(d2) => super::gauss::exp_kernel(-0.5 * d2[j]) * wj,
             None => mix.gauss_kernel(s, j) * wj,
         };
         if g == 0.0 {

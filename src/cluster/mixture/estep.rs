@@ -3,6 +3,7 @@
 //! kernels the readouts sum.
 
 use super::{ClusterStep, Mixture, FIRST_PASS_MARGIN, LN_2PI};
+use crate::cluster::gauss::exp_kernel;
 use crate::cluster::index::INDEX_TOLERANCE;
 
 impl Mixture {
@@ -28,7 +29,7 @@ impl Mixture {
         if let Some(d2) = self.cached_distances(s) {
             // the same kernels as `gauss_kernel`, from the prepared distances
             for (j, &d) in d2.iter().enumerate() {
-                let g = (-0.5 * d).exp();
+                let g = exp_kernel(-0.5 * d);
                 if g != 0.0 {
                     f(j, g);
                 }
@@ -112,7 +113,7 @@ impl Mixture {
         if best_lp.is_finite() {
             let mut sum = 0.0;
             for j in 0..k {
-                let e = (self.logp[j] - best_lp).exp();
+                let e = exp_kernel(self.logp[j] - best_lp);
                 self.z[j] = e;
                 sum += e;
             }
@@ -195,7 +196,7 @@ impl Mixture {
         let mut sum = 0.0;
         let mut support = Vec::with_capacity(cand.len());
         for &(j, lp) in &cand {
-            let e = (lp - best_lp).exp();
+            let e = exp_kernel(lp - best_lp);
             self.z[j] = e;
             sum += e;
             support.push(j);
