@@ -25,6 +25,14 @@
 //! restored mixture reads exactly what the original did. Every cluster not
 //! visited has a squared Mahalanobis distance above `r² / Λ`.
 //!
+//! **Wide clusters.** One cluster that grew wide (a winner far from its centre at
+//! the cap, Σ pulled out by its samples) would raise Λ, and with it the radius of
+//! every query, for all clusters. So Λ is taken over all but the widest
+//! [`WIDE_MAX`] clusters: with `b` the lowest rung above which at most `WIDE_MAX`
+//! clusters lie, Λ = `2^{b/16}`, and the clusters above rung b are kept apart, in
+//! a list by index, and visited by every query after the cells. (b is a function
+//! of the rungs alone, so a rebuilt index makes the same choice.)
+//!
 //! When the ball would cover more cells than half the clusters, the caller does
 //! the full scan instead (it is then the cheaper one).
 
@@ -40,6 +48,10 @@ pub const CELL_WIDTH: f64 = 2.0;
 /// term in the E-step, absolutely to the optimistic readout's known-ness, relative
 /// to the kernel mass in the normalised readout). See `docs/method.md` §2.6.
 pub const INDEX_TOLERANCE: f64 = 1e-9;
+
+/// At most this many of the widest clusters are visited by every query instead of
+/// setting the spectral bound Λ of the grid (see the module docs).
+pub const WIDE_MAX: usize = 32;
 
 /// Coordinates hashed (the rest are dropped from the distance bound).
 const INDEXED_DIMS: usize = 3;
@@ -88,11 +100,17 @@ pub(crate) struct GridIndex {
     to_cell: Vec<f64>,
     /// `1/√f_p` for the hashed coordinates.
     to_white: Vec<f64>,
+    /// The clusters at or below rung `base`, by cell (each cell's list by index).
     cells: HashMap<Cell, Vec<u32>, BuildHasherDefault<PassThrough>>,
     cell_of: Vec<Cell>,
     rung_of: Vec<u16>,
-    rung_count: Vec<u32>,
-    top: usize,
+    /// The clusters at each rung (any order) and j's place in its rung's list.
+    rung_members: Vec<Vec<u32>>,
+    place_in_rung: Vec<u32>,
+    /// Λ = `2^{base/16}`: the lowest rung with at most `WIDE_MAX` clusters above it.
+    base: usize,
+    /// Clusters above rung `base`, by index: visited by every query.
+    wide: Vec<u32>,
 }
 
 impl GridIndex {
@@ -105,8 +123,10 @@ impl GridIndex {
             cells: HashMap::default(),
             cell_of: Vec::new(),
             rung_of: Vec::new(),
-            rung_count: vec![0; MAX_RUNG + 1],
-            top: 0,
+            rung_members: vec![Vec::new(); MAX_RUNG + 1],
+            place_in_rung: Vec::new(),
+            base: 0,
+            wide: Vec::new(),
         }
     }
 
@@ -135,61 +155,128 @@ impl GridIndex {
         }
     }
 
-    /// `Λ`: an upper bound on every cluster's whitened spectral bound (∞ if unbounded).
+    /// `Λ`: an upper bound on the whitened spectral bound of every cluster filed in
+    /// the cells (the wide ones, visited by every query, may exceed it).
     pub(crate) fn spectral_bound(&self) -> f64 {
-        if self.top >= MAX_RUNG {
+        if self.base >= MAX_RUNG {
             f64::INFINITY
         } else {
-            (self.top as f64 / RUNGS_PER_OCTAVE).exp2()
+            (self.base as f64 / RUNGS_PER_OCTAVE).exp2()
+        }
+    }
+
+    /// The clusters visited by every query, by index.
+    #[cfg(test)]
+    pub(crate) fn wide(&self) -> &[u32] {
+        &self.wide
+    }
+
+    /// Files j in its cell's list (by index).
+    fn file_in_cell(&mut self, j: usize) {
+        let ju = j as u32;
+        let v = self.cells.entry(self.cell_of[j]).or_default();
+        if let Err(i) = v.binary_search(&ju) {
+            v.insert(i, ju);
+        }
+    }
+
+    /// Takes j out of its cell's list.
+    fn unfile_from_cell(&mut self, j: usize) {
+        let (ju, c) = (j as u32, self.cell_of[j]);
+        if let Some(v) = self.cells.get_mut(&c) {
+            if let Ok(i) = v.binary_search(&ju) {
+                v.remove(i);
+            }
+            if v.is_empty() {
+                self.cells.remove(&c);
+            }
+        }
+    }
+
+    fn set_wide(&mut self, j: usize, wide: bool) {
+        let ju = j as u32;
+        match (self.wide.binary_search(&ju), wide) {
+            (Err(i), true) => {
+                self.wide.insert(i, ju);
+                self.unfile_from_cell(j);
+            }
+            (Ok(i), false) => {
+                self.wide.remove(i);
+                self.file_in_cell(j);
+            }
+            _ => {}
+        }
+    }
+
+    fn join_rung(&mut self, j: usize, r: usize) {
+        self.rung_of[j] = r as u16;
+        self.place_in_rung[j] = self.rung_members[r].len() as u32;
+        self.rung_members[r].push(j as u32);
+    }
+
+    fn leave_rung(&mut self, j: usize) {
+        let r = self.rung_of[j] as usize;
+        let at = self.place_in_rung[j] as usize;
+        self.rung_members[r].swap_remove(at);
+        if let Some(&moved) = self.rung_members[r].get(at) {
+            self.place_in_rung[moved as usize] = at as u32;
+        }
+    }
+
+    /// Moves `base` to the lowest rung with at most `WIDE_MAX` clusters above it,
+    /// moving the clusters of the rungs it passes between the cells and `wide`.
+    fn rebalance(&mut self) {
+        while self.wide.len() > WIDE_MAX && self.base < MAX_RUNG {
+            self.base += 1;
+            for at in 0..self.rung_members[self.base].len() {
+                let j = self.rung_members[self.base][at] as usize;
+                self.set_wide(j, false);
+            }
+        }
+        while self.base > 0 && self.wide.len() + self.rung_members[self.base].len() <= WIDE_MAX {
+            for at in 0..self.rung_members[self.base].len() {
+                let j = self.rung_members[self.base][at] as usize;
+                self.set_wide(j, true);
+            }
+            self.base -= 1;
         }
     }
 
     /// Files the next cluster (index `len()`) with centre `mu` and spectral bound `lambda`.
     pub(crate) fn push(&mut self, mu: &[f64], lambda: f64) {
-        let j = self.cell_of.len() as u32;
-        let c = self.cell(mu);
-        // j is the largest index so far: it goes last
-        self.cells.entry(c).or_default().push(j);
-        self.cell_of.push(c);
+        let j = self.cell_of.len();
+        self.cell_of.push(self.cell(mu));
+        self.rung_of.push(0);
+        self.place_in_rung.push(0);
         let r = Self::rung(lambda);
-        self.rung_of.push(r as u16);
-        self.rung_count[r] += 1;
-        self.top = self.top.max(r);
+        self.join_rung(j, r);
+        if r > self.base {
+            self.wide.push(j as u32); // j is the largest index so far: it goes last
+        } else {
+            self.file_in_cell(j);
+        }
+        self.rebalance();
     }
 
     /// Cluster j moved to `mu` and/or changed its spectral bound to `lambda`.
     pub(crate) fn update(&mut self, j: usize, mu: &[f64], lambda: f64) {
         let c = self.cell(mu);
-        let old = self.cell_of[j];
-        if c != old {
-            let ju = j as u32;
-            if let Some(v) = self.cells.get_mut(&old) {
-                if let Ok(i) = v.binary_search(&ju) {
-                    v.remove(i);
-                }
-                if v.is_empty() {
-                    self.cells.remove(&old);
-                }
-            }
-            let v = self.cells.entry(c).or_default();
-            if let Err(i) = v.binary_search(&ju) {
-                v.insert(i, ju);
+        let was_wide = self.rung_of[j] as usize > self.base;
+        if c != self.cell_of[j] {
+            if !was_wide {
+                self.unfile_from_cell(j);
             }
             self.cell_of[j] = c;
+            if !was_wide {
+                self.file_in_cell(j);
+            }
         }
         let r = Self::rung(lambda);
-        let old_r = self.rung_of[j] as usize;
-        if r != old_r {
-            self.rung_count[old_r] -= 1;
-            self.rung_count[r] += 1;
-            self.rung_of[j] = r as u16;
-            if r > self.top {
-                self.top = r;
-            } else if old_r == self.top {
-                while self.top > 0 && self.rung_count[self.top] == 0 {
-                    self.top -= 1;
-                }
-            }
+        if r != self.rung_of[j] as usize {
+            self.leave_rung(j);
+            self.join_rung(j, r);
+            self.set_wide(j, r > self.base);
+            self.rebalance();
         }
     }
 
@@ -279,7 +366,11 @@ impl GridIndex {
                 }
             }
         }
-        Some(visited)
+        // the wide clusters, wherever they are
+        for &j in &self.wide {
+            f(j as usize);
+        }
+        Some(visited + self.wide.len())
     }
 }
 
@@ -338,15 +429,65 @@ mod tests {
         }
     }
 
+    /// Λ bounds every cluster but the widest `WIDE_MAX`, which every query visits;
+    /// it follows the current clusters up and down, and a rebuilt index agrees.
     #[test]
-    fn the_spectral_bound_follows_the_current_clusters() {
+    fn the_spectral_bound_leaves_the_widest_clusters_apart() {
         let mut idx = GridIndex::new(&[1.0, 1.0]);
-        idx.push(&[0.0, 0.0], 1.0);
-        idx.push(&[1.0, 0.0], 3.0);
+        for i in 0..40 {
+            idx.push(&[i as f64, 0.0], 1.0);
+        }
+        assert_eq!(idx.spectral_bound(), 1.0);
+        for i in 0..5 {
+            idx.push(&[i as f64, 5.0], 3.0);
+        }
+        // five wide clusters: apart, Λ unchanged, and every query visits them
+        assert_eq!(idx.spectral_bound(), 1.0);
+        assert_eq!(idx.wide(), &[40, 41, 42, 43, 44]);
+        let mut seen = Vec::new();
+        let n = idx
+            .for_each_near(&[0.0, 0.0], 1.0, |j| seen.push(j))
+            .unwrap();
+        assert_eq!(n, seen.len());
+        assert!((40..45).all(|j| seen.contains(&j)), "{seen:?}");
+        assert!(seen.contains(&0) && !seen.contains(&30));
+        // more than WIDE_MAX wide: Λ rises to cover them
+        for i in 0..30 {
+            idx.push(&[i as f64, 9.0], 3.0);
+        }
         assert!(idx.spectral_bound() >= 3.0 && idx.spectral_bound() < 3.0 * 1.05);
-        idx.update(1, &[1.0, 0.0], 1.0);
-        assert!(idx.spectral_bound() >= 1.0 && idx.spectral_bound() < 1.05);
-        idx.update(0, &[0.0, 0.0], f64::INFINITY);
-        assert_eq!(idx.spectral_bound(), f64::INFINITY);
+        assert!(idx.wide().is_empty());
+        // most narrow again: Λ falls back, the rest are apart
+        for j in 40..60 {
+            idx.update(j, &[(j - 40) as f64, 5.0], 1.0);
+        }
+        assert_eq!(idx.spectral_bound(), 1.0);
+        assert_eq!(idx.wide().len(), 15);
+        idx.update(3, &[3.0, 0.0], f64::INFINITY);
+        assert_eq!(idx.spectral_bound(), 1.0);
+        assert_eq!(idx.wide()[0], 3);
+        // the same index when rebuilt from the clusters as they are now
+        let lambda = |j: usize| match j {
+            3 => f64::INFINITY,
+            60.. => 3.0,
+            _ => 1.0,
+        };
+        let mu = |j: usize| match j {
+            0..=39 => [j as f64, 0.0],
+            40..=59 => [(j - 40) as f64, 5.0],
+            _ => [(j - 45) as f64, 9.0],
+        };
+        let mut rebuilt = GridIndex::new(&[1.0, 1.0]);
+        for j in 0..75 {
+            rebuilt.push(&mu(j), lambda(j));
+        }
+        assert_eq!(rebuilt.wide(), idx.wide());
+        assert_eq!(rebuilt.spectral_bound(), idx.spectral_bound());
+        for s in [[0.0, 0.0], [10.0, 5.0], [20.0, 9.0]] {
+            let (mut a, mut b) = (Vec::new(), Vec::new());
+            idx.for_each_near(&s, 3.0, |j| a.push(j));
+            rebuilt.for_each_near(&s, 3.0, |j| b.push(j));
+            assert_eq!(a, b);
+        }
     }
 }
