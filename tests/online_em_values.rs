@@ -5,7 +5,7 @@
 use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, Readout};
 use emrl::agent::Agent;
 use emrl::cluster::evaluation::Solver;
-use emrl::cluster::values::dense_values;
+use emrl::cluster::values::{dense_values, SweepOrder};
 use emrl::env::mountain_car::{MountainCar, MountainCarParams};
 use emrl::env::puddle_world::{PuddleWorld, PuddleWorldParams};
 use emrl::env::{Bounds, Environment};
@@ -87,6 +87,94 @@ fn values_agree_with_a_dense_solve_at_every_step_on_mountain_car() {
     let (worst, k) = check_against_dense(&mut env, &values_params(Readout::Normalised, 1e-9), 1500);
     assert!(k > 30, "{k} clusters");
     assert!(worst <= 2e-8, "worst relative difference {worst:e}");
+}
+
+/// `sweep_order = "largest"` (bins by magnitude) reaches the same bound.
+#[test]
+fn largest_first_values_agree_with_a_dense_solve_at_every_step() {
+    let mut env = MountainCar::new(&MountainCarParams::default()).unwrap();
+    let p = OnlineEmParams {
+        sweep_order: SweepOrder::Largest,
+        ..values_params(Readout::Optimistic, 1e-9)
+    };
+    let (worst, k) = check_against_dense(&mut env, &p, 1500);
+    assert!(k > 30, "{k} clusters");
+    assert!(worst <= 2e-8, "worst relative difference {worst:e}");
+}
+
+/// A cap of backups per step leaves work for later steps; the values then obey
+/// the bound of what is left, `‖v − H⁻¹R̄‖_∞ ≤ ‖R̄ − Hv‖_∞ / (1 − γ)`, and the
+/// residual the solver reports is the exact one.
+#[test]
+fn capped_sweeps_obey_the_bound_of_the_residual_left() {
+    for order in [SweepOrder::Largest, SweepOrder::Fifo] {
+        let mut env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
+        let p = OnlineEmParams {
+            sweep_order: order,
+            max_backups: 20,
+            ..OnlineEmParams::default()
+        };
+        let mut agent = OnlineEmAgent::new(&p, env.bounds(), env.num_actions(), 5).unwrap();
+        let mut a = agent.begin_episode(&env.reset(Some(2))).unwrap();
+        let mut left = 0;
+        for t in 0..1500 {
+            let o = env.step(a).unwrap();
+            let end = o.terminated || o.truncated || t % 300 == 299;
+            let next = agent
+                .step(o.reward, &o.observation, o.terminated, end && !o.terminated)
+                .unwrap();
+            let l = agent.learner();
+            let v = l.values().unwrap();
+            assert!(v.stats().last_backups <= 20);
+            let scale = v.threshold() / p.value_tolerance; // max |R̄|
+            let exact = v.exact_residual() * scale;
+            let kept = v.stats().residual * scale;
+            assert!(
+                (exact - kept).abs() <= 1e-9 * scale.max(1.0),
+                "{order:?} step {t}: kept residual {kept} vs exact {exact}"
+            );
+            if exact > v.threshold() {
+                left += 1;
+            }
+            // H v = R̄ + bonus: the dense solve of the bonus system
+            let m = l.model();
+            let k = m.len();
+            let mut h = vec![vec![0.0; k]; k];
+            let mut row = Vec::new();
+            for (i, hi) in h.iter_mut().enumerate() {
+                m.h_row(i, &mut row);
+                for &(c, x) in &row {
+                    hi[c] += x;
+                }
+            }
+            let want = solve_dense(h, v.rbar().to_vec());
+            let bound = exact / (1.0 - p.gamma);
+            for (x, y) in v.values().iter().zip(&want) {
+                assert!(
+                    (x - y).abs() <= bound * (1.0 + 1e-6) + 1e-9,
+                    "{order:?} step {t}: |{x} − {y}| above {bound}"
+                );
+            }
+            match next {
+                Some(n) if !end => a = n,
+                _ => a = agent.begin_episode(&env.reset(None)).unwrap(),
+            }
+        }
+        // the cap binds (else this test shows nothing)
+        assert!(left > 50, "{order:?}: {left} steps with work left");
+        let v = agent.learner().values().unwrap();
+        assert!(v.stats().capped > 50, "{order:?}: {:?}", v.stats());
+    }
+}
+
+/// `x = A⁻¹ b` by a dense LU (faer), the reference.
+fn solve_dense(a: Vec<Vec<f64>>, b: Vec<f64>) -> Vec<f64> {
+    use faer::linalg::solvers::Solve;
+    let n = b.len();
+    let m = faer::Mat::<f64>::from_fn(n, n, |i, j| a[i][j]);
+    let mut rhs = faer::Mat::<f64>::from_fn(n, 1, |i, _| b[i]);
+    m.partial_piv_lu().solve_in_place(&mut rhs);
+    (0..n).map(|i| rhs[(i, 0)]).collect()
 }
 
 #[test]

@@ -81,6 +81,30 @@ impl ClusterLearner {
         }
     }
 
+    /// The order of the sweeps' backups (no effect with Eq. 24's solvers).
+    pub fn with_sweep_order(mut self, order: crate::cluster::values::SweepOrder) -> Self {
+        self.set_sweep_order(order);
+        self
+    }
+    /// The values solver's budgeted refinement below its tolerance
+    /// (`ClusterValues::with_refinement`; no effect with Eq. 24's solvers).
+    pub fn with_refinement(mut self, backups: usize, tolerance: f64) -> Self {
+        self.values = self.values.map(|v| v.with_refinement(backups, tolerance));
+        self
+    }
+    /// Sets the values solver's cap of backups per solve.
+    pub fn set_max_backups(&mut self, max_backups: usize) {
+        if let Some(v) = &mut self.values {
+            v.set_max_backups(max_backups);
+        }
+    }
+    /// Switches the order of the sweeps' backups.
+    pub fn set_sweep_order(&mut self, order: crate::cluster::values::SweepOrder) {
+        if let Some(v) = &mut self.values {
+            v.set_order(order);
+        }
+    }
+
     /// The on-line mixture.
     pub fn mixture(&self) -> &Mixture {
         &self.mixture

@@ -107,7 +107,9 @@ impl OnlineEmAgent {
         )
         .with_model_decay(p.model_decay)
         .with_max_stay(p.max_stay)
-        .with_value_method(p.value_method);
+        .with_value_method(p.value_method)
+        .with_sweep_order(p.sweep_order)
+        .with_refinement(p.refine_backups, p.refine_tolerance);
         let learner = match p.backup {
             Backup::Policy => learner,
             greedy => learner.with_greedy_backup(
@@ -168,6 +170,16 @@ impl OnlineEmAgent {
     /// time the two from the same state; no effect with Eq. 24's solvers.
     pub fn set_value_method(&mut self, method: crate::cluster::values::ValueMethod) {
         self.learner.set_value_method(method);
+    }
+    /// Switches the order of the sweeps' backups, e.g. to time the two from the
+    /// same state; no effect with Eq. 24's solvers.
+    pub fn set_sweep_order(&mut self, order: crate::cluster::values::SweepOrder) {
+        self.learner.set_sweep_order(order);
+    }
+    /// Sets the values solver's cap of backups per step (`max_backups`), e.g. to
+    /// time a budget from the same state; no effect with Eq. 24's solvers.
+    pub fn set_max_backups(&mut self, max_backups: usize) {
+        self.learner.set_max_backups(max_backups);
     }
     /// Number of clusters.
     pub fn num_clusters(&self) -> usize {
@@ -597,6 +609,45 @@ mod tests {
         };
         let e = OnlineEmAgent::new(&p, &unit_box(), 4, 1).unwrap_err();
         assert!(e.to_string().contains("check_every"), "{e}");
+        // the refinement needs the largest-first order and a tolerance below the step's
+        use crate::cluster::values::{Backup, SweepOrder};
+        for (p, field) in [
+            (
+                OnlineEmParams {
+                    refine_backups: 10,
+                    ..OnlineEmParams::default()
+                },
+                "refine_backups",
+            ),
+            (
+                OnlineEmParams {
+                    refine_backups: 10,
+                    sweep_order: SweepOrder::Largest,
+                    refine_tolerance: 1e-5,
+                    ..OnlineEmParams::default()
+                },
+                "refine_tolerance",
+            ),
+            (
+                OnlineEmParams {
+                    sweep_order: SweepOrder::Largest,
+                    backup: Backup::Greedy,
+                    ..OnlineEmParams::default()
+                },
+                "sweep_order",
+            ),
+        ] {
+            let e = OnlineEmAgent::new(&p, &unit_box(), 4, 1).unwrap_err();
+            assert!(e.to_string().contains(field), "{field}: {e}");
+        }
+        let ok = OnlineEmParams {
+            refine_backups: 10,
+            sweep_order: SweepOrder::Largest,
+            value_tolerance: 1e-4,
+            refine_tolerance: 1e-5,
+            ..OnlineEmParams::default()
+        };
+        assert!(OnlineEmAgent::new(&ok, &unit_box(), 4, 1).is_ok());
         let p = OnlineEmParams {
             readout: Readout::Normalised,
             ..OnlineEmParams::default()

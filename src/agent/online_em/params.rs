@@ -5,7 +5,7 @@
 use crate::cluster::evaluation::{EvalConfig, EvalParams, Solver};
 use crate::cluster::mixture::{MixtureConfig, MixtureParams, Search, UpdateMode};
 use crate::cluster::readout::{Readout, ReadoutConfig, MAX_READOUT_ACTIONS};
-use crate::cluster::values::{Backup, ValueMethod};
+use crate::cluster::values::{Backup, SweepOrder, ValueMethod};
 use crate::env::Bounds;
 use crate::params::{check_at_least, check_positive, check_range, ParamError};
 use crate::schedule::Geometric;
@@ -123,6 +123,18 @@ pub struct OnlineEmParams {
     /// `values` solver: how `v` is kept: `sweep` (prioritized sweeping, the default)
     /// or `factored` (a sparse LU of H updated by the Woodbury identity; γ < 1).
     pub value_method: ValueMethod,
+    /// `values` solver, `value_method = "sweep"`: the order of the backups, `fifo`
+    /// (first in, first out) or `largest` (the largest residual first, by bins of
+    /// powers of two; `docs/method.md` §4.3), default `fifo`.
+    pub sweep_order: SweepOrder,
+    /// `sweep_order = "largest"`: after every residual is at most `value_tolerance ·
+    /// max|R̄|`, up to this many more backups per step on the largest residuals
+    /// above `refine_tolerance · max|R̄|`, the rest left for later steps (a budget
+    /// of prioritized sweeping, Moore & Atkeson 1993); default 0 (none).
+    pub refine_backups: usize,
+    /// The lower tolerance the refinement works toward (below `value_tolerance`),
+    /// default 1e-6.
+    pub refine_tolerance: f64,
     /// `values` solver: what a successor contributes to a cluster's value: `policy`
     /// (Eq. 21, the default) or `greedy` (the best action of the optimistic readout
     /// at the successor, as Fitted R-MAX plans; `docs/method.md` §4.4; γ < 1).
@@ -162,6 +174,9 @@ impl Default for OnlineEmParams {
             // in one cluster and is no worse elsewhere (docs/evidence/max-stay-*.toml)
             max_stay: 50,
             value_method: ValueMethod::Sweep,
+            sweep_order: SweepOrder::Fifo,
+            refine_backups: 0,
+            refine_tolerance: 1e-6,
             // 1e-6 before 2026-12-18; 1e-5 learns as well on all four figure
             // domains at 1.6–2.6× less time per step (docs/evidence/value-tolerance-*.toml)
             value_tolerance: 1e-5,
@@ -214,6 +229,9 @@ impl OnlineEmParams {
             model_decay: 1.0,
             max_stay: 0,
             value_method: ValueMethod::Sweep,
+            sweep_order: SweepOrder::Fifo,
+            refine_backups: 0,
+            refine_tolerance: 1e-6,
             backup: Backup::Policy,
             stencil_refresh: 200,
             check_every: 4,
@@ -264,6 +282,9 @@ pub struct CheckedOnlineEm {
     pub(super) model_decay: f64,
     pub(super) max_stay: u32,
     pub(super) value_method: ValueMethod,
+    pub(super) sweep_order: SweepOrder,
+    pub(super) refine_backups: usize,
+    pub(super) refine_tolerance: f64,
     pub(super) backup: Backup,
     pub(super) stencil_refresh: usize,
     pub(super) solve_every: usize,
@@ -372,6 +393,42 @@ impl OnlineEmParams {
                 "\"sweep\" unless solver = \"values\"",
             ));
         }
+        if self.sweep_order == SweepOrder::Largest && self.backup != Backup::Policy {
+            return Err(ParamError::new(
+                "sweep_order",
+                "\"largest\"",
+                "\"fifo\" unless backup = \"policy\" (greedy backups keep their own work list)",
+            ));
+        }
+        let refine_tolerance = check_positive("refine_tolerance", self.refine_tolerance)?;
+        if self.refine_backups > 0 {
+            let why = if self.solver != Solver::Values || self.value_method != ValueMethod::Sweep {
+                Some("solver = \"values\" and value_method = \"sweep\"")
+            } else if self.sweep_order != SweepOrder::Largest {
+                Some("sweep_order = \"largest\" (the refinement spends its backups on the largest residuals)")
+            } else if self.backup != Backup::Policy {
+                Some("backup = \"policy\"")
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                return Err(ParamError::new(
+                    "refine_backups",
+                    self.refine_backups,
+                    format!("0 unless {why}"),
+                ));
+            }
+            if !(refine_tolerance < self.value_tolerance) {
+                return Err(ParamError::new(
+                    "refine_tolerance",
+                    refine_tolerance,
+                    format!(
+                        "a number below value_tolerance ({}) when refine_backups > 0",
+                        self.value_tolerance
+                    ),
+                ));
+            }
+        }
         let stencil_refresh = check_at_least("stencil_refresh", self.stencil_refresh, 1)?;
         if self.backup != Backup::Policy {
             let why = if self.solver != Solver::Values {
@@ -460,6 +517,9 @@ impl OnlineEmParams {
             model_decay: self.model_decay,
             max_stay: self.max_stay,
             value_method: self.value_method,
+            sweep_order: self.sweep_order,
+            refine_backups: self.refine_backups,
+            refine_tolerance,
             backup: self.backup,
             stencil_refresh,
             solve_every,
