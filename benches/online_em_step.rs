@@ -15,8 +15,9 @@
 //! (`solver = "values"`, the optimistic readout) on a synthetic 2-D stream —
 //! episodes of a noisy walk towards a goal corner of the unit square, reward −1
 //! per step — with Σ₀ = floor = `(1/√k)²` and the cap `max_clusters = k`, for
-//! k = 100 … 10⁴, with the index and with the full scan, and with the index and
-//! `value_method = "factored"` (all from the same warmed state). Per step it reports the whole step (`synthetic_step`)
+//! k = 100 … 10⁴, with the index and with the full scan, with the index and
+//! `value_method = "factored"`, and with the index and a budget of 100 backups per
+//! step (`sweep_order = "largest"`, `max_backups = 100`; all from the same warmed state). Per step it reports the whole step (`synthetic_step`)
 //! and its parts apart: the readout of Q(s, ·) at the stream's states
 //! (`synthetic_readout`) and the E-step with the winner and the creation test
 //! (`synthetic_estep`, `Mixture::assign` on a copy of the mixture); the rest of a
@@ -32,7 +33,7 @@ use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, PerDim};
 use emrl::agent::Agent;
 use emrl::cluster::evaluation::Solver;
 use emrl::cluster::mixture::Search;
-use emrl::cluster::values::ValueMethod;
+use emrl::cluster::values::{SweepOrder, ValueMethod};
 use emrl::env::puddle_world::{PuddleWorld, PuddleWorldParams};
 use emrl::env::Bounds;
 use emrl::env::Environment;
@@ -308,20 +309,27 @@ fn bench_synthetic(c: &mut Criterion) {
     for &k in &ks {
         let stream = synthetic(k, 100 * k + 100_000);
         let (warm, pos) = synthetic_warmed(&stream, k, actions);
-        for (search, method) in [
-            (Search::Index, ValueMethod::Sweep),
-            (Search::FullScan, ValueMethod::Sweep),
-            (Search::Index, ValueMethod::Factored),
+        for (name, search, method, budget) in [
+            ("index", Search::Index, ValueMethod::Sweep, None),
+            ("full-scan", Search::FullScan, ValueMethod::Sweep, None),
+            ("index-factored", Search::Index, ValueMethod::Factored, None),
+            (
+                "index-budget100",
+                Search::Index,
+                ValueMethod::Sweep,
+                Some(100),
+            ),
         ] {
-            let name = match (search, method) {
-                (Search::Index, ValueMethod::Sweep) => "index",
-                (Search::FullScan, _) => "full-scan",
-                _ => "index-factored",
-            };
             let id = BenchmarkId::new(name, format!("k{k}_a{actions}"));
             let mut agent = warm.clone();
             agent.set_search(search);
             agent.set_value_method(method);
+            if let Some(b) = budget {
+                // prioritized sweeping with a budget: the largest residuals first, at
+                // most b backups per step, the rest left for later steps
+                agent.set_sweep_order(SweepOrder::Largest);
+                agent.set_max_backups(b);
+            }
             // readout: Q(s, ·) at the stream's next states (no learning)
             let mut group = c.benchmark_group("synthetic_readout");
             group

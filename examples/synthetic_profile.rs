@@ -1,0 +1,108 @@
+//! The synthetic 2-D stream of `benches/online_em_step.rs` through the default agent
+//! at the cap k; prints the thread's CPU time per step and the backups per solve.
+//! `cargo run --release --example synthetic_profile -- [k] [steps] [max_backups] [max_stay] [index|full] [largest|fifo]`
+use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, PerDim};
+use emrl::agent::Agent;
+use emrl::cluster::mixture::Search;
+use emrl::cluster::values::SweepOrder;
+use emrl::env::Bounds;
+use emrl::seed::rng_from_seed;
+use rand::Rng;
+
+fn thread_cpu_seconds() -> f64 {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").unwrap();
+    s.split_whitespace().next().unwrap().parse::<f64>().unwrap() * 1e-9
+}
+
+/// The readout's CPU time per query over a fixed grid of states (outside the
+/// measured steps): it grows if the index's radius does.
+fn readout_time(agent: &OnlineEmAgent, when: &str) {
+    let t0 = thread_cpu_seconds();
+    let mut q = vec![0.0; 8];
+    for i in 0..2000 {
+        let x = [
+            ((i * 37) % 100) as f64 / 100.0,
+            ((i * 61) % 100) as f64 / 100.0,
+        ];
+        agent.q_values(&x, &mut q);
+    }
+    eprintln!(
+        "readout {when}: {:.1} us per query",
+        (thread_cpu_seconds() - t0) / 2000.0 * 1e6
+    );
+}
+
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    let k: usize = a.get(1).and_then(|s| s.parse().ok()).unwrap_or(400);
+    let steps: usize = a.get(2).and_then(|s| s.parse().ok()).unwrap_or(20000);
+    let mb: usize = a.get(3).and_then(|s| s.parse().ok()).unwrap_or(100_000);
+    let ms: u32 = a.get(4).and_then(|s| s.parse().ok()).unwrap_or(50);
+    let index = a.get(5).is_some_and(|s| s == "index");
+    let largest = a.get(6).is_some_and(|s| s == "largest");
+    let w = 1.0 / (k as f64).sqrt();
+    let p = OnlineEmParams {
+        sigma0: PerDim::All(w),
+        floor: PerDim::All(w),
+        max_clusters: Some(k),
+        max_backups: mb,
+        max_stay: ms,
+        sweep_order: if largest {
+            SweepOrder::Largest
+        } else {
+            SweepOrder::Fifo
+        },
+        search: if index {
+            Search::Index
+        } else {
+            Search::FullScan
+        },
+        ..OnlineEmParams::default()
+    };
+    let bounds = Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0]);
+    let mut agent = OnlineEmAgent::new(&p, &bounds, 8, 1).unwrap();
+    let mut rng = rng_from_seed(k as u64);
+    let limit = (4.0 / w) as usize;
+    let (mut measured, mut warm) = (0usize, 0usize);
+    let (mut cpu0, mut b0, mut s0) = (0.0, 0u64, 0u64);
+    while measured < steps {
+        let mut s = [rng.gen::<f64>(), rng.gen::<f64>()];
+        agent.begin_episode(&s).unwrap();
+        for t in 1..=limit {
+            let (dx, dy) = (1.0 - s[0], 1.0 - s[1]);
+            let norm = (dx * dx + dy * dy).sqrt().max(1e-12);
+            s[0] = (s[0] + 0.5 * w * dx / norm + 0.4 * w * (2.0 * rng.gen::<f64>() - 1.0))
+                .clamp(0.0, 1.0);
+            s[1] = (s[1] + 0.5 * w * dy / norm + 0.4 * w * (2.0 * rng.gen::<f64>() - 1.0))
+                .clamp(0.0, 1.0);
+            let goal = ((1.0 - s[0]).powi(2) + (1.0 - s[1]).powi(2)).sqrt() < 0.05;
+            agent.step(-1.0, &s, goal, !goal && t == limit).unwrap();
+            if agent.num_clusters() >= k {
+                warm += 1;
+                if warm == 2000 {
+                    readout_time(&agent, "before the measured steps");
+                }
+                if warm == 2000 {
+                    cpu0 = thread_cpu_seconds();
+                    let st = agent.learner().values().unwrap().stats();
+                    b0 = st.backups;
+                    s0 = st.solves;
+                } else if warm > 2000 {
+                    measured += 1;
+                }
+            }
+            if goal {
+                break;
+            }
+        }
+    }
+    let dt = thread_cpu_seconds() - cpu0;
+    readout_time(&agent, "after them");
+    let st = agent.learner().values().unwrap().stats();
+    println!(
+        "k {k} max_backups {mb} max_stay {ms} index {index} largest {largest}: {:.1} us/step, {:.0} backups/solve, capped {}, residual {:.2e}",
+        dt / measured as f64 * 1e6,
+        (st.backups - b0) as f64 / (st.solves - s0) as f64,
+        st.capped, st.residual
+    );
+}
