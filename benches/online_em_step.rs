@@ -41,6 +41,10 @@ use emrl::seed::rng_from_seed;
 use rand::Rng;
 use std::time::{Duration, Instant};
 
+#[path = "common/synthetic_walk.rs"]
+mod synthetic_walk;
+use synthetic_walk::walk_step;
+
 /// CPU time this thread has run (Linux), or `None`.
 fn thread_cpu() -> Option<Duration> {
     if std::env::var_os("EMRL_BENCH_WALL").is_some() {
@@ -243,13 +247,7 @@ fn synthetic(k: usize, n: usize) -> Stream {
         let mut s = [rng.gen::<f64>(), rng.gen::<f64>()];
         steps.push((s.to_vec(), 0.0, false, false, true));
         for t in 1..=limit {
-            let (dx, dy) = (1.0 - s[0], 1.0 - s[1]);
-            let norm = (dx * dx + dy * dy).sqrt().max(1e-12);
-            s[0] = (s[0] + 0.5 * w * dx / norm + 0.4 * w * (2.0 * rng.gen::<f64>() - 1.0))
-                .clamp(0.0, 1.0);
-            s[1] = (s[1] + 0.5 * w * dy / norm + 0.4 * w * (2.0 * rng.gen::<f64>() - 1.0))
-                .clamp(0.0, 1.0);
-            let goal = ((1.0 - s[0]).powi(2) + (1.0 - s[1]).powi(2)).sqrt() < 0.05;
+            let goal = walk_step(&mut s, w, &mut rng);
             steps.push((s.to_vec(), -1.0, goal, !goal && t == limit, false));
             if goal {
                 break;

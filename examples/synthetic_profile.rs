@@ -9,6 +9,10 @@ use emrl::env::Bounds;
 use emrl::seed::rng_from_seed;
 use rand::Rng;
 
+#[path = "../benches/common/synthetic_walk.rs"]
+mod synthetic_walk;
+use synthetic_walk::walk_step;
+
 fn thread_cpu_seconds() -> f64 {
     let s = std::fs::read_to_string("/proc/thread-self/schedstat").unwrap();
     s.split_whitespace().next().unwrap().parse::<f64>().unwrap() * 1e-9
@@ -69,13 +73,7 @@ fn main() {
         let mut s = [rng.gen::<f64>(), rng.gen::<f64>()];
         agent.begin_episode(&s).unwrap();
         for t in 1..=limit {
-            let (dx, dy) = (1.0 - s[0], 1.0 - s[1]);
-            let norm = (dx * dx + dy * dy).sqrt().max(1e-12);
-            s[0] = (s[0] + 0.5 * w * dx / norm + 0.4 * w * (2.0 * rng.gen::<f64>() - 1.0))
-                .clamp(0.0, 1.0);
-            s[1] = (s[1] + 0.5 * w * dy / norm + 0.4 * w * (2.0 * rng.gen::<f64>() - 1.0))
-                .clamp(0.0, 1.0);
-            let goal = ((1.0 - s[0]).powi(2) + (1.0 - s[1]).powi(2)).sqrt() < 0.05;
+            let goal = walk_step(&mut s, w, &mut rng);
             agent.step(-1.0, &s, goal, !goal && t == limit).unwrap();
             if agent.num_clusters() >= k {
                 warm += 1;

@@ -30,6 +30,30 @@ fn values_params(readout: Readout, tol: f64) -> OnlineEmParams {
     }
 }
 
+/// Runs `steps` steps of Puddle World from `reset(Some(start))`, an episode cut every
+/// 300 steps, and calls `check(t, agent)` after every one.
+fn run_puddle(
+    agent: &mut OnlineEmAgent,
+    start: u64,
+    steps: usize,
+    mut check: impl FnMut(usize, &OnlineEmAgent),
+) {
+    let mut env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
+    let mut a = agent.begin_episode(&env.reset(Some(start))).unwrap();
+    for t in 0..steps {
+        let o = env.step(a).unwrap();
+        let end = o.terminated || o.truncated || t % 300 == 299;
+        let next = agent
+            .step(o.reward, &o.observation, o.terminated, end && !o.terminated)
+            .unwrap();
+        check(t, agent);
+        match next {
+            Some(n) if !end => a = n,
+            _ => a = agent.begin_episode(&env.reset(None)).unwrap(),
+        }
+    }
+}
+
 /// Runs `steps` steps and, after every one, compares v with a dense LU solve of the
 /// model's H and R̄. Returns the worst relative difference and the clusters.
 fn check_against_dense(
@@ -108,21 +132,15 @@ fn largest_first_values_agree_with_a_dense_solve_at_every_step() {
 #[test]
 fn capped_sweeps_obey_the_bound_of_the_residual_left() {
     for order in [SweepOrder::Largest, SweepOrder::Fifo] {
-        let mut env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
+        let env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
         let p = OnlineEmParams {
             sweep_order: order,
             max_backups: 20,
             ..OnlineEmParams::default()
         };
         let mut agent = OnlineEmAgent::new(&p, env.bounds(), env.num_actions(), 5).unwrap();
-        let mut a = agent.begin_episode(&env.reset(Some(2))).unwrap();
         let mut left = 0;
-        for t in 0..1500 {
-            let o = env.step(a).unwrap();
-            let end = o.terminated || o.truncated || t % 300 == 299;
-            let next = agent
-                .step(o.reward, &o.observation, o.terminated, end && !o.terminated)
-                .unwrap();
+        run_puddle(&mut agent, 2, 1500, |t, agent| {
             let l = agent.learner();
             let v = l.values().unwrap();
             assert!(v.stats().last_backups <= 20);
@@ -155,11 +173,7 @@ fn capped_sweeps_obey_the_bound_of_the_residual_left() {
                     "{order:?} step {t}: |{x} − {y}| above {bound}"
                 );
             }
-            match next {
-                Some(n) if !end => a = n,
-                _ => a = agent.begin_episode(&env.reset(None)).unwrap(),
-            }
-        }
+        });
         // the cap binds (else this test shows nothing)
         assert!(left > 50, "{order:?}: {left} steps with work left");
         let v = agent.learner().values().unwrap();
@@ -179,21 +193,14 @@ fn solve_dense(a: Vec<Vec<f64>>, b: Vec<f64>) -> Vec<f64> {
 
 #[test]
 fn values_agree_with_a_dense_solve_at_every_step_on_puddle_world() {
-    let mut env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
+    let env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
     let p = OnlineEmParams {
         bonus: 0.5,
         ..values_params(Readout::Optimistic, 1e-9)
     };
     // with the bonus, the dense solve is of H v = R̄ + bonus: checked through rbar()
     let mut agent = OnlineEmAgent::new(&p, env.bounds(), env.num_actions(), 4).unwrap();
-    let mut obs = env.reset(Some(1));
-    let mut a = agent.begin_episode(&obs).unwrap();
-    for t in 0..1200 {
-        let o = env.step(a).unwrap();
-        let end = o.terminated || o.truncated || t % 300 == 299;
-        let next = agent
-            .step(o.reward, &o.observation, o.terminated, end && !o.terminated)
-            .unwrap();
+    run_puddle(&mut agent, 1, 1200, |t, agent| {
         let l = agent.learner();
         let v = l.values().unwrap();
         for j in 0..l.model().len() {
@@ -216,14 +223,7 @@ fn values_agree_with_a_dense_solve_at_every_step_on_puddle_world() {
                 v.rbar()[j] - hv
             );
         }
-        match next {
-            Some(n) if !end => a = n,
-            _ => {
-                obs = env.reset(None);
-                a = agent.begin_episode(&obs).unwrap();
-            }
-        }
-    }
+    });
     // and without the bonus, the dense comparison
     let mut env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
     let (worst, k) = check_against_dense(&mut env, &values_params(Readout::Optimistic, 1e-8), 1200);
