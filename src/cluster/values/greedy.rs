@@ -31,7 +31,7 @@
 //! joins, and every stencil every `refresh` solves (then every cluster is backed up
 //! again).
 
-use super::ClusterValues;
+use super::{ClusterValues, SweepOrder};
 use crate::cluster::mixture::Mixture;
 use crate::cluster::readout::MAX_READOUT_ACTIONS;
 
@@ -221,6 +221,8 @@ impl ClusterValues {
     /// Switches to greedy backups (replacing Eq. 21's evaluation; γ < 1).
     pub fn with_greedy(mut self, greedy: GreedyBackup) -> Self {
         self.factored = None;
+        // greedy backups work through the first-in first-out list
+        self.set_order(SweepOrder::Fifo);
         self.greedy = Some(greedy);
         self
     }

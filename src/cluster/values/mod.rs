@@ -214,7 +214,8 @@ impl ClusterValues {
         self
     }
 
-    /// The order of the sweeps' backups (greedy backups keep first in, first out).
+    /// The order of the sweeps' backups (greedy backups keep first in, first out:
+    /// [`with_greedy`](Self::with_greedy) sets it).
     pub fn with_order(mut self, order: SweepOrder) -> Self {
         self.set_order(order);
         self
@@ -366,8 +367,8 @@ impl ClusterValues {
         let (rj, tau) = (self.r[j].abs(), self.queue_threshold());
         if rj > tau {
             match self.order {
-                SweepOrder::Largest if self.greedy.is_none() => self.bins.push(j, rj / tau),
-                _ => self.queue(j),
+                SweepOrder::Largest => self.bins.push(j, rj / tau),
+                SweepOrder::Fifo => self.queue(j),
             }
         }
     }
@@ -483,10 +484,9 @@ impl ClusterValues {
                 continue;
             }
             let refining = bin < hard;
-            if backups >= *max_backups || (refining && refined >= *refine_backups) {
-                if !refining || backups >= *max_backups {
-                    stats.capped += 1;
-                }
+            let capped = backups >= *max_backups;
+            if capped || (refining && refined >= *refine_backups) {
+                stats.capped += capped as u64;
                 bins.push(j, rj.abs() * inv_tau); // for the next solve
                 break;
             }
