@@ -43,22 +43,22 @@ fn without_wall(path: &Path) -> Vec<String> {
         .collect()
 }
 
+/// The trials the run has recorded as finished: those in `manifest.json`, as
+/// `<label>/<trial>.csv`. A trial file can exist before its digest is recorded
+/// (the files first, then the manifest), and a kill between the two leaves a
+/// trial that is rightly rerun, so only the recorded ones must survive a resume.
 fn finished_trials(dir: &Path) -> Vec<String> {
-    // trials/<label>/<trial>.csv (and policy.<trial>.csv, and .<name>.<pid>.tmp.csv while written)
-    let mut names = Vec::new();
-    for label in std::fs::read_dir(dir).into_iter().flatten().flatten() {
-        let l = label.file_name().to_string_lossy().into_owned();
-        for e in std::fs::read_dir(label.path())
-            .into_iter()
-            .flatten()
-            .flatten()
-        {
-            let n = e.file_name().to_string_lossy().into_owned();
-            if n.ends_with(".csv") && !n.starts_with("policy.") && !n.starts_with('.') {
-                names.push(format!("{l}/{n}"));
-            }
-        }
-    }
+    let Ok(text) = std::fs::read_to_string(dir.join("manifest.json")) else {
+        return Vec::new();
+    };
+    // The manifest is replaced whole (write then rename), so it always parses.
+    let m: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let mut names: Vec<String> = m["trials"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(|k| format!("{k}.csv"))
+        .collect();
     names.sort();
     names
 }
@@ -75,7 +75,8 @@ fn a_killed_run_resumes_and_equals_an_unbroken_run() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
 
     // Start the same run, kill it once some (not all) trials are written.
-    let trials_dir = broken.join("resume-puddle/trials");
+    let run_dir = broken.join("resume-puddle");
+    let trials_dir = run_dir.join("trials");
     let mut child = Command::new(env!("CARGO_BIN_EXE_emrl"))
         .args([
             "run",
@@ -90,12 +91,12 @@ fn a_killed_run_resumes_and_equals_an_unbroken_run() {
         .spawn()
         .unwrap();
     let t0 = Instant::now();
-    while finished_trials(&trials_dir).len() < 3 && t0.elapsed() < Duration::from_secs(120) {
+    while finished_trials(&run_dir).len() < 3 && t0.elapsed() < Duration::from_secs(120) {
         std::thread::sleep(Duration::from_millis(2));
     }
     child.kill().unwrap(); // SIGKILL on Unix
     child.wait().unwrap();
-    let survivors = finished_trials(&trials_dir);
+    let survivors = finished_trials(&run_dir);
     assert!(
         survivors.len() >= 3,
         "no trial finished before the kill: {survivors:?}"
