@@ -156,14 +156,19 @@ fn bench(c: &mut Criterion) {
             "incremental",
             "dense",
             "values",
+            "values-sweep",
             "values-factored",
             "values-nobonus",
         ] {
             let (mut agent, pos) = match name {
                 "values" => (warm_values.clone(), pos_values),
-                "values-factored" => {
+                "values-sweep" | "values-factored" => {
                     let mut a = warm_values.clone();
-                    a.set_value_method(ValueMethod::Factored);
+                    a.set_value_method(if name == "values-sweep" {
+                        ValueMethod::Sweep
+                    } else {
+                        ValueMethod::Factored
+                    });
                     (a, pos_values)
                 }
                 "values-nobonus" => (warm_values0.clone(), pos_values0),
@@ -213,9 +218,10 @@ fn bench(c: &mut Criterion) {
             if let Some(v) = agent.learner().values() {
                 let (a, b) = (v.stats(), vbefore);
                 eprintln!(
-                    "  [{name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve, {} capped, {} factorisations ({} failed)",
+                    "  [{name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve, {} capped, {} direct solves, {} factorisations ({} failed)",
                     (a.backups - b.backups) as f64 / (a.solves - b.solves).max(1) as f64,
                     a.capped - b.capped,
+                    a.direct_solves - b.direct_solves,
                     a.factorisations - b.factorisations,
                     a.failed_factorisations - b.failed_factorisations
                 );
@@ -311,6 +317,7 @@ fn bench_synthetic(c: &mut Criterion) {
             ("index", Search::Index, ValueMethod::Sweep, None),
             ("full-scan", Search::FullScan, ValueMethod::Sweep, None),
             ("index-factored", Search::Index, ValueMethod::Factored, None),
+            ("index-hybrid", Search::Index, ValueMethod::Hybrid, None),
             (
                 "index-budget100",
                 Search::Index,
@@ -391,9 +398,10 @@ fn bench_synthetic(c: &mut Criterion) {
             if let Some(v) = agent.learner().values() {
                 let (a, b) = (v.stats(), vbefore);
                 eprintln!(
-                    "  [synthetic {name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve, {} capped, {} factorisations ({} failed)",
+                    "  [synthetic {name} k{k}_a{actions}] measured {steps} steps: {:.1} backups per solve, {} capped, {} direct solves, {} factorisations ({} failed)",
                     (a.backups - b.backups) as f64 / (a.solves - b.solves).max(1) as f64,
                     a.capped - b.capped,
+                    a.direct_solves - b.direct_solves,
                     a.factorisations - b.factorisations,
                     a.failed_factorisations - b.failed_factorisations
                 );

@@ -1,10 +1,10 @@
 //! The synthetic 2-D stream of `benches/online_em_step.rs` through the default agent
 //! at the cap k; prints the thread's CPU time per step and the backups per solve.
-//! `cargo run --release --example synthetic_profile -- [k] [steps] [max_backups] [max_stay] [index|full] [largest|fifo]`
+//! `cargo run --release --example synthetic_profile -- [k] [steps] [max_backups] [max_stay] [index|full] [largest|fifo] [sweep|factored|hybrid]`
 use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, PerDim};
 use emrl::agent::Agent;
 use emrl::cluster::mixture::Search;
-use emrl::cluster::values::SweepOrder;
+use emrl::cluster::values::{SweepOrder, ValueMethod};
 use emrl::env::Bounds;
 use emrl::seed::rng_from_seed;
 use rand::Rng;
@@ -44,6 +44,7 @@ fn main() {
     let ms: u32 = a.get(4).and_then(|s| s.parse().ok()).unwrap_or(50);
     let index = a.get(5).is_some_and(|s| s == "index");
     let largest = a.get(6).is_some_and(|s| s == "largest");
+    let method = a.get(7).map(String::as_str).unwrap_or("sweep");
     let w = 1.0 / (k as f64).sqrt();
     let p = OnlineEmParams {
         sigma0: PerDim::All(w),
@@ -60,6 +61,11 @@ fn main() {
             Search::Index
         } else {
             Search::FullScan
+        },
+        value_method: match method {
+            "factored" => ValueMethod::Factored,
+            "hybrid" => ValueMethod::Hybrid,
+            _ => ValueMethod::Sweep,
         },
         ..OnlineEmParams::default()
     };
@@ -98,7 +104,7 @@ fn main() {
     readout_time(&agent, "after them");
     let st = agent.learner().values().unwrap().stats();
     println!(
-        "k {k} max_backups {mb} max_stay {ms} index {index} largest {largest}: {:.1} us/step, {:.0} backups/solve, capped {}, residual {:.2e}",
+        "k {k} max_backups {mb} max_stay {ms} index {index} largest {largest} {method}: {:.1} us/step, {:.0} backups/solve, capped {}, residual {:.2e}",
         dt / measured as f64 * 1e6,
         (st.backups - b0) as f64 / (st.solves - s0) as f64,
         st.capped, st.residual

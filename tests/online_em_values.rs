@@ -5,7 +5,7 @@
 use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, Readout};
 use emrl::agent::Agent;
 use emrl::cluster::evaluation::Solver;
-use emrl::cluster::values::{dense_values, SweepOrder};
+use emrl::cluster::values::{dense_values, SweepOrder, ValueMethod, ValueStats};
 use emrl::env::mountain_car::{MountainCar, MountainCarParams};
 use emrl::env::puddle_world::{PuddleWorld, PuddleWorldParams};
 use emrl::env::{Bounds, Environment};
@@ -26,6 +26,9 @@ fn values_params(readout: Readout, tol: f64) -> OnlineEmParams {
         // the tests' tolerances are 100–1000× tighter than the default 1e-6, and a
         // few solves then need more backups than the default cap
         max_backups: 10_000_000,
+        // these tests hold sweeping to its bound (the hybrid and the factored
+        // solves have their own below)
+        value_method: ValueMethod::Sweep,
         ..OnlineEmParams::default()
     }
 }
@@ -55,12 +58,13 @@ fn run_puddle(
 }
 
 /// Runs `steps` steps and, after every one, compares v with a dense LU solve of the
-/// model's H and R̄. Returns the worst relative difference and the clusters.
+/// model's H and R̄. Returns the worst relative difference, the clusters and the
+/// solver's counters.
 fn check_against_dense(
     env: &mut dyn Environment,
     p: &OnlineEmParams,
     steps: usize,
-) -> (f64, usize) {
+) -> (f64, usize, ValueStats) {
     let mut agent = OnlineEmAgent::new(p, env.bounds(), env.num_actions(), 3).unwrap();
     let gamma = p.gamma;
     let mut worst: f64 = 0.0;
@@ -102,13 +106,15 @@ fn check_against_dense(
             }
         }
     }
-    (worst, agent.num_clusters())
+    let stats = *agent.learner().values().unwrap().stats();
+    (worst, agent.num_clusters(), stats)
 }
 
 #[test]
 fn values_agree_with_a_dense_solve_at_every_step_on_mountain_car() {
     let mut env = MountainCar::new(&MountainCarParams::default()).unwrap();
-    let (worst, k) = check_against_dense(&mut env, &values_params(Readout::Normalised, 1e-9), 1500);
+    let (worst, k, _) =
+        check_against_dense(&mut env, &values_params(Readout::Normalised, 1e-9), 1500);
     assert!(k > 30, "{k} clusters");
     assert!(worst <= 2e-8, "worst relative difference {worst:e}");
 }
@@ -121,7 +127,7 @@ fn largest_first_values_agree_with_a_dense_solve_at_every_step() {
         sweep_order: SweepOrder::Largest,
         ..values_params(Readout::Optimistic, 1e-9)
     };
-    let (worst, k) = check_against_dense(&mut env, &p, 1500);
+    let (worst, k, _) = check_against_dense(&mut env, &p, 1500);
     assert!(k > 30, "{k} clusters");
     assert!(worst <= 2e-8, "worst relative difference {worst:e}");
 }
@@ -226,7 +232,8 @@ fn values_agree_with_a_dense_solve_at_every_step_on_puddle_world() {
     });
     // and without the bonus, the dense comparison
     let mut env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
-    let (worst, k) = check_against_dense(&mut env, &values_params(Readout::Optimistic, 1e-8), 1200);
+    let (worst, k, _) =
+        check_against_dense(&mut env, &values_params(Readout::Optimistic, 1e-8), 1200);
     assert!(k > 30, "{k} clusters");
     assert!(worst <= 2e-7, "worst relative difference {worst:e}");
 }
@@ -234,21 +241,49 @@ fn values_agree_with_a_dense_solve_at_every_step_on_puddle_world() {
 /// `value_method = "factored"`: the sparse LU and Woodbury updates solve H v = R̄
 /// directly, so at the default tolerance (1e-6) v agrees with a dense solve far
 /// inside the bound, and sweeping is left almost nothing to do.
+fn check_on(domain: &str, p: &OnlineEmParams, steps: usize) -> (f64, usize, ValueStats) {
+    if domain == "mountain-car" {
+        let mut env = MountainCar::new(&MountainCarParams::default()).unwrap();
+        check_against_dense(&mut env, p, steps)
+    } else {
+        let mut env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
+        check_against_dense(&mut env, p, steps)
+    }
+}
+
+/// `value_method = "hybrid"` sweeps short solves and solves long ones directly:
+/// both kinds occur, and every step obeys the sweeps' bound.
+#[test]
+fn hybrid_values_agree_with_a_dense_solve_at_every_step() {
+    for (domain, steps) in [("mountain-car", 1500), ("puddle-world", 1200)] {
+        let p = OnlineEmParams {
+            value_method: ValueMethod::Hybrid,
+            ..values_params(Readout::Optimistic, 1e-9)
+        };
+        let (worst, k, stats) = check_on(domain, &p, steps);
+        assert!(k > 30, "{domain}: {k} clusters");
+        assert!(
+            worst <= 2e-8,
+            "{domain}: worst relative difference {worst:e}"
+        );
+        assert!(
+            stats.direct_solves > 0 && stats.direct_solves < stats.solves,
+            "{domain}: {} direct solves of {}",
+            stats.direct_solves,
+            stats.solves
+        );
+        assert!(stats.factorisations > 0 && stats.factorisations <= stats.direct_solves);
+    }
+}
+
 #[test]
 fn factored_values_agree_with_a_dense_solve_at_every_step() {
-    use emrl::cluster::values::ValueMethod;
     for (domain, steps) in [("mountain-car", 1500), ("puddle-world", 1200)] {
         let p = OnlineEmParams {
             value_method: ValueMethod::Factored,
             ..values_params(Readout::Optimistic, 1e-6)
         };
-        let (worst, k) = if domain == "mountain-car" {
-            let mut env = MountainCar::new(&MountainCarParams::default()).unwrap();
-            check_against_dense(&mut env, &p, steps)
-        } else {
-            let mut env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
-            check_against_dense(&mut env, &p, steps)
-        };
+        let (worst, k, _) = check_on(domain, &p, steps);
         assert!(k > 30, "{domain}: {k} clusters");
         assert!(
             worst <= 1e-10,

@@ -120,8 +120,10 @@ pub struct OnlineEmParams {
     /// limit. Default 50; 0 never cuts a stay (the semi-MDP rule as printed, and the
     /// paper preset).
     pub max_stay: u32,
-    /// `values` solver: how `v` is kept: `sweep` (prioritized sweeping, the default)
-    /// or `factored` (a sparse LU of H updated by the Woodbury identity; γ < 1).
+    /// `values` solver: how `v` is kept: `sweep` (prioritized sweeping, the default),
+    /// `factored` (a sparse LU of H updated by the Woodbury identity; γ < 1), or
+    /// `hybrid` (sweeping, and the factored solve for a solve whose sweep would
+    /// take more than k backups).
     pub value_method: ValueMethod,
     /// `values` solver, `value_method = "sweep"`: the order of the backups, `fifo`
     /// (first in, first out) or `largest` (the largest residual first, by bins of
@@ -386,11 +388,18 @@ impl OnlineEmParams {
                 "a number in (0, 1]",
             ));
         }
-        if self.value_method == ValueMethod::Factored && self.solver != Solver::Values {
+        if self.value_method != ValueMethod::Sweep && self.solver != Solver::Values {
             return Err(ParamError::new(
                 "value_method",
-                "\"factored\"",
+                format!("{:?}", self.value_method).to_lowercase(),
                 "\"sweep\" unless solver = \"values\"",
+            ));
+        }
+        if self.value_method == ValueMethod::Hybrid && self.sweep_order != SweepOrder::Fifo {
+            return Err(ParamError::new(
+                "sweep_order",
+                "\"largest\"",
+                "\"fifo\" with value_method = \"hybrid\" (it stops a first-in first-out sweep at k backups)",
             ));
         }
         if self.sweep_order == SweepOrder::Largest && self.backup != Backup::Policy {

@@ -14,17 +14,67 @@
 //!
 //! `v = y − Z C⁻¹ D y`, `y = H₀⁻¹ R̄`, `Z = H₀⁻¹ E`, `C = I + D Z` (m × m),
 //!
-//! kept incrementally: a new changed row costs one sparse triangular solve pair for
-//! its column of Z; a change of R̄_p moves y by `ΔR̄_p · z_p`; a solve is `O(k m + m³)`.
+//! kept incrementally: a changed row is recorded in D, and the next solve computes
+//! its column of Z (one sparse triangular solve pair) and y afresh (one more); a
+//! solve is then `O(k m + m³)`.
 //! When m reaches `max_updates` the current H is factorised afresh (faer's sparse
-//! LU with a fill-reducing ordering). The parent checks the residual `R̄ − Hv`
+//! LU with partial pivoting, of `Hᵀ`, whose columns are the rows the parent keeps);
+//! its fill-reducing column ordering (COLAMD) is kept across factorisations until
+//! the clusters grow by a quarter or the fill by a quarter. The parent checks the residual `R̄ − Hv`
 //! exactly after every solve and sweeps away whatever exceeds τ, so the bound
 //! `‖v − H⁻¹R̄‖_∞ ≤ τ / (1 − γ)` holds as with sweeping.
 
-use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::solvers::Lu;
-use faer::sparse::{SparseColMat, Triplet};
-use faer::MatMut;
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::perm::PermRef;
+use faer::sparse::linalg::colamd;
+use faer::sparse::linalg::lu::simplicial::{
+    factorize_simplicial_numeric_lu, factorize_simplicial_numeric_lu_scratch,
+    solve_transpose_in_place_scratch, SimplicialLu,
+};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Conj, MatMut, Par};
+
+/// A fill-reducing column ordering (COLAMD) of `Bᵀ`, kept across factorisations:
+/// the rows of H change a few entries at a time, so an ordering stays good for
+/// many of them and computing it afresh each time cost as much as the numeric
+/// factorisation itself.
+#[derive(Debug, Clone)]
+struct Ordering {
+    fwd: Vec<usize>,
+    inv: Vec<usize>,
+    /// Clusters when it was computed (later ones are ordered last) and the fill
+    /// `nnz(L + U)` per cluster then.
+    k: usize,
+    fill_per_row: f64,
+}
+
+/// A sparse LU of `Bᵀ` (`P Bᵀ Q = L U`, partial pivoting; faer's simplicial
+/// Gilbert–Peierls factorisation), so that `B x = b` is its transpose solve. The
+/// columns of `Bᵀ` are the rows of H as the parent keeps them, so no sort of the
+/// whole matrix is needed.
+#[derive(Debug, Clone)]
+struct BaseLu {
+    lu: SimplicialLu<usize, f64>,
+    row_fwd: Vec<usize>,
+    row_inv: Vec<usize>,
+    col_fwd: Vec<usize>,
+    col_inv: Vec<usize>,
+}
+
+impl BaseLu {
+    /// Solves `B x = b` in place (`b` of length k0).
+    fn solve_in_place(&self, b: &mut [f64], mem: &mut Scratch) {
+        let k = b.len();
+        self.lu.solve_transpose_in_place_with_conj(
+            PermRef::new_checked(&self.row_fwd, &self.row_inv, k),
+            PermRef::new_checked(&self.col_fwd, &self.col_inv, k),
+            Conj::No,
+            MatMut::from_column_major_slice_mut(b, k, 1),
+            Par::Seq,
+            MemStack::new(&mut mem.buf),
+        );
+    }
+}
 
 /// The Woodbury state over a sparse LU of `H₀`.
 #[derive(Debug, Clone)]
@@ -32,20 +82,26 @@ pub(super) struct Factored {
     max_updates: usize,
     /// LU of B, the first `k0` rows and columns of `H₀` (`None`: none yet, or H
     /// was singular at the last try).
-    lu: Option<Lu<usize, f64>>,
+    lu: Option<BaseLu>,
+    order: Option<Ordering>,
     k0: usize,
     /// Row j of B, the diagonal included (`j < k0`).
     base_rows: Vec<Vec<(usize, f64)>>,
     /// The rows changed since the factorisation, in order; `slot[p]` is p's index.
     changed: Vec<usize>,
     slot: Vec<Option<usize>>,
-    /// `z_s = H₀⁻¹ e_{p_s}` (length k, zero-extended as clusters join).
-    z: Vec<Vec<f64>>,
+    /// `Z`, row-major with stride `max_updates`: `z[i · max_updates + s]` is entry
+    /// i of `z_s = H₀⁻¹ e_{p_s}` (rows added as clusters join), so that both `D Z`
+    /// and `Z u` read contiguous memory.
+    z: Vec<f64>,
     /// `d_s`: row `p_s` of H minus row `p_s` of H₀.
     d: Vec<Vec<(usize, f64)>>,
-    /// `y = H₀⁻¹ R̄` and the R̄ it was made from.
+    /// Columns of Z computed so far (`z_s` for `s < z_done`): they are computed at
+    /// the next solve, so rows that change while sweeping suffices
+    /// (`value_method = "hybrid"`) cost only their record in D.
+    z_done: usize,
+    /// `y = H₀⁻¹ R̄` (recomputed at every solve: one triangular solve pair).
     y: Vec<f64>,
-    rbar_in_y: Vec<f64>,
     /// The current H and R̄ must be factorised afresh before the next solve.
     stale: bool,
     /// After a failed factorisation, solves to skip before the next try.
@@ -53,28 +109,65 @@ pub(super) struct Factored {
     /// Factorisations so far, and those that failed (a singular H).
     pub(super) factorisations: u64,
     pub(super) failed: u64,
+    /// Of the factorisations, those that computed a new ordering.
+    pub(super) orderings: u64,
     buf: Vec<f64>,
+    col: Vec<f64>,
+    mem: Scratch,
+}
+
+/// faer's scratch memory for orderings, factorisations and solves of up to `k`
+/// clusters (a clone starts empty and allocates at its first factorisation).
+struct Scratch {
+    buf: MemBuffer,
+    k: usize,
+}
+
+impl Scratch {
+    fn empty() -> Self {
+        Scratch {
+            buf: MemBuffer::new(StackReq::EMPTY),
+            k: 0,
+        }
+    }
+}
+
+impl Clone for Scratch {
+    fn clone(&self) -> Self {
+        Scratch::empty()
+    }
+}
+
+impl std::fmt::Debug for Scratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Scratch {{ k: {} }}", self.k)
+    }
 }
 
 impl Factored {
     /// The state for `k` clusters (identity rows until the first solve factorises H).
     pub(super) fn new(max_updates: usize, k: usize) -> Self {
+        let max_updates = max_updates.max(1);
         Factored {
-            max_updates: max_updates.max(1),
+            max_updates,
             lu: None,
+            order: None,
             k0: 0,
             base_rows: Vec::new(),
             changed: Vec::new(),
             slot: vec![None; k],
-            z: Vec::new(),
+            z: vec![0.0; k * max_updates],
             d: Vec::new(),
+            z_done: 0,
             y: vec![0.0; k],
-            rbar_in_y: vec![0.0; k],
             stale: true,
             retry_in: 0,
             factorisations: 0,
             failed: 0,
+            orderings: 0,
             buf: Vec::new(),
+            col: Vec::new(),
+            mem: Scratch::empty(),
         }
     }
 
@@ -82,14 +175,12 @@ impl Factored {
     pub(super) fn grow(&mut self) {
         self.slot.push(None);
         self.y.push(0.0);
-        self.rbar_in_y.push(0.0);
-        for z in &mut self.z {
-            z.push(0.0);
-        }
+        self.z.extend(std::iter::repeat_n(0.0, self.max_updates));
     }
 
-    /// Row p of H is now `diag` at p plus `offdiag`, and `R̄_p = rbar`.
-    pub(super) fn row_changed(&mut self, p: usize, diag: f64, offdiag: &[(usize, f64)], rbar: f64) {
+    /// Row p of H is now `diag` at p plus `offdiag` (recorded; the work is done at
+    /// the next solve).
+    pub(super) fn row_changed(&mut self, p: usize, diag: f64, offdiag: &[(usize, f64)]) {
         if self.stale {
             return; // the next solve factorises the current H
         }
@@ -100,20 +191,8 @@ impl Factored {
                     self.stale = true;
                     return;
                 }
-                let k = self.y.len();
-                let mut z = vec![0.0; k];
-                z[p] = 1.0;
-                if p < self.k0 {
-                    let lu = self.lu.as_ref().expect("a base exists when not stale");
-                    lu.solve_in_place(MatMut::from_column_major_slice_mut(
-                        &mut z[..self.k0],
-                        self.k0,
-                        1,
-                    ));
-                }
                 self.slot[p] = Some(self.changed.len());
                 self.changed.push(p);
-                self.z.push(z);
                 self.d.push(Vec::new());
                 self.changed.len() - 1
             }
@@ -133,15 +212,55 @@ impl Factored {
         } else {
             d[0].1 -= 1.0;
         }
-        // y = H₀⁻¹ R̄ follows the change of R̄_p
-        let delta = rbar - self.rbar_in_y[p];
-        if delta != 0.0 {
-            let z = &self.z[s];
-            for (yi, zi) in self.y.iter_mut().zip(z) {
-                *yi += delta * zi;
+    }
+
+    /// The columns of Z for the rows changed since the last solve, and
+    /// `y = H₀⁻¹ R̄` for the current R̄.
+    fn catch_up(&mut self, rbar: &[f64]) {
+        let w = self.max_updates;
+        let mut col = std::mem::take(&mut self.col);
+        for s in self.z_done..self.changed.len() {
+            let p = self.changed[s];
+            col.clear();
+            col.resize(self.k0, 0.0);
+            if p < self.k0 {
+                col[p] = 1.0;
+                let lu = self.lu.as_ref().expect("a base exists when not stale");
+                lu.solve_in_place(&mut col, &mut self.mem);
             }
-            self.rbar_in_y[p] = rbar;
+            for (i, &x) in col.iter().enumerate() {
+                self.z[i * w + s] = x;
+            }
+            for i in self.k0..self.y.len() {
+                self.z[i * w + s] = if i == p { 1.0 } else { 0.0 };
+            }
         }
+        self.z_done = self.changed.len();
+        self.col = col;
+        self.y.copy_from_slice(rbar);
+        if let Some(lu) = &self.lu {
+            lu.solve_in_place(&mut self.y[..self.k0], &mut self.mem);
+        }
+    }
+
+    /// The entries a direct solve would touch now, with `nnz` off-diagonal entries
+    /// in H: the triangular solves for y and the pending columns of Z, the
+    /// Woodbury update `v = y − Z u` (k(m + 1)), and the exact residual after it
+    /// (k + nnz); a stale factorisation adds the LU's own fill (a lower bound of
+    /// its work), for the stale one or an estimate of 4 entries per cluster.
+    pub(super) fn direct_cost(&self, nnz: usize) -> usize {
+        let k = self.y.len();
+        let fill = self.lu.as_ref().map_or(4 * k, |b| {
+            b.lu.l_factor_unsorted().compute_nnz() + b.lu.u_factor_unsorted().compute_nnz()
+        });
+        let pending = if self.stale {
+            1
+        } else {
+            self.changed.len() - self.z_done + 1
+        };
+        let m = if self.stale { 1 } else { self.changed.len() };
+        let refactor = if self.stale { fill } else { 0 };
+        2 * fill * pending + k * (m + 1) + k + nnz + refactor
     }
 
     /// Writes `v = H⁻¹ R̄` into `v` (rows, diagonals and R̄ as the parent keeps them).
@@ -162,11 +281,13 @@ impl Factored {
                 return false;
             }
         }
+        self.catch_up(rbar);
         let m = self.changed.len();
         v.copy_from_slice(&self.y);
         if m == 0 {
             return true;
         }
+        let w = self.max_updates;
         // C = I + D Z and t = D y, then u = C⁻¹ t by Gaussian elimination
         let mut c = std::mem::take(&mut self.buf);
         c.clear();
@@ -175,21 +296,19 @@ impl Factored {
             let row = &mut c[s * (m + 1)..(s + 1) * (m + 1)];
             row[s] = 1.0;
             for &(col, x) in d {
-                for (t, z) in self.z.iter().enumerate() {
-                    row[t] += x * z[col];
+                let zrow = &self.z[col * w..col * w + m];
+                for (r, z) in row[..m].iter_mut().zip(zrow) {
+                    *r += x * z;
                 }
                 row[m] += x * self.y[col];
             }
         }
         let ok = gauss_solve(&mut c, m);
         if ok {
-            for (s, z) in self.z.iter().enumerate() {
-                let u = c[s * (m + 1) + m];
-                if u != 0.0 {
-                    for (vi, zi) in v.iter_mut().zip(z) {
-                        *vi -= u * zi;
-                    }
-                }
+            let u: Vec<f64> = (0..m).map(|s| c[s * (m + 1) + m]).collect();
+            for (vi, zrow) in v.iter_mut().zip(self.z.chunks_exact(w)) {
+                let dot: f64 = zrow[..m].iter().zip(&u).map(|(z, u)| z * u).sum();
+                *vi -= dot;
             }
         }
         self.buf = c;
@@ -209,46 +328,124 @@ impl Factored {
         let k = diag.len();
         self.factorisations += 1;
         self.changed.clear();
-        self.z.clear();
         self.d.clear();
+        self.z_done = 0;
         self.slot.iter_mut().for_each(|s| *s = None);
         self.base_rows.clear();
-        let mut triplets = Vec::with_capacity(k + rows.iter().map(Vec::len).sum::<usize>());
+        // Bᵀ in compressed columns: column j is row j of H, its indices sorted
+        let nnz = k + rows.iter().map(Vec::len).sum::<usize>();
+        let (mut col_ptr, mut row_idx, mut vals) = (
+            Vec::with_capacity(k + 1),
+            Vec::with_capacity(nnz),
+            Vec::with_capacity(nnz),
+        );
+        col_ptr.push(0usize);
         for j in 0..k {
             let mut row = Vec::with_capacity(rows[j].len() + 1);
             row.push((j, diag[j]));
             row.extend_from_slice(&rows[j]);
+            row.sort_unstable_by_key(|e| e.0);
             for &(c, h) in &row {
-                triplets.push(Triplet::new(j, c, h));
+                row_idx.push(c);
+                vals.push(h);
             }
+            col_ptr.push(row_idx.len());
             self.base_rows.push(row);
         }
-        let lu = SparseColMat::<usize, f64>::try_new_from_triplets(k, k, &triplets)
-            .ok()
-            .and_then(|h| h.sp_lu().ok());
         self.y.clear();
         self.y.extend_from_slice(rbar);
-        self.rbar_in_y.clear();
-        self.rbar_in_y.extend_from_slice(rbar);
-        match lu {
-            Some(lu) if k > 0 => {
-                lu.solve_in_place(MatMut::from_column_major_slice_mut(&mut self.y, k, 1));
-                if self.y.iter().any(|x| !x.is_finite()) {
-                    return self.fail();
-                }
-                self.lu = Some(lu);
-                self.k0 = k;
-                self.stale = false;
-                true
-            }
-            Some(_) => {
-                self.lu = None;
-                self.k0 = 0;
-                self.stale = false;
-                true
-            }
-            None => self.fail(),
+        if k == 0 {
+            self.lu = None;
+            self.k0 = 0;
+            self.stale = false;
+            return true;
         }
+        let pattern = SymbolicSparseColMatRef::new_checked(k, k, &col_ptr, None, &row_idx);
+        if self.mem.k < k {
+            // room for the factorisation and the solves up to 2k clusters
+            let cap = 2 * k;
+            self.mem = Scratch {
+                buf: MemBuffer::new(StackReq::any_of(&[
+                    factorize_simplicial_numeric_lu_scratch::<usize, f64>(cap, cap),
+                    solve_transpose_in_place_scratch::<usize, f64>(cap, 1, Par::Seq),
+                ])),
+                k: cap,
+            };
+        }
+        let reuse = matches!(&self.order, Some(o) if o.k <= k && k <= o.k + o.k / 4);
+        if reuse {
+            // clusters that joined since the ordering go last
+            let o = self.order.as_mut().expect("checked");
+            for j in o.fwd.len()..k {
+                o.fwd.push(j);
+                o.inv.push(j);
+            }
+        } else {
+            let (mut fwd, mut inv) = (vec![0usize; k], vec![0usize; k]);
+            let mut scratch = MemBuffer::new(colamd::order_scratch::<usize>(k, k, nnz));
+            let ordered = colamd::order(
+                &mut fwd,
+                &mut inv,
+                pattern,
+                colamd::Control::default(),
+                MemStack::new(&mut scratch),
+            );
+            if ordered.is_err() {
+                return self.fail();
+            }
+            self.orderings += 1;
+            self.order = Some(Ordering {
+                fwd,
+                inv,
+                k,
+                fill_per_row: 0.0,
+            });
+        }
+        let o = self.order.as_mut().expect("set above");
+        let mut base = match self.lu.take() {
+            Some(b) => b,
+            None => BaseLu {
+                lu: SimplicialLu::new(),
+                row_fwd: Vec::new(),
+                row_inv: Vec::new(),
+                col_fwd: Vec::new(),
+                col_inv: Vec::new(),
+            },
+        };
+        base.row_fwd.resize(k, 0);
+        base.row_inv.resize(k, 0);
+        base.col_fwd.clear();
+        base.col_fwd.extend_from_slice(&o.fwd[..k]);
+        base.col_inv.clear();
+        base.col_inv.extend_from_slice(&o.inv[..k]);
+        let factorised = factorize_simplicial_numeric_lu(
+            &mut base.row_fwd,
+            &mut base.row_inv,
+            &mut base.lu,
+            SparseColMatRef::new(pattern, &vals),
+            PermRef::new_checked(&base.col_fwd, &base.col_inv, k),
+            MemStack::new(&mut self.mem.buf),
+        );
+        if factorised.is_err() {
+            return self.fail();
+        }
+        // an ordering kept while the fill grows by a quarter is computed afresh next time
+        let fill = (base.lu.l_factor_unsorted().compute_nnz()
+            + base.lu.u_factor_unsorted().compute_nnz()) as f64
+            / k as f64;
+        if !reuse {
+            o.fill_per_row = fill;
+        } else if fill > 1.25 * o.fill_per_row {
+            self.order = None;
+        }
+        base.solve_in_place(&mut self.y, &mut self.mem);
+        self.lu = Some(base);
+        if self.y.iter().any(|x| !x.is_finite()) {
+            return self.fail();
+        }
+        self.k0 = k;
+        self.stale = false;
+        true
     }
 
     fn fail(&mut self) -> bool {

@@ -74,6 +74,10 @@ pub enum ValueMethod {
     /// (refactorised every [`FACTORED_UPDATES`] changed rows), then sweeping of
     /// what rounding leaves above τ.
     Factored,
+    /// Sweeping first; a solve whose sweep needs more backups than there are
+    /// clusters stops it and solves directly as `Factored` does (whose
+    /// factorisation is brought up to date only then).
+    Hybrid,
 }
 
 /// In what order the sweeps back up the clusters whose residual exceeds τ
@@ -108,6 +112,11 @@ pub enum Backup {
 /// Changed rows of H between two factorisations (`value_method = "factored"`).
 pub const FACTORED_UPDATES: usize = 32;
 
+/// `value_method = "hybrid"`: the cost of one backup in entries of the direct
+/// solve's work ([`Factored::direct_cost`]) per entry it touches; 4 and 16 were
+/// measured too (16 cheaper on Mountain Car, 4 on S1).
+const HYBRID_BACKUP_COST: usize = 8;
+
 /// `H_jj` at or below which a row is singular (a pure self-loop at γ = 1).
 const SINGULAR_DIAGONAL: f64 = 1e-12;
 
@@ -126,10 +135,13 @@ pub struct ValueStats {
     /// `‖R̄ − Hv‖_∞ / ‖R̄‖_∞` after the last solve (as kept; exact after a check);
     /// with greedy backups the largest residual bound (slack) over `‖R̄‖_∞`.
     pub residual: f64,
-    /// `value_method = "factored"`: sparse LU factorisations of H, and those that
-    /// failed (H singular: the solve fell back to sweeping).
+    /// `value_method = "factored"` or `"hybrid"`: sparse LU factorisations of H,
+    /// and those that failed (H singular: the solve fell back to sweeping).
     pub factorisations: u64,
     pub failed_factorisations: u64,
+    /// Solves made directly (every solve with `"factored"`; the long ones with
+    /// `"hybrid"`).
+    pub direct_solves: u64,
 }
 
 /// The cluster values `v` with `H v = R̄`, kept by prioritized sweeping.
@@ -169,8 +181,11 @@ pub struct ClusterValues {
     since_check: usize,
     stats: ValueStats,
     hbuf: Vec<(usize, f64)>,
-    /// The direct solve (`value_method = "factored"`), or sweeping alone.
+    /// The direct solve (`value_method = "factored"` or `"hybrid"`), or sweeping alone.
     factored: Option<Factored>,
+    /// `value_method = "hybrid"`: sweep first, solve directly only when the sweep
+    /// is long.
+    hybrid: bool,
     /// Greedy backups instead of Eq. 21 (`backup = "greedy"`, [`GreedyBackup`]).
     greedy: Option<GreedyBackup>,
 }
@@ -203,6 +218,7 @@ impl ClusterValues {
             stats: ValueStats::default(),
             hbuf: Vec::new(),
             factored: None,
+            hybrid: false,
             greedy: None,
         }
     }
@@ -258,12 +274,28 @@ impl ClusterValues {
     /// Switches between sweeping and the factored solve (which factorises the
     /// current H at its next solve).
     pub fn set_method(&mut self, method: ValueMethod) {
+        if method == self.method() {
+            return;
+        }
+        self.hybrid = method == ValueMethod::Hybrid;
+        // the residual the sweeps keep is made exact at the next solve (a direct
+        // solve leaves it exact only until the next row change)
+        self.since_check = self.check_every;
         match method {
             ValueMethod::Sweep => self.factored = None,
-            ValueMethod::Factored if self.factored.is_none() => {
+            ValueMethod::Factored | ValueMethod::Hybrid if self.factored.is_none() => {
                 self.factored = Some(Factored::new(FACTORED_UPDATES, self.v.len()));
             }
-            ValueMethod::Factored => {}
+            ValueMethod::Factored | ValueMethod::Hybrid => {}
+        }
+    }
+
+    /// How `v` is kept.
+    pub fn method(&self) -> ValueMethod {
+        match (&self.factored, self.hybrid) {
+            (None, _) => ValueMethod::Sweep,
+            (Some(_), false) => ValueMethod::Factored,
+            (Some(_), true) => ValueMethod::Hybrid,
         }
     }
 
@@ -338,14 +370,14 @@ impl ClusterValues {
             self.queue(p);
             return;
         }
-        match &mut self.factored {
-            // the solve recomputes the whole residual after the direct solve
-            Some(f) => f.row_changed(p, self.diag[p], &self.rows[p], self.rbar[p]),
-            None => {
-                self.r[p] = self.row_residual(p);
-                self.push(p);
+        if let Some(f) = &mut self.factored {
+            f.row_changed(p, self.diag[p], &self.rows[p]);
+            if !self.hybrid {
+                return; // the solve recomputes the whole residual after the direct solve
             }
         }
+        self.r[p] = self.row_residual(p);
+        self.push(p);
     }
 
     fn row_residual(&self, j: usize) -> f64 {
@@ -406,11 +438,39 @@ impl ClusterValues {
     pub fn solve(&mut self) -> bool {
         self.stats.solves += 1;
         self.since_check += 1;
+        let mut backups = 0;
+        if self.hybrid && self.order == SweepOrder::Fifo {
+            if self.since_check >= self.check_every {
+                self.since_check = 0;
+                self.refresh_residual();
+            }
+            // ski rental: sweep until the backups have cost what the direct solve
+            // would, then solve directly (at most twice the cheaper of the two). A
+            // backup touches its row and its predecessors' residuals through the
+            // work list, about HYBRID_BACKUP_COST times an entry of the direct
+            // solve's passes over dense vectors (measured, docs/method.md §4.3)
+            let direct = self
+                .factored
+                .as_ref()
+                .map_or(0, |f| f.direct_cost(self.nnz));
+            let per_backup = HYBRID_BACKUP_COST * (2 + self.nnz / self.v.len().max(1));
+            let budget = (direct / per_backup).max(1).min(self.max_backups);
+            let (b, stopped) = self.sweep(self.threshold(), budget);
+            backups += b;
+            if !stopped {
+                return self.finish(backups);
+            }
+            if budget == self.max_backups {
+                self.stats.capped += 1;
+                return self.finish(backups);
+            }
+        }
         if let Some(mut f) = self.factored.take() {
             // the exact residual of the direct solution (or, if H was singular, of
             // the values as they were); sweeping below removes whatever exceeds τ
             // (rounding, normally nothing)
             f.solve(&self.diag, &self.rows, &self.rbar, &mut self.v);
+            self.stats.direct_solves += 1;
             self.stats.factorisations = f.factorisations;
             self.stats.failed_factorisations = f.failed;
             self.factored = Some(f);
@@ -423,10 +483,21 @@ impl ClusterValues {
             self.work_since_check = 0;
             self.refresh_residual();
         }
-        let backups = match self.order {
+        backups += match self.order {
             SweepOrder::Largest => self.sweep_largest(),
-            SweepOrder::Fifo => self.sweep(self.threshold()),
+            SweepOrder::Fifo => {
+                let (b, capped) = self.sweep(self.threshold(), self.max_backups);
+                if capped {
+                    self.stats.capped += 1;
+                }
+                b
+            }
         };
+        self.finish(backups)
+    }
+
+    /// Records a solve's backups and its residual; false if a value is not finite.
+    fn finish(&mut self, backups: usize) -> bool {
         self.stats.backups += backups as u64;
         self.stats.last_backups = backups as u64;
         let rmax = self.r.iter().fold(0.0f64, |a, x| a.max(x.abs()));
@@ -516,7 +587,7 @@ impl ClusterValues {
 
     /// Backs up the queued clusters in first-in first-out order until every
     /// `|r_j| ≤ τ` or `max_backups`; returns the number of backups.
-    fn sweep(&mut self, tau: f64) -> usize {
+    fn sweep(&mut self, tau: f64, cap: usize) -> (usize, bool) {
         // the fields apart, so that the loop keeps them in registers
         let ClusterValues {
             v,
@@ -526,7 +597,6 @@ impl ClusterValues {
             work,
             queued,
             stats,
-            max_backups,
             ..
         } = self;
         let (v, r, diag, preds, queued) = (
@@ -538,9 +608,8 @@ impl ClusterValues {
         );
         let mut backups = 0usize;
         while let Some(&j) = work.front() {
-            if backups >= *max_backups {
-                stats.capped += 1;
-                break; // j stays queued for the next solve
+            if backups >= cap {
+                return (backups, true); // j stays queued for the next solve
             }
             work.pop_front();
             queued[j] = false;
@@ -568,7 +637,7 @@ impl ClusterValues {
                 }
             }
         }
-        backups
+        (backups, false)
     }
 
     /// Recomputes `r = R̄ − H v` exactly and requeues what exceeds τ.
