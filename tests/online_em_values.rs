@@ -134,14 +134,20 @@ fn largest_first_values_agree_with_a_dense_solve_at_every_step() {
 
 /// A cap of backups per step leaves work for later steps; the values then obey
 /// the bound of what is left, `‖v − H⁻¹R̄‖_∞ ≤ ‖R̄ − Hv‖_∞ / (1 − γ)`, and the
-/// residual the solver reports is the exact one.
+/// residual the solver reports is the exact one. The hybrid solve under a cap below
+/// its own budget sweeps as capped sweeping does.
 #[test]
 fn capped_sweeps_obey_the_bound_of_the_residual_left() {
-    for order in [SweepOrder::Largest, SweepOrder::Fifo] {
+    for (order, method) in [
+        (SweepOrder::Largest, ValueMethod::Sweep),
+        (SweepOrder::Fifo, ValueMethod::Sweep),
+        (SweepOrder::Fifo, ValueMethod::Hybrid),
+    ] {
         let env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
         let p = OnlineEmParams {
             sweep_order: order,
             max_backups: 20,
+            value_method: method,
             ..OnlineEmParams::default()
         };
         let mut agent = OnlineEmAgent::new(&p, env.bounds(), env.num_actions(), 5).unwrap();
@@ -517,5 +523,60 @@ fn greedy_backups_leave_every_residual_within_the_tolerance() {
         let v = agent.learner().values().unwrap();
         assert!(agent.num_clusters() > 30, "{}", agent.num_clusters());
         assert!(v.stencils_built() > agent.num_clusters() as u64 * 4);
+    }
+}
+
+/// A clone taken mid-run, with a factorisation in hand, goes on exactly as the
+/// original does (it brings its own scratch memory for the solves).
+#[test]
+fn a_clone_taken_mid_run_goes_on_as_the_original() {
+    for method in [ValueMethod::Hybrid, ValueMethod::Factored] {
+        let p = OnlineEmParams {
+            value_method: method,
+            ..OnlineEmParams::default()
+        };
+        let mut env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
+        let mut agent = OnlineEmAgent::new(&p, env.bounds(), env.num_actions(), 5).unwrap();
+        let mut twin: Option<OnlineEmAgent> = None;
+        let mut t = 0;
+        for episode in 0..40 {
+            let obs = env.reset(Some(episode));
+            let mut a = agent.begin_episode(&obs).unwrap();
+            if let Some(w) = &mut twin {
+                assert_eq!(w.begin_episode(&obs).unwrap(), a);
+            }
+            loop {
+                let o = env.step(a).unwrap();
+                t += 1;
+                let trunc = o.truncated || t % 300 == 0;
+                let next = agent
+                    .step(o.reward, &o.observation, o.terminated, trunc)
+                    .unwrap();
+                if let Some(w) = &mut twin {
+                    let n = w
+                        .step(o.reward, &o.observation, o.terminated, trunc)
+                        .unwrap();
+                    assert_eq!(n, next, "{method:?} step {t}");
+                    let (x, y) = (
+                        agent.learner().values().unwrap(),
+                        w.learner().values().unwrap(),
+                    );
+                    assert_eq!(x.values(), y.values(), "{method:?} step {t}");
+                }
+                if t == 800 {
+                    let f = agent.learner().values().unwrap().stats().factorisations;
+                    assert!(f > 0, "{method:?}: no factorisation before the clone");
+                    twin = Some(agent.clone());
+                }
+                match next {
+                    Some(n) if !trunc => a = n,
+                    _ => break,
+                }
+            }
+            if t > 2000 {
+                break;
+            }
+        }
+        assert!(twin.is_some() && t > 1500, "{method:?}: {t} steps");
     }
 }

@@ -116,25 +116,30 @@ pub(super) struct Factored {
     mem: Scratch,
 }
 
-/// faer's scratch memory for orderings, factorisations and solves of up to `k`
-/// clusters (a clone starts empty and allocates at its first factorisation).
+/// faer's scratch memory for the factorisations and the solves of up to `k`
+/// clusters (a clone allocates its own of the same size).
 struct Scratch {
     buf: MemBuffer,
     k: usize,
+    req: StackReq,
 }
 
 impl Scratch {
     fn empty() -> Self {
+        Scratch::new(0, StackReq::EMPTY)
+    }
+    fn new(k: usize, req: StackReq) -> Self {
         Scratch {
-            buf: MemBuffer::new(StackReq::EMPTY),
-            k: 0,
+            buf: MemBuffer::new(req),
+            k,
+            req,
         }
     }
 }
 
 impl Clone for Scratch {
     fn clone(&self) -> Self {
-        Scratch::empty()
+        Scratch::new(self.k, self.req)
     }
 }
 
@@ -364,13 +369,13 @@ impl Factored {
         if self.mem.k < k {
             // room for the factorisation and the solves up to 2k clusters
             let cap = 2 * k;
-            self.mem = Scratch {
-                buf: MemBuffer::new(StackReq::any_of(&[
+            self.mem = Scratch::new(
+                cap,
+                StackReq::any_of(&[
                     factorize_simplicial_numeric_lu_scratch::<usize, f64>(cap, cap),
                     solve_transpose_in_place_scratch::<usize, f64>(cap, 1, Par::Seq),
-                ])),
-                k: cap,
-            };
+                ]),
+            );
         }
         let reuse = matches!(&self.order, Some(o) if o.k <= k && k <= o.k + o.k / 4);
         if reuse {
