@@ -609,13 +609,18 @@ mod tests {
         };
         let e = OnlineEmAgent::new(&p, &unit_box(), 4, 1).unwrap_err();
         assert!(e.to_string().contains("check_every"), "{e}");
-        // the refinement needs the largest-first order and a tolerance below the step's
-        use crate::cluster::values::{Backup, SweepOrder};
+        // the refinement needs sweeping alone, the largest-first order and a tolerance
+        // below the step's; the hybrid solve (the default) sweeps first in, first out
+        use crate::cluster::values::{Backup, SweepOrder, ValueMethod};
+        let sweep = OnlineEmParams {
+            value_method: ValueMethod::Sweep,
+            ..OnlineEmParams::default()
+        };
         for (p, field) in [
             (
                 OnlineEmParams {
                     refine_backups: 10,
-                    ..OnlineEmParams::default()
+                    ..sweep.clone()
                 },
                 "refine_backups",
             ),
@@ -624,7 +629,7 @@ mod tests {
                     refine_backups: 10,
                     sweep_order: SweepOrder::Largest,
                     refine_tolerance: 1e-5,
-                    ..OnlineEmParams::default()
+                    ..sweep.clone()
                 },
                 "refine_tolerance",
             ),
@@ -632,9 +637,23 @@ mod tests {
                 OnlineEmParams {
                     sweep_order: SweepOrder::Largest,
                     backup: Backup::Greedy,
+                    ..sweep.clone()
+                },
+                "sweep_order",
+            ),
+            (
+                OnlineEmParams {
+                    sweep_order: SweepOrder::Largest,
                     ..OnlineEmParams::default()
                 },
                 "sweep_order",
+            ),
+            (
+                OnlineEmParams {
+                    backup: Backup::Greedy,
+                    ..OnlineEmParams::default()
+                },
+                "backup",
             ),
         ] {
             let e = OnlineEmAgent::new(&p, &unit_box(), 4, 1).unwrap_err();
@@ -645,9 +664,23 @@ mod tests {
             sweep_order: SweepOrder::Largest,
             value_tolerance: 1e-4,
             refine_tolerance: 1e-5,
-            ..OnlineEmParams::default()
+            ..sweep
         };
         assert!(OnlineEmAgent::new(&ok, &unit_box(), 4, 1).is_ok());
+        // Eq. 24's solvers (the paper preset) ignore the default value method; the
+        // factored one is refused
+        let eq24 = OnlineEmParams {
+            value_method: ValueMethod::Hybrid,
+            ..OnlineEmParams::paper()
+        };
+        let r = OnlineEmAgent::new(&eq24, &unit_box(), 4, 1);
+        assert!(r.is_ok(), "{:?}", r.err());
+        let p = OnlineEmParams {
+            value_method: ValueMethod::Factored,
+            ..eq24
+        };
+        let e = OnlineEmAgent::new(&p, &unit_box(), 4, 1).unwrap_err();
+        assert!(e.to_string().contains("value_method"), "{e}");
         let p = OnlineEmParams {
             readout: Readout::Normalised,
             ..OnlineEmParams::default()

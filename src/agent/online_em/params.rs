@@ -120,10 +120,10 @@ pub struct OnlineEmParams {
     /// limit. Default 50; 0 never cuts a stay (the semi-MDP rule as printed, and the
     /// paper preset).
     pub max_stay: u32,
-    /// `values` solver: how `v` is kept: `sweep` (prioritized sweeping, the default),
-    /// `factored` (a sparse LU of H updated by the Woodbury identity; γ < 1), or
-    /// `hybrid` (sweeping, and the factored solve for a solve whose sweep would
-    /// take more than k backups).
+    /// `values` solver: how `v` is kept: `hybrid` (the default: prioritized sweeping,
+    /// and the factored solve for a solve whose sweep would cost more than the
+    /// direct solve), `sweep` (prioritized sweeping alone) or `factored` (a sparse LU
+    /// of H updated by the Woodbury identity at every solve; γ < 1).
     pub value_method: ValueMethod,
     /// `values` solver, `value_method = "sweep"`: the order of the backups, `fifo`
     /// (first in, first out) or `largest` (the largest residual first, by bins of
@@ -175,7 +175,10 @@ impl Default for OnlineEmParams {
             // 0 (never cut) before 2026-12-19; 50 ends Mountain Car's whole-episode stays
             // in one cluster and is no worse elsewhere (docs/evidence/max-stay-*.toml)
             max_stay: 50,
-            value_method: ValueMethod::Sweep,
+            // sweep before 2026-12-20; the hybrid learns the same at about half the
+            // time per step on Mountain Car and Puddle World and the same on the
+            // robot maps (docs/evidence/value-method-hybrid-*.toml)
+            value_method: ValueMethod::Hybrid,
             sweep_order: SweepOrder::Fifo,
             refine_backups: 0,
             refine_tolerance: 1e-6,
@@ -388,18 +391,22 @@ impl OnlineEmParams {
                 "a number in (0, 1]",
             ));
         }
-        if self.value_method != ValueMethod::Sweep && self.solver != Solver::Values {
+        // (the default "hybrid" is ignored by Eq. 24's solvers, as "sweep" is)
+        if self.value_method == ValueMethod::Factored && self.solver != Solver::Values {
             return Err(ParamError::new(
                 "value_method",
-                format!("{:?}", self.value_method).to_lowercase(),
-                "\"sweep\" unless solver = \"values\"",
+                "\"factored\"",
+                "\"sweep\" or \"hybrid\" unless solver = \"values\"",
             ));
         }
-        if self.value_method == ValueMethod::Hybrid && self.sweep_order != SweepOrder::Fifo {
+        if self.solver == Solver::Values
+            && self.value_method == ValueMethod::Hybrid
+            && self.sweep_order != SweepOrder::Fifo
+        {
             return Err(ParamError::new(
                 "sweep_order",
                 "\"largest\"",
-                "\"fifo\" with value_method = \"hybrid\" (it stops a first-in first-out sweep at k backups)",
+                "\"fifo\" with value_method = \"hybrid\", the default (it stops a first-in first-out sweep at the direct solve's cost); set value_method = \"sweep\" for largest first",
             ));
         }
         if self.sweep_order == SweepOrder::Largest && self.backup != Backup::Policy {
@@ -412,7 +419,7 @@ impl OnlineEmParams {
         let refine_tolerance = check_positive("refine_tolerance", self.refine_tolerance)?;
         if self.refine_backups > 0 {
             let why = if self.solver != Solver::Values || self.value_method != ValueMethod::Sweep {
-                Some("solver = \"values\" and value_method = \"sweep\"")
+                Some("solver = \"values\" and value_method = \"sweep\" (the default is \"hybrid\")")
             } else if self.sweep_order != SweepOrder::Largest {
                 Some("sweep_order = \"largest\" (the refinement spends its backups on the largest residuals)")
             } else if self.backup != Backup::Policy {
@@ -445,7 +452,7 @@ impl OnlineEmParams {
             } else if self.readout != Readout::Optimistic {
                 Some("readout = \"optimistic\" (the successor's value is its readout)")
             } else if self.value_method != ValueMethod::Sweep {
-                Some("value_method = \"sweep\" (the greedy equation is not linear)")
+                Some("value_method = \"sweep\" (the greedy equation is not linear; the default is \"hybrid\")")
             } else if !(self.gamma < 1.0) {
                 Some("gamma < 1 (the greedy backup is a contraction only then)")
             } else {

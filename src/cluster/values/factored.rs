@@ -249,10 +249,10 @@ impl Factored {
     }
 
     /// The entries a direct solve would touch now, with `nnz` off-diagonal entries
-    /// in H: the triangular solves for y and the pending columns of Z, the
-    /// Woodbury update `v = y − Z u` (k(m + 1)), and the exact residual after it
-    /// (k + nnz); a stale factorisation adds the LU's own fill (a lower bound of
-    /// its work), for the stale one or an estimate of 4 entries per cluster.
+    /// in H: the triangular solves for y and the pending columns of Z (twice the
+    /// fill `nnz(L + U)` each), the Woodbury update `v = y − Z u` (k(m + 1)), and
+    /// the exact residual after it (k + nnz). A refactorisation that is due adds the
+    /// last LU's fill, a lower bound of its work (4 per cluster before the first).
     pub(super) fn direct_cost(&self, nnz: usize) -> usize {
         let k = self.y.len();
         let fill = self.lu.as_ref().map_or(4 * k, |b| {

@@ -45,6 +45,13 @@
 //! changed since; the residual is then checked exactly and whatever exceeds τ is
 //! swept away as above, so the bound holds the same way.
 //!
+//! **`value_method = "hybrid"`** (the online-EM default) sweeps first and, once a
+//! sweep's backups have cost what a direct solve would cost now (a ski rental:
+//! at most about twice the cheaper of the two), stops it and solves directly.
+//! Sweeps are short on the robot maps and long on Mountain Car and Puddle World
+//! (a change reaches most ancestors at γ = 0.99), so it pays for whichever is
+//! cheaper there (`docs/method.md` §4.3).
+//!
 //! **`backup = "greedy"` / `"greedy-known"`** (`src/cluster/values/greedy.rs`) change
 //! the equation instead: a successor enters with the best action of the optimistic
 //! readout at its centre (Fitted R-MAX's planning), kept by prioritized backups with
@@ -68,15 +75,16 @@ pub use greedy::{GreedyBackup, STENCIL_FLOOR};
 #[serde(rename_all = "kebab-case")]
 pub enum ValueMethod {
     /// Prioritized sweeping on the residual (warm-started each step).
-    #[default]
     Sweep,
     /// A sparse LU of H and the Woodbury identity for the rows changed since
     /// (refactorised every [`FACTORED_UPDATES`] changed rows), then sweeping of
     /// what rounding leaves above τ.
     Factored,
-    /// Sweeping first; a solve whose sweep needs more backups than there are
-    /// clusters stops it and solves directly as `Factored` does (whose
-    /// factorisation is brought up to date only then).
+    /// Sweeping first; a solve whose sweep has cost what a direct solve would
+    /// (an estimate of its work) stops it and solves directly as
+    /// `Factored` does (whose factorisation is brought up to date only then). The
+    /// online-EM default.
+    #[default]
     Hybrid,
 }
 
@@ -469,8 +477,9 @@ impl ClusterValues {
             // the exact residual of the direct solution (or, if H was singular, of
             // the values as they were); sweeping below removes whatever exceeds τ
             // (rounding, normally nothing)
-            f.solve(&self.diag, &self.rows, &self.rbar, &mut self.v);
-            self.stats.direct_solves += 1;
+            if f.solve(&self.diag, &self.rows, &self.rbar, &mut self.v) {
+                self.stats.direct_solves += 1;
+            }
             self.stats.factorisations = f.factorisations;
             self.stats.failed_factorisations = f.failed;
             self.factored = Some(f);
