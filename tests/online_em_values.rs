@@ -257,21 +257,32 @@ fn check_on(domain: &str, p: &OnlineEmParams, steps: usize) -> (f64, usize, Valu
     }
 }
 
+/// Runs `method` at tolerance `tol` on Mountain Car (1500 steps) and Puddle World
+/// (1200), each step held to a dense solve within `worst` (relative); the counters.
+fn check_method_on_both(
+    method: ValueMethod,
+    tol: f64,
+    worst: f64,
+) -> Vec<(&'static str, ValueStats)> {
+    let mut out = Vec::new();
+    for (domain, steps) in [("mountain-car", 1500), ("puddle-world", 1200)] {
+        let p = OnlineEmParams {
+            value_method: method,
+            ..values_params(Readout::Optimistic, tol)
+        };
+        let (w, k, stats) = check_on(domain, &p, steps);
+        assert!(k > 30, "{domain}: {k} clusters");
+        assert!(w <= worst, "{domain}: worst relative difference {w:e}");
+        out.push((domain, stats));
+    }
+    out
+}
+
 /// `value_method = "hybrid"` sweeps short solves and solves long ones directly:
 /// both kinds occur, and every step obeys the sweeps' bound.
 #[test]
 fn hybrid_values_agree_with_a_dense_solve_at_every_step() {
-    for (domain, steps) in [("mountain-car", 1500), ("puddle-world", 1200)] {
-        let p = OnlineEmParams {
-            value_method: ValueMethod::Hybrid,
-            ..values_params(Readout::Optimistic, 1e-9)
-        };
-        let (worst, k, stats) = check_on(domain, &p, steps);
-        assert!(k > 30, "{domain}: {k} clusters");
-        assert!(
-            worst <= 2e-8,
-            "{domain}: worst relative difference {worst:e}"
-        );
+    for (domain, stats) in check_method_on_both(ValueMethod::Hybrid, 1e-9, 2e-8) {
         assert!(
             stats.direct_solves > 0 && stats.direct_solves < stats.solves,
             "{domain}: {} direct solves of {}",
@@ -284,18 +295,7 @@ fn hybrid_values_agree_with_a_dense_solve_at_every_step() {
 
 #[test]
 fn factored_values_agree_with_a_dense_solve_at_every_step() {
-    for (domain, steps) in [("mountain-car", 1500), ("puddle-world", 1200)] {
-        let p = OnlineEmParams {
-            value_method: ValueMethod::Factored,
-            ..values_params(Readout::Optimistic, 1e-6)
-        };
-        let (worst, k, _) = check_on(domain, &p, steps);
-        assert!(k > 30, "{domain}: {k} clusters");
-        assert!(
-            worst <= 1e-10,
-            "{domain}: worst relative difference {worst:e}"
-        );
-    }
+    check_method_on_both(ValueMethod::Factored, 1e-6, 1e-10);
     // the direct solve leaves nothing above τ: (almost) no backups, and H was
     // refactorised as rows changed
     let mut env = MountainCar::new(&MountainCarParams::default()).unwrap();
@@ -535,48 +535,20 @@ fn a_clone_taken_mid_run_goes_on_as_the_original() {
             value_method: method,
             ..OnlineEmParams::default()
         };
-        let mut env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
+        let env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
         let mut agent = OnlineEmAgent::new(&p, env.bounds(), env.num_actions(), 5).unwrap();
-        let mut twin: Option<OnlineEmAgent> = None;
-        let mut t = 0;
-        for episode in 0..40 {
-            let obs = env.reset(Some(episode));
-            let mut a = agent.begin_episode(&obs).unwrap();
-            if let Some(w) = &mut twin {
-                assert_eq!(w.begin_episode(&obs).unwrap(), a);
-            }
-            loop {
-                let o = env.step(a).unwrap();
-                t += 1;
-                let trunc = o.truncated || t % 300 == 0;
-                let next = agent
-                    .step(o.reward, &o.observation, o.terminated, trunc)
-                    .unwrap();
-                if let Some(w) = &mut twin {
-                    let n = w
-                        .step(o.reward, &o.observation, o.terminated, trunc)
-                        .unwrap();
-                    assert_eq!(n, next, "{method:?} step {t}");
-                    let (x, y) = (
-                        agent.learner().values().unwrap(),
-                        w.learner().values().unwrap(),
-                    );
-                    assert_eq!(x.values(), y.values(), "{method:?} step {t}");
-                }
-                if t == 800 {
-                    let f = agent.learner().values().unwrap().stats().factorisations;
-                    assert!(f > 0, "{method:?}: no factorisation before the clone");
-                    twin = Some(agent.clone());
-                }
-                match next {
-                    Some(n) if !trunc => a = n,
-                    _ => break,
-                }
-            }
-            if t > 2000 {
-                break;
-            }
-        }
-        assert!(twin.is_some() && t > 1500, "{method:?}: {t} steps");
+        run_puddle(&mut agent, 0, 800, |_, _| {});
+        let f = agent.learner().values().unwrap().stats().factorisations;
+        assert!(f > 0, "{method:?}: no factorisation before the clone");
+        let mut twin = agent.clone();
+        let mut seen = Vec::new();
+        run_puddle(&mut agent, 7, 1200, |_, a| {
+            seen.push(a.learner().values().unwrap().values().to_vec())
+        });
+        run_puddle(&mut twin, 7, 1200, |t, a| {
+            let v = a.learner().values().unwrap().values();
+            assert_eq!(v, &seen[t][..], "{method:?} step {t} after the clone");
+        });
+        assert_eq!(seen.len(), 1200);
     }
 }
