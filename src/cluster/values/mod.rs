@@ -120,9 +120,9 @@ pub enum Backup {
 /// Changed rows of H between two factorisations (`value_method = "factored"`).
 pub const FACTORED_UPDATES: usize = 32;
 
-/// `value_method = "hybrid"`: the cost of one backup in entries of the direct
-/// solve's work ([`Factored::direct_cost`]) per entry it touches; 4 and 16 were
-/// measured too (16 cheaper on Mountain Car, 4 on S1).
+/// `value_method = "hybrid"`: a backup counts as this many entries of the direct
+/// solve's estimated work (`Factored::direct_cost`) per entry it touches. 4 and 16
+/// were measured too, in single runs: 16 was cheaper on Mountain Car, 4 on S1.
 const HYBRID_BACKUP_COST: usize = 8;
 
 /// `H_jj` at or below which a row is singular (a pure self-loop at γ = 1).
