@@ -113,6 +113,7 @@ pub(super) struct Factored {
     pub(super) orderings: u64,
     buf: Vec<f64>,
     col: Vec<f64>,
+    u: Vec<f64>,
     mem: Scratch,
 }
 
@@ -172,6 +173,7 @@ impl Factored {
             orderings: 0,
             buf: Vec::new(),
             col: Vec::new(),
+            u: Vec::new(),
             mem: Scratch::empty(),
         }
     }
@@ -277,16 +279,20 @@ impl Factored {
         rbar: &[f64],
         v: &mut [f64],
     ) -> bool {
-        if self.stale {
+        let fresh = self.stale;
+        if fresh {
             if self.retry_in > 0 {
                 self.retry_in -= 1;
                 return false;
             }
-            if !self.factorise(diag, rows, rbar) {
+            if !self.factorise(diag, rows) {
                 return false;
             }
         }
         self.catch_up(rbar);
+        if fresh && !self.y.iter().all(|x| x.is_finite()) {
+            return self.fail(); // H singular to working precision
+        }
         let m = self.changed.len();
         v.copy_from_slice(&self.y);
         if m == 0 {
@@ -310,9 +316,11 @@ impl Factored {
         }
         let ok = gauss_solve(&mut c, m);
         if ok {
-            let u: Vec<f64> = (0..m).map(|s| c[s * (m + 1) + m]).collect();
+            let u = &mut self.u;
+            u.clear();
+            u.extend((0..m).map(|s| c[s * (m + 1) + m]));
             for (vi, zrow) in v.iter_mut().zip(self.z.chunks_exact(w)) {
-                let dot: f64 = zrow[..m].iter().zip(&u).map(|(z, u)| z * u).sum();
+                let dot: f64 = zrow[..m].iter().zip(u.iter()).map(|(z, u)| z * u).sum();
                 *vi -= dot;
             }
         }
@@ -321,15 +329,20 @@ impl Factored {
             return true;
         }
         // C is singular to working precision: factorise the current H afresh
-        if !self.factorise(diag, rows, rbar) {
+        if !self.factorise(diag, rows) {
             return false;
+        }
+        self.catch_up(rbar);
+        if !self.y.iter().all(|x| x.is_finite()) {
+            return self.fail();
         }
         v.copy_from_slice(&self.y);
         true
     }
 
-    /// Factorises the current H (B = H, no changed rows) and sets `y = H⁻¹ R̄`.
-    fn factorise(&mut self, diag: &[f64], rows: &[Vec<(usize, f64)>], rbar: &[f64]) -> bool {
+    /// Factorises the current H (B = H, no changed rows); the solve that follows
+    /// computes `y = H⁻¹ R̄` (`catch_up`).
+    fn factorise(&mut self, diag: &[f64], rows: &[Vec<(usize, f64)>]) -> bool {
         let k = diag.len();
         self.factorisations += 1;
         self.changed.clear();
@@ -357,8 +370,7 @@ impl Factored {
             col_ptr.push(row_idx.len());
             self.base_rows.push(row);
         }
-        self.y.clear();
-        self.y.extend_from_slice(rbar);
+        self.y.resize(k, 0.0);
         if k == 0 {
             self.lu = None;
             self.k0 = 0;
@@ -443,11 +455,7 @@ impl Factored {
         } else if fill > 1.25 * o.fill_per_row {
             self.order = None;
         }
-        base.solve_in_place(&mut self.y, &mut self.mem);
         self.lu = Some(base);
-        if self.y.iter().any(|x| !x.is_finite()) {
-            return self.fail();
-        }
         self.k0 = k;
         self.stale = false;
         true

@@ -447,11 +447,15 @@ impl ClusterValues {
         self.stats.solves += 1;
         self.since_check += 1;
         let mut backups = 0;
+        // the exact residual every `check_every` solves, before the sweeps (a direct
+        // solve makes it exact anyway)
+        let direct_only = self.factored.is_some() && !self.hybrid;
+        if !direct_only && self.since_check >= self.check_every && self.refresh_due() {
+            self.since_check = 0;
+            self.work_since_check = 0;
+            self.refresh_residual();
+        }
         if self.hybrid && self.order == SweepOrder::Fifo {
-            if self.since_check >= self.check_every {
-                self.since_check = 0;
-                self.refresh_residual();
-            }
             // ski rental: sweep until the backups have cost what the direct solve
             // would, then solve directly (at most twice the cheaper of the two). A
             // backup touches its row and its predecessors' residuals through the
@@ -485,11 +489,6 @@ impl ClusterValues {
             self.factored = Some(f);
             while self.pop_work().is_some() {}
             self.since_check = 0;
-            self.refresh_residual();
-        }
-        if self.since_check >= self.check_every && self.refresh_due() {
-            self.since_check = 0;
-            self.work_since_check = 0;
             self.refresh_residual();
         }
         backups += match self.order {
