@@ -3,6 +3,7 @@
 //! `cargo run --release --example synthetic_profile -- [k] [steps] [max_backups] [max_stay] [index|full] [largest|fifo] [sweep|factored|hybrid]`
 use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, PerDim};
 use emrl::agent::Agent;
+use emrl::cluster::index::INDEX_TOLERANCE;
 use emrl::cluster::mixture::Search;
 use emrl::cluster::values::{SweepOrder, ValueMethod};
 use emrl::env::Bounds;
@@ -30,9 +31,24 @@ fn readout_time(agent: &OnlineEmAgent, when: &str) {
         ];
         agent.q_values(&x, &mut q);
     }
+    let dt = thread_cpu_seconds() - t0;
+    // the kernels a query visits: those the index cannot prove below its tolerance
+    let mix = agent.learner().mixture();
+    let g_out = INDEX_TOLERANCE / mix.len().max(1) as f64;
+    let visited: usize = (0..2000)
+        .map(|i| {
+            let x = [
+                ((i * 37) % 100) as f64 / 100.0,
+                ((i * 61) % 100) as f64 / 100.0,
+            ];
+            mix.len() - mix.for_each_kernel(&x, g_out, |_, _| {})
+        })
+        .sum();
     eprintln!(
-        "readout {when}: {:.1} us per query",
-        (thread_cpu_seconds() - t0) / 2000.0 * 1e6
+        "readout {when}: {:.1} us per query, {:.0} of {} kernels visited",
+        dt / 2000.0 * 1e6,
+        visited as f64 / 2000.0,
+        mix.len()
     );
 }
 

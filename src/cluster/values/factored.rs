@@ -15,14 +15,16 @@
 //! `v = y − Z C⁻¹ D y`, `y = H₀⁻¹ R̄`, `Z = H₀⁻¹ E`, `C = I + D Z` (m × m),
 //!
 //! kept incrementally: a changed row is recorded in D, and the next solve computes
-//! its column of Z (one sparse triangular solve pair) and y afresh (one more); a
-//! solve is then `O(k m + m³)`.
+//! its column of Z (one sparse triangular solve pair). R̄ changes only in the rows
+//! that change, so y is solved only after a factorisation and then kept through
+//! Z: `y += ΔR̄_p z_s` (`H₀ z_s = e_p`), one pass of k instead of a solve pair. A
+//! solve is then `O(k m + m³)` besides its new columns.
 //! When m reaches `max_updates` the current H is factorised afresh (faer's sparse
 //! LU with partial pivoting, of `Hᵀ`, whose columns are the rows the parent keeps);
 //! its fill-reducing column ordering (COLAMD) is kept across factorisations until
-//! the clusters grow by a quarter or the fill by a quarter. The parent checks the residual `R̄ − Hv`
-//! exactly after every solve and sweeps away whatever exceeds τ, so the bound
-//! `‖v − H⁻¹R̄‖_∞ ≤ τ / (1 − γ)` holds as with sweeping.
+//! the clusters grow by a quarter or the fill by a quarter. The parent checks the
+//! residual `R̄ − Hv` exactly every `check_every` solves and sweeps away whatever
+//! exceeds τ, so the bound `‖v − H⁻¹R̄‖_∞ ≤ τ / (1 − γ)` is checked as with sweeping.
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::perm::PermRef;
@@ -100,8 +102,15 @@ pub(super) struct Factored {
     /// the next solve, so rows that change while sweeping suffices
     /// (`value_method = "hybrid"`) cost only their record in D.
     z_done: usize,
-    /// `y = H₀⁻¹ R̄` (recomputed at every solve: one triangular solve pair).
+    /// `y = H₀⁻¹ R̄_y`: solved after a factorisation, then kept for the current R̄
+    /// through the columns of Z (R̄ changes only in rows that changed).
     y: Vec<f64>,
+    /// The R̄ that `y` is for.
+    rbar_y: Vec<f64>,
+    /// `y` must be solved afresh (after a factorisation).
+    y_stale: bool,
+    /// `(slot, ΔR̄)` of the rows whose R̄ changed since `y` was brought up to date.
+    dy: Vec<(usize, f64)>,
     /// The current H and R̄ must be factorised afresh before the next solve.
     stale: bool,
     /// After a failed factorisation, solves to skip before the next try.
@@ -166,6 +175,9 @@ impl Factored {
             d: Vec::new(),
             z_done: 0,
             y: vec![0.0; k],
+            rbar_y: vec![0.0; k],
+            y_stale: true,
+            dy: Vec::new(),
             stale: true,
             retry_in: 0,
             factorisations: 0,
@@ -182,6 +194,7 @@ impl Factored {
     pub(super) fn grow(&mut self) {
         self.slot.push(None);
         self.y.push(0.0);
+        self.rbar_y.push(0.0);
         self.z.extend(std::iter::repeat_n(0.0, self.max_updates));
     }
 
@@ -222,7 +235,8 @@ impl Factored {
     }
 
     /// The columns of Z for the rows changed since the last solve, and
-    /// `y = H₀⁻¹ R̄` for the current R̄.
+    /// `y = H₀⁻¹ R̄` for the current R̄ (solved after a factorisation, else kept
+    /// through the columns of the rows whose R̄ changed).
     fn catch_up(&mut self, rbar: &[f64]) {
         let w = self.max_updates;
         let mut col = std::mem::take(&mut self.col);
@@ -244,30 +258,57 @@ impl Factored {
         }
         self.z_done = self.changed.len();
         self.col = col;
-        self.y.copy_from_slice(rbar);
-        if let Some(lu) = &self.lu {
-            lu.solve_in_place(&mut self.y[..self.k0], &mut self.mem);
+        if self.y_stale {
+            self.y_stale = false;
+            self.y.copy_from_slice(rbar);
+            self.rbar_y.copy_from_slice(rbar);
+            if let Some(lu) = &self.lu {
+                lu.solve_in_place(&mut self.y[..self.k0], &mut self.mem);
+            }
+            return;
+        }
+        // R̄ changes only in rows that changed, whose columns of Z are H₀⁻¹ e_p:
+        // y += ΔR̄_p z_s (one pass over Z instead of a triangular solve pair)
+        self.dy.clear();
+        for (s, &p) in self.changed.iter().enumerate() {
+            let delta = rbar[p] - self.rbar_y[p];
+            if delta != 0.0 {
+                self.dy.push((s, delta));
+                self.rbar_y[p] = rbar[p];
+            }
+        }
+        debug_assert!(
+            (0..rbar.len()).all(|i| rbar[i] == self.rbar_y[i]),
+            "R̄ changed in a row not recorded"
+        );
+        if !self.dy.is_empty() {
+            for (yi, zrow) in self.y.iter_mut().zip(self.z.chunks_exact(w)) {
+                *yi += self.dy.iter().map(|&(s, d)| d * zrow[s]).sum::<f64>();
+            }
         }
     }
 
     /// The entries a direct solve would touch now, with `nnz` off-diagonal entries
-    /// in H: the triangular solves for y and the pending columns of Z (twice the
-    /// fill `nnz(L + U)` each), the Woodbury update `v = y − Z u` (k(m + 1)), and
-    /// the exact residual after it (k + nnz). A refactorisation that is due adds the
+    /// in H: the triangular solves for the pending columns of Z and for y after a
+    /// factorisation (twice the fill `nnz(L + U)` each), y kept through Z (k), the
+    /// Woodbury update `v = y − Z u` (k(m + 1)), and the residual after it (k + nnz;
+    /// exact every `check_every` solves). A refactorisation that is due adds the
     /// last LU's fill, a lower bound of its work (4 per cluster before the first).
     pub(super) fn direct_cost(&self, nnz: usize) -> usize {
         let k = self.y.len();
         let fill = self.lu.as_ref().map_or(4 * k, |b| {
             b.lu.l_factor_unsorted().compute_nnz() + b.lu.u_factor_unsorted().compute_nnz()
         });
+        // triangular solve pairs: the pending columns of Z, and y when it is solved
+        // afresh (else it is kept through Z: k per changed R̄, counted as one)
         let pending = if self.stale {
             1
         } else {
-            self.changed.len() - self.z_done + 1
+            self.changed.len() - self.z_done + self.y_stale as usize
         };
         let m = if self.stale { 1 } else { self.changed.len() };
         let refactor = if self.stale { fill } else { 0 };
-        2 * fill * pending + k * (m + 1) + k + nnz + refactor
+        2 * fill * pending + k * (m + 2) + k + nnz + refactor
     }
 
     /// Writes `v = H⁻¹ R̄` into `v` (rows, diagonals and R̄ as the parent keeps them).
@@ -345,6 +386,7 @@ impl Factored {
     fn factorise(&mut self, diag: &[f64], rows: &[Vec<(usize, f64)>]) -> bool {
         let k = diag.len();
         self.factorisations += 1;
+        self.y_stale = true;
         self.changed.clear();
         self.d.clear();
         self.z_done = 0;
@@ -371,6 +413,7 @@ impl Factored {
             self.base_rows.push(row);
         }
         self.y.resize(k, 0.0);
+        self.rbar_y.resize(k, 0.0);
         if k == 0 {
             self.lu = None;
             self.k0 = 0;

@@ -40,10 +40,11 @@
 //! a set keep falling from step to step, as value iteration's would. The residual
 //! in the diagnostics says so. γ < 1 (the control default, 0.99) has no such set.
 //!
-//! **`value_method = "factored"`** (`src/cluster/values/factored.rs`) solves the same system directly
-//! instead: a sparse LU of an earlier H and the Woodbury identity for the rows that
-//! changed since; the residual is then checked exactly and whatever exceeds τ is
-//! swept away as above, so the bound holds the same way.
+//! **`value_method = "factored"`** (`src/cluster/values/factored.rs`) solves the
+//! same system directly instead: a sparse LU of an earlier H and the Woodbury identity for the rows that
+//! changed since. Its solution is exact to rounding, far below τ, so the residual is
+//! then taken as zero; every `check_every` solves it is recomputed exactly and
+//! whatever exceeds τ is swept away as above, so the bound is checked the same way.
 //!
 //! **`value_method = "hybrid"`** (the online-EM default) sweeps first and, once a
 //! sweep's backups have cost what a direct solve would cost now (a ski rental:
@@ -450,7 +451,8 @@ impl ClusterValues {
         // the exact residual every `check_every` solves, before the sweeps (a direct
         // solve makes it exact anyway)
         let direct_only = self.factored.is_some() && !self.hybrid;
-        if !direct_only && self.since_check >= self.check_every && self.refresh_due() {
+        let check_due = self.since_check >= self.check_every && (direct_only || self.refresh_due());
+        if !direct_only && check_due {
             self.since_check = 0;
             self.work_since_check = 0;
             self.refresh_residual();
@@ -478,18 +480,26 @@ impl ClusterValues {
             }
         }
         if let Some(mut f) = self.factored.take() {
-            // the exact residual of the direct solution (or, if H was singular, of
-            // the values as they were); sweeping below removes whatever exceeds τ
-            // (rounding, normally nothing)
-            if f.solve(&self.diag, &self.rows, &self.rbar, &mut self.v) {
+            let solved = f.solve(&self.diag, &self.rows, &self.rbar, &mut self.v);
+            if solved {
                 self.stats.direct_solves += 1;
             }
             self.stats.factorisations = f.factorisations;
             self.stats.failed_factorisations = f.failed;
             self.factored = Some(f);
             while self.pop_work().is_some() {}
-            self.since_check = 0;
-            self.refresh_residual();
+            if solved && !(direct_only && check_due) {
+                // exact to rounding, far below τ: the residual is checked exactly
+                // every `check_every` solves (before the sweeps, or here with
+                // `factored`), as the sweeps' own kept residual is
+                self.r.iter_mut().for_each(|x| *x = 0.0);
+            } else {
+                // the exact residual of the direct solution (or, if H was singular,
+                // of the values as they were); sweeping below removes whatever
+                // exceeds τ (rounding, normally nothing)
+                self.since_check = 0;
+                self.refresh_residual();
+            }
         }
         backups += match self.order {
             SweepOrder::Largest => self.sweep_largest(),
