@@ -41,10 +41,11 @@
 //! in the diagnostics says so. γ < 1 (the control default, 0.99) has no such set.
 //!
 //! **`value_method = "factored"`** (`src/cluster/values/factored.rs`) solves the
-//! same system directly instead: a sparse LU of an earlier H and the Woodbury identity for the rows that
-//! changed since. Its solution is exact to rounding, far below τ, so the residual is
-//! then taken as zero; every `check_every` solves it is recomputed exactly and
-//! whatever exceeds τ is swept away as above, so the bound is checked the same way.
+//! same system directly instead: a sparse LU of an earlier H and the Woodbury
+//! identity for the rows that changed since. Its solution is exact to rounding, far
+//! below τ, so the residual is then taken as zero; every `check_every` solves it is
+//! recomputed exactly and whatever exceeds τ is swept away as above, so the bound is
+//! checked the same way.
 //!
 //! **`value_method = "hybrid"`** (the online-EM default) sweeps first and, once a
 //! sweep's backups have cost what a direct solve would cost now (a ski rental:
@@ -448,8 +449,8 @@ impl ClusterValues {
         self.stats.solves += 1;
         self.since_check += 1;
         let mut backups = 0;
-        // the exact residual every `check_every` solves, before the sweeps (a direct
-        // solve makes it exact anyway)
+        // the exact residual every `check_every` solves: before the sweeps, or with
+        // `factored` (no sweeps) after its direct solve
         let direct_only = self.factored.is_some() && !self.hybrid;
         let check_due = self.since_check >= self.check_every && (direct_only || self.refresh_due());
         if !direct_only && check_due {
