@@ -118,8 +118,6 @@ pub(super) struct Factored {
     /// Factorisations so far, and those that failed (a singular H).
     pub(super) factorisations: u64,
     pub(super) failed: u64,
-    /// Of the factorisations, those that computed a new ordering.
-    pub(super) orderings: u64,
     buf: Vec<f64>,
     col: Vec<f64>,
     u: Vec<f64>,
@@ -182,7 +180,6 @@ impl Factored {
             retry_in: 0,
             factorisations: 0,
             failed: 0,
-            orderings: 0,
             buf: Vec::new(),
             col: Vec::new(),
             u: Vec::new(),
@@ -453,7 +450,6 @@ impl Factored {
             if ordered.is_err() {
                 return self.fail();
             }
-            self.orderings += 1;
             self.order = Some(Ordering {
                 fwd,
                 inv,

@@ -383,7 +383,7 @@ impl ClusterValues {
         if let Some(f) = &mut self.factored {
             f.row_changed(p, self.diag[p], &self.rows[p]);
             if !self.hybrid {
-                return; // the solve recomputes the whole residual after the direct solve
+                return; // the direct solve leaves the residual zero (or recomputes it)
             }
         }
         self.r[p] = self.row_residual(p);
