@@ -11,6 +11,7 @@
 //! Policy evaluation uses the same interface: the evaluated policy is folded into
 //! the environment, which then has a single action, and `V(s) = Q(s, 0)`.
 
+pub mod cluster_rmax;
 pub mod episode;
 pub mod learned;
 pub mod online_em;
@@ -24,6 +25,7 @@ pub mod lstd;
 pub mod online_lspi;
 pub mod sarsa_lambda;
 
+pub use cluster_rmax::{ClusterRmaxAgent, ClusterRmaxParams};
 pub use episode::{run_episode, EpisodeError, EpisodeResult};
 pub use learned::LearnedState;
 pub use lstd::{LstdAgent, LstdParams};

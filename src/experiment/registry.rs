@@ -8,6 +8,7 @@
 pub use super::errors::MethodError;
 use super::setup::{AgentFactory, EnvFactory, MapRaster, Setup, ValueReference};
 use super::spec::{ExperimentError, ExperimentSpec, Measure, MethodEntry};
+use crate::agent::cluster_rmax::{ClusterRmaxAgent, ClusterRmaxParams};
 use crate::agent::lstd::{LstdAgent, LstdParams};
 use crate::agent::online_em::{OnlineEmAgent, OnlineEmParams};
 use crate::agent::online_lspi::{OnlineLspiAgent, OnlineLspiParams};
@@ -25,7 +26,14 @@ use crate::params::ParamError;
 use serde::de::DeserializeOwned;
 
 /// Methods known to this registry.
-pub const METHODS: &[&str] = &["random", "online-em", "lstd", "online-lspi", "sarsa-lambda"];
+pub const METHODS: &[&str] = &[
+    "random",
+    "online-em",
+    "lstd",
+    "online-lspi",
+    "sarsa-lambda",
+    "cluster-rmax",
+];
 
 /// Deserialises a params table into a params struct; the error names the field.
 fn params<P: DeserializeOwned>(method: &str, table: &toml::Table) -> Result<P, MethodError> {
@@ -80,6 +88,12 @@ pub fn build_agent(
             let p: SarsaLambdaParams = params(method, table)?;
             Ok(Box::new(
                 SarsaLambdaAgent::new(&p, bounds, num_actions, seed).map_err(invalid(method))?,
+            ))
+        }
+        "cluster-rmax" => {
+            let p: ClusterRmaxParams = params(method, table)?;
+            Ok(Box::new(
+                ClusterRmaxAgent::new(&p, bounds, num_actions, seed).map_err(invalid(method))?,
             ))
         }
         other => Err(MethodError::Unknown {

@@ -1,0 +1,245 @@
+//! `cluster-rmax`: a model-based planner over on-line state clusters with R-MAX
+//! optimism — Fitted R-MAX (Jong & Stone 2007) with both the model and the planning
+//! support compressed into the clusters, in the spirit of on-line kernel-based
+//! stochastic factorisation (Barreto, Precup & Pineau 2012).
+//!
+//! Where the paper's agent evaluates the behaviour that produced its data (Eq. 21 over
+//! state-action clusters), this one plans: it clusters states, learns per (cluster,
+//! action) the mean reward, the termination rate and the mean displacement, spreads
+//! each predicted successor onto nearby centres by least-spread weights, and keeps
+//! `V(c) = max_a Q(c, a)` solved to a residual bound ([`model`]). An unknown pair is
+//! worth `R_max / (1 − γ)`, so the greedy agent explores what it has not tried.
+//!
+//! One step: the observation is normalised by the domain's bounds; a cluster is
+//! created there if none is close; the transition is added to the model; every
+//! `plan_every` steps and at the end of an episode the planner backs up what changed;
+//! the next action is greedy (random ties) in the sharper blend of Q over the clusters
+//! in reach, with the nearest cluster's known-ness deciding ([`ClusterMdp::q_at`]).
+//! `docs/method.md` §7 has the method and the measurements behind its defaults.
+
+pub mod model;
+pub mod params;
+pub mod spread;
+
+pub use model::ClusterMdp;
+pub use params::{CheckedClusterRmax, ClusterRmaxParams};
+
+use crate::agent::{Agent, AgentError, Diagnostics};
+use crate::env::Bounds;
+use crate::params::ParamError;
+use crate::seed::{rng_from_seed, Rng};
+
+/// The cluster planner; method name `cluster-rmax`.
+#[derive(Debug, Clone)]
+pub struct ClusterRmaxAgent {
+    mdp: ClusterMdp,
+    params: ClusterRmaxParams,
+    bounds: Bounds,
+    dim: usize,
+    rng: Rng,
+    /// The current state (normalised), its clusters in reach, and the action taken.
+    x: Vec<f64>,
+    near: Vec<(u32, f64)>,
+    x_next: Vec<f64>,
+    near_next: Vec<(u32, f64)>,
+    action: usize,
+    q: Vec<f64>,
+    in_episode: bool,
+    episode: usize,
+    step_in_episode: usize,
+    total_steps: u64,
+    max_abs_q: f64,
+    greedy_choices: u64,
+    unknown_choices: u64,
+}
+
+impl ClusterRmaxAgent {
+    /// Validates the parameters and builds the agent; `seed` drives tie-breaking.
+    pub fn new(
+        params: &ClusterRmaxParams,
+        bounds: &Bounds,
+        num_actions: usize,
+        seed: u64,
+    ) -> Result<ClusterRmaxAgent, ParamError> {
+        let checked = params.check(bounds, num_actions)?;
+        Ok(ClusterRmaxAgent {
+            mdp: ClusterMdp::new(checked),
+            params: params.clone(),
+            bounds: bounds.clone(),
+            dim: bounds.dim(),
+            rng: rng_from_seed(seed),
+            x: Vec::new(),
+            near: Vec::new(),
+            x_next: Vec::new(),
+            near_next: Vec::new(),
+            action: 0,
+            q: vec![0.0; num_actions],
+            in_episode: false,
+            episode: 0,
+            step_in_episode: 0,
+            total_steps: 0,
+            max_abs_q: 0.0,
+            greedy_choices: 0,
+            unknown_choices: 0,
+        })
+    }
+
+    /// The clusters, model and plan.
+    pub fn mdp(&self) -> &ClusterMdp {
+        &self.mdp
+    }
+
+    /// The parameters the agent was built with.
+    pub fn params(&self) -> &ClusterRmaxParams {
+        &self.params
+    }
+
+    /// The bounds the states are normalised by.
+    pub fn bounds(&self) -> &Bounds {
+        &self.bounds
+    }
+
+    fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
+        crate::agent::check_observation(obs, self.dim, self.episode, self.step_in_episode)
+    }
+
+    /// Greedy in Q at the state held in `x_next`/`near_next` (`next`) or `x`/`near`.
+    fn choose(&mut self, next: bool) -> Result<usize, AgentError> {
+        let (x, near) = if next {
+            (&self.x_next, &self.near_next)
+        } else {
+            (&self.x, &self.near)
+        };
+        self.mdp.q_at(x, near, &mut self.q);
+        if self.q.iter().any(|q| !q.is_finite()) {
+            return Err(AgentError::non_finite(
+                "Q",
+                self.episode,
+                self.step_in_episode,
+            ));
+        }
+        let a = crate::agent::argmax_random_ties(&self.q, &mut self.rng);
+        self.greedy_choices += 1;
+        let nearest = near
+            .iter()
+            .fold(None::<(u32, f64)>, |b, &e| match b {
+                Some(b) if b.1 >= e.1 => Some(b),
+                _ => Some(e),
+            })
+            .map(|(c, _)| c as usize);
+        match nearest {
+            Some(c) if self.mdp.known(c, a) => {
+                self.max_abs_q = self.max_abs_q.max(self.q[a].abs());
+            }
+            _ => self.unknown_choices += 1,
+        }
+        Ok(a)
+    }
+
+    fn end_episode(&mut self) {
+        self.mdp.plan();
+        self.in_episode = false;
+        self.episode += 1;
+    }
+}
+
+impl Agent for ClusterRmaxAgent {
+    fn method(&self) -> &str {
+        "cluster-rmax"
+    }
+
+    fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
+        if self.in_episode {
+            self.episode += 1;
+            self.in_episode = false;
+        }
+        self.step_in_episode = 0;
+        self.greedy_choices = 0;
+        self.unknown_choices = 0;
+        self.check_obs(observation)?;
+        let mut x = std::mem::take(&mut self.x);
+        self.mdp.normalise(observation, &mut x);
+        self.mdp.observe(&x, &mut self.near);
+        self.x = x;
+        self.in_episode = true;
+        self.action = self.choose(false)?;
+        Ok(self.action)
+    }
+
+    fn step(
+        &mut self,
+        reward: f64,
+        observation: &[f64],
+        terminated: bool,
+        truncated: bool,
+    ) -> Result<Option<usize>, AgentError> {
+        if !self.in_episode {
+            return Err(AgentError::NotInEpisode);
+        }
+        self.step_in_episode += 1;
+        self.check_obs(observation)?;
+        if !reward.is_finite() {
+            return Err(AgentError::non_finite(
+                "reward",
+                self.episode,
+                self.step_in_episode,
+            ));
+        }
+        let mut x2 = std::mem::take(&mut self.x_next);
+        self.mdp.normalise(observation, &mut x2);
+        if !terminated {
+            self.mdp.observe(&x2, &mut self.near_next);
+        }
+        self.mdp
+            .record(&self.near, &self.x, self.action, reward, &x2, terminated);
+        self.x_next = x2;
+        self.total_steps += 1;
+        if terminated || truncated {
+            self.end_episode();
+            return Ok(None);
+        }
+        if self.step_in_episode % self.params.plan_every == 0 {
+            self.mdp.plan();
+        }
+        let a = self.choose(true)?;
+        std::mem::swap(&mut self.x, &mut self.x_next);
+        std::mem::swap(&mut self.near, &mut self.near_next);
+        self.action = a;
+        Ok(Some(a))
+    }
+
+    fn q_values(&self, observation: &[f64], out: &mut [f64]) {
+        if observation.len() != self.dim {
+            out.fill(f64::NAN);
+            return;
+        }
+        let mut x = Vec::with_capacity(self.dim);
+        self.mdp.normalise(observation, &mut x);
+        let mut near = Vec::new();
+        self.mdp.near_with(&x, &mut Vec::new(), &mut near);
+        self.mdp.q_at(&x, &near, out);
+    }
+
+    fn num_actions(&self) -> usize {
+        self.mdp.num_actions()
+    }
+
+    fn diagnostics(&self) -> Diagnostics {
+        let mut v: Vec<f64> = self.mdp.values().to_vec();
+        v.sort_by(f64::total_cmp);
+        let pct = |p: f64| {
+            (!v.is_empty()).then(|| v[((v.len() - 1) as f64 * p).round() as usize])
+        };
+        Diagnostics {
+            basis_size: self.mdp.len(),
+            residual: None,
+            max_abs_q: Some(self.max_abs_q),
+            ill_conditioned_solves: 0,
+            total_steps: self.total_steps,
+            value_p10: pct(0.1),
+            value_p90: pct(0.9),
+            unknown_share: (self.greedy_choices > 0)
+                .then(|| self.unknown_choices as f64 / self.greedy_choices as f64),
+        }
+    }
+}

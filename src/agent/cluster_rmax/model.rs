@@ -1,0 +1,591 @@
+//! The state clusters, their per-(cluster, action) model, and the planner over them.
+//!
+//! **Clusters.** Fixed-width prototypes over the state normalised to `[0, 1]^d`:
+//! `K(x, μ) = exp(−‖x − μ‖² / b²)`, cut below `cut`; a centre is created at an observed
+//! state whose largest kernel value is below κ, and never moves. A state's soft
+//! assignment is `g_c(x) = K(x, μ_c) / Σ_c′ K(x, μ_c′)` over the clusters in reach.
+//!
+//! **Model** (per (c, a), from a transition (s, a, r, s′, terminal)):
+//! `W += g_c(s)`, `ΣR += g_c(s) r`, `ΣT += g_c(s) terminal`, and for a non-terminal
+//! s′ `W_nt += g_c(s)`, `ΣD += g_c(s) (s′ − s)`; the known-ness density
+//! `n += K(μ_c, s)`. (c, a) is known once `n ≥ m` (R-MAX, Brafman & Tennenholtz 2002;
+//! the density at the centre as in Fitted R-MAX, Jong & Stone 2007).
+//!
+//! **Successor.** The point `y = clip(μ_c + ΣD / W_nt)` spread onto its nearest centres
+//! by the least-spread weights ([`super::spread`]); no centre in reach of y is an
+//! unexplored successor worth `V_max = R_max / (1 − γ)`.
+//!
+//! **Planning.** `Q(c, a) = R̄ + γ (1 − T̄) Σ_c′ w_c′ V(c′)` for a known pair, `V_max`
+//! otherwise; `V(c) = max_a Q(c, a)`. Q is kept exact for the current V (a change of
+//! V(c′) by δ moves every Q(c, a) that leads to c′ by `γ (1 − T̄) w_c′ δ`), and a queue
+//! holds every cluster whose Bellman residual `|max_a Q(c, a) − V(c)|` exceeds τ. A
+//! plan first recomputes the pairs whose statistics changed, then backs up queued
+//! clusters until the queue is empty: every residual is then ≤ τ, so
+//! `‖V − V*‖∞ ≤ τ / (1 − γ)` for the current model (γ-contraction). Only what changed
+//! is replanned.
+
+use super::params::CheckedClusterRmax;
+use super::spread::{least_spread_weights, SpreadScratch};
+use crate::cluster::index::GridIndex;
+use std::collections::VecDeque;
+
+/// Below this many clusters a query scans them all (cheaper than the grid).
+const SCAN_BELOW: usize = 64;
+
+/// Clusters, model and plan of `cluster-rmax` (plain data; `Clone` and `Send`).
+#[derive(Debug, Clone)]
+pub struct ClusterMdp {
+    pub(super) cfg: CheckedClusterRmax,
+    d: usize,
+    na: usize,
+    /// Centres, `k × d`, normalised coordinates.
+    mu: Vec<f64>,
+    index: GridIndex,
+    // Per (c, a), index c * na + a.
+    w: Vec<f64>,
+    r_sum: Vec<f64>,
+    t_sum: Vec<f64>,
+    w_nt: Vec<f64>,
+    d_sum: Vec<f64>,
+    density: Vec<f64>,
+    /// The successor weights, `(cluster, weight)`; empty with `W_nt > 0`: the optimistic sink.
+    succ: Vec<Vec<(u32, f64)>>,
+    /// The successor point the weights were computed for (`k·na × d`), and whether they were.
+    succ_y: Vec<f64>,
+    spread_done: Vec<bool>,
+    /// γ (1 − T̄) for a known pair, 0 otherwise: the coefficient of the successor values.
+    cont: Vec<f64>,
+    q: Vec<f64>,
+    /// Per cluster.
+    v: Vec<f64>,
+    /// `preds[c′]`: the pairs whose successor weights include c′, with the weight.
+    preds: Vec<Vec<(u32, f64)>>,
+    dirty: Vec<u32>,
+    is_dirty: Vec<bool>,
+    respread: Vec<bool>,
+    queue: VecDeque<u32>,
+    in_queue: Vec<bool>,
+    /// The largest ‖y − μ_c‖ seen (for the pairs a new centre may affect).
+    max_shift: f64,
+    // Scratch.
+    cand: Vec<(f64, u32)>,
+    spread_scratch: SpreadScratch,
+    weights: Vec<f64>,
+    // Counters.
+    pub(super) backups: u64,
+    pub(super) spreads: u64,
+    pub(super) plans: u64,
+}
+
+impl ClusterMdp {
+    pub fn new(cfg: CheckedClusterRmax) -> ClusterMdp {
+        let d = cfg.low.len();
+        let na = cfg.num_actions;
+        let inv = vec![1.0 / cfg.params.width; d];
+        ClusterMdp {
+            d,
+            na,
+            mu: Vec::new(),
+            index: GridIndex::new(&inv),
+            w: Vec::new(),
+            r_sum: Vec::new(),
+            t_sum: Vec::new(),
+            w_nt: Vec::new(),
+            d_sum: Vec::new(),
+            density: Vec::new(),
+            succ: Vec::new(),
+            succ_y: Vec::new(),
+            spread_done: Vec::new(),
+            cont: Vec::new(),
+            q: Vec::new(),
+            v: Vec::new(),
+            preds: Vec::new(),
+            dirty: Vec::new(),
+            is_dirty: Vec::new(),
+            respread: Vec::new(),
+            queue: VecDeque::new(),
+            in_queue: Vec::new(),
+            max_shift: 0.0,
+            cand: Vec::new(),
+            spread_scratch: SpreadScratch::default(),
+            weights: Vec::new(),
+            backups: 0,
+            spreads: 0,
+            plans: 0,
+            cfg,
+        }
+    }
+
+    /// The number of clusters.
+    pub fn len(&self) -> usize {
+        self.v.len()
+    }
+
+    /// Whether there is no cluster yet.
+    pub fn is_empty(&self) -> bool {
+        self.v.is_empty()
+    }
+
+    /// The number of actions.
+    pub fn num_actions(&self) -> usize {
+        self.na
+    }
+
+    /// Centre of cluster c (normalised coordinates).
+    pub fn centre(&self, c: usize) -> &[f64] {
+        &self.mu[c * self.d..(c + 1) * self.d]
+    }
+
+    /// V(c).
+    pub fn values(&self) -> &[f64] {
+        &self.v
+    }
+
+    /// Q(c, a), `k × na`.
+    pub fn q_table(&self) -> &[f64] {
+        &self.q
+    }
+
+    /// Whether (c, a) is known.
+    pub fn known(&self, c: usize, a: usize) -> bool {
+        self.density[c * self.na + a] >= self.cfg.params.known
+    }
+
+    /// R_max / (1 − γ).
+    pub fn v_max(&self) -> f64 {
+        self.cfg.v_max
+    }
+
+    /// The state normalised to `[0, 1]^d` by the bounds.
+    pub fn normalise(&self, s: &[f64], out: &mut Vec<f64>) {
+        out.clear();
+        out.extend(
+            s.iter()
+                .zip(self.cfg.low.iter().zip(&self.cfg.span))
+                .map(|(x, (lo, sp))| (x - lo) / sp),
+        );
+    }
+
+    fn dist2(&self, c: usize, x: &[f64]) -> f64 {
+        self.centre(c)
+            .iter()
+            .zip(x)
+            .map(|(m, y)| (m - y) * (m - y))
+            .sum()
+    }
+
+    /// Calls `f(c, ‖x − μ_c‖²)` for every cluster within `radius` of x (and possibly a
+    /// few more), in increasing order of c.
+    fn for_each_within(&self, x: &[f64], radius: f64, out: &mut Vec<(f64, u32)>) {
+        out.clear();
+        let r2 = radius * radius;
+        let k = self.len();
+        let scanned = if k >= SCAN_BELOW {
+            self.index
+                .for_each_near(x, radius / self.cfg.params.width, |c| {
+                    let d2 = self.dist2(c, x);
+                    if d2 <= r2 {
+                        out.push((d2, c as u32));
+                    }
+                })
+                .is_some()
+        } else {
+            false
+        };
+        if scanned {
+            out.sort_unstable_by_key(|&(_, c)| c);
+        } else {
+            for c in 0..k {
+                let d2 = self.dist2(c, x);
+                if d2 <= r2 {
+                    out.push((d2, c as u32));
+                }
+            }
+        }
+    }
+
+    /// The clusters in reach of x with their kernel values `K(x, μ_c)`, by index.
+    pub fn near(&mut self, x: &[f64], out: &mut Vec<(u32, f64)>) {
+        let mut cand = std::mem::take(&mut self.cand);
+        self.near_with(x, &mut cand, out);
+        self.cand = cand;
+    }
+
+    /// [`ClusterMdp::near`] with the caller's scratch memory.
+    pub fn near_with(&self, x: &[f64], cand: &mut Vec<(f64, u32)>, out: &mut Vec<(u32, f64)>) {
+        self.for_each_within(x, self.cfg.reach2.sqrt(), cand);
+        let b2 = self.cfg.params.width * self.cfg.params.width;
+        out.clear();
+        out.extend(cand.iter().map(|&(d2, c)| (c, (-d2 / b2).exp())));
+    }
+
+    /// The clusters in reach of x, after creating one at x if none has a kernel value
+    /// ≥ κ there (and the cap allows).
+    pub fn observe(&mut self, x: &[f64], out: &mut Vec<(u32, f64)>) {
+        self.near(x, out);
+        let best = out.iter().map(|&(_, k)| k).fold(0.0, f64::max);
+        if best < self.cfg.params.create_below && self.len() < self.cfg.params.max_clusters {
+            self.create(x);
+            self.near(x, out);
+        }
+    }
+
+    fn create(&mut self, x: &[f64]) {
+        let c = self.len();
+        let na = self.na;
+        self.mu.extend_from_slice(x);
+        self.index.push(x, 1.0);
+        let vmax = self.cfg.v_max;
+        for v in [
+            &mut self.w,
+            &mut self.r_sum,
+            &mut self.t_sum,
+            &mut self.w_nt,
+            &mut self.density,
+            &mut self.cont,
+        ] {
+            v.resize((c + 1) * na, 0.0);
+        }
+        self.q.resize((c + 1) * na, vmax);
+        self.d_sum.resize((c + 1) * na * self.d, 0.0);
+        self.succ_y.resize((c + 1) * na * self.d, 0.0);
+        self.succ.resize((c + 1) * na, Vec::new());
+        for flags in [&mut self.spread_done, &mut self.is_dirty, &mut self.respread] {
+            flags.resize((c + 1) * na, false);
+        }
+        self.v.push(vmax);
+        self.preds.push(Vec::new());
+        self.in_queue.push(false);
+        // Pairs whose successor point is within reach of the new centre spread again.
+        let mut cand = std::mem::take(&mut self.cand);
+        let reach = self.cfg.reach2.sqrt();
+        self.for_each_within(x, reach + self.max_shift, &mut cand);
+        for &(_, c2) in &cand {
+            let c2 = c2 as usize;
+            if c2 == c {
+                continue;
+            }
+            for a in 0..na {
+                let ca = c2 * na + a;
+                if !self.spread_done[ca] {
+                    continue;
+                }
+                let y = &self.succ_y[ca * self.d..(ca + 1) * self.d];
+                let d2: f64 = y.iter().zip(x).map(|(p, q)| (p - q) * (p - q)).sum();
+                if d2 <= self.cfg.reach2 {
+                    self.respread[ca] = true;
+                    self.mark(ca);
+                }
+            }
+        }
+        self.cand = cand;
+    }
+
+    fn mark(&mut self, ca: usize) {
+        if !self.is_dirty[ca] {
+            self.is_dirty[ca] = true;
+            self.dirty.push(ca as u32);
+        }
+    }
+
+    /// Adds the transition (s, a, r, s′, terminal) to the model: `near_s` is s's
+    /// assignment (from [`ClusterMdp::observe`]), `x`, `x2` the normalised states.
+    pub fn record(
+        &mut self,
+        near_s: &[(u32, f64)],
+        x: &[f64],
+        a: usize,
+        r: f64,
+        x2: &[f64],
+        terminal: bool,
+    ) {
+        let total: f64 = near_s.iter().map(|&(_, k)| k).sum();
+        if !(total > 0.0) {
+            return;
+        }
+        let d = self.d;
+        for &(c, k) in near_s {
+            let ca = c as usize * self.na + a;
+            let g = k / total;
+            self.density[ca] += k;
+            self.w[ca] += g;
+            self.r_sum[ca] += g * r;
+            if terminal {
+                self.t_sum[ca] += g;
+            } else {
+                self.w_nt[ca] += g;
+                for p in 0..d {
+                    self.d_sum[ca * d + p] += g * (x2[p] - x[p]);
+                }
+            }
+            self.mark(ca);
+        }
+    }
+
+    /// Brings every Bellman residual to ≤ τ for the current model (module docs).
+    pub fn plan(&mut self) {
+        self.plans += 1;
+        let dirty = std::mem::take(&mut self.dirty);
+        for &ca in &dirty {
+            let ca = ca as usize;
+            self.is_dirty[ca] = false;
+            self.refresh_pair(ca);
+        }
+        for &ca in &dirty {
+            self.enqueue_if_stale(ca as usize / self.na);
+        }
+        self.dirty = dirty;
+        self.dirty.clear();
+        self.sweep();
+    }
+
+    /// Recomputes (c, a)'s successor weights if needed, its coefficient and its Q exactly.
+    fn refresh_pair(&mut self, ca: usize) {
+        let (na, d) = (self.na, self.d);
+        let c = ca / na;
+        let known = self.density[ca] >= self.cfg.params.known;
+        // An unknown pair is worth V_max whatever its successor: it is spread once known
+        // (its density only grows, and every change of it marks the pair).
+        if known && self.w_nt[ca] > 0.0 {
+            let mut y = [0.0f64; 16];
+            let mut yv;
+            let y: &mut [f64] = if d <= 16 {
+                &mut y[..d]
+            } else {
+                yv = vec![0.0; d];
+                &mut yv
+            };
+            let mut shift2 = 0.0;
+            for p in 0..d {
+                let mp = self.mu[c * d + p];
+                y[p] = (mp + self.d_sum[ca * d + p] / self.w_nt[ca]).clamp(0.0, 1.0);
+                shift2 += (y[p] - mp) * (y[p] - mp);
+            }
+            self.max_shift = self.max_shift.max(shift2.sqrt());
+            let old = &self.succ_y[ca * d..(ca + 1) * d];
+            let moved = old
+                .iter()
+                .zip(y.iter())
+                .any(|(o, n)| (o - n).abs() > self.cfg.params.respread);
+            if !self.spread_done[ca] || self.respread[ca] || moved {
+                self.spread_pair(ca, y);
+            }
+        }
+        self.respread[ca] = false;
+        let q = if known {
+            let w = self.w[ca];
+            let t_bar = self.t_sum[ca] / w;
+            let cont = if self.w_nt[ca] > 0.0 {
+                self.cfg.params.gamma * (1.0 - t_bar).max(0.0)
+            } else {
+                0.0
+            };
+            self.cont[ca] = cont;
+            let future = if self.w_nt[ca] > 0.0 && self.succ[ca].is_empty() {
+                self.cfg.v_max
+            } else {
+                self.succ[ca]
+                    .iter()
+                    .map(|&(c2, wt)| wt * self.v[c2 as usize])
+                    .sum()
+            };
+            self.r_sum[ca] / w + cont * future
+        } else {
+            self.cont[ca] = 0.0;
+            self.cfg.v_max
+        };
+        self.q[ca] = q;
+    }
+
+    /// The least-spread weights of y over its nearest centres in reach.
+    fn spread_pair(&mut self, ca: usize, y: &[f64]) {
+        self.spreads += 1;
+        let d = self.d;
+        self.succ_y[ca * d..(ca + 1) * d].copy_from_slice(y);
+        self.spread_done[ca] = true;
+        let mut cand = std::mem::take(&mut self.cand);
+        self.for_each_within(y, self.cfg.reach2.sqrt(), &mut cand);
+        let nb = self.cfg.params.neighbours;
+        if cand.len() > nb {
+            cand.select_nth_unstable_by(nb - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            cand.truncate(nb);
+        }
+        cand.sort_unstable_by_key(|&(_, c)| c);
+        let centres: Vec<&[f64]> = cand
+            .iter()
+            .map(|&(_, c)| &self.mu[c as usize * d..(c as usize + 1) * d])
+            .collect();
+        let mut weights = std::mem::take(&mut self.weights);
+        least_spread_weights(
+            y,
+            &centres,
+            self.cfg.params.width,
+            self.cfg.params.rho,
+            &mut self.spread_scratch,
+            &mut weights,
+        );
+        let new: Vec<(u32, f64)> = cand
+            .iter()
+            .zip(&weights)
+            .filter(|(_, &w)| w > 0.0)
+            .map(|(&(_, c), &w)| (c, w))
+            .collect();
+        self.weights = weights;
+        self.cand = cand;
+        self.set_successors(ca, &new);
+    }
+
+    fn set_successors(&mut self, ca: usize, new: &[(u32, f64)]) {
+        let old = std::mem::take(&mut self.succ[ca]);
+        for &(c2, _) in &old {
+            let p = &mut self.preds[c2 as usize];
+            if let Some(i) = p.iter().position(|&(x, _)| x as usize == ca) {
+                p.swap_remove(i);
+            }
+        }
+        for &(c2, w) in new {
+            self.preds[c2 as usize].push((ca as u32, w));
+        }
+        let mut old = old;
+        old.clear();
+        old.extend_from_slice(new);
+        self.succ[ca] = old;
+    }
+
+    fn residual(&self, c: usize) -> f64 {
+        let best = self.q[c * self.na..(c + 1) * self.na]
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
+        (best - self.v[c]).abs()
+    }
+
+    fn enqueue_if_stale(&mut self, c: usize) {
+        if !self.in_queue[c] && self.residual(c) > self.cfg.params.tolerance {
+            self.in_queue[c] = true;
+            self.queue.push_back(c as u32);
+        }
+    }
+
+    /// Backs up queued clusters until every residual is ≤ τ.
+    fn sweep(&mut self) {
+        let na = self.na;
+        while let Some(c) = self.queue.pop_front() {
+            let c = c as usize;
+            self.in_queue[c] = false;
+            let best = self.q[c * na..(c + 1) * na]
+                .iter()
+                .copied()
+                .fold(f64::NEG_INFINITY, f64::max);
+            let delta = best - self.v[c];
+            if delta.abs() <= self.cfg.params.tolerance {
+                continue;
+            }
+            self.v[c] = best;
+            self.backups += 1;
+            for i in 0..self.preds[c].len() {
+                let (ca, w) = self.preds[c][i];
+                let ca = ca as usize;
+                let coef = self.cont[ca];
+                if coef != 0.0 {
+                    self.q[ca] += coef * w * delta;
+                    self.enqueue_if_stale(ca / na);
+                }
+            }
+        }
+    }
+
+    /// The largest Bellman residual `|max_a Q̂(c, a) − V(c)|` with Q̂ recomputed from
+    /// scratch for the current model and V (tests check it against τ after a plan).
+    pub fn exact_residual(&self) -> f64 {
+        let mut worst: f64 = 0.0;
+        for c in 0..self.len() {
+            let mut best = f64::NEG_INFINITY;
+            for a in 0..self.na {
+                best = best.max(self.exact_q(c * self.na + a));
+            }
+            worst = worst.max((best - self.v[c]).abs());
+        }
+        worst
+    }
+
+    /// Q(c, a) from the statistics, the successor weights and V (no kept state).
+    pub fn exact_q(&self, ca: usize) -> f64 {
+        if self.density[ca] < self.cfg.params.known {
+            return self.cfg.v_max;
+        }
+        let w = self.w[ca];
+        if !(self.w_nt[ca] > 0.0) {
+            return self.r_sum[ca] / w;
+        }
+        let cont = self.cfg.params.gamma * (1.0 - self.t_sum[ca] / w).max(0.0);
+        let future = if self.succ[ca].is_empty() {
+            self.cfg.v_max
+        } else {
+            self.succ[ca]
+                .iter()
+                .map(|&(c2, wt)| wt * self.v[c2 as usize])
+                .sum()
+        };
+        self.r_sum[ca] / w + cont * future
+    }
+
+    /// The successor weights of (c, a) (empty: none computed, or the optimistic sink).
+    pub fn successors(&self, c: usize, a: usize) -> &[(u32, f64)] {
+        &self.succ[c * self.na + a]
+    }
+
+    /// Q at the normalised state x for every action: a blend of Q(c, a) over the
+    /// clusters in reach with the sharper acting kernel, `V_max` for an action the
+    /// nearest cluster does not know. Returns whether any cluster was in reach.
+    pub fn q_at(&self, x: &[f64], near: &[(u32, f64)], out: &mut [f64]) -> bool {
+        let na = self.na;
+        out.fill(self.cfg.v_max);
+        let Some(&(nearest, _)) = near
+            .iter()
+            .fold(None::<&(u32, f64)>, |best, e| match best {
+                Some(b) if b.1 >= e.1 => Some(b),
+                _ => Some(e),
+            })
+        else {
+            return false;
+        };
+        let ba2 = self.cfg.params.act_width * self.cfg.params.act_width;
+        let mut total = 0.0;
+        let mut acc = [0.0f64; 32];
+        let mut accv;
+        let acc: &mut [f64] = if na <= 32 {
+            &mut acc[..na]
+        } else {
+            accv = vec![0.0; na];
+            &mut accv
+        };
+        for &(c, _) in near {
+            let c = c as usize;
+            let g = (-self.dist2(c, x) / ba2).exp();
+            total += g;
+            for (a, s) in acc.iter_mut().enumerate() {
+                *s += g * self.q[c * na + a];
+            }
+        }
+        for a in 0..na {
+            if self.known(nearest as usize, a) {
+                out[a] = if total > 0.0 {
+                    acc[a] / total
+                } else {
+                    self.q[nearest as usize * na + a]
+                };
+            }
+        }
+        true
+    }
+
+    /// The share of pairs that are known.
+    pub fn known_share(&self) -> f64 {
+        if self.density.is_empty() {
+            return 0.0;
+        }
+        let m = self.cfg.params.known;
+        self.density.iter().filter(|&&n| n >= m).count() as f64 / self.density.len() as f64
+    }
+}

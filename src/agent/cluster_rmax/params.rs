@@ -1,0 +1,198 @@
+//! Parameters of `cluster-rmax` (serde), validated once into [`CheckedClusterRmax`].
+
+use crate::env::Bounds;
+use crate::params::{check_at_least, check_positive, check_range, ParamError};
+use serde::{Deserialize, Serialize};
+
+/// Parameters of the cluster planner. Every width is in units of the state normalised
+/// to `[0, 1]^d` by the domain's bounds. The defaults are the setting fixed before the
+/// figures' seeds were run (`docs/method.md` §7; evidence in `docs/evidence/cluster-rmax-*`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClusterRmaxParams {
+    /// Kernel width b: `K(x, μ) = exp(−‖x − μ‖² / b²)` (default 0.06).
+    #[serde(default = "default_width")]
+    pub width: f64,
+    /// A new cluster is put at an observed state whose largest kernel value is below
+    /// this (κ, default 0.5).
+    #[serde(default = "default_create_below")]
+    pub create_below: f64,
+    /// Kernel values below this are dropped (default 0.01: a radius of 2.15 b).
+    #[serde(default = "default_cut")]
+    pub cut: f64,
+    /// (c, a) is known once the kernel density of its samples at the centre,
+    /// `Σ_i K(μ_c, s_i)`, reaches this (R-MAX's m, default 1).
+    #[serde(default = "default_known")]
+    pub known: f64,
+    /// Width of the acting blend of Q(c, a) over the clusters in reach (default 0.04,
+    /// sharper than `width`).
+    #[serde(default = "default_act_width")]
+    pub act_width: f64,
+    /// The discount factor γ (default 0.99; must be < 1 for R_max/(1 − γ)).
+    #[serde(default = "default_gamma")]
+    pub gamma: f64,
+    /// The largest reward of the domain, R_max: an unknown (c, a) is worth
+    /// R_max / (1 − γ) (default 0, the largest reward of every shipped domain).
+    #[serde(default)]
+    pub r_max: f64,
+    /// At most this many nearest centres share a successor (default 8).
+    #[serde(default = "default_neighbours")]
+    pub neighbours: usize,
+    /// The weight ρ of the spreading's two constraints (default 30).
+    #[serde(default = "default_rho")]
+    pub rho: f64,
+    /// The planner stops once every Bellman residual is ≤ this (τ, default 1e-3), so
+    /// ‖V − V*‖ ≤ τ / (1 − γ) for the current model.
+    #[serde(default = "default_tolerance")]
+    pub tolerance: f64,
+    /// Plan every this many steps and at the end of every episode (default 50).
+    #[serde(default = "default_plan_every")]
+    pub plan_every: usize,
+    /// A successor is spread again when its point moved by more than this in any
+    /// coordinate (default 5e-4), or when a cluster was created within reach of it.
+    #[serde(default = "default_respread")]
+    pub respread: f64,
+    /// No cluster is created beyond this many (default 100 000).
+    #[serde(default = "default_max_clusters")]
+    pub max_clusters: usize,
+}
+
+fn default_width() -> f64 {
+    0.06
+}
+fn default_create_below() -> f64 {
+    0.5
+}
+fn default_cut() -> f64 {
+    0.01
+}
+fn default_known() -> f64 {
+    1.0
+}
+fn default_act_width() -> f64 {
+    0.04
+}
+fn default_gamma() -> f64 {
+    0.99
+}
+fn default_neighbours() -> usize {
+    8
+}
+fn default_rho() -> f64 {
+    30.0
+}
+fn default_tolerance() -> f64 {
+    1e-3
+}
+fn default_plan_every() -> usize {
+    50
+}
+fn default_respread() -> f64 {
+    5e-4
+}
+fn default_max_clusters() -> usize {
+    100_000
+}
+
+impl Default for ClusterRmaxParams {
+    fn default() -> Self {
+        ClusterRmaxParams {
+            width: default_width(),
+            create_below: default_create_below(),
+            cut: default_cut(),
+            known: default_known(),
+            act_width: default_act_width(),
+            gamma: default_gamma(),
+            r_max: 0.0,
+            neighbours: default_neighbours(),
+            rho: default_rho(),
+            tolerance: default_tolerance(),
+            plan_every: default_plan_every(),
+            respread: default_respread(),
+            max_clusters: default_max_clusters(),
+        }
+    }
+}
+
+/// Validated parameters for one environment. Built only by [`ClusterRmaxParams::check`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckedClusterRmax {
+    pub(super) params: ClusterRmaxParams,
+    pub(super) low: Vec<f64>,
+    pub(super) span: Vec<f64>,
+    pub(super) num_actions: usize,
+    /// `−ln(cut) · b²`: squared radius of reach.
+    pub(super) reach2: f64,
+    /// R_max / (1 − γ).
+    pub(super) v_max: f64,
+}
+
+impl ClusterRmaxParams {
+    /// Validates the parameters against the environment; the error names the field.
+    pub fn check(
+        &self,
+        bounds: &Bounds,
+        num_actions: usize,
+    ) -> Result<CheckedClusterRmax, ParamError> {
+        if num_actions == 0 {
+            return Err(ParamError::new("num_actions", 0, "an integer >= 1"));
+        }
+        let d = bounds.dim();
+        let mut span = Vec::with_capacity(d);
+        for p in 0..d {
+            let r = bounds.range(p);
+            if !(r.is_finite() && r > 0.0 && bounds.low[p].is_finite()) {
+                return Err(ParamError::new(
+                    "bounds",
+                    format!("range {r} in dimension {p}"),
+                    "finite bounds with high > low in every dimension (the states are normalised by them)",
+                ));
+            }
+            span.push(r);
+        }
+        let p = self;
+        check_positive("width", p.width)?;
+        check_range("create_below", p.create_below, 0.0, 1.0)?;
+        if !(p.cut > 0.0 && p.cut < p.create_below) {
+            return Err(ParamError::new(
+                "cut",
+                p.cut,
+                format!("a number in (0, create_below = {})", p.create_below),
+            ));
+        }
+        check_positive("known", p.known)?;
+        check_positive("act_width", p.act_width)?;
+        if !(p.gamma.is_finite() && (0.0..1.0).contains(&p.gamma)) {
+            return Err(ParamError::new(
+                "gamma",
+                p.gamma,
+                "a number in [0, 1) (an unknown pair is worth r_max / (1 − γ))",
+            ));
+        }
+        if !p.r_max.is_finite() {
+            return Err(ParamError::new("r_max", p.r_max, "a finite number"));
+        }
+        check_at_least("neighbours", p.neighbours, 1)?;
+        if p.neighbours > super::spread::MAX_NEIGHBOURS {
+            return Err(ParamError::new(
+                "neighbours",
+                p.neighbours,
+                format!("an integer in [1, {}]", super::spread::MAX_NEIGHBOURS),
+            ));
+        }
+        check_positive("rho", p.rho)?;
+        check_positive("tolerance", p.tolerance)?;
+        check_at_least("plan_every", p.plan_every, 1)?;
+        crate::params::check_non_negative("respread", p.respread)?;
+        check_at_least("max_clusters", p.max_clusters, 1)?;
+        let v_max = p.r_max / (1.0 - p.gamma);
+        Ok(CheckedClusterRmax {
+            params: p.clone(),
+            low: bounds.low.clone(),
+            span,
+            num_actions,
+            reach2: -p.cut.ln() * p.width * p.width,
+            v_max,
+        })
+    }
+}
