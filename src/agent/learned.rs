@@ -51,6 +51,21 @@ pub struct TileState {
     pub weights: Vec<f64>,
 }
 
+/// The clusters and plan of a `cluster-rmax` agent: what its acting rule reads.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlannerState {
+    pub bounds_low: Vec<f64>,
+    pub bounds_high: Vec<f64>,
+    pub num_actions: usize,
+    /// The centres, `k × d`, in the state normalised to `[0, 1]^d` by the bounds.
+    pub centres: Vec<f64>,
+    /// Q(c, a), `k × num_actions`.
+    pub q: Vec<f64>,
+    /// Whether (c, a) is known, `k × num_actions`.
+    pub known: Vec<bool>,
+}
+
 /// What an agent learned, as much as its Q function needs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
@@ -59,6 +74,7 @@ pub enum LearnedState {
     Clusters(ClusterState),
     Linear(LinearState),
     Tiles(TileState),
+    Planner(PlannerState),
 }
 
 impl LearnedState {
@@ -68,6 +84,7 @@ impl LearnedState {
             LearnedState::Clusters(_) => "clusters",
             LearnedState::Linear(_) => "linear",
             LearnedState::Tiles(_) => "tiles",
+            LearnedState::Planner(_) => "planner",
         }
     }
 }

@@ -8,7 +8,8 @@
 //! counts, the stepwise statistics), the departures `n_j` and the weights `w` of
 //! Eq. 24; for `lstd` / `online-lspi` the RBF grid's parameters, the bounds and
 //! θ / w; for `sarsa-lambda` the tile coding's parameters, the bounds and the weights
-//! w. Floats round-trip exactly (serde_json with `float_roundtrip`).
+//! w; for `cluster-rmax` the bounds, the centres, the planned Q(c, a) and which pairs
+//! are known. Floats round-trip exactly (serde_json with `float_roundtrip`).
 //!
 //! Loading gives a [`SavedPolicy`]: a read-only agent implementing [`Agent`] whose
 //! Q values are computed by the same code as the trained agent's (so they agree
@@ -18,7 +19,8 @@
 //!
 //! Errors name the file, the field, what was found and what is expected.
 
-pub use super::learned::{ClusterState, LearnedState, LinearState, TileState};
+pub use super::learned::{ClusterState, LearnedState, LinearState, PlannerState, TileState};
+use crate::agent::cluster_rmax::{ClusterRmaxParams, PlannerReadout};
 use super::{argmax_first, Agent, AgentError, Diagnostics};
 use crate::agent::online_em::{cluster_q, cluster_readout, OnlineEmParams, Readout};
 use crate::agent::online_lspi::linear_q;
@@ -50,7 +52,7 @@ pub enum SavedError {
         expected: String,
     },
     #[error(
-        "cannot save a '{method}' agent: only online-em, lstd, online-lspi and sarsa-lambda agents can be saved"
+        "cannot save a '{method}' agent: only online-em, lstd, online-lspi, sarsa-lambda and cluster-rmax agents can be saved"
     )]
     NotSaveable { method: String },
 }
@@ -84,6 +86,7 @@ pub const SAVEABLE: &[(&str, &str)] = &[
     ("lstd", "linear"),
     ("online-lspi", "linear"),
     ("sarsa-lambda", "tiles"),
+    ("cluster-rmax", "planner"),
 ];
 
 /// A saved agent (the JSON file's content).
@@ -355,6 +358,7 @@ impl SavedAgent {
             LearnedState::Clusters(c) => (&c.bounds_low, &c.bounds_high),
             LearnedState::Linear(l) => (&l.bounds_low, &l.bounds_high),
             LearnedState::Tiles(t) => (&t.bounds_low, &t.bounds_high),
+            LearnedState::Planner(p) => (&p.bounds_low, &p.bounds_high),
         }
     }
 
@@ -525,6 +529,21 @@ impl SavedAgent {
                     w: l.weights.clone(),
                 }
             }
+            LearnedState::Planner(p) => {
+                let b = bounds(&p.bounds_low, &p.bounds_high)?;
+                let params: ClusterRmaxParams = toml::Value::Table(self.params.clone())
+                    .try_into()
+                    .map_err(|e| field(file, "params", e, "the parameters of cluster-rmax"))?;
+                let checked = params
+                    .check(&b, p.num_actions)
+                    .map_err(|e| field(file, &format!("params.{}", e.field), e.found, e.allowed))?;
+                let readout =
+                    PlannerReadout::new(checked, p.centres.clone(), p.q.clone(), p.known.clone())
+                        .map_err(|e| {
+                            field(file, &format!("state.{}", e.field), e.found, e.allowed)
+                        })?;
+                SavedQ::Planner(Box::new(readout))
+            }
         };
         let (dim, num_actions) = match &q {
             SavedQ::Clusters { mix, .. } | SavedQ::ValueClusters { mix, .. } => {
@@ -532,6 +551,7 @@ impl SavedAgent {
             }
             SavedQ::Linear { grid, .. } => (grid.dim(), grid.num_actions()),
             SavedQ::Tiles { coding, .. } => (coding.dim(), coding.num_actions()),
+            SavedQ::Planner(r) => (r.dim(), r.num_actions()),
         };
         Ok(SavedPolicy {
             method: self.method.clone(),
@@ -601,6 +621,9 @@ fn locate_error(obj: &serde_json::Map<String, serde_json::Value>) -> Option<(Str
         .or_else(|| try_as::<Vec<f64>>("state.theta", part("theta")))
         .or_else(|| try_as::<RbfGridParams>("state.rbf", part("rbf")))
         .or_else(|| try_as::<TileCodingParams>("state.tiles", part("tiles")))
+        .or_else(|| try_as::<Vec<f64>>("state.centres", part("centres")))
+        .or_else(|| try_as::<Vec<f64>>("state.q", part("q")))
+        .or_else(|| try_as::<Vec<bool>>("state.known", part("known")))
         .or_else(|| try_as::<Vec<f64>>("state.bounds_low", part("bounds_low")))
         .or_else(|| try_as::<Vec<f64>>("state.bounds_high", part("bounds_high")))
         .or_else(|| try_as::<usize>("state.num_actions", part("num_actions")))
@@ -638,6 +661,7 @@ enum SavedQ {
         coding: TileCoding,
         w: Vec<f64>,
     },
+    Planner(Box<PlannerReadout>),
 }
 
 /// A loaded agent: the saved Q function, acting greedily (ties to the lowest
@@ -727,6 +751,7 @@ impl Agent for SavedPolicy {
             ),
             SavedQ::Linear { grid, theta } => linear_q(grid, theta, observation, out),
             SavedQ::Tiles { coding, w } => tile_q(coding, w, observation, out),
+            SavedQ::Planner(r) => r.q_values(observation, out),
         }
     }
     fn num_actions(&self) -> usize {
@@ -737,6 +762,7 @@ impl Agent for SavedPolicy {
             SavedQ::Clusters { mix, .. } | SavedQ::ValueClusters { mix, .. } => mix.len(),
             SavedQ::Linear { grid, .. } => grid.num_features(),
             SavedQ::Tiles { coding, .. } => coding.num_features(),
+            SavedQ::Planner(r) => r.len(),
         };
         Diagnostics {
             basis_size,

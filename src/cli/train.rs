@@ -22,7 +22,7 @@ pub struct TrainArgs {
     /// A domain parameter, KEY=VALUE (VALUE read as TOML; else a string).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// The method: online-em, lstd, online-lspi or sarsa-lambda.
+    /// The method: online-em, lstd, online-lspi, sarsa-lambda or cluster-rmax.
     #[arg(long)]
     pub method: String,
     /// A method parameter, KEY=VALUE (dotted keys for sub-tables: rbf.width=1).
@@ -97,7 +97,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     .map_err(|e| anyhow::anyhow!("--method {} / --param: {e}", args.method))?;
     if agent.saved_state().is_none() {
         bail!(
-            "--method {}: this method cannot be saved (online-em, lstd, online-lspi and sarsa-lambda can)",
+            "--method {}: this method cannot be saved (online-em, lstd, online-lspi, sarsa-lambda and cluster-rmax can)",
             args.method
         );
     }

@@ -21,13 +21,103 @@ pub mod model;
 pub mod params;
 pub mod spread;
 
-pub use model::ClusterMdp;
+pub use model::{blend_q, near_by_scan, ClusterMdp};
 pub use params::{CheckedClusterRmax, ClusterRmaxParams};
 
 use crate::agent::{Agent, AgentError, Diagnostics};
 use crate::env::Bounds;
 use crate::params::ParamError;
 use crate::seed::{rng_from_seed, Rng};
+
+/// The acting Q of a saved `cluster-rmax` agent: its centres, Q table and known pairs,
+/// read by the same rule as the trained agent ([`blend_q`]), so both agree bit for bit.
+#[derive(Debug, Clone)]
+pub struct PlannerReadout {
+    cfg: CheckedClusterRmax,
+    dim: usize,
+    mu: Vec<f64>,
+    q: Vec<f64>,
+    known: Vec<bool>,
+}
+
+impl PlannerReadout {
+    /// Checks the lengths (`mu`: `k × d`, `q` and `known`: `k × actions`) and that
+    /// every number is finite; the error names the field and what it expected.
+    pub fn new(
+        cfg: CheckedClusterRmax,
+        mu: Vec<f64>,
+        q: Vec<f64>,
+        known: Vec<bool>,
+    ) -> Result<PlannerReadout, ParamError> {
+        let dim = cfg.low.len();
+        let na = cfg.num_actions;
+        if dim == 0 || mu.len() % dim != 0 {
+            return Err(ParamError::new(
+                "centres",
+                format!("{} numbers", mu.len()),
+                format!("a multiple of the state dimension {dim}"),
+            ));
+        }
+        let k = mu.len() / dim;
+        for (name, len) in [("q", q.len()), ("known", known.len())] {
+            if len != k * na {
+                return Err(ParamError::new(
+                    name,
+                    format!("{len} entries"),
+                    format!("{} ({k} clusters × {na} actions)", k * na),
+                ));
+            }
+        }
+        if let Some(x) = mu.iter().chain(&q).find(|x| !x.is_finite()) {
+            return Err(ParamError::new("centres/q", x, "finite numbers"));
+        }
+        Ok(PlannerReadout { cfg, dim, mu, q, known })
+    }
+
+    /// The state dimension.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// The number of actions.
+    pub fn num_actions(&self) -> usize {
+        self.cfg.num_actions
+    }
+
+    /// The number of clusters.
+    pub fn len(&self) -> usize {
+        self.mu.len() / self.dim
+    }
+
+    /// Whether there is no cluster.
+    pub fn is_empty(&self) -> bool {
+        self.mu.is_empty()
+    }
+
+    /// Q at the (unnormalised) observation, as the trained agent gives it.
+    pub fn q_values(&self, observation: &[f64], out: &mut [f64]) {
+        let mut x = Vec::with_capacity(self.dim);
+        self.cfg.normalise(observation, &mut x);
+        let mut near = Vec::new();
+        near_by_scan(
+            &self.mu,
+            &x,
+            self.cfg.params.width,
+            self.cfg.reach2,
+            &mut near,
+        );
+        blend_q(
+            &self.mu,
+            &self.q,
+            |ca| self.known[ca],
+            self.cfg.params.act_width,
+            self.cfg.v_max,
+            &x,
+            &near,
+            out,
+        );
+    }
+}
 
 /// The cluster planner; method name `cluster-rmax`.
 #[derive(Debug, Clone)]
@@ -241,5 +331,19 @@ impl Agent for ClusterRmaxAgent {
             unknown_share: (self.greedy_choices > 0)
                 .then(|| self.unknown_choices as f64 / self.greedy_choices as f64),
         }
+    }
+
+    fn saved_state(&self) -> Option<crate::agent::learned::LearnedState> {
+        let (centres, q, known) = self.mdp.readout();
+        Some(crate::agent::learned::LearnedState::Planner(
+            crate::agent::learned::PlannerState {
+                bounds_low: self.bounds.low.clone(),
+                bounds_high: self.bounds.high.clone(),
+                num_actions: self.mdp.num_actions(),
+                centres,
+                q,
+                known,
+            },
+        ))
     }
 }

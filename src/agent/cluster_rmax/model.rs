@@ -63,8 +63,11 @@ pub struct ClusterMdp {
     dirty: Vec<u32>,
     is_dirty: Vec<bool>,
     respread: Vec<bool>,
+    /// Clusters to back up, first in first out (a priority queue by residual, as in
+    /// prioritized sweeping, did 2× more work here: the self-loop solve below already
+    /// takes most of a backup's many small steps); `queued[c]`: c is in the queue.
     queue: VecDeque<u32>,
-    in_queue: Vec<bool>,
+    queued: Vec<bool>,
     /// The largest ‖y − μ_c‖ seen (for the pairs a new centre may affect).
     max_shift: f64,
     // Scratch.
@@ -104,7 +107,7 @@ impl ClusterMdp {
             is_dirty: Vec::new(),
             respread: Vec::new(),
             queue: VecDeque::new(),
-            in_queue: Vec::new(),
+            queued: Vec::new(),
             max_shift: 0.0,
             cand: Vec::new(),
             spread_scratch: SpreadScratch::default(),
@@ -158,12 +161,7 @@ impl ClusterMdp {
 
     /// The state normalised to `[0, 1]^d` by the bounds.
     pub fn normalise(&self, s: &[f64], out: &mut Vec<f64>) {
-        out.clear();
-        out.extend(
-            s.iter()
-                .zip(self.cfg.low.iter().zip(&self.cfg.span))
-                .map(|(x, (lo, sp))| (x - lo) / sp),
-        );
+        self.cfg.normalise(s, out)
     }
 
     fn dist2(&self, c: usize, x: &[f64]) -> f64 {
@@ -220,14 +218,60 @@ impl ClusterMdp {
     }
 
     /// The clusters in reach of x, after creating one at x if none has a kernel value
-    /// ≥ κ there (and the cap allows).
+    /// ≥ κ there, or (with `create_outside` > 0) if x lies outside its neighbours' hull
+    /// by more than `create_outside · b` (and the cap allows).
     pub fn observe(&mut self, x: &[f64], out: &mut Vec<(u32, f64)>) {
         self.near(x, out);
+        if self.len() >= self.cfg.params.max_clusters {
+            return;
+        }
         let best = out.iter().map(|&(_, k)| k).fold(0.0, f64::max);
-        if best < self.cfg.params.create_below && self.len() < self.cfg.params.max_clusters {
+        if best < self.cfg.params.create_below || self.outside_hull(x) {
             self.create(x);
             self.near(x, out);
         }
+    }
+
+    /// Whether x is farther than `create_outside · b` from the least-spread mean of its
+    /// nearest centres, i.e. outside their hull: a state beyond the clusters' edge.
+    fn outside_hull(&mut self, x: &[f64]) -> bool {
+        let tol = self.cfg.params.create_outside;
+        if !(tol > 0.0) {
+            return false;
+        }
+        let d = self.d;
+        let mut cand = std::mem::take(&mut self.cand);
+        self.for_each_within(x, self.cfg.reach2.sqrt(), &mut cand);
+        let nb = self.cfg.params.neighbours;
+        if cand.len() > nb {
+            cand.select_nth_unstable_by(nb - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            cand.truncate(nb);
+        }
+        cand.sort_unstable_by_key(|&(_, c)| c);
+        let mut weights = std::mem::take(&mut self.weights);
+        let outside = {
+            let centres: Vec<&[f64]> = cand
+                .iter()
+                .map(|&(_, c)| &self.mu[c as usize * d..(c as usize + 1) * d])
+                .collect();
+            least_spread_weights(
+                x,
+                &centres,
+                self.cfg.params.width,
+                self.cfg.params.rho,
+                &mut self.spread_scratch,
+                &mut weights,
+            );
+            let mut e2 = 0.0;
+            for p in 0..d {
+                let m: f64 = centres.iter().zip(&weights).map(|(c, w)| w * c[p]).sum();
+                e2 += (m - x[p]) * (m - x[p]);
+            }
+            !centres.is_empty() && e2.sqrt() > tol * self.cfg.params.width
+        };
+        self.weights = weights;
+        self.cand = cand;
+        outside
     }
 
     fn create(&mut self, x: &[f64]) {
@@ -255,7 +299,7 @@ impl ClusterMdp {
         }
         self.v.push(vmax);
         self.preds.push(Vec::new());
-        self.in_queue.push(false);
+        self.queued.push(false);
         // Pairs whose successor point is within reach of the new centre spread again.
         let mut cand = std::mem::take(&mut self.cand);
         let reach = self.cfg.reach2.sqrt();
@@ -461,22 +505,46 @@ impl ClusterMdp {
     }
 
     fn enqueue_if_stale(&mut self, c: usize) {
-        if !self.in_queue[c] && self.residual(c) > self.cfg.params.tolerance {
-            self.in_queue[c] = true;
+        let r = self.residual(c);
+        if r > self.cfg.params.tolerance && !self.queued[c] {
+            self.queued[c] = true;
             self.queue.push_back(c as u32);
         }
     }
 
-    /// Backs up queued clusters until every residual is ≤ τ.
+    /// The value of c that is a fixed point of its own backup with every other value
+    /// held: a pair's successor weight on c itself, `s = γ (1 − T̄) w_cc`, makes
+    /// `Q(c, a) = A_a + s_a V(c)`, whose fixed point under the max is
+    /// `max_a A_a / (1 − s_a)` (with `A_a ≤ (1 − s_a) V*` for every a). Solving the
+    /// self-loop at once saves the many small backups it would take otherwise (a centre
+    /// keeps much of its own successor where one step moves less than the spacing).
+    fn local_fixed_point(&self, c: usize) -> f64 {
+        let na = self.na;
+        let v = self.v[c];
+        let mut best = f64::NEG_INFINITY;
+        for a in 0..na {
+            let ca = c * na + a;
+            let s_a = match self.succ[ca].iter().find(|&&(c2, _)| c2 as usize == c) {
+                Some(&(_, w)) => self.cont[ca] * w,
+                None => 0.0,
+            };
+            let q = if s_a > 0.0 {
+                (self.q[ca] - s_a * v) / (1.0 - s_a)
+            } else {
+                self.q[ca]
+            };
+            best = best.max(q);
+        }
+        best
+    }
+
+    /// Backs up queued clusters in turn until every residual is ≤ τ.
     fn sweep(&mut self) {
         let na = self.na;
         while let Some(c) = self.queue.pop_front() {
             let c = c as usize;
-            self.in_queue[c] = false;
-            let best = self.q[c * na..(c + 1) * na]
-                .iter()
-                .copied()
-                .fold(f64::NEG_INFINITY, f64::max);
+            self.queued[c] = false;
+            let best = self.local_fixed_point(c);
             let delta = best - self.v[c];
             if delta.abs() <= self.cfg.params.tolerance {
                 continue;
@@ -539,45 +607,27 @@ impl ClusterMdp {
     /// clusters in reach with the sharper acting kernel, `V_max` for an action the
     /// nearest cluster does not know. Returns whether any cluster was in reach.
     pub fn q_at(&self, x: &[f64], near: &[(u32, f64)], out: &mut [f64]) -> bool {
-        let na = self.na;
-        out.fill(self.cfg.v_max);
-        let Some(&(nearest, _)) = near
-            .iter()
-            .fold(None::<&(u32, f64)>, |best, e| match best {
-                Some(b) if b.1 >= e.1 => Some(b),
-                _ => Some(e),
-            })
-        else {
-            return false;
-        };
-        let ba2 = self.cfg.params.act_width * self.cfg.params.act_width;
-        let mut total = 0.0;
-        let mut acc = [0.0f64; 32];
-        let mut accv;
-        let acc: &mut [f64] = if na <= 32 {
-            &mut acc[..na]
-        } else {
-            accv = vec![0.0; na];
-            &mut accv
-        };
-        for &(c, _) in near {
-            let c = c as usize;
-            let g = (-self.dist2(c, x) / ba2).exp();
-            total += g;
-            for (a, s) in acc.iter_mut().enumerate() {
-                *s += g * self.q[c * na + a];
-            }
-        }
-        for a in 0..na {
-            if self.known(nearest as usize, a) {
-                out[a] = if total > 0.0 {
-                    acc[a] / total
-                } else {
-                    self.q[nearest as usize * na + a]
-                };
-            }
-        }
-        true
+        let m = self.cfg.params.known;
+        blend_q(
+            &self.mu,
+            &self.q,
+            |ca| self.density[ca] >= m,
+            self.cfg.params.act_width,
+            self.cfg.v_max,
+            x,
+            near,
+            out,
+        )
+    }
+
+    /// What a saved agent needs to act as this one: the centres, Q and the known pairs.
+    pub fn readout(&self) -> (Vec<f64>, Vec<f64>, Vec<bool>) {
+        let m = self.cfg.params.known;
+        (
+            self.mu.clone(),
+            self.q.clone(),
+            self.density.iter().map(|&n| n >= m).collect(),
+        )
     }
 
     /// The share of pairs that are known.
@@ -587,5 +637,82 @@ impl ClusterMdp {
         }
         let m = self.cfg.params.known;
         self.density.iter().filter(|&&n| n >= m).count() as f64 / self.density.len() as f64
+    }
+}
+
+/// The acting rule of [`ClusterMdp::q_at`] over plain data (`mu`: `k × d` centres,
+/// `q`: `k × na`, `known(c·na + a)`), shared with saved agents so both give the same Q
+/// bit for bit: a blend of Q(c, a) with the kernel of width `act_width` over the
+/// clusters in `near` (found at the clusters' width), `v_max` for an action unknown at
+/// the nearest cluster (the largest kernel value, ties to the lowest index).
+#[allow(clippy::too_many_arguments)]
+pub fn blend_q(
+    mu: &[f64],
+    q: &[f64],
+    known: impl Fn(usize) -> bool,
+    act_width: f64,
+    v_max: f64,
+    x: &[f64],
+    near: &[(u32, f64)],
+    out: &mut [f64],
+) -> bool {
+    let na = out.len();
+    let d = x.len();
+    out.fill(v_max);
+    let Some(&(nearest, _)) = near
+        .iter()
+        .fold(None::<&(u32, f64)>, |best, e| match best {
+            Some(b) if b.1 >= e.1 => Some(b),
+            _ => Some(e),
+        })
+    else {
+        return false;
+    };
+    let ba2 = act_width * act_width;
+    let mut total = 0.0;
+    let mut acc = [0.0f64; 32];
+    let mut accv;
+    let acc: &mut [f64] = if na <= 32 {
+        &mut acc[..na]
+    } else {
+        accv = vec![0.0; na];
+        &mut accv
+    };
+    for &(c, _) in near {
+        let c = c as usize;
+        let d2: f64 = mu[c * d..(c + 1) * d]
+            .iter()
+            .zip(x)
+            .map(|(m, y)| (m - y) * (m - y))
+            .sum();
+        let g = (-d2 / ba2).exp();
+        total += g;
+        for (a, s) in acc.iter_mut().enumerate() {
+            *s += g * q[c * na + a];
+        }
+    }
+    for a in 0..na {
+        if known(nearest as usize * na + a) {
+            out[a] = if total > 0.0 {
+                acc[a] / total
+            } else {
+                q[nearest as usize * na + a]
+            };
+        }
+    }
+    true
+}
+
+/// The clusters within `reach2` (squared) of x with their kernel values at width
+/// `width`, by index: a plain scan (what [`ClusterMdp::near`] finds through its grid).
+pub fn near_by_scan(mu: &[f64], x: &[f64], width: f64, reach2: f64, out: &mut Vec<(u32, f64)>) {
+    let d = x.len();
+    let b2 = width * width;
+    out.clear();
+    for (c, m) in mu.chunks_exact(d.max(1)).enumerate() {
+        let d2: f64 = m.iter().zip(x).map(|(m, y)| (m - y) * (m - y)).sum();
+        if d2 <= reach2 {
+            out.push((c as u32, (-d2 / b2).exp()));
+        }
     }
 }

@@ -17,6 +17,12 @@ pub struct ClusterRmaxParams {
     /// this (κ, default 0.5).
     #[serde(default = "default_create_below")]
     pub create_below: f64,
+    /// A new cluster is also put at an observed state that lies outside the hull of its
+    /// nearest centres by more than this many widths b (default 0.25; 0: off): the
+    /// clusters' edge then follows the states seen, so a successor predicted beyond the
+    /// explored region is not folded back onto it.
+    #[serde(default = "default_create_outside")]
+    pub create_outside: f64,
     /// Kernel values below this are dropped (default 0.01: a radius of 2.15 b).
     #[serde(default = "default_cut")]
     pub cut: f64,
@@ -45,7 +51,7 @@ pub struct ClusterRmaxParams {
     /// ‖V − V*‖ ≤ τ / (1 − γ) for the current model.
     #[serde(default = "default_tolerance")]
     pub tolerance: f64,
-    /// Plan every this many steps and at the end of every episode (default 50).
+    /// Plan every this many steps and at the end of every episode (default 1).
     #[serde(default = "default_plan_every")]
     pub plan_every: usize,
     /// A successor is spread again when its point moved by more than this in any
@@ -85,7 +91,10 @@ fn default_tolerance() -> f64 {
     1e-3
 }
 fn default_plan_every() -> usize {
-    50
+    1
+}
+fn default_create_outside() -> f64 {
+    0.25
 }
 fn default_respread() -> f64 {
     5e-4
@@ -99,6 +108,7 @@ impl Default for ClusterRmaxParams {
         ClusterRmaxParams {
             width: default_width(),
             create_below: default_create_below(),
+            create_outside: default_create_outside(),
             cut: default_cut(),
             known: default_known(),
             act_width: default_act_width(),
@@ -125,6 +135,34 @@ pub struct CheckedClusterRmax {
     pub(super) reach2: f64,
     /// R_max / (1 − γ).
     pub(super) v_max: f64,
+}
+
+impl CheckedClusterRmax {
+    /// The parameters as given.
+    pub fn params(&self) -> &ClusterRmaxParams {
+        &self.params
+    }
+    /// The number of actions.
+    pub fn num_actions(&self) -> usize {
+        self.num_actions
+    }
+    /// The squared radius within which a cluster is in reach, `−ln(cut) · b²`.
+    pub fn reach2(&self) -> f64 {
+        self.reach2
+    }
+    /// R_max / (1 − γ): the value of an unknown pair.
+    pub fn v_max(&self) -> f64 {
+        self.v_max
+    }
+    /// The state normalised to `[0, 1]^d` by the bounds.
+    pub fn normalise(&self, s: &[f64], out: &mut Vec<f64>) {
+        out.clear();
+        out.extend(
+            s.iter()
+                .zip(self.low.iter().zip(&self.span))
+                .map(|(x, (lo, sp))| (x - lo) / sp),
+        );
+    }
 }
 
 impl ClusterRmaxParams {
@@ -160,6 +198,7 @@ impl ClusterRmaxParams {
                 format!("a number in (0, create_below = {})", p.create_below),
             ));
         }
+        crate::params::check_non_negative("create_outside", p.create_outside)?;
         check_positive("known", p.known)?;
         check_positive("act_width", p.act_width)?;
         if !(p.gamma.is_finite() && (0.0..1.0).contains(&p.gamma)) {
