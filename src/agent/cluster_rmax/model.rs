@@ -32,6 +32,15 @@ use std::collections::VecDeque;
 /// Below this many clusters a query scans them all (cheaper than the grid).
 const SCAN_BELOW: usize = 64;
 
+/// A pair (c, a) whose successor weights include a cluster, with the weight (c kept
+/// to spare a division in the sweep's inner loop).
+#[derive(Debug, Clone, Copy)]
+struct Pred {
+    ca: u32,
+    c: u32,
+    w: f64,
+}
+
 /// Clusters, model and plan of `cluster-rmax` (plain data; `Clone` and `Send`).
 #[derive(Debug, Clone)]
 pub struct ClusterMdp {
@@ -59,7 +68,9 @@ pub struct ClusterMdp {
     /// Per cluster.
     v: Vec<f64>,
     /// `preds[c′]`: the pairs whose successor weights include c′, with the weight.
-    preds: Vec<Vec<(u32, f64)>>,
+    preds: Vec<Vec<Pred>>,
+    /// Per pair, its successor weight on its own cluster (0 if none).
+    self_w: Vec<f64>,
     dirty: Vec<u32>,
     is_dirty: Vec<bool>,
     respread: Vec<bool>,
@@ -103,6 +114,7 @@ impl ClusterMdp {
             q: Vec::new(),
             v: Vec::new(),
             preds: Vec::new(),
+            self_w: Vec::new(),
             dirty: Vec::new(),
             is_dirty: Vec::new(),
             respread: Vec::new(),
@@ -287,6 +299,7 @@ impl ClusterMdp {
             &mut self.w_nt,
             &mut self.density,
             &mut self.cont,
+            &mut self.self_w,
         ] {
             v.resize((c + 1) * na, 0.0);
         }
@@ -483,12 +496,17 @@ impl ClusterMdp {
         let old = std::mem::take(&mut self.succ[ca]);
         for &(c2, _) in &old {
             let p = &mut self.preds[c2 as usize];
-            if let Some(i) = p.iter().position(|&(x, _)| x as usize == ca) {
+            if let Some(i) = p.iter().position(|x| x.ca as usize == ca) {
                 p.swap_remove(i);
             }
         }
+        let c = (ca / self.na) as u32;
+        self.self_w[ca] = 0.0;
         for &(c2, w) in new {
-            self.preds[c2 as usize].push((ca as u32, w));
+            self.preds[c2 as usize].push(Pred { ca: ca as u32, c, w });
+            if c2 == c {
+                self.self_w[ca] = w;
+            }
         }
         let mut old = old;
         old.clear();
@@ -524,10 +542,7 @@ impl ClusterMdp {
         let mut best = f64::NEG_INFINITY;
         for a in 0..na {
             let ca = c * na + a;
-            let s_a = match self.succ[ca].iter().find(|&&(c2, _)| c2 as usize == c) {
-                Some(&(_, w)) => self.cont[ca] * w,
-                None => 0.0,
-            };
+            let s_a = self.cont[ca] * self.self_w[ca];
             let q = if s_a > 0.0 {
                 (self.q[ca] - s_a * v) / (1.0 - s_a)
             } else {
@@ -540,24 +555,40 @@ impl ClusterMdp {
 
     /// Backs up queued clusters in turn until every residual is ≤ τ.
     fn sweep(&mut self) {
-        let na = self.na;
+        let (na, tol) = (self.na, self.cfg.params.tolerance);
         while let Some(c) = self.queue.pop_front() {
             let c = c as usize;
             self.queued[c] = false;
             let best = self.local_fixed_point(c);
             let delta = best - self.v[c];
-            if delta.abs() <= self.cfg.params.tolerance {
+            if delta.abs() <= tol {
                 continue;
             }
             self.v[c] = best;
             self.backups += 1;
-            for i in 0..self.preds[c].len() {
-                let (ca, w) = self.preds[c][i];
-                let ca = ca as usize;
-                let coef = self.cont[ca];
+            // The hot loop of the planner: borrow the fields apart, and test `queued`
+            // before the residual (the same clusters are queued either way).
+            let preds = &self.preds[c];
+            let (q, v, cont, queued) = (&mut self.q, &self.v, &self.cont, &mut self.queued);
+            for p in preds {
+                let ca = p.ca as usize;
+                let coef = cont[ca];
                 if coef != 0.0 {
-                    self.q[ca] += coef * w * delta;
-                    self.enqueue_if_stale(ca / na);
+                    q[ca] += coef * p.w * delta;
+                    let cp = p.c as usize;
+                    if !queued[cp] {
+                        let row = &q[cp * na..(cp + 1) * na];
+                        let mut top = row[0];
+                        for &x in &row[1..] {
+                            if x > top {
+                                top = x;
+                            }
+                        }
+                        if (top - v[cp]).abs() > tol {
+                            queued[cp] = true;
+                            self.queue.push_back(cp as u32);
+                        }
+                    }
                 }
             }
         }
