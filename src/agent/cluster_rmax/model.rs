@@ -246,14 +246,15 @@ impl ClusterMdp {
 
     /// Whether x is farther than `create_outside · b` from the least-spread mean of its
     /// nearest centres, i.e. outside their hull: a state beyond the clusters' edge.
+    /// Called right after [`ClusterMdp::near`] at x, whose candidates it reuses.
     fn outside_hull(&mut self, x: &[f64]) -> bool {
         let tol = self.cfg.params.create_outside;
         if !(tol > 0.0) {
             return false;
         }
         let d = self.d;
+        // `observe` has just queried x at the reach: `self.cand` holds its answer.
         let mut cand = std::mem::take(&mut self.cand);
-        self.for_each_within(x, self.cfg.reach2.sqrt(), &mut cand);
         let nb = self.cfg.params.neighbours;
         if cand.len() > nb {
             cand.select_nth_unstable_by(nb - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
