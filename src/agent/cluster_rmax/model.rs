@@ -25,7 +25,7 @@
 //! is replanned.
 
 use super::params::CheckedClusterRmax;
-use super::spread::{least_spread_weights, SpreadScratch};
+use super::spread::{least_spread_weights_of, SpreadScratch};
 use crate::cluster::index::GridIndex;
 use std::collections::VecDeque;
 
@@ -263,13 +263,15 @@ impl ClusterMdp {
         cand.sort_unstable_by_key(|&(_, c)| c);
         let mut weights = std::mem::take(&mut self.weights);
         let outside = {
-            let centres: Vec<&[f64]> = cand
-                .iter()
-                .map(|&(_, c)| &self.mu[c as usize * d..(c as usize + 1) * d])
-                .collect();
-            least_spread_weights(
+            let mu = &self.mu;
+            let centre = |i: usize| {
+                let c = cand[i].1 as usize;
+                &mu[c * d..(c + 1) * d]
+            };
+            least_spread_weights_of(
                 x,
-                &centres,
+                cand.len(),
+                centre,
                 self.cfg.params.width,
                 self.cfg.params.rho,
                 &mut self.spread_scratch,
@@ -277,10 +279,10 @@ impl ClusterMdp {
             );
             let mut e2 = 0.0;
             for p in 0..d {
-                let m: f64 = centres.iter().zip(&weights).map(|(c, w)| w * c[p]).sum();
+                let m: f64 = (0..cand.len()).map(|i| weights[i] * centre(i)[p]).sum();
                 e2 += (m - x[p]) * (m - x[p]);
             }
-            !centres.is_empty() && e2.sqrt() > tol * self.cfg.params.width
+            !cand.is_empty() && e2.sqrt() > tol * self.cfg.params.width
         };
         self.weights = weights;
         self.cand = cand;
@@ -469,14 +471,15 @@ impl ClusterMdp {
             cand.truncate(nb);
         }
         cand.sort_unstable_by_key(|&(_, c)| c);
-        let centres: Vec<&[f64]> = cand
-            .iter()
-            .map(|&(_, c)| &self.mu[c as usize * d..(c as usize + 1) * d])
-            .collect();
         let mut weights = std::mem::take(&mut self.weights);
-        least_spread_weights(
+        let mu = &self.mu;
+        least_spread_weights_of(
             y,
-            &centres,
+            cand.len(),
+            |i| {
+                let c = cand[i].1 as usize;
+                &mu[c * d..(c + 1) * d]
+            },
             self.cfg.params.width,
             self.cfg.params.rho,
             &mut self.spread_scratch,

@@ -27,6 +27,8 @@ pub const MAX_NEIGHBOURS: usize = 16;
 /// Scratch memory of [`least_spread_weights`] (no allocation per call after the first).
 #[derive(Debug, Clone, Default)]
 pub struct SpreadScratch {
+    /// The offsets `e_i`, `n × d`.
+    e: Vec<f64>,
     g: Vec<f64>,
     h: Vec<f64>,
     w: Vec<f64>,
@@ -50,7 +52,20 @@ pub fn least_spread_weights(
     scratch: &mut SpreadScratch,
     out: &mut Vec<f64>,
 ) {
-    let n = centres.len();
+    least_spread_weights_of(y, centres.len(), |i| centres[i], b, rho, scratch, out)
+}
+
+/// [`least_spread_weights`] over the `n` centres `centre(0) … centre(n − 1)` (no list of
+/// slices to build per call: the planner spreads at most steps).
+pub fn least_spread_weights_of<'a>(
+    y: &[f64],
+    n: usize,
+    centre: impl Fn(usize) -> &'a [f64],
+    b: f64,
+    rho: f64,
+    scratch: &mut SpreadScratch,
+    out: &mut Vec<f64>,
+) {
     out.clear();
     out.resize(n, 0.0);
     if n == 0 {
@@ -63,14 +78,20 @@ pub fn least_spread_weights(
     let s = scratch;
     let rho2 = rho * rho;
     // Offsets scaled by b, and the normal equations.
+    let d = y.len();
+    s.e.clear();
+    for i in 0..n {
+        s.e.extend(centre(i).iter().zip(y).map(|(m, y)| (m - y) / b));
+    }
     s.g.clear();
     s.g.resize(n * n, 0.0);
-    let e = |i: usize, p: usize| (centres[i][p] - y[p]) / b;
     for i in 0..n {
+        let ei = &s.e[i * d..(i + 1) * d];
         for j in 0..=i {
+            let ej = &s.e[j * d..(j + 1) * d];
             let mut dot = 0.0;
-            for p in 0..y.len() {
-                dot += e(i, p) * e(j, p);
+            for p in 0..d {
+                dot += ei[p] * ej[p];
             }
             let mut v = rho2 * (dot + 1.0);
             if i == j {
@@ -92,7 +113,7 @@ pub fn least_spread_weights(
         // Cannot happen for h > 0 (the first free variable takes a positive value),
         // but a degenerate input falls back to the nearest centre.
         let nearest = (0..n)
-            .min_by(|&i, &j| dist2(centres[i], y).total_cmp(&dist2(centres[j], y)))
+            .min_by(|&i, &j| dist2(centre(i), y).total_cmp(&dist2(centre(j), y)))
             .unwrap_or(0);
         out[nearest] = 1.0;
     }
