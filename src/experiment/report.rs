@@ -5,6 +5,10 @@
 //! Where an experiment with a claim check also ran `sarsa-lambda` (the canonical
 //! baseline, not in the paper), a second line compares the check's `better` method with
 //! it by the same rule and on the same statistic ([`baseline_check`]).
+//!
+//! Where an experiment ran `cluster-rmax` (the planner, beyond the paper), further lines
+//! check it against Sarsa(λ) and against the online-EM default on the mean over
+//! episodes, the sample efficiency it is built for ([`planner_checks`]).
 
 use super::results::{check_claim, CheckResult, Summary, Verdict};
 use super::spec::ExperimentError;
@@ -62,6 +66,42 @@ pub fn baseline_check(sm: &Summary) -> Option<CheckResult> {
         &sm.methods,
         &sm.measure,
     )
+}
+
+/// The method whose checks [`planner_checks`] adds.
+pub const PLANNER_METHOD: &str = "cluster-rmax";
+
+/// The first method labelled with `method`, preferring the label equal to its name.
+fn label_of<'a>(sm: &'a Summary, method: &str) -> Option<&'a String> {
+    let of = |l: &&String| sm.methods.get(*l).is_some_and(|m| m.method == method);
+    sm.method_order
+        .iter()
+        .find(|l| of(l) && l.as_str() == method)
+        .or_else(|| sm.method_order.iter().find(of))
+}
+
+/// `cluster-rmax` better than `sarsa-lambda`, and better than `online-em`, on the mean
+/// over episodes (the final value on the second statistic), for each of the two the
+/// summary ran; empty without a `cluster-rmax` method.
+pub fn planner_checks(sm: &Summary) -> Vec<CheckResult> {
+    let Some(planner) = label_of(sm, PLANNER_METHOD) else {
+        return Vec::new();
+    };
+    [BASELINE_METHOD, "online-em"]
+        .iter()
+        .filter_map(|m| label_of(sm, m))
+        .filter_map(|than| {
+            check_claim(
+                &ClaimCheck {
+                    better: planner.clone(),
+                    than: than.clone(),
+                    on: CheckOn::Mean,
+                },
+                &sm.methods,
+                &sm.measure,
+            )
+        })
+        .collect()
 }
 
 fn on_text(o: CheckOn) -> &'static str {
@@ -129,6 +169,15 @@ pub fn render(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> 
                         b.better,
                         b.than,
                         verdict_cell(&b)
+                    );
+                }
+                for p in planner_checks(sm) {
+                    let _ = writeln!(
+                        s,
+                        "| ↳ the planner | {} vs {} | {} |",
+                        p.better,
+                        p.than,
+                        verdict_cell(&p)
                     );
                 }
             }
@@ -206,6 +255,33 @@ fn section(s: &mut String, sm: &Summary, out: &Path) {
             b.than,
             b.verdict.text(),
             b.explanation
+        );
+    }
+    for p in planner_checks(sm) {
+        let other = match p.other {
+            Some((o, v)) => format!(" On the {} instead: {}.", on_text(o), v.text()),
+            None => String::new(),
+        };
+        let paired = p
+            .paired_final
+            .map(|d| {
+                format!(
+                    " Paired over {} trials (same seeds), final {} − {}: {:+.3} {}.",
+                    d.n,
+                    p.better,
+                    p.than,
+                    d.mean,
+                    ci(d.ci95)
+                )
+            })
+            .unwrap_or_default();
+        let _ = writeln!(
+            s,
+            "**The planner** (beyond the paper): {} better than {} — **{}** in this run: {}.{other}{paired}\n",
+            p.better,
+            p.than,
+            p.verdict.text(),
+            p.explanation
         );
     }
     let _ = writeln!(
@@ -444,5 +520,54 @@ mod tests {
         // Without a claim check there is nothing to compare.
         sm.check = None;
         assert!(baseline_check(&sm).is_none());
+    }
+
+    #[test]
+    fn report_checks_the_planner_against_sarsa_lambda_and_online_em() {
+        let mut sm = summary();
+        sm.check = None;
+        assert!(planner_checks(&sm).is_empty(), "no planner ran");
+        let base = sm.methods["a"].clone();
+        let with = |method: &str, mean: f64| {
+            let mut m = base.clone();
+            m.method = method.into();
+            m.mean_over_episodes = mean;
+            m.mean_over_episodes_ci95 = Some([mean - 1.0, mean + 1.0]);
+            m
+        };
+        for (label, method, mean) in [
+            ("cluster-rmax", "cluster-rmax", -10.0),
+            ("sarsa", "sarsa-lambda", -20.0),
+            ("online-em-paper", "online-em", -30.0),
+            ("online-em", "online-em", -10.5),
+        ] {
+            sm.methods.insert(label.into(), with(method, mean));
+            sm.method_order.push(label.into());
+        }
+        let p = planner_checks(&sm);
+        let pairs: Vec<_> = p
+            .iter()
+            .map(|c| (c.better.as_str(), c.than.as_str(), c.verdict))
+            .collect();
+        // The label named as the method is preferred over an earlier one of that method.
+        assert_eq!(
+            pairs,
+            [
+                ("cluster-rmax", "sarsa", Verdict::Holds),
+                ("cluster-rmax", "online-em", Verdict::NotResolved)
+            ]
+        );
+        assert!(p.iter().all(|c| c.on == CheckOn::Mean));
+        let r = render(
+            Path::new("/nonexistent"),
+            &[Entry::Done(Box::new(sm))],
+            1.0,
+            false,
+        );
+        assert!(
+            r.contains("| ↳ the planner | cluster-rmax vs sarsa | holds (mean over episodes)"),
+            "{r}"
+        );
+        assert!(r.contains("**The planner** (beyond the paper): cluster-rmax better than online-em — **not resolved**"), "{r}");
     }
 }
