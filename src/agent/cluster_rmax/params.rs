@@ -47,8 +47,9 @@ pub struct ClusterRmaxParams {
     /// The weight ρ of the spreading's two constraints (default 30).
     #[serde(default = "default_rho")]
     pub rho: f64,
-    /// The planner stops once every Bellman residual is ≤ this (τ, default 1e-3), so
-    /// ‖V − V*‖ ≤ τ / (1 − γ) for the current model.
+    /// The planner stops once every Bellman residual is ≤ this (τ, default 0.01), so
+    /// ‖V − V*‖ ≤ τ / (1 − γ) for the current model (1, one step's reward, at γ = 0.99;
+    /// τ = 1e-3 learned the same on the tuning seeds at twice the time).
     #[serde(default = "default_tolerance")]
     pub tolerance: f64,
     /// Plan every this many steps and at the end of every episode (default 1).
@@ -88,7 +89,7 @@ fn default_rho() -> f64 {
     30.0
 }
 fn default_tolerance() -> f64 {
-    1e-3
+    0.01
 }
 fn default_plan_every() -> usize {
     1
