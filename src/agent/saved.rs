@@ -20,8 +20,8 @@
 //! Errors name the file, the field, what was found and what is expected.
 
 pub use super::learned::{ClusterState, LearnedState, LinearState, PlannerState, TileState};
-use crate::agent::cluster_rmax::{ClusterRmaxParams, PlannerReadout};
 use super::{argmax_first, Agent, AgentError, Diagnostics};
+use crate::agent::cluster_rmax::{ClusterRmaxParams, PlannerReadout};
 use crate::agent::online_em::{cluster_q, cluster_readout, OnlineEmParams, Readout};
 use crate::agent::online_lspi::linear_q;
 use crate::agent::sarsa_lambda::tile_q;
@@ -537,11 +537,13 @@ impl SavedAgent {
                 let checked = params
                     .check(&b, p.num_actions)
                     .map_err(|e| field(file, &format!("params.{}", e.field), e.found, e.allowed))?;
-                let readout =
-                    PlannerReadout::new(checked, p.centres.clone(), p.q.clone(), p.known.clone())
-                        .map_err(|e| {
-                            field(file, &format!("state.{}", e.field), e.found, e.allowed)
-                        })?;
+                let readout = PlannerReadout::new(
+                    checked,
+                    p.centres.clone(),
+                    p.q.clone(),
+                    p.known.clone(),
+                )
+                .map_err(|e| field(file, &format!("state.{}", e.field), e.found, e.allowed))?;
                 SavedQ::Planner(Box::new(readout))
             }
         };

@@ -71,7 +71,13 @@ impl PlannerReadout {
         if let Some(x) = mu.iter().chain(&q).find(|x| !x.is_finite()) {
             return Err(ParamError::new("centres/q", x, "finite numbers"));
         }
-        Ok(PlannerReadout { cfg, dim, mu, q, known })
+        Ok(PlannerReadout {
+            cfg,
+            dim,
+            mu,
+            q,
+            known,
+        })
     }
 
     /// The state dimension.
@@ -317,9 +323,7 @@ impl Agent for ClusterRmaxAgent {
     fn diagnostics(&self) -> Diagnostics {
         let mut v: Vec<f64> = self.mdp.values().to_vec();
         v.sort_by(f64::total_cmp);
-        let pct = |p: f64| {
-            (!v.is_empty()).then(|| v[((v.len() - 1) as f64 * p).round() as usize])
-        };
+        let pct = |p: f64| (!v.is_empty()).then(|| v[((v.len() - 1) as f64 * p).round() as usize]);
         Diagnostics {
             basis_size: self.mdp.len(),
             residual: None,

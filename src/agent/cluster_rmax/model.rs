@@ -310,7 +310,11 @@ impl ClusterMdp {
         self.d_sum.resize((c + 1) * na * self.d, 0.0);
         self.succ_y.resize((c + 1) * na * self.d, 0.0);
         self.succ.resize((c + 1) * na, Vec::new());
-        for flags in [&mut self.spread_done, &mut self.is_dirty, &mut self.respread] {
+        for flags in [
+            &mut self.spread_done,
+            &mut self.is_dirty,
+            &mut self.respread,
+        ] {
             flags.resize((c + 1) * na, false);
         }
         self.v.push(vmax);
@@ -507,7 +511,11 @@ impl ClusterMdp {
         let c = (ca / self.na) as u32;
         self.self_w[ca] = 0.0;
         for &(c2, w) in new {
-            self.preds[c2 as usize].push(Pred { ca: ca as u32, c, w });
+            self.preds[c2 as usize].push(Pred {
+                ca: ca as u32,
+                c,
+                w,
+            });
             if c2 == c {
                 self.self_w[ca] = w;
             }
@@ -694,13 +702,10 @@ pub fn blend_q(
     let na = out.len();
     let d = x.len();
     out.fill(v_max);
-    let Some(&(nearest, _)) = near
-        .iter()
-        .fold(None::<&(u32, f64)>, |best, e| match best {
-            Some(b) if b.1 >= e.1 => Some(b),
-            _ => Some(e),
-        })
-    else {
+    let Some(&(nearest, _)) = near.iter().fold(None::<&(u32, f64)>, |best, e| match best {
+        Some(b) if b.1 >= e.1 => Some(b),
+        _ => Some(e),
+    }) else {
         return false;
     };
     let ba2 = act_width * act_width;

@@ -247,7 +247,14 @@ mod tests {
     fn weights(y: &[f64], c: &[Vec<f64>]) -> Vec<f64> {
         let refs: Vec<&[f64]> = c.iter().map(|v| v.as_slice()).collect();
         let mut out = Vec::new();
-        least_spread_weights(y, &refs, 0.06, 30.0, &mut SpreadScratch::default(), &mut out);
+        least_spread_weights(
+            y,
+            &refs,
+            0.06,
+            30.0,
+            &mut SpreadScratch::default(),
+            &mut out,
+        );
         out
     }
 
@@ -286,14 +293,23 @@ mod tests {
             assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
             for p in 0..2 {
                 let m: f64 = c.iter().zip(&w).map(|(ci, wi)| wi * ci[p]).sum();
-                assert!((m - y[p]).abs() < 1e-3 * 0.06, "mean {m} against {} ({w:?})", y[p]);
+                assert!(
+                    (m - y[p]).abs() < 1e-3 * 0.06,
+                    "mean {m} against {} ({w:?})",
+                    y[p]
+                );
             }
         }
     }
 
     #[test]
     fn at_a_centre_the_weight_is_that_centre_alone() {
-        let c = vec![vec![0.3, 0.3], vec![0.36, 0.3], vec![0.3, 0.36], vec![0.25, 0.25]];
+        let c = vec![
+            vec![0.3, 0.3],
+            vec![0.36, 0.3],
+            vec![0.3, 0.36],
+            vec![0.25, 0.25],
+        ];
         let w = weights(&[0.36, 0.3], &c);
         assert!((w[1] - 1.0).abs() < 1e-9, "{w:?}");
     }
@@ -325,14 +341,20 @@ mod tests {
                 best = best.min(objective(&y, &c, &s.z));
             }
         }
-        assert!(best_found <= best * (1.0 + 1e-9) + 1e-12, "{best_found} against {best}");
+        assert!(
+            best_found <= best * (1.0 + 1e-9) + 1e-12,
+            "{best_found} against {best}"
+        );
     }
 
     #[test]
     fn outside_the_hull_it_takes_the_nearest_face() {
         let c = vec![vec![0.5, 0.5], vec![0.56, 0.5]];
         let w = weights(&[0.53, 0.52], &c);
-        assert!((w[0] - 0.5).abs() < 1e-3 && (w[1] - 0.5).abs() < 1e-3, "{w:?}");
+        assert!(
+            (w[0] - 0.5).abs() < 1e-3 && (w[1] - 0.5).abs() < 1e-3,
+            "{w:?}"
+        );
         assert!(weights(&[0.5, 0.5], &[]).is_empty());
         assert_eq!(weights(&[0.5, 0.5], &[vec![0.4, 0.4]]), vec![1.0]);
     }
