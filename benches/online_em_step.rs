@@ -17,7 +17,7 @@
 //! per step — with Σ₀ = floor = `(1/√k)²` and the cap `max_clusters = k`, for
 //! k = 100 … 10⁴, with the index and with the full scan, with the index and
 //! `value_method = "factored"`, and with the index and a budget of 100 backups per
-//! step (`sweep_order = "largest"`, `max_backups = 100`; all from the same warmed state). Per step it reports the whole step (`synthetic_step`)
+//! step (`value_method = "sweep"`, `max_backups = 100`; all from the same warmed state). Per step it reports the whole step (`synthetic_step`)
 //! and its parts apart: the readout of Q(s, ·) at the stream's states
 //! (`synthetic_readout`) and the E-step with the winner and the creation test
 //! (`synthetic_estep`, `Mixture::assign` on a copy of the mixture); the rest of a
@@ -33,7 +33,7 @@ use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, PerDim};
 use emrl::agent::Agent;
 use emrl::cluster::evaluation::Solver;
 use emrl::cluster::mixture::Search;
-use emrl::cluster::values::{SweepOrder, ValueMethod};
+use emrl::cluster::values::ValueMethod;
 use emrl::env::puddle_world::{PuddleWorld, PuddleWorldParams};
 use emrl::env::Bounds;
 use emrl::env::Environment;
@@ -330,9 +330,8 @@ fn bench_synthetic(c: &mut Criterion) {
             agent.set_search(search);
             agent.set_value_method(method);
             if let Some(b) = budget {
-                // prioritized sweeping with a budget: the largest residuals first, at
-                // most b backups per step, the rest left for later steps
-                agent.set_sweep_order(SweepOrder::Largest);
+                // prioritized sweeping with a budget: at most b backups per step,
+                // the rest left for later steps
                 agent.set_max_backups(b);
             }
             // readout: Q(s, ·) at the stream's next states (no learning)

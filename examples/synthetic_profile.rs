@@ -1,11 +1,11 @@
 //! The synthetic 2-D stream of `benches/online_em_step.rs` through the default agent
 //! at the cap k; prints the thread's CPU time per step and the backups per solve.
-//! `cargo run --release --example synthetic_profile -- [k] [steps] [max_backups] [max_stay] [index|full] [largest|fifo] [sweep|factored|hybrid]`
+//! `cargo run --release --example synthetic_profile -- [k] [steps] [max_backups] [max_stay] [index|full] [sweep|factored|hybrid]`
 use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, PerDim};
 use emrl::agent::Agent;
 use emrl::cluster::index::INDEX_TOLERANCE;
 use emrl::cluster::mixture::Search;
-use emrl::cluster::values::{SweepOrder, ValueMethod};
+use emrl::cluster::values::ValueMethod;
 use emrl::env::Bounds;
 use emrl::seed::rng_from_seed;
 use rand::Rng;
@@ -59,8 +59,7 @@ fn main() {
     let mb: usize = a.get(3).and_then(|s| s.parse().ok()).unwrap_or(100_000);
     let ms: u32 = a.get(4).and_then(|s| s.parse().ok()).unwrap_or(50);
     let index = a.get(5).is_some_and(|s| s == "index");
-    let largest = a.get(6).is_some_and(|s| s == "largest");
-    let method = a.get(7).map(String::as_str).unwrap_or("sweep");
+    let method = a.get(6).map(String::as_str).unwrap_or("sweep");
     let w = 1.0 / (k as f64).sqrt();
     let p = OnlineEmParams {
         sigma0: PerDim::All(w),
@@ -68,11 +67,6 @@ fn main() {
         max_clusters: Some(k),
         max_backups: mb,
         max_stay: ms,
-        sweep_order: if largest {
-            SweepOrder::Largest
-        } else {
-            SweepOrder::Fifo
-        },
         search: if index {
             Search::Index
         } else {
@@ -120,7 +114,7 @@ fn main() {
     readout_time(&agent, "after them");
     let st = agent.learner().values().unwrap().stats();
     println!(
-        "k {k} max_backups {mb} max_stay {ms} index {index} largest {largest} {method}: {:.1} us/step, {:.0} backups/solve, capped {}, residual {:.2e}",
+        "k {k} max_backups {mb} max_stay {ms} index {index} {method}: {:.1} us/step, {:.0} backups/solve, capped {}, residual {:.2e}",
         dt / measured as f64 * 1e6,
         (st.backups - b0) as f64 / (st.solves - s0) as f64,
         st.capped, st.residual

@@ -5,7 +5,7 @@
 use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, Readout};
 use emrl::agent::Agent;
 use emrl::cluster::evaluation::Solver;
-use emrl::cluster::values::{dense_values, SweepOrder, ValueMethod, ValueStats};
+use emrl::cluster::values::{dense_values, ValueMethod, ValueStats};
 use emrl::env::mountain_car::{MountainCar, MountainCarParams};
 use emrl::env::puddle_world::{PuddleWorld, PuddleWorldParams};
 use emrl::env::{Bounds, Environment};
@@ -119,33 +119,15 @@ fn values_agree_with_a_dense_solve_at_every_step_on_mountain_car() {
     assert!(worst <= 2e-8, "worst relative difference {worst:e}");
 }
 
-/// `sweep_order = "largest"` (bins by magnitude) reaches the same bound.
-#[test]
-fn largest_first_values_agree_with_a_dense_solve_at_every_step() {
-    let mut env = MountainCar::new(&MountainCarParams::default()).unwrap();
-    let p = OnlineEmParams {
-        sweep_order: SweepOrder::Largest,
-        ..values_params(Readout::Optimistic, 1e-9)
-    };
-    let (worst, k, _) = check_against_dense(&mut env, &p, 1500);
-    assert!(k > 30, "{k} clusters");
-    assert!(worst <= 2e-8, "worst relative difference {worst:e}");
-}
-
 /// A cap of backups per step leaves work for later steps; the values then obey
 /// the bound of what is left, `‖v − H⁻¹R̄‖_∞ ≤ ‖R̄ − Hv‖_∞ / (1 − γ)`, and the
 /// residual the solver reports is the exact one. The hybrid solve under a cap below
 /// its own budget sweeps as capped sweeping does.
 #[test]
 fn capped_sweeps_obey_the_bound_of_the_residual_left() {
-    for (order, method) in [
-        (SweepOrder::Largest, ValueMethod::Sweep),
-        (SweepOrder::Fifo, ValueMethod::Sweep),
-        (SweepOrder::Fifo, ValueMethod::Hybrid),
-    ] {
+    for method in [ValueMethod::Sweep, ValueMethod::Hybrid] {
         let env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
         let p = OnlineEmParams {
-            sweep_order: order,
             max_backups: 20,
             value_method: method,
             ..OnlineEmParams::default()
@@ -161,7 +143,7 @@ fn capped_sweeps_obey_the_bound_of_the_residual_left() {
             let kept = v.stats().residual * scale;
             assert!(
                 (exact - kept).abs() <= 1e-9 * scale.max(1.0),
-                "{order:?} step {t}: kept residual {kept} vs exact {exact}"
+                "{method:?} step {t}: kept residual {kept} vs exact {exact}"
             );
             if exact > v.threshold() {
                 left += 1;
@@ -182,14 +164,14 @@ fn capped_sweeps_obey_the_bound_of_the_residual_left() {
             for (x, y) in v.values().iter().zip(&want) {
                 assert!(
                     (x - y).abs() <= bound * (1.0 + 1e-6) + 1e-9,
-                    "{order:?} step {t}: |{x} − {y}| above {bound}"
+                    "{method:?} step {t}: |{x} − {y}| above {bound}"
                 );
             }
         });
         // the cap binds (else this test shows nothing)
-        assert!(left > 50, "{order:?}: {left} steps with work left");
+        assert!(left > 50, "{method:?}: {left} steps with work left");
         let v = agent.learner().values().unwrap();
-        assert!(v.stats().capped > 50, "{order:?}: {:?}", v.stats());
+        assert!(v.stats().capped > 50, "{method:?}: {:?}", v.stats());
     }
 }
 
@@ -472,58 +454,6 @@ fn the_exploration_bonus_has_its_closed_form_on_a_tiny_chain() {
     // without the bonus, the plain discounted cost
     let v0_plain = -(1.0 + gamma) - gamma * gamma;
     assert!(last_v0 > v0_plain && last_v0 - v0_plain < 3.0 * b / 50f64.sqrt());
-}
-
-/// `backup = "greedy"` / `"greedy-known"`: after every solve of a Mountain Car run
-/// every Bellman residual of the greedy backup is within τ (the slack bookkeeping
-/// that decides what to back up is sound), so `‖v − v*‖_∞ ≤ τ / (1 − γ)` for the
-/// stencils in use; and no solve hit the cap.
-#[test]
-fn greedy_backups_leave_every_residual_within_the_tolerance() {
-    use emrl::cluster::values::Backup;
-    for backup in [Backup::Greedy, Backup::GreedyKnown] {
-        let p = OnlineEmParams {
-            backup,
-            bonus: 1.0,
-            value_tolerance: 1e-6,
-            // stencils rebuilt during the run, so the refresh is checked too
-            stencil_refresh: 150,
-            ..values_params(Readout::Optimistic, 1e-6)
-        };
-        let mut env = MountainCar::new(&MountainCarParams::default()).unwrap();
-        let mut agent = OnlineEmAgent::new(&p, env.bounds(), env.num_actions(), 3).unwrap();
-        let mut t = 0;
-        'run: for episode in 0.. {
-            let obs = env.reset(Some(episode));
-            let mut a = agent.begin_episode(&obs).unwrap();
-            loop {
-                let o = env.step(a).unwrap();
-                t += 1;
-                let trunc = o.truncated || t % 300 == 0;
-                let next = agent
-                    .step(o.reward, &o.observation, o.terminated, trunc)
-                    .unwrap();
-                let v = agent.learner().values().unwrap();
-                assert!(v.is_greedy());
-                assert_eq!(v.stats().capped, 0, "{backup:?} step {t}");
-                let res = v.greedy_residual();
-                assert!(
-                    res <= 1e-6 * (1.0 + 1e-9) + 1e-12,
-                    "{backup:?} step {t}: residual {res:e} above the tolerance"
-                );
-                if t >= 900 {
-                    break 'run;
-                }
-                match next {
-                    Some(n) if !trunc => a = n,
-                    _ => break,
-                }
-            }
-        }
-        let v = agent.learner().values().unwrap();
-        assert!(agent.num_clusters() > 30, "{}", agent.num_clusters());
-        assert!(v.stencils_built() > agent.num_clusters() as u64 * 4);
-    }
 }
 
 /// A clone taken mid-run, with a factorisation in hand, goes on exactly as the

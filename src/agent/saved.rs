@@ -408,7 +408,7 @@ impl SavedAgent {
         let q = match &self.state {
             LearnedState::Clusters(c) => {
                 let b = bounds(&c.bounds_low, &c.bounds_high)?;
-                let params = OnlineEmParams::from_table(&self.params)
+                let params = OnlineEmParams::from_saved_table(&self.params)
                     .map_err(|e| field(file, "params", e, "the parameters of online-em"))?;
                 let checked = params
                     .check(&b, c.num_actions)

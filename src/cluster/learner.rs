@@ -49,22 +49,9 @@ impl ClusterLearner {
         }
     }
 
-    /// The transition model's count decay (`ClusterModel::with_decay`).
-    pub fn with_model_decay(mut self, decay: f64) -> Self {
-        self.model = self.model.with_decay(decay);
-        self
-    }
-
     /// The transition model's cut of long stays (`ClusterModel::with_max_stay`).
     pub fn with_max_stay(mut self, max_stay: u32) -> Self {
         self.model = self.model.with_max_stay(max_stay);
-        self
-    }
-
-    /// Greedy backups of the cluster values (`backup = "greedy"`, no effect with
-    /// Eq. 24's solvers).
-    pub fn with_greedy_backup(mut self, greedy: crate::cluster::values::GreedyBackup) -> Self {
-        self.values = self.values.map(|v| v.with_greedy(greedy));
         self
     }
 
@@ -81,27 +68,10 @@ impl ClusterLearner {
         }
     }
 
-    /// The order of the sweeps' backups (no effect with Eq. 24's solvers).
-    pub fn with_sweep_order(mut self, order: crate::cluster::values::SweepOrder) -> Self {
-        self.set_sweep_order(order);
-        self
-    }
-    /// The values solver's budgeted refinement below its tolerance
-    /// (`ClusterValues::with_refinement`; no effect with Eq. 24's solvers).
-    pub fn with_refinement(mut self, backups: usize, tolerance: f64) -> Self {
-        self.values = self.values.map(|v| v.with_refinement(backups, tolerance));
-        self
-    }
     /// Sets the values solver's cap of backups per solve.
     pub fn set_max_backups(&mut self, max_backups: usize) {
         if let Some(v) = &mut self.values {
             v.set_max_backups(max_backups);
-        }
-    }
-    /// Switches the order of the sweeps' backups.
-    pub fn set_sweep_order(&mut self, order: crate::cluster::values::SweepOrder) {
-        if let Some(v) = &mut self.values {
-            v.set_order(order);
         }
     }
 
@@ -146,10 +116,7 @@ impl ClusterLearner {
         if step.created {
             self.model.add_cluster();
             match &mut self.values {
-                Some(v) => {
-                    v.grow();
-                    v.greedy_cluster_created(&self.mixture, step.winner);
-                }
+                Some(v) => v.grow(),
                 None => self.eval.grow(),
             }
         }
@@ -239,7 +206,7 @@ impl ClusterLearner {
     fn solve(&mut self) -> Result<(), NonFiniteWeights> {
         match &mut self.values {
             Some(v) => {
-                if v.solve_with(&self.mixture) {
+                if v.solve() {
                     Ok(())
                 } else {
                     Err(NonFiniteWeights { k: v.len() })

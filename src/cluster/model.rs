@@ -14,9 +14,6 @@
 /// The absorbing end `⊥` as a successor index.
 pub const TERMINAL: usize = usize::MAX;
 
-/// A successor's decayed weight below which it is dropped (`model_decay < 1`).
-const FORGOTTEN: f64 = 1e-3;
-
 /// One observed successor of a cluster.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Edge {
@@ -24,9 +21,7 @@ pub struct Edge {
     pub to: usize,
     /// `n_{j,j'}`.
     pub n: u64,
-    /// The weight of the successor: `n_{j,j'}` with `model_decay = 1`, else the
-    /// exponentially decayed count (each departure of j first multiplies every
-    /// weight of j by the decay).
+    /// The weight of the successor: `n_{j,j'}` as a float.
     pub w: f64,
     /// `t̄_{j,j'}`: the mean number of steps of the segment.
     pub t_mean: f64,
@@ -51,10 +46,8 @@ pub struct ClusterModel {
     gamma: f64,
     out: Vec<Vec<Edge>>,
     n: Vec<u64>,
-    /// `Σ_{j'} w_{j,j'}` (equal to `n_j` with decay 1).
+    /// `Σ_{j'} w_{j,j'}` (equal to `n_j`).
     weight: Vec<f64>,
-    /// The decay of the transition counts per departure (1: Eq. 20's counts).
-    decay: f64,
     /// A stay in one cluster that reaches this many steps is recorded as `c → c`
     /// and a new segment starts (`docs/method.md` §3): 1 counts every step as a
     /// transition (`every_step`), `u32::MAX` never cuts (the segment rule).
@@ -74,23 +67,12 @@ impl ClusterModel {
             out: Vec::new(),
             n: Vec::new(),
             weight: Vec::new(),
-            decay: 1.0,
             stay_limit: if every_step { 1 } else { u32::MAX },
             current: None,
             tau: 0,
             g: 0.0,
             disc: 1.0,
         }
-    }
-
-    /// With `decay < 1` every departure of a cluster first multiplies its
-    /// transition weights by `decay`: `P`, `R̄` and `t̄` become exponentially
-    /// weighted over its last ~`1/(1 − decay)` departures, so the model follows the
-    /// changing greedy policy instead of averaging over every policy of the past.
-    /// `n_j` (the bonus's count) still counts every departure.
-    pub fn with_decay(mut self, decay: f64) -> Self {
-        self.decay = decay;
-        self
     }
 
     pub fn gamma(&self) -> f64 {
@@ -220,21 +202,6 @@ impl ClusterModel {
     fn record(&mut self, c: usize, to: usize) {
         let (tau, g) = (f64::from(self.tau), self.g);
         self.n[c] += 1;
-        if self.decay < 1.0 {
-            let d = self.decay;
-            let mut total = 0.0;
-            self.out[c].retain_mut(|e| {
-                e.w *= d;
-                // a successor whose weight decayed below this is forgotten
-                // (keeps H's rows as sparse as the recent transitions)
-                let keep = e.w >= FORGOTTEN || e.to == to;
-                if keep {
-                    total += e.w;
-                }
-                keep
-            });
-            self.weight[c] = total;
-        }
         self.weight[c] += 1.0;
         let edges = &mut self.out[c];
         let e = match edges.iter().position(|e| e.to == to) {
@@ -310,43 +277,5 @@ mod tests {
         assert_eq!(changed.iter().filter(|c| c.is_some()).count(), 1);
         assert_eq!(m.edges(0)[0].t_mean, f64::from(2 * l + 3));
         assert!((m.rbar(0) - seg(2 * l + 3)).abs() < 1e-12);
-    }
-
-    /// With decay d, three departures to 1 then one to 2 weigh `d + d² + d³` and 1:
-    /// `P(2|0) = 1 / (1 + d + d² + d³)`, and the mean reward is weighted the same way.
-    /// With d = 1 the weights are the counts of Eq. 20.
-    #[test]
-    fn decayed_counts_weigh_recent_departures_more() {
-        for d in [1.0, 0.9, 0.5] {
-            let mut m = ClusterModel::new(1.0, false).with_decay(d);
-            for _ in 0..3 {
-                m.add_cluster();
-            }
-            for to in [1, 1, 1, 2] {
-                m.begin_episode(0);
-                let r = if to == 1 { -1.0 } else { -3.0 };
-                assert_eq!(m.step(r, Next::Cluster(to)), Some(0));
-            }
-            let w1 = d + d * d + d * d * d;
-            let want = 1.0 / (1.0 + w1);
-            assert!((m.p(0, 2) - want).abs() < 1e-15, "d {d}: {}", m.p(0, 2));
-            assert!((m.p(0, 1) - w1 * want).abs() < 1e-15);
-            let rbar = (-w1 - 3.0) * want;
-            assert!((m.rbar(0) - rbar).abs() < 1e-14, "d {d}: {}", m.rbar(0));
-            assert_eq!(m.n(0), 4, "n_j counts every departure");
-        }
-        // a successor whose weight decays below 1e-3 is dropped from the row
-        let mut m = ClusterModel::new(1.0, false).with_decay(0.5);
-        for _ in 0..3 {
-            m.add_cluster();
-        }
-        m.begin_episode(0);
-        m.step(-1.0, Next::Cluster(2));
-        for _ in 0..12 {
-            m.begin_episode(0);
-            m.step(-1.0, Next::Cluster(1));
-        }
-        assert!(m.edges(0).iter().all(|e| e.to == 1), "{:?}", m.edges(0));
-        assert!((m.p(0, 1) - 1.0).abs() < 1e-15);
     }
 }

@@ -12,7 +12,7 @@
 
 mod params;
 
-pub use params::{CheckedOnlineEm, OnlineEmParams, PerDim, Transitions, PRESETS};
+pub use params::{CheckedOnlineEm, OnlineEmParams, PerDim, Transitions, PRESETS, REMOVED};
 
 use super::{Agent, AgentError, Diagnostics};
 use crate::cluster::evaluation::Solver;
@@ -22,7 +22,6 @@ pub use crate::cluster::readout::{
     cluster_q, cluster_q_normalised, cluster_q_optimistic, cluster_readout, Readout, ReadoutConfig,
     MAX_READOUT_ACTIONS,
 };
-use crate::cluster::values::{Backup, GreedyBackup, STENCIL_FLOOR};
 use crate::env::Bounds;
 use crate::params::ParamError;
 use crate::seed::{rng_from_seed, Rng};
@@ -105,24 +104,8 @@ impl OnlineEmAgent {
             p.eval,
             p.solve_every,
         )
-        .with_model_decay(p.model_decay)
         .with_max_stay(p.max_stay)
-        .with_value_method(p.value_method)
-        .with_sweep_order(p.sweep_order)
-        .with_refinement(p.refine_backups, p.refine_tolerance);
-        let learner = match p.backup {
-            Backup::Policy => learner,
-            greedy => learner.with_greedy_backup(
-                GreedyBackup::new(
-                    p.readout.known_count(),
-                    p.readout.optimistic_value(),
-                    num_actions,
-                    STENCIL_FLOOR,
-                    p.stencil_refresh,
-                )
-                .known_only(greedy == Backup::GreedyKnown),
-            ),
-        };
+        .with_value_method(p.value_method);
         Ok(OnlineEmAgent {
             lambda_now: p.lambda.at(0),
             p,
@@ -170,11 +153,6 @@ impl OnlineEmAgent {
     /// time the two from the same state; no effect with Eq. 24's solvers.
     pub fn set_value_method(&mut self, method: crate::cluster::values::ValueMethod) {
         self.learner.set_value_method(method);
-    }
-    /// Switches the order of the sweeps' backups, e.g. to time the two from the
-    /// same state; no effect with Eq. 24's solvers.
-    pub fn set_sweep_order(&mut self, order: crate::cluster::values::SweepOrder) {
-        self.learner.set_sweep_order(order);
     }
     /// Sets the values solver's cap of backups per step (`max_backups`), e.g. to
     /// time a budget from the same state; no effect with Eq. 24's solvers.
@@ -471,6 +449,46 @@ mod tests {
         assert!(e.to_string().contains("k_minn"));
     }
 
+    /// The options removed in #27: an experiment table that names one is refused
+    /// with the key and its finding; a saved agent's table (which named all six)
+    /// loads when they hold the behaviour that was kept, and is refused otherwise.
+    #[test]
+    fn removed_options_are_refused_with_their_finding() {
+        let table = |text: &str| -> toml::Table { toml::from_str(text).unwrap() };
+        for (key, finding) in REMOVED {
+            for text in [format!("{key} = 1"), format!("{key} = \"x\"\nk_min = 0.5")] {
+                let e = OnlineEmParams::from_table(&table(&text)).unwrap_err();
+                let msg = e.to_string();
+                assert!(msg.contains(&format!("`{key}` was removed in #27")), "{msg}");
+                assert!(msg.contains(finding), "{msg}");
+            }
+        }
+        let before = "model_decay = 1.0\nsweep_order = \"fifo\"\nrefine_backups = 0\n\
+                      refine_tolerance = 1e-6\nbackup = \"policy\"\nstencil_refresh = 200\n\
+                      k_min = 0.5";
+        let p = OnlineEmParams::from_saved_table(&table(before)).unwrap();
+        assert_eq!(
+            p,
+            OnlineEmParams {
+                k_min: 0.5,
+                ..OnlineEmParams::default()
+            }
+        );
+        assert!(OnlineEmParams::from_table(&table(before)).is_err());
+        for (text, key) in [
+            ("model_decay = 0.9", "model_decay"),
+            ("sweep_order = \"largest\"", "sweep_order"),
+            ("refine_backups = 30", "refine_backups"),
+            ("backup = \"greedy\"", "backup"),
+        ] {
+            let e = OnlineEmParams::from_saved_table(&table(text)).unwrap_err();
+            assert!(
+                e.to_string().contains(&format!("`{key}` was removed in #27")),
+                "{e}"
+            );
+        }
+    }
+
     #[test]
     fn invalid_params_name_the_field() {
         let b = unit_box();
@@ -487,22 +505,6 @@ mod tests {
         assert_eq!(bad(|p| p.beta = f64::NAN), "beta");
         assert_eq!(bad(|p| p.epsilon.decay = 2.0), "epsilon.decay");
         assert_eq!(bad(|p| p.max_clusters = Some(0)), "max_clusters");
-        assert_eq!(bad(|p| p.stencil_refresh = 0), "stencil_refresh");
-        // greedy backups read the optimistic readout and need γ < 1
-        assert_eq!(
-            bad(|p| {
-                p.backup = Backup::Greedy;
-                p.readout = Readout::Normalised
-            }),
-            "backup"
-        );
-        assert_eq!(
-            bad(|p| {
-                p.backup = Backup::GreedyKnown;
-                p.gamma = 1.0
-            }),
-            "backup"
-        );
     }
 
     /// The normalised readout (`docs/method.md` §4) at hand-computed sums: a
@@ -609,78 +611,6 @@ mod tests {
         };
         let e = OnlineEmAgent::new(&p, &unit_box(), 4, 1).unwrap_err();
         assert!(e.to_string().contains("check_every"), "{e}");
-        // the refinement needs sweeping alone, the largest-first order and a tolerance
-        // below the step's; the hybrid solve (the default) sweeps first in, first out
-        use crate::cluster::values::{Backup, SweepOrder, ValueMethod};
-        let sweep = OnlineEmParams {
-            value_method: ValueMethod::Sweep,
-            ..OnlineEmParams::default()
-        };
-        for (p, field) in [
-            (
-                OnlineEmParams {
-                    refine_backups: 10,
-                    ..sweep.clone()
-                },
-                "refine_backups",
-            ),
-            (
-                OnlineEmParams {
-                    refine_backups: 10,
-                    sweep_order: SweepOrder::Largest,
-                    refine_tolerance: 1e-5,
-                    ..sweep.clone()
-                },
-                "refine_tolerance",
-            ),
-            (
-                OnlineEmParams {
-                    sweep_order: SweepOrder::Largest,
-                    backup: Backup::Greedy,
-                    ..sweep.clone()
-                },
-                "sweep_order",
-            ),
-            (
-                OnlineEmParams {
-                    sweep_order: SweepOrder::Largest,
-                    ..OnlineEmParams::default()
-                },
-                "sweep_order",
-            ),
-            (
-                OnlineEmParams {
-                    backup: Backup::Greedy,
-                    ..OnlineEmParams::default()
-                },
-                "backup",
-            ),
-        ] {
-            let e = OnlineEmAgent::new(&p, &unit_box(), 4, 1).unwrap_err();
-            assert!(e.to_string().contains(field), "{field}: {e}");
-        }
-        let ok = OnlineEmParams {
-            refine_backups: 10,
-            sweep_order: SweepOrder::Largest,
-            value_tolerance: 1e-4,
-            refine_tolerance: 1e-5,
-            ..sweep
-        };
-        assert!(OnlineEmAgent::new(&ok, &unit_box(), 4, 1).is_ok());
-        // Eq. 24's solvers (the paper preset) ignore the default value method; the
-        // factored one is refused
-        let eq24 = OnlineEmParams {
-            value_method: ValueMethod::Hybrid,
-            ..OnlineEmParams::paper()
-        };
-        let r = OnlineEmAgent::new(&eq24, &unit_box(), 4, 1);
-        assert!(r.is_ok(), "{:?}", r.err());
-        let p = OnlineEmParams {
-            value_method: ValueMethod::Factored,
-            ..eq24
-        };
-        let e = OnlineEmAgent::new(&p, &unit_box(), 4, 1).unwrap_err();
-        assert!(e.to_string().contains("value_method"), "{e}");
         let p = OnlineEmParams {
             readout: Readout::Normalised,
             ..OnlineEmParams::default()

@@ -5,7 +5,7 @@
 use crate::cluster::evaluation::{EvalConfig, EvalParams, Solver};
 use crate::cluster::mixture::{MixtureConfig, MixtureParams, Search, UpdateMode};
 use crate::cluster::readout::{Readout, ReadoutConfig, MAX_READOUT_ACTIONS};
-use crate::cluster::values::{Backup, SweepOrder, ValueMethod};
+use crate::cluster::values::ValueMethod;
 use crate::env::Bounds;
 use crate::params::{check_at_least, check_positive, check_range, ParamError};
 use crate::schedule::Geometric;
@@ -50,107 +50,122 @@ pub enum Transitions {
 }
 
 /// Parameters of the online-EM agent (the `[online_em]` table of an experiment file).
+///
+/// Each field's last line says who sets it: the default, the paper preset, or a
+/// shipped experiment (`experiments/`, the runnable files of `docs/evidence/`).
+/// Options measured and not kept were removed in #27 ([`REMOVED`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OnlineEmParams {
     /// Kernel threshold for creating a cluster (Eq. 16), default 0.7.
+    /// Set by: both presets (0.7); the figures pin it; `known-count-mountain-car` 0.5.
     pub k_min: f64,
     /// ρ of a new cluster's action, default 0.9.
+    /// Set by: both presets (0.9); no experiment.
     pub xi: f64,
     /// Pseudo-count mass of a new cluster's action counts, default 1.
+    /// Set by: both presets (1); no experiment.
     pub pseudo_count: f64,
     /// Step size λ per episode, `max(min, initial · decay^episode)`; default constant 0.09.
+    /// Set by: both presets (constant 0.09, the paper's); no experiment.
     pub lambda: Geometric,
     /// Σ₀ per dimension as a fraction of the state range (std. dev.), default 0.07
     /// (the paper preset: 0.1).
+    /// Set by: the default, the paper preset, the figures (0.05 on the robot maps and
+    /// chain 13, 0.0066 on chain 98) and `compare-width-*`.
     pub sigma0: PerDim,
     /// Covariance floor per dimension as a fraction of the state range (std. dev.),
     /// default 0.07 (the paper preset: 0.1).
+    /// Set by: as `sigma0`.
     pub floor: PerDim,
     /// Cap on the number of clusters, default none.
+    /// Set by: `fig3-*` (k capped at the chain's states).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_clusters: Option<usize>,
     /// `winner` (default), `soft` or `stepwise`.
+    /// Set by: both presets (`winner`); `soft` and `stepwise` by no experiment (tests,
+    /// the fuzzer and `docs/method.md` §2 only).
     pub update: UpdateMode,
     /// Posterior threshold of the soft and stepwise updates, default 1e-3.
+    /// Set by: both presets (1e-3), read only by `soft` and `stepwise`.
     pub soft_threshold: f64,
-    /// Include π in the E-step (default false, `docs/method.md` §2.1).
+    /// Include π in the E-step (default false, `docs/method.md` §2).
+    /// Set by: both presets (false); `true` by no experiment (tests only).
     pub estep_uses_pi: bool,
     /// `segments` (default) or `every-step`.
+    /// Set by: both presets (`segments`); `every-step` by no experiment (tests only).
     pub transitions: Transitions,
     /// Ridge β relative to the mean absolute diagonal of ΦᵀHΦ, default 1e-6.
+    /// Set by: both presets (1e-6); read by Eq. 24's solvers (the paper preset).
     pub beta: f64,
     /// ε per step, default 0 (greedy; the paper preset: `max(0.001, 0.1 · 0.999^t)`).
+    /// Set by: the default, the paper preset, the figures and the `compare-*` files.
     pub epsilon: Geometric,
     /// Discount γ, default 0.99 (control; the chain evaluation sets 1).
+    /// Set by: both presets (0.99); `fig3-*` 1, `gamma-puddle` 0.995 and 0.999.
     pub gamma: f64,
     /// Solve Eq. 24 every this many steps (default 1: every step).
+    /// Set by: both presets (1); no experiment.
     pub solve_every: usize,
-    /// `incremental` (default) or `dense` (a fresh factorisation each solve).
+    /// `values` (the default: Eq. 21 by a sparse solve, `docs/method.md` §4.3),
+    /// `incremental` (the paper preset: Eq. 24) or `dense` (a fresh factorisation of
+    /// Eq. 24 each solve).
+    /// Set by: the default, the paper preset, `compare-exploration-*`.
     pub solver: Solver,
     /// Incremental solves between dense refactorisations, default 2000.
+    /// Set by: both presets (2000), read by the paper preset's solver; no experiment.
     pub refactor_every: usize,
     /// Backward error above which an incremental solve is refined, default 1e-15.
+    /// Set by: both presets (1e-15), read by the paper preset's solver; no experiment.
     pub tolerance: f64,
     /// `kernel` (Eq. 25), `normalised` or `optimistic` (`docs/method.md` §4.3).
+    /// Set by: the default (`optimistic`), the paper preset (`kernel`),
+    /// `compare-readout-*`, `compare-exploration-*` and `default-*` (`normalised`).
     pub readout: Readout,
     /// `m`: the known-ness `Σ_j g_j(s) n_{j,a}` at which an action counts as known
     /// (the optimistic readout), default 5.
+    /// Set by: both presets (5); `compare-exploration-*`, `default-*`, `known-count-*`.
     pub known_count: f64,
     /// `V_opt`: the value of an unknown action (the optimistic readout), default 0
     /// (`R_max / (1 − γ)` with `R_max = 0`, the largest reward of every domain here).
+    /// Set by: both presets (0); no experiment.
     pub optimistic_value: f64,
     /// `values` solver: stop when every `|R̄ − Hv|_j ≤ value_tolerance · max|R̄|`,
     /// default 1e-5 (then `‖v − H⁻¹R̄‖_∞ ≤ value_tolerance · max|R̄| / (1 − γ)`).
+    /// Set by: the default (1e-5), `value-tolerance-*` (1e-4), the files that pin 1e-6.
     pub value_tolerance: f64,
     /// `values` solver: backups per step at most, default 100 000.
+    /// Set by: both presets (100 000); `value-method-*` pin it (`value-method-puddle` 10⁷).
     pub max_backups: usize,
     /// `values` solver: the exploration bonus b, `R̄_j + b t̄_j / √n_j` (MBIE-EB per
-    /// step of a segment), default 0 (none).
+    /// step of a segment), default 1 (the paper preset: 0, none).
+    /// Set by: the default, the paper preset, `compare-exploration-*`, `default-*`, `robot-*`.
     pub bonus: f64,
-    /// The decay of a cluster's transition counts per departure, in (0, 1]: 1 (the
-    /// default) is Eq. 20's counts, every departure weighing the same; `d < 1`
-    /// weighs the last ~`1/(1 − d)` departures (`docs/method.md` §3), so `P`, `R̄`
-    /// and `t̄` follow the changing greedy policy.
-    pub model_decay: f64,
     /// A stay of this many steps in one cluster is recorded as the transition
     /// `c → c` and a new segment starts (`docs/method.md` §3): without it a greedy
     /// agent that never leaves a cluster (Mountain Car's car rocking at the valley
     /// bottom) records nothing, its values never change and it stays until the time
     /// limit. Default 50; 0 never cuts a stay (the semi-MDP rule as printed, and the
     /// paper preset).
+    /// Set by: the default (50), the paper preset (0), `max-stay-*` (25 … 200).
     pub max_stay: u32,
     /// `values` solver: how `v` is kept: `hybrid` (the default: prioritized sweeping,
     /// and the factored solve for a solve whose sweep would cost more than the
     /// direct solve), `sweep` (prioritized sweeping alone) or `factored` (a sparse LU
     /// of H updated by the Woodbury identity at every solve; γ < 1).
+    /// Set by: the default (`hybrid`), the paper preset (`sweep`, not read by its
+    /// solver), `value-method-*` (all three).
     pub value_method: ValueMethod,
-    /// `values` solver, `value_method = "sweep"`: the order of the backups, `fifo`
-    /// (first in, first out) or `largest` (the largest residual first, by bins of
-    /// powers of two; `docs/method.md` §4.3), default `fifo`.
-    pub sweep_order: SweepOrder,
-    /// `sweep_order = "largest"`: after every residual is at most `value_tolerance ·
-    /// max|R̄|`, up to this many more backups per step on the largest residuals
-    /// above `refine_tolerance · max|R̄|`, the rest left for later steps (a budget
-    /// of prioritized sweeping, Moore & Atkeson 1993); default 0 (none).
-    pub refine_backups: usize,
-    /// The lower tolerance the refinement works toward (below `value_tolerance`),
-    /// default 1e-6.
-    pub refine_tolerance: f64,
-    /// `values` solver: what a successor contributes to a cluster's value: `policy`
-    /// (Eq. 21, the default) or `greedy` (the best action of the optimistic readout
-    /// at the successor, as Fitted R-MAX plans; `docs/method.md` §4.4; γ < 1).
-    pub backup: Backup,
-    /// `backup = "greedy"`: solves between rebuilds of every stencil (the readout
-    /// of a successor's value as weights on `v`), default 200.
-    pub stencil_refresh: usize,
     /// At most this many incremental solves between checks of the residual against
     /// the true system (two passes over Φ); while solves need refining, and after a
     /// new cluster joins, every solve is checked. Default 4; 1 checks every solve.
+    /// Set by: both presets (4); no experiment.
     pub check_every: usize,
     /// How the E-step and the readouts on values find the clusters near a state:
     /// `full-scan` (default) or `index` (a grid over the centres, values solver
     /// only; `docs/method.md` §2.6). The winner and the creation test are the same.
+    /// Set by: both presets (`full-scan`); `index` by no experiment (benches,
+    /// `examples/synthetic_profile.rs` and tests).
     pub search: Search,
 }
 
@@ -171,7 +186,6 @@ impl Default for OnlineEmParams {
             solver: Solver::Values,
             readout: Readout::Optimistic,
             bonus: 1.0,
-            model_decay: 1.0,
             // 0 (never cut) before 2026-12-19; 50 ends Mountain Car's whole-episode stays
             // in one cluster and is no worse elsewhere (docs/evidence/max-stay-*.toml)
             max_stay: 50,
@@ -179,9 +193,6 @@ impl Default for OnlineEmParams {
             // time per step on Mountain Car and Puddle World and the same on the
             // robot maps (docs/evidence/value-method-hybrid-*.toml)
             value_method: ValueMethod::Hybrid,
-            sweep_order: SweepOrder::Fifo,
-            refine_backups: 0,
-            refine_tolerance: 1e-6,
             // 1e-6 before 2026-12-18; 1e-5 learns as well on all four figure
             // domains at 1.6–2.6× less time per step (docs/evidence/value-tolerance-*.toml)
             value_tolerance: 1e-5,
@@ -231,22 +242,45 @@ impl OnlineEmParams {
             value_tolerance: 1e-6,
             max_backups: 100_000,
             bonus: 0.0,
-            model_decay: 1.0,
             max_stay: 0,
             value_method: ValueMethod::Sweep,
-            sweep_order: SweepOrder::Fifo,
-            refine_backups: 0,
-            refine_tolerance: 1e-6,
-            backup: Backup::Policy,
-            stencil_refresh: 200,
             check_every: 4,
             search: Search::FullScan,
         }
     }
 
     /// Parses an online-em table: `preset = "default" | "paper"` (default: "default")
-    /// chooses the base, every other key overrides it. Errors name the key.
+    /// chooses the base, every other key overrides it. Errors name the key; a key of
+    /// [`REMOVED`] is refused with the finding that removed it.
     pub fn from_table(table: &toml::Table) -> Result<OnlineEmParams, crate::params::TableError> {
+        if let Some((key, finding)) = REMOVED.iter().find(|(k, _)| table.contains_key(*k)) {
+            return Err(removed(key, finding));
+        }
+        Self::from_checked_table(table)
+    }
+
+    /// Parses the params table of a saved agent: as [`from_table`](Self::from_table),
+    /// except that a key of [`REMOVED`] at the value of the behaviour that was kept
+    /// (every agent saved before #27 names all six, at those values unless set) is
+    /// dropped, since such an agent runs the same without it. Any other value of a
+    /// removed key is refused as in an experiment file.
+    pub fn from_saved_table(
+        table: &toml::Table,
+    ) -> Result<OnlineEmParams, crate::params::TableError> {
+        let mut t = table.clone();
+        for (key, finding) in REMOVED {
+            if let Some(v) = t.remove(*key) {
+                if !is_kept_behaviour(key, &v) {
+                    return Err(removed(key, finding));
+                }
+            }
+        }
+        Self::from_checked_table(&t)
+    }
+
+    fn from_checked_table(
+        table: &toml::Table,
+    ) -> Result<OnlineEmParams, crate::params::TableError> {
         let mut t = table.clone();
         let base = match t.remove("preset") {
             None => OnlineEmParams::default(),
@@ -274,6 +308,67 @@ impl OnlineEmParams {
     }
 }
 
+/// Online-EM options measured, not kept and removed in #27, each with its finding
+/// (the measurements are in `docs/method.md` and `docs/evidence/compare-default.md`).
+/// An experiment file that names one is refused with the finding.
+pub const REMOVED: &[(&str, &str)] = &[
+    (
+        "model_decay",
+        "decayed transition counts (d = 0.98, 0.95, 0.9) made no difference on Mountain Car \
+         (last 30 of 150 episodes −101.3 to −103.0 against −103.5, none resolved; \
+         docs/method.md §3); Eq. 20's counts are kept",
+    ),
+    (
+        "sweep_order",
+        "largest-residual-first sweeps learned as first-in first-out does and were no cheaper \
+         (1 532 backups per solve against 1 224 at k = 400; docs/method.md §4.3); sweeps are \
+         first in, first out",
+    ),
+    (
+        "refine_backups",
+        "a looser tolerance per step refined by a budget of backups added Puddle World \
+         timeouts (141–163 against 98 of 2 550 episodes; docs/method.md §4.3); every step \
+         sweeps to value_tolerance",
+    ),
+    (
+        "refine_tolerance",
+        "the tolerance of the budgeted refinement (refine_backups), removed with it: a looser \
+         tolerance per step added Puddle World timeouts (docs/method.md §4.3)",
+    ),
+    (
+        "backup",
+        "greedy backups over the cluster centres (Fitted R-MAX's planning) learned Mountain Car \
+         worse (last 30 of 60 episodes −343.8 and −376.2 against −149.3) at 7–17× the time \
+         per step (docs/method.md §4.4); Eq. 21's backups are kept",
+    ),
+    (
+        "stencil_refresh",
+        "the stencil rebuild interval of the greedy backups (backup), removed with them: they \
+         learned Mountain Car worse at 7–17× the time per step (docs/method.md §4.4)",
+    ),
+];
+
+/// Whether `value` of the removed `key` is the behaviour that was kept (the default
+/// before #27), or a value that had no effect with it.
+fn is_kept_behaviour(key: &str, value: &toml::Value) -> bool {
+    match key {
+        "model_decay" => value.as_float() == Some(1.0) || value.as_integer() == Some(1),
+        "sweep_order" => value.as_str() == Some("fifo"),
+        "refine_backups" => value.as_integer() == Some(0),
+        "backup" => value.as_str() == Some("policy"),
+        // read only with refine_backups > 0 and with greedy backups
+        "refine_tolerance" | "stencil_refresh" => true,
+        _ => false,
+    }
+}
+
+fn removed(key: &str, finding: &str) -> crate::params::TableError {
+    crate::params::TableError {
+        path: ".".into(),
+        message: format!("`{key}` was removed in #27 (delete it): {finding}"),
+    }
+}
+
 /// Validated parameters for one environment (bounds and action count resolved);
 /// made only by [`OnlineEmParams::check`].
 #[derive(Debug, Clone, PartialEq)]
@@ -284,14 +379,8 @@ pub struct CheckedOnlineEm {
     pub(super) epsilon: Geometric,
     pub(super) gamma: f64,
     pub(super) every_step: bool,
-    pub(super) model_decay: f64,
     pub(super) max_stay: u32,
     pub(super) value_method: ValueMethod,
-    pub(super) sweep_order: SweepOrder,
-    pub(super) refine_backups: usize,
-    pub(super) refine_tolerance: f64,
-    pub(super) backup: Backup,
-    pub(super) stencil_refresh: usize,
     pub(super) solve_every: usize,
     pub(super) readout: ReadoutConfig,
 }
@@ -384,13 +473,6 @@ impl OnlineEmParams {
                 "\"full-scan\" unless solver = \"values\" (Eq. 24's solvers use every kernel)",
             ));
         }
-        if !(self.model_decay > 0.0 && self.model_decay <= 1.0) {
-            return Err(ParamError::new(
-                "model_decay",
-                self.model_decay,
-                "a number in (0, 1]",
-            ));
-        }
         // (the default "hybrid" is ignored by Eq. 24's solvers, as "sweep" is)
         if self.value_method == ValueMethod::Factored && self.solver != Solver::Values {
             return Err(ParamError::new(
@@ -398,73 +480,6 @@ impl OnlineEmParams {
                 "\"factored\"",
                 "\"sweep\" or \"hybrid\" unless solver = \"values\"",
             ));
-        }
-        if self.solver == Solver::Values
-            && self.value_method == ValueMethod::Hybrid
-            && self.sweep_order != SweepOrder::Fifo
-        {
-            return Err(ParamError::new(
-                "sweep_order",
-                "\"largest\"",
-                "\"fifo\" with value_method = \"hybrid\", the default (it stops a first-in first-out sweep at the direct solve's cost); set value_method = \"sweep\" for largest first",
-            ));
-        }
-        if self.sweep_order == SweepOrder::Largest && self.backup != Backup::Policy {
-            return Err(ParamError::new(
-                "sweep_order",
-                "\"largest\"",
-                "\"fifo\" unless backup = \"policy\" (greedy backups keep their own work list)",
-            ));
-        }
-        let refine_tolerance = check_positive("refine_tolerance", self.refine_tolerance)?;
-        if self.refine_backups > 0 {
-            let why = if self.solver != Solver::Values || self.value_method != ValueMethod::Sweep {
-                Some("solver = \"values\" and value_method = \"sweep\" (the default is \"hybrid\")")
-            } else if self.sweep_order != SweepOrder::Largest {
-                Some("sweep_order = \"largest\" (the refinement spends its backups on the largest residuals)")
-            } else if self.backup != Backup::Policy {
-                Some("backup = \"policy\"")
-            } else {
-                None
-            };
-            if let Some(why) = why {
-                return Err(ParamError::new(
-                    "refine_backups",
-                    self.refine_backups,
-                    format!("0 unless {why}"),
-                ));
-            }
-            if !(refine_tolerance < self.value_tolerance) {
-                return Err(ParamError::new(
-                    "refine_tolerance",
-                    refine_tolerance,
-                    format!(
-                        "a number below value_tolerance ({}) when refine_backups > 0",
-                        self.value_tolerance
-                    ),
-                ));
-            }
-        }
-        let stencil_refresh = check_at_least("stencil_refresh", self.stencil_refresh, 1)?;
-        if self.backup != Backup::Policy {
-            let why = if self.solver != Solver::Values {
-                Some("solver = \"values\"")
-            } else if self.readout != Readout::Optimistic {
-                Some("readout = \"optimistic\" (the successor's value is its readout)")
-            } else if self.value_method != ValueMethod::Sweep {
-                Some("value_method = \"sweep\" (the greedy equation is not linear; the default is \"hybrid\")")
-            } else if !(self.gamma < 1.0) {
-                Some("gamma < 1 (the greedy backup is a contraction only then)")
-            } else {
-                None
-            };
-            if let Some(why) = why {
-                return Err(ParamError::new(
-                    "backup",
-                    format!("{:?}", self.backup).to_lowercase(),
-                    format!("\"policy\" unless {why}"),
-                ));
-            }
         }
         let lambda = self.lambda.check("lambda")?;
         if lambda.initial <= 0.0 {
@@ -530,14 +545,8 @@ impl OnlineEmParams {
             epsilon,
             gamma,
             every_step: self.transitions == Transitions::EveryStep,
-            model_decay: self.model_decay,
             max_stay: self.max_stay,
             value_method: self.value_method,
-            sweep_order: self.sweep_order,
-            refine_backups: self.refine_backups,
-            refine_tolerance,
-            backup: self.backup,
-            stencil_refresh,
             solve_every,
             readout: ReadoutConfig::new(self.readout, known_count, self.optimistic_value),
         })

@@ -54,23 +54,14 @@
 //! (a change reaches most ancestors at γ = 0.99), so it pays for whichever is
 //! cheaper there (`docs/method.md` §4.3).
 //!
-//! **`backup = "greedy"` / `"greedy-known"`** (`src/cluster/values/greedy.rs`) change
-//! the equation instead: a successor enters with the best action of the optimistic
-//! readout at its centre (Fitted R-MAX's planning), kept by prioritized backups with
-//! a sound residual bound. Measured worse than Eq. 21 on Mountain Car
-//! (`docs/method.md` §4.4); an option.
-//!
 //! [`dense_values`] is an honest dense solve of the same system (faer LU), for tests.
 
 mod factored;
-mod greedy;
 
-use super::mixture::Mixture;
 use super::model::ClusterModel;
 use factored::Factored;
 use faer::linalg::solvers::Solve;
 use faer::Mat;
-pub use greedy::{GreedyBackup, STENCIL_FLOOR};
 
 /// How the values solver keeps `v` (`value_method`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -88,35 +79,6 @@ pub enum ValueMethod {
     /// online-EM default.
     #[default]
     Hybrid,
-}
-
-/// In what order the sweeps back up the clusters whose residual exceeds τ
-/// (`sweep_order`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum SweepOrder {
-    /// First in, first out (each cluster queued once).
-    #[default]
-    Fifo,
-    /// Largest residual first, by bins of `|r_j| / τ` in powers of two ([`Bins`]):
-    /// O(1) per push and pop, so a per-solve cap of backups (`max_backups`) spends
-    /// them where the residual is largest, and what is left waits for the next solve.
-    Largest,
-}
-
-/// What a cluster's successor contributes to its value (`backup`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Backup {
-    /// Eq. 21: the successor cluster's own value (the behaviour's action there).
-    #[default]
-    Policy,
-    /// The best action of the optimistic readout at the successor's centre, as
-    /// Fitted R-MAX plans ([`GreedyBackup`], `docs/method.md` §4.4).
-    Greedy,
-    /// The best *known* action at the successor's centre (no optimism travels;
-    /// a successor with no known action enters with its own value).
-    GreedyKnown,
 }
 
 /// Changed rows of H between two factorisations (`value_method = "factored"`).
@@ -142,8 +104,7 @@ pub struct ValueStats {
     pub capped: u64,
     /// Backups skipped because `H_jj ≈ 0` (γ = 1, a cluster that only loops on itself).
     pub singular_rows: u64,
-    /// `‖R̄ − Hv‖_∞ / ‖R̄‖_∞` after the last solve (as kept; exact after a check);
-    /// with greedy backups the largest residual bound (slack) over `‖R̄‖_∞`.
+    /// `‖R̄ − Hv‖_∞ / ‖R̄‖_∞` after the last solve (as kept; exact after a check).
     pub residual: f64,
     /// `value_method = "factored"` or `"hybrid"`: sparse LU factorisations of H,
     /// and those that failed (H singular: the solve fell back to sweeping).
@@ -170,21 +131,11 @@ pub struct ClusterValues {
     rows: Vec<Vec<(usize, f64)>>,
     /// Predecessors of j: `(i, H_ij)` for the rows i with an entry in column j.
     preds: Vec<Vec<(usize, f64)>>,
-    /// Clusters whose residual may exceed τ, each at most once
-    /// (`SweepOrder::Fifo`, and the greedy backups).
+    /// Clusters whose residual may exceed τ, each at most once.
     work: WorkList,
     queued: Vec<bool>,
-    /// The same by bins of magnitude (`SweepOrder::Largest`).
-    bins: Bins,
-    order: SweepOrder,
-    /// `SweepOrder::Largest`: backups per solve, beyond those that bring every
-    /// residual to τ, on the largest residuals above `refine_tolerance · max|R̄|`.
-    refine_backups: usize,
-    refine_tolerance: f64,
     /// Off-diagonal entries of H in all (the cost of a refresh is `k + nnz`).
     nnz: usize,
-    /// `SweepOrder::Largest`: residual updates since the last refresh.
-    work_since_check: usize,
     /// Largest |R̄_j| seen (the scale of τ).
     rbar_scale: f64,
     bonus: f64,
@@ -196,8 +147,6 @@ pub struct ClusterValues {
     /// `value_method = "hybrid"`: sweep first, solve directly only when the sweep
     /// is long.
     hybrid: bool,
-    /// Greedy backups instead of Eq. 21 (`backup = "greedy"`, [`GreedyBackup`]).
-    greedy: Option<GreedyBackup>,
 }
 
 impl ClusterValues {
@@ -216,12 +165,7 @@ impl ClusterValues {
             preds: Vec::new(),
             work: WorkList::default(),
             queued: Vec::new(),
-            bins: Bins::default(),
-            order: SweepOrder::Fifo,
-            refine_backups: 0,
-            refine_tolerance: tolerance,
             nnz: 0,
-            work_since_check: 0,
             rbar_scale: 0.0,
             bonus,
             since_check: 0,
@@ -229,7 +173,6 @@ impl ClusterValues {
             hbuf: Vec::new(),
             factored: None,
             hybrid: false,
-            greedy: None,
         }
     }
 
@@ -240,45 +183,9 @@ impl ClusterValues {
         self
     }
 
-    /// The order of the sweeps' backups (greedy backups keep first in, first out:
-    /// [`with_greedy`](Self::with_greedy) sets it).
-    pub fn with_order(mut self, order: SweepOrder) -> Self {
-        self.set_order(order);
-        self
-    }
-
-    /// `SweepOrder::Largest`: after every residual is at most τ, up to `backups` more
-    /// backups per solve on the largest residuals above `tolerance · max|R̄|`
-    /// (relative, below the solve's own tolerance); what is left waits for the
-    /// next solve. The bound of each solve stays that of τ.
-    pub fn with_refinement(mut self, backups: usize, tolerance: f64) -> Self {
-        self.refine_backups = backups;
-        self.refine_tolerance = if backups > 0 {
-            tolerance.min(self.tolerance)
-        } else {
-            self.tolerance
-        };
-        self
-    }
-
     /// Sets the cap of backups per solve (`max_backups`).
     pub fn set_max_backups(&mut self, max_backups: usize) {
         self.max_backups = max_backups.max(1);
-    }
-
-    /// Switches the order of the backups; what waits in the work list moves over.
-    pub fn set_order(&mut self, order: SweepOrder) {
-        if order == self.order {
-            return;
-        }
-        let mut waiting = Vec::new();
-        while let Some(j) = self.pop_work() {
-            waiting.push(j);
-        }
-        self.order = order;
-        for j in waiting {
-            self.push(j);
-        }
     }
 
     /// Switches between sweeping and the factored solve (which factorises the
@@ -341,7 +248,6 @@ impl ClusterValues {
         self.rows.push(Vec::new());
         self.preds.push(Vec::new());
         self.queued.push(false);
-        self.bins.grow();
         if let Some(f) = &mut self.factored {
             f.grow();
         }
@@ -375,11 +281,6 @@ impl ClusterValues {
             self.rbar[p] += self.bonus * model.mean_duration(p) / (model.n(p) as f64).sqrt();
         }
         self.rbar_scale = self.rbar_scale.max(self.rbar[p].abs());
-        if self.greedy.is_some() {
-            // the target of p changed: back it up at the next solve
-            self.queue(p);
-            return;
-        }
         if let Some(f) = &mut self.factored {
             f.row_changed(p, self.diag[p], &self.rows[p]);
             if !self.hybrid {
@@ -395,33 +296,18 @@ impl ClusterValues {
         self.rbar[j] - self.diag[j] * self.v[j] - hv
     }
 
-    /// The threshold below which a residual is not queued: τ, or the refinement's
-    /// lower one (largest first).
-    fn queue_threshold(&self) -> f64 {
-        match self.order {
-            SweepOrder::Largest => self.refine_tolerance * self.rbar_scale,
-            SweepOrder::Fifo => self.threshold(),
-        }
-    }
-
-    /// Queues `j` if its residual exceeds the queue's threshold.
+    /// Queues `j` if its residual exceeds τ.
     fn push(&mut self, j: usize) {
-        let (rj, tau) = (self.r[j].abs(), self.queue_threshold());
-        if rj > tau {
-            match self.order {
-                SweepOrder::Largest => self.bins.push(j, rj / tau),
-                SweepOrder::Fifo => self.queue(j),
-            }
+        if self.r[j].abs() > self.threshold() {
+            self.queue(j);
         }
     }
 
-    /// Takes the next cluster off the work list of the configured order.
+    /// Takes the next cluster off the work list.
     fn pop_work(&mut self) -> Option<usize> {
-        if let Some(j) = self.work.pop_front() {
-            self.queued[j] = false;
-            return Some(j);
-        }
-        self.bins.pop().map(|(j, _)| j)
+        let j = self.work.pop_front()?;
+        self.queued[j] = false;
+        Some(j)
     }
 
     /// Queues `j` (once).
@@ -429,17 +315,6 @@ impl ClusterValues {
         if !self.queued[j] {
             self.queued[j] = true;
             self.work.push_back(j);
-        }
-    }
-
-    /// One solve: greedy backups (which read the mixture's kernels) when
-    /// configured, else [`solve`](Self::solve). Returns false if a value is not finite.
-    pub fn solve_with(&mut self, mix: &Mixture) -> bool {
-        if self.greedy.is_some() {
-            self.stats.solves += 1;
-            self.solve_greedy(mix)
-        } else {
-            self.solve()
         }
     }
 
@@ -452,13 +327,12 @@ impl ClusterValues {
         // the exact residual every `check_every` solves: before the sweeps, or with
         // `factored` (no sweeps) after its direct solve
         let direct_only = self.factored.is_some() && !self.hybrid;
-        let check_due = self.since_check >= self.check_every && (direct_only || self.refresh_due());
+        let check_due = self.since_check >= self.check_every;
         if !direct_only && check_due {
             self.since_check = 0;
-            self.work_since_check = 0;
             self.refresh_residual();
         }
-        if self.hybrid && self.order == SweepOrder::Fifo {
+        if self.hybrid {
             // ski rental: sweep until the backups have cost what the direct solve
             // would, then solve directly (at most twice the cheaper of the two). A
             // backup touches its row and its predecessors' residuals through the
@@ -502,17 +376,11 @@ impl ClusterValues {
                 self.refresh_residual();
             }
         }
-        backups += match self.order {
-            SweepOrder::Largest => self.sweep_largest(),
-            SweepOrder::Fifo => {
-                let (b, capped) = self.sweep(self.threshold(), self.max_backups);
-                if capped {
-                    self.stats.capped += 1;
-                }
-                b
-            }
-        };
-        self.finish(backups)
+        let (b, capped) = self.sweep(self.threshold(), self.max_backups);
+        if capped {
+            self.stats.capped += 1;
+        }
+        self.finish(backups + b)
     }
 
     /// Records a solve's backups and its residual; false if a value is not finite.
@@ -526,82 +394,6 @@ impl ClusterValues {
             rmax
         };
         self.v.iter().all(|x| x.is_finite())
-    }
-
-    /// Whether the exact residual is due (after `check_every` solves): always in
-    /// first-in first-out order; largest first, once the residual updates since the
-    /// last refresh reach its own cost `k + nnz`, so that a capped sweep's few
-    /// backups do not pay for an O(k + nnz) pass every few steps (rounding only
-    /// accrues with updates).
-    fn refresh_due(&self) -> bool {
-        self.order == SweepOrder::Fifo || self.work_since_check >= self.v.len() + self.nnz
-    }
-
-    /// Backs up the largest residuals first ([`Bins`]) until every `|r_j| ≤ τ` (or
-    /// `max_backups`), then at most `refine_backups` more above the refinement's
-    /// threshold; what is left stays queued for the next solve. Returns the number
-    /// of backups.
-    fn sweep_largest(&mut self) -> usize {
-        let tau_q = self.queue_threshold();
-        // bins at or above `hard` hold the residuals that may exceed τ: a cluster is
-        // filed again whenever its residual grows, so one in bin b has
-        // |r| < 2^{b+1} τ_q, and bin(τ / τ_q) ≥ b + 1 then means |r| < τ
-        let hard = if tau_q > 0.0 && tau_q < self.threshold() {
-            Bins::bin(self.threshold() / tau_q)
-        } else {
-            0
-        };
-        let ClusterValues {
-            v,
-            r,
-            diag,
-            preds,
-            bins,
-            stats,
-            max_backups,
-            refine_backups,
-            work_since_check,
-            ..
-        } = self;
-        let (v, r, diag, preds) = (&mut v[..], &mut r[..], &diag[..], &preds[..]);
-        let inv_tau = 1.0 / tau_q;
-        let mut backups = 0usize;
-        let mut refined = 0usize;
-        let mut updates = 0usize;
-        while let Some((j, bin)) = bins.pop() {
-            let rj = r[j];
-            if rj.abs() <= tau_q {
-                continue;
-            }
-            let refining = bin < hard;
-            let capped = backups >= *max_backups;
-            if capped || (refining && refined >= *refine_backups) {
-                stats.capped += capped as u64;
-                bins.push(j, rj.abs() * inv_tau); // for the next solve
-                break;
-            }
-            let dj = diag[j];
-            if dj <= SINGULAR_DIAGONAL {
-                stats.singular_rows += 1;
-                continue;
-            }
-            backups += 1;
-            refined += refining as usize;
-            let delta = rj / dj;
-            v[j] += delta;
-            r[j] = 0.0;
-            let pj = &preds[j];
-            updates += 1 + pj.len();
-            for &(i, h) in pj {
-                let ri = r[i] - h * delta;
-                r[i] = ri;
-                if ri.abs() > tau_q {
-                    bins.push(i, ri.abs() * inv_tau);
-                }
-            }
-        }
-        *work_since_check += updates;
-        backups
     }
 
     /// Backs up the queued clusters in first-in first-out order until every
@@ -674,76 +466,6 @@ impl ClusterValues {
             rmax / self.rbar_scale
         } else {
             rmax
-        }
-    }
-}
-
-/// Bins of the largest-first work list: bin b holds the clusters queued with
-/// `|r_j| / τ` in `[2^b, 2^{b+1})` (the last bin everything above).
-const BINS: usize = 64;
-/// `Bins::level` of a cluster that is not queued.
-const NOT_QUEUED: u8 = u8::MAX;
-
-/// The work list of `SweepOrder::Largest`: a bucket queue by the binary exponent
-/// of `|r_j| / τ`, popped from the highest non-empty bin (last in, first out
-/// within a bin). A cluster whose residual grows while it waits is filed again
-/// in its higher bin; the entry left below is stale and skipped when popped
-/// (`level` holds the bin a cluster is filed in). A residual that falls while it
-/// waits keeps its bin: the order is by magnitude to within a factor of two at
-/// the time of filing.
-#[derive(Debug, Clone, Default)]
-struct Bins {
-    bins: Vec<Vec<u32>>,
-    level: Vec<u8>,
-    /// No bin above `top` holds an entry.
-    top: usize,
-}
-
-impl Bins {
-    fn grow(&mut self) {
-        if self.bins.is_empty() {
-            self.bins = vec![Vec::new(); BINS];
-        }
-        self.level.push(NOT_QUEUED);
-    }
-
-    /// The bin of `ratio = |r_j| / τ > 1`: its binary exponent, at most `BINS − 1`.
-    #[inline]
-    fn bin(ratio: f64) -> usize {
-        let e = ((ratio.to_bits() >> 52) & 0x7ff) as usize;
-        e.saturating_sub(1023).min(BINS - 1)
-    }
-
-    /// Files `j` under the bin of `ratio`, unless it waits in that bin or a higher one.
-    #[inline]
-    fn push(&mut self, j: usize, ratio: f64) {
-        let b = Self::bin(ratio);
-        let l = self.level[j];
-        if l == NOT_QUEUED || b > l as usize {
-            self.level[j] = b as u8;
-            self.bins[b].push(j as u32);
-            self.top = self.top.max(b);
-        }
-    }
-
-    /// A cluster of the highest non-empty bin, and the bin.
-    #[inline]
-    fn pop(&mut self) -> Option<(usize, usize)> {
-        if self.bins.is_empty() {
-            return None;
-        }
-        loop {
-            match self.bins[self.top].pop() {
-                Some(j) => {
-                    let j = j as usize;
-                    if self.level[j] as usize == self.top {
-                        self.level[j] = NOT_QUEUED;
-                        return Some((j, self.top));
-                    } // else stale: j was filed again higher, and taken from there
-                }
-                None if self.top == 0 => return None,
-                None => self.top -= 1,
-            }
         }
     }
 }
@@ -887,66 +609,19 @@ mod tests {
         assert!(w.front().is_none());
     }
 
-    /// The bins pop by binary magnitude, highest first, each queued cluster once:
-    /// a cluster filed again higher is taken from there and its old entry skipped.
+    /// A cap of one backup per solve: the chain's values reach the closed form over
+    /// later solves (what is left waits in the work list, nothing is lost).
     #[test]
-    fn bins_pop_the_largest_first_and_each_cluster_once() {
-        let mut b = Bins::default();
-        for _ in 0..6 {
-            b.grow();
-        }
-        b.push(0, 1.5); // bin 0
-        b.push(1, 40.0); // bin 5
-        b.push(2, 3.0); // bin 1
-        b.push(3, 1e300); // the last bin
-        b.push(2, 2.5); // bin 1 again: no second entry
-        b.push(0, 9.0); // 0 filed again in bin 3; its bin-0 entry is stale
-        b.push(4, 5.0); // bin 2
-        b.push(1, 2.0); // lower than where 1 waits: unchanged
-        let mut got = Vec::new();
-        while let Some((j, bin)) = b.pop() {
-            got.push((j, bin));
-        }
-        assert_eq!(got, [(3, BINS - 1), (1, 5), (0, 3), (4, 2), (2, 1)]);
-        assert_eq!(Bins::bin(1.0000001), 0);
-        assert_eq!(Bins::bin(2.0), 1);
-        assert_eq!(Bins::bin(f64::INFINITY), BINS - 1);
-        // taken and filed again lower: its stale higher entry is gone, the new one counts
-        b.push(5, 100.0);
-        b.push(5, 1000.0);
-        assert_eq!(b.pop(), Some((5, 9)));
-        b.push(5, 1.5);
-        assert_eq!(b.pop(), Some((5, 0)));
-        assert_eq!(b.pop(), None);
-    }
-
-    /// Largest first and a cap of one backup per solve: the chain's values reach the
-    /// closed form over later solves (what is left waits, nothing is lost).
-    #[test]
-    fn capped_largest_first_sweeps_carry_the_work_over() {
+    fn capped_sweeps_carry_the_work_over() {
         let gamma = 0.9;
-        let mut cv = run_chain(
-            gamma,
-            ClusterValues::new(1e-12, 1, 4, 0.0).with_order(SweepOrder::Largest),
-            |cv, _| assert!(cv.stats().last_backups <= 1),
-        );
+        let mut cv = run_chain(gamma, ClusterValues::new(1e-12, 1, 4, 0.0), |cv, _| {
+            assert!(cv.stats().last_backups <= 1)
+        });
         assert!(cv.stats().capped > 0, "{:?}", cv.stats());
         for _ in 0..20 {
             cv.solve();
         }
         let want = [-(1.0 + gamma + gamma * gamma), -(1.0 + gamma), -1.0];
-        for j in 0..3 {
-            assert!(
-                (cv.values()[j] - want[j]).abs() < 1e-11,
-                "{:?}",
-                cv.values()
-            );
-        }
-        // and the same through the first-in first-out list
-        let mut cv = run_chain(gamma, ClusterValues::new(1e-12, 1, 4, 0.0), |_, _| {});
-        for _ in 0..20 {
-            cv.solve();
-        }
         for j in 0..3 {
             assert!(
                 (cv.values()[j] - want[j]).abs() < 1e-11,
