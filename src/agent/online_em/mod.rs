@@ -459,7 +459,10 @@ mod tests {
             for text in [format!("{key} = 1"), format!("{key} = \"x\"\nk_min = 0.5")] {
                 let e = OnlineEmParams::from_table(&table(&text)).unwrap_err();
                 let msg = e.to_string();
-                assert!(msg.contains(&format!("`{key}` was removed in #27")), "{msg}");
+                assert!(
+                    msg.contains(&format!("`{key}` was removed in #27")),
+                    "{msg}"
+                );
                 assert!(msg.contains(finding), "{msg}");
             }
         }
@@ -483,7 +486,8 @@ mod tests {
         ] {
             let e = OnlineEmParams::from_saved_table(&table(text)).unwrap_err();
             assert!(
-                e.to_string().contains(&format!("`{key}` was removed in #27")),
+                e.to_string()
+                    .contains(&format!("`{key}` was removed in #27")),
                 "{e}"
             );
         }
