@@ -60,6 +60,11 @@ fn fuzz_mutated_saved_agents_small() {
 }
 
 #[test]
+fn fuzz_slurm_script_values_small() {
+    assert_eq!(run("slurm", 300), vec![]);
+}
+
+#[test]
 fn fuzz_set_strings_small() {
     assert_eq!(run("set", 1000), vec![]);
 }

@@ -1,7 +1,7 @@
 //! Fuzzing without cargo-fuzz: seeded random inputs, panics counted.
 //!
 //! `cargo run --release --example fuzz -- TARGET N [SEED]` runs `N` inputs of
-//! `TARGET` (`yaml`, `maps`, `domains`, `set`, `experiments`, `saved`, or `all`); input `i` is drawn from
+//! `TARGET` (`yaml`, `maps`, `domains`, `set`, `experiments`, `saved`, `slurm`, or `all`); input `i` is drawn from
 //! ChaCha8 seeded with `derive_seed(SEED, [TARGET, i])`, so any input is
 //! reproduced by its index (`--only I`). Every call runs under
 //! `catch_unwind`; the runner prints the inputs run, the panics and the distinct
@@ -21,7 +21,7 @@ static LAST_PANIC: Mutex<Option<String>> = Mutex::new(None);
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let usage = "usage: fuzz TARGET N [SEED] [--only I]   (TARGET: yaml, maps, domains, set, experiments, saved, all)";
+    let usage = "usage: fuzz TARGET N [SEED] [--only I]   (TARGET: yaml, maps, domains, set, experiments, saved, slurm, all)";
     let (Some(target), Some(n)) = (
         args.first(),
         args.get(1).and_then(|s| s.parse::<u64>().ok()),

@@ -24,6 +24,15 @@
 //! * `saved`: a saved agent of each method (trained briefly once) as JSON with
 //!   mutated values or bytes through `SavedAgent::from_json`; a file that loads
 //!   plays a short episode with its greedy policy.
+//! * `slurm`: arbitrary strings (shell metacharacters, quotes, `$(…)`, backticks,
+//!   here-document delimiters, `%` patterns, Unicode, now and then a control
+//!   character) in every field of `emrl slurm`'s script writer (the `emrl` binary,
+//!   the run's arguments, `--out`, `--partition`, `--time`). A value with a control
+//!   character must be refused by name; any other script is run by `bash` in an empty
+//!   folder with `mkdir` and `sbatch` replaced by exported shell functions that record
+//!   their arguments (and `sbatch` runs the job script it is given, with `exec`
+//!   recording too). Every recorded argument must be the value given, exactly, and the
+//!   folder must hold nothing but the records: any other file is an escape.
 
 #![allow(dead_code)]
 
@@ -34,7 +43,15 @@ use emrl::env::{DomainSpec, Environment, ENV_NAMES};
 use emrl::seed::Rng;
 use rand::Rng as _;
 
-pub const TARGETS: &[&str] = &["yaml", "maps", "domains", "set", "experiments", "saved"];
+pub const TARGETS: &[&str] = &[
+    "yaml",
+    "maps",
+    "domains",
+    "set",
+    "experiments",
+    "saved",
+    "slurm",
+];
 
 /// A small good map: 12 × 10 cells of 0.5 m, free inside a black border, a block.
 pub fn good_pgm() -> Vec<u8> {
@@ -111,6 +128,7 @@ impl Fuzz {
             "set" => self.set(rng),
             "experiments" => self.experiments(rng),
             "saved" => self.saved(rng),
+            "slurm" => self.slurm(rng),
             other => panic!("unknown target {other}"),
         }
     }
@@ -327,6 +345,181 @@ const WORDS: &[&str] = &[
     "rl-glue",
     "nan",
 ];
+
+/// The pieces of `slurm`'s hostile strings.
+const SHELL_PIECES: &[&str] = &[
+    "$(touch PWNED)", "`touch PWNED`", "\"; touch PWNED; \"", "'", "'\\''", "\"", "\\", " ",
+    "$", "${HOME}", "$HOME", "$1", "$@", "*", "?", "~", "!", "#", ";", "&", "|", "<", ">",
+    "(", ")", "{", "}", "[", "]", "%", "%a", "%%", "=", "-", "--", "/", "..", "EMRL_SHARD",
+    "EMRL_MERGE", "<<EOF", "&&touch PWNED", ">PWNED", "é", "\u{2028}", "\u{feff}", "日本",
+    "a", "Z", "0", "9", "_", ".", ",", ":", "@", "+",
+];
+
+/// A hostile string for `slurm`; with `control`, one control character is put in it.
+fn shell_string(rng: &mut Rng, control: bool) -> String {
+    let mut s = String::new();
+    for _ in 0..rng.gen_range(0..8) {
+        if rng.gen_bool(0.1) {
+            // Any printable character.
+            let c = loop {
+                if let Some(c) = char::from_u32(rng.gen_range(0x20..0x3000)) {
+                    if !c.is_control() {
+                        break c;
+                    }
+                }
+            };
+            s.push(c);
+        } else {
+            s.push_str(SHELL_PIECES[rng.gen_range(0..SHELL_PIECES.len())]);
+        }
+    }
+    if control {
+        let c = ['\n', '\r', '\t', '\0', '\u{1b}', '\u{7f}', '\u{85}', '\u{b}'][rng.gen_range(0..8)];
+        let at = rng.gen_range(0..=s.len());
+        let at = (0..=at).rev().find(|&i| s.is_char_boundary(i)).unwrap_or(0);
+        s.insert(at, c);
+    }
+    s
+}
+
+/// The stubs of `slurm`, as exported bash functions: each records its arguments,
+/// NUL-separated, in a file of the current folder named by the subshell it runs in.
+const STUB_MKDIR: &str = r#"() { printf '%s\0' "$@" > "mkdir.$BASHPID"; }"#;
+const STUB_SBATCH: &str = r#"() { printf '%s\0' "$@" > "sbatch.$BASHPID"; local body; IFS= read -r -d '' body || true; ( exec() { printf '%s\0' "$@" > "job.$BASHPID"; }; SLURM_ARRAY_TASK_ID=3; eval "$body" ) || return 1; echo '4242;cluster'; }"#;
+
+impl Fuzz {
+    fn slurm(&mut self, rng: &mut Rng) {
+        use emrl::experiment::shard::{slurm_script, SlurmJob};
+        let control = rng.gen_bool(0.15);
+        // Which field gets the control character, if any (0 emrl, 1 out, 2..5 command,
+        // 6 partition, 7 time).
+        let bad_field = rng.gen_range(0..8);
+        let field = |rng: &mut Rng, k: usize| shell_string(rng, control && k == bad_field);
+        let emrl = format!("/{}", field(rng, 0));
+        let out = format!("/{}", field(rng, 1));
+        let command: Vec<String> = (0..rng.gen_range(1..4)).map(|i| field(rng, 2 + i)).collect();
+        let partition = rng.gen_bool(0.7).then(|| field(rng, 6));
+        let time = rng.gen_bool(0.7).then(|| field(rng, 7));
+        let shards = rng.gen_range(1..6);
+        let cpus = rng.gen_range(1..5);
+        let has_control = [&emrl, &out]
+            .into_iter()
+            .chain(&command)
+            .chain(partition.iter())
+            .chain(time.iter())
+            .any(|s| s.chars().any(char::is_control));
+        let job = SlurmJob {
+            emrl: emrl.clone().into(),
+            command: command.clone(),
+            out: out.clone().into(),
+            shards,
+            partition: partition.clone(),
+            time: time.clone(),
+            cpus,
+        };
+        let script = match slurm_script(&job) {
+            Err(e) => {
+                let msg = e.to_string();
+                assert!(
+                    has_control
+                        && matches!(e, emrl::experiment::ExperimentError::ScriptValue { .. })
+                        && msg.lines().count() == 1
+                        && msg.contains("without control characters"),
+                    "refused: {msg}"
+                );
+                *self.rejected.entry("ScriptValue".into()).or_default() += 1;
+                return;
+            }
+            Ok(s) => s,
+        };
+        assert!(!has_control, "a control character was written into the script");
+        self.accepted += 1;
+        self.scratch += 1;
+        let dir = self.dir.path().join(format!("slurm-{}", self.scratch));
+        let run = dir.join("run");
+        std::fs::create_dir_all(&run).unwrap();
+        let file = dir.join("submit.sh");
+        std::fs::write(&file, &script).unwrap();
+        let o = std::process::Command::new("bash")
+            .arg(&file)
+            .current_dir(&run)
+            .env("BASH_FUNC_mkdir%%", STUB_MKDIR)
+            .env("BASH_FUNC_sbatch%%", STUB_SBATCH)
+            .env_remove("SLURM_CPUS_PER_TASK")
+            .output()
+            .expect("bash runs");
+        assert!(
+            o.status.success(),
+            "the script failed: {}\n{script}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        // What each stub was called with, by kind.
+        let mut calls: std::collections::BTreeMap<String, Vec<Vec<String>>> = Default::default();
+        for e in std::fs::read_dir(&run).unwrap() {
+            let p = e.unwrap().path();
+            let name = p.file_name().unwrap().to_string_lossy().to_string();
+            let kind = name.split('.').next().unwrap_or_default().to_string();
+            assert!(
+                ["mkdir", "sbatch", "job"].contains(&kind.as_str())
+                    && name[kind.len()..].starts_with('.')
+                    && name[kind.len() + 1..].bytes().all(|b| b.is_ascii_digit()),
+                "an escape: the script made {name:?}\n{script}"
+            );
+            let bytes = std::fs::read(&p).unwrap();
+            let text = String::from_utf8(bytes).expect("UTF-8 arguments");
+            let args: Vec<String> = text
+                .strip_suffix('\0')
+                .unwrap_or(&text)
+                .split('\0')
+                .map(String::from)
+                .collect();
+            calls.entry(kind).or_default().push(args);
+        }
+        assert_eq!(
+            std::fs::read_dir(&dir).unwrap().count(),
+            2,
+            "an escape: a file next to the script\n{script}"
+        );
+        let v = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<String>>();
+        assert_eq!(calls["mkdir"], vec![v(&["-p", "--", &format!("{out}/slurm-logs")])]);
+        let logs = format!("{}/slurm-logs", out.replace('%', "%%"));
+        let mut opts = vec![format!("--cpus-per-task={cpus}")];
+        opts.extend(partition.iter().map(|p| format!("--partition={p}")));
+        opts.extend(time.iter().map(|t| format!("--time={t}")));
+        let mut array = v(&["--parsable", "--job-name=emrl-shards"]);
+        array.push(format!("--array=0-{}", shards - 1));
+        array.extend(opts.iter().cloned());
+        array.push(format!("--output={logs}/shard-%a.out"));
+        let mut merge = v(&["--parsable", "--job-name=emrl-merge", "--dependency=afterok:4242"]);
+        merge.extend(opts.iter().cloned());
+        merge.push(format!("--output={logs}/merge.out"));
+        let mut sbatch = calls["sbatch"].clone();
+        sbatch.sort();
+        let mut want = vec![array, merge];
+        want.sort();
+        assert_eq!(sbatch, want, "{script}");
+        let mut shard_run = vec![emrl.clone()];
+        shard_run.extend(command.iter().cloned());
+        let mut merge_run = shard_run.clone();
+        shard_run.extend(v(&["--shard", &format!("3/{shards}"), "--jobs", "1", "--out", &out]));
+        merge_run.extend(v(&["--merge", "--jobs", "1", "--out", &out]));
+        let mut jobs = calls["job"].clone();
+        jobs.sort();
+        let mut want = vec![shard_run, merge_run];
+        want.sort();
+        assert_eq!(jobs, want, "{script}");
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert_eq!(
+            stdout,
+            format!(
+                "emrl: shards: job 4242 (array 0-{l} of 0-{l}); merge: job 4242 (after all succeed)\nemrl: logs in {out}/slurm-logs; results in {out}\n",
+                l = shards - 1
+            )
+        );
+        self.steps += 1;
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
 
 /// TOML parse errors quote the offending line over several lines; every other
 /// error is one line.

@@ -492,7 +492,7 @@ pub fn slurm(args: SlurmArgs) -> Result<()> {
         partition: args.partition.clone(),
         time: args.time.clone(),
         cpus: args.cpus,
-    });
+    })?;
     match &args.write {
         None => print!("{script}"),
         Some(path) => {

@@ -112,6 +112,17 @@ pub enum ExperimentError {
         why: String,
         max: usize,
     },
+    /// A value that `emrl slurm` would write into its submit script but cannot be
+    /// written there safely (`what` names the flag or argument).
+    #[error(
+        "{what}: {value} {why}; a value written into the SLURM script must be UTF-8 text \
+         without control characters (no newline, carriage return, tab or NUL)"
+    )]
+    ScriptValue {
+        what: String,
+        value: String,
+        why: String,
+    },
     /// The trials' thread pool could not start.
     #[error("cannot start {threads} threads: {cause}")]
     Threads {

@@ -279,7 +279,11 @@ pub struct SlurmJob {
     pub cpus: usize,
 }
 
-/// Quotes `s` for a POSIX shell (single quotes).
+/// Quotes `s` for a POSIX shell: a word of letters, digits and `-_./=:,+@%` as it is,
+/// anything else in single quotes (a `'` in it written `'\''`). Inside single quotes
+/// the shell expands nothing, so the result is one word that stands for `s` exactly —
+/// as long as it is not itself put inside double quotes or a comment, and `s` has no
+/// control character (which [`script_value`] refuses).
 pub fn shell_quote(s: &str) -> String {
     if !s.is_empty()
         && s.chars()
@@ -290,6 +294,34 @@ pub fn shell_quote(s: &str) -> String {
     format!("'{}'", s.replace('\'', r"'\''"))
 }
 
+/// Checks a value that goes into the submit script: UTF-8 text without control
+/// characters (newline, carriage return, tab, NUL, any other C0 or C1 control or DEL).
+/// `what` names the flag or argument it came from (`--out`, `FILE`, …).
+pub fn script_value<'a>(
+    what: &str,
+    value: &'a std::ffi::OsStr,
+) -> Result<&'a str, ExperimentError> {
+    let bad = |why: String| ExperimentError::ScriptValue {
+        what: what.to_string(),
+        value: format!("{:?}", value.to_string_lossy()),
+        why,
+    };
+    let text = value
+        .to_str()
+        .ok_or_else(|| bad("is not UTF-8 text".to_string()))?;
+    if let Some((at, c)) = text.char_indices().find(|(_, c)| c.is_control()) {
+        let name = match c {
+            '\n' => "a newline".to_string(),
+            '\r' => "a carriage return".to_string(),
+            '\t' => "a tab".to_string(),
+            '\0' => "a NUL".to_string(),
+            c => format!("the control character U+{:04X}", c as u32),
+        };
+        return Err(bad(format!("has {name} at byte {at}")));
+    }
+    Ok(text)
+}
+
 /// The submit script of a sharded run on SLURM: a bash script that submits the shards
 /// as one job array (`--array`, each task running `--shard $SLURM_ARRAY_TASK_ID/N`) and
 /// a merge job that starts once every task has succeeded
@@ -297,33 +329,53 @@ pub fn shell_quote(s: &str) -> String {
 /// Its one optional argument is the array indices to submit (default `0-(N-1)`): after
 /// a failure, `bash submit.sh 3` (or `3,5`) reruns only those shards — which resume, as
 /// any run does — and submits a new merge.
-pub fn slurm_script(job: &SlurmJob) -> String {
+///
+/// Every value of `job` is checked by [`script_value`] (a control character is refused,
+/// naming the field) and written once, quoted by [`shell_quote`], as a word of a command
+/// or of a variable assignment: never inside double quotes, a comment or a here-document
+/// delimiter. The outer script uses the values through `"$emrl"`-style expansions (which
+/// the shell does not re-read); the two here-documents (the jobs' scripts) are quoted
+/// (`<<'EMRL_SHARD'`), so their text reaches `sbatch` as written and each value in it is
+/// quoted again for the job's own shell. sbatch's `%` patterns in the log path are
+/// escaped (`%%`), so a `%` in `--out` names the folder it says.
+pub fn slurm_script(job: &SlurmJob) -> Result<String, ExperimentError> {
     let q = |s: &str| shell_quote(s);
-    let emrl = q(&job.emrl.display().to_string());
-    let out = q(&job.out.display().to_string());
-    let run: Vec<String> = job.command.iter().map(|a| q(a)).collect();
+    let emrl_text = script_value("--emrl", job.emrl.as_os_str())?;
+    let out_text = script_value("--out", job.out.as_os_str())?;
+    let mut run = Vec::new();
+    for (i, a) in job.command.iter().enumerate() {
+        let what = if i == 1 { "the experiment (ID or FILE)" } else { "the run's arguments" };
+        run.push(q(script_value(what, std::ffi::OsStr::new(a))?));
+    }
     let run = run.join(" ");
+    let emrl = q(emrl_text);
+    let out = q(out_text);
+    let logs = q(&format!("{}/slurm-logs", out_text.replace('%', "%%")));
     let n = job.shards.max(1);
     let mut opts = vec![format!("--cpus-per-task={}", job.cpus.max(1))];
     if let Some(p) = &job.partition {
-        opts.push(format!("--partition={}", q(p)));
+        let p = script_value("--partition", std::ffi::OsStr::new(p))?;
+        opts.push(q(&format!("--partition={p}")));
     }
     if let Some(t) = &job.time {
-        opts.push(format!("--time={}", q(t)));
+        let t = script_value("--time", std::ffi::OsStr::new(t))?;
+        opts.push(q(&format!("--time={t}")));
     }
     let opts = opts.join(" ");
-    format!(
+    Ok(format!(
         r#"#!/usr/bin/env bash
-# Written by `emrl slurm`: a sharded emrl run on SLURM,
-#   {emrl} {run} --out {out}
-# split into {n} shards (one job array), then merged by a job that waits for all of them.
+# Written by `emrl slurm`: a sharded emrl run on SLURM (the job script below, with
+# --shard K/{n}), split into {n} shards (one job array), then merged by a job that waits
+# for all of them.
 # Usage: bash THIS_SCRIPT [INDICES]   (INDICES: the array indices to submit, default 0-{last};
 # after a failure pass only the failed ones, e.g. 3 or 3,5: they resume, then a new merge runs).
 set -euo pipefail
 indices="${{1:-0-{last}}}"
-mkdir -p {out}/slurm-logs
+out={out}
+logs={logs}
+mkdir -p -- "$out/slurm-logs"
 array=$(sbatch --parsable --job-name=emrl-shards --array="$indices" {opts} \
-    --output={out}/slurm-logs/shard-%a.out <<'EMRL_SHARD'
+    --output="$logs/shard-%a.out" <<'EMRL_SHARD'
 #!/bin/bash
 set -euo pipefail
 exec {emrl} {run} --shard "$SLURM_ARRAY_TASK_ID/{n}" --jobs "${{SLURM_CPUS_PER_TASK:-1}}" --out {out}
@@ -331,18 +383,18 @@ EMRL_SHARD
 )
 array="${{array%%;*}}"
 merge=$(sbatch --parsable --job-name=emrl-merge --dependency="afterok:$array" {opts} \
-    --output={out}/slurm-logs/merge.out <<'EMRL_MERGE'
+    --output="$logs/merge.out" <<'EMRL_MERGE'
 #!/bin/bash
 set -euo pipefail
 exec {emrl} {run} --merge --jobs "${{SLURM_CPUS_PER_TASK:-1}}" --out {out}
 EMRL_MERGE
 )
 merge="${{merge%%;*}}"
-echo "emrl: shards: job $array (array $indices of 0-{last}); merge: job $merge (after all succeed)"
-echo "emrl: logs in {out}/slurm-logs; results in {out}"
+printf 'emrl: shards: job %s (array %s of 0-{last}); merge: job %s (after all succeed)\n' "$array" "$indices" "$merge"
+printf 'emrl: logs in %s/slurm-logs; results in %s\n' "$out" "$out"
 "#,
         last = n - 1,
-    )
+    ))
 }
 
 #[cfg(test)]
@@ -370,7 +422,8 @@ mod tests {
             partition: Some("short".into()),
             time: Some("00:10:00".into()),
             cpus: 2,
-        });
+        })
+        .unwrap();
         assert!(s.contains(r#"--array="$indices""#) && s.contains(r#"indices="${1:-0-3}""#));
         assert!(s.contains(
             r#"exec '/opt/emrl bin/emrl' reproduce all --quick --shard "$SLURM_ARRAY_TASK_ID/4""#
