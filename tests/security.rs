@@ -244,3 +244,224 @@ fn control_characters_in_slurm_values_are_refused_by_name() {
     assert!(!script.exists());
     assert_untouched(d);
 }
+
+/// A file outside the results folder that a link points at: it must stay as it is.
+fn victim(d: &Path) -> PathBuf {
+    let v = d.join("victim.txt");
+    std::fs::write(&v, "precious\n").unwrap();
+    v
+}
+
+fn assert_victim(v: &Path) {
+    assert_eq!(std::fs::read_to_string(v).unwrap(), "precious\n", "{} was written", v.display());
+}
+
+/// `emrl run` of the small experiment into `<d>/out`.
+fn run_chain(d: &Path) -> Output {
+    let file = d.join("chain.toml");
+    std::fs::write(&file, CHAIN).unwrap();
+    emrl_in(d, &["run", file.to_str().unwrap(), "--out", d.join("out").to_str().unwrap()])
+}
+
+fn mkfifo(p: &Path) {
+    let s = Command::new("mkfifo").arg(p).status().unwrap();
+    assert!(s.success(), "mkfifo {}", p.display());
+}
+
+/// A character device (the null device's numbers) at `p`, if this process may make
+/// one (root with CAP_MKNOD); `false` otherwise.
+fn mknod_null(p: &Path) -> bool {
+    Command::new("mknod")
+        .arg(p)
+        .args(["c", "1", "3"])
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+#[test]
+fn a_link_at_run_lock_is_refused_and_its_target_untouched() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    ok(&run_chain(d));
+    let v = victim(d);
+    let lock = d.join("out/sec-chain/run.lock");
+    assert!(lock.is_file(), "a run leaves its lock file");
+    std::fs::remove_file(&lock).unwrap();
+    std::os::unix::fs::symlink(&v, &lock).unwrap();
+    let err = failed(&run_chain(d));
+    assert!(
+        err.contains(&lock.display().to_string()) && err.contains("symbolic link"),
+        "{err}"
+    );
+    assert_victim(&v);
+    assert!(std::fs::symlink_metadata(&lock).unwrap().file_type().is_symlink());
+    // A FIFO there is refused too (and does not block).
+    std::fs::remove_file(&lock).unwrap();
+    mkfifo(&lock);
+    let err = failed(&run_chain(d));
+    assert!(err.contains(&lock.display().to_string()) && err.contains("FIFO"), "{err}");
+    // With the link gone the run resumes as before.
+    std::fs::remove_file(&lock).unwrap();
+    ok(&run_chain(d));
+}
+
+#[test]
+fn a_link_at_report_md_is_refused_and_its_target_untouched() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let out = d.join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let v = victim(d);
+    let report = out.join("REPORT.md");
+    std::os::unix::fs::symlink(&v, &report).unwrap();
+    let err = failed(&emrl_in(d, &["report", "--out", out.to_str().unwrap()]));
+    assert!(
+        err.contains(&report.display().to_string()) && err.contains("symbolic link"),
+        "{err}"
+    );
+    assert_victim(&v);
+    // A regular REPORT.md is rewritten as before.
+    std::fs::remove_file(&report).unwrap();
+    ok(&emrl_in(d, &["report", "--out", out.to_str().unwrap()]));
+    assert!(std::fs::symlink_metadata(&report).unwrap().is_file());
+}
+
+#[test]
+fn symlinked_folders_of_a_results_folder_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    ok(&run_chain(d));
+    let exp = d.join("out/sec-chain");
+    let labels: Vec<String> = std::fs::read_dir(exp.join("trials"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    assert_eq!(labels.len(), 1, "{labels:?}");
+    let label = format!("trials/{}", labels[0]);
+    // Each folder in turn is moved away and replaced by a link to the moved copy: the
+    // rerun must refuse it by name and write nothing into the copy.
+    for sub in ["", "trials", label.as_str()] {
+        let at = if sub.is_empty() { exp.clone() } else { exp.join(sub) };
+        let elsewhere = d.join("elsewhere");
+        std::fs::rename(&at, &elsewhere).unwrap();
+        std::os::unix::fs::symlink(&elsewhere, &at).unwrap();
+        let before: Vec<(PathBuf, Vec<u8>)> = {
+            let mut v: Vec<_> = all_paths(&elsewhere)
+                .into_iter()
+                .filter(|p| p.is_file())
+                .map(|p| {
+                    let b = std::fs::read(&p).unwrap();
+                    (p, b)
+                })
+                .collect();
+            v.sort();
+            v
+        };
+        // A trial file removed from the copy: a rerun following the link would write it.
+        let first = before.iter().find(|(p, _)| p.extension().is_some_and(|x| x == "csv"));
+        if let Some((p, _)) = first {
+            std::fs::remove_file(p).unwrap();
+        }
+        let err = failed(&run_chain(d));
+        assert!(
+            err.contains(&format!("{}: is a symbolic link, not a folder", at.display())),
+            "{sub}: {err}"
+        );
+        let after: Vec<(PathBuf, Vec<u8>)> = {
+            let mut v: Vec<_> = all_paths(&elsewhere)
+                .into_iter()
+                .filter(|p| p.is_file())
+                .map(|p| {
+                    let b = std::fs::read(&p).unwrap();
+                    (p, b)
+                })
+                .collect();
+            v.sort();
+            v
+        };
+        let mut want = before.clone();
+        want.retain(|(p, _)| Some(p) != first.map(|(p, _)| p));
+        assert_eq!(after, want, "{sub}: files were written through the link");
+        // Put the folder back and finish the run.
+        std::fs::remove_file(&at).unwrap();
+        std::fs::rename(&elsewhere, &at).unwrap();
+        ok(&run_chain(d));
+    }
+    // `emrl report` does not plot into a linked experiment folder either.
+    let moved = d.join("moved");
+    std::fs::create_dir_all(d.join("r")).unwrap();
+    let shipped = d.join("r/fig3-eval-13");
+    std::fs::rename(&exp, &moved).unwrap();
+    std::os::unix::fs::symlink(&moved, &shipped).unwrap();
+    std::fs::remove_file(moved.join("curve.png")).unwrap();
+    let err = failed(&emrl_in(d, &["report", "--out", d.join("r").to_str().unwrap()]));
+    assert!(
+        err.contains(&format!("{}: is a symbolic link, not a folder", shipped.display())),
+        "{err}"
+    );
+    assert!(!moved.join("curve.png").exists(), "a plot was written through the link");
+    assert_untouched(d);
+}
+
+#[test]
+fn save_and_write_refuse_links_fifos_and_devices() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let v = victim(d);
+    let link = d.join("link.json");
+    std::os::unix::fs::symlink(&v, &link).unwrap();
+    let fifo = d.join("fifo");
+    mkfifo(&fifo);
+    let dev = d.join("null-device");
+    let have_dev = mknod_null(&dev);
+    let chain = d.join("chain.toml");
+    std::fs::write(&chain, CHAIN).unwrap();
+    let mut targets = vec![(link.clone(), "symbolic link"), (fifo.clone(), "FIFO")];
+    if have_dev {
+        targets.push((dev.clone(), "device"));
+    }
+    for (target, kind) in &targets {
+        let t = target.to_str().unwrap();
+        let save = [
+            "train", "--env", "puddle-world", "--method", "online-em", "--episodes", "2",
+            "--save", t,
+        ];
+        let write = ["slurm", chain.to_str().unwrap(), "--shards", "2", "--write", t];
+        for (flag, args) in [("--save", &save[..]), ("--write", &write[..])] {
+            let err = failed(&emrl_in(d, args));
+            assert!(
+                err.contains(&format!("{flag} {t}: is a")) && err.contains(kind),
+                "{flag} {kind}: {err}"
+            );
+            assert_victim(&v);
+            let ft = std::fs::symlink_metadata(target).unwrap().file_type();
+            use std::os::unix::fs::FileTypeExt;
+            assert!(
+                ft.is_symlink() || ft.is_fifo() || ft.is_char_device(),
+                "{flag}: {t} was replaced"
+            );
+        }
+    }
+    // The library refuses too (a caller that skips the CLI's check).
+    let agent = d.join("agent.json");
+    ok(&emrl_in(
+        d,
+        &[
+            "train", "--env", "puddle-world", "--method", "online-em", "--episodes", "2",
+            "--save", agent.to_str().unwrap(),
+        ],
+    ));
+    let saved = emrl::agent::saved::SavedAgent::load(&agent).unwrap();
+    for (target, kind) in &targets {
+        let e = saved.save(target).unwrap_err().to_string();
+        assert!(e.contains(&target.display().to_string()) && e.contains(kind), "{e}");
+    }
+    let e = emrl::experiment::files::replace(&link, b"x").unwrap_err().to_string();
+    assert!(e.contains(&link.display().to_string()) && e.contains("symbolic link"), "{e}");
+    assert_victim(&v);
+    // A regular file or a new name is written as before.
+    saved.save(&agent).unwrap();
+    saved.save(&d.join("new.json")).unwrap();
+    assert_untouched(d);
+}

@@ -175,18 +175,31 @@ impl SavedAgent {
         serde_json::to_string_pretty(self).expect("a saved agent serialises")
     }
 
-    /// Writes the file (via a temporary file and a rename).
+    /// Writes the file (via a temporary file in the same folder and a rename). A
+    /// destination that is a symbolic link, a FIFO, a device or a folder is refused:
+    /// only a regular file or a new name is written.
     pub fn save(&self, path: &Path) -> Result<(), SavedError> {
         let file = path.display().to_string();
-        let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, self.to_json() + "\n").map_err(|e| SavedError::Io {
-            file: tmp.display().to_string(),
-            message: e.to_string(),
-        })?;
-        std::fs::rename(&tmp, path).map_err(|e| SavedError::Io {
-            file,
-            message: e.to_string(),
-        })
+        crate::experiment::files::replace(path, (self.to_json() + "\n").as_bytes()).map_err(
+            |e| match e {
+                crate::experiment::ExperimentError::NotRegular { kind, .. } => SavedError::Io {
+                    file,
+                    message: format!(
+                        "is {kind}; a saved agent is written only to a regular file or a new \
+                         name, never through a link or into a special file: remove it, or \
+                         choose another name"
+                    ),
+                },
+                crate::experiment::ExperimentError::Io { cause, .. } => SavedError::Io {
+                    file,
+                    message: cause.to_string(),
+                },
+                e => SavedError::Io {
+                    file,
+                    message: e.to_string(),
+                },
+            },
+        )
     }
 
     /// Reads and checks a file.

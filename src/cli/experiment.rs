@@ -496,13 +496,17 @@ pub fn slurm(args: SlurmArgs) -> Result<()> {
     match &args.write {
         None => print!("{script}"),
         Some(path) => {
-            emrl::experiment::files::replace(path, script.as_bytes())?;
-            #[cfg(unix)]
-            {
-                use std::os::unix::fs::PermissionsExt;
-                std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o755))
-                    .with_context(|| path.display().to_string())?;
+            // Only a regular file or a new name; the mode is set on the temporary file,
+            // before the rename, so nothing is changed through a link either.
+            if let Some(kind) = emrl::experiment::files::special_kind(path) {
+                anyhow::bail!(
+                    "--write {}: is {kind}; the script is written only to a regular file or a \
+                     new name, never through a link or into a special file: remove it, or \
+                     choose another name",
+                    path.display()
+                );
             }
+            emrl::experiment::files::replace_mode(path, script.as_bytes(), Some(0o755))?;
             eprintln!(
                 "wrote {}; submit with: bash {} (after a failure: bash {} K to rerun shard K and the merge)",
                 path.display(),

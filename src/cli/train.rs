@@ -148,11 +148,21 @@ pub fn run(args: TrainArgs) -> Result<()> {
     Ok(())
 }
 
-/// Checks that the agent file `path` can be written, before any training: its
+/// Checks that the agent file `path` can be written, before any training: it is a
+/// regular file or a new name (not a link, a FIFO or a device), its
 /// folder exists, it is not a folder itself, and a file can be created beside it
 /// (the temporary file the save writes first; removed again).
 fn check_writable(path: &std::path::Path) -> Result<()> {
     let shown = path.display();
+    // Only a regular file or a new name: a link is not written through (nor replaced),
+    // a FIFO or a device is not replaced by a JSON file.
+    match emrl::experiment::files::special_kind(path) {
+        None | Some("a folder") => {}
+        Some(kind) => bail!(
+            "--save {shown}: is {kind}; the agent is written only to a regular file or a new \
+             name, never through a link or into a special file: remove it, or choose another name"
+        ),
+    }
     if path.is_dir() {
         bail!("--save {shown}: is a folder; give the agent file's name, e.g. {shown}/agent.json");
     }

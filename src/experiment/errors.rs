@@ -123,6 +123,20 @@ pub enum ExperimentError {
         value: String,
         why: String,
     },
+    /// A file emrl would write (or a lock file it would open) is not a regular file:
+    /// `kind` says what it is (`a symbolic link`, `a FIFO`, `a device`, …).
+    #[error(
+        "{path}: is {kind}; emrl writes only to a regular file or a new name, never through \
+         a link or into a special file: remove it, or choose another path"
+    )]
+    NotRegular { path: String, kind: String },
+    /// A folder of a results folder (`<out>/<id>`, `trials`, `trials/<label>`) is a
+    /// link or not a folder: emrl does not follow links out of a results folder.
+    #[error(
+        "{path}: is {kind}, not a folder; emrl does not follow links out of a results \
+         folder: remove it (a run makes the folder again), or choose another --out"
+    )]
+    NotAFolder { path: String, kind: String },
     /// The trials' thread pool could not start.
     #[error("cannot start {threads} threads: {cause}")]
     Threads {

@@ -304,7 +304,8 @@ pub fn best(sm: &Summary) -> Option<(&str, &super::results::MethodSummary)> {
         .max_by(|a, b| (sign * a.1.mean_over_episodes).total_cmp(&(sign * b.1.mean_over_episodes)))
 }
 
-/// Writes `<out>/REPORT.md`.
+/// Writes `<out>/REPORT.md` (via a temporary file and a rename; a link or a special
+/// file at that name is refused, not written through).
 pub fn write(
     out: &Path,
     entries: &[Entry],
@@ -312,8 +313,7 @@ pub fn write(
     quick: bool,
 ) -> Result<(), ExperimentError> {
     let path = out.join("REPORT.md");
-    std::fs::write(&path, render(out, entries, total_wall_s, quick))
-        .map_err(|e| ExperimentError::io(&path, e))
+    super::files::replace(&path, render(out, entries, total_wall_s, quick).as_bytes())
 }
 
 #[cfg(test)]

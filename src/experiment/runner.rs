@@ -192,7 +192,9 @@ fn execute(
     let seed = opts.seed.unwrap_or(spec.seed);
     let dir = opts.out.join(&spec.id);
     let tdir = dir.join("trials");
-    std::fs::create_dir_all(&dir).map_err(|e| ExperimentError::io(&dir, e))?;
+    // `<out>/<id>`, `trials` and `trials/<label>` must be real folders: a link there
+    // is refused, never followed out of the results folder.
+    files::ensure_folder(&dir)?;
     // One whole run (or merge) at a time per folder, or any number of shards: a run
     // that meets the other kind fails here, before it writes anything.
     let _locks = match mode {
@@ -217,7 +219,7 @@ fn execute(
             Ok(None)
         }
     };
-    std::fs::create_dir_all(&tdir).map_err(|e| ExperimentError::io(&tdir, e))?;
+    files::ensure_folder(&tdir)?;
     let policy_trial = spec.policy_map.as_ref().map(|p| p.trial.min(trials - 1));
     let fingerprint = RunFingerprint::of(spec, setup, seed, episodes);
     let plan = ShardPlan {
@@ -243,7 +245,7 @@ fn execute(
     };
     for entry in &spec.methods {
         let d = tdir.join(entry.label());
-        std::fs::create_dir_all(&d).map_err(|e| ExperimentError::io(&d, e))?;
+        files::ensure_folder(&d)?;
     }
     let resumed = std::sync::atomic::AtomicUsize::new(0);
     let ran = std::sync::atomic::AtomicUsize::new(0);

@@ -95,7 +95,22 @@ fn replace_plot(
             ));
         }
     }
-    let tmp = crate::experiment::files::temp_path(path);
+    // A link or a special file at `path` is refused; the temporary file is made new
+    // (never through a link) before the drawing opens it.
+    let tmp = match crate::experiment::files::new_temp(path) {
+        Ok((tmp, _file)) => tmp,
+        Err(crate::experiment::ExperimentError::NotRegular { kind, .. }) => {
+            return Err(err(
+                path,
+                format!(
+                    "is {kind}; emrl writes only to a regular file or a new name, never \
+                     through a link or into a special file: remove it, or choose another path"
+                ),
+            ))
+        }
+        Err(crate::experiment::ExperimentError::Io { cause, .. }) => return Err(err(path, cause)),
+        Err(e) => return Err(err(path, e)),
+    };
     let result = draw(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| e.to_string()));
     if let Err(e) = result {
         let _ = std::fs::remove_file(&tmp);
@@ -369,7 +384,9 @@ where
 pub fn plot_results(
     dir: &Path,
 ) -> Result<Vec<std::path::PathBuf>, crate::experiment::ExperimentError> {
-    use crate::experiment::{results, runner, ExperimentError, Summary};
+    use crate::experiment::{files, results, runner, ExperimentError, Summary};
+    // The plots are written into `dir`: a link there is not followed.
+    files::check_folder(dir)?;
     let summary = Summary::read(&dir.join("summary.json"))?;
     let records = results::read_records(&dir.join("episodes.csv"))?;
     let curves = results::curves(&records, &summary.method_order, &summary.measure);
