@@ -148,19 +148,20 @@ pub fn new_temp(path: &Path) -> Result<(PathBuf, std::fs::File), ExperimentError
     Ok((tmp, file))
 }
 
-/// Writes `path` by `write(temp)` and a rename; on failure the temporary file is
-/// removed and `path` is left as it was. The temporary file exists (new, empty) when
-/// `write` is called ([`new_temp`]); a destination that is a link, a special file or a
-/// folder is refused before anything is written. The rename replaces the name
-/// `path`: had a link been put there meanwhile, the link is replaced, its target is
-/// not written.
+/// Writes `path` by `write(file)` and a rename; on failure the temporary file is
+/// removed and `path` is left as it was. `file` is the temporary file, created new
+/// ([`new_temp`]) and written through this handle only, never reopened by name; a
+/// destination that is a link, a special file or a folder is refused before anything
+/// is written. The rename replaces the name `path`: had a link been put there
+/// meanwhile, the link is replaced, its target is not written.
 pub fn replace_with(
     path: &Path,
-    write: impl FnOnce(&Path) -> Result<(), ExperimentError>,
+    write: impl FnOnce(&mut std::fs::File) -> Result<(), ExperimentError>,
 ) -> Result<(), ExperimentError> {
-    let (tmp, file) = new_temp(path)?;
+    let (tmp, mut file) = new_temp(path)?;
+    let written = write(&mut file);
     drop(file);
-    finish(path, &tmp, write(&tmp))
+    finish(path, &tmp, written)
 }
 
 /// Renames `tmp` over `path` after a successful write; removes it otherwise.
@@ -399,8 +400,8 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("a.csv");
         std::fs::write(&p, "old").unwrap();
-        let r = replace_with(&p, |tmp| {
-            std::fs::write(tmp, "half").unwrap();
+        let r = replace_with(&p, |file| {
+            std::io::Write::write_all(file, b"half").unwrap();
             Err(ExperimentError::Internal("failed midway"))
         });
         assert!(r.is_err());

@@ -44,12 +44,12 @@ pub struct EpisodeRecord {
 
 /// Writes records as CSV to `path` via a temporary file and a rename.
 pub fn write_records(path: &Path, records: &[EpisodeRecord]) -> Result<(), ExperimentError> {
-    super::files::replace_with(path, |tmp| {
-        let mut w = csv::Writer::from_path(tmp).map_err(|e| csv_err(tmp, e))?;
+    super::files::replace_with(path, |file| {
+        let mut w = csv::Writer::from_writer(file);
         for r in records {
-            w.serialize(r).map_err(|e| csv_err(tmp, e))?;
+            w.serialize(r).map_err(|e| csv_err(path, e))?;
         }
-        w.flush().map_err(|e| ExperimentError::io(tmp, e))
+        w.flush().map_err(|e| ExperimentError::io(path, e))
     })
 }
 
@@ -229,11 +229,15 @@ pub fn curves(records: &[EpisodeRecord], order: &[String], measure: &Measure) ->
 
 /// Writes `curve.csv`: `method,episode,mean,ci95_lo,ci95_hi` (via a temporary file and a rename).
 pub fn write_curves(path: &Path, curves: &[Curve]) -> Result<(), ExperimentError> {
-    super::files::replace_with(path, |tmp| write_curves_to(tmp, curves))
+    super::files::replace_with(path, |file| write_curves_to(path, file, curves))
 }
 
-fn write_curves_to(path: &Path, curves: &[Curve]) -> Result<(), ExperimentError> {
-    let mut w = csv::Writer::from_path(path).map_err(|e| csv_err(path, e))?;
+fn write_curves_to(
+    path: &Path,
+    file: &mut std::fs::File,
+    curves: &[Curve],
+) -> Result<(), ExperimentError> {
+    let mut w = csv::Writer::from_writer(file);
     w.write_record(["method", "episode", "mean", "ci95_lo", "ci95_hi"])
         .map_err(|e| csv_err(path, e))?;
     for c in curves {
