@@ -465,3 +465,274 @@ fn save_and_write_refuse_links_fifos_and_devices() {
     saved.save(&d.join("new.json")).unwrap();
     assert_untouched(d);
 }
+
+/// Pieces the fuzzed values are made of: shell syntax of every kind, the script's own
+/// here-document delimiters, sbatch's `%` patterns, non-ASCII text, and (rarely, in
+/// [`fuzz_value`]) control characters, which must be refused by name.
+const FUZZ_PIECES: &[&str] = &[
+    "$(touch PWNED)", "`touch PWNED`", "\"; touch PWNED; \"", "'; touch PWNED; '", "'", "\"",
+    "'\\''", "\\", "\\'", "$", "$HOME", "${HOME}", "$1", "$@", "$$", "$((1+1))", "!", "!!",
+    "*", "?", "[a]", "~", "~root", "#", "%", "%a", "%%", "%j", ";", "&", "&&", "|", "||",
+    "<", ">", ">>", "<<", "<<'X'", "(", ")", "{", "}", " ", "  ", "=", ",", ":", "@", "+",
+    "-", "--", "-p", ".", "..", "/", "_", "a", "Z", "9", "EMRL_SHARD", "EMRL_MERGE",
+    "set -e", "exec", "é", "中", "🦀", "\u{a0}", "\u{2028}", "\u{feff}",
+];
+
+/// Control characters: a value with one must be refused, never written.
+const FUZZ_CONTROLS: &[char] = &['\n', '\r', '\t', '\0', '\u{1b}', '\u{7f}', '\u{85}', '\u{9b}'];
+
+/// One fuzzed value: up to 6 pieces and random printable characters; with `control`,
+/// one control character somewhere in it.
+fn fuzz_value(rng: &mut impl rand::Rng, control: bool) -> String {
+    let mut s = String::new();
+    for _ in 0..rng.gen_range(0..=6) {
+        if rng.gen_bool(0.7) {
+            s.push_str(FUZZ_PIECES[rng.gen_range(0..FUZZ_PIECES.len())]);
+        } else {
+            // Any printable character (a few code points are no chars: skipped).
+            let c = if rng.gen_bool(0.5) {
+                rng.gen_range(0x20u32..0x7f)
+            } else {
+                rng.gen_range(0xa0u32..0x3_0000)
+            };
+            if let Some(c) = char::from_u32(c).filter(|c| !c.is_control()) {
+                s.push(c);
+            }
+        }
+    }
+    if control {
+        let at = s.char_indices().map(|(i, _)| i).nth(rng.gen_range(0..=s.chars().count()));
+        let c = FUZZ_CONTROLS[rng.gen_range(0..FUZZ_CONTROLS.len())];
+        s.insert(at.unwrap_or(s.len()), c);
+    }
+    s
+}
+
+/// What the stub commands must record for `job`: the calls, each `[name, args…]`, and
+/// the script's two output lines.
+fn fuzz_expected(job: &emrl::experiment::shard::SlurmJob) -> (Vec<Vec<String>>, String) {
+    let out = job.out.to_str().unwrap().to_string();
+    let emrl = job.emrl.to_str().unwrap().to_string();
+    let n = job.shards;
+    let last = n - 1;
+    let logs = format!("{}/slurm-logs", out.replace('%', "%%"));
+    let mut opts = vec![format!("--cpus-per-task={}", job.cpus)];
+    if let Some(p) = &job.partition {
+        opts.push(format!("--partition={p}"));
+    }
+    if let Some(t) = &job.time {
+        opts.push(format!("--time={t}"));
+    }
+    let words = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let mut shards = words(&["sbatch", "--parsable", "--job-name=emrl-shards"]);
+    shards.push(format!("--array=0-{last}"));
+    shards.extend(opts.iter().cloned());
+    shards.push(format!("{logs}/shard-%a.out"));
+    shards.last_mut().unwrap().insert_str(0, "--output=");
+    let mut run = vec!["exec".to_string(), emrl];
+    run.extend(job.command.iter().cloned());
+    let mut shard_run = run.clone();
+    shard_run.extend([
+        "--shard".into(),
+        format!("7/{n}"),
+        "--jobs".into(),
+        "3".into(),
+        "--out".into(),
+        out.clone(),
+    ]);
+    let mut merge = words(&["sbatch", "--parsable", "--job-name=emrl-merge", "--dependency=afterok:4242"]);
+    merge.extend(opts);
+    merge.push(format!("--output={logs}/merge.out"));
+    let mut merge_run = run;
+    merge_run.extend(words(&["--merge", "--jobs", "3", "--out"]));
+    merge_run.push(out.clone());
+    let calls = vec![
+        vec!["mkdir".into(), "-p".into(), "--".into(), format!("{out}/slurm-logs")],
+        shards,
+        shard_run,
+        merge,
+        merge_run,
+        vec!["END".into()],
+    ];
+    let stdout = format!(
+        "emrl: shards: job 4242 (array 0-{last} of 0-{last}); merge: job 4242 (after all succeed)\n\
+         emrl: logs in {out}/slurm-logs; results in {out}\n"
+    );
+    (calls, stdout)
+}
+
+/// Runs the scripts of `jobs` one after another in one `bash` (a fresh empty folder as
+/// its working directory, a PATH with nothing on it) with `sbatch`, `mkdir` and the jobs'
+/// `exec` stubbed as shell functions that record their arguments; each job script is
+/// run, as SLURM would, by the stub `sbatch` from its standard input. Returns the
+/// recorded calls and the standard output.
+fn fuzz_run_batch(d: &Path, scripts: &[String]) -> (Vec<Vec<String>>, String) {
+    let rec = d.join("calls");
+    let cwd = d.join("cwd");
+    let empty = d.join("empty-path");
+    for p in [&cwd, &empty] {
+        std::fs::create_dir_all(p).unwrap();
+    }
+    let mut text = format!(
+        "REC='{}'\n{}",
+        rec.display(),
+        r#"record() { printf '%s\0' "$@" >> "$REC"; printf '\036' >> "$REC"; }
+mkdir() { record mkdir "$@"; }
+exec() { record exec "$@"; }
+sbatch() {
+    record sbatch "$@"
+    local job=
+    IFS= read -r -d '' job || true
+    SLURM_ARRAY_TASK_ID=7
+    SLURM_CPUS_PER_TASK=3
+    eval "$job"
+    echo '4242;cluster'
+}
+"#
+    );
+    for s in scripts {
+        text.push_str(s);
+        text.push_str("record END\n");
+    }
+    let file = d.join("batch.sh");
+    std::fs::write(&file, text).unwrap();
+    // bash found on this process's PATH: the child's PATH has nothing on it.
+    let bash = std::env::split_paths(&std::env::var_os("PATH").unwrap())
+        .map(|d| d.join("bash"))
+        .find(|p| p.is_file())
+        .expect("bash on PATH");
+    let o = Command::new(bash)
+        .arg(&file)
+        .current_dir(&cwd)
+        .env_clear()
+        .env("PATH", &empty)
+        .env("HOME", &cwd)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success() && o.stderr.is_empty(),
+        "bash failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let bytes = std::fs::read(&rec).unwrap();
+    std::fs::remove_file(&rec).unwrap();
+    let calls = String::from_utf8(bytes)
+        .unwrap()
+        .split_terminator('\u{1e}')
+        .map(|r| r.split_terminator('\0').map(String::from).collect())
+        .collect();
+    let left: Vec<_> = std::fs::read_dir(&cwd).unwrap().map(|e| e.unwrap().path()).collect();
+    assert!(left.is_empty(), "the scripts made files: {left:?}");
+    (calls, String::from_utf8(o.stdout).unwrap())
+}
+
+/// The number of accepted inputs of the SLURM fuzz test: `EMRL_FUZZ_SLURM`, or 10 000 in
+/// the test suite (each costs bash two forks, ~1 ms; the long run of 100 000 is in the
+/// README's fuzzing line).
+fn fuzz_slurm_count() -> usize {
+    std::env::var("EMRL_FUZZ_SLURM").ok().and_then(|s| s.parse().ok()).unwrap_or(10_000)
+}
+
+/// Fuzzes the script `emrl slurm` writes (#26): arbitrary strings in every field
+/// (`--emrl`, FILE, the run's arguments, `--out`, `--partition`, `--time`), seeded and
+/// deterministic. Each accepted script is run by a real bash with stub commands, and
+/// every value must reach `sbatch` and the jobs' `emrl` exactly as given, with no file
+/// made; each value with a control character must be refused, naming its field.
+#[test]
+fn fuzz_slurm_script_passes_every_value_literally() {
+    use emrl::experiment::shard::{slurm_script, SlurmJob};
+    use rand::Rng;
+    let want = fuzz_slurm_count();
+    let dir = tempfile::tempdir().unwrap();
+    let started = std::time::Instant::now();
+    let mut rng = emrl::seed::rng_from_seed(26);
+    let mut accepted: Vec<(SlurmJob, String)> = Vec::new();
+    let mut refused = 0usize;
+    while accepted.len() < want {
+        // One input in 16 has a control character in one field.
+        let bad = if rng.gen_range(0..16) == 0 { Some(rng.gen_range(0..5)) } else { None };
+        let mut v = |field: usize| fuzz_value(&mut rng, bad == Some(field));
+        let emrl = v(0);
+        let file = v(1);
+        let out = v(2);
+        let partition = v(3);
+        let time = v(4);
+        let mut command = vec!["run".to_string(), file];
+        if rng.gen_bool(0.3) {
+            command.extend(["--trials".into(), rng.gen_range(2..100u32).to_string()]);
+        }
+        if rng.gen_bool(0.3) {
+            command.push("--quick".into());
+        }
+        let job = SlurmJob {
+            emrl: emrl.into(),
+            command,
+            out: out.into(),
+            shards: rng.gen_range(1..=64),
+            partition: rng.gen_bool(0.8).then_some(partition),
+            time: rng.gen_bool(0.8).then_some(time),
+            cpus: rng.gen_range(1..=8),
+        };
+        let field = ["--emrl", "the experiment (ID or FILE)", "--out", "--partition", "--time"];
+        // The first field with a control character, in the order they are checked.
+        let expect_refused = match bad {
+            Some(3) if job.partition.is_none() => None,
+            Some(4) if job.time.is_none() => None,
+            b => b,
+        };
+        match (slurm_script(&job), expect_refused) {
+            (Ok(s), None) => accepted.push((job, s)),
+            (Err(e), Some(f)) => {
+                let e = e.to_string();
+                assert!(
+                    e.starts_with(&format!("{}: ", field[f]))
+                        && e.contains("without control characters")
+                        && !e.contains('\n'),
+                    "{job:?}: {e}"
+                );
+                refused += 1;
+            }
+            (Ok(_), Some(f)) => panic!("{job:?}: a control character in {} was written", field[f]),
+            (Err(e), None) => panic!("{job:?}: refused: {e}"),
+        }
+    }
+    let generated = started.elapsed();
+    // Two bash processes (one per core), batches of 1000 scripts each.
+    let batches: Vec<&[(SlurmJob, String)]> = accepted.chunks(1000).collect();
+    let workers = 2;
+    std::thread::scope(|s| {
+        for w in 0..workers {
+            let batches = &batches;
+            let root = dir.path().join(format!("w{w}"));
+            s.spawn(move || {
+                for (b, batch) in batches.iter().enumerate().skip(w).step_by(workers) {
+                    let scripts: Vec<String> = batch.iter().map(|(_, s)| s.clone()).collect();
+                    let (calls, stdout) = fuzz_run_batch(&root, &scripts);
+                    let mut calls = calls.into_iter();
+                    let mut lines = stdout.split_inclusive('\n');
+                    for (i, (job, script)) in batch.iter().enumerate() {
+                        let (want_calls, want_out) = fuzz_expected(job);
+                        let got: Vec<Vec<String>> = calls.by_ref().take(want_calls.len()).collect();
+                        assert_eq!(
+                            got, want_calls,
+                            "input {} of batch {b}: {job:?}\n{script}",
+                            i
+                        );
+                        let got_out: String = lines.by_ref().take(2).collect();
+                        assert_eq!(got_out, want_out, "input {i} of batch {b}: {job:?}");
+                    }
+                    assert!(calls.next().is_none() && lines.next().is_none());
+                }
+            });
+        }
+    });
+    eprintln!(
+        "slurm fuzz: {} scripts run by bash ({} inputs refused for a control character): \
+         generated in {:.1} s, {:.1} s in all",
+        accepted.len(),
+        refused,
+        generated.as_secs_f64(),
+        started.elapsed().as_secs_f64()
+    );
+    assert!(refused > want / 40, "the generator makes control characters: {refused}");
+}
