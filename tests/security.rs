@@ -736,3 +736,42 @@ fn fuzz_slurm_script_passes_every_value_literally() {
     );
     assert!(refused > want / 40, "the generator makes control characters: {refused}");
 }
+
+/// Waits for `child` at most `secs` seconds; kills it (and fails) after that.
+fn wait_at_most(mut child: std::process::Child, secs: u64, what: &str) -> std::process::ExitStatus {
+    let start = std::time::Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        if start.elapsed().as_secs() >= secs {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what}: still running after {secs} s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
+/// #26 item 3: `--jobs 100000` (or u64::MAX) on a 2-trial run started that many threads
+/// and hung; now the pool has at most as many threads as trials.
+#[test]
+fn a_huge_jobs_value_starts_no_more_threads_than_trials() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let file = d.join("chain.toml");
+    std::fs::write(&file, CHAIN).unwrap();
+    for jobs in ["100000", &u64::MAX.to_string()] {
+        let out = d.join(format!("out-{jobs}"));
+        let child = Command::new(env!("CARGO_BIN_EXE_emrl"))
+            .current_dir(d)
+            .args(["run", file.to_str().unwrap(), "--jobs", jobs, "--out", out.to_str().unwrap()])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let s = wait_at_most(child, 60, &format!("--jobs {jobs}"));
+        assert!(s.success(), "--jobs {jobs}: {s}");
+        assert!(out.join("sec-chain/episodes.csv").is_file());
+    }
+}

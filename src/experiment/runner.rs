@@ -54,13 +54,18 @@ pub use super::resume::{read_shard_plan, ShardPlan, SHARD_PLAN_FILE};
 pub use super::setup::{AgentFactory, EnvFactory, MapRaster, Setup, ValueReference};
 pub use super::trial::{PolicyPoint, TRIAL_STEP_CAP};
 
+/// The most worker threads a run starts, whatever `--jobs` says (a run also never
+/// starts more threads than it has trials to run).
+pub const MAX_THREADS: usize = 256;
+
 /// Options of a run (the CLI's flags).
 #[derive(Debug, Clone)]
 pub struct RunOptions {
     pub trials: Option<usize>,
     pub episodes: Option<usize>,
     pub seed: Option<u64>,
-    /// Threads; `None` = all cores.
+    /// Threads; `None` = all cores. Capped at the number of trials to run and at
+    /// [`MAX_THREADS`].
     pub jobs: Option<usize>,
     pub quick: bool,
     /// The results root; the experiment writes to `<out>/<id>/`.
@@ -290,7 +295,12 @@ fn execute(
     let jobs: Vec<(usize, usize)> = (0..spec.methods.len())
         .flat_map(|m| (0..trials).map(move |t| (m, t)))
         .collect();
-    let threads = opts.jobs.unwrap_or(0);
+    // Never more threads than jobs to run, nor than MAX_THREADS (#26: `--jobs 100000`
+    // started 100000 threads for 2 trials); the default is one per core.
+    let wanted = opts.jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+    });
+    let threads = wanted.min(jobs.len()).clamp(1, MAX_THREADS);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
