@@ -54,13 +54,18 @@ pub use super::resume::{read_shard_plan, ShardPlan, SHARD_PLAN_FILE};
 pub use super::setup::{AgentFactory, EnvFactory, MapRaster, Setup, ValueReference};
 pub use super::trial::{PolicyPoint, TRIAL_STEP_CAP};
 
+/// The most worker threads a run starts, whatever `--jobs` says (a run also never
+/// starts more threads than it has trials to run).
+pub const MAX_THREADS: usize = 256;
+
 /// Options of a run (the CLI's flags).
 #[derive(Debug, Clone)]
 pub struct RunOptions {
     pub trials: Option<usize>,
     pub episodes: Option<usize>,
     pub seed: Option<u64>,
-    /// Threads; `None` = all cores.
+    /// Threads; `None` = all cores. Capped at the number of trials to run and at
+    /// [`MAX_THREADS`].
     pub jobs: Option<usize>,
     pub quick: bool,
     /// The results root; the experiment writes to `<out>/<id>/`.
@@ -192,7 +197,9 @@ fn execute(
     let seed = opts.seed.unwrap_or(spec.seed);
     let dir = opts.out.join(&spec.id);
     let tdir = dir.join("trials");
-    std::fs::create_dir_all(&dir).map_err(|e| ExperimentError::io(&dir, e))?;
+    // `<out>/<id>`, `trials` and `trials/<label>` must be real folders: a link there
+    // is refused, never followed out of the results folder.
+    files::ensure_folder(&dir)?;
     // One whole run (or merge) at a time per folder, or any number of shards: a run
     // that meets the other kind fails here, before it writes anything.
     let _locks = match mode {
@@ -217,7 +224,7 @@ fn execute(
             Ok(None)
         }
     };
-    std::fs::create_dir_all(&tdir).map_err(|e| ExperimentError::io(&tdir, e))?;
+    files::ensure_folder(&tdir)?;
     let policy_trial = spec.policy_map.as_ref().map(|p| p.trial.min(trials - 1));
     let fingerprint = RunFingerprint::of(spec, setup, seed, episodes);
     let plan = ShardPlan {
@@ -243,7 +250,7 @@ fn execute(
     };
     for entry in &spec.methods {
         let d = tdir.join(entry.label());
-        std::fs::create_dir_all(&d).map_err(|e| ExperimentError::io(&d, e))?;
+        files::ensure_folder(&d)?;
     }
     let resumed = std::sync::atomic::AtomicUsize::new(0);
     let ran = std::sync::atomic::AtomicUsize::new(0);
@@ -288,7 +295,12 @@ fn execute(
     let jobs: Vec<(usize, usize)> = (0..spec.methods.len())
         .flat_map(|m| (0..trials).map(move |t| (m, t)))
         .collect();
-    let threads = opts.jobs.unwrap_or(0);
+    // Never more threads than jobs to run, nor than MAX_THREADS (#26: `--jobs 100000`
+    // started 100000 threads for 2 trials); the default is one per core.
+    let wanted = opts.jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+    });
+    let threads = wanted.min(jobs.len()).clamp(1, MAX_THREADS);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
