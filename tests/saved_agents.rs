@@ -226,6 +226,40 @@ fn sarsa_lambda_q_round_trips_exactly_and_checks_its_weights() {
 }
 
 #[test]
+fn cluster_rmax_q_round_trips_exactly_and_checks_its_table() {
+    for (env_name, episodes) in [("mountain-car", 4), ("puddle-world", 3)] {
+        let (agent, env, saved) =
+            train_and_reload(env_name, "", None, "cluster-rmax", "", episodes);
+        assert_eq!(saved.method, "cluster-rmax");
+        assert!(saved.policy_agent().unwrap().diagnostics().basis_size > 20);
+        assert_exact_q(agent.as_ref(), env.as_ref(), &saved);
+    }
+    let (_, _, saved) = train_and_reload("puddle-world", "", None, "cluster-rmax", "", 2);
+    let good: serde_json::Value = serde_json::from_str(&saved.to_json()).unwrap();
+    assert_eq!(good["state"]["kind"], "planner");
+    let k = good["state"]["centres"].as_array().unwrap().len() / 2;
+    let mut v = good.clone();
+    v["state"]["q"].as_array_mut().unwrap().pop();
+    assert_field(
+        &load_err(&v),
+        "state.q",
+        &format!("{} entries", 4 * k - 1),
+        &format!("{} ({k} clusters × 4 actions)", 4 * k),
+    );
+    let mut v = good.clone();
+    v["state"]["centres"].as_array_mut().unwrap().pop();
+    assert_field(
+        &load_err(&v),
+        "state.centres",
+        "numbers",
+        "a multiple of the state dimension 2",
+    );
+    let mut v = good;
+    v["method"] = "online-em".into();
+    assert_field(&load_err(&v), "state.kind", "planner", "clusters");
+}
+
+#[test]
 fn lstd_q_round_trips_exactly_on_the_chain() {
     let (agent, env, saved) = train_and_reload(
         "boyan-chain",

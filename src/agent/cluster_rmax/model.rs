@@ -622,6 +622,11 @@ impl ClusterMdp {
 
     /// Q(c, a) from the statistics, the successor weights and V (no kept state).
     pub fn exact_q(&self, ca: usize) -> f64 {
+        self.q_with(ca, &self.v)
+    }
+
+    /// Q(c, a) from the statistics and the successor weights for the values `v`.
+    fn q_with(&self, ca: usize, v: &[f64]) -> f64 {
         if self.density[ca] < self.cfg.params.known {
             return self.cfg.v_max;
         }
@@ -635,10 +640,31 @@ impl ClusterMdp {
         } else {
             self.succ[ca]
                 .iter()
-                .map(|&(c2, wt)| wt * self.v[c2 as usize])
+                .map(|&(c2, wt)| wt * v[c2 as usize])
                 .sum()
         };
         self.r_sum[ca] / w + cont * future
+    }
+
+    /// V* of the current model (statistics and successor weights as they are) by plain
+    /// value iteration from `V_max` until no value changes by more than `eps`: the
+    /// reference the planner's incremental sweep is tested against. O(k·A) per sweep.
+    pub fn reference_values(&self, eps: f64) -> Vec<f64> {
+        let (k, na) = (self.len(), self.na);
+        let mut v = vec![self.cfg.v_max; k];
+        loop {
+            let mut change: f64 = 0.0;
+            for c in 0..k {
+                let best = (0..na)
+                    .map(|a| self.q_with(c * na + a, &v))
+                    .fold(f64::NEG_INFINITY, f64::max);
+                change = change.max((best - v[c]).abs());
+                v[c] = best;
+            }
+            if !(change > eps) {
+                return v;
+            }
+        }
     }
 
     /// The successor weights of (c, a) (empty: none computed, or the optimistic sink).
