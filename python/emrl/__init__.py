@@ -13,7 +13,7 @@ Importing ``emrl`` registers emrl's domains with Gymnasium: ``emrl/BoyanChain-v0
 """
 
 from . import _emrl
-from ._agents import LSTD, Agent, OnlineEM, OnlineLSPI, SarsaLambda, load
+from ._agents import LSTD, Agent, ClusterRMax, OnlineEM, OnlineLSPI, SarsaLambda, load
 from ._train import evaluate, train
 from .envs import register_envs
 
@@ -62,6 +62,7 @@ __all__ = [
     "OnlineLSPI",
     "LSTD",
     "SarsaLambda",
+    "ClusterRMax",
     "load",
     "train",
     "evaluate",

@@ -28,6 +28,11 @@ class SarsaLambda(Agent):
         cls, observation_space: gym.Space, action_space: gym.Space, *, seed: int = 0, **params: Any
     ) -> "SarsaLambda": ...
 
+class ClusterRMax(Agent):
+    def __new__(
+        cls, observation_space: gym.Space, action_space: gym.Space, *, seed: int = 0, **params: Any
+    ) -> "ClusterRMax": ...
+
 def load(path: Union[str, PathLike[str]]) -> Agent: ...
 def train(
     agent: Agent,

@@ -96,6 +96,17 @@ class SarsaLambda(_Method):
     _method = "sarsa-lambda"
 
 
+class ClusterRMax(_Method):
+    """A planner over on-line state clusters (``cluster-rmax``, beyond the paper): a
+    per-(cluster, action) model of reward, termination and mean displacement, R-MAX
+    optimism for pairs not yet known, and a value iteration over the clusters kept
+    within ``tolerance`` after every step; parameters ``width``, ``known``,
+    ``act_width``, ``gamma``, ``r_max``, ``tolerance``... (docs/method.md §7)."""
+
+    __slots__ = ()
+    _method = "cluster-rmax"
+
+
 def load(path):
     """Loads a saved agent (``emrl train --save`` or ``Agent.save``): a read-only
     ``emrl.Agent`` acting greedily, whose Q values equal the trained agent's."""

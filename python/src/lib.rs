@@ -221,7 +221,7 @@ impl AgentState {
     }
 }
 
-/// One of emrl's agents (`OnlineEM`, `OnlineLSPI`, `LSTD`, `SarsaLambda` in Python are
+/// One of emrl's agents (`OnlineEM`, `OnlineLSPI`, `LSTD`, `SarsaLambda`, `ClusterRMax` in Python are
 /// its subclasses), or a loaded agent (`emrl.load`).
 #[pyclass(module = "emrl._emrl", name = "Agent", subclass)]
 pub struct PyAgent {
@@ -369,7 +369,7 @@ impl PyAgent {
         Ok(s.act(a))
     }
 
-    /// The method's name (`online-em`, `online-lspi`, `lstd`, `sarsa-lambda`).
+    /// The method's name (`online-em`, `online-lspi`, `lstd`, `sarsa-lambda`, `cluster-rmax`).
     #[getter]
     fn method(&mut self) -> String {
         self.st().method.clone()

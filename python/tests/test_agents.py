@@ -12,7 +12,7 @@ from gymnasium import spaces
 import emrl
 
 BOX2 = spaces.Box(np.array([0.0, 0.0]), np.array([1.0, 1.0]), dtype=np.float64)
-CLASSES = [emrl.OnlineEM, emrl.OnlineLSPI, emrl.SarsaLambda]
+CLASSES = [emrl.OnlineEM, emrl.OnlineLSPI, emrl.SarsaLambda, emrl.ClusterRMax]
 
 
 @pytest.mark.parametrize("cls", CLASSES + [emrl.LSTD])
@@ -162,6 +162,7 @@ def test_python_save_cli_evaluate(tmp_path, emrl_cli):
         ("online-em", emrl.OnlineEM, "puddle-world", "emrl/PuddleWorld-v0", {}),
         ("sarsa-lambda", emrl.SarsaLambda, "mountain-car", "emrl/MountainCar-v0", {}),
         ("online-lspi", emrl.OnlineLSPI, "puddle-world", "emrl/PuddleWorld-v0", {}),
+        ("cluster-rmax", emrl.ClusterRMax, "mountain-car", "emrl/MountainCar-v0", {}),
     ],
 )
 def test_cli_train_equals_python_train(tmp_path, emrl_cli, method, cls, env_name, env_id, kwargs):
