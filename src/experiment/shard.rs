@@ -130,7 +130,8 @@ fn rbf_features(entry: &MethodEntry, dim: usize, actions: usize) -> f64 {
 
 /// Expected cost of one step of a method in µs on one core (see the module docs):
 /// online-EM 50; LSTD and online LSPI 2 + 10⁻⁴·F² for F features (their dense F × F
-/// updates); Sarsa(λ) 1; random 0.1.
+/// updates); Sarsa(λ) 1; random 0.1; cluster-rmax 15 (its fig4 runs: 10–20, planning
+/// included).
 pub fn step_cost(spec: &ExperimentSpec, entry: &MethodEntry) -> f64 {
     let (dim, actions) = domain_shape(&spec.domain);
     // Policy evaluation folds the policy into the domain: one action.
@@ -143,6 +144,7 @@ pub fn step_cost(spec: &ExperimentSpec, entry: &MethodEntry) -> f64 {
         }
         "sarsa-lambda" => 1.0,
         "random" => 0.1,
+        "cluster-rmax" => 15.0,
         _ => 10.0,
     }
 }
@@ -344,7 +346,11 @@ pub fn slurm_script(job: &SlurmJob) -> Result<String, ExperimentError> {
     let out_text = script_value("--out", job.out.as_os_str())?;
     let mut run = Vec::new();
     for (i, a) in job.command.iter().enumerate() {
-        let what = if i == 1 { "the experiment (ID or FILE)" } else { "the run's arguments" };
+        let what = if i == 1 {
+            "the experiment (ID or FILE)"
+        } else {
+            "the run's arguments"
+        };
         run.push(q(script_value(what, std::ffi::OsStr::new(a))?));
     }
     let run = run.join(" ");
