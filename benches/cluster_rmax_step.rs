@@ -1,0 +1,182 @@
+//! Time per step of `cluster-rmax` (`ClusterRmaxAgent::step`, planning included: every
+//! residual ≤ τ after each step), the figures (#25): ≤ 10 µs at k = 400 in 2-D,
+//! ≤ 50 µs at k = 10⁴.
+//!
+//! - `cluster_rmax_mountain_car`: the real domain in closed loop (the agent acts, the
+//!   default parameters of fig4-mountain-car), warmed up until it holds 400 clusters;
+//!   each measured iteration is one more step of learning (an episode restarts at its
+//!   end, so `begin_episode` is part of the cost).
+//! - `cluster_rmax_synthetic`: the synthetic 2-D walk of `benches/online_em_step.rs`
+//!   (episodes of a noisy walk to a goal corner, reward −1 per step), replayed open loop
+//!   with the kernel width `b = 1 / (0.9 √k)` and the cap `max_clusters = k`, for
+//!   k = 400 … 10⁴ (`EMRL_BENCH_KS=400,10000` chooses), 4 actions; warmed up to the cap.
+//!
+//! The time is the measuring thread's CPU time (Linux `/proc/thread-self/schedstat`;
+//! wall time elsewhere, or with `EMRL_BENCH_WALL=1`), so that other processes on a shared
+//! machine do not inflate it.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use emrl::agent::cluster_rmax::{ClusterRmaxAgent, ClusterRmaxParams};
+use emrl::agent::Agent;
+use emrl::env::mountain_car::{MountainCar, MountainCarParams};
+use emrl::env::{Bounds, Environment};
+use emrl::seed::rng_from_seed;
+use rand::Rng;
+use std::time::{Duration, Instant};
+
+#[path = "common/synthetic_walk.rs"]
+mod synthetic_walk;
+use synthetic_walk::walk_step;
+
+/// CPU time this thread has run (Linux), or `None`.
+fn thread_cpu() -> Option<Duration> {
+    if std::env::var_os("EMRL_BENCH_WALL").is_some() {
+        return None;
+    }
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    Some(Duration::from_nanos(
+        s.split_whitespace().next()?.parse().ok()?,
+    ))
+}
+
+fn cpu_timed(iters: u64, mut f: impl FnMut()) -> Duration {
+    let cpu0 = thread_cpu();
+    let start = Instant::now();
+    for _ in 0..iters {
+        f();
+    }
+    match (cpu0, thread_cpu()) {
+        (Some(a), Some(b)) => b.saturating_sub(a),
+        _ => start.elapsed(),
+    }
+}
+
+/// The agent acting on Mountain Car, one step at a time.
+struct ClosedLoop {
+    env: MountainCar,
+    agent: ClusterRmaxAgent,
+    action: Option<usize>,
+    episode: u64,
+}
+
+impl ClosedLoop {
+    fn step(&mut self) {
+        match self.action {
+            None => {
+                let obs = self.env.reset(Some(self.episode));
+                self.episode += 1;
+                self.action = Some(self.agent.begin_episode(&obs).unwrap());
+            }
+            Some(a) => {
+                let o = self.env.step(a).unwrap();
+                // The figures' episodes are at most 1000 steps (the domain's limit).
+                self.action = self
+                    .agent
+                    .step(o.reward, &o.observation, o.terminated, o.truncated)
+                    .unwrap();
+            }
+        }
+    }
+}
+
+fn bench_mountain_car(c: &mut Criterion) {
+    let env = MountainCar::new(&MountainCarParams::default()).unwrap();
+    let agent = ClusterRmaxAgent::new(&ClusterRmaxParams::default(), env.bounds(), 3, 1).unwrap();
+    let mut run = ClosedLoop {
+        env,
+        agent,
+        action: None,
+        episode: 0,
+    };
+    let k = 400;
+    while run.agent.mdp().len() < k {
+        run.step();
+    }
+    let mut group = c.benchmark_group("cluster_rmax_mountain_car");
+    group.bench_function(BenchmarkId::new("step", k), |b| {
+        b.iter_custom(|iters| cpu_timed(iters, || run.step()))
+    });
+    group.finish();
+    println!(
+        "cluster_rmax_mountain_car: k = {} after {} episodes, {} steps",
+        run.agent.mdp().len(),
+        run.episode,
+        run.agent.diagnostics().total_steps
+    );
+}
+
+/// (observation, reward of the step that led to it, terminated, truncated, start).
+type Entry = (Vec<f64>, f64, bool, bool, bool);
+
+fn synthetic(k: usize, n: usize) -> Vec<Entry> {
+    let w = 1.0 / (k as f64).sqrt();
+    let mut rng = rng_from_seed(k as u64);
+    let mut steps = Vec::with_capacity(n);
+    let limit = (4.0 / w) as usize;
+    while steps.len() < n {
+        let mut s = [rng.gen::<f64>(), rng.gen::<f64>()];
+        steps.push((s.to_vec(), 0.0, false, false, true));
+        for t in 1..=limit {
+            let goal = walk_step(&mut s, w, &mut rng);
+            steps.push((s.to_vec(), -1.0, goal, !goal && t == limit, false));
+            if goal {
+                break;
+            }
+        }
+    }
+    steps
+}
+
+fn replay(stream: &[Entry], pos: &mut usize, agent: &mut ClusterRmaxAgent) {
+    let (obs, r, term, trunc, start) = &stream[*pos];
+    *pos = (*pos + 1) % stream.len();
+    if *start {
+        agent.begin_episode(obs).unwrap();
+    } else {
+        agent.step(*r, obs, *term, *trunc).unwrap();
+    }
+}
+
+fn bench_synthetic(c: &mut Criterion) {
+    let ks: Vec<usize> = match std::env::var("EMRL_BENCH_KS") {
+        Ok(v) => v.split(',').filter_map(|x| x.trim().parse().ok()).collect(),
+        Err(_) => vec![400, 10_000],
+    };
+    let bounds = Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0]);
+    for &k in &ks {
+        let width = 1.0 / (0.9 * (k as f64).sqrt());
+        let p = ClusterRmaxParams {
+            width,
+            act_width: width * 2.0 / 3.0,
+            max_clusters: k,
+            ..ClusterRmaxParams::default()
+        };
+        let mut agent = ClusterRmaxAgent::new(&p, &bounds, 4, 1).unwrap();
+        let stream = synthetic(k, 60 * k + 100_000);
+        let mut pos = 0;
+        let mut extra = 0;
+        while extra < 2000 {
+            replay(&stream, &mut pos, &mut agent);
+            if agent.mdp().len() >= k {
+                extra += 1;
+            }
+            assert!(pos != 0, "stream too short to reach k = {k}");
+        }
+        while !stream[pos].4 {
+            replay(&stream, &mut pos, &mut agent);
+        }
+        let mut group = c.benchmark_group("cluster_rmax_synthetic");
+        group.bench_function(BenchmarkId::new("step", k), |b| {
+            b.iter_custom(|iters| cpu_timed(iters, || replay(&stream, &mut pos, &mut agent)))
+        });
+        group.finish();
+        println!(
+            "cluster_rmax_synthetic: k = {}, known share {:.2}",
+            agent.mdp().len(),
+            agent.mdp().known_share()
+        );
+    }
+}
+
+criterion_group!(benches, bench_mountain_car, bench_synthetic);
+criterion_main!(benches);
