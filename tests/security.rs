@@ -164,11 +164,15 @@ fn hostile_values_in_every_slurm_field_run_nothing() {
                 .lines()
                 .map(String::from)
                 .collect();
-            assert!(args.contains(&format!("--partition={partition}")), "{args:?}");
+            assert!(
+                args.contains(&format!("--partition={partition}")),
+                "{args:?}"
+            );
             assert!(args.contains(&format!("--time={time}")), "{args:?}");
             let logs = format!("{}/slurm-logs/", out.display()).replace('%', "%%");
             assert!(
-                args.iter().any(|a| a.starts_with(&format!("--output={logs}"))),
+                args.iter()
+                    .any(|a| a.starts_with(&format!("--output={logs}"))),
                 "{args:?}"
             );
             jobs.push(p.with_extension("sh"));
@@ -188,15 +192,23 @@ fn hostile_values_in_every_slurm_field_run_nothing() {
     let mut runs = Vec::new();
     for e in std::fs::read_dir(&calls).unwrap() {
         let p = e.unwrap().path();
-        if p.file_name().unwrap().to_string_lossy().starts_with("emrl.") {
+        if p.file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with("emrl.")
+        {
             runs.push(std::fs::read_to_string(&p).unwrap());
         }
     }
     runs.sort();
     let f = file.display().to_string();
     let o = out.display().to_string();
-    let shard = ["run", &f, "--trials", "2", "--shard", "1/2", "--jobs", "3", "--out", &o];
-    let merge = ["run", &f, "--trials", "2", "--merge", "--jobs", "3", "--out", &o];
+    let shard = [
+        "run", &f, "--trials", "2", "--shard", "1/2", "--jobs", "3", "--out", &o,
+    ];
+    let merge = [
+        "run", &f, "--trials", "2", "--merge", "--jobs", "3", "--out", &o,
+    ];
     let mut want = vec![merge.join("\n") + "\n", shard.join("\n") + "\n"];
     want.sort();
     assert_eq!(runs, want);
@@ -216,13 +228,26 @@ fn control_characters_in_slurm_values_are_refused_by_name() {
     let cases: Vec<(Vec<String>, &str)> = vec![
         (vec!["--out".into(), "/x\ntouch PWNED".into()], "--out"),
         (vec!["--out".into(), "/x\rtouch PWNED".into()], "--out"),
-        (vec!["--emrl".into(), "/bin/emrl\ntouch PWNED".into()], "--emrl"),
-        (vec!["--partition".into(), "short\ntouch PWNED".into()], "--partition"),
+        (
+            vec!["--emrl".into(), "/bin/emrl\ntouch PWNED".into()],
+            "--emrl",
+        ),
+        (
+            vec!["--partition".into(), "short\ntouch PWNED".into()],
+            "--partition",
+        ),
         (vec!["--time".into(), "1:00\ttouch".into()], "--time"),
         (vec!["--time".into(), "1:00\u{1b}[2J".into()], "--time"),
     ];
     for (extra, flag) in &cases {
-        let mut args = vec!["slurm", g, "--shards", "2", "--write", script.to_str().unwrap()];
+        let mut args = vec![
+            "slurm",
+            g,
+            "--shards",
+            "2",
+            "--write",
+            script.to_str().unwrap(),
+        ];
         args.extend(extra.iter().map(|s| s.as_str()));
         let err = failed(&emrl_in(d, &args));
         assert!(
@@ -235,7 +260,14 @@ fn control_characters_in_slurm_values_are_refused_by_name() {
     }
     let err = failed(&emrl_in(
         d,
-        &["slurm", nl_file.to_str().unwrap(), "--shards", "2", "--write", script.to_str().unwrap()],
+        &[
+            "slurm",
+            nl_file.to_str().unwrap(),
+            "--shards",
+            "2",
+            "--write",
+            script.to_str().unwrap(),
+        ],
     ));
     assert!(
         err.contains("the experiment (ID or FILE): ") && err.contains("has a newline"),
@@ -253,14 +285,27 @@ fn victim(d: &Path) -> PathBuf {
 }
 
 fn assert_victim(v: &Path) {
-    assert_eq!(std::fs::read_to_string(v).unwrap(), "precious\n", "{} was written", v.display());
+    assert_eq!(
+        std::fs::read_to_string(v).unwrap(),
+        "precious\n",
+        "{} was written",
+        v.display()
+    );
 }
 
 /// `emrl run` of the small experiment into `<d>/out`.
 fn run_chain(d: &Path) -> Output {
     let file = d.join("chain.toml");
     std::fs::write(&file, CHAIN).unwrap();
-    emrl_in(d, &["run", file.to_str().unwrap(), "--out", d.join("out").to_str().unwrap()])
+    emrl_in(
+        d,
+        &[
+            "run",
+            file.to_str().unwrap(),
+            "--out",
+            d.join("out").to_str().unwrap(),
+        ],
+    )
 }
 
 fn mkfifo(p: &Path) {
@@ -295,12 +340,18 @@ fn a_link_at_run_lock_is_refused_and_its_target_untouched() {
         "{err}"
     );
     assert_victim(&v);
-    assert!(std::fs::symlink_metadata(&lock).unwrap().file_type().is_symlink());
+    assert!(std::fs::symlink_metadata(&lock)
+        .unwrap()
+        .file_type()
+        .is_symlink());
     // A FIFO there is refused too (and does not block).
     std::fs::remove_file(&lock).unwrap();
     mkfifo(&lock);
     let err = failed(&run_chain(d));
-    assert!(err.contains(&lock.display().to_string()) && err.contains("FIFO"), "{err}");
+    assert!(
+        err.contains(&lock.display().to_string()) && err.contains("FIFO"),
+        "{err}"
+    );
     // With the link gone the run resumes as before.
     std::fs::remove_file(&lock).unwrap();
     ok(&run_chain(d));
@@ -342,7 +393,11 @@ fn symlinked_folders_of_a_results_folder_are_refused() {
     // Each folder in turn is moved away and replaced by a link to the moved copy: the
     // rerun must refuse it by name and write nothing into the copy.
     for sub in ["", "trials", label.as_str()] {
-        let at = if sub.is_empty() { exp.clone() } else { exp.join(sub) };
+        let at = if sub.is_empty() {
+            exp.clone()
+        } else {
+            exp.join(sub)
+        };
         let elsewhere = d.join("elsewhere");
         std::fs::rename(&at, &elsewhere).unwrap();
         std::os::unix::fs::symlink(&elsewhere, &at).unwrap();
@@ -359,13 +414,18 @@ fn symlinked_folders_of_a_results_folder_are_refused() {
             v
         };
         // A trial file removed from the copy: a rerun following the link would write it.
-        let first = before.iter().find(|(p, _)| p.extension().is_some_and(|x| x == "csv"));
+        let first = before
+            .iter()
+            .find(|(p, _)| p.extension().is_some_and(|x| x == "csv"));
         if let Some((p, _)) = first {
             std::fs::remove_file(p).unwrap();
         }
         let err = failed(&run_chain(d));
         assert!(
-            err.contains(&format!("{}: is a symbolic link, not a folder", at.display())),
+            err.contains(&format!(
+                "{}: is a symbolic link, not a folder",
+                at.display()
+            )),
             "{sub}: {err}"
         );
         let after: Vec<(PathBuf, Vec<u8>)> = {
@@ -395,12 +455,21 @@ fn symlinked_folders_of_a_results_folder_are_refused() {
     std::fs::rename(&exp, &moved).unwrap();
     std::os::unix::fs::symlink(&moved, &shipped).unwrap();
     std::fs::remove_file(moved.join("curve.png")).unwrap();
-    let err = failed(&emrl_in(d, &["report", "--out", d.join("r").to_str().unwrap()]));
+    let err = failed(&emrl_in(
+        d,
+        &["report", "--out", d.join("r").to_str().unwrap()],
+    ));
     assert!(
-        err.contains(&format!("{}: is a symbolic link, not a folder", shipped.display())),
+        err.contains(&format!(
+            "{}: is a symbolic link, not a folder",
+            shipped.display()
+        )),
         "{err}"
     );
-    assert!(!moved.join("curve.png").exists(), "a plot was written through the link");
+    assert!(
+        !moved.join("curve.png").exists(),
+        "a plot was written through the link"
+    );
     assert_untouched(d);
 }
 
@@ -424,10 +493,24 @@ fn save_and_write_refuse_links_fifos_and_devices() {
     for (target, kind) in &targets {
         let t = target.to_str().unwrap();
         let save = [
-            "train", "--env", "puddle-world", "--method", "online-em", "--episodes", "2",
-            "--save", t,
+            "train",
+            "--env",
+            "puddle-world",
+            "--method",
+            "online-em",
+            "--episodes",
+            "2",
+            "--save",
+            t,
         ];
-        let write = ["slurm", chain.to_str().unwrap(), "--shards", "2", "--write", t];
+        let write = [
+            "slurm",
+            chain.to_str().unwrap(),
+            "--shards",
+            "2",
+            "--write",
+            t,
+        ];
         for (flag, args) in [("--save", &save[..]), ("--write", &write[..])] {
             let err = failed(&emrl_in(d, args));
             assert!(
@@ -448,17 +531,32 @@ fn save_and_write_refuse_links_fifos_and_devices() {
     ok(&emrl_in(
         d,
         &[
-            "train", "--env", "puddle-world", "--method", "online-em", "--episodes", "2",
-            "--save", agent.to_str().unwrap(),
+            "train",
+            "--env",
+            "puddle-world",
+            "--method",
+            "online-em",
+            "--episodes",
+            "2",
+            "--save",
+            agent.to_str().unwrap(),
         ],
     ));
     let saved = emrl::agent::saved::SavedAgent::load(&agent).unwrap();
     for (target, kind) in &targets {
         let e = saved.save(target).unwrap_err().to_string();
-        assert!(e.contains(&target.display().to_string()) && e.contains(kind), "{e}");
+        assert!(
+            e.contains(&target.display().to_string()) && e.contains(kind),
+            "{e}"
+        );
     }
-    let e = emrl::experiment::files::replace(&link, b"x").unwrap_err().to_string();
-    assert!(e.contains(&link.display().to_string()) && e.contains("symbolic link"), "{e}");
+    let e = emrl::experiment::files::replace(&link, b"x")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains(&link.display().to_string()) && e.contains("symbolic link"),
+        "{e}"
+    );
     assert_victim(&v);
     // A regular file or a new name is written as before.
     saved.save(&agent).unwrap();
@@ -470,16 +568,81 @@ fn save_and_write_refuse_links_fifos_and_devices() {
 /// here-document delimiters, sbatch's `%` patterns, non-ASCII text, and (rarely, in
 /// [`fuzz_value`]) control characters, which must be refused by name.
 const FUZZ_PIECES: &[&str] = &[
-    "$(touch PWNED)", "`touch PWNED`", "\"; touch PWNED; \"", "'; touch PWNED; '", "'", "\"",
-    "'\\''", "\\", "\\'", "$", "$HOME", "${HOME}", "$1", "$@", "$$", "$((1+1))", "!", "!!",
-    "*", "?", "[a]", "~", "~root", "#", "%", "%a", "%%", "%j", ";", "&", "&&", "|", "||",
-    "<", ">", ">>", "<<", "<<'X'", "(", ")", "{", "}", " ", "  ", "=", ",", ":", "@", "+",
-    "-", "--", "-p", ".", "..", "/", "_", "a", "Z", "9", "EMRL_SHARD", "EMRL_MERGE",
-    "set -e", "exec", "é", "中", "🦀", "\u{a0}", "\u{2028}", "\u{feff}",
+    "$(touch PWNED)",
+    "`touch PWNED`",
+    "\"; touch PWNED; \"",
+    "'; touch PWNED; '",
+    "'",
+    "\"",
+    "'\\''",
+    "\\",
+    "\\'",
+    "$",
+    "$HOME",
+    "${HOME}",
+    "$1",
+    "$@",
+    "$$",
+    "$((1+1))",
+    "!",
+    "!!",
+    "*",
+    "?",
+    "[a]",
+    "~",
+    "~root",
+    "#",
+    "%",
+    "%a",
+    "%%",
+    "%j",
+    ";",
+    "&",
+    "&&",
+    "|",
+    "||",
+    "<",
+    ">",
+    ">>",
+    "<<",
+    "<<'X'",
+    "(",
+    ")",
+    "{",
+    "}",
+    " ",
+    "  ",
+    "=",
+    ",",
+    ":",
+    "@",
+    "+",
+    "-",
+    "--",
+    "-p",
+    ".",
+    "..",
+    "/",
+    "_",
+    "a",
+    "Z",
+    "9",
+    "EMRL_SHARD",
+    "EMRL_MERGE",
+    "set -e",
+    "exec",
+    "é",
+    "中",
+    "🦀",
+    "\u{a0}",
+    "\u{2028}",
+    "\u{feff}",
 ];
 
 /// Control characters: a value with one must be refused, never written.
-const FUZZ_CONTROLS: &[char] = &['\n', '\r', '\t', '\0', '\u{1b}', '\u{7f}', '\u{85}', '\u{9b}'];
+const FUZZ_CONTROLS: &[char] = &[
+    '\n', '\r', '\t', '\0', '\u{1b}', '\u{7f}', '\u{85}', '\u{9b}',
+];
 
 /// One fuzzed value: up to 6 pieces and random printable characters; with `control`,
 /// one control character somewhere in it.
@@ -501,7 +664,10 @@ fn fuzz_value(rng: &mut impl rand::Rng, control: bool) -> String {
         }
     }
     if control {
-        let at = s.char_indices().map(|(i, _)| i).nth(rng.gen_range(0..=s.chars().count()));
+        let at = s
+            .char_indices()
+            .map(|(i, _)| i)
+            .nth(rng.gen_range(0..=s.chars().count()));
         let c = FUZZ_CONTROLS[rng.gen_range(0..FUZZ_CONTROLS.len())];
         s.insert(at.unwrap_or(s.len()), c);
     }
@@ -540,14 +706,24 @@ fn fuzz_expected(job: &emrl::experiment::shard::SlurmJob) -> (Vec<Vec<String>>, 
         "--out".into(),
         out.clone(),
     ]);
-    let mut merge = words(&["sbatch", "--parsable", "--job-name=emrl-merge", "--dependency=afterok:4242"]);
+    let mut merge = words(&[
+        "sbatch",
+        "--parsable",
+        "--job-name=emrl-merge",
+        "--dependency=afterok:4242",
+    ]);
     merge.extend(opts);
     merge.push(format!("--output={logs}/merge.out"));
     let mut merge_run = run;
     merge_run.extend(words(&["--merge", "--jobs", "3", "--out"]));
     merge_run.push(out.clone());
     let calls = vec![
-        vec!["mkdir".into(), "-p".into(), "--".into(), format!("{out}/slurm-logs")],
+        vec![
+            "mkdir".into(),
+            "-p".into(),
+            "--".into(),
+            format!("{out}/slurm-logs"),
+        ],
         shards,
         shard_run,
         merge,
@@ -621,7 +797,10 @@ sbatch() {
         .split_terminator('\u{1e}')
         .map(|r| r.split_terminator('\0').map(String::from).collect())
         .collect();
-    let left: Vec<_> = std::fs::read_dir(&cwd).unwrap().map(|e| e.unwrap().path()).collect();
+    let left: Vec<_> = std::fs::read_dir(&cwd)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
     assert!(left.is_empty(), "the scripts made files: {left:?}");
     (calls, String::from_utf8(o.stdout).unwrap())
 }
@@ -630,7 +809,10 @@ sbatch() {
 /// the test suite (each costs bash two forks, ~1 ms; the long run of 100 000 is in the
 /// README's fuzzing line).
 fn fuzz_slurm_count() -> usize {
-    std::env::var("EMRL_FUZZ_SLURM").ok().and_then(|s| s.parse().ok()).unwrap_or(10_000)
+    std::env::var("EMRL_FUZZ_SLURM")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10_000)
 }
 
 /// Fuzzes the script `emrl slurm` writes (#26): arbitrary strings in every field
@@ -650,7 +832,11 @@ fn fuzz_slurm_script_passes_every_value_literally() {
     let mut refused = 0usize;
     while accepted.len() < want {
         // One input in 16 has a control character in one field.
-        let bad = if rng.gen_range(0..16) == 0 { Some(rng.gen_range(0..5)) } else { None };
+        let bad = if rng.gen_range(0..16) == 0 {
+            Some(rng.gen_range(0..5))
+        } else {
+            None
+        };
         let mut v = |field: usize| fuzz_value(&mut rng, bad == Some(field));
         let emrl = v(0);
         let file = v(1);
@@ -673,7 +859,13 @@ fn fuzz_slurm_script_passes_every_value_literally() {
             time: rng.gen_bool(0.8).then_some(time),
             cpus: rng.gen_range(1..=8),
         };
-        let field = ["--emrl", "the experiment (ID or FILE)", "--out", "--partition", "--time"];
+        let field = [
+            "--emrl",
+            "the experiment (ID or FILE)",
+            "--out",
+            "--partition",
+            "--time",
+        ];
         // The first field with a control character, in the order they are checked.
         let expect_refused = match bad {
             Some(3) if job.partition.is_none() => None,
@@ -734,7 +926,10 @@ fn fuzz_slurm_script_passes_every_value_literally() {
         generated.as_secs_f64(),
         started.elapsed().as_secs_f64()
     );
-    assert!(refused > want / 40, "the generator makes control characters: {refused}");
+    assert!(
+        refused > want / 40,
+        "the generator makes control characters: {refused}"
+    );
 }
 
 /// Waits for `child` at most `secs` seconds; kills it (and fails) after that.
@@ -765,7 +960,14 @@ fn a_huge_jobs_value_starts_no_more_threads_than_trials() {
         let out = d.join(format!("out-{jobs}"));
         let child = Command::new(env!("CARGO_BIN_EXE_emrl"))
             .current_dir(d)
-            .args(["run", file.to_str().unwrap(), "--jobs", jobs, "--out", out.to_str().unwrap()])
+            .args([
+                "run",
+                file.to_str().unwrap(),
+                "--jobs",
+                jobs,
+                "--out",
+                out.to_str().unwrap(),
+            ])
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())
             .spawn()

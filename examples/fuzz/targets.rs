@@ -348,11 +348,62 @@ const WORDS: &[&str] = &[
 
 /// The pieces of `slurm`'s hostile strings.
 const SHELL_PIECES: &[&str] = &[
-    "$(touch PWNED)", "`touch PWNED`", "\"; touch PWNED; \"", "'", "'\\''", "\"", "\\", " ",
-    "$", "${HOME}", "$HOME", "$1", "$@", "*", "?", "~", "!", "#", ";", "&", "|", "<", ">",
-    "(", ")", "{", "}", "[", "]", "%", "%a", "%%", "=", "-", "--", "/", "..", "EMRL_SHARD",
-    "EMRL_MERGE", "<<EOF", "&&touch PWNED", ">PWNED", "é", "\u{2028}", "\u{feff}", "日本",
-    "a", "Z", "0", "9", "_", ".", ",", ":", "@", "+",
+    "$(touch PWNED)",
+    "`touch PWNED`",
+    "\"; touch PWNED; \"",
+    "'",
+    "'\\''",
+    "\"",
+    "\\",
+    " ",
+    "$",
+    "${HOME}",
+    "$HOME",
+    "$1",
+    "$@",
+    "*",
+    "?",
+    "~",
+    "!",
+    "#",
+    ";",
+    "&",
+    "|",
+    "<",
+    ">",
+    "(",
+    ")",
+    "{",
+    "}",
+    "[",
+    "]",
+    "%",
+    "%a",
+    "%%",
+    "=",
+    "-",
+    "--",
+    "/",
+    "..",
+    "EMRL_SHARD",
+    "EMRL_MERGE",
+    "<<EOF",
+    "&&touch PWNED",
+    ">PWNED",
+    "é",
+    "\u{2028}",
+    "\u{feff}",
+    "日本",
+    "a",
+    "Z",
+    "0",
+    "9",
+    "_",
+    ".",
+    ",",
+    ":",
+    "@",
+    "+",
 ];
 
 /// A hostile string for `slurm`; with `control`, one control character is put in it.
@@ -374,7 +425,9 @@ fn shell_string(rng: &mut Rng, control: bool) -> String {
         }
     }
     if control {
-        let c = ['\n', '\r', '\t', '\0', '\u{1b}', '\u{7f}', '\u{85}', '\u{b}'][rng.gen_range(0..8)];
+        let c = [
+            '\n', '\r', '\t', '\0', '\u{1b}', '\u{7f}', '\u{85}', '\u{b}',
+        ][rng.gen_range(0..8)];
         let at = rng.gen_range(0..=s.len());
         let at = (0..=at).rev().find(|&i| s.is_char_boundary(i)).unwrap_or(0);
         s.insert(at, c);
@@ -397,7 +450,9 @@ impl Fuzz {
         let field = |rng: &mut Rng, k: usize| shell_string(rng, control && k == bad_field);
         let emrl = format!("/{}", field(rng, 0));
         let out = format!("/{}", field(rng, 1));
-        let command: Vec<String> = (0..rng.gen_range(1..4)).map(|i| field(rng, 2 + i)).collect();
+        let command: Vec<String> = (0..rng.gen_range(1..4))
+            .map(|i| field(rng, 2 + i))
+            .collect();
         let partition = rng.gen_bool(0.7).then(|| field(rng, 6));
         let time = rng.gen_bool(0.7).then(|| field(rng, 7));
         let shards = rng.gen_range(1..6);
@@ -432,7 +487,10 @@ impl Fuzz {
             }
             Ok(s) => s,
         };
-        assert!(!has_control, "a control character was written into the script");
+        assert!(
+            !has_control,
+            "a control character was written into the script"
+        );
         self.accepted += 1;
         self.scratch += 1;
         let dir = self.dir.path().join(format!("slurm-{}", self.scratch));
@@ -481,7 +539,10 @@ impl Fuzz {
             "an escape: a file next to the script\n{script}"
         );
         let v = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<String>>();
-        assert_eq!(calls["mkdir"], vec![v(&["-p", "--", &format!("{out}/slurm-logs")])]);
+        assert_eq!(
+            calls["mkdir"],
+            vec![v(&["-p", "--", &format!("{out}/slurm-logs")])]
+        );
         let logs = format!("{}/slurm-logs", out.replace('%', "%%"));
         let mut opts = vec![format!("--cpus-per-task={cpus}")];
         opts.extend(partition.iter().map(|p| format!("--partition={p}")));
@@ -490,7 +551,11 @@ impl Fuzz {
         array.push(format!("--array=0-{}", shards - 1));
         array.extend(opts.iter().cloned());
         array.push(format!("--output={logs}/shard-%a.out"));
-        let mut merge = v(&["--parsable", "--job-name=emrl-merge", "--dependency=afterok:4242"]);
+        let mut merge = v(&[
+            "--parsable",
+            "--job-name=emrl-merge",
+            "--dependency=afterok:4242",
+        ]);
         merge.extend(opts.iter().cloned());
         merge.push(format!("--output={logs}/merge.out"));
         let mut sbatch = calls["sbatch"].clone();
@@ -501,7 +566,14 @@ impl Fuzz {
         let mut shard_run = vec![emrl.clone()];
         shard_run.extend(command.iter().cloned());
         let mut merge_run = shard_run.clone();
-        shard_run.extend(v(&["--shard", &format!("3/{shards}"), "--jobs", "1", "--out", &out]));
+        shard_run.extend(v(&[
+            "--shard",
+            &format!("3/{shards}"),
+            "--jobs",
+            "1",
+            "--out",
+            &out,
+        ]));
         merge_run.extend(v(&["--merge", "--jobs", "1", "--out", &out]));
         let mut jobs = calls["job"].clone();
         jobs.sort();

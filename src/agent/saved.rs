@@ -183,8 +183,8 @@ impl SavedAgent {
     /// only a regular file or a new name is written.
     pub fn save(&self, path: &Path) -> Result<(), SavedError> {
         let file = path.display().to_string();
-        crate::experiment::files::replace(path, (self.to_json() + "\n").as_bytes()).map_err(
-            |e| match e {
+        crate::experiment::files::replace(path, (self.to_json() + "\n").as_bytes()).map_err(|e| {
+            match e {
                 crate::experiment::ExperimentError::NotRegular { kind, .. } => SavedError::Io {
                     file,
                     message: format!(
@@ -201,8 +201,8 @@ impl SavedAgent {
                     file,
                     message: e.to_string(),
                 },
-            },
-        )
+            }
+        })
     }
 
     /// Reads and checks a file.

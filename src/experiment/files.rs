@@ -99,7 +99,10 @@ pub fn check_folder(path: &Path) -> Result<(), ExperimentError> {
     if is_folder(path)? {
         Ok(())
     } else {
-        Err(ExperimentError::io(path, std::io::ErrorKind::NotFound.into()))
+        Err(ExperimentError::io(
+            path,
+            std::io::ErrorKind::NotFound.into(),
+        ))
     }
 }
 
@@ -165,7 +168,11 @@ pub fn replace_with(
 }
 
 /// Renames `tmp` over `path` after a successful write; removes it otherwise.
-fn finish(path: &Path, tmp: &Path, written: Result<(), ExperimentError>) -> Result<(), ExperimentError> {
+fn finish(
+    path: &Path,
+    tmp: &Path,
+    written: Result<(), ExperimentError>,
+) -> Result<(), ExperimentError> {
     if let Err(e) = written {
         let _ = std::fs::remove_file(tmp);
         return Err(e);
@@ -370,7 +377,10 @@ mod tests {
         let p = dir.path().join("a.json");
         std::os::unix::fs::symlink(&victim, &p).unwrap();
         let e = replace(&p, b"new").unwrap_err().to_string();
-        assert!(e.starts_with(&format!("{}: is a symbolic link", p.display())), "{e}");
+        assert!(
+            e.starts_with(&format!("{}: is a symbolic link", p.display())),
+            "{e}"
+        );
         // A link planted at the temporary name is removed, not followed.
         let q = dir.path().join("b.json");
         std::os::unix::fs::symlink(&victim, temp_path(&q)).unwrap();
@@ -390,7 +400,13 @@ mod tests {
         let t = d.join("trials");
         std::os::unix::fs::symlink(dir.path(), &t).unwrap();
         let e = ensure_folder(&t).unwrap_err().to_string();
-        assert!(e.starts_with(&format!("{}: is a symbolic link, not a folder", t.display())), "{e}");
+        assert!(
+            e.starts_with(&format!(
+                "{}: is a symbolic link, not a folder",
+                t.display()
+            )),
+            "{e}"
+        );
         ensure_folder(&d.join("new/deeper")).unwrap();
         assert!(d.join("new/deeper").is_dir());
     }
