@@ -2,16 +2,18 @@
 //! residual ≤ τ after each step), the figures (#25): ≤ 10 µs at k = 400 in 2-D,
 //! ≤ 50 µs at k = 10⁴.
 //!
+//! - `cluster_rmax_mountain_car_learning`: whole learning runs of 15 000 steps (about
+//!   fig4-mountain-car's 150 episodes) from a fresh agent, per step: what a figure pays.
 //! - `cluster_rmax_mountain_car`: the real domain in closed loop (the agent acts, the
 //!   default parameters of fig4-mountain-car), warmed up until it holds 400 clusters;
 //!   each measured iteration is one more step of learning (an episode restarts at its
 //!   end, so `begin_episode` is part of the cost).
 //! - `cluster_rmax_synthetic`: the synthetic 2-D walk of `benches/online_em_step.rs`
 //!   (episodes of a noisy walk to a goal corner, reward −1 per step), replayed open loop
-//!   with the kernel width `b = 1 / (0.9 √k)` and the cap `max_clusters = k`, for
+//!   with the kernel width `b = 0.8 / √k` (fine enough for k centres to fit) and the cap `max_clusters = k`, for
 //!   k = 400 … 10⁴ (`EMRL_BENCH_KS=400,10000` chooses), 4 actions; warmed up to the cap.
 //!
-//! The time is the measuring thread's CPU time (Linux `/proc/thread-self/schedstat`;
+//! The time is the measuring thread's CPU time (`clock_gettime(CLOCK_THREAD_CPUTIME_ID)`;
 //! wall time elsewhere, or with `EMRL_BENCH_WALL=1`), so that other processes on a shared
 //! machine do not inflate it.
 
@@ -28,15 +30,26 @@ use std::time::{Duration, Instant};
 mod synthetic_walk;
 use synthetic_walk::walk_step;
 
-/// CPU time this thread has run (Linux), or `None`.
+/// CPU time this thread has run (`CLOCK_THREAD_CPUTIME_ID`, to the nanosecond: a step
+/// here is a few µs, finer than `/proc/thread-self/schedstat` updates), or `None`.
 fn thread_cpu() -> Option<Duration> {
     if std::env::var_os("EMRL_BENCH_WALL").is_some() {
         return None;
     }
-    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-    Some(Duration::from_nanos(
-        s.split_whitespace().next()?.parse().ok()?,
-    ))
+    #[cfg(unix)]
+    {
+        let mut t = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: `t` is a valid timespec for the call to fill.
+        let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
+        (rc == 0).then(|| Duration::new(t.tv_sec as u64, t.tv_nsec as u32))
+    }
+    #[cfg(not(unix))]
+    {
+        None
+    }
 }
 
 fn cpu_timed(iters: u64, mut f: impl FnMut()) -> Duration {
@@ -77,6 +90,41 @@ impl ClosedLoop {
             }
         }
     }
+}
+
+/// Steps of one learning run in `cluster_rmax_mountain_car_learning`: about the 150
+/// episodes of fig4-mountain-car.
+const LEARNING_STEPS: u64 = 15_000;
+
+/// The whole learning run from a fresh agent, the early episodes (many clusters and
+/// values changing at once) included: each iteration is one run of [`LEARNING_STEPS`]
+/// steps, and the time reported is per step (the run's CPU time / its steps).
+fn bench_mountain_car_learning(c: &mut Criterion) {
+    let mut group = c.benchmark_group("cluster_rmax_mountain_car_learning");
+    group.sample_size(10);
+    let mut k = 0;
+    group.bench_function("step", |b| {
+        b.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            for i in 0..iters {
+                let env = MountainCar::new(&MountainCarParams::default()).unwrap();
+                let agent =
+                    ClusterRmaxAgent::new(&ClusterRmaxParams::default(), env.bounds(), 3, i)
+                        .unwrap();
+                let mut run = ClosedLoop {
+                    env,
+                    agent,
+                    action: None,
+                    episode: 1000 * i,
+                };
+                total += cpu_timed(LEARNING_STEPS, || run.step());
+                k = run.agent.mdp().len();
+            }
+            total / LEARNING_STEPS as u32
+        })
+    });
+    group.finish();
+    println!("cluster_rmax_mountain_car_learning: k = {k} at the end of a run");
 }
 
 fn bench_mountain_car(c: &mut Criterion) {
@@ -144,7 +192,7 @@ fn bench_synthetic(c: &mut Criterion) {
     };
     let bounds = Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0]);
     for &k in &ks {
-        let width = 1.0 / (0.9 * (k as f64).sqrt());
+        let width = 0.8 / (k as f64).sqrt();
         let p = ClusterRmaxParams {
             width,
             act_width: width * 2.0 / 3.0,
@@ -178,5 +226,10 @@ fn bench_synthetic(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench_mountain_car, bench_synthetic);
+criterion_group!(
+    benches,
+    bench_mountain_car_learning,
+    bench_mountain_car,
+    bench_synthetic
+);
 criterion_main!(benches);
