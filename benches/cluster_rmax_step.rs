@@ -22,13 +22,11 @@ use emrl::agent::cluster_rmax::{ClusterRmaxAgent, ClusterRmaxParams};
 use emrl::agent::Agent;
 use emrl::env::mountain_car::{MountainCar, MountainCarParams};
 use emrl::env::{Bounds, Environment};
-use emrl::seed::rng_from_seed;
-use rand::Rng;
 use std::time::{Duration, Instant};
 
 #[path = "common/synthetic_walk.rs"]
 mod synthetic_walk;
-use synthetic_walk::walk_step;
+use synthetic_walk::{synthetic_stream, Entry};
 
 /// CPU time this thread has run (`CLOCK_THREAD_CPUTIME_ID`, to the nanosecond: a step
 /// here is a few µs, finer than `/proc/thread-self/schedstat` updates), or `None`.
@@ -153,28 +151,6 @@ fn bench_mountain_car(c: &mut Criterion) {
     );
 }
 
-/// (observation, reward of the step that led to it, terminated, truncated, start).
-type Entry = (Vec<f64>, f64, bool, bool, bool);
-
-fn synthetic(k: usize, n: usize) -> Vec<Entry> {
-    let w = 1.0 / (k as f64).sqrt();
-    let mut rng = rng_from_seed(k as u64);
-    let mut steps = Vec::with_capacity(n);
-    let limit = (4.0 / w) as usize;
-    while steps.len() < n {
-        let mut s = [rng.gen::<f64>(), rng.gen::<f64>()];
-        steps.push((s.to_vec(), 0.0, false, false, true));
-        for t in 1..=limit {
-            let goal = walk_step(&mut s, w, &mut rng);
-            steps.push((s.to_vec(), -1.0, goal, !goal && t == limit, false));
-            if goal {
-                break;
-            }
-        }
-    }
-    steps
-}
-
 fn replay(stream: &[Entry], pos: &mut usize, agent: &mut ClusterRmaxAgent) {
     let (obs, r, term, trunc, start) = &stream[*pos];
     *pos = (*pos + 1) % stream.len();
@@ -200,7 +176,7 @@ fn bench_synthetic(c: &mut Criterion) {
             ..ClusterRmaxParams::default()
         };
         let mut agent = ClusterRmaxAgent::new(&p, &bounds, 4, 1).unwrap();
-        let stream = synthetic(k, 60 * k + 100_000);
+        let stream = synthetic_stream(k, 60 * k + 100_000);
         let mut pos = 0;
         let mut extra = 0;
         while extra < 2000 {

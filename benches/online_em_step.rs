@@ -43,7 +43,6 @@ use std::time::{Duration, Instant};
 
 #[path = "common/synthetic_walk.rs"]
 mod synthetic_walk;
-use synthetic_walk::walk_step;
 
 /// CPU time this thread has run (Linux), or `None`.
 fn thread_cpu() -> Option<Duration> {
@@ -240,27 +239,11 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-/// The synthetic stream: episodes from a uniformly random start, each step
-/// `0.5 w` towards the goal corner (1, 1) plus noise `0.4 w` per coordinate
-/// (`w = 1/√k`), clamped to the unit square, ending within 0.05 of the goal
-/// (terminal) or after `4/w` steps (truncated).
+/// The synthetic stream ([`synthetic_walk::synthetic_stream`]).
 fn synthetic(k: usize, n: usize) -> Stream {
-    let w = 1.0 / (k as f64).sqrt();
-    let mut rng = rng_from_seed(k as u64);
-    let mut steps = Vec::with_capacity(n);
-    let limit = (4.0 / w) as usize;
-    while steps.len() < n {
-        let mut s = [rng.gen::<f64>(), rng.gen::<f64>()];
-        steps.push((s.to_vec(), 0.0, false, false, true));
-        for t in 1..=limit {
-            let goal = walk_step(&mut s, w, &mut rng);
-            steps.push((s.to_vec(), -1.0, goal, !goal && t == limit, false));
-            if goal {
-                break;
-            }
-        }
+    Stream {
+        steps: synthetic_walk::synthetic_stream(k, n),
     }
-    Stream { steps }
 }
 
 fn synthetic_warmed(stream: &Stream, k: usize, actions: usize) -> (OnlineEmAgent, usize) {

@@ -13,3 +13,31 @@ pub fn walk_step(s: &mut [f64; 2], w: f64, rng: &mut impl Rng) -> bool {
     s[1] = (s[1] + 0.5 * w * dy / norm + 0.4 * w * (2.0 * rng.gen::<f64>() - 1.0)).clamp(0.0, 1.0);
     ((1.0 - s[0]).powi(2) + (1.0 - s[1]).powi(2)).sqrt() < 0.05
 }
+
+/// (observation, reward of the step that led to it, terminated, truncated, start).
+#[allow(dead_code)]
+pub type Entry = (Vec<f64>, f64, bool, bool, bool);
+
+/// The synthetic stream: episodes from a uniformly random start, each step
+/// `0.5 w` towards the goal corner (1, 1) plus noise `0.4 w` per coordinate
+/// (`w = 1/√k`), clamped to the unit square, ending within 0.05 of the goal
+/// (terminal) or after `4/w` steps (truncated); at least `n` entries, seeded by k.
+#[allow(dead_code)]
+pub fn synthetic_stream(k: usize, n: usize) -> Vec<Entry> {
+    let w = 1.0 / (k as f64).sqrt();
+    let mut rng = emrl::seed::rng_from_seed(k as u64);
+    let mut steps = Vec::with_capacity(n);
+    let limit = (4.0 / w) as usize;
+    while steps.len() < n {
+        let mut s = [rng.gen::<f64>(), rng.gen::<f64>()];
+        steps.push((s.to_vec(), 0.0, false, false, true));
+        for t in 1..=limit {
+            let goal = walk_step(&mut s, w, &mut rng);
+            steps.push((s.to_vec(), -1.0, goal, !goal && t == limit, false));
+            if goal {
+                break;
+            }
+        }
+    }
+    steps
+}

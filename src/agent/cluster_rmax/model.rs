@@ -255,12 +255,7 @@ impl ClusterMdp {
         let d = self.d;
         // `observe` has just queried x at the reach: `self.cand` holds its answer.
         let mut cand = std::mem::take(&mut self.cand);
-        let nb = self.cfg.params.neighbours;
-        if cand.len() > nb {
-            cand.select_nth_unstable_by(nb - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            cand.truncate(nb);
-        }
-        cand.sort_unstable_by_key(|&(_, c)| c);
+        keep_nearest(&mut cand, self.cfg.params.neighbours);
         let mut weights = std::mem::take(&mut self.weights);
         let outside = {
             let mu = &self.mu;
@@ -469,12 +464,7 @@ impl ClusterMdp {
         self.spread_done[ca] = true;
         let mut cand = std::mem::take(&mut self.cand);
         self.for_each_within(y, self.cfg.reach2.sqrt(), &mut cand);
-        let nb = self.cfg.params.neighbours;
-        if cand.len() > nb {
-            cand.select_nth_unstable_by(nb - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            cand.truncate(nb);
-        }
-        cand.sort_unstable_by_key(|&(_, c)| c);
+        keep_nearest(&mut cand, self.cfg.params.neighbours);
         let mut weights = std::mem::take(&mut self.weights);
         let mu = &self.mu;
         least_spread_weights_of(
@@ -707,6 +697,16 @@ impl ClusterMdp {
         let m = self.cfg.params.known;
         self.density.iter().filter(|&&n| n >= m).count() as f64 / self.density.len() as f64
     }
+}
+
+/// Keeps the `n` nearest of the candidates `(‖x − μ_c‖², c)` (ties to the lower index),
+/// in increasing order of c.
+fn keep_nearest(cand: &mut Vec<(f64, u32)>, n: usize) {
+    if cand.len() > n {
+        cand.select_nth_unstable_by(n - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        cand.truncate(n);
+    }
+    cand.sort_unstable_by_key(|&(_, c)| c);
 }
 
 /// The acting rule of [`ClusterMdp::q_at`] over plain data (`mu`: `k × d` centres,
