@@ -44,7 +44,8 @@ fn robot_experiments_run_500_episodes_and_record_policies() {
 }
 
 #[test]
-fn every_control_figure_runs_sarsa_lambda_last_and_mountain_car_tiles_end_at_the_goal() {
+fn every_control_figure_runs_sarsa_lambda_then_cluster_rmax_and_mountain_car_tiles_end_at_the_goal()
+{
     for id in [
         "fig3-control-13",
         "fig3-control-98",
@@ -57,8 +58,21 @@ fn every_control_figure_runs_sarsa_lambda_last_and_mountain_car_tiles_end_at_the
         "validate-sarsa-mountain-car",
     ] {
         let s = shipped_spec(id).unwrap();
-        let m = s.methods.last().unwrap();
-        assert_eq!(m.method, "sarsa-lambda", "{id}");
+        // Methods are appended, never inserted: the rows before keep their trial seeds
+        // (Sarsa(λ) after the paper's methods, then the planner of issue #25).
+        let at = s
+            .methods
+            .iter()
+            .position(|m| m.method == "sarsa-lambda")
+            .unwrap_or_else(|| panic!("{id}: no sarsa-lambda"));
+        let after: Vec<&str> = s.methods[at + 1..].iter().map(|m| m.label()).collect();
+        let expected: &[&str] = if id.starts_with("validate") {
+            &[]
+        } else {
+            &["cluster-rmax"]
+        };
+        assert_eq!(after, expected, "{id}");
+        let m = &s.methods[at];
         let p: emrl::agent::SarsaLambdaParams =
             toml::Value::Table(m.params.clone()).try_into().unwrap();
         assert_eq!((p.alpha, p.lambda, p.gamma), (0.5, 0.9, 1.0), "{id}");
