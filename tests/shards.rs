@@ -421,8 +421,13 @@ fn a_killed_shard_resumes_where_it_stopped() {
     args.push(out.to_str().unwrap());
     args.extend(scale);
     let err = ok(&emrl(&args));
+    // Every method of the file, 3 trials each.
+    let units = 3 * emrl::experiment::spec::shipped_spec("fig3-control-98")
+        .unwrap()
+        .methods
+        .len();
     let counts = err
-        .split("18 trials (")
+        .split(&format!("{units} trials ("))
         .nth(1)
         .and_then(|r| r.split_once(" resumed)"))
         .map(|(c, _)| c.to_string())
@@ -430,9 +435,9 @@ fn a_killed_shard_resumes_where_it_stopped() {
     let (ran, resumed) = counts.split_once(" run, ").unwrap();
     let (ran, resumed): (usize, usize) = (ran.parse().unwrap(), resumed.parse().unwrap());
     eprintln!("killed: {killed}, {done} trials recorded before; then {ran} run, {resumed} resumed");
-    assert_eq!(ran + resumed, 18, "{err}");
+    assert_eq!(ran + resumed, units, "{err}");
     assert!(resumed >= done, "{err}");
-    if killed && done < 18 {
+    if killed && done < units {
         assert!(ran >= 1, "{err}");
     }
     let mut args = vec!["reproduce", "fig3-control-98", "--merge", "--out"];
