@@ -56,7 +56,9 @@ pub struct ClusterRmaxParams {
     #[serde(default = "default_plan_every")]
     pub plan_every: usize,
     /// A successor is spread again when its point moved by more than this in any
-    /// coordinate (default 5e-4), or when a cluster was created within reach of it.
+    /// coordinate (default 0.002, a thirtieth of the default width; 5e-4 learned the same
+    /// on the tuning seeds at 1.2–1.4× the time), or when a cluster was created within
+    /// reach of it.
     #[serde(default = "default_respread")]
     pub respread: f64,
     /// No cluster is created beyond this many (default 100 000).
@@ -98,7 +100,7 @@ fn default_create_outside() -> f64 {
     0.25
 }
 fn default_respread() -> f64 {
-    5e-4
+    0.002
 }
 fn default_max_clusters() -> usize {
     100_000
