@@ -9,7 +9,7 @@ from the geometry below, so the shipped maps are reproducible:
 Pixel values follow the ROS convention: 0 = occupied (black), 254 = free,
 205 = unknown (counts as an obstacle in emrl). Resolution 0.1 m, origin (0, 0).
 Every corridor and gap is at least 2 m wide, so the target is reachable from
-every free start with 1 m moves (tests/robot_nav.rs checks this).
+every free start with 1 m moves (tests/it/robot_nav.rs checks this).
 
 S1 — a stadium (rounded rectangle) with rectangular blocks, after the paper's Fig. 2(b).
 S2 — walls and corridors that force a detour, after the paper's Fig. 2(c).

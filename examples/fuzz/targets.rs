@@ -1,5 +1,5 @@
 //! Fuzz targets and their input generators (shared by `examples/fuzz` and the
-//! small-case test `tests/fuzz_small.rs`).
+//! small-case test `tests/it/fuzz_small.rs`).
 //!
 //! Each target draws one input from a seeded ChaCha8 stream and runs it through
 //! the library; it must never panic. A built domain must also never produce a

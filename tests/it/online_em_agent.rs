@@ -14,8 +14,8 @@ use emrl::env::Environment;
 use emrl::seed::rng_from_seed;
 use rand::Rng;
 
-mod common;
-use common::rel_diff;
+
+use crate::common::rel_diff;
 
 /// Runs `steps` steps (whole episodes until then), calling `check` after every step.
 fn run<E: Environment>(

@@ -4,7 +4,7 @@
 //! gives a non-finite observation or reward. The long runs (≥ 1,000,000 inputs
 //! per target) are `cargo run --release --example fuzz -- all 1000000`.
 
-#[path = "../examples/fuzz/targets.rs"]
+#[path = "../../examples/fuzz/targets.rs"]
 mod targets;
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
