@@ -148,3 +148,122 @@ fn fuzz_found_sizes_and_messages_are_refused_in_one_line() {
         "the key is not on the error's line: {err}"
     );
 }
+
+/// Runs the binary with `args`; returns (success, stderr) and fails on a panic or an abort.
+fn emrl(args: &[&str]) -> (bool, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_emrl"))
+        .args(args)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(!err.contains("memory allocation"), "{err}");
+    assert!(
+        o.status.success() || o.status.code() == Some(2),
+        "killed or aborted ({:?}): {err}",
+        o.status
+    );
+    (o.status.success(), err)
+}
+
+/// Issue 26, item 4: `train` and `evaluate --episodes` beyond the experiment files'
+/// limit were a capacity-overflow panic, a 34 GB allocation abort and unbounded growth.
+#[test]
+fn train_and_evaluate_episodes_beyond_the_limit_are_named_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let save = dir.path().join("agent.json");
+    for n in ["18446744073709551615", "4294967296", "10000001"] {
+        let (ok, err) = emrl(&[
+            "train",
+            "--env",
+            "boyan-chain",
+            "--method",
+            "lstd",
+            "--policy",
+            "uniform-random",
+            "--episodes",
+            n,
+            "--save",
+            save.to_str().unwrap(),
+        ]);
+        assert!(!ok, "accepted: {err}");
+        assert!(
+            err.contains(&format!("--episodes: found {n}, allowed 1..=10000000")),
+            "{err}"
+        );
+        assert!(!save.exists());
+        let (ok, err) = emrl(&["evaluate", "--agent", "no-such.json", "--episodes", n]);
+        assert!(!ok, "accepted: {err}");
+        assert!(
+            err.contains(&format!("--episodes: found {n}, allowed 1..=10000000")),
+            "{err}"
+        );
+    }
+}
+
+/// Issue 26, item 4: `emrl slurm` wrote a script for `--trials 18446744073709551615`;
+/// it checks the limits of the runs it schedules, and `--cpus`.
+#[test]
+fn slurm_checks_the_limits_of_the_runs_it_schedules() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("e.toml");
+    std::fs::write(&file, CHAIN).unwrap();
+    let script = dir.path().join("s.sh");
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["--trials", "18446744073709551615"],
+            "`--trials`: found 18446744073709551615, allowed 1..=100000",
+        ),
+        (
+            &["--episodes", "4294967296"],
+            "`--episodes`: found 4294967296, allowed 1..=10000000",
+        ),
+        (
+            &["--trials", "10000", "--episodes", "10000"],
+            "`--trials x --episodes`",
+        ),
+        (&["--cpus", "100000"], "--cpus: found 100000, allowed 1..=256"),
+    ];
+    for target in [file.to_str().unwrap(), "fig3-eval-13", "all"] {
+        for (extra, want) in cases {
+            let mut args = vec![
+                "slurm",
+                target,
+                "--shards",
+                "2",
+                "--write",
+                script.to_str().unwrap(),
+            ];
+            args.extend_from_slice(extra);
+            let (ok, err) = emrl(&args);
+            assert!(!ok, "{target} {extra:?}: accepted: {err}");
+            assert!(err.contains(want), "{target} {extra:?}: missing {want:?} in: {err}");
+            assert!(!script.exists(), "{target} {extra:?}: a script was written");
+        }
+    }
+    // `reproduce all` refuses before it runs (or reports) any experiment.
+    let out = dir.path().join("out");
+    let (ok, err) = emrl(&[
+        "reproduce",
+        "all",
+        "--trials",
+        "18446744073709551615",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!ok && err.contains("`--trials`: found 18446744073709551615"), "{err}");
+    assert!(!out.exists(), "reproduce all wrote results");
+    // Within the limits, the script is written.
+    let (ok, err) = emrl(&[
+        "slurm",
+        file.to_str().unwrap(),
+        "--shards",
+        "2",
+        "--trials",
+        "3",
+        "--write",
+        script.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(script.exists());
+}

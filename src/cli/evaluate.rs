@@ -4,7 +4,7 @@
 //! JSON line, or a short table with `--table`). An episode reaches the goal when
 //! its last step says so (`Outcome::success`: a robot-nav crash terminates without it).
 
-use anyhow::{bail, Result};
+use anyhow::Result;
 use emrl::agent::run_episode;
 use emrl::agent::saved::SavedAgent;
 use emrl::env::TimeLimit;
@@ -29,9 +29,7 @@ pub struct EvaluateArgs {
 }
 
 pub fn run(args: EvaluateArgs) -> Result<()> {
-    if args.episodes == 0 {
-        bail!("--episodes: found 0, expected at least 1");
-    }
+    super::train::check_episodes(args.episodes)?;
     let saved = SavedAgent::load(&args.agent)?;
     let env_seed = derive_seed(args.seed, &["evaluate".into(), "env".into()]);
     let mut env = TimeLimit::or_cap(saved.build_env(env_seed)?, super::STEP_CAP);

@@ -31,6 +31,8 @@ pub struct ScaleArgs {
 }
 
 impl ScaleArgs {
+    /// `--trials` and `--episodes` are at least 1 (the limits are checked with each
+    /// experiment's file: [`ExperimentSpec::checked_scale`]).
     fn check(&self) -> Result<()> {
         if self.trials == Some(0) || self.episodes == Some(0) {
             anyhow::bail!("--trials and --episodes must be >= 1");
@@ -269,6 +271,16 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
         )?;
         return Ok(());
     }
+    // Every experiment's scale within the limits before any runs (not one failure each).
+    for id in emrl::experiment::spec::all_ids() {
+        let spec = emrl::experiment::spec::shipped_spec(id)?;
+        spec.checked_scale(
+            &format!("experiments/{id}.toml"),
+            opts.quick,
+            opts.trials,
+            opts.episodes,
+        )?;
+    }
     let all = emrl::experiment::reproduce_all(
         &opts,
         merge,
@@ -441,10 +453,21 @@ pub fn slurm(args: SlurmArgs) -> Result<()> {
             shard::MAX_SHARDS
         );
     }
-    if args.cpus == 0 {
-        anyhow::bail!("--cpus: found 0, allowed an integer >= 1");
+    let max_cpus = emrl::experiment::runner::MAX_THREADS;
+    if args.cpus == 0 || args.cpus > max_cpus {
+        anyhow::bail!(
+            "--cpus: found {}, allowed 1..={max_cpus} (a shard runs at most {max_cpus} worker threads)",
+            args.cpus
+        );
     }
     args.scale.check()?;
+    // The runs the script schedules, checked against the same limits as those runs are
+    // (the records of methods x trials x episodes too), so that no job fails on them.
+    let check_scale = |spec: &ExperimentSpec, file: &str| -> Result<()> {
+        let s = &args.scale;
+        spec.checked_scale(file, s.quick, s.trials, s.episodes)?;
+        Ok(())
+    };
     let cwd = std::env::current_dir().context("the current directory")?;
     let absolute = |p: &Path| {
         if p.is_absolute() {
@@ -455,9 +478,18 @@ pub fn slurm(args: SlurmArgs) -> Result<()> {
     };
     let mut command = Vec::new();
     if args.target == "all" || !args.target.ends_with(".toml") {
-        if args.target != "all" {
+        let ids: Vec<String> = if args.target == "all" {
+            emrl::experiment::spec::all_ids()
+                .into_iter()
+                .map(String::from)
+                .collect()
+        } else {
+            vec![args.target.clone()]
+        };
+        for id in ids {
             // An unknown id fails here, with a suggestion, not on the cluster.
-            emrl::experiment::spec::shipped_spec(&args.target)?;
+            let spec = emrl::experiment::spec::shipped_spec(&id)?;
+            check_scale(&spec, &format!("experiments/{id}.toml"))?;
         }
         command.extend(["reproduce".to_string(), args.target.clone()]);
     } else {
@@ -465,7 +497,8 @@ pub fn slurm(args: SlurmArgs) -> Result<()> {
         let bytes = emrl::experiment::files::read_capped(&file, MAX_EXPERIMENT_BYTES)?;
         let text = String::from_utf8(bytes)
             .with_context(|| format!("{}: not UTF-8 text", file.display()))?;
-        ExperimentSpec::parse(&file.display().to_string(), &text)?;
+        let spec = ExperimentSpec::parse(&file.display().to_string(), &text)?;
+        check_scale(&spec, &file.display().to_string())?;
         command.extend(["run".to_string(), file.display().to_string()]);
     }
     if let Some(t) = args.scale.trials {

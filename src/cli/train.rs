@@ -71,9 +71,7 @@ pub fn nested_table(items: &[String], option: &str) -> Result<toml::Table> {
 }
 
 pub fn run(args: TrainArgs) -> Result<()> {
-    if args.episodes == 0 {
-        bail!("--episodes: found 0, expected at least 1");
-    }
+    check_episodes(args.episodes)?;
     // Fail before training, not after, when the file cannot be written there.
     check_writable(&args.save)?;
     let domain_table = nested_table(&args.set, "--set")?;
@@ -102,12 +100,16 @@ pub fn run(args: TrainArgs) -> Result<()> {
         );
     }
     let mut env = TimeLimit::or_cap(env, super::STEP_CAP);
-    let mut returns = Vec::with_capacity(args.episodes);
+    // Only the last 10 returns are reported: memory does not grow with --episodes.
+    let mut tail = std::collections::VecDeque::with_capacity(10);
     for ep in 0..args.episodes {
         let seed = (ep == 0).then_some(env_seed);
         let r = run_episode(agent.as_mut(), &mut env, seed)
             .map_err(|e| anyhow::anyhow!("training episode {ep}: {e}"))?;
-        returns.push(r.ret);
+        if tail.len() == 10 {
+            tail.pop_front();
+        }
+        tail.push_back(r.ret);
     }
     let d = agent.diagnostics();
     // online-em's table is saved resolved (preset and defaults written out), so a
@@ -133,7 +135,6 @@ pub fn run(args: TrainArgs) -> Result<()> {
     saved
         .save(&args.save)
         .with_context(|| format!("saving the agent to {}", args.save.display()))?;
-    let tail = &returns[returns.len().saturating_sub(10)..];
     let line = serde_json::json!({
         "saved": args.save.display().to_string(),
         "method": args.method,
@@ -145,6 +146,16 @@ pub fn run(args: TrainArgs) -> Result<()> {
         "mean_return_last_10": tail.iter().sum::<f64>() / tail.len() as f64,
     });
     println!("{line}");
+    Ok(())
+}
+
+/// `--episodes` of `train` and `evaluate`: 1 to
+/// [`MAX_EPISODES`](emrl::experiment::spec::MAX_EPISODES), as in experiment files.
+pub fn check_episodes(episodes: usize) -> Result<()> {
+    let max = emrl::experiment::spec::MAX_EPISODES;
+    if episodes == 0 || episodes > max {
+        bail!("--episodes: found {episodes}, allowed 1..={max}");
+    }
     Ok(())
 }
 
