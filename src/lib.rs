@@ -53,6 +53,7 @@ pub mod cluster;
 pub mod env;
 pub mod experiment;
 pub mod features;
+pub mod input;
 pub mod params;
 #[cfg(feature = "cli")]
 pub mod plot;

@@ -977,3 +977,77 @@ fn a_huge_jobs_value_starts_no_more_threads_than_trials() {
         assert!(out.join("sec-chain/episodes.csv").is_file());
     }
 }
+
+/// Runs emrl in `cwd`, which must fail within 20 s (killed and failed after that, as
+/// when it blocks opening a FIFO); returns its stderr.
+fn fails_within_20s(cwd: &Path, args: &[&str]) -> String {
+    use std::io::Read;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_emrl"))
+        .current_dir(cwd)
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = child.stderr.take().unwrap();
+    let s = wait_at_most(child, 20, &format!("emrl {args:?}"));
+    let mut err = String::new();
+    stderr.read_to_string(&mut err).unwrap();
+    assert_eq!(s.code(), Some(2), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    err
+}
+
+/// #26 item 5: a FIFO as the experiment file, map YAML, map image or `--agent` blocked
+/// forever (opening it waits for a writer); each is refused by name before it is opened.
+#[test]
+fn fifos_given_as_input_files_are_refused_before_opening() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let fifo = d.join("pipe");
+    mkfifo(&fifo);
+    let f = fifo.to_str().unwrap();
+    let refused = |args: &[&str], path: &str| {
+        let err = fails_within_20s(d, args);
+        assert!(
+            err.contains(path) && err.contains("is a FIFO (named pipe), not a regular file"),
+            "{args:?}: {err}"
+        );
+    };
+    // The experiment file, run and scheduled.
+    refused(&["run", f], f);
+    let toml = d.join("pipe.toml");
+    mkfifo(&toml);
+    let t = toml.to_str().unwrap();
+    refused(&["slurm", t, "--shards", "2"], t);
+    // The map YAML, from --set and from an experiment file.
+    let map_set = format!("map={f}");
+    refused(
+        &["rollout", "--env", "robot-nav", "--set", &map_set, "--actions", "0"],
+        f,
+    );
+    let robot = format!(
+        "id = \"sec-robot\"\ntitle = \"t\"\ntrials = 2\nepisodes = 2\nseed = 1\n\
+         [measure]\nkind = \"return\"\nwindow = 2\n\
+         [domain]\nenv = \"robot-nav\"\nmap = \"{f}\"\n[[methods]]\nmethod = \"random\"\n"
+    );
+    std::fs::write(d.join("robot.toml"), robot).unwrap();
+    refused(&["run", "robot.toml", "--out", "out"], f);
+    // The map's image.
+    std::fs::write(
+        d.join("m.yaml"),
+        format!(
+            "image: {f}\nresolution: 0.1\norigin: [0.0, 0.0, 0.0]\nnegate: 0\n\
+             occupied_thresh: 0.65\nfree_thresh: 0.196\n"
+        ),
+    )
+    .unwrap();
+    refused(
+        &["rollout", "--env", "robot-nav", "--set", "map=m.yaml", "--actions", "0"],
+        f,
+    );
+    // A saved agent.
+    refused(&["evaluate", "--agent", f, "--episodes", "1"], f);
+    refused(&["policy-map", "--agent", f, "--out", "p.png"], f);
+    assert!(!d.join("out").join("sec-robot").exists());
+}

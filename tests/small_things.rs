@@ -63,14 +63,17 @@ fn devices_are_not_read_without_end() {
     let dir = tempfile::tempdir().unwrap();
     let o = emrl(dir.path(), &["run", "/dev/zero"]);
     let err = stderr(&o);
-    assert!(!o.status.success() && err.contains("larger than"), "{err}");
+    assert!(
+        !o.status.success() && err.contains("/dev/zero: is a device, not a regular file"),
+        "{err}"
+    );
     let o = emrl(
         dir.path(),
         &["evaluate", "--agent", "/dev/zero", "--episodes", "1"],
     );
     let err = stderr(&o);
     assert!(
-        !o.status.success() && err.contains("bytes allowed"),
+        !o.status.success() && err.contains("is a device, not a regular file"),
         "{err}"
     );
 }

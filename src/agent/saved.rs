@@ -598,17 +598,9 @@ const OPTIONAL: &[&str] = &["policy"];
 /// The largest saved-agent file read (bytes): a device such as `/dev/zero` is refused.
 pub const MAX_SAVED_BYTES: u64 = 256 << 20;
 
-/// Reads a UTF-8 text file of at most `max` bytes.
+/// Reads a UTF-8 text file of at most `max` bytes ([`crate::input::read_regular`]).
 fn read_capped(path: &Path, max: u64) -> Result<String, String> {
-    use std::io::Read;
-    let f = std::fs::File::open(path).map_err(|e| e.to_string())?;
-    let mut bytes = Vec::new();
-    f.take(max + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| e.to_string())?;
-    if bytes.len() as u64 > max {
-        return Err(format!("more than the {max} bytes allowed"));
-    }
+    let bytes = crate::input::read_regular(path, max).map_err(|e| e.to_string())?;
     String::from_utf8(bytes).map_err(|e| format!("not UTF-8 text: {e}"))
 }
 

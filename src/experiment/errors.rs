@@ -47,6 +47,12 @@ pub enum ExperimentError {
         missing: Vec<(String, Vec<usize>)>,
         why: String,
     },
+    /// A file emrl would read is a FIFO, a socket, a device or a folder.
+    #[error(
+        "{path}: is {kind}, not a regular file; emrl reads only regular files (a FIFO would \
+         block, a device may never end)"
+    )]
+    NotRegularInput { path: String, kind: String },
     /// A file too large to be one emrl wrote.
     #[error("{path}: larger than {limit} bytes, the limit for this kind of file")]
     TooLarge { path: String, limit: u64 },
@@ -177,6 +183,21 @@ impl ExperimentError {
         ExperimentError::Io {
             path: path.display().to_string(),
             cause,
+        }
+    }
+    /// A file that could not be read by [`crate::input::read_regular`].
+    pub(crate) fn read(path: &std::path::Path, e: crate::input::ReadError) -> Self {
+        use crate::input::ReadError;
+        match e {
+            ReadError::NotRegular { kind } => ExperimentError::NotRegularInput {
+                path: path.display().to_string(),
+                kind: kind.to_string(),
+            },
+            ReadError::TooLarge { limit } => ExperimentError::TooLarge {
+                path: path.display().to_string(),
+                limit,
+            },
+            ReadError::Io(cause) => ExperimentError::io(path, cause),
         }
     }
     pub(crate) fn csv(path: &std::path::Path, cause: csv::Error) -> Self {

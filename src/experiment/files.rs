@@ -42,29 +42,7 @@ pub fn special_kind(path: &Path) -> Option<&'static str> {
 }
 
 fn kind_of(t: &std::fs::FileType) -> Option<&'static str> {
-    if t.is_file() {
-        return None;
-    }
-    if t.is_symlink() {
-        return Some("a symbolic link");
-    }
-    if t.is_dir() {
-        return Some("a folder");
-    }
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::FileTypeExt;
-        if t.is_fifo() {
-            return Some("a FIFO (named pipe)");
-        }
-        if t.is_socket() {
-            return Some("a socket");
-        }
-        if t.is_char_device() || t.is_block_device() {
-            return Some("a device");
-        }
-    }
-    Some("not a regular file")
+    crate::input::kind_of(t)
 }
 
 /// Refuses a destination that is not a regular file or a new name
@@ -217,22 +195,11 @@ pub fn digest(bytes: &[u8]) -> String {
     d.iter().map(|b| format!("{b:02x}")).collect()
 }
 
-/// Reads a file of at most `limit` bytes (a larger one, or a device such as
-/// `/dev/zero`, is refused rather than read without end).
+/// Reads a regular file of at most `limit` bytes ([`crate::input::read_regular`]: a
+/// FIFO, a device such as `/dev/zero` or a folder is refused before it is opened, a
+/// larger file before it is read).
 pub fn read_capped(path: &Path, limit: u64) -> Result<Vec<u8>, ExperimentError> {
-    use std::io::Read;
-    let f = std::fs::File::open(path).map_err(|e| ExperimentError::io(path, e))?;
-    let mut buf = Vec::new();
-    f.take(limit + 1)
-        .read_to_end(&mut buf)
-        .map_err(|e| ExperimentError::io(path, e))?;
-    if buf.len() as u64 > limit {
-        return Err(ExperimentError::TooLarge {
-            path: path.display().to_string(),
-            limit,
-        });
-    }
-    Ok(buf)
+    crate::input::read_regular(path, limit).map_err(|e| ExperimentError::read(path, e))
 }
 
 /// The name of the lock file in an experiment folder.

@@ -30,7 +30,7 @@ pub(super) fn policy_bytes(
 /// Reads a policy grid written by [`write_policy`]; refuses an empty grid and
 /// non-finite coordinates.
 pub fn read_policy(path: &Path) -> Result<Vec<PolicyPoint>, ExperimentError> {
-    let bytes = std::fs::read(path).map_err(|e| ExperimentError::io(path, e))?;
+    let bytes = crate::input::read(path).map_err(|e| ExperimentError::io(path, e))?;
     parse_policy(&bytes).map_err(|why| ExperimentError::damaged(path, why))
 }
 
@@ -93,7 +93,7 @@ pub fn write_map(path: &Path, map: &MapRaster) -> Result<(), ExperimentError> {
 
 /// Reads a map written by [`write_map`].
 pub fn read_map(path: &Path) -> Result<MapRaster, ExperimentError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ExperimentError::io(path, e))?;
+    let text = crate::input::read_to_string(path).map_err(|e| ExperimentError::io(path, e))?;
     let bad = || ExperimentError::damaged(path, "not a map file written by emrl");
     let mut lines = text.lines().skip(1);
     let head: Vec<&str> = lines.next().ok_or_else(bad)?.split(',').collect();

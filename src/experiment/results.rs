@@ -65,7 +65,8 @@ pub fn records_bytes(path: &Path, records: &[EpisodeRecord]) -> Result<Vec<u8>, 
 
 /// Reads records written by [`write_records`].
 pub fn read_records(path: &Path) -> Result<Vec<EpisodeRecord>, ExperimentError> {
-    let mut r = csv::Reader::from_path(path).map_err(|e| csv_err(path, e))?;
+    let file = crate::input::open_regular(path).map_err(|e| ExperimentError::read(path, e))?;
+    let mut r = csv::Reader::from_reader(file);
     r.deserialize()
         .collect::<Result<Vec<EpisodeRecord>, _>>()
         .map_err(|e| csv_err(path, e))
@@ -490,7 +491,7 @@ impl Summary {
         super::files::replace(path, (text + "\n").as_bytes())
     }
     pub fn read(path: &Path) -> Result<Self, ExperimentError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ExperimentError::io(path, e))?;
+        let text = crate::input::read_to_string(path).map_err(|e| ExperimentError::io(path, e))?;
         serde_json::from_str(&text).map_err(|e| ExperimentError::json(path, e))
     }
 }

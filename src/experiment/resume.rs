@@ -117,7 +117,7 @@ pub(super) fn check_fingerprint(dir: &Path, fp: &RunFingerprint) -> Result<(), E
     if old_record.is_file() {
         return Err(older(&old_record));
     }
-    match std::fs::read_to_string(&path) {
+    match crate::input::read_to_string(&path) {
         Ok(text) => {
             let old: RunFingerprint = serde_json::from_str(&text).map_err(|e| {
                 ExperimentError::damaged(
@@ -182,7 +182,7 @@ pub(super) fn read_manifest(path: &Path, id: &str, run: &str) -> Result<Manifest
         run: run.to_string(),
         trials: BTreeMap::new(),
     };
-    match std::fs::read(path) {
+    match crate::input::read(path) {
         Ok(bytes) => Ok(match serde_json::from_slice::<Manifest>(&bytes) {
             Ok(m) if m.run == run => m,
             Ok(_) => {
@@ -288,7 +288,7 @@ pub(super) fn earlier_trial(
     expected: &Expected,
     recorded: Option<&TrialDigest>,
 ) -> Earlier {
-    let bytes = match std::fs::read(records_path) {
+    let bytes = match crate::input::read(records_path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Earlier::Missing,
         Err(e) => return Earlier::Damaged(format!("{}: {e}", records_path.display())),
@@ -321,7 +321,7 @@ pub(super) fn earlier_trial(
     let grid = match policy {
         None => None,
         Some((path, g)) => {
-            let bytes = match std::fs::read(path) {
+            let bytes = match crate::input::read(path) {
                 Ok(b) => b,
                 Err(e) => return damaged(path, e.to_string()),
             };
@@ -369,7 +369,7 @@ pub struct ShardPlan {
 /// The shard plan of an experiment folder (`<dir>/shards.json`), if shards wrote into it.
 pub fn read_shard_plan(dir: &Path) -> Result<Option<ShardPlan>, ExperimentError> {
     let path = dir.join(SHARD_PLAN_FILE);
-    match std::fs::read_to_string(&path) {
+    match crate::input::read_to_string(&path) {
         Ok(text) => serde_json::from_str(&text).map(Some).map_err(|e| {
             ExperimentError::damaged(&path, format!("not a shard plan written by emrl ({e})"))
         }),
@@ -390,7 +390,7 @@ pub(super) fn check_plan(
     sharded: bool,
 ) -> Result<(), ExperimentError> {
     let path = dir.join(SHARD_PLAN_FILE);
-    match std::fs::read_to_string(&path) {
+    match crate::input::read_to_string(&path) {
         Ok(text) => {
             let old: ShardPlan = serde_json::from_str(&text).map_err(|e| {
                 ExperimentError::damaged(

@@ -470,26 +470,11 @@ pub fn resolve_map(name_or_path: &str, base: Option<&Path>) -> Result<Map, MapEr
     }
 }
 
-/// Reads a whole file of at most `max` bytes (a device such as `/dev/zero`, a
-/// folder or a huge file is refused rather than read without end).
+/// Reads a whole file of at most `max` bytes ([`crate::input::read_regular`]: a FIFO,
+/// a device such as `/dev/zero` or a folder is refused before it is opened, a huge file
+/// before it is read).
 fn read_capped(path: &Path, max: u64) -> Result<Vec<u8>, String> {
-    use std::io::Read;
-    let f = std::fs::File::open(path).map_err(|e| e.to_string())?;
-    let meta = f.metadata().map_err(|e| e.to_string())?;
-    if !meta.is_file() {
-        return Err("not a regular file".into());
-    }
-    if meta.len() > max {
-        return Err(format!("{} bytes, more than the {max} allowed", meta.len()));
-    }
-    let mut bytes = Vec::with_capacity(meta.len() as usize);
-    f.take(max + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| e.to_string())?;
-    if bytes.len() as u64 > max {
-        return Err(format!("more than the {max} bytes allowed"));
-    }
-    Ok(bytes)
+    crate::input::read_regular(path, max).map_err(|e| e.to_string())
 }
 
 /// A decoded map image: RGBA on the 16-bit scale, row by row from the top.
