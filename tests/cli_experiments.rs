@@ -120,3 +120,53 @@ fn errors_name_the_file_and_the_field() {
     let err = String::from_utf8_lossy(&emrl(&["reproduce", "fig4-pudle"]).stderr).to_string();
     assert!(err.contains("did you mean 'fig4-puddle'"), "{err}");
 }
+
+/// #26 item 7: one trial gives no confidence interval, so no verdict: `reproduce
+/// fig3-control-13 --trials 1` printed "claim holds" and summary.json said "holds" while
+/// REPORT.md said "n/a (one trial)". Now it is "not resolved" on stderr, in summary.json
+/// and in REPORT.md.
+#[test]
+fn a_check_on_one_trial_is_not_resolved_everywhere() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let o = out.to_str().unwrap();
+    // A user file whose check holds clearly with 3 trials; and a shipped one, for REPORT.md.
+    let file = dir.path().join("my.toml");
+    std::fs::write(&file, USER_FILE).unwrap();
+    let runs: [&[&str]; 2] = [
+        &["run", file.to_str().unwrap(), "--trials", "1", "--out", o],
+        &["reproduce", "fig3-eval-13", "--trials", "1", "--episodes", "5", "--out", o],
+    ];
+    for args in runs {
+        let r = emrl(args);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(r.status.success(), "{err}");
+        assert!(err.contains("; claim not resolved"), "{err}");
+    }
+    for id in ["my-chain", "fig3-eval-13"] {
+        let s: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join(id).join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        let c = &s["check"];
+        assert_eq!(c["verdict"], "not-resolved", "{id}: {c}");
+        assert_eq!(c["other"][1], "not-resolved", "{id}: {c}");
+        assert!(
+            c["explanation"].as_str().unwrap().contains("fewer than 2 trials"),
+            "{id}: {c}"
+        );
+    }
+    let r = emrl(&["report", "--out", o]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let report = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
+    let row = report
+        .lines()
+        .find(|l| l.starts_with("| [fig3-eval-13]"))
+        .unwrap();
+    assert!(
+        row.contains("| not resolved (mean over episodes) (final: not resolved) |"),
+        "{row}"
+    );
+    let section = report.split("## fig3-eval-13").nth(1).unwrap();
+    assert!(section.contains("— **not resolved** in this run"), "{section}");
+}

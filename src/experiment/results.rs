@@ -417,10 +417,15 @@ fn check_on(
     let b = methods.get(&check.than)?;
     let ((ma, ca), (mb, cb)) = (a.on(check.on), b.on(check.on));
     let hib = measure.higher_is_better();
+    // Without a CI on both sides (fewer than 2 trials, or fewer than 2 finite values)
+    // nothing is resolved: a zero-width interval would "hold" on one trial (#26).
+    let no_ci = ca.is_none() || cb.is_none();
     let (ca, cb) = (ca.unwrap_or([ma, ma]), cb.unwrap_or([mb, mb]));
     let a_better_sep = if hib { ca[0] > cb[1] } else { ca[1] < cb[0] };
     let b_better_sep = if hib { cb[0] > ca[1] } else { cb[1] < ca[0] };
-    let verdict = if a_better_sep {
+    let verdict = if no_ci {
+        Verdict::NotResolved
+    } else if a_better_sep {
         Verdict::Holds
     } else if b_better_sep {
         Verdict::DoesNotHold
@@ -444,6 +449,7 @@ fn check_on(
         cb[0],
         cb[1],
         match verdict {
+            _ if no_ci => "fewer than 2 trials give no CI: not resolved",
             Verdict::Holds => "CIs do not overlap, in the claimed direction",
             Verdict::NotResolved => "CIs overlap",
             Verdict::DoesNotHold => "CIs do not overlap, against the claim",
