@@ -135,6 +135,22 @@ pub fn one_line(e: &impl std::fmt::Display) -> String {
         .join(" ")
 }
 
+/// Deserializes a fixed-size array (`#[serde(deserialize_with = "exact_array")]`),
+/// refusing a list of any other length: read from a file's text (`toml::from_str`),
+/// serde's arrays drop the items after the N-th silently (`grid = [5, 5, 999999]` was
+/// read as `[5, 5]`, #26); tables read as `toml::Value`s already refuse them.
+pub fn exact_array<'de, D, T, const N: usize>(d: D) -> Result<[T; N], D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: serde::Deserialize<'de>,
+{
+    let v = <Vec<T> as serde::Deserialize>::deserialize(d)?;
+    let n = v.len();
+    v.try_into().map_err(|_| {
+        serde::de::Error::invalid_length(n, &format!("a list of exactly {N} values").as_str())
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

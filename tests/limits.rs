@@ -267,3 +267,17 @@ fn slurm_checks_the_limits_of_the_runs_it_schedules() {
     assert!(ok, "{err}");
     assert!(script.exists());
 }
+
+/// #26 item 10: `grid = [5, 5, 999999]` was read as `[5, 5]`; a list of any length
+/// but 2 is refused.
+#[test]
+fn a_policy_map_grid_of_three_values_is_refused() {
+    let puddle = PUDDLE_LSPI.replace("counts = [200]", "counts = [4]");
+    for grid in ["[5, 5, 999999]", "[5]", "[]"] {
+        refused(
+            &format!("{puddle}[policy_map]\ngrid = {grid}\n"),
+            &[],
+            &["policy_map", "grid", "exactly 2 values"],
+        );
+    }
+}

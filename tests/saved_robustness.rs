@@ -187,3 +187,63 @@ fn a_saved_agent_on_another_domain_is_refused() {
     chain["domain"]["n"] = serde_json::json!(98);
     refused(dir.path(), &chain, &["domain", "state bounds"]);
 }
+
+/// #26 item 10: saved LSTD / LSPI / Sarsa(λ) agents accepted any `params` table
+/// (`{"gamma": 5.0}`, `{"junk": 1}`) while online-EM's was checked, and a saved mixture
+/// accepted `s0 = -1` and `stat_scale = 0`. Every method's table now goes through the
+/// checks its agent's constructor makes.
+#[test]
+fn saved_params_and_statistics_are_checked_for_every_method() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let em = train(d, &["--env", "puddle-world", "--method", "online-em"]);
+    let mut bad = em.clone();
+    bad["state"]["mixture"]["s0"][0] = serde_json::json!(-1.0);
+    refused(d, &bad, &["state.mixture.s0", "found -1", "numbers >= 0"]);
+    for scale in [0.0, -1.0, 2.0] {
+        let mut bad = em.clone();
+        bad["state"]["mixture"]["stat_scale"] = serde_json::json!(scale);
+        refused(d, &bad, &["state.mixture.stat_scale", "(0, 1]"]);
+    }
+    let lstd: &[&str] = &[
+        "--env",
+        "boyan-chain",
+        "--policy",
+        "uniform-random",
+        "--method",
+        "lstd",
+    ];
+    let lspi: &[&str] = &[
+        "--env",
+        "puddle-world",
+        "--method",
+        "online-lspi",
+        "--param",
+        "rbf.counts=[3]",
+    ];
+    let sarsa: &[&str] = &["--env", "puddle-world", "--method", "sarsa-lambda"];
+    for (args, method) in [(lstd, "lstd"), (lspi, "online-lspi"), (sarsa, "sarsa-lambda")] {
+        let good = train(d, args);
+        let text = serde_json::to_string(&good).unwrap();
+        emrl::agent::saved::SavedAgent::from_json("good.json", &text).unwrap();
+        let with = |key: &str, v: serde_json::Value| {
+            let mut j = good.clone();
+            j["params"][key] = v;
+            j
+        };
+        refused(
+            d,
+            &with("gamma", serde_json::json!(5.0)),
+            &["params.gamma", "found 5", "[0, 1]"],
+        );
+        refused(
+            d,
+            &with("junk", serde_json::json!(1)),
+            &["field 'params'", "unknown field `junk`", method],
+        );
+    }
+    // A value checked against the domain: LSTD's grid on the chain.
+    let mut bad = train(d, lstd);
+    bad["params"]["rbf"] = serde_json::json!({"width": -1.0});
+    refused(d, &bad, &["params.rbf.width", "found -1"]);
+}

@@ -71,6 +71,26 @@ impl Default for LstdParams {
     }
 }
 
+impl LstdParams {
+    /// Validates the parameters against the environment's bounds and actions (as
+    /// [`LstdAgent::new`] does, and a saved agent's table is checked) and gives the RBF
+    /// grid; the error names the field (`rbf.width`, `gamma`, `ridge`, …).
+    pub fn check(&self, bounds: &Bounds, num_actions: usize) -> Result<RbfGrid, ParamError> {
+        if num_actions != 1 {
+            return Err(ParamError::new(
+                "num_actions",
+                num_actions,
+                "1 (LSTD evaluates a policy folded into the environment, which then has one action)",
+            ));
+        }
+        let grid = RbfGrid::new(&self.rbf, bounds, 1).map_err(|e| e.within("rbf"))?;
+        check_range("gamma", self.gamma, 0.0, 1.0)?;
+        check_positive("ridge", self.ridge)?;
+        crate::features::rbf::check_dense_features(&grid)?;
+        Ok(grid)
+    }
+}
+
 /// LSTD(0) over Gaussian RBFs; method name `lstd`.
 #[derive(Debug, Clone)]
 pub struct LstdAgent {
@@ -108,18 +128,9 @@ impl LstdAgent {
         seed: u64,
     ) -> Result<LstdAgent, ParamError> {
         let _ = seed;
-        if num_actions != 1 {
-            return Err(ParamError::new(
-                "num_actions",
-                num_actions,
-                "1 (LSTD evaluates a policy folded into the environment, which then has one action)",
-            ));
-        }
-        let grid = RbfGrid::new(&params.rbf, bounds, 1).map_err(|e| e.within("rbf"))?;
-        let gamma = check_range("gamma", params.gamma, 0.0, 1.0)?;
-        let ridge = check_positive("ridge", params.ridge)?;
+        let grid = params.check(bounds, num_actions)?;
+        let (gamma, ridge) = (params.gamma, params.ridge);
         let n = grid.num_features();
-        crate::features::rbf::check_dense_features(&grid)?;
         Ok(LstdAgent {
             grid,
             gamma,

@@ -494,6 +494,21 @@ impl SavedAgent {
             }
             LearnedState::Linear(l) => {
                 let b = bounds(&l.bounds_low, &l.bounds_high)?;
+                // The parameter table, checked as the trained agent's was (unknown keys
+                // and bad values refused), though only the grid of the state is used.
+                let checked = if self.method == "lstd" {
+                    crate::params::from_table::<crate::agent::LstdParams>(&self.params)
+                        .map_err(|e| field(file, "params", e, "the parameters of lstd"))?
+                        .check(&b, l.num_actions)
+                        .map(drop)
+                } else {
+                    crate::params::from_table::<crate::agent::OnlineLspiParams>(&self.params)
+                        .map_err(|e| field(file, "params", e, "the parameters of online-lspi"))?
+                        .check(&b, l.num_actions)
+                        .map(drop)
+                };
+                checked
+                    .map_err(|e| field(file, &format!("params.{}", e.field), e.found, e.allowed))?;
                 let grid = RbfGrid::new(&l.rbf, &b, l.num_actions).map_err(|e| {
                     field(file, &format!("state.rbf.{}", e.field), e.found, e.allowed)
                 })?;
@@ -515,6 +530,10 @@ impl SavedAgent {
             }
             LearnedState::Tiles(l) => {
                 let b = bounds(&l.bounds_low, &l.bounds_high)?;
+                crate::params::from_table::<crate::agent::SarsaLambdaParams>(&self.params)
+                    .map_err(|e| field(file, "params", e, "the parameters of sarsa-lambda"))?
+                    .check(&b, l.num_actions)
+                    .map_err(|e| field(file, &format!("params.{}", e.field), e.found, e.allowed))?;
                 let coding = TileCoding::new(&l.tiles, &b, l.num_actions).map_err(|e| {
                     field(
                         file,

@@ -128,6 +128,7 @@ pub struct ClaimCheck {
 #[serde(deny_unknown_fields)]
 pub struct PolicyMapSpec {
     /// Grid points per dimension (x, y).
+    #[serde(deserialize_with = "crate::params::exact_array")]
     pub grid: [usize; 2],
     /// Which trial's agent is recorded (default 0).
     #[serde(default)]

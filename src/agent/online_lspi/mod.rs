@@ -151,6 +151,40 @@ impl Default for OnlineLspiParams {
     }
 }
 
+impl OnlineLspiParams {
+    /// Validates the parameters against the environment's bounds and actions (as
+    /// [`OnlineLspiAgent::new`] does, and a saved agent's table is checked) and gives the
+    /// RBF grid; the error names the field (`rbf.width`, `gamma`, `refresh_rank`, …).
+    pub fn check(&self, bounds: &Bounds, num_actions: usize) -> Result<RbfGrid, ParamError> {
+        check_at_least("num_actions", num_actions, 1)?;
+        let grid = RbfGrid::new(&self.rbf, bounds, num_actions).map_err(|e| e.within("rbf"))?;
+        check_range("gamma", self.gamma, 0.0, 1.0)?;
+        check_positive("ridge", self.ridge)?;
+        let update_every = check_at_least("update_every", self.update_every, 1)?;
+        self.epsilon.check("epsilon")?;
+        let refresh_rank = check_at_least("refresh_rank", self.refresh_rank, 1)?;
+        // the Woodbury buffers are n × cap and cap × cap, cap = refresh_rank rounded
+        // up to a multiple of update_every
+        if self.solver == LspiSolver::Woodbury
+            && refresh_rank
+                .div_ceil(update_every)
+                .saturating_mul(update_every)
+                > MAX_WOODBURY_RANK
+        {
+            return Err(ParamError::new(
+                "refresh_rank",
+                format!("{refresh_rank} (with update_every = {update_every})"),
+                format!(
+                    "refresh_rank rounded up to a multiple of update_every at most {MAX_WOODBURY_RANK} (the Woodbury buffers are n x that), or solver = \"dense\""
+                ),
+            ));
+        }
+        check_positive("residual_tolerance", self.residual_tolerance)?;
+        crate::features::rbf::check_dense_features(&grid)?;
+        Ok(grid)
+    }
+}
+
 /// Online LSPI over Gaussian RBFs; method name `online-lspi`.
 #[derive(Debug, Clone)]
 pub struct OnlineLspiAgent {
@@ -200,32 +234,11 @@ impl OnlineLspiAgent {
         num_actions: usize,
         seed: u64,
     ) -> Result<OnlineLspiAgent, ParamError> {
-        check_at_least("num_actions", num_actions, 1)?;
-        let grid = RbfGrid::new(&params.rbf, bounds, num_actions).map_err(|e| e.within("rbf"))?;
-        let gamma = check_range("gamma", params.gamma, 0.0, 1.0)?;
-        let ridge = check_positive("ridge", params.ridge)?;
-        let update_every = check_at_least("update_every", params.update_every, 1)?;
-        let epsilon = params.epsilon.check("epsilon")?;
-        let refresh_rank = check_at_least("refresh_rank", params.refresh_rank, 1)?;
-        // the Woodbury buffers are n × cap and cap × cap, cap = refresh_rank rounded
-        // up to a multiple of update_every
-        if params.solver == LspiSolver::Woodbury
-            && refresh_rank
-                .div_ceil(update_every)
-                .saturating_mul(update_every)
-                > MAX_WOODBURY_RANK
-        {
-            return Err(ParamError::new(
-                "refresh_rank",
-                format!("{refresh_rank} (with update_every = {update_every})"),
-                format!(
-                    "refresh_rank rounded up to a multiple of update_every at most {MAX_WOODBURY_RANK} (the Woodbury buffers are n x that), or solver = \"dense\""
-                ),
-            ));
-        }
-        let tol = check_positive("residual_tolerance", params.residual_tolerance)?;
+        let grid = params.check(bounds, num_actions)?;
+        let (gamma, ridge, update_every) = (params.gamma, params.ridge, params.update_every);
+        let (epsilon, refresh_rank) = (params.epsilon, params.refresh_rank);
+        let tol = params.residual_tolerance;
         let n = grid.num_features();
-        crate::features::rbf::check_dense_features(&grid)?;
         let block = grid.block_len();
         let m = Mat::from_fn(n, n, |i, j| if i == j { ridge } else { 0.0 });
         let probes: Vec<f64> = {

@@ -142,6 +142,23 @@ fn check_meaning(state: &MixtureState, d: usize) -> Result<(), ParamError> {
     if let Some(x) = state.rho.iter().find(|x| !(0.0..=1.0).contains(*x)) {
         return Err(ParamError::new("rho", x, "probabilities in [0, 1]"));
     }
+    // The stepwise statistics: S0 is a sum of responsibilities, and the common scale
+    // only ever shrinks from 1 (by 1 − λ, λ in [0, 1]) and is reset to 1 before it
+    // underflows, so 1 / stat_scale is finite.
+    if let Some(x) = state.s0.iter().find(|x| **x < 0.0) {
+        return Err(ParamError::new(
+            "s0",
+            x,
+            "numbers >= 0 (sums of responsibilities)",
+        ));
+    }
+    if !(state.stat_scale > 0.0 && state.stat_scale <= 1.0) {
+        return Err(ParamError::new(
+            "stat_scale",
+            state.stat_scale,
+            "a number in (0, 1] (the statistics' common scale)",
+        ));
+    }
     let mut l = vec![0.0; d * d];
     for j in 0..k {
         let sg = &state.sigma[j * d * d..(j + 1) * d * d];
