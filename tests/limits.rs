@@ -268,6 +268,29 @@ fn slurm_checks_the_limits_of_the_runs_it_schedules() {
     assert!(script.exists());
 }
 
+/// #26 item 11: a 300-character id or label failed with "File name too long" only after
+/// run.json was written; it is refused when the file is loaded, naming the field.
+#[test]
+fn ids_and_labels_too_long_for_a_file_name_are_refused_at_load() {
+    let long = "x".repeat(300);
+    refused(
+        &CHAIN.replace("id = \"lim-chain\"", &format!("id = \"{long}\"")),
+        &[],
+        &["field `id`", "found 300 characters", "at most 100"],
+    );
+    refused(
+        &CHAIN.replace("method = \"random\"", &format!("method = \"random\"\nlabel = \"{long}\"")),
+        &[],
+        &["field `methods[0].label`", "found 300 characters", "at most 100"],
+    );
+    // 100 characters are fine.
+    let (ok, err, _) = run(
+        &CHAIN.replace("method = \"random\"", &format!("method = \"random\"\nlabel = \"{}\"", "y".repeat(100))),
+        &[],
+    );
+    assert!(ok, "{err}");
+}
+
 /// #26 item 10: `grid = [5, 5, 999999]` was read as `[5, 5]`; a list of any length
 /// but 2 is refused.
 #[test]

@@ -506,8 +506,9 @@ fn messages_stay_on_one_line_for_names_with_newlines() {
     assert!(matches!(&e, MapError::ImageRead { .. }), "{e:?}");
     assert_eq!(e.to_string().lines().count(), 1, "{e}");
     assert!(e.to_string().contains("ok.pgm\\n"), "{e}");
+    // A key that is not a plain name is not shown at all (#26).
     let (_, e) = d.load("nl_key", &format!("{GOOD}\"a\\nb\": 1\n"));
-    assert!(matches!(&e, MapError::UnknownKey { .. }), "{e:?}");
+    assert!(matches!(&e, MapError::OddKey { chars: 3, .. }), "{e:?}");
     assert_eq!(e.to_string().lines().count(), 1, "{e}");
 }
 

@@ -1051,3 +1051,64 @@ fn fifos_given_as_input_files_are_refused_before_opening() {
     refused(&["policy-map", "--agent", f, "--out", "p.png"], f);
     assert!(!d.join("out").join("sec-robot").exists());
 }
+
+/// #26 item 11: an error about a file of an unexpected format named the file and quoted
+/// its content (`map=/etc/shadow` echoed the first line). Now it names the file and the
+/// position or the kind of content, and quotes nothing of it.
+#[test]
+fn errors_about_a_file_of_another_format_do_not_quote_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // Like /etc/shadow: the first line must not appear in any message.
+    let secret = d.join("shadow");
+    std::fs::write(
+        &secret,
+        "root:$6$SECRETSALT$SECRETHASH:19000:0:99999:7:::\ndaemon:*:SECRET2:0:99999:7:::\n",
+    )
+    .unwrap();
+    let s = secret.to_str().unwrap();
+    let toml = d.join("shadow.toml");
+    std::fs::copy(&secret, &toml).unwrap();
+    let t = toml.to_str().unwrap();
+    std::fs::write(
+        d.join("m.yaml"),
+        format!(
+            "image: {s}\nresolution: 0.1\norigin: [0.0, 0.0, 0.0]\nnegate: 0\n\
+             occupied_thresh: 0.65\nfree_thresh: 0.196\n"
+        ),
+    )
+    .unwrap();
+    let map_set = format!("map={s}");
+    // A token file: YAML reads it as one string.
+    std::fs::write(d.join("shadow-token"), "SECRET-TOKEN-1234 for a service\n").unwrap();
+    let token_set = format!("map={}", d.join("shadow-token").display());
+    let cases: [(&[&str], &[&str]); 7] = [
+        (
+            &["rollout", "--env", "robot-nav", "--set", &token_set, "--actions", "0"],
+            &["token", "not a valid map YAML", "the whole file is a string"],
+        ),
+        (&["run", s], &["line 1, column"]),
+        (&["slurm", t, "--shards", "2"], &["line 1, column"]),
+        (
+            &["rollout", "--env", "robot-nav", "--set", &map_set, "--actions", "0"],
+            &["line 1: a key that is not a key name", "not shown"],
+        ),
+        (
+            &["rollout", "--env", "robot-nav", "--set", "map=m.yaml", "--actions", "0"],
+            &["neither a PGM (P5 / P2) nor a PNG"],
+        ),
+        (&["evaluate", "--agent", s, "--episodes", "1"], &["line 1 column"]),
+        (&["policy-map", "--agent", s, "--out", "p.png"], &["line 1 column"]),
+    ];
+    for (args, wants) in cases {
+        let err = failed(&emrl_in(d, args));
+        assert!(err.contains("shadow"), "{args:?}: the file is not named: {err}");
+        for w in wants {
+            assert!(err.contains(w), "{args:?}: missing {w:?} in: {err}");
+        }
+        assert!(
+            !err.contains("SECRET") && !err.contains("root:") && !err.contains("99999"),
+            "{args:?}: the file's content is quoted: {err}"
+        );
+    }
+}

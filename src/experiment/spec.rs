@@ -41,6 +41,10 @@ pub const MAX_EPISODES: usize = 10_000_000;
 /// The most episode records of a run (methods × trials × episodes): they are held in
 /// memory to assemble `episodes.csv` (about 150 bytes each, so about 1.5 GB at the limit).
 pub const MAX_RECORDS: usize = 10_000_000;
+/// The longest `id` and method `label` (characters): they name a folder and files
+/// (`<out>/<id>/`, `trials/<label>/`, `policy-<label>.png` and their temporary names),
+/// which must fit the 255 bytes a file name may have.
+pub const MAX_NAME_LEN: usize = 100;
 /// The most points per dimension of a `[policy_map]` grid (as `emrl policy-map --grid`).
 pub const MAX_POLICY_GRID: usize = 500;
 
@@ -168,10 +172,11 @@ pub struct ExperimentSpec {
 impl ExperimentSpec {
     /// Parses and checks an experiment file; `file` names it in errors.
     pub fn parse(file: &str, text: &str) -> Result<Self, ExperimentError> {
-        let spec: ExperimentSpec = toml::from_str(text).map_err(|e| ExperimentError::Parse {
-            file: file.to_string(),
-            message: e.to_string(),
-        })?;
+        let spec: ExperimentSpec = serde_path_to_error::deserialize(toml::Deserializer::new(text))
+            .map_err(|e| ExperimentError::Parse {
+                file: file.to_string(),
+                message: toml_message(text, e),
+            })?;
         spec.check_fields(file)?;
         Ok(spec)
     }
@@ -184,6 +189,15 @@ impl ExperimentSpec {
             field: field.to_string(),
             message,
         };
+        if self.id.chars().count() > MAX_NAME_LEN {
+            return Err(bad(
+                "id",
+                format!(
+                    "found {} characters, allowed at most {MAX_NAME_LEN} (it names the results directory)",
+                    self.id.chars().count()
+                ),
+            ));
+        }
         if self.id.is_empty()
             || !self
                 .id
@@ -232,6 +246,15 @@ impl ExperimentSpec {
         let mut labels: BTreeSet<String> = BTreeSet::new();
         for (i, m) in self.methods.iter().enumerate() {
             let l = m.label();
+            if l.chars().count() > MAX_NAME_LEN {
+                return Err(bad(
+                    &format!("methods[{i}].label"),
+                    format!(
+                        "found {} characters, allowed at most {MAX_NAME_LEN} (it names a folder)",
+                        l.chars().count()
+                    ),
+                ));
+            }
             if l.is_empty()
                 || !l
                     .chars()
@@ -377,6 +400,30 @@ fn check_scale(
         ));
     }
     Ok(())
+}
+
+/// A TOML error as `line L, column C: message`, without toml's quote of the line: the
+/// path may name any file, whose content an error must not show (#26).
+fn toml_message(text: &str, e: serde_path_to_error::Error<toml::de::Error>) -> String {
+    let path = e.path().to_string();
+    let e = e.into_inner();
+    let mut message = crate::params::one_line(&e.message());
+    if path != "." && !message.contains(&format!("`{path}`")) {
+        message = format!("{message} (in `{path}`)");
+    }
+    match e.span() {
+        Some(span) => {
+            let mut start = span.start.min(text.len());
+            while !text.is_char_boundary(start) {
+                start -= 1;
+            }
+            let before = &text[..start];
+            let line = before.matches('\n').count() + 1;
+            let column = before.rsplit('\n').next().unwrap_or("").chars().count() + 1;
+            format!("line {line}, column {column}: {message}")
+        }
+        None => message,
+    }
 }
 
 /// The experiment files shipped with emrl, embedded: `(id, text)`.

@@ -54,6 +54,14 @@ pub enum MapError {
         key: String,
         suggestion: Option<String>,
     },
+    /// A key that is not a plain name (`root:$6$…` in a file that is not a map YAML):
+    /// it is not shown, the file may be any file.
+    #[error("{file}: {} a key that is not a key name ({chars} characters, not shown); is this a map YAML? The keys are: {}", line.map(|l| format!("line {l}:")).unwrap_or_default(), MAP_KEYS.join(", "))]
+    OddKey {
+        file: String,
+        line: Option<usize>,
+        chars: usize,
+    },
     #[error("{file}: field `image`: cannot read the image `{}`: {message}", image.escape_debug())]
     ImageRead {
         file: String,
@@ -168,11 +176,21 @@ impl MapYaml {
             message: e.to_string(),
         })?;
         let Value::Mapping(map) = value else {
+            // What the file holds is named by its kind, never quoted: the path may name
+            // any file (`map=/etc/shadow` would otherwise show its first line, #26).
+            let kind = match value {
+                Value::Null => "empty (no YAML document)",
+                Value::Bool(_) => "a boolean",
+                Value::Number(_) => "a number",
+                Value::String(_) => "a string (text that is not `key: value` lines)",
+                Value::Sequence(_) => "a list",
+                Value::Mapping(_) => "a mapping",
+                Value::Tagged(_) => "a tagged value",
+            };
             return Err(MapError::Yaml {
                 file: file.to_string(),
                 message: format!(
-                    "found {}, expected a mapping of keys ({})",
-                    describe(&value),
+                    "the whole file is {kind}; a map YAML is a mapping of keys ({})",
                     MAP_KEYS.join(", ")
                 ),
             });
@@ -182,6 +200,24 @@ impl MapYaml {
                 Value::String(s) => s.clone(),
                 other => describe(other),
             };
+            if let Value::String(k) = key {
+                let plain = k.chars().count() <= 40
+                    && k.chars()
+                        .all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c));
+                if !plain {
+                    // Quoting it could show a line of any file (/etc/shadow's first line
+                    // reads as a key): its line and length only.
+                    let line = yaml
+                        .lines()
+                        .position(|l| l.trim_start().starts_with(k.as_str()))
+                        .map(|i| i + 1);
+                    return Err(MapError::OddKey {
+                        file: file.to_string(),
+                        line,
+                        chars: k.chars().count(),
+                    });
+                }
+            }
             if !MAP_KEYS.contains(&name.as_str()) {
                 let suggestion = crate::params::did_you_mean(&name, MAP_KEYS).map(str::to_owned);
                 return Err(MapError::UnknownKey {
@@ -590,10 +626,10 @@ fn unknown_format(bytes: &[u8]) -> String {
     if bytes.is_empty() {
         return "the file is empty; a map image is a PGM (P5 / P2) or a PNG".into();
     }
-    let head = &bytes[..bytes.len().min(8)];
+    // The file's bytes are not quoted: the path may name any file (#26).
     format!(
-        "the data starts with \"{}\", which is neither a PGM (P5 / P2) nor a PNG",
-        head.escape_ascii()
+        "by its first bytes ({} bytes in all) it is neither a PGM (P5 / P2) nor a PNG",
+        bytes.len()
     )
 }
 
