@@ -135,7 +135,16 @@ fn a_check_on_one_trial_is_not_resolved_everywhere() {
     std::fs::write(&file, USER_FILE).unwrap();
     let runs: [&[&str]; 2] = [
         &["run", file.to_str().unwrap(), "--trials", "1", "--out", o],
-        &["reproduce", "fig3-eval-13", "--trials", "1", "--episodes", "5", "--out", o],
+        &[
+            "reproduce",
+            "fig3-eval-13",
+            "--trials",
+            "1",
+            "--episodes",
+            "5",
+            "--out",
+            o,
+        ],
     ];
     for args in runs {
         let r = emrl(args);
@@ -152,7 +161,10 @@ fn a_check_on_one_trial_is_not_resolved_everywhere() {
         assert_eq!(c["verdict"], "not-resolved", "{id}: {c}");
         assert_eq!(c["other"][1], "not-resolved", "{id}: {c}");
         assert!(
-            c["explanation"].as_str().unwrap().contains("fewer than 2 trials"),
+            c["explanation"]
+                .as_str()
+                .unwrap()
+                .contains("fewer than 2 trials"),
             "{id}: {c}"
         );
     }
@@ -168,5 +180,8 @@ fn a_check_on_one_trial_is_not_resolved_everywhere() {
         "{row}"
     );
     let section = report.split("## fig3-eval-13").nth(1).unwrap();
-    assert!(section.contains("— **not resolved** in this run"), "{section}");
+    assert!(
+        section.contains("— **not resolved** in this run"),
+        "{section}"
+    );
 }

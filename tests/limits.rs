@@ -222,7 +222,10 @@ fn slurm_checks_the_limits_of_the_runs_it_schedules() {
             &["--trials", "10000", "--episodes", "10000"],
             "`--trials x --episodes`",
         ),
-        (&["--cpus", "100000"], "--cpus: found 100000, allowed 1..=256"),
+        (
+            &["--cpus", "100000"],
+            "--cpus: found 100000, allowed 1..=256",
+        ),
     ];
     for target in [file.to_str().unwrap(), "fig3-eval-13", "all"] {
         for (extra, want) in cases {
@@ -237,7 +240,10 @@ fn slurm_checks_the_limits_of_the_runs_it_schedules() {
             args.extend_from_slice(extra);
             let (ok, err) = emrl(&args);
             assert!(!ok, "{target} {extra:?}: accepted: {err}");
-            assert!(err.contains(want), "{target} {extra:?}: missing {want:?} in: {err}");
+            assert!(
+                err.contains(want),
+                "{target} {extra:?}: missing {want:?} in: {err}"
+            );
             assert!(!script.exists(), "{target} {extra:?}: a script was written");
         }
     }
@@ -251,7 +257,10 @@ fn slurm_checks_the_limits_of_the_runs_it_schedules() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(!ok && err.contains("`--trials`: found 18446744073709551615"), "{err}");
+    assert!(
+        !ok && err.contains("`--trials`: found 18446744073709551615"),
+        "{err}"
+    );
     assert!(!out.exists(), "reproduce all wrote results");
     // Within the limits, the script is written.
     let (ok, err) = emrl(&[
@@ -279,13 +288,23 @@ fn ids_and_labels_too_long_for_a_file_name_are_refused_at_load() {
         &["field `id`", "found 300 characters", "at most 100"],
     );
     refused(
-        &CHAIN.replace("method = \"random\"", &format!("method = \"random\"\nlabel = \"{long}\"")),
+        &CHAIN.replace(
+            "method = \"random\"",
+            &format!("method = \"random\"\nlabel = \"{long}\""),
+        ),
         &[],
-        &["field `methods[0].label`", "found 300 characters", "at most 100"],
+        &[
+            "field `methods[0].label`",
+            "found 300 characters",
+            "at most 100",
+        ],
     );
     // 100 characters are fine.
     let (ok, err, _) = run(
-        &CHAIN.replace("method = \"random\"", &format!("method = \"random\"\nlabel = \"{}\"", "y".repeat(100))),
+        &CHAIN.replace(
+            "method = \"random\"",
+            &format!("method = \"random\"\nlabel = \"{}\"", "y".repeat(100)),
+        ),
         &[],
     );
     assert!(ok, "{err}");

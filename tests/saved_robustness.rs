@@ -222,7 +222,11 @@ fn saved_params_and_statistics_are_checked_for_every_method() {
         "rbf.counts=[3]",
     ];
     let sarsa: &[&str] = &["--env", "puddle-world", "--method", "sarsa-lambda"];
-    for (args, method) in [(lstd, "lstd"), (lspi, "online-lspi"), (sarsa, "sarsa-lambda")] {
+    for (args, method) in [
+        (lstd, "lstd"),
+        (lspi, "online-lspi"),
+        (sarsa, "sarsa-lambda"),
+    ] {
         let good = train(d, args);
         let text = serde_json::to_string(&good).unwrap();
         emrl::agent::saved::SavedAgent::from_json("good.json", &text).unwrap();

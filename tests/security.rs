@@ -1023,7 +1023,15 @@ fn fifos_given_as_input_files_are_refused_before_opening() {
     // The map YAML, from --set and from an experiment file.
     let map_set = format!("map={f}");
     refused(
-        &["rollout", "--env", "robot-nav", "--set", &map_set, "--actions", "0"],
+        &[
+            "rollout",
+            "--env",
+            "robot-nav",
+            "--set",
+            &map_set,
+            "--actions",
+            "0",
+        ],
         f,
     );
     let robot = format!(
@@ -1043,7 +1051,15 @@ fn fifos_given_as_input_files_are_refused_before_opening() {
     )
     .unwrap();
     refused(
-        &["rollout", "--env", "robot-nav", "--set", "map=m.yaml", "--actions", "0"],
+        &[
+            "rollout",
+            "--env",
+            "robot-nav",
+            "--set",
+            "map=m.yaml",
+            "--actions",
+            "0",
+        ],
         f,
     );
     // A saved agent.
@@ -1084,25 +1100,62 @@ fn errors_about_a_file_of_another_format_do_not_quote_it() {
     let token_set = format!("map={}", d.join("shadow-token").display());
     let cases: [(&[&str], &[&str]); 7] = [
         (
-            &["rollout", "--env", "robot-nav", "--set", &token_set, "--actions", "0"],
-            &["token", "not a valid map YAML", "the whole file is a string"],
+            &[
+                "rollout",
+                "--env",
+                "robot-nav",
+                "--set",
+                &token_set,
+                "--actions",
+                "0",
+            ],
+            &[
+                "token",
+                "not a valid map YAML",
+                "the whole file is a string",
+            ],
         ),
         (&["run", s], &["line 1, column"]),
         (&["slurm", t, "--shards", "2"], &["line 1, column"]),
         (
-            &["rollout", "--env", "robot-nav", "--set", &map_set, "--actions", "0"],
+            &[
+                "rollout",
+                "--env",
+                "robot-nav",
+                "--set",
+                &map_set,
+                "--actions",
+                "0",
+            ],
             &["line 1: a key that is not a key name", "not shown"],
         ),
         (
-            &["rollout", "--env", "robot-nav", "--set", "map=m.yaml", "--actions", "0"],
+            &[
+                "rollout",
+                "--env",
+                "robot-nav",
+                "--set",
+                "map=m.yaml",
+                "--actions",
+                "0",
+            ],
             &["neither a PGM (P5 / P2) nor a PNG"],
         ),
-        (&["evaluate", "--agent", s, "--episodes", "1"], &["line 1 column"]),
-        (&["policy-map", "--agent", s, "--out", "p.png"], &["line 1 column"]),
+        (
+            &["evaluate", "--agent", s, "--episodes", "1"],
+            &["line 1 column"],
+        ),
+        (
+            &["policy-map", "--agent", s, "--out", "p.png"],
+            &["line 1 column"],
+        ),
     ];
     for (args, wants) in cases {
         let err = failed(&emrl_in(d, args));
-        assert!(err.contains("shadow"), "{args:?}: the file is not named: {err}");
+        assert!(
+            err.contains("shadow"),
+            "{args:?}: the file is not named: {err}"
+        );
         for w in wants {
             assert!(err.contains(w), "{args:?}: missing {w:?} in: {err}");
         }
