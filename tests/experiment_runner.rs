@@ -125,7 +125,12 @@ fn setup() -> Setup {
             states: vec![vec![0.5, 0.5]],
             values: vec![-2.0],
         }),
-        directions: Some(vec![[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]),
+        directions: Some(vec![
+            Some([1.0, 0.0]),
+            Some([0.0, 1.0]),
+            Some([-1.0, 0.0]),
+            Some([0.0, -1.0]),
+        ]),
         map: Some(MapRaster {
             bounds: Bounds::new(vec![0.0, 0.0], vec![4.0, 4.0]),
             blocked: vec![vec![false; 4]; 4],

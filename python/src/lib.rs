@@ -22,7 +22,6 @@ use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use rand::Rng as _;
 use std::sync::Mutex;
 
-mod render;
 
 // ---------------------------------------------------------------------------
 // Python values -> TOML tables (the parameter tables of the library)
@@ -588,8 +587,8 @@ impl PyEnv {
 
 #[pymethods]
 impl PyEnv {
-    /// `Env(name, params=None)`: the domain `name` (`boyan-chain`, `puddle-world`,
-    /// `mountain-car`, `robot-nav`) with its parameters (as `--set`).
+    /// `Env(name, params=None)`: the domain `name` (one of `env_names()`) with its
+    /// parameters (as `--set`).
     #[new]
     #[pyo3(signature = (name, params = None))]
     fn new(name: &str, params: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
@@ -685,8 +684,8 @@ impl PyEnv {
         json_to_py(py, &v.to_string())
     }
 
-    /// An RGB frame (height × width × 3, uint8) of the current state, for the 2-D
-    /// domains (Puddle World, Mountain Car, robot navigation).
+    /// An RGB frame (height × width × 3, uint8) of the current state, drawn by the
+    /// domain (`DomainSpec::frame`; an error for a domain without a picture).
     #[pyo3(signature = (width = 400, height = 400))]
     fn render<'py>(
         &mut self,
@@ -701,7 +700,9 @@ impl PyEnv {
         }
         let spec = self.spec.clone();
         let state = self.env().state().to_vec();
-        let pixels = render::frame(&spec, &state, width, height).map_err(PyValueError::new_err)?;
+        let pixels = spec
+            .frame(&state, width, height)
+            .map_err(PyValueError::new_err)?;
         let arr = PyArray1::from_vec(py, pixels);
         arr.reshape([height, width, 3])
     }

@@ -2,16 +2,15 @@
 //! action on a grid of positions (the first two state dimensions; any others at
 //! the middle of their range), drawn as arrows (`.png` and `.svg`). On robot-nav
 //! the arrows lie over the map with its obstacles and target; positions the
-//! environment does not allow (in an obstacle) get no arrow. Puddle World's
-//! actions are the four compass moves; Mountain Car's push left / coast / push
-//! right are arrows along the position axis (coast: a dot).
+//! environment does not allow (in an obstacle) get no arrow. Each action's arrow is
+//! the domain's own ([`emrl::env::DomainInfo::action_directions`]; e.g. Mountain
+//! Car's push left / coast / push right lie along the position axis, coast a dot).
 
 use anyhow::{bail, Context, Result};
 use emrl::agent::saved::SavedAgent;
 use emrl::agent::Agent;
-use emrl::env::robot_nav::action_heading;
-use emrl::env::{Bounds, DomainSpec};
-use emrl::experiment::runner::{MapRaster, PolicyPoint};
+use emrl::env::{Bounds, MapRaster};
+use emrl::experiment::runner::PolicyPoint;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -26,9 +25,6 @@ pub struct PolicyMapArgs {
     #[arg(long, default_value = "25,25", value_name = "NX,NY")]
     pub grid: String,
 }
-
-/// The arrow of each action (`None`: a dot, e.g. Mountain Car's coast).
-type Directions = Vec<Option<[f64; 2]>>;
 
 fn parse_grid(text: &str) -> Result<[usize; 2]> {
     let v: Vec<&str> = text.split(',').map(str::trim).collect();
@@ -72,38 +68,13 @@ pub fn run(args: PolicyMapArgs) -> Result<()> {
             b.dim()
         );
     }
-    let (dirs, map): (Option<Directions>, Option<MapRaster>) = match &saved.domain {
-        DomainSpec::RobotNav(p) => {
-            let c = p
-                .check()
-                .map_err(|e| anyhow::anyhow!("{}: domain: {e}", args.agent.display()))?;
-            let g = c.grid();
-            let ext = g.extent();
-            let blocked = (0..g.height())
-                .map(|iy| (0..g.width()).map(|ix| g.is_occupied(ix, iy)).collect())
-                .collect();
-            let dirs = (0..env.num_actions())
-                .map(|a| Some([action_heading(a).cos(), action_heading(a).sin()]))
-                .collect();
-            let map = MapRaster {
-                bounds: Bounds::new(vec![ext.xmin, ext.ymin], vec![ext.xmax, ext.ymax]),
-                blocked,
-                target: Some(c.target().to_array()),
-            };
-            (Some(dirs), Some(map))
-        }
-        DomainSpec::PuddleWorld(_) => (
-            Some(vec![
-                Some([1.0, 0.0]),
-                Some([-1.0, 0.0]),
-                Some([0.0, 1.0]),
-                Some([0.0, -1.0]),
-            ]),
-            None,
-        ),
-        DomainSpec::MountainCar(_) => (Some(vec![Some([-1.0, 0.0]), None, Some([1.0, 0.0])]), None),
-        DomainSpec::BoyanChain(_) => (None, None),
-    };
+    // The domain's arrows and map (robot-nav: its obstacles and target).
+    let dirs = saved.domain.info().action_directions;
+    let map = saved
+        .domain
+        .load(None)
+        .map_err(|e| anyhow::anyhow!("{}: domain: {e}", args.agent.display()))?
+        .map_raster();
     // Other domains: the state box as the frame (no obstacles), so edge arrows are not clipped.
     let map = map.or_else(|| {
         Some(MapRaster {

@@ -10,9 +10,12 @@
 //! The chain is deterministic given the action, so it draws no random numbers;
 //! `reset`'s seed is accepted and has no effect.
 
+use super::domain::{DomainInfo, DomainParams, LoadedDomain, TrueValues};
 use super::{Bounds, EnvError, Environment, Outcome};
 use crate::params::{check_at_least, ParamError};
 use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::Arc;
 
 /// Parameters of Boyan's chain (the `[domain]` table with `env = "boyan-chain"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -189,6 +192,40 @@ impl Environment for BoyanChain {
 
     fn name(&self) -> &str {
         "boyan-chain"
+    }
+}
+
+/// The chain's facts: 1 dimension, 2 actions (no arrows), rewards in [−3, 0]; the
+/// random policy moves 1.5 states a step, so an episode takes about n / 1.5 steps.
+impl DomainParams for BoyanChainParams {
+    type Error = ParamError;
+
+    fn info(&self) -> DomainInfo {
+        DomainInfo {
+            obs_dim: 1,
+            n_actions: 2,
+            action_directions: None,
+            reward_range: [-3.0, 0.0],
+            expected_steps: (self.n as f64 / 1.5).min(self.time_limit.max(1) as f64),
+        }
+    }
+
+    fn uniform_random_values(&self) -> Option<TrueValues> {
+        let v = random_policy_value(self.n);
+        Some(TrueValues {
+            states: (1..=self.n).map(|s| vec![s as f64]).collect(),
+            values: v[1..].to_vec(),
+        })
+    }
+
+    fn load(&self, _base: Option<&Path>) -> Result<Arc<dyn LoadedDomain>, ParamError> {
+        Ok(Arc::new(BoyanChain::new(self)?))
+    }
+}
+
+impl LoadedDomain for BoyanChain {
+    fn build(&self, _seed: u64) -> Box<dyn Environment> {
+        Box::new(self.clone())
     }
 }
 

@@ -7,7 +7,9 @@
 //! domain owns its random stream; none uses a global generator. Domains are `Send`
 //! and `Clone` so trials run on threads.
 //!
-//! Implement [`Environment`] for your own domain and every agent of emrl runs on it.
+//! Implement [`Environment`] for your own domain and every agent of emrl runs on it;
+//! register it ([`registry`], [`domain`]) and experiment files, the CLI and the Python
+//! package name it too.
 
 use thiserror::Error;
 
@@ -167,15 +169,18 @@ impl<E: Environment + ?Sized> Environment for &mut E {
 }
 
 pub mod boyan_chain;
+pub mod domain;
 pub mod mountain_car;
 pub mod policy;
 pub mod puddle_world;
 pub mod registry;
+mod render;
 pub mod robot_nav;
 pub mod rollout;
 pub mod time_limit;
 
 pub use boyan_chain::{BoyanChain, BoyanChainParams};
+pub use domain::{DomainInfo, DomainParams, LoadedDomain, MapRaster, TrueValues};
 pub use mountain_car::{MountainCar, MountainCarParams};
 pub use policy::UniformPolicy;
 pub use puddle_world::{PuddleWorld, PuddleWorldParams};

@@ -11,11 +11,15 @@
 //! time limit 1000; `gymnasium` starts at `x ~ U[−0.6, −0.4]`, `v = 0`, ends at
 //! `x ≥ 0.5 ∧ v ≥ 0`, reward −1 on every step, time limit 200.
 
+use super::domain::{DomainInfo, DomainParams, LoadedDomain};
+use super::render::{Canvas, AGENT, GOAL, GROUND, OBSTACLE, WHITE};
 use super::{Bounds, EnvError, Environment, Outcome};
 use crate::params::{check_at_least, ParamError};
 use crate::seed::{rng_from_seed, Rng};
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::Arc;
 
 pub const MIN_POSITION: f64 = -1.2;
 pub const MAX_POSITION: f64 = 0.6;
@@ -232,6 +236,77 @@ impl Environment for MountainCar {
 
     fn name(&self) -> &str {
         "mountain-car"
+    }
+}
+
+/// Mountain Car's facts: 2 dimensions; push left, coast, push right (arrows along
+/// the position axis, coast none); rewards −1 a step, 0 on reaching the goal in
+/// `rl-glue`; about 300 steps an episode.
+impl DomainParams for MountainCarParams {
+    type Error = ParamError;
+
+    fn info(&self) -> DomainInfo {
+        let goal_reward = match self.variant {
+            Variant::RlGlue => 0.0,
+            Variant::Gymnasium => -1.0,
+        };
+        DomainInfo {
+            obs_dim: 2,
+            n_actions: 3,
+            action_directions: Some(vec![Some([-1.0, 0.0]), None, Some([1.0, 0.0])]),
+            reward_range: [-1.0, goal_reward],
+            expected_steps: self
+                .time_limit
+                .map_or(300.0, |l| 300f64.min(l.max(1) as f64)),
+        }
+    }
+
+    fn load(&self, _base: Option<&Path>) -> Result<Arc<dyn LoadedDomain>, ParamError> {
+        Ok(Arc::new(MountainCar::new(self)?))
+    }
+}
+
+impl LoadedDomain for MountainCar {
+    fn build(&self, _seed: u64) -> Box<dyn Environment> {
+        Box::new(self.clone())
+    }
+
+    /// The hill, the flag at the goal and the car.
+    fn frame(&self, state: &[f64], w: usize, h: usize) -> Option<Vec<u8>> {
+        let mut c = Canvas::new(w, h);
+        let span = MAX_POSITION - MIN_POSITION;
+        // the track y = sin(3x) / 3 (Gymnasium's drawing), mapped to 10%..80% of the height
+        let height_of = |pos: f64| (3.0 * pos).sin() * 0.45 + 0.55;
+        let to_px = |pos: f64| (pos - MIN_POSITION) / span * w as f64;
+        let to_py = |v: f64| (1.0 - (0.1 + 0.7 * v)) * h as f64;
+        c.fill(|x, y| {
+            let pos = MIN_POSITION + x * span;
+            if (y - 0.1) / 0.7 < height_of(pos) {
+                GROUND
+            } else {
+                WHITE
+            }
+        });
+        // the flag at the goal
+        let gx = to_px(GOAL_POSITION) as i64;
+        let gy = to_py(height_of(GOAL_POSITION)) as i64;
+        let pole = (h / 10).max(4) as i64;
+        for dy in 0..pole {
+            c.put(gx, gy - dy, OBSTACLE);
+        }
+        for dy in 0..pole / 3 {
+            for dx in 1..=pole / 2 {
+                c.put(gx + dx, gy - pole + dy, GOAL);
+            }
+        }
+        let pos = state[0];
+        c.disc(
+            to_px(pos),
+            to_py(height_of(pos)) - w.min(h) as f64 / 50.0,
+            w.min(h) as f64 / 40.0,
+            AGENT,
+        );
+        Some(c.into_pixels())
     }
 }
 

@@ -9,12 +9,16 @@
 //! reached (terminated). Starts are uniform on the square outside the goal, or a
 //! fixed `start`.
 
+use super::domain::{DomainInfo, DomainParams, LoadedDomain};
+use super::render::{Canvas, AGENT, GOAL as GOAL_COLOUR, WHITE};
 use super::{Bounds, EnvError, Environment, Outcome};
 use crate::params::{check_at_least, check_non_negative, ParamError};
 use crate::seed::{rng_from_seed, Rng};
 use rand::Rng as _;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::Arc;
 
 /// Length of a move.
 pub const STEP: f64 = 0.05;
@@ -246,6 +250,65 @@ impl Environment for PuddleWorld {
 
     fn name(&self) -> &str {
         "puddle-world"
+    }
+}
+
+/// Puddle World's facts: 2 dimensions, the 4 compass moves, rewards in [−81, 0]
+/// (−1 a step, 0 in the goal, both puddles' −40 at most); about 300 steps an episode.
+impl DomainParams for PuddleWorldParams {
+    type Error = ParamError;
+
+    fn info(&self) -> DomainInfo {
+        DomainInfo {
+            obs_dim: 2,
+            n_actions: 4,
+            action_directions: Some(vec![
+                Some([1.0, 0.0]),
+                Some([-1.0, 0.0]),
+                Some([0.0, 1.0]),
+                Some([0.0, -1.0]),
+            ]),
+            reward_range: [-1.0 - 2.0 * PUDDLE_COST * PUDDLE_RADIUS, 0.0],
+            expected_steps: 300f64.min(self.time_limit.max(1) as f64),
+        }
+    }
+
+    fn load(&self, _base: Option<&Path>) -> Result<Arc<dyn LoadedDomain>, ParamError> {
+        Ok(Arc::new(PuddleWorld::new(self)?))
+    }
+}
+
+impl LoadedDomain for PuddleWorld {
+    fn build(&self, _seed: u64) -> Box<dyn Environment> {
+        Box::new(self.clone())
+    }
+
+    /// The puddles (deeper darker), the goal corner and the agent.
+    fn frame(&self, state: &[f64], w: usize, h: usize) -> Option<Vec<u8>> {
+        let mut c = Canvas::new(w, h);
+        c.fill(|x, y| {
+            if in_goal(x, y) {
+                GOAL_COLOUR
+            } else {
+                let p = puddle_penalty(x, y);
+                if p < 0.0 {
+                    // deeper puddles darker (penalty up to -400 · 0.1 = -40)
+                    let t = (p.abs() / 40.0).clamp(0.0, 1.0);
+                    let g = (200.0 - 120.0 * t) as u8;
+                    [g / 2, g, 255]
+                } else {
+                    WHITE
+                }
+            }
+        });
+        let (x, y) = (state[0], state[1]);
+        c.disc(
+            x * w as f64,
+            (1.0 - y) * h as f64,
+            w.min(h) as f64 / 60.0,
+            AGENT,
+        );
+        Some(c.into_pixels())
     }
 }
 

@@ -7,16 +7,20 @@
 //! "did you mean", names the key whose value has the wrong type, and validates
 //! the parameters once; [`DomainSpec::build`] makes the environment.
 //!
-//! Adding a domain: one line in the `registry!` invocation below (variant,
-//! parameter type, env name) and one arm in [`DomainSpec::build`]. The
-//! parameter type derives `Serialize` + `Deserialize` (`deny_unknown_fields`)
-//! and has `fn check(&self) -> Result<_, ParamError>`.
+//! Each domain answers for itself through its parameter type's [`DomainParams`]
+//! (dimensions, actions, arrows, reward range, episode length, true values) and
+//! the [`LoadedDomain`] it loads (environments, map raster, picture): the
+//! registry only dispatches, and the layers above ask it instead of naming domains.
+//!
+//! Adding a domain: its module in `src/env/` and one line in the `registry!`
+//! invocation below (variant, parameter type, env name). The parameter type
+//! derives `Serialize` + `Deserialize` (`deny_unknown_fields`), has
+//! `fn check(&self) -> Result<_, ParamError>` and implements [`DomainParams`];
+//! the compiler asks for each.
 
+use super::domain::{DomainInfo, DomainParams, LoadedDomain, TrueValues};
 use super::robot_nav::{RobotNavError, RobotNavParams};
-use super::{
-    BoyanChain, BoyanChainParams, Environment, MountainCar, MountainCarParams, PuddleWorld,
-    PuddleWorldParams,
-};
+use super::{BoyanChainParams, Environment, MountainCarParams, PuddleWorldParams};
 use crate::params::{did_you_mean, ParamError};
 use serde::de::{self, DeserializeOwned, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
@@ -56,8 +60,8 @@ pub enum DomainError {
     Map { env: String, message: String },
 }
 
-/// The error a parameter type's `check()` gives, turned into a [`DomainError`].
-trait IntoDomainError {
+/// The error of a domain's checks ([`DomainParams::Error`]), as a [`DomainError`].
+pub trait IntoDomainError {
     fn into_domain_error(self, env: &str) -> DomainError;
 }
 
@@ -140,6 +144,65 @@ macro_rules! registry {
                     _ => None,
                 }
             }
+
+            /// The domain's facts ([`DomainParams::info`]).
+            pub fn info(&self) -> DomainInfo {
+                match self {
+                    $( DomainSpec::$variant(p) => p.info(), )+
+                }
+            }
+
+            /// The facts of a `[domain]` table read without checking its values or
+            /// reading its files (`None` if it does not parse), e.g. for the cost
+            /// estimate of a run split into shards.
+            pub fn info_of_table(table: &toml::Table) -> Option<DomainInfo> {
+                let env = table.get("env")?.as_str()?;
+                let mut rest = table.clone();
+                rest.remove("env");
+                match env {
+                    $( $name => parse_params::<$params>($name, &rest).ok().map(|p| p.info()), )+
+                    _ => None,
+                }
+            }
+
+            /// The true values of the uniformly random policy, where the domain knows them.
+            pub fn uniform_random_values(&self) -> Option<TrueValues> {
+                match self {
+                    $( DomainSpec::$variant(p) => p.uniform_random_values(), )+
+                }
+            }
+
+            /// Checks the domain and reads its files once ([`DomainParams::load`]); a
+            /// relative path is relative to `base` (or the working directory).
+            pub fn load(&self, base: Option<&std::path::Path>) -> Result<std::sync::Arc<dyn LoadedDomain>, DomainError> {
+                match self {
+                    $( DomainSpec::$variant(p) => p.load(base).map_err(|e| e.into_domain_error($name)), )+
+                }
+            }
+
+            /// Parses a whole `[domain]` table and loads it, its relative paths
+            /// relative to `base` (an experiment file's folder): the spec as written
+            /// and the loaded domain.
+            pub fn load_domain_table(
+                table: &toml::Table,
+                base: Option<&std::path::Path>,
+            ) -> Result<(DomainSpec, std::sync::Arc<dyn LoadedDomain>), DomainError> {
+                let env = match table.get("env") {
+                    Some(toml::Value::String(s)) => s.clone(),
+                    _ => return Err(DomainError::MissingEnv),
+                };
+                let mut rest = table.clone();
+                rest.remove("env");
+                let spec = match env.as_str() {
+                    $( $name => DomainSpec::$variant(parse_params($name, &rest)?), )+
+                    _ => return Err(DomainError::UnknownEnv {
+                        suggestion: did_you_mean(&env, ENV_NAMES).map(str::to_owned),
+                        found: env,
+                    }),
+                };
+                let loaded = spec.load(base)?;
+                Ok((spec, loaded))
+            }
         }
     };
 }
@@ -171,16 +234,18 @@ impl DomainSpec {
     /// Builds the environment (its random stream starts at seed 0; reset with a
     /// seed to choose one).
     pub fn build(&self) -> Result<Box<dyn Environment>, DomainError> {
-        let env = self.env_name();
-        let invalid = |error: ParamError| DomainError::Invalid {
-            env: env.into(),
-            error,
-        };
-        Ok(match self {
-            DomainSpec::BoyanChain(p) => Box::new(BoyanChain::new(p).map_err(invalid)?),
-            DomainSpec::PuddleWorld(p) => Box::new(PuddleWorld::new(p).map_err(invalid)?),
-            DomainSpec::MountainCar(p) => Box::new(MountainCar::new(p).map_err(invalid)?),
-            DomainSpec::RobotNav(p) => Box::new(p.build(0).map_err(|e| e.into_domain_error(env))?),
+        Ok(self.load(None)?.build(0))
+    }
+
+    /// An RGB picture of `state`, `w × h × 3` bytes, row-major from the top; the
+    /// error says when the domain has none (or its files no longer load).
+    pub fn frame(&self, state: &[f64], w: usize, h: usize) -> Result<Vec<u8>, String> {
+        let loaded = self.load(None).map_err(|e| e.to_string())?;
+        loaded.frame(state, w, h).ok_or_else(|| {
+            format!(
+                "{} has no picture (render is for the 2-D domains)",
+                self.env_name()
+            )
         })
     }
 }
@@ -290,6 +355,75 @@ mod tests {
             DomainSpec::keys("puddle-world").unwrap(),
             &["noise", "time_limit", "start"]
         );
+    }
+
+    /// Each domain's descriptor says what its environment does: dimensions,
+    /// actions, one arrow per action, rewards inside the range over random steps,
+    /// expected steps within the time limit; the table's descriptor is the spec's.
+    #[test]
+    fn descriptors_match_the_built_environments() {
+        use rand::{Rng as _, SeedableRng as _};
+        let variants = [
+            ("boyan-chain", "n = 98"),
+            ("puddle-world", "noise = 0"),
+            ("mountain-car", "variant = 'gymnasium'"),
+            ("robot-nav", "map = 's2'"),
+        ];
+        let tables = ENV_NAMES
+            .iter()
+            .map(|&name| (name, toml::Table::new()))
+            .chain(variants.iter().map(|&(name, src)| (name, table(src))));
+        for (name, t) in tables {
+            let spec = DomainSpec::from_table(name, &t).unwrap();
+            let info = spec.info();
+            let mut env = spec.build().unwrap();
+            assert_eq!(info.obs_dim, env.bounds().dim(), "{name}");
+            assert_eq!(info.n_actions, env.num_actions(), "{name}");
+            if let Some(d) = &info.action_directions {
+                assert_eq!(d.len(), info.n_actions, "{name}");
+                assert!(info.obs_dim >= 2, "{name}");
+            }
+            let [lo, hi] = info.reward_range;
+            assert!(lo <= hi, "{name}");
+            assert!(info.expected_steps >= 1.0, "{name}");
+            assert!(
+                info.expected_steps <= env.time_limit().unwrap_or(usize::MAX) as f64,
+                "{name}"
+            );
+            let mut whole = t.clone();
+            whole.insert("env".into(), name.into());
+            assert_eq!(DomainSpec::info_of_table(&whole), Some(info.clone()));
+            let (spec2, loaded) = DomainSpec::load_domain_table(&whole, None).unwrap();
+            assert_eq!(spec2, spec);
+            assert_eq!(loaded.build(0).num_actions(), info.n_actions);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+            env.reset(Some(3));
+            for _ in 0..2000 {
+                let o = env.step(rng.gen_range(0..info.n_actions)).unwrap();
+                assert!(
+                    (lo..=hi).contains(&o.reward),
+                    "{name}: reward {} outside {:?}",
+                    o.reward,
+                    info.reward_range
+                );
+                assert_eq!(o.observation.len(), info.obs_dim);
+                if o.terminated || o.truncated {
+                    env.reset(None);
+                }
+            }
+        }
+        // Only the chain knows its true values; only the robot has a map.
+        for &name in ENV_NAMES {
+            let spec = DomainSpec::from_table(name, &toml::Table::new()).unwrap();
+            let loaded = spec.load(None).unwrap();
+            assert_eq!(spec.uniform_random_values().is_some(), name == "boyan-chain");
+            assert_eq!(loaded.map_raster().is_some(), name == "robot-nav");
+            assert_eq!(loaded.inputs().is_empty(), name != "robot-nav");
+            assert_eq!(spec.frame(&spec.build().unwrap().reset(Some(1)), 16, 12).map(|f| f.len()).ok(),
+                (name != "boyan-chain").then_some(16 * 12 * 3), "{name}");
+        }
+        assert_eq!(DomainSpec::info_of_table(&table("env = 'nope'")), None);
+        assert_eq!(DomainSpec::info_of_table(&table("env = 'puddle-world'\nnosie = 1")), None);
     }
 
     #[test]

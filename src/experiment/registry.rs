@@ -6,7 +6,7 @@
 //! their own factories (see [`super::Setup`]).
 
 pub use super::errors::MethodError;
-use super::setup::{AgentFactory, EnvFactory, MapRaster, Setup, ValueReference};
+use super::setup::{AgentFactory, EnvFactory, Setup, ValueReference};
 use super::spec::{ExperimentError, ExperimentSpec, Measure, MethodEntry};
 use crate::agent::cluster_rmax::{ClusterRmaxAgent, ClusterRmaxParams};
 use crate::agent::lstd::{LstdAgent, LstdParams};
@@ -15,13 +15,7 @@ use crate::agent::online_lspi::{OnlineLspiAgent, OnlineLspiParams};
 use crate::agent::random::{RandomAgent, RandomParams};
 use crate::agent::sarsa_lambda::{SarsaLambdaAgent, SarsaLambdaParams};
 use crate::agent::Agent;
-use crate::env::boyan_chain::random_policy_value;
-use crate::env::robot_nav::{
-    action_heading, RobotNav, RobotNavConfig, RobotNavParams, ACTION_NAMES,
-};
-use crate::env::DomainError;
-use crate::env::{Bounds, Environment};
-use crate::env::{DomainSpec, UniformPolicy};
+use crate::env::{Bounds, DomainSpec, Environment, UniformPolicy, ENV_NAMES};
 use crate::params::ParamError;
 use serde::de::DeserializeOwned;
 
@@ -107,54 +101,20 @@ pub fn build_agent(
 /// Policies that can be folded into a domain for policy evaluation.
 pub const POLICIES: &[&str] = &["uniform-random"];
 
-/// A parsed `[domain]`: one of the registry's domains, or `robot-nav` checked with
-/// its map path relative to the experiment file's folder.
-#[derive(Clone)]
-enum Domain {
-    Spec(DomainSpec),
-    Robot(RobotNavConfig),
-}
-
-impl Domain {
-    fn build(&self, seed: u64) -> Result<Box<dyn Environment>, DomainError> {
-        match self {
-            Domain::Spec(d) => d.build(),
-            Domain::Robot(c) => Ok(Box::new(RobotNav::new(c.clone(), seed))),
-        }
-    }
-}
-
 /// The factories, value reference and map data of an experiment's domain.
-/// `file` names the experiment file in errors; a relative robot map path is
-/// relative to the file's folder when the file exists on disk.
+/// `file` names the experiment file in errors; a relative path in the domain (a
+/// robot map) is relative to the file's folder when the file exists on disk.
 pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError> {
     let bad = |field: &str, message: String| ExperimentError::Invalid {
         file: file.to_string(),
         field: field.to_string(),
         message,
     };
-    let env_name = spec
-        .domain
-        .get("env")
-        .and_then(|v| v.as_str())
-        .unwrap_or("");
-    let domain = if env_name == "robot-nav" {
-        let mut rest = spec.domain.clone();
-        rest.remove("env");
-        let p: RobotNavParams = crate::params::from_table(&rest)
-            .map_err(|e| bad("domain", format!("robot-nav: {e}")))?;
-        let base = std::path::Path::new(file)
-            .parent()
-            .filter(|d| d.is_dir() && std::path::Path::new(file).is_file());
-        Domain::Robot(
-            p.check_relative_to(base)
-                .map_err(|e| bad("domain", e.to_string()))?,
-        )
-    } else {
-        let d = DomainSpec::from_domain_table(&spec.domain)
-            .map_err(|e| bad("domain", e.to_string()))?;
-        Domain::Spec(d)
-    };
+    let base = std::path::Path::new(file)
+        .parent()
+        .filter(|d| d.is_dir() && std::path::Path::new(file).is_file());
+    let (domain, loaded) = DomainSpec::load_domain_table(&spec.domain, base)
+        .map_err(|e| bad("domain", e.to_string()))?;
     let policy = match spec.policy.as_deref() {
         None => None,
         Some("uniform-random") => Some("uniform-random"),
@@ -165,46 +125,31 @@ pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError
             ))
         }
     };
-    let reference = match (&spec.measure, &domain, policy) {
-        (Measure::Rmse, Domain::Spec(DomainSpec::BoyanChain(p)), Some("uniform-random")) => {
-            let v = random_policy_value(p.n);
-            Some(ValueReference { states: (1..=p.n).map(|s| vec![s as f64]).collect(), values: v[1..].to_vec() })
-        }
-        (Measure::Rmse, _, _) => {
-            return Err(bad(
-                "measure.kind",
-                "\"rmse\" needs the true value function: it is known for env = \"boyan-chain\" with policy = \"uniform-random\"".into(),
-            ))
+    let reference = match &spec.measure {
+        Measure::Rmse => {
+            let values = policy
+                .filter(|&p| p == "uniform-random")
+                .and_then(|_| domain.uniform_random_values())
+                .ok_or_else(|| {
+                    bad(
+                        "measure.kind",
+                        format!(
+                            "\"rmse\" needs the true value function: it is known for {} with policy = \"uniform-random\"",
+                            envs_with_true_values()
+                        ),
+                    )
+                })?;
+            Some(ValueReference::from(values))
         }
         _ => None,
     };
-    let mut inputs = std::collections::BTreeMap::new();
-    if let Domain::Robot(c) = &domain {
-        inputs.insert("domain.map".to_string(), c.map().digest.clone());
-    }
-    let (directions, map) = match &domain {
-        Domain::Robot(c) => {
-            let g = c.grid();
-            let ext = g.extent();
-            let blocked = (0..g.height())
-                .map(|iy| (0..g.width()).map(|ix| g.is_occupied(ix, iy)).collect())
-                .collect();
-            let dirs = (0..ACTION_NAMES.len())
-                .map(|a| [action_heading(a).cos(), action_heading(a).sin()])
-                .collect();
-            let map = MapRaster {
-                bounds: Bounds::new(vec![ext.xmin, ext.ymin], vec![ext.xmax, ext.ymax]),
-                blocked,
-                target: Some(c.target().to_array()),
-            };
-            (Some(dirs), Some(map))
-        }
-        Domain::Spec(DomainSpec::PuddleWorld(_)) => (
-            Some(vec![[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]),
-            None,
-        ),
-        Domain::Spec(_) => (None, None),
-    };
+    let inputs = loaded
+        .inputs()
+        .into_iter()
+        .map(|(key, digest)| (format!("domain.{key}"), digest))
+        .collect();
+    let directions = domain.info().action_directions;
+    let map = loaded.map_raster();
     if spec.policy_map.is_some() && policy.is_some() {
         return Err(bad(
             "policy_map",
@@ -212,7 +157,7 @@ pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError
         ));
     }
     let make_env: EnvFactory = Box::new(move |seed: u64| {
-        let env = domain.build(seed)?;
+        let env = loaded.build(seed);
         Ok(match policy {
             Some(_) => Box::new(UniformPolicy::new(env, seed)) as Box<dyn Environment>,
             None => env,
@@ -226,6 +171,20 @@ pub fn setup(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentError
         map,
         inputs,
     })
+}
+
+/// The domains whose random policy's true values are known, as `env = "…"` (for
+/// the RMSE measure's error), read from their defaults.
+fn envs_with_true_values() -> String {
+    let known: Vec<String> = ENV_NAMES
+        .iter()
+        .filter(|&&name| {
+            DomainSpec::from_table(name, &toml::Table::new())
+                .is_ok_and(|d| d.uniform_random_values().is_some())
+        })
+        .map(|name| format!("env = \"{name}\""))
+        .collect();
+    known.join(" or ")
 }
 
 /// Checks an experiment fully before it runs: builds its domain once and every

@@ -5,7 +5,8 @@
 use super::errors::MethodError;
 use super::spec::MethodEntry;
 use crate::agent::Agent;
-use crate::env::{Bounds, DomainError, Environment};
+pub use crate::env::MapRaster;
+use crate::env::{Bounds, DomainError, Environment, TrueValues};
 use std::collections::BTreeMap;
 
 /// The true values at reference states, for the RMSE measure.
@@ -13,6 +14,15 @@ use std::collections::BTreeMap;
 pub struct ValueReference {
     pub states: Vec<Vec<f64>>,
     pub values: Vec<f64>,
+}
+
+impl From<TrueValues> for ValueReference {
+    fn from(t: TrueValues) -> Self {
+        ValueReference {
+            states: t.states,
+            values: t.values,
+        }
+    }
 }
 
 impl ValueReference {
@@ -25,15 +35,6 @@ impl ValueReference {
         }
         (sum / self.states.len().max(1) as f64).sqrt()
     }
-}
-
-/// Raster of a 2-d map for policy plots: `blocked[iy][ix]` over `bounds`, plus an
-/// optional target rectangle `[x0, y0, x1, y1]`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MapRaster {
-    pub bounds: Bounds,
-    pub blocked: Vec<Vec<bool>>,
-    pub target: Option<[f64; 4]>,
 }
 
 /// Builds a trial's environment from its seed.
@@ -51,8 +52,9 @@ pub struct Setup {
     pub make_agent: AgentFactory,
     /// True values for the RMSE measure, if the domain has them.
     pub reference: Option<ValueReference>,
-    /// The direction `(dx, dy)` of each action, for policy arrows.
-    pub directions: Option<Vec<[f64; 2]>>,
+    /// The direction `(dx, dy)` of each action, for policy arrows (`None`: an
+    /// action drawn as a dot), as [`crate::env::DomainInfo::action_directions`].
+    pub directions: Option<Vec<Option<[f64; 2]>>>,
     /// The map for policy plots.
     pub map: Option<MapRaster>,
     /// Digests of the content the domain reads from files (e.g. `domain.map`: its

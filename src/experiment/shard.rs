@@ -7,8 +7,8 @@
 //! split without talking to the others.
 //!
 //! **Expected cost.** Each unit is weighted by [`expected_cost`]: episodes × expected
-//! steps per episode ([`expected_steps`], by domain) × the method's cost per step
-//! ([`step_cost`], µs on one core, fitted to the measured full run in
+//! steps per episode ([`expected_steps`], the domain's own figure) × the method's cost
+//! per step ([`step_cost`], µs on one core, fitted to the measured full run in
 //! `docs/reproduction-report.md`: online-EM 50; LSTD and online LSPI 2 + 10⁻⁴·F² for F
 //! RBF features, which fits their dense F × F updates from the chain's 196 features to
 //! Puddle World's 1600; Sarsa(λ) 1; random 0.1). It only balances the shards; results
@@ -23,6 +23,7 @@
 //! the shard, so sharded and unsharded runs write the same trial files (but `wall_s`).
 
 use super::spec::{ExperimentError, ExperimentSpec, MethodEntry};
+use crate::env::DomainSpec;
 use std::collections::{BTreeMap, BTreeSet};
 
 /// The most shards a run may be split into.
@@ -70,31 +71,16 @@ pub struct Unit {
     pub trial: usize,
 }
 
-/// Expected steps per episode of a domain table (`[domain]`): a rough figure for
-/// balancing shards (see the module docs).
+/// Expected steps per episode of a domain table (`[domain]`): the domain's own rough
+/// figure ([`crate::env::DomainInfo::expected_steps`]), 100 for a table that does not parse.
 pub fn expected_steps(domain: &toml::Table) -> f64 {
-    let int = |k: &str| domain.get(k).and_then(|v| v.as_integer()).map(|v| v as f64);
-    let limit = int("time_limit");
-    let typical = match domain.get("env").and_then(|v| v.as_str()) {
-        // The random policy moves 1.5 states a step on average.
-        Some("boyan-chain") => int("n").unwrap_or(13.0) / 1.5,
-        Some("puddle-world") => 300.0,
-        Some("mountain-car") => 300.0,
-        Some("robot-nav") => 40.0,
-        _ => 100.0,
-    };
-    limit.map_or(typical, |l| typical.min(l.max(1.0)))
+    DomainSpec::info_of_table(domain).map_or(100.0, |i| i.expected_steps)
 }
 
-/// State dimensions and actions of a domain table (for the feature count of RBF methods).
+/// State dimensions and actions of a domain table (for the feature count of RBF
+/// methods), (2, 4) for a table that does not parse.
 fn domain_shape(domain: &toml::Table) -> (usize, usize) {
-    match domain.get("env").and_then(|v| v.as_str()) {
-        Some("boyan-chain") => (1, 2),
-        Some("puddle-world") => (2, 4),
-        Some("mountain-car") => (2, 3),
-        Some("robot-nav") => (2, 8),
-        _ => (2, 4),
-    }
+    DomainSpec::info_of_table(domain).map_or((2, 4), |i| (i.obs_dim, i.n_actions))
 }
 
 /// The features of an RBF method: kernels (the grid's `counts`, one for every dimension

@@ -117,7 +117,7 @@ fn greedy_grid(
     env: &mut dyn Environment,
     agent: &dyn Agent,
     g: [usize; 2],
-    dirs: Option<&[[f64; 2]]>,
+    dirs: Option<&[Option<[f64; 2]>]>,
 ) -> Vec<PolicyPoint> {
     let b = env.bounds().clone();
     let mut out = Vec::with_capacity(g[0] * g[1]);
@@ -136,7 +136,7 @@ fn greedy_grid(
             env.reset(None);
             let free = env.set_state(&s).is_ok();
             let action = free.then(|| agent.greedy_action(&s));
-            let d = action.and_then(|a| dirs.and_then(|d| d.get(a)).copied());
+            let d = action.and_then(|a| dirs.and_then(|d| d.get(a).copied().flatten()));
             out.push(PolicyPoint {
                 x,
                 y,

@@ -37,6 +37,8 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::env::domain::{DomainInfo, DomainParams, LoadedDomain, MapRaster};
+use crate::env::render::{Canvas, AGENT, GOAL, OBSTACLE, WHITE};
 use crate::env::{Bounds, EnvError, Environment, Outcome};
 use crate::params::{check_at_least, check_non_negative, ParamError};
 use crate::seed::{rng_from_seed, Rng};
@@ -265,6 +267,82 @@ impl RobotNavParams {
     /// Validates and builds an environment whose stream is seeded with `seed`.
     pub fn build(&self, seed: u64) -> Result<RobotNav, RobotNavError> {
         Ok(RobotNav::new(self.check()?, seed))
+    }
+}
+
+/// Robot navigation's facts: 2 dimensions, the 8 compass moves, rewards −1 a step and
+/// −100 on a hit; about 40 steps an episode.
+impl DomainParams for RobotNavParams {
+    type Error = RobotNavError;
+
+    fn info(&self) -> DomainInfo {
+        DomainInfo {
+            obs_dim: 2,
+            n_actions: ACTION_NAMES.len(),
+            action_directions: Some(
+                (0..ACTION_NAMES.len())
+                    .map(|a| Some([action_heading(a).cos(), action_heading(a).sin()]))
+                    .collect(),
+            ),
+            reward_range: [HIT_REWARD, STEP_REWARD],
+            expected_steps: 40f64.min(self.time_limit.max(1) as f64),
+        }
+    }
+
+    fn load(&self, base: Option<&Path>) -> Result<Arc<dyn LoadedDomain>, RobotNavError> {
+        Ok(Arc::new(self.check_relative_to(base)?))
+    }
+}
+
+/// The loaded map builds the environments: each one's stream starts at its seed.
+impl LoadedDomain for RobotNavConfig {
+    fn build(&self, seed: u64) -> Box<dyn Environment> {
+        Box::new(RobotNav::new(self.clone(), seed))
+    }
+
+    /// The occupancy grid over the map's extent, and the target.
+    fn map_raster(&self) -> Option<MapRaster> {
+        let g = self.grid();
+        let ext = g.extent();
+        let blocked = (0..g.height())
+            .map(|iy| (0..g.width()).map(|ix| g.is_occupied(ix, iy)).collect())
+            .collect();
+        Some(MapRaster {
+            bounds: Bounds::new(vec![ext.xmin, ext.ymin], vec![ext.xmax, ext.ymax]),
+            blocked,
+            target: Some(self.target().to_array()),
+        })
+    }
+
+    fn inputs(&self) -> Vec<(&'static str, String)> {
+        vec![("map", self.map().digest.clone())]
+    }
+
+    /// The map's obstacles, the target and the robot's disc.
+    fn frame(&self, state: &[f64], w: usize, h: usize) -> Option<Vec<u8>> {
+        let mut c = Canvas::new(w, h);
+        let ext = self.map_bounds();
+        let (ew, eh) = (ext.xmax - ext.xmin, ext.ymax - ext.ymin);
+        let grid = self.grid();
+        let target = self.target();
+        c.fill(|x, y| {
+            let (mx, my) = (ext.xmin + x * ew, ext.ymin + y * eh);
+            match grid.cell_of(mx, my) {
+                Some((ix, iy)) if grid.is_occupied(ix, iy) => OBSTACLE,
+                None => OBSTACLE,
+                _ if target.contains(mx, my) => GOAL,
+                _ => WHITE,
+            }
+        });
+        let (x, y) = (state[0], state[1]);
+        let r = self.radius() / ew * w as f64;
+        c.disc(
+            (x - ext.xmin) / ew * w as f64,
+            (1.0 - (y - ext.ymin) / eh) * h as f64,
+            r,
+            AGENT,
+        );
+        Some(c.into_pixels())
     }
 }
 
