@@ -22,7 +22,6 @@ use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use rand::Rng as _;
 use std::sync::Mutex;
 
-
 // ---------------------------------------------------------------------------
 // Python values -> TOML tables (the parameter tables of the library)
 

@@ -241,7 +241,7 @@ impl Environment for MountainCar {
 
 /// Mountain Car's facts: 2 dimensions; push left, coast, push right (arrows along
 /// the position axis, coast none); rewards −1 a step, 0 on reaching the goal in
-/// `rl-glue`; about 300 steps an episode.
+/// `rl-glue`; about 300 steps an episode (at most the time limit: 200 in `gymnasium`).
 impl DomainParams for MountainCarParams {
     type Error = ParamError;
 
@@ -255,9 +255,11 @@ impl DomainParams for MountainCarParams {
             n_actions: 3,
             action_directions: Some(vec![Some([-1.0, 0.0]), None, Some([1.0, 0.0])]),
             reward_range: [-1.0, goal_reward],
-            expected_steps: self
-                .time_limit
-                .map_or(300.0, |l| 300f64.min(l.max(1) as f64)),
+            expected_steps: 300f64.min(
+                self.time_limit
+                    .unwrap_or(self.variant.default_time_limit())
+                    .max(1) as f64,
+            ),
         }
     }
 

@@ -335,6 +335,7 @@ pub fn field_names<T: DeserializeOwned>() -> &'static [&'static str] {
 mod tests {
     use super::*;
     use crate::env::mountain_car::Variant;
+    use crate::env::{BoyanChain, MountainCar, PuddleWorld};
 
     fn table(src: &str) -> toml::Table {
         src.parse().unwrap()
@@ -416,14 +417,25 @@ mod tests {
         for &name in ENV_NAMES {
             let spec = DomainSpec::from_table(name, &toml::Table::new()).unwrap();
             let loaded = spec.load(None).unwrap();
-            assert_eq!(spec.uniform_random_values().is_some(), name == "boyan-chain");
+            assert_eq!(
+                spec.uniform_random_values().is_some(),
+                name == "boyan-chain"
+            );
             assert_eq!(loaded.map_raster().is_some(), name == "robot-nav");
             assert_eq!(loaded.inputs().is_empty(), name != "robot-nav");
-            assert_eq!(spec.frame(&spec.build().unwrap().reset(Some(1)), 16, 12).map(|f| f.len()).ok(),
-                (name != "boyan-chain").then_some(16 * 12 * 3), "{name}");
+            assert_eq!(
+                spec.frame(&spec.build().unwrap().reset(Some(1)), 16, 12)
+                    .map(|f| f.len())
+                    .ok(),
+                (name != "boyan-chain").then_some(16 * 12 * 3),
+                "{name}"
+            );
         }
         assert_eq!(DomainSpec::info_of_table(&table("env = 'nope'")), None);
-        assert_eq!(DomainSpec::info_of_table(&table("env = 'puddle-world'\nnosie = 1")), None);
+        assert_eq!(
+            DomainSpec::info_of_table(&table("env = 'puddle-world'\nnosie = 1")),
+            None
+        );
     }
 
     #[test]
