@@ -25,6 +25,8 @@ use crate::params::{did_you_mean, ParamError};
 use serde::de::{self, DeserializeOwned, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
 use std::fmt;
+use std::path::Path;
+use std::sync::Arc;
 use thiserror::Error;
 
 /// Errors of the registry: a bad `env`, key or value (one line each: names
@@ -124,12 +126,20 @@ macro_rules! registry {
 
             /// Parses the parameter table (without the `env` key) of the named domain.
             pub fn from_table(env: &str, table: &toml::Table) -> Result<DomainSpec, DomainError> {
-                match env {
-                    $( $name => {
-                        let params: $params = parse_params($name, table)?;
-                        params.check().map_err(|e| e.into_domain_error($name))?;
-                        Ok(DomainSpec::$variant(params))
+                let spec = DomainSpec::parse(env, table)?;
+                match &spec {
+                    $( DomainSpec::$variant(p) => {
+                        p.check().map_err(|e| e.into_domain_error($name))?;
                     } )+
+                }
+                Ok(spec)
+            }
+
+            /// Parses the parameter table of the named domain without checking the
+            /// values (or reading files).
+            fn parse(env: &str, table: &toml::Table) -> Result<DomainSpec, DomainError> {
+                match env {
+                    $( $name => Ok(DomainSpec::$variant(parse_params($name, table)?)), )+
                     _ => Err(DomainError::UnknownEnv {
                         found: env.into(),
                         suggestion: did_you_mean(env, ENV_NAMES).map(str::to_owned),
@@ -156,13 +166,8 @@ macro_rules! registry {
             /// reading its files (`None` if it does not parse), e.g. for the cost
             /// estimate of a run split into shards.
             pub fn info_of_table(table: &toml::Table) -> Option<DomainInfo> {
-                let env = table.get("env")?.as_str()?;
-                let mut rest = table.clone();
-                rest.remove("env");
-                match env {
-                    $( $name => parse_params::<$params>($name, &rest).ok().map(|p| p.info()), )+
-                    _ => None,
-                }
+                let (env, rest) = split_env(table).ok()?;
+                DomainSpec::parse(&env, &rest).ok().map(|d| d.info())
             }
 
             /// The true values of the uniformly random policy, where the domain knows them.
@@ -174,45 +179,21 @@ macro_rules! registry {
 
             /// Checks the domain and reads its files once ([`DomainParams::load`]); a
             /// relative path is relative to `base` (or the working directory).
-            pub fn load(&self, base: Option<&std::path::Path>) -> Result<std::sync::Arc<dyn LoadedDomain>, DomainError> {
+            pub fn load(&self, base: Option<&Path>) -> Result<Arc<dyn LoadedDomain>, DomainError> {
                 match self {
                     $( DomainSpec::$variant(p) => p.load(base).map_err(|e| e.into_domain_error($name)), )+
                 }
-            }
-
-            /// Parses a whole `[domain]` table and loads it, its relative paths
-            /// relative to `base` (an experiment file's folder): the spec as written
-            /// and the loaded domain.
-            pub fn load_domain_table(
-                table: &toml::Table,
-                base: Option<&std::path::Path>,
-            ) -> Result<(DomainSpec, std::sync::Arc<dyn LoadedDomain>), DomainError> {
-                let env = match table.get("env") {
-                    Some(toml::Value::String(s)) => s.clone(),
-                    _ => return Err(DomainError::MissingEnv),
-                };
-                let mut rest = table.clone();
-                rest.remove("env");
-                let spec = match env.as_str() {
-                    $( $name => DomainSpec::$variant(parse_params($name, &rest)?), )+
-                    _ => return Err(DomainError::UnknownEnv {
-                        suggestion: did_you_mean(&env, ENV_NAMES).map(str::to_owned),
-                        found: env,
-                    }),
-                };
-                let loaded = spec.load(base)?;
-                Ok((spec, loaded))
             }
         }
     };
 }
 
 registry! {
-    /// Boyan's chain ([`BoyanChain`]).
+    /// Boyan's chain ([`super::BoyanChain`]).
     BoyanChain(BoyanChainParams) = "boyan-chain",
-    /// Puddle World ([`PuddleWorld`]).
+    /// Puddle World ([`super::PuddleWorld`]).
     PuddleWorld(PuddleWorldParams) = "puddle-world",
-    /// Mountain Car ([`MountainCar`]).
+    /// Mountain Car ([`super::MountainCar`]).
     MountainCar(MountainCarParams) = "mountain-car",
     /// Robot navigation on an occupancy-grid map ([`super::robot_nav::RobotNav`]).
     RobotNav(RobotNavParams) = "robot-nav",
@@ -222,13 +203,21 @@ impl DomainSpec {
     /// Parses a whole `[domain]` table: its `env` key names the domain, the
     /// other keys are the domain's parameters.
     pub fn from_domain_table(table: &toml::Table) -> Result<DomainSpec, DomainError> {
-        let env = match table.get("env") {
-            Some(toml::Value::String(s)) => s.clone(),
-            _ => return Err(DomainError::MissingEnv),
-        };
-        let mut rest = table.clone();
-        rest.remove("env");
+        let (env, rest) = split_env(table)?;
         DomainSpec::from_table(&env, &rest)
+    }
+
+    /// Parses a whole `[domain]` table and loads it, its relative paths relative to
+    /// `base` (an experiment file's folder): the spec as written and the loaded
+    /// domain.
+    pub fn load_domain_table(
+        table: &toml::Table,
+        base: Option<&Path>,
+    ) -> Result<(DomainSpec, Arc<dyn LoadedDomain>), DomainError> {
+        let (env, rest) = split_env(table)?;
+        let spec = DomainSpec::parse(&env, &rest)?;
+        let loaded = spec.load(base)?;
+        Ok((spec, loaded))
     }
 
     /// Builds the environment (its random stream starts at seed 0; reset with a
@@ -255,6 +244,17 @@ impl<'de> Deserialize<'de> for DomainSpec {
         let table = toml::Table::deserialize(deserializer)?;
         DomainSpec::from_domain_table(&table).map_err(de::Error::custom)
     }
+}
+
+/// The `env` key of a whole `[domain]` table and the other keys.
+fn split_env(table: &toml::Table) -> Result<(String, toml::Table), DomainError> {
+    let env = match table.get("env") {
+        Some(toml::Value::String(s)) => s.clone(),
+        _ => return Err(DomainError::MissingEnv),
+    };
+    let mut rest = table.clone();
+    rest.remove("env");
+    Ok((env, rest))
 }
 
 /// Deserializes a parameter struct (every field has a default) from `table`,
