@@ -7,20 +7,26 @@
 //! "did you mean", names the key whose value has the wrong type, and validates
 //! the parameters once; [`DomainSpec::build`] makes the environment.
 //!
-//! Adding a domain: one line in the `registry!` invocation below (variant,
-//! parameter type, env name) and one arm in [`DomainSpec::build`]. The
-//! parameter type derives `Serialize` + `Deserialize` (`deny_unknown_fields`)
-//! and has `fn check(&self) -> Result<_, ParamError>`.
+//! Each domain answers for itself through its parameter type's [`DomainParams`]
+//! (dimensions, actions, arrows, reward range, episode length, true values) and
+//! the [`LoadedDomain`] it loads (environments, map raster, picture): the
+//! registry only dispatches, and the layers above ask it instead of naming domains.
+//!
+//! Adding a domain: its module in `src/env/` and one line in the `registry!`
+//! invocation below (variant, parameter type, env name). The parameter type
+//! derives `Serialize` + `Deserialize` (`deny_unknown_fields`), has
+//! `fn check(&self) -> Result<_, ParamError>` and implements [`DomainParams`];
+//! the compiler asks for each.
 
+use super::domain::{DomainInfo, DomainParams, LoadedDomain, TrueValues};
 use super::robot_nav::{RobotNavError, RobotNavParams};
-use super::{
-    BoyanChain, BoyanChainParams, Environment, MountainCar, MountainCarParams, PuddleWorld,
-    PuddleWorldParams,
-};
+use super::{BoyanChainParams, Environment, MountainCarParams, PuddleWorldParams};
 use crate::params::{did_you_mean, ParamError};
 use serde::de::{self, DeserializeOwned, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
 use std::fmt;
+use std::path::Path;
+use std::sync::Arc;
 use thiserror::Error;
 
 /// Errors of the registry: a bad `env`, key or value (one line each: names
@@ -56,8 +62,8 @@ pub enum DomainError {
     Map { env: String, message: String },
 }
 
-/// The error a parameter type's `check()` gives, turned into a [`DomainError`].
-trait IntoDomainError {
+/// The error of a domain's checks ([`DomainParams::Error`]), as a [`DomainError`].
+pub trait IntoDomainError {
     fn into_domain_error(self, env: &str) -> DomainError;
 }
 
@@ -120,12 +126,20 @@ macro_rules! registry {
 
             /// Parses the parameter table (without the `env` key) of the named domain.
             pub fn from_table(env: &str, table: &toml::Table) -> Result<DomainSpec, DomainError> {
-                match env {
-                    $( $name => {
-                        let params: $params = parse_params($name, table)?;
-                        params.check().map_err(|e| e.into_domain_error($name))?;
-                        Ok(DomainSpec::$variant(params))
+                let spec = DomainSpec::parse(env, table)?;
+                match &spec {
+                    $( DomainSpec::$variant(p) => {
+                        p.check().map_err(|e| e.into_domain_error($name))?;
                     } )+
+                }
+                Ok(spec)
+            }
+
+            /// Parses the parameter table of the named domain without checking the
+            /// values (or reading files).
+            fn parse(env: &str, table: &toml::Table) -> Result<DomainSpec, DomainError> {
+                match env {
+                    $( $name => Ok(DomainSpec::$variant(parse_params($name, table)?)), )+
                     _ => Err(DomainError::UnknownEnv {
                         found: env.into(),
                         suggestion: did_you_mean(env, ENV_NAMES).map(str::to_owned),
@@ -140,16 +154,46 @@ macro_rules! registry {
                     _ => None,
                 }
             }
+
+            /// The domain's facts ([`DomainParams::info`]).
+            pub fn info(&self) -> DomainInfo {
+                match self {
+                    $( DomainSpec::$variant(p) => p.info(), )+
+                }
+            }
+
+            /// The facts of a `[domain]` table read without checking its values or
+            /// reading its files (`None` if it does not parse), e.g. for the cost
+            /// estimate of a run split into shards.
+            pub fn info_of_table(table: &toml::Table) -> Option<DomainInfo> {
+                let (env, rest) = split_env(table).ok()?;
+                DomainSpec::parse(&env, &rest).ok().map(|d| d.info())
+            }
+
+            /// The true values of the uniformly random policy, where the domain knows them.
+            pub fn uniform_random_values(&self) -> Option<TrueValues> {
+                match self {
+                    $( DomainSpec::$variant(p) => p.uniform_random_values(), )+
+                }
+            }
+
+            /// Checks the domain and reads its files once ([`DomainParams::load`]); a
+            /// relative path is relative to `base` (or the working directory).
+            pub fn load(&self, base: Option<&Path>) -> Result<Arc<dyn LoadedDomain>, DomainError> {
+                match self {
+                    $( DomainSpec::$variant(p) => p.load(base).map_err(|e| e.into_domain_error($name)), )+
+                }
+            }
         }
     };
 }
 
 registry! {
-    /// Boyan's chain ([`BoyanChain`]).
+    /// Boyan's chain ([`super::BoyanChain`]).
     BoyanChain(BoyanChainParams) = "boyan-chain",
-    /// Puddle World ([`PuddleWorld`]).
+    /// Puddle World ([`super::PuddleWorld`]).
     PuddleWorld(PuddleWorldParams) = "puddle-world",
-    /// Mountain Car ([`MountainCar`]).
+    /// Mountain Car ([`super::MountainCar`]).
     MountainCar(MountainCarParams) = "mountain-car",
     /// Robot navigation on an occupancy-grid map ([`super::robot_nav::RobotNav`]).
     RobotNav(RobotNavParams) = "robot-nav",
@@ -159,28 +203,38 @@ impl DomainSpec {
     /// Parses a whole `[domain]` table: its `env` key names the domain, the
     /// other keys are the domain's parameters.
     pub fn from_domain_table(table: &toml::Table) -> Result<DomainSpec, DomainError> {
-        let env = match table.get("env") {
-            Some(toml::Value::String(s)) => s.clone(),
-            _ => return Err(DomainError::MissingEnv),
-        };
-        let mut rest = table.clone();
-        rest.remove("env");
+        let (env, rest) = split_env(table)?;
         DomainSpec::from_table(&env, &rest)
+    }
+
+    /// Parses a whole `[domain]` table and loads it, its relative paths relative to
+    /// `base` (an experiment file's folder): the spec as written and the loaded
+    /// domain.
+    pub fn load_domain_table(
+        table: &toml::Table,
+        base: Option<&Path>,
+    ) -> Result<(DomainSpec, Arc<dyn LoadedDomain>), DomainError> {
+        let (env, rest) = split_env(table)?;
+        let spec = DomainSpec::parse(&env, &rest)?;
+        let loaded = spec.load(base)?;
+        Ok((spec, loaded))
     }
 
     /// Builds the environment (its random stream starts at seed 0; reset with a
     /// seed to choose one).
     pub fn build(&self) -> Result<Box<dyn Environment>, DomainError> {
-        let env = self.env_name();
-        let invalid = |error: ParamError| DomainError::Invalid {
-            env: env.into(),
-            error,
-        };
-        Ok(match self {
-            DomainSpec::BoyanChain(p) => Box::new(BoyanChain::new(p).map_err(invalid)?),
-            DomainSpec::PuddleWorld(p) => Box::new(PuddleWorld::new(p).map_err(invalid)?),
-            DomainSpec::MountainCar(p) => Box::new(MountainCar::new(p).map_err(invalid)?),
-            DomainSpec::RobotNav(p) => Box::new(p.build(0).map_err(|e| e.into_domain_error(env))?),
+        Ok(self.load(None)?.build(0))
+    }
+
+    /// An RGB picture of `state`, `w × h × 3` bytes, row-major from the top; the
+    /// error says when the domain has none (or its files no longer load).
+    pub fn frame(&self, state: &[f64], w: usize, h: usize) -> Result<Vec<u8>, String> {
+        let loaded = self.load(None).map_err(|e| e.to_string())?;
+        loaded.frame(state, w, h).ok_or_else(|| {
+            format!(
+                "{} has no picture (render is for the 2-D domains)",
+                self.env_name()
+            )
         })
     }
 }
@@ -190,6 +244,17 @@ impl<'de> Deserialize<'de> for DomainSpec {
         let table = toml::Table::deserialize(deserializer)?;
         DomainSpec::from_domain_table(&table).map_err(de::Error::custom)
     }
+}
+
+/// The `env` key of a whole `[domain]` table and the other keys.
+fn split_env(table: &toml::Table) -> Result<(String, toml::Table), DomainError> {
+    let env = match table.get("env") {
+        Some(toml::Value::String(s)) => s.clone(),
+        _ => return Err(DomainError::MissingEnv),
+    };
+    let mut rest = table.clone();
+    rest.remove("env");
+    Ok((env, rest))
 }
 
 /// Deserializes a parameter struct (every field has a default) from `table`,
@@ -270,6 +335,7 @@ pub fn field_names<T: DeserializeOwned>() -> &'static [&'static str] {
 mod tests {
     use super::*;
     use crate::env::mountain_car::Variant;
+    use crate::env::{BoyanChain, MountainCar, PuddleWorld};
 
     fn table(src: &str) -> toml::Table {
         src.parse().unwrap()
@@ -289,6 +355,86 @@ mod tests {
         assert_eq!(
             DomainSpec::keys("puddle-world").unwrap(),
             &["noise", "time_limit", "start"]
+        );
+    }
+
+    /// Each domain's descriptor says what its environment does: dimensions,
+    /// actions, one arrow per action, rewards inside the range over random steps,
+    /// expected steps within the time limit; the table's descriptor is the spec's.
+    #[test]
+    fn descriptors_match_the_built_environments() {
+        use rand::{Rng as _, SeedableRng as _};
+        let variants = [
+            ("boyan-chain", "n = 98"),
+            ("puddle-world", "noise = 0"),
+            ("mountain-car", "variant = 'gymnasium'"),
+            ("robot-nav", "map = 's2'"),
+        ];
+        let tables = ENV_NAMES
+            .iter()
+            .map(|&name| (name, toml::Table::new()))
+            .chain(variants.iter().map(|&(name, src)| (name, table(src))));
+        for (name, t) in tables {
+            let spec = DomainSpec::from_table(name, &t).unwrap();
+            let info = spec.info();
+            let mut env = spec.build().unwrap();
+            assert_eq!(info.obs_dim, env.bounds().dim(), "{name}");
+            assert_eq!(info.n_actions, env.num_actions(), "{name}");
+            if let Some(d) = &info.action_directions {
+                assert_eq!(d.len(), info.n_actions, "{name}");
+                assert!(info.obs_dim >= 2, "{name}");
+            }
+            let [lo, hi] = info.reward_range;
+            assert!(lo <= hi, "{name}");
+            assert!(info.expected_steps >= 1.0, "{name}");
+            assert!(
+                info.expected_steps <= env.time_limit().unwrap_or(usize::MAX) as f64,
+                "{name}"
+            );
+            let mut whole = t.clone();
+            whole.insert("env".into(), name.into());
+            assert_eq!(DomainSpec::info_of_table(&whole), Some(info.clone()));
+            let (spec2, loaded) = DomainSpec::load_domain_table(&whole, None).unwrap();
+            assert_eq!(spec2, spec);
+            assert_eq!(loaded.build(0).num_actions(), info.n_actions);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+            env.reset(Some(3));
+            for _ in 0..2000 {
+                let o = env.step(rng.gen_range(0..info.n_actions)).unwrap();
+                assert!(
+                    (lo..=hi).contains(&o.reward),
+                    "{name}: reward {} outside {:?}",
+                    o.reward,
+                    info.reward_range
+                );
+                assert_eq!(o.observation.len(), info.obs_dim);
+                if o.terminated || o.truncated {
+                    env.reset(None);
+                }
+            }
+        }
+        // Only the chain knows its true values; only the robot has a map.
+        for &name in ENV_NAMES {
+            let spec = DomainSpec::from_table(name, &toml::Table::new()).unwrap();
+            let loaded = spec.load(None).unwrap();
+            assert_eq!(
+                spec.uniform_random_values().is_some(),
+                name == "boyan-chain"
+            );
+            assert_eq!(loaded.map_raster().is_some(), name == "robot-nav");
+            assert_eq!(loaded.inputs().is_empty(), name != "robot-nav");
+            assert_eq!(
+                spec.frame(&spec.build().unwrap().reset(Some(1)), 16, 12)
+                    .map(|f| f.len())
+                    .ok(),
+                (name != "boyan-chain").then_some(16 * 12 * 3),
+                "{name}"
+            );
+        }
+        assert_eq!(DomainSpec::info_of_table(&table("env = 'nope'")), None);
+        assert_eq!(
+            DomainSpec::info_of_table(&table("env = 'puddle-world'\nnosie = 1")),
+            None
         );
     }
 
