@@ -14,7 +14,6 @@ use emrl::env::Environment;
 use emrl::seed::rng_from_seed;
 use rand::Rng;
 
-
 use crate::common::rel_diff;
 
 /// Runs `steps` steps (whole episodes until then), calling `check` after every step.

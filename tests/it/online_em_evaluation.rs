@@ -8,7 +8,6 @@ use emrl::cluster::mixture::{MixtureParams, Search, UpdateMode};
 use emrl::seed::rng_from_seed;
 use rand::Rng;
 
-
 use crate::common::rel_diff;
 
 fn mix_cfg(dim: usize, m: usize, floor: f64) -> MixtureParams {
