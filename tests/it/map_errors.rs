@@ -551,3 +551,35 @@ fn pgm_errors_name_the_file_and_other_formats_name_the_feature() {
         "{e}"
     );
 }
+
+/// Deeply nested brackets are refused by a linear scan before the YAML parser, whose
+/// time grows with the square of the depth (#26 item 8: 200 KB took 46 s); brackets
+/// inside quotes and comments do not count, and a map's own nesting is accepted.
+#[test]
+fn deeply_nested_brackets_are_refused_fast_and_by_position() {
+    let d = Dir::new();
+    let n = 100_000;
+    let body = format!(
+        "image: ok.pgm\nresolution: {}{}\n",
+        "[".repeat(n),
+        "]".repeat(n)
+    );
+    let t = std::time::Instant::now();
+    let (_, e) = d.load("deep", &body);
+    let took = t.elapsed();
+    let msg = e.to_string();
+    assert!(matches!(e, MapError::Yaml { .. }), "{msg}");
+    assert!(
+        msg.contains("nested deeper than 32 at line 2, column 45"),
+        "{msg}"
+    );
+    assert!(took.as_secs_f64() < 2.0, "took {took:?}");
+    // Quoted or commented brackets are not nesting: the file loads.
+    let deep = "[".repeat(40);
+    let ok = format!("{GOOD}# {deep}\nmode: 'trinary{deep}'\n");
+    let y = d.0.path().join("quoted.yaml");
+    std::fs::write(&y, ok).unwrap();
+    if let Err(e) = load_map(&y) {
+        assert!(!e.to_string().contains("nested deeper"), "{e}");
+    }
+}

@@ -166,11 +166,71 @@ fn describe(v: &serde_yaml_ng::Value) -> String {
     format!("{kind} {text}")
 }
 
+/// The deepest nesting of flow brackets (`[`, `{`) a map YAML may have. A map needs 1
+/// (`origin: [x, y, θ]`); the YAML scanner takes time quadratic in the depth before
+/// its own recursion limit (128) refuses it (a 200 KB file of nested brackets: 46 s),
+/// so deeper files are refused by a linear scan first.
+pub const MAX_YAML_NESTING: usize = 32;
+
+/// The line and column (1-based) of the first flow bracket nested deeper than
+/// [`MAX_YAML_NESTING`], outside quotes and comments; `None` if there is none.
+fn too_deep(yaml: &str) -> Option<(usize, usize)> {
+    let (mut depth, mut line, mut col) = (0usize, 1usize, 0usize);
+    let (mut single, mut double, mut comment, mut escaped) = (false, false, false, false);
+    let mut prev = '\n';
+    for c in yaml.chars() {
+        col += 1;
+        if c == '\n' {
+            (line, col, comment) = (line + 1, 0, false);
+            prev = c;
+            continue;
+        }
+        if comment {
+            continue;
+        }
+        if double {
+            match (escaped, c) {
+                (true, _) => escaped = false,
+                (false, '\\') => escaped = true,
+                (false, '"') => double = false,
+                _ => {}
+            }
+        } else if single {
+            single = c != '\'';
+        } else {
+            match c {
+                '#' if prev.is_whitespace() => comment = true,
+                '"' => double = true,
+                '\'' => single = true,
+                '[' | '{' => {
+                    depth += 1;
+                    if depth > MAX_YAML_NESTING {
+                        return Some((line, col));
+                    }
+                }
+                ']' | '}' => depth = depth.saturating_sub(1),
+                _ => {}
+            }
+        }
+        prev = c;
+    }
+    None
+}
+
 impl MapYaml {
     /// Reads the fields from the YAML text, rejecting unknown keys, missing
     /// required keys and values of the wrong type by name.
     fn parse(file: &str, yaml: &str) -> Result<MapYaml, MapError> {
         use serde_yaml_ng::Value;
+        if let Some((line, column)) = too_deep(yaml) {
+            return Err(MapError::Yaml {
+                file: file.to_string(),
+                message: format!(
+                    "brackets nested deeper than {MAX_YAML_NESTING} at line {line}, \
+                     column {column} (a map YAML needs 1)"
+                ),
+            });
+        }
         let value: Value = serde_yaml_ng::from_str(yaml).map_err(|e| MapError::Yaml {
             file: file.to_string(),
             message: e.to_string(),
