@@ -38,11 +38,7 @@ pub fn temp_path(path: &Path) -> PathBuf {
 /// be examined (the write then fails with the system's reason).
 pub fn special_kind(path: &Path) -> Option<&'static str> {
     let t = std::fs::symlink_metadata(path).ok()?.file_type();
-    kind_of(&t)
-}
-
-fn kind_of(t: &std::fs::FileType) -> Option<&'static str> {
-    crate::input::kind_of(t)
+    crate::input::kind_of(&t)
 }
 
 /// Refuses a destination that is not a regular file or a new name
@@ -91,7 +87,9 @@ fn is_folder(path: &Path) -> Result<bool, ExperimentError> {
         Ok(m) if m.file_type().is_dir() => Ok(true),
         Ok(m) => Err(ExperimentError::NotAFolder {
             path: path.display().to_string(),
-            kind: kind_of(&m.file_type()).unwrap_or("a file").to_string(),
+            kind: crate::input::kind_of(&m.file_type())
+                .unwrap_or("a file")
+                .to_string(),
         }),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(false),
         Err(e) => Err(ExperimentError::io(path, e)),
@@ -280,7 +278,7 @@ fn open_lock(path: &Path) -> Result<std::fs::File, ExperimentError> {
         ExperimentError::io(path, e)
     })?;
     let meta = file.metadata().map_err(|e| ExperimentError::io(path, e))?;
-    if let Some(kind) = kind_of(&meta.file_type()) {
+    if let Some(kind) = crate::input::kind_of(&meta.file_type()) {
         return Err(not_regular(kind));
     }
     Ok(file)
