@@ -7,8 +7,8 @@ use std::io::Write;
 
 #[derive(clap::Args)]
 pub struct RolloutArgs {
-    /// The domain: boyan-chain, puddle-world, mountain-car or robot-nav.
-    #[arg(long)]
+    /// The domain (its env name).
+    #[arg(long, help = env_help())]
     pub env: String,
     /// A domain parameter, KEY=VALUE (VALUE read as TOML: number, bool, array; else a string).
     #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -74,4 +74,9 @@ pub fn run(args: RolloutArgs) -> Result<()> {
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
         r => r.context("writing the trajectory"),
     }
+}
+
+/// `--env`'s help, listing the registry's names (so it cannot drift from them).
+pub fn env_help() -> String {
+    format!("The domain: {}", emrl::env::ENV_NAMES.join(", "))
 }

@@ -12,12 +12,13 @@ use emrl::agent::saved::{SavedAgent, TrainingInfo};
 use emrl::env::DomainSpec;
 use emrl::env::TimeLimit;
 use emrl::seed::derive_seed;
+use super::rollout::env_help;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
-    /// The domain: boyan-chain, puddle-world, mountain-car or robot-nav.
-    #[arg(long)]
+    /// The domain (its env name).
+    #[arg(long, help = env_help())]
     pub env: String,
     /// A domain parameter, KEY=VALUE (VALUE read as TOML; else a string).
     #[arg(long = "set", value_name = "KEY=VALUE")]

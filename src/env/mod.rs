@@ -96,7 +96,9 @@ pub trait Environment: Send {
     /// The number of discrete actions.
     fn num_actions(&self) -> usize;
 
-    /// The observation bounds (used by RBF grids and by the clustering's Σ₀).
+    /// The box the agents scale by (RBF grids, tilings, the clustering's Σ₀): the
+    /// observation's own limits, or for a dimension without limits (cart-pole's
+    /// velocities) documented scaling bounds that an observation may leave.
     fn bounds(&self) -> &Bounds;
 
     /// The number of steps after which an episode is truncated, if any.
@@ -168,7 +170,9 @@ impl<E: Environment + ?Sized> Environment for &mut E {
     }
 }
 
+pub mod acrobot;
 pub mod boyan_chain;
+pub mod cart_pole;
 pub mod domain;
 pub mod mountain_car;
 pub mod policy;
@@ -179,7 +183,9 @@ pub mod robot_nav;
 pub mod rollout;
 pub mod time_limit;
 
+pub use acrobot::{Acrobot, AcrobotParams};
 pub use boyan_chain::{BoyanChain, BoyanChainParams};
+pub use cart_pole::{CartPole, CartPoleParams};
 pub use domain::{DomainInfo, DomainParams, LoadedDomain, MapRaster, TrueValues};
 pub use mountain_car::{MountainCar, MountainCarParams};
 pub use policy::UniformPolicy;

@@ -20,7 +20,10 @@
 
 use super::domain::{DomainInfo, DomainParams, LoadedDomain, TrueValues};
 use super::robot_nav::{RobotNavError, RobotNavParams};
-use super::{BoyanChainParams, Environment, MountainCarParams, PuddleWorldParams};
+use super::{
+    AcrobotParams, BoyanChainParams, CartPoleParams, Environment, MountainCarParams,
+    PuddleWorldParams,
+};
 use crate::params::{did_you_mean, ParamError};
 use serde::de::{self, DeserializeOwned, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
@@ -197,6 +200,10 @@ registry! {
     MountainCar(MountainCarParams) = "mountain-car",
     /// Robot navigation on an occupancy-grid map ([`super::robot_nav::RobotNav`]).
     RobotNav(RobotNavParams) = "robot-nav",
+    /// Acrobot, as Gymnasium's Acrobot-v1 ([`super::Acrobot`]).
+    Acrobot(AcrobotParams) = "acrobot",
+    /// Cart-pole, as Gymnasium's CartPole-v1 ([`super::CartPole`]).
+    CartPole(CartPoleParams) = "cart-pole",
 }
 
 impl DomainSpec {

@@ -41,6 +41,14 @@ impl Canvas {
             }
         }
     }
+    /// A thick segment from `a` to `b` (pixel coordinates), as discs of radius `r`.
+    pub(crate) fn segment(&mut self, a: (f64, f64), b: (f64, f64), r: f64, c: [u8; 3]) {
+        let n = ((b.0 - a.0).hypot(b.1 - a.1) / r.max(1.0)).ceil().max(1.0) as usize;
+        for i in 0..=n {
+            let t = i as f64 / n as f64;
+            self.disc(a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1), r, c);
+        }
+    }
     /// Fills every pixel from `f(x, y)` at the pixel's centre in `[0, 1]²` (y up).
     pub(crate) fn fill(&mut self, f: impl Fn(f64, f64) -> [u8; 3]) {
         for py in 0..self.h {

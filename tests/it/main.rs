@@ -12,6 +12,7 @@ mod cluster_rmax;
 mod experiment_files;
 mod experiment_runner;
 mod fuzz_small;
+mod gymnasium_domains;
 #[cfg(feature = "cli")]
 mod limits;
 mod lstd_chain;
