@@ -9,13 +9,14 @@ maturin); this package plugs them into Gymnasium::
     history = emrl.train(agent, env, episodes=100, seed=0)
 
 Importing ``emrl`` registers emrl's domains with Gymnasium: ``emrl/BoyanChain-v0``,
-``emrl/PuddleWorld-v0``, ``emrl/MountainCar-v0``, ``emrl/RobotNav-v0``.
+``emrl/PuddleWorld-v0``, ``emrl/MountainCar-v0``, ``emrl/RobotNav-v0``,
+``emrl/Acrobot-v0``, ``emrl/CartPole-v0``.
 """
 
 from . import _emrl
 from ._agents import LSTD, Agent, ClusterRMax, OnlineEM, OnlineLSPI, SarsaLambda, load
 from ._train import evaluate, train
-from .envs import register_envs
+from .envs import register_envs, scaling_bounds
 
 __version__ = _emrl.__version__
 
@@ -69,4 +70,5 @@ __all__ = [
     "reproduce",
     "experiment_ids",
     "derive_seed",
+    "scaling_bounds",
 ]

@@ -1,5 +1,5 @@
 from os import PathLike
-from typing import Any, Dict, List, Optional, Union
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
 
@@ -10,27 +10,32 @@ __version__: str
 
 class OnlineEM(Agent):
     def __new__(
-        cls, observation_space: gym.Space, action_space: gym.Space, *, seed: int = 0, **params: Any
+        cls, observation_space: gym.Space, action_space: gym.Space, *, seed: int = 0,
+        bounds: Optional[Tuple[Sequence[float], Sequence[float]]] = None, **params: Any
     ) -> "OnlineEM": ...
 
 class OnlineLSPI(Agent):
     def __new__(
-        cls, observation_space: gym.Space, action_space: gym.Space, *, seed: int = 0, **params: Any
+        cls, observation_space: gym.Space, action_space: gym.Space, *, seed: int = 0,
+        bounds: Optional[Tuple[Sequence[float], Sequence[float]]] = None, **params: Any
     ) -> "OnlineLSPI": ...
 
 class LSTD(Agent):
     def __new__(
-        cls, observation_space: gym.Space, action_space: gym.Space, *, seed: int = 0, **params: Any
+        cls, observation_space: gym.Space, action_space: gym.Space, *, seed: int = 0,
+        bounds: Optional[Tuple[Sequence[float], Sequence[float]]] = None, **params: Any
     ) -> "LSTD": ...
 
 class SarsaLambda(Agent):
     def __new__(
-        cls, observation_space: gym.Space, action_space: gym.Space, *, seed: int = 0, **params: Any
+        cls, observation_space: gym.Space, action_space: gym.Space, *, seed: int = 0,
+        bounds: Optional[Tuple[Sequence[float], Sequence[float]]] = None, **params: Any
     ) -> "SarsaLambda": ...
 
 class ClusterRMax(Agent):
     def __new__(
-        cls, observation_space: gym.Space, action_space: gym.Space, *, seed: int = 0, **params: Any
+        cls, observation_space: gym.Space, action_space: gym.Space, *, seed: int = 0,
+        bounds: Optional[Tuple[Sequence[float], Sequence[float]]] = None, **params: Any
     ) -> "ClusterRMax": ...
 
 def load(path: Union[str, PathLike[str]]) -> Agent: ...
@@ -54,3 +59,4 @@ def reproduce(
     quick: bool = False,
 ) -> Dict[str, Any]: ...
 def experiment_ids() -> List[str]: ...
+def scaling_bounds(env: gym.Env) -> Tuple[List[float], List[float]]: ...

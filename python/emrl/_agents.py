@@ -7,8 +7,9 @@ from . import _emrl
 Agent = _emrl.Agent
 
 
-def _spaces(observation_space, action_space):
-    """(low, high, num_actions) of a Box observation space and a Discrete action space."""
+def _spaces(observation_space, action_space, bounds=None):
+    """(low, high, num_actions) of a Box observation space and a Discrete action space;
+    ``bounds=(low, high)`` replaces the Box's bounds as the box the agent scales by."""
     from gymnasium import spaces
 
     if not isinstance(observation_space, spaces.Box):
@@ -32,7 +33,37 @@ def _spaces(observation_space, action_space):
             f"action_space: found Discrete(start={int(action_space.start)}), "
             "expected actions numbered from 0"
         )
-    return _bounds(observation_space.low), _bounds(observation_space.high), int(action_space.n)
+    n = int(action_space.n)
+    d = observation_space.shape[0]
+    if bounds is not None:
+        try:
+            low, high = bounds
+        except (TypeError, ValueError):
+            raise ValueError(
+                "bounds: expected a pair (low, high) of sequences of "
+                f"{d} numbers, found {bounds!r}"
+            ) from None
+        low, high = _bounds(low), _bounds(high)
+        for name, b in (("low", low), ("high", high)):
+            if len(b) != d:
+                raise ValueError(
+                    f"bounds: {name} has {len(b)} numbers, the observation space {d}"
+                )
+        bad = [i for i in range(d) if not (np.isfinite(low[i]) and np.isfinite(high[i]))]
+        if bad:
+            raise ValueError(f"bounds: dimension {bad[0]} is not finite; all must be")
+        return low, high, n
+    low, high = _bounds(observation_space.low), _bounds(observation_space.high)
+    bad = [i for i in range(d) if not (np.isfinite(low[i]) and np.isfinite(high[i]))]
+    if bad:
+        raise ValueError(
+            f"observation_space: dimension {bad[0]} is unbounded "
+            f"({low[bad[0]]} .. {high[bad[0]]}); pass bounds=(low, high), the box the "
+            "agent scales its features by (an observation may leave it), e.g. "
+            "bounds=emrl.scaling_bounds(env), which knows emrl's domains and "
+            "Gymnasium's CartPole-v1"
+        )
+    return low, high, n
 
 
 def _bounds(a):
@@ -49,8 +80,8 @@ class _Method(Agent):
     __slots__ = ()
     _method = ""
 
-    def __new__(cls, observation_space, action_space, *, seed=0, **params):
-        low, high, n = _spaces(observation_space, action_space)
+    def __new__(cls, observation_space, action_space, *, seed=0, bounds=None, **params):
+        low, high, n = _spaces(observation_space, action_space, bounds)
         return super().__new__(cls, cls._method, low, high, n, seed, params)
 
     def __init__(self, *args, **kwargs):
@@ -65,7 +96,9 @@ class OnlineEM(_Method):
     are those of an experiment file's ``[methods.params]`` for ``online-em``
     (``preset="paper"``, ``gamma``, ``k_min``, ``sigma0``, ``solver``, ...; see
     docs/method.md), checked by emrl with the same messages. The Box's bounds scale
-    the clustering (Σ₀) as the Rust domains' bounds do."""
+    the clustering (Σ₀) as the Rust domains' bounds do; for a Box with unbounded
+    dimensions pass ``bounds=(low, high)`` (every agent takes it), e.g.
+    ``bounds=emrl.scaling_bounds(env)``."""
 
     __slots__ = ()
     _method = "online-em"

@@ -14,7 +14,7 @@ def train(agent, env, episodes, seed=0, max_steps=None):
     emrl's environments the result is the CLI's, bit for bit. ``max_steps`` truncates
     longer episodes (default: the environment's own limit). Records the domain for
     ``agent.save`` when emrl can rebuild it (emrl's environments, Gymnasium's
-    MountainCar-v0)."""
+    MountainCar-v0, Acrobot-v1 and CartPole-v1)."""
     if int(episodes) < 1:
         raise ValueError(f"episodes: found {episodes}, expected at least 1")
     dom = domain_of(env)

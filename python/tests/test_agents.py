@@ -69,9 +69,12 @@ def test_wrong_space_types():
         emrl.OnlineEM(spaces.Box(0.0, 1.0, shape=(2, 2)), spaces.Discrete(2))
     with pytest.raises(ValueError, match="numbered from 0"):
         emrl.OnlineEM(BOX2, spaces.Discrete(3, start=1))
-    # unbounded boxes: the agents scale by the bounds
-    with pytest.raises(ValueError, match="finite bounds"):
+    # unbounded boxes: the agents scale by the bounds, so they must be given
+    with pytest.raises(ValueError, match=r"dimension 0 is unbounded .*bounds="):
         emrl.OnlineEM(spaces.Box(-np.inf, np.inf, shape=(2,)), spaces.Discrete(2))
+    # bounds given: the Rust check still refuses an empty box
+    with pytest.raises(ValueError, match="finite bounds"):
+        emrl.OnlineEM(BOX2, spaces.Discrete(2), bounds=([0, 0], [1, 0]))
     with pytest.raises(ValueError, match="1 to 16 state dimensions"):
         emrl.OnlineEM(spaces.Box(0.0, 1.0, shape=(17,)), spaces.Discrete(2))
 
@@ -117,7 +120,9 @@ def test_bad_observations():
 
 
 def test_foreign_env_cannot_be_saved(tmp_path):
-    env = gym.make("CartPole-v1")
+    # CartPole-v1 with the Sutton-Barto rewards: not a domain emrl rebuilds
+    env = gym.make("CartPole-v1", sutton_barto_reward=True)
+    assert emrl.envs.domain_of(env) is None
     box = spaces.Box(-np.ones(4), np.ones(4), dtype=np.float64)
     agent = emrl.SarsaLambda(box, env.action_space, seed=0)
     obs, _ = env.reset(seed=0)
@@ -200,6 +205,30 @@ def test_gymnasium_mountain_car_saves_as_emrl_domain(tmp_path, emrl_cli):
     agent.save(tmp_path / "mc.json")
     cli = evaluate_cli(emrl_cli, tmp_path / "mc.json", episodes=2)
     assert cli["env"] == "mountain-car"
+
+
+def test_unbounded_box_needs_bounds_and_cart_pole_saves_as_emrl_domain(tmp_path, emrl_cli):
+    env = gym.make("CartPole-v1")
+    with pytest.raises(ValueError, match=r"dimension 1 is unbounded .*bounds=\(low, high\)"):
+        emrl.OnlineEM(env.observation_space, env.action_space)
+    with pytest.raises(ValueError, match="bounds: low has 3 numbers"):
+        emrl.OnlineEM(env.observation_space, env.action_space, bounds=([0] * 3, [1] * 4))
+    with pytest.raises(ValueError, match="dimension 2 is not finite"):
+        emrl.OnlineEM(
+            env.observation_space, env.action_space, bounds=([0] * 4, [1, 1, np.inf, 1])
+        )
+    bounds = emrl.scaling_bounds(env)
+    assert bounds == emrl.scaling_bounds(gym.make("emrl/CartPole-v0"))
+    assert bounds[1][1] == 3.0 and bounds[1][3] == 3.5
+    agent = emrl.SarsaLambda(env.observation_space, env.action_space, seed=0, bounds=bounds)
+    history = emrl.train(agent, env, episodes=3, seed=0)
+    assert len(history) == 3 and all(h["return"] >= 1 for h in history)
+    assert agent.domain == ("cart-pole", {"time_limit": 500})
+    agent.save(tmp_path / "cp.json")
+    cli = evaluate_cli(emrl_cli, tmp_path / "cp.json", episodes=2)
+    assert cli["env"] == "cart-pole"
+    with pytest.raises(ValueError, match="knows no scaling box"):
+        emrl.scaling_bounds(gym.make("CartPole-v1", sutton_barto_reward=True))
 
 
 def test_lstd_saves_with_its_policy(tmp_path, emrl_cli):
