@@ -6,13 +6,13 @@
 //! environment's stream is seeded once, at the first reset, from
 //! `derive_seed(seed, ["train", "env"])`, the agent's from `["train", "agent"]`.
 
+use super::rollout::env_help;
 use anyhow::{bail, Context, Result};
 use emrl::agent::run_episode;
 use emrl::agent::saved::{SavedAgent, TrainingInfo};
 use emrl::env::DomainSpec;
 use emrl::env::TimeLimit;
 use emrl::seed::derive_seed;
-use super::rollout::env_help;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]

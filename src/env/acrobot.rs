@@ -13,7 +13,7 @@
 //! Starts are `U[−0.1, 0.1]⁴` rounded to `f32` (as Gymnasium's are), drawn from
 //! emrl's stream: the same seed does not give Gymnasium's start.
 
-use super::domain::{DomainInfo, DomainParams, LoadedDomain};
+use super::domain::{DomainInfo, DomainParams, Goal, LoadedDomain};
 use super::render::{Canvas, AGENT, GOAL, OBSTACLE};
 use super::{Bounds, EnvError, Environment, Outcome};
 use crate::params::{check_at_least, ParamError};
@@ -306,6 +306,7 @@ impl DomainParams for AcrobotParams {
             n_actions: 3,
             action_directions: None,
             reward_range: [-1.0, 0.0],
+            goal: Goal::Reach,
             expected_steps: 250f64.min(self.time_limit.max(1) as f64),
         }
     }
@@ -361,7 +362,10 @@ mod tests {
         let o = env.step(1).unwrap();
         let rest = [1.0, 0.0, 1.0, 0.0, 0.0, 0.0];
         assert!(
-            o.observation.iter().zip(rest).all(|(x, r)| (x - r).abs() < 1e-15),
+            o.observation
+                .iter()
+                .zip(rest)
+                .all(|(x, r)| (x - r).abs() < 1e-15),
             "{:?}",
             o.observation
         );

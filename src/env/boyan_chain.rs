@@ -10,7 +10,7 @@
 //! The chain is deterministic given the action, so it draws no random numbers;
 //! `reset`'s seed is accepted and has no effect.
 
-use super::domain::{DomainInfo, DomainParams, LoadedDomain, TrueValues};
+use super::domain::{DomainInfo, DomainParams, Goal, LoadedDomain, TrueValues};
 use super::{Bounds, EnvError, Environment, Outcome};
 use crate::params::{check_at_least, ParamError};
 use serde::{Deserialize, Serialize};
@@ -206,6 +206,7 @@ impl DomainParams for BoyanChainParams {
             n_actions: 2,
             action_directions: None,
             reward_range: [-3.0, 0.0],
+            goal: Goal::Reach,
             expected_steps: (self.n as f64 / 1.5).min(self.time_limit.max(1) as f64),
         }
     }

@@ -17,7 +17,7 @@
 //! rounded up (`docs/domains.md`). An observation may leave that box; it is a scale,
 //! not a limit.
 
-use super::domain::{DomainInfo, DomainParams, LoadedDomain};
+use super::domain::{DomainInfo, DomainParams, Goal, LoadedDomain};
 use super::render::{Canvas, AGENT, GROUND, OBSTACLE};
 use super::{Bounds, EnvError, Environment, Outcome};
 use crate::params::{check_at_least, ParamError};
@@ -220,6 +220,7 @@ impl DomainParams for CartPoleParams {
             n_actions: 2,
             action_directions: Some(vec![Some([-1.0, 0.0]), Some([1.0, 0.0])]),
             reward_range: [1.0, 1.0],
+            goal: Goal::Survive,
             expected_steps: 200f64.min(self.time_limit.max(1) as f64),
         }
     }

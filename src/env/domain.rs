@@ -16,6 +16,17 @@ use super::Environment;
 use std::path::Path;
 use std::sync::Arc;
 
+/// What an episode of a domain is for: the measures that tell a failing trial
+/// (the report's "stuck trials") read it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Goal {
+    /// Reach a terminal state (the goal; a crash also ends the episode): an episode
+    /// that runs into the time limit has failed. Every domain of the paper.
+    Reach,
+    /// Last until the time limit (cart-pole): an episode that terminates has failed.
+    Survive,
+}
+
 /// A domain's facts, from its parameters alone (no file is read).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DomainInfo {
@@ -29,6 +40,8 @@ pub struct DomainInfo {
     pub action_directions: Option<Vec<Option<[f64; 2]>>>,
     /// The least and the greatest reward of one step.
     pub reward_range: [f64; 2],
+    /// Whether the task is to reach a terminal state or to last.
+    pub goal: Goal,
     /// Steps per episode to expect, at most the time limit: a rough figure that
     /// balances shards (`experiment::shard`); results never depend on it.
     pub expected_steps: f64,

@@ -186,7 +186,7 @@ pub mod time_limit;
 pub use acrobot::{Acrobot, AcrobotParams};
 pub use boyan_chain::{BoyanChain, BoyanChainParams};
 pub use cart_pole::{CartPole, CartPoleParams};
-pub use domain::{DomainInfo, DomainParams, LoadedDomain, MapRaster, TrueValues};
+pub use domain::{DomainInfo, DomainParams, Goal, LoadedDomain, MapRaster, TrueValues};
 pub use mountain_car::{MountainCar, MountainCarParams};
 pub use policy::UniformPolicy;
 pub use puddle_world::{PuddleWorld, PuddleWorldParams};

@@ -11,7 +11,7 @@
 //! time limit 1000; `gymnasium` starts at `x ~ U[−0.6, −0.4]`, `v = 0`, ends at
 //! `x ≥ 0.5 ∧ v ≥ 0`, reward −1 on every step, time limit 200.
 
-use super::domain::{DomainInfo, DomainParams, LoadedDomain};
+use super::domain::{DomainInfo, DomainParams, Goal, LoadedDomain};
 use super::render::{Canvas, AGENT, GOAL, GROUND, OBSTACLE, WHITE};
 use super::{Bounds, EnvError, Environment, Outcome};
 use crate::params::{check_at_least, ParamError};
@@ -255,6 +255,7 @@ impl DomainParams for MountainCarParams {
             n_actions: 3,
             action_directions: Some(vec![Some([-1.0, 0.0]), None, Some([1.0, 0.0])]),
             reward_range: [-1.0, goal_reward],
+            goal: Goal::Reach,
             expected_steps: 300f64.min(
                 self.time_limit
                     .unwrap_or(self.variant.default_time_limit())

@@ -9,7 +9,7 @@
 //! reached (terminated). Starts are uniform on the square outside the goal, or a
 //! fixed `start`.
 
-use super::domain::{DomainInfo, DomainParams, LoadedDomain};
+use super::domain::{DomainInfo, DomainParams, Goal, LoadedDomain};
 use super::render::{Canvas, AGENT, GOAL as GOAL_COLOUR, WHITE};
 use super::{Bounds, EnvError, Environment, Outcome};
 use crate::params::{check_at_least, check_non_negative, ParamError};
@@ -269,6 +269,7 @@ impl DomainParams for PuddleWorldParams {
                 Some([0.0, -1.0]),
             ]),
             reward_range: [-1.0 - 2.0 * PUDDLE_COST * PUDDLE_RADIUS, 0.0],
+            goal: Goal::Reach,
             expected_steps: 300f64.min(self.time_limit.max(1) as f64),
         }
     }

@@ -7,6 +7,7 @@
 //! from a table for n−1 ≤ 30 and the Cornish–Fisher expansion beyond (error < 1e-4).
 
 use super::spec::{CheckOn, ClaimCheck, ExperimentError, Measure};
+use crate::env::Goal;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -281,7 +282,8 @@ pub struct MethodSummary {
     #[serde(default)]
     pub final_median: f64,
     /// Trials stuck at the end: fewer than half of their last `window` episodes
-    /// (10 for RMSE) ended by termination ([`is_stuck`]).
+    /// (10 for RMSE) ended by termination, or on a domain where the task is to last,
+    /// ran to the time limit ([`is_stuck`]).
     #[serde(default)]
     pub stuck_trials: usize,
     /// The final measure of each trial, in trial order (for paired differences).
@@ -289,11 +291,18 @@ pub struct MethodSummary {
     pub trial_finals: Vec<f64>,
 }
 
-/// Whether a trial is stuck: fewer than half of its last `window` episodes ended by
-/// termination (the goal, or a crash) — it keeps running into the time limit.
-pub fn is_stuck(records: &[EpisodeRecord], window: usize) -> bool {
+/// Whether a trial is stuck: fewer than half of its last `window` episodes did what
+/// the domain's episodes are for ([`Goal`]) — on a domain with a goal, ended by
+/// termination (the goal, or a crash) rather than running into the time limit; on a
+/// domain where the task is to last (cart-pole), ran to the time limit rather than
+/// terminating.
+pub fn is_stuck(records: &[EpisodeRecord], window: usize, goal: Goal) -> bool {
     let tail = &records[records.len().saturating_sub(window.max(1))..];
-    2 * tail.iter().filter(|r| r.terminated).count() < tail.len()
+    let done = |r: &&EpisodeRecord| match goal {
+        Goal::Reach => r.terminated,
+        Goal::Survive => !r.terminated,
+    };
+    2 * tail.iter().filter(done).count() < tail.len()
 }
 
 /// The median of finite values (NaN when there are none).
@@ -508,6 +517,7 @@ pub fn summarise_method(
     params: serde_json::Value,
     trials: &[Vec<EpisodeRecord>],
     measure: &Measure,
+    goal: Goal,
 ) -> MethodSummary {
     let curves: Vec<Vec<f64>> = trials.iter().map(|t| trial_curve(t, measure)).collect();
     let finals: Vec<f64> = curves.iter().filter_map(|c| c.last().copied()).collect();
@@ -551,7 +561,7 @@ pub fn summarise_method(
         mean_steps_last: stat(&steps).mean,
         wall_s: trials.iter().flat_map(|t| t.iter().map(|r| r.wall_s)).sum(),
         final_median: median(&finals),
-        stuck_trials: trials.iter().filter(|t| is_stuck(t, last_n)).count(),
+        stuck_trials: trials.iter().filter(|t| is_stuck(t, last_n, goal)).count(),
         trial_finals: finals,
     }
 }
@@ -691,15 +701,19 @@ mod tests {
         };
         // learned early, then locked in: the last 4 of 4 hit the time limit
         let locked = trial(&[true, true, true, true, false, false, false, false]);
-        assert!(is_stuck(&locked, 4));
+        assert!(is_stuck(&locked, 4, Goal::Reach));
         // the whole run counts: 4 of 8 terminated is not fewer than half
-        assert!(!is_stuck(&locked, 8));
+        assert!(!is_stuck(&locked, 8, Goal::Reach));
         // exactly half of the window terminated: not stuck; one fewer: stuck
         let half = trial(&[false, false, true, false, true, false]);
-        assert!(!is_stuck(&half, 4));
-        assert!(is_stuck(&half, 6));
+        assert!(!is_stuck(&half, 4, Goal::Reach));
+        assert!(is_stuck(&half, 6, Goal::Reach));
         // a window longer than the trial looks at every episode
-        assert!(!is_stuck(&trial(&[true, false]), 30));
-        assert!(is_stuck(&trial(&[false, false, true]), 30));
+        assert!(!is_stuck(&trial(&[true, false]), 30, Goal::Reach));
+        assert!(is_stuck(&trial(&[false, false, true]), 30, Goal::Reach));
+        // where the task is to last (cart-pole), terminating is the failure
+        assert!(!is_stuck(&locked, 4, Goal::Survive));
+        assert!(is_stuck(&trial(&[false, true, true]), 30, Goal::Survive));
+        assert!(!is_stuck(&half, 6, Goal::Survive));
     }
 }

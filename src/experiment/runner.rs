@@ -42,6 +42,7 @@ use super::resume::{
 use super::shard::ShardRun;
 use super::spec::{ExperimentError, ExperimentSpec};
 use super::trial::run_trial;
+use crate::env::{DomainSpec, Goal};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -412,6 +413,7 @@ fn execute(
     let mut policies = Vec::new();
     let mut per_job = per_job.into_iter();
     for (m, entry) in spec.methods.iter().enumerate() {
+        let goal = DomainSpec::info_of_table(&spec.domain).map_or(Goal::Reach, |d| d.goal);
         let mut per_trial = Vec::with_capacity(trials);
         for _ in 0..trials {
             let Some(JobOut::Done(r, p)) = per_job.next() else {
@@ -427,7 +429,7 @@ fn execute(
         let params = serde_json::to_value(&entry.params).unwrap_or(serde_json::Value::Null);
         methods.insert(
             entry.label().to_string(),
-            results::summarise_method(&entry.method, params, &per_trial, &spec.measure),
+            results::summarise_method(&entry.method, params, &per_trial, &spec.measure, goal),
         );
         all.extend(per_trial.into_iter().flatten());
     }

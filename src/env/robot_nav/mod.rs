@@ -37,7 +37,7 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::env::domain::{DomainInfo, DomainParams, LoadedDomain, MapRaster};
+use crate::env::domain::{DomainInfo, DomainParams, Goal, LoadedDomain, MapRaster};
 use crate::env::render::{Canvas, AGENT, GOAL, OBSTACLE, WHITE};
 use crate::env::{Bounds, EnvError, Environment, Outcome};
 use crate::params::{check_at_least, check_non_negative, ParamError};
@@ -285,6 +285,7 @@ impl DomainParams for RobotNavParams {
                     .collect(),
             ),
             reward_range: [HIT_REWARD, STEP_REWARD],
+            goal: Goal::Reach,
             expected_steps: 40f64.min(self.time_limit.max(1) as f64),
         }
     }
