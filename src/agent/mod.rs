@@ -125,6 +125,48 @@ pub trait Agent: Send {
     fn saved_state(&self) -> Option<LearnedState> {
         None
     }
+
+    /// The value the agent gives an action it does not know yet, for a method that
+    /// explores by optimism (R-MAX): the experiment layer checks it against the
+    /// domain's largest reward. `None` for the other methods.
+    fn optimism(&self) -> Option<Optimism> {
+        None
+    }
+}
+
+/// An optimistic agent's value of an unknown action, `value`, under its discount
+/// `gamma`; `key` is the parameter that sets it (named in the error when it is too low).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Optimism {
+    pub value: f64,
+    pub gamma: f64,
+    pub key: &'static str,
+}
+
+impl Optimism {
+    /// `None` if `value ≥ r_max / (1 − γ)` for the domain's largest reward `r_max`
+    /// (an upper bound of every return, so unknown actions are tried); else what to set.
+    pub fn shortfall(&self, r_max: f64) -> Option<String> {
+        // (the message's numbers are rounded to 6 decimals)
+        let needed = r_max / (1.0 - self.gamma);
+        // a relative slack, so that the rounded figure the message gives is enough
+        (self.value < needed - 1e-9 * needed.abs().max(1.0)).then(|| {
+            let round = |x: f64| {
+                format!("{:.6}", x)
+                    .trim_end_matches('0')
+                    .trim_end_matches('.')
+                    .to_string()
+            };
+            let at_least = round(if self.key == "r_max" { r_max } else { needed });
+            let needed = round(needed);
+            format!(
+                "an unknown action is worth {}, below what the domain's rewards (up to {r_max}) \
+                 can give, {r_max} / (1 − {}) = {needed}; the optimism that makes the agent \
+                 explore needs {} ≥ {at_least}: set {} = {at_least}",
+                self.value, self.gamma, self.key, self.key
+            )
+        })
+    }
 }
 
 /// Checks an observation's dimension and that every entry is finite; a bad entry
@@ -225,6 +267,26 @@ pub fn argmax_first(values: &[f64]) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn optimism_must_reach_the_largest_return() {
+        let o = |value, key| Optimism {
+            value,
+            gamma: 0.99,
+            key,
+        };
+        // rewards ≤ 0: 0 bounds every return
+        assert_eq!(o(0.0, "r_max").shortfall(0.0), None);
+        assert_eq!(o(0.0, "r_max").shortfall(-1.0), None);
+        // reward +1: an unknown action must be worth 1 / (1 − γ) = 100
+        let m = o(0.0, "r_max").shortfall(1.0).unwrap();
+        assert!(m.contains("set r_max = 1") && m.contains("= 100;"), "{m}");
+        let m = o(99.0, "optimistic_value").shortfall(1.0).unwrap();
+        assert!(m.contains("set optimistic_value = 100"), "{m}");
+        // the rounded figure the message gives is enough
+        assert_eq!(o(100.0, "optimistic_value").shortfall(1.0), None);
+        assert_eq!(o(1.0 / (1.0 - 0.99), "r_max").shortfall(1.0), None);
+    }
 
     #[test]
     fn argmax_first_breaks_ties_low_and_skips_nan() {

@@ -94,6 +94,15 @@ pub fn run(args: TrainArgs) -> Result<()> {
         agent_seed,
     )
     .map_err(|e| anyhow::anyhow!("--method {} / --param: {e}", args.method))?;
+    let r_max = domain.info().reward_range[1];
+    if let Some(short) = emrl::experiment::registry::optimism_shortfall(agent.as_ref(), Some(r_max))
+    {
+        bail!(
+            "--method {} / --param on {}: {short}",
+            args.method,
+            args.env
+        );
+    }
     if agent.saved_state().is_none() {
         bail!(
             "--method {}: this method cannot be saved (online-em, lstd, online-lspi, sarsa-lambda and cluster-rmax can)",

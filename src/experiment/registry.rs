@@ -207,16 +207,27 @@ pub fn validate(spec: &ExperimentSpec, file: &str) -> Result<Setup, ExperimentEr
             ),
         });
     }
+    let r_max = DomainSpec::info_of_table(&spec.domain).map(|d| d.reward_range[1]);
     for (i, m) in spec.methods.iter().enumerate() {
-        (setup.make_agent)(m, env.bounds(), env.num_actions(), 0).map_err(|e| {
-            ExperimentError::Invalid {
-                file: file.into(),
-                field: format!("methods[{i}]"),
-                message: e.to_string(),
-            }
-        })?;
+        let invalid = |message: String| ExperimentError::Invalid {
+            file: file.into(),
+            field: format!("methods[{i}]"),
+            message,
+        };
+        let agent = (setup.make_agent)(m, env.bounds(), env.num_actions(), 0)
+            .map_err(|e| invalid(e.to_string()))?;
+        if let Some(short) = optimism_shortfall(agent.as_ref(), r_max) {
+            return Err(invalid(format!("{}: {short}", m.method)));
+        }
     }
     Ok(setup)
+}
+
+/// Why an optimistic agent's value of unknown actions is too low for a domain whose
+/// largest reward is `r_max` (R-MAX explores only when an unknown action is worth at
+/// least `r_max / (1 − γ)`); `None` when it is not, or the agent is not optimistic.
+pub fn optimism_shortfall(agent: &dyn Agent, r_max: Option<f64>) -> Option<String> {
+    agent.optimism()?.shortfall(r_max?)
 }
 
 /// The default agent factory: [`build_agent`] on the entry's method and params.

@@ -160,3 +160,53 @@ fn both_are_registered_with_gymnasiums_limits() {
         assert_eq!(env.name(), name);
     }
 }
+
+fn cart_pole_experiment(params: &str) -> emrl::experiment::ExperimentSpec {
+    let text = format!(
+        "id = \"cart-pole-optimism\"\ntitle = \"t\"\nclaim = \"c\"\ntrials = 2\nepisodes = 2\nseed = 1\n\
+         [measure]\nkind = \"return\"\nwindow = 2\n[domain]\nenv = \"cart-pole\"\n\
+         [[methods]]\nmethod = \"cluster-rmax\"\n[methods.params]\n{params}\n\
+         [[methods]]\nmethod = \"online-em\"\n[methods.params]\noptimistic_value = 100\n"
+    );
+    emrl::experiment::ExperimentSpec::parse("cp.toml", &text).unwrap()
+}
+
+/// Cart-pole's reward is +1: an R-MAX agent whose unknown actions are worth less
+/// than 1 / (1 − γ) would not explore, so the run is refused before it starts, naming
+/// the key and the value to set; with it, the run is valid.
+#[test]
+fn optimism_below_the_domains_largest_reward_is_refused() {
+    let e = emrl::experiment::validate(&cart_pole_experiment(""), "cp.toml")
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("methods[0]") && e.contains("cluster-rmax"),
+        "{e}"
+    );
+    assert!(e.contains("set r_max = 1"), "{e}");
+    emrl::experiment::validate(&cart_pole_experiment("r_max = 1"), "cp.toml").unwrap();
+    let e = emrl::experiment::validate(
+        &cart_pole_experiment(
+            "r_max = 1\n[[methods]]\nmethod = \"online-em\"\nlabel = \"em-default\"",
+        ),
+        "cp.toml",
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(
+        e.contains("methods[1]") && e.contains("set optimistic_value = 100"),
+        "{e}"
+    );
+    // Domains whose rewards are ≤ 0 are covered by the defaults (0).
+    for env in ["mountain-car", "acrobot", "puddle-world"] {
+        let text = format!(
+            "id = \"o\"\ntitle = \"t\"\nclaim = \"c\"\ntrials = 2\nepisodes = 2\nseed = 1\n[measure]\nkind = \"return\"\n\
+             window = 2\n[domain]\nenv = \"{env}\"\n[[methods]]\nmethod = \"cluster-rmax\"\n\
+             [[methods]]\nmethod = \"online-em\"\n"
+        );
+        let spec = emrl::experiment::ExperimentSpec::parse("o.toml", &text).unwrap();
+        emrl::experiment::validate(&spec, "o.toml").unwrap();
+    }
+}

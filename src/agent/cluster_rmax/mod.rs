@@ -320,6 +320,14 @@ impl Agent for ClusterRmaxAgent {
         self.mdp.num_actions()
     }
 
+    fn optimism(&self) -> Option<crate::agent::Optimism> {
+        Some(crate::agent::Optimism {
+            value: self.params.r_max / (1.0 - self.params.gamma),
+            gamma: self.params.gamma,
+            key: "r_max",
+        })
+    }
+
     fn diagnostics(&self) -> Diagnostics {
         let mut v: Vec<f64> = self.mdp.values().to_vec();
         v.sort_by(f64::total_cmp);

@@ -38,7 +38,8 @@ pub struct ClusterRmaxParams {
     #[serde(default = "default_gamma")]
     pub gamma: f64,
     /// The largest reward of the domain, R_max: an unknown (c, a) is worth
-    /// R_max / (1 − γ) (default 0, the largest reward of every shipped domain).
+    /// R_max / (1 − γ) (default 0, the largest reward of every paper domain; a run on a
+    /// domain with larger rewards, cart-pole's +1, refuses a lower one by name).
     #[serde(default)]
     pub r_max: f64,
     /// At most this many nearest centres share a successor (default 8).

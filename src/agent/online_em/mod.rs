@@ -373,6 +373,17 @@ impl Agent for OnlineEmAgent {
         self.num_actions
     }
 
+    fn optimism(&self) -> Option<crate::agent::Optimism> {
+        let readout = self.p.readout();
+        (readout.readout() == crate::cluster::readout::Readout::Optimistic).then(|| {
+            crate::agent::Optimism {
+                value: readout.optimistic_value(),
+                gamma: self.p.gamma(),
+                key: "optimistic_value",
+            }
+        })
+    }
+
     fn diagnostics(&self) -> Diagnostics {
         let (solves, residual, ill) = match self.learner.values() {
             Some(v) => (
