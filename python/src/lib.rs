@@ -437,6 +437,13 @@ impl PyAgent {
             return Ok(());
         };
         let spec = DomainSpec::from_table(env, &table).map_err(value_error)?;
+        // R-MAX's optimism must cover the domain's rewards (cart-pole's are +1).
+        let r_max = spec.info().reward_range[1];
+        if let Some(short) =
+            emrl::experiment::registry::optimism_shortfall(s.agent.as_ref(), Some(r_max))
+        {
+            return Err(PyValueError::new_err(format!("domain {env}: {short}")));
+        }
         let built = spec.build().map_err(value_error)?;
         let b = built.bounds();
         let same = b.dim() == s.bounds.dim()

@@ -231,6 +231,16 @@ def test_unbounded_box_needs_bounds_and_cart_pole_saves_as_emrl_domain(tmp_path,
         emrl.scaling_bounds(gym.make("CartPole-v1", sutton_barto_reward=True))
 
 
+def test_rmax_optimism_must_cover_cart_poles_rewards():
+    env = gym.make("emrl/CartPole-v0")
+    bounds = emrl.scaling_bounds(env)
+    agent = emrl.ClusterRMax(env.observation_space, env.action_space, bounds=bounds)
+    with pytest.raises(ValueError, match="set r_max = 1"):
+        emrl.train(agent, env, episodes=1)
+    agent = emrl.ClusterRMax(env.observation_space, env.action_space, bounds=bounds, r_max=1)
+    assert len(emrl.train(agent, env, episodes=2)) == 2
+
+
 def test_lstd_saves_with_its_policy(tmp_path, emrl_cli):
     env = gym.make("emrl/BoyanChain-v0", n=13)
     agent = emrl.LSTD(env.observation_space, env.action_space, seed=0, rbf={"counts": [4]})
