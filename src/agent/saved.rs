@@ -26,7 +26,7 @@ use crate::agent::online_em::{cluster_q, cluster_readout, OnlineEmParams, Readou
 use crate::agent::online_lspi::linear_q;
 use crate::agent::sarsa_lambda::tile_q;
 use crate::cluster::mixture::{Mixture, MixtureState};
-use crate::env::{Bounds, DomainSpec, Environment, UniformPolicy};
+use crate::env::{Bounds, DomainSpec, Environment, InputFile, LoadedDomain, UniformPolicy};
 use crate::features::{RbfGrid, RbfGridParams, TileCoding, TileCodingParams};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -51,10 +51,34 @@ pub enum SavedError {
         found: String,
         expected: String,
     },
+    /// A file the domain reads (a robot map's YAML or image) is not the one the
+    /// agent was trained on.
+    #[error("{file}: the {role} {} (domain.{param}) {}; restore the file the agent was trained on, or train the agent again on this one", path.escape_debug(), changed_how(path, trained))]
+    InputChanged {
+        file: String,
+        param: String,
+        role: String,
+        /// The file read now.
+        path: String,
+        /// The file the agent was trained on.
+        trained: String,
+    },
     #[error(
         "cannot save a '{method}' agent: only online-em, lstd, online-lspi, sarsa-lambda and cluster-rmax agents can be saved"
     )]
     NotSaveable { method: String },
+}
+
+/// How a domain's file differs from the one of training, for [`SavedError::InputChanged`].
+fn changed_how(path: &str, trained: &str) -> String {
+    if path == trained {
+        "has changed since the agent was trained (its SHA-256 differs from the one recorded)".into()
+    } else {
+        format!(
+            "is not the file the agent was trained on ({}, whose content differs)",
+            trained.escape_debug()
+        )
+    }
 }
 
 fn field(
@@ -106,23 +130,37 @@ pub struct SavedAgent {
     pub policy: Option<String>,
     pub training: TrainingInfo,
     pub state: LearnedState,
+    /// The files the domain read when the agent was trained (a robot map's YAML and
+    /// image: absolute path and SHA-256); a domain whose files differ now is refused
+    /// when the agent is loaded. Empty for a domain that reads no files, and in files
+    /// saved before emrl recorded them (their files are not checked).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub inputs: Vec<InputFile>,
     /// Where the agent was read from (for errors; not part of the file).
     #[serde(skip)]
     pub source: String,
 }
 
 impl SavedAgent {
-    /// Wraps a trained agent. Fails for an agent that cannot be saved.
+    /// Wraps a trained agent. Fails for an agent that cannot be saved. The domain's
+    /// file paths are made absolute and its files read again for their digests
+    /// ([`SavedAgent::inputs`]); a caller that read them before training sets
+    /// `inputs` to what it read then.
     pub fn new(
         agent: &dyn Agent,
         params: toml::Table,
-        domain: DomainSpec,
+        mut domain: DomainSpec,
         policy: Option<String>,
         training: TrainingInfo,
     ) -> Result<SavedAgent, SavedError> {
         let state = agent.saved_state().ok_or_else(|| SavedError::NotSaveable {
             method: agent.method().to_string(),
         })?;
+        domain.make_paths_absolute();
+        let inputs = domain
+            .load(None)
+            .map_err(|e| field("(unsaved agent)", "domain", e, "a domain this build can make"))?
+            .input_files();
         Ok(SavedAgent {
             format: FORMAT.into(),
             format_version: FORMAT_VERSION,
@@ -133,6 +171,7 @@ impl SavedAgent {
             policy,
             training,
             state,
+            inputs,
             source: "(unsaved agent)".into(),
         })
     }
@@ -328,7 +367,9 @@ impl SavedAgent {
     /// same number of actions and the same state bounds (a file whose `domain` was
     /// swapped for another would otherwise evaluate silently).
     fn check_domain(&self, policy: &SavedPolicy) -> Result<(), SavedError> {
-        let env = self.build_env(0)?;
+        // Actions and bounds first (a swapped domain is named as such), then its files.
+        let loaded = self.load_domain_unchecked()?;
+        let env = self.fold_policy(loaded.build(0), 0)?;
         let (low, high) = self.state_bounds();
         if env.num_actions() != policy.num_actions {
             return Err(field(
@@ -362,7 +403,7 @@ impl SavedAgent {
                 format!("the domain the agent was trained on (state bounds {low:?} .. {high:?})"),
             ));
         }
-        Ok(())
+        self.check_inputs(loaded.as_ref())
     }
 
     /// The state bounds `(low, high)` the agent was built for (as its state holds them).
@@ -377,11 +418,17 @@ impl SavedAgent {
 
     /// Rebuilds the environment the agent was trained on (the folded policy included),
     /// its random stream seeded with `seed`.
+    /// The domain's files are checked against those of training ([`SavedAgent::inputs`]).
     pub fn build_env(&self, seed: u64) -> Result<Box<dyn Environment>, SavedError> {
-        let env = self
-            .domain
-            .build()
-            .map_err(|e| field(&self.source, "domain", e, "a domain this build can make"))?;
+        self.fold_policy(self.load_domain()?.build(0), seed)
+    }
+
+    /// `env` with the saved policy folded in (its stream seeded with `seed`).
+    fn fold_policy(
+        &self,
+        env: Box<dyn Environment>,
+        seed: u64,
+    ) -> Result<Box<dyn Environment>, SavedError> {
         Ok(match self.policy.as_deref() {
             None => env,
             Some("uniform-random") => Box::new(UniformPolicy::new(env, seed)),
@@ -394,6 +441,66 @@ impl SavedAgent {
                 ))
             }
         })
+    }
+
+    /// Loads the domain (its files read) and checks that its files are those the
+    /// agent was trained on, by SHA-256 ([`SavedAgent::inputs`]; nothing to check
+    /// in a file that recorded none).
+    pub fn load_domain(&self) -> Result<std::sync::Arc<dyn LoadedDomain>, SavedError> {
+        let loaded = self.load_domain_unchecked()?;
+        self.check_inputs(loaded.as_ref())?;
+        Ok(loaded)
+    }
+
+    fn load_domain_unchecked(&self) -> Result<std::sync::Arc<dyn LoadedDomain>, SavedError> {
+        self.domain
+            .load(None)
+            .map_err(|e| field(&self.source, "domain", e, "a domain this build can make"))
+    }
+
+    /// The files `loaded` read against those recorded at training ([`SavedAgent::inputs`]).
+    fn check_inputs(&self, loaded: &dyn LoadedDomain) -> Result<(), SavedError> {
+        let now = loaded.input_files();
+        for trained in &self.inputs {
+            let read = now
+                .iter()
+                .find(|f| f.param == trained.param && f.role == trained.role);
+            match read {
+                Some(f) if f.sha256 == trained.sha256 => {}
+                Some(f) => {
+                    return Err(SavedError::InputChanged {
+                        file: self.source.clone(),
+                        param: trained.param.clone(),
+                        role: trained.role.clone(),
+                        path: f.path.clone(),
+                        trained: trained.path.clone(),
+                    })
+                }
+                None => {
+                    return Err(field(
+                        &self.source,
+                        "domain",
+                        format!("{}, which reads no {}", self.domain.env_name(), trained.role),
+                        format!(
+                            "the domain the agent was trained on (its {} {})",
+                            trained.role,
+                            trained.path.escape_debug()
+                        ),
+                    ))
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the domain reads files that this saved agent has no digests of (a
+    /// file saved before emrl recorded them): they are not checked.
+    pub fn inputs_unchecked(&self) -> bool {
+        self.inputs.is_empty()
+            && self
+                .domain
+                .load(None)
+                .is_ok_and(|d| !d.input_files().is_empty())
     }
 
     /// The read-only agent that gives the saved Q values.
@@ -611,8 +718,9 @@ const FIELDS: &[&str] = &[
     "policy",
     "training",
     "state",
+    "inputs",
 ];
-const OPTIONAL: &[&str] = &["policy"];
+const OPTIONAL: &[&str] = &["policy", "inputs"];
 
 /// The largest saved-agent file read (bytes): a device such as `/dev/zero` is refused.
 pub const MAX_SAVED_BYTES: u64 = 256 << 20;
@@ -641,6 +749,7 @@ fn locate_error(obj: &serde_json::Map<String, serde_json::Value>) -> Option<(Str
         .or_else(|| try_as::<DomainSpec>("domain", obj.get("domain")))
         .or_else(|| try_as::<Option<String>>("policy", obj.get("policy")))
         .or_else(|| try_as::<TrainingInfo>("training", obj.get("training")))
+        .or_else(|| try_as::<Vec<InputFile>>("inputs", obj.get("inputs")))
         .or_else(|| try_as::<MixtureState>("state.mixture", part("mixture")))
         .or_else(|| try_as::<Vec<f64>>("state.weights", part("weights")))
         .or_else(|| try_as::<Vec<u64>>("state.departures", part("departures")))

@@ -31,6 +31,7 @@ pub struct EvaluateArgs {
 pub fn run(args: EvaluateArgs) -> Result<()> {
     super::train::check_episodes(args.episodes)?;
     let saved = SavedAgent::load(&args.agent)?;
+    note_unchecked(&saved);
     let env_seed = derive_seed(args.seed, &["evaluate".into(), "env".into()]);
     let mut env = TimeLimit::or_cap(saved.build_env(env_seed)?, super::STEP_CAP);
     let mut agent = saved.policy_agent()?;
@@ -73,4 +74,16 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
         println!("{line}");
     }
     Ok(())
+}
+
+/// A note on stderr when the saved agent has no digests of the files its domain
+/// reads (saved before emrl recorded them): they are used unchecked.
+pub fn note_unchecked(saved: &SavedAgent) {
+    if saved.inputs_unchecked() {
+        eprintln!(
+            "emrl: note: {} records no digests of its map files (saved by an earlier emrl): \
+             the map is not checked against the one the agent was trained on",
+            saved.source.escape_debug()
+        );
+    }
 }

@@ -57,6 +57,7 @@ pub fn run(args: PolicyMapArgs) -> Result<()> {
         }
     }
     let saved = SavedAgent::load(&args.agent)?;
+    super::evaluate::note_unchecked(&saved);
     let agent = saved.policy_agent()?;
     let mut env = saved.build_env(0)?;
     let b = env.bounds().clone();
@@ -70,11 +71,7 @@ pub fn run(args: PolicyMapArgs) -> Result<()> {
     }
     // The domain's arrows and map (robot-nav: its obstacles and target).
     let dirs = saved.domain.info().action_directions;
-    let map = saved
-        .domain
-        .load(None)
-        .map_err(|e| anyhow::anyhow!("{}: domain: {e}", args.agent.display()))?
-        .map_raster();
+    let map = saved.load_domain()?.map_raster();
     // Other domains: the state box as the frame (no obstacles), so edge arrows are not clipped.
     let map = map.or_else(|| {
         Some(MapRaster {

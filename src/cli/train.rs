@@ -75,16 +75,16 @@ pub fn run(args: TrainArgs) -> Result<()> {
     // Fail before training, not after, when the file cannot be written there.
     check_writable(&args.save)?;
     let domain_table = nested_table(&args.set, "--set")?;
-    let domain = DomainSpec::from_table(&args.env, &domain_table)?;
+    let mut domain = DomainSpec::from_table(&args.env, &domain_table)?;
+    // A map file is saved by its absolute path, so `evaluate` reads the same file
+    // from any folder; its files are read once, here, and their digests saved.
+    domain.make_paths_absolute();
+    let loaded = domain.load(None)?;
+    let inputs = loaded.input_files();
     let params = nested_table(&args.param, "--param")?;
     let env_seed = derive_seed(args.seed, &["train".into(), "env".into()]);
     let agent_seed = derive_seed(args.seed, &["train".into(), "agent".into()]);
-    // The env rebuild goes through the same code `evaluate` uses.
-    let probe = SavedAgentSpec {
-        domain: domain.clone(),
-        policy: args.policy.clone(),
-    };
-    let env = probe.build_env(env_seed)?;
+    let env = with_policy(loaded.build(0), args.policy.as_deref(), env_seed)?;
     let mut agent = emrl::experiment::build_agent(
         &args.method,
         &params,
@@ -121,7 +121,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     } else {
         params
     };
-    let saved = SavedAgent::new(
+    let mut saved = SavedAgent::new(
         agent.as_ref(),
         params,
         domain,
@@ -132,6 +132,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
             total_steps: d.total_steps,
         },
     )?;
+    // The files as they were when training started.
+    saved.inputs = inputs;
     saved
         .save(&args.save)
         .with_context(|| format!("saving the agent to {}", args.save.display()))?;
@@ -197,19 +199,15 @@ fn check_writable(path: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
-/// The domain part of a saved agent, to build the env before the agent exists.
-struct SavedAgentSpec {
-    domain: DomainSpec,
-    policy: Option<String>,
-}
-
-impl SavedAgentSpec {
-    fn build_env(&self, seed: u64) -> Result<Box<dyn emrl::env::Environment>> {
-        let env = self.domain.build()?;
-        Ok(match self.policy.as_deref() {
-            None => env,
-            Some("uniform-random") => Box::new(emrl::env::UniformPolicy::new(env, seed)),
-            Some(other) => bail!("--policy: found '{other}', expected uniform-random"),
-        })
-    }
+/// `env` with `policy` folded in (as a saved agent's `build_env` does).
+fn with_policy(
+    env: Box<dyn emrl::env::Environment>,
+    policy: Option<&str>,
+    seed: u64,
+) -> Result<Box<dyn emrl::env::Environment>> {
+    Ok(match policy {
+        None => env,
+        Some("uniform-random") => Box::new(emrl::env::UniformPolicy::new(env, seed)),
+        Some(other) => bail!("--policy: found '{other}', expected uniform-random"),
+    })
 }

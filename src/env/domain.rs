@@ -50,6 +50,21 @@ pub struct MapRaster {
     pub target: Option<[f64; 4]>,
 }
 
+/// A file a domain read: which parameter names it, what it is, where it is and the
+/// SHA-256 of its bytes (recorded in saved agents, `agent::saved`).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InputFile {
+    /// The domain parameter that names the file (`map`).
+    pub param: String,
+    /// What the file is, for messages (`map YAML`, `map image`).
+    pub role: String,
+    /// Its absolute path (or, for a built-in map, its name and `(built in)`).
+    pub path: String,
+    /// SHA-256 of its bytes, lower-case hex.
+    pub sha256: String,
+}
+
 /// What a domain's parameter type answers for the layers above.
 pub trait DomainParams {
     /// The error of [`load`](Self::load) (a parameter or a file).
@@ -57,6 +72,11 @@ pub trait DomainParams {
 
     /// The domain's facts for these parameters (without checking them).
     fn info(&self) -> DomainInfo;
+
+    /// Makes the paths of the files the domain reads absolute (relative to the
+    /// working directory), so that a saved agent names the same files wherever it
+    /// is loaded; a domain that reads no files is left as it is.
+    fn make_paths_absolute(&mut self) {}
 
     /// The true values of the uniformly random policy, where they are known.
     fn uniform_random_values(&self) -> Option<TrueValues> {
@@ -83,6 +103,12 @@ pub trait LoadedDomain: Send + Sync {
     /// Digests of the content read from files, by parameter (e.g. `map`: its YAML
     /// and image), so that a run whose files changed is not resumed.
     fn inputs(&self) -> Vec<(&'static str, String)> {
+        Vec::new()
+    }
+
+    /// The files read, one by one (a robot map's YAML and image), each with its
+    /// path and SHA-256, so that a saved agent can name the file that changed.
+    fn input_files(&self) -> Vec<InputFile> {
         Vec::new()
     }
 

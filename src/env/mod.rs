@@ -180,7 +180,7 @@ pub mod rollout;
 pub mod time_limit;
 
 pub use boyan_chain::{BoyanChain, BoyanChainParams};
-pub use domain::{DomainInfo, DomainParams, LoadedDomain, MapRaster, TrueValues};
+pub use domain::{DomainInfo, DomainParams, InputFile, LoadedDomain, MapRaster, TrueValues};
 pub use mountain_car::{MountainCar, MountainCarParams};
 pub use policy::UniformPolicy;
 pub use puddle_world::{PuddleWorld, PuddleWorldParams};

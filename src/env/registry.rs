@@ -170,6 +170,14 @@ macro_rules! registry {
                 DomainSpec::parse(&env, &rest).ok().map(|d| d.info())
             }
 
+            /// The paths of the files the domain reads, made absolute
+            /// ([`DomainParams::make_paths_absolute`]).
+            pub fn make_paths_absolute(&mut self) {
+                match self {
+                    $( DomainSpec::$variant(p) => p.make_paths_absolute(), )+
+                }
+            }
+
             /// The true values of the uniformly random policy, where the domain knows them.
             pub fn uniform_random_values(&self) -> Option<TrueValues> {
                 match self {

@@ -83,16 +83,20 @@ fn unknown_keys_are_refused_with_a_suggestion() {
         MapError::UnknownKey {
             file: y.display().to_string(),
             key: "mdoe".into(),
+            line: Some(GOOD.lines().count() + 1),
             suggestion: Some("mode".into())
         }
     );
     let msg = e.to_string();
     assert!(
         msg.contains("typo.yaml")
+            && msg.contains(&format!("line {}: an unknown key (4 characters, not shown)", GOOD.lines().count() + 1))
             && msg.contains("did you mean `mode`")
             && msg.contains("occupied_thresh"),
         "{msg}"
     );
+    // #26: the key itself is not quoted (a line of any file can read as one).
+    assert!(!msg.contains("mdoe"), "{msg}");
     let (_, e) = d.load("typo2", &with("free_thresh", "free_tresh: 0.196"));
     assert!(
         matches!(&e, MapError::UnknownKey { key, suggestion: Some(s), .. } if key == "free_tresh" && s == "free_thresh"),
@@ -103,10 +107,10 @@ fn unknown_keys_are_refused_with_a_suggestion() {
         matches!(&e, MapError::UnknownKey { key, suggestion: None, .. } if key == "colour"),
         "{e}"
     );
-    // A non-string key is named too.
+    // A non-string key is refused too, by its line.
     let (_, e) = d.load("numkey", &format!("{GOOD}3: x\n"));
     assert!(
-        matches!(&e, MapError::UnknownKey { .. }) && e.to_string().contains('3'),
+        matches!(&e, MapError::UnknownKey { .. }) && e.to_string().contains("unknown key"),
         "{e}"
     );
 }
@@ -238,9 +242,14 @@ fn wrong_types_name_the_field_and_what_was_found() {
             && e.to_string().contains("line"),
         "{e}"
     );
+    // A repeated key: its line, not its name (#26: a file's content is not quoted).
     let (_, e) = d.load("dup", &format!("{GOOD}resolution: 0.2\n"));
     assert!(
-        matches!(&e, MapError::Yaml { .. }) && e.to_string().contains("resolution"),
+        matches!(&e, MapError::Yaml { .. })
+            && e.to_string().contains(&format!(
+                "line {}: a key is given twice",
+                GOOD.lines().count() + 1
+            )),
         "{e}"
     );
 }
@@ -581,5 +590,43 @@ fn deeply_nested_brackets_are_refused_fast_and_by_position() {
     std::fs::write(&y, ok).unwrap();
     if let Err(e) = load_map(&y) {
         assert!(!e.to_string().contains("nested deeper"), "{e}");
+    }
+}
+
+/// #26 (item 11's rule, leftovers): a map YAML's unknown or repeated key and a PGM
+/// header's bytes are not quoted in errors (the path may name any file): the file,
+/// the position and what is wrong.
+#[test]
+fn yaml_keys_and_pgm_header_bytes_are_not_quoted() {
+    let d = Dir::new();
+    // Repeated key: serde_yaml's message quotes it.
+    let (y, e) = d.load("dup", &format!("{GOOD}secretkey: 1\nsecretkey: 2\n"));
+    let msg = e.to_string();
+    assert!(
+        msg.contains(&*y.display().to_string())
+            && msg.contains("line ")
+            && msg.contains("a key is given twice"),
+        "{msg}"
+    );
+    assert!(!msg.contains("secretkey"), "{msg}");
+    // Unknown key: its line and length, not its text.
+    let (_, e) = d.load("unk", &format!("{GOOD}secretkey: 1\n"));
+    let msg = e.to_string();
+    assert!(msg.contains("an unknown key (9 characters, not shown)"), "{msg}");
+    assert!(!msg.contains("secretkey"), "{msg}");
+    // PGM header fields that are not numbers: their length, not their bytes.
+    for (name, bytes) in [
+        ("word", &b"P5 secretword 1 255\n\x00"[..]),
+        ("sep", &b"P5\n1 1\n255secret\x00"[..]),
+        ("magic", &b"P5secret 1 1 255\n\x00"[..]),
+    ] {
+        std::fs::write(d.0.path().join(format!("{name}.pgm")), bytes).unwrap();
+        let (_, e) = d.load(name, &with("image", &format!("image: {name}.pgm")));
+        let msg = e.to_string();
+        assert!(
+            matches!(&e, MapError::Image { .. }) && msg.contains("not shown"),
+            "{name}: {msg}"
+        );
+        assert!(!msg.contains("secret"), "{name}: {msg}");
     }
 }

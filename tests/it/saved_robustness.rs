@@ -251,3 +251,131 @@ fn saved_params_and_statistics_are_checked_for_every_method() {
     bad["params"]["rbf"] = serde_json::json!({"width": -1.0});
     refused(d, &bad, &["params.rbf.width", "found -1"]);
 }
+
+/// Runs emrl in `dir`: (success, stdout, stderr).
+fn emrl_in(dir: &std::path::Path, args: &[&str]) -> (bool, String, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_emrl"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+/// Copies the shipped map S1 (YAML + PGM) into `<dir>/m3/`.
+fn copy_s1(dir: &std::path::Path) {
+    let maps = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("maps");
+    std::fs::create_dir_all(dir.join("m3")).unwrap();
+    for f in ["s1.yaml", "s1.pgm"] {
+        std::fs::copy(maps.join(f), dir.join("m3").join(f)).unwrap();
+    }
+}
+
+/// #26 item 6: a saved agent did not record its map, so `evaluate` ran on whatever
+/// `m3/s1.yaml` it found (an edited image, or another folder's map) and exited 0. The
+/// map is now saved by absolute path with the SHA-256 of its YAML and of its image,
+/// and a changed file is refused by name.
+#[test]
+fn a_saved_agent_refuses_a_changed_map_and_names_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a");
+    let b = dir.path().join("b");
+    copy_s1(&a);
+    copy_s1(&b);
+    let (ok, _, err) = emrl_in(
+        &a,
+        &[
+            "train", "--env", "robot-nav", "--set", "map=m3/s1.yaml", "--method", "sarsa-lambda",
+            "--episodes", "2", "--save", "agent.json",
+        ],
+    );
+    assert!(ok, "{err}");
+    let agent = a.join("agent.json");
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&agent).unwrap()).unwrap();
+    let yaml_abs = std::path::absolute(a.join("m3/s1.yaml")).unwrap();
+    assert_eq!(saved["domain"]["map"], yaml_abs.to_str().unwrap(), "{saved}");
+    assert_eq!(saved["inputs"][0]["role"], "map YAML");
+    assert_eq!(saved["inputs"][1]["role"], "map image");
+    let agent_s = agent.to_str().unwrap();
+    let eval = ["evaluate", "--agent", agent_s, "--episodes", "1"];
+
+    // From another folder with its own (identical) m3/s1.yaml: the trained file is read.
+    let (ok, _, err) = emrl_in(&b, &eval);
+    assert!(ok, "{err}");
+
+    // The same map with one pixel of its image changed.
+    let pgm = a.join("m3/s1.pgm");
+    let mut bytes = std::fs::read(&pgm).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] = bytes[last].wrapping_add(1);
+    std::fs::write(&pgm, &bytes).unwrap();
+    let (ok, out, err) = emrl_in(&b, &eval);
+    assert!(!ok, "a changed map image was evaluated: {out}");
+    let pgm_abs = std::path::absolute(&pgm).unwrap();
+    for part in [
+        agent_s,
+        "the map image",
+        pgm_abs.to_str().unwrap(),
+        "domain.map",
+        "has changed since the agent was trained",
+        "train the agent again",
+    ] {
+        assert!(err.contains(part), "{part:?} not in: {err}");
+    }
+    assert_eq!(err.lines().count(), 1, "{err}");
+    // policy-map loads the same way.
+    let png = dir.path().join("p.png");
+    let (ok, _, err) = emrl_in(
+        &b,
+        &["policy-map", "--agent", agent_s, "--out", png.to_str().unwrap()],
+    );
+    assert!(!ok && err.contains("the map image"), "{err}");
+
+    // A changed YAML is named as the YAML.
+    std::fs::copy(b.join("m3/s1.pgm"), &pgm).unwrap();
+    let yaml = a.join("m3/s1.yaml");
+    let text = std::fs::read_to_string(&yaml).unwrap();
+    std::fs::write(&yaml, format!("{text}\n# edited\n")).unwrap();
+    let (ok, _, err) = emrl_in(&b, &eval);
+    assert!(!ok && err.contains("the map YAML"), "{err}");
+    std::fs::write(&yaml, &text).unwrap();
+    let (ok, _, err) = emrl_in(&b, &eval);
+    assert!(ok, "the restored map is the trained one: {err}");
+
+    // The agent's domain pointed at another folder's map: the same content is that
+    // map; another content is refused, naming both files.
+    let mut moved = saved.clone();
+    moved["domain"]["map"] = b.join("m3/s1.yaml").to_str().unwrap().into();
+    let moved_path = dir.path().join("moved.json");
+    std::fs::write(&moved_path, moved.to_string()).unwrap();
+    let moved_eval = ["evaluate", "--agent", moved_path.to_str().unwrap(), "--episodes", "1"];
+    let (ok, _, err) = emrl_in(&a, &moved_eval);
+    assert!(ok, "{err}");
+    std::fs::write(b.join("m3/s1.pgm"), &bytes).unwrap();
+    let (ok, _, err) = emrl_in(&a, &moved_eval);
+    assert!(!ok, "another folder's map was evaluated");
+    assert!(
+        err.contains("is not the file the agent was trained on")
+            && err.contains(std::path::absolute(b.join("m3/s1.pgm")).unwrap().to_str().unwrap())
+            && err.contains(pgm_abs.to_str().unwrap()),
+        "{err}"
+    );
+
+    // A file saved before the digests were recorded (no `inputs`) still loads, with a
+    // note that its map is not checked.
+    let mut old = saved.clone();
+    old.as_object_mut().unwrap().remove("inputs");
+    let old_path = dir.path().join("old.json");
+    std::fs::write(&old_path, old.to_string()).unwrap();
+    let (ok, _, err) = emrl_in(
+        &b,
+        &["evaluate", "--agent", old_path.to_str().unwrap(), "--episodes", "1"],
+    );
+    assert!(ok, "{err}");
+    assert!(err.contains("not checked"), "{err}");
+}

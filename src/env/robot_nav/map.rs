@@ -29,6 +29,7 @@
 //! [`MAX_YAML_BYTES`] / [`MAX_IMAGE_BYTES`] and maps of more than [`MAX_CELLS`]
 //! cells are refused before they are read or decoded.
 
+use crate::env::domain::InputFile;
 use std::path::{Path, PathBuf};
 
 use thiserror::Error;
@@ -48,10 +49,14 @@ pub enum MapError {
         found: String,
         allowed: String,
     },
-    #[error("{file}: unknown key `{}`{}; the keys are: {}", key.escape_debug(), suggestion.as_ref().map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default(), MAP_KEYS.join(", "))]
+    /// A key that is not a map key. It is not shown (the path may name any file, and
+    /// a line of it can read as a key): its line, its length and the closest map key.
+    #[error("{file}: {}an unknown key ({} characters, not shown){}; the keys are: {}", line.map(|l| format!("line {l}: ")).unwrap_or_default(), key.chars().count(), suggestion.as_ref().map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default(), MAP_KEYS.join(", "))]
     UnknownKey {
         file: String,
+        /// The key as read (for callers; the message does not show it).
         key: String,
+        line: Option<usize>,
         suggestion: Option<String>,
     },
     /// A key that is not a plain name (`root:$6$…` in a file that is not a map YAML):
@@ -144,6 +149,57 @@ struct MapYaml {
 }
 
 /// A YAML value as it reads in a message (one line, at most about 60 characters).
+/// The line (from 1) on which the key `key` is written, if one begins with it.
+fn key_line(yaml: &str, key: &str) -> Option<usize> {
+    yaml.lines()
+        .position(|l| {
+            let l = l.trim_start().trim_start_matches(['"', '\'']);
+            l.starts_with(key)
+        })
+        .map(|i| i + 1)
+}
+
+/// serde_yaml's message without the text it quotes from the file (its duplicate-key
+/// message quotes the key; the path may name any file): where, and what is wrong.
+fn yaml_message(e: &serde_yaml_ng::Error, yaml: &str) -> String {
+    let at = e
+        .location()
+        .map(|l| format!("line {}, column {}: ", l.line(), l.column()))
+        .unwrap_or_default();
+    let text = e.to_string();
+    if text.contains("duplicate entry") {
+        // serde_yaml places it at the mapping's start: the line of the second
+        // top-level `key:` seen twice, when there is one.
+        let mut seen = std::collections::HashSet::new();
+        let line = yaml.lines().position(|l| {
+            let top = !l.starts_with([' ', '\t', '#', '-']);
+            let key = l.split(':').next().unwrap_or("").trim().trim_matches(['"', '\'']);
+            top && l.contains(':') && !key.is_empty() && !seen.insert(key.to_string())
+        });
+        let at = line.map_or(at, |i| format!("line {}: ", i + 1));
+        return format!("{at}a key is given twice (each key once)");
+    }
+    // Anything quoted is left out, then the location serde_yaml appends.
+    let mut plain = String::new();
+    let mut quoted = false;
+    for c in text.chars() {
+        match (c, quoted) {
+            ('"', false) => {
+                quoted = true;
+                plain.push_str("(text not shown)");
+            }
+            ('"', true) => quoted = false,
+            (c, false) => plain.push(c),
+            _ => {}
+        }
+    }
+    let plain = match plain.find(" at line ") {
+        Some(i) => plain[..i].to_string(),
+        None => plain,
+    };
+    format!("{at}{plain}")
+}
+
 fn describe(v: &serde_yaml_ng::Value) -> String {
     use serde_yaml_ng::Value;
     let kind = match v {
@@ -233,7 +289,7 @@ impl MapYaml {
         }
         let value: Value = serde_yaml_ng::from_str(yaml).map_err(|e| MapError::Yaml {
             file: file.to_string(),
-            message: e.to_string(),
+            message: yaml_message(&e, yaml),
         })?;
         let Value::Mapping(map) = value else {
             // What the file holds is named by its kind, never quoted: the path may name
@@ -267,10 +323,7 @@ impl MapYaml {
                 if !plain {
                     // Quoting it could show a line of any file (/etc/shadow's first line
                     // reads as a key): its line and length only.
-                    let line = yaml
-                        .lines()
-                        .position(|l| l.trim_start().starts_with(k.as_str()))
-                        .map(|i| i + 1);
+                    let line = key_line(yaml, k);
                     return Err(MapError::OddKey {
                         file: file.to_string(),
                         line,
@@ -282,6 +335,7 @@ impl MapYaml {
                 let suggestion = crate::params::did_you_mean(&name, MAP_KEYS).map(str::to_owned);
                 return Err(MapError::UnknownKey {
                     file: file.to_string(),
+                    line: key_line(yaml, &name),
                     key: name,
                     suggestion,
                 });
@@ -538,6 +592,24 @@ pub struct Map {
     /// SHA-256 (hex) of what the map was loaded from: the YAML text and the image
     /// bytes, so results can record the content they depend on, not only its path.
     pub digest: String,
+    /// The two files one by one, the YAML then the image: absolute paths (for a
+    /// built-in map its name, `(built in)`) and the SHA-256 of each.
+    pub files: Vec<InputFile>,
+}
+
+/// SHA-256 of `bytes`, lower-case hex.
+fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::{Digest, Sha256};
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// A built-in map, its files named `s1 (built in)` and `s1.pgm (built in)`.
+fn builtin(name: &str, yaml: &str, image: &'static [u8]) -> Result<Map, MapError> {
+    let mut map = load_map_from_parts(name, yaml, |_| Ok(image.to_vec()))?;
+    for f in &mut map.files {
+        f.path = format!("{} (built in)", f.path);
+    }
+    Ok(map)
 }
 
 /// The shipped worlds (generated by `tools/make_maps.py`).
@@ -553,8 +625,8 @@ pub const BUILTIN_MAPS: [&str; 2] = ["s1", "s2"];
 /// (a relative path is relative to `base`, or to the working directory).
 pub fn resolve_map(name_or_path: &str, base: Option<&Path>) -> Result<Map, MapError> {
     match name_or_path {
-        "s1" => load_map_from_parts("s1", S1_YAML, |_| Ok(S1_PGM.to_vec())),
-        "s2" => load_map_from_parts("s2", S2_YAML, |_| Ok(S2_PGM.to_vec())),
+        "s1" => builtin("s1", S1_YAML, S1_PGM),
+        "s2" => builtin("s2", S2_YAML, S2_PGM),
         path => {
             let p = Path::new(path);
             let p = match base {
@@ -746,19 +818,30 @@ pub fn load_map(yaml_path: &Path) -> Result<Map, MapError> {
         .parent()
         .map(Path::to_path_buf)
         .unwrap_or_default();
-    load_map_from_parts(&file, &text, |image: &str| {
+    let mut image_path = PathBuf::new();
+    let mut map = load_map_from_parts(&file, &text, |image: &str| {
         let ip = Path::new(image);
         let ip = if ip.is_relative() {
             dir.join(ip)
         } else {
             ip.to_path_buf()
         };
+        image_path = ip.clone();
         read_capped(&ip, MAX_IMAGE_BYTES).map_err(|message| MapError::ImageRead {
             file: file.clone(),
             image: image.to_string(),
             message: format!("{}: {message}", ip.display().to_string().escape_debug()),
         })
-    })
+    })?;
+    // The files by absolute path (relative to the working directory), so a saved
+    // agent names them wherever it is loaded.
+    for (f, path) in map.files.iter_mut().zip([yaml_path, image_path.as_path()]) {
+        f.path = std::path::absolute(path)
+            .unwrap_or_else(|_| path.to_path_buf())
+            .display()
+            .to_string();
+    }
+    Ok(map)
 }
 
 /// Parses a map from its YAML text; `read_image` fetches the image's bytes by the
@@ -860,6 +943,20 @@ pub fn load_map_from_parts(
         h.update(&bytes);
         h.finalize().iter().map(|b| format!("{b:02x}")).collect()
     };
+    let files = vec![
+        InputFile {
+            param: "map".into(),
+            role: "map YAML".into(),
+            path: file.to_string(),
+            sha256: sha256_hex(yaml.as_bytes()),
+        },
+        InputFile {
+            param: "map".into(),
+            role: "map image".into(),
+            path: y.image.clone(),
+            sha256: sha256_hex(&bytes),
+        },
+    ];
     let pixels = decode_image(&bytes, y.width, y.height, &y.image, file)?;
     let (width, height, has_alpha) = (pixels.width, pixels.height, pixels.has_alpha);
     let mut blocked = vec![true; width * height];
@@ -928,5 +1025,6 @@ pub fn load_map_from_parts(
         target,
         mode,
         digest,
+        files,
     })
 }

@@ -37,7 +37,7 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::env::domain::{DomainInfo, DomainParams, LoadedDomain, MapRaster};
+use crate::env::domain::{DomainInfo, DomainParams, InputFile, LoadedDomain, MapRaster};
 use crate::env::render::{Canvas, AGENT, GOAL, OBSTACLE, WHITE};
 use crate::env::{Bounds, EnvError, Environment, Outcome};
 use crate::params::{check_at_least, check_non_negative, ParamError};
@@ -289,6 +289,19 @@ impl DomainParams for RobotNavParams {
         }
     }
 
+    /// A map file's path made absolute (a built-in map's name is kept).
+    fn make_paths_absolute(&mut self) {
+        if BUILTIN_MAPS.contains(&self.map.as_str()) || self.map.trim().is_empty() {
+            return;
+        }
+        if let Some(abs) = std::path::absolute(&self.map)
+            .ok()
+            .and_then(|p| p.to_str().map(str::to_owned))
+        {
+            self.map = abs;
+        }
+    }
+
     fn load(&self, base: Option<&Path>) -> Result<Arc<dyn LoadedDomain>, RobotNavError> {
         Ok(Arc::new(self.check_relative_to(base)?))
     }
@@ -316,6 +329,10 @@ impl LoadedDomain for RobotNavConfig {
 
     fn inputs(&self) -> Vec<(&'static str, String)> {
         vec![("map", self.map().digest.clone())]
+    }
+
+    fn input_files(&self) -> Vec<InputFile> {
+        self.map().files.clone()
     }
 
     /// The map's obstacles, the target and the robot's disc.

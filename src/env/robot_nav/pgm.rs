@@ -85,14 +85,19 @@ fn is_space(b: u8) -> bool {
     matches!(b, b' ' | b'\t' | b'\r' | b'\n' | b'\x0b' | b'\x0c')
 }
 
-/// A few bytes as they read in a message (escaped, at most 16).
+/// A header number or sample as a message shows it: a decimal number as it reads
+/// (at most 16 digits), anything else by its length only. The file's content is
+/// never quoted: the path may name any file (#26).
 fn show(bytes: &[u8]) -> String {
-    let cut = bytes.len().min(16);
-    let mut s = format!("\"{}\"", bytes[..cut].escape_ascii());
-    if bytes.len() > cut {
-        s.push('…');
+    if !bytes.is_empty() && bytes.len() <= 16 && bytes.iter().all(u8::is_ascii_digit) {
+        format!("\"{}\"", bytes.escape_ascii())
+    } else {
+        format!(
+            "{} byte{} that are not a decimal number (not shown)",
+            bytes.len(),
+            if bytes.len() == 1 { "" } else { "s" }
+        )
     }
-    s
 }
 
 impl PgmHeader {
@@ -106,7 +111,7 @@ impl PgmHeader {
                 let found = if bytes.is_empty() {
                     "nothing (the file is empty)".to_string()
                 } else {
-                    show(&bytes[..bytes.len().min(2)])
+                    "other bytes (not shown)".to_string()
                 };
                 return Err(PgmError::BadMagic { found });
             }
@@ -117,7 +122,10 @@ impl PgmHeader {
             Some(&b) if is_space(b) || b == b'#' => {}
             Some(_) => {
                 return Err(PgmError::BadMagic {
-                    found: show(&bytes[..bytes.len().min(3)]),
+                    found: format!(
+                        "`{}` and then a byte that is not whitespace (not shown)",
+                        String::from_utf8_lossy(&bytes[..2])
+                    ),
                 })
             }
             None => return Err(PgmError::TruncatedHeader { field: "width" }),
@@ -172,7 +180,7 @@ impl PgmHeader {
             Some(&b) if is_space(b) => pos += 1,
             Some(_) => {
                 return Err(PgmError::NoSeparator {
-                    found: show(&bytes[pos..pos + 1]),
+                    found: format!("another byte (not shown), at offset {pos}"),
                 })
             }
             None => {}
