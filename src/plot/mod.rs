@@ -69,24 +69,55 @@ pub fn plot_curves(
     register_fonts();
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
-    replace_plot(&png, |tmp| {
-        let root = BitMapBackend::new(tmp, (900, 560)).into_drawing_area();
-        draw_curves(&root, title, y_label, curves, legend_upper)?;
-        root.present().map_err(|e| e.to_string())
+    write_png(&png, (900, 560), |root| {
+        draw_curves(root, title, y_label, curves, legend_upper)
     })?;
-    replace_plot(&svg, |tmp| {
-        let root = SVGBackend::new(tmp, (900, 560)).into_drawing_area();
-        draw_curves(&root, title, y_label, curves, legend_upper)?;
-        root.present().map_err(|e| e.to_string())
+    write_svg(&svg, (900, 560), |root| {
+        draw_curves(root, title, y_label, curves, legend_upper)
     })
 }
 
-/// Draws a plot to a temporary file and renames it over `path` once complete, so
-/// a failed drawing leaves the earlier plot as it was.
-fn replace_plot(
+/// Draws a PNG of `size` in memory, then writes it ([`replace_plot`]).
+fn write_png(
     path: &Path,
-    draw: impl FnOnce(&Path) -> Result<(), String>,
+    (w, h): (u32, u32),
+    draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> Result<(), String>,
 ) -> Result<(), PlotError> {
+    let mut pixels = vec![0u8; w as usize * h as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (w, h)).into_drawing_area();
+        draw(&root).map_err(|e| err(path, e))?;
+        root.present().map_err(|e| err(path, e))?;
+    }
+    let mut png = Vec::new();
+    {
+        use image::ImageEncoder;
+        image::codecs::png::PngEncoder::new(&mut png)
+            .write_image(&pixels, w, h, image::ExtendedColorType::Rgb8)
+            .map_err(|e| err(path, format!("cannot encode the PNG: {e}")))?;
+    }
+    replace_plot(path, &png)
+}
+
+/// Draws an SVG of `size` in memory, then writes it ([`replace_plot`]).
+fn write_svg(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, Shift>) -> Result<(), String>,
+) -> Result<(), PlotError> {
+    let mut text = String::new();
+    {
+        let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
+        draw(&root).map_err(|e| err(path, e))?;
+        root.present().map_err(|e| err(path, e))?;
+    }
+    replace_plot(path, text.as_bytes())
+}
+
+/// Writes a drawn plot through a new temporary file's handle and renames it over
+/// `path` ([`crate::experiment::files::replace`]), so a failed write leaves the earlier
+/// plot as it was and an error names `path`, not the temporary file.
+fn replace_plot(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         if !dir.is_dir() {
             return Err(err(
@@ -96,27 +127,18 @@ fn replace_plot(
         }
     }
     // A link or a special file at `path` is refused; the temporary file is made new
-    // (never through a link) before the drawing opens it.
-    let tmp = match crate::experiment::files::new_temp(path) {
-        Ok((tmp, _file)) => tmp,
-        Err(crate::experiment::ExperimentError::NotRegular { kind, .. }) => {
-            return Err(err(
-                path,
-                format!(
-                    "is {kind}; emrl writes only to a regular file or a new name, never \
-                     through a link or into a special file: remove it, or choose another path"
-                ),
-            ))
-        }
-        Err(crate::experiment::ExperimentError::Io { cause, .. }) => return Err(err(path, cause)),
-        Err(e) => return Err(err(path, e)),
-    };
-    let result = draw(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| e.to_string()));
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(err(path, e));
-    }
-    Ok(())
+    // (never through a link) and written through its handle only.
+    crate::experiment::files::replace(path, bytes).map_err(|e| match e {
+        crate::experiment::ExperimentError::NotRegular { kind, .. } => err(
+            path,
+            format!(
+                "is {kind}; emrl writes only to a regular file or a new name, never \
+                 through a link or into a special file: remove it, or choose another path"
+            ),
+        ),
+        crate::experiment::ExperimentError::Io { cause, .. } => err(path, cause),
+        e => err(path, e),
+    })
 }
 
 fn draw_curves<DB: DrawingBackend>(
@@ -262,15 +284,11 @@ pub fn plot_policy(
     let w = 860u32;
     let h =
         ((w as f64 - 80.0) * (y1 - y0) / (x1 - x0).max(1e-9) + 90.0).clamp(200.0, 1400.0) as u32;
-    replace_plot(&png, |tmp| {
-        let root = BitMapBackend::new(tmp, (w, h)).into_drawing_area();
-        draw_policy(&root, title, map, points, (x0, y0, x1, y1))?;
-        root.present().map_err(|e| e.to_string())
+    write_png(&png, (w, h), |root| {
+        draw_policy(root, title, map, points, (x0, y0, x1, y1))
     })?;
-    replace_plot(&svg, |tmp| {
-        let root = SVGBackend::new(tmp, (w, h)).into_drawing_area();
-        draw_policy(&root, title, map, points, (x0, y0, x1, y1))?;
-        root.present().map_err(|e| e.to_string())
+    write_svg(&svg, (w, h), |root| {
+        draw_policy(root, title, map, points, (x0, y0, x1, y1))
     })
 }
 
