@@ -98,7 +98,7 @@ pub fn did_you_mean<'a>(word: &str, candidates: &[&'a str]) -> Option<&'a str> {
 /// (`serde_path_to_error`'s path of the value at fault, e.g. `rbf.counts[1]`; `.` for
 /// the table itself) and serde's message (`invalid type: …, expected …`).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{message}{}", if path == "." { String::new() } else { format!(" in `{path}`") })]
+#[error("{message}{}", if path == "." || message.contains(&format!("`{path}`")) { String::new() } else { format!(" in `{path}`") })]
 pub struct TableError {
     pub path: String,
     pub message: String,
@@ -125,14 +125,53 @@ pub fn from_table<T: serde::de::DeserializeOwned>(table: &toml::Table) -> Result
 }
 
 /// A deserialisation error as one line: toml puts the path of the offending key
-/// ("in `tiles.tiles`") on a line of its own; messages here are one line each.
+/// ("in `tiles.tiles`") on a line of its own; messages here are one line each. An
+/// unknown key or variant gets a "did you mean" when one of those allowed is close
+/// ([`with_suggestion`]).
 pub fn one_line(e: &impl std::fmt::Display) -> String {
-    e.to_string()
+    let line = e
+        .to_string()
         .lines()
         .map(str::trim)
         .filter(|l| !l.is_empty())
         .collect::<Vec<_>>()
-        .join(" ")
+        .join(" ");
+    with_suggestion(&line)
+}
+
+/// serde's `unknown field `trails`, expected one of `id`, …, `trials`, …` with
+/// ` (did you mean `trials`?)` after the name when an allowed one is close
+/// ([`did_you_mean`]), and its `there are no fields` (a table that takes no keys)
+/// said plainly.
+pub fn with_suggestion(message: &str) -> String {
+    let message = message.replace(
+        ", there are no fields",
+        "; this table takes no keys: leave it out",
+    );
+    for lead in ["unknown field `", "unknown variant `"] {
+        let Some(start) = message.find(lead) else {
+            continue;
+        };
+        let name_start = start + lead.len();
+        let Some(len) = message[name_start..].find('`') else {
+            continue;
+        };
+        let name = &message[name_start..name_start + len];
+        let after = name_start + len + 1;
+        let allowed: Vec<&str> = message[after..]
+            .split('`')
+            .skip(1)
+            .step_by(2)
+            .collect();
+        if let Some(best) = did_you_mean(name, &allowed) {
+            return format!(
+                "{} (did you mean `{best}`?){}",
+                &message[..after],
+                &message[after..]
+            );
+        }
+    }
+    message
 }
 
 /// Deserializes a fixed-size array (`#[serde(deserialize_with = "exact_array")]`),
@@ -173,5 +212,23 @@ mod tests {
             Some("noise")
         );
         assert_eq!(did_you_mean("zzzzzzzz", &["noise", "n"]), None);
+    }
+
+    #[test]
+    fn serde_messages_get_a_suggestion_and_no_fields_said_plainly() {
+        assert_eq!(
+            with_suggestion("unknown field `trails`, expected one of `id`, `trials`, `seed`"),
+            "unknown field `trails` (did you mean `trials`?), expected one of `id`, `trials`, `seed`"
+        );
+        assert_eq!(
+            with_suggestion("unknown variant `valeus`, expected `values` or `lstd`"),
+            "unknown variant `valeus` (did you mean `values`?), expected `values` or `lstd`"
+        );
+        let far = "unknown field `zzzzzz`, expected `a` or `b`";
+        assert_eq!(with_suggestion(far), far);
+        assert_eq!(
+            with_suggestion("unknown field `x`, there are no fields"),
+            "unknown field `x`; this table takes no keys: leave it out"
+        );
     }
 }

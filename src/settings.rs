@@ -18,6 +18,14 @@ pub enum SettingError {
     EmptyKey { item: String },
     #[error("--set {} is given twice", key.escape_debug())]
     Duplicate { key: String },
+    /// A number TOML cannot hold (it would otherwise be read as a string, and the
+    /// check then said "invalid type: string").
+    #[error(
+        "--set {}={}: the number is out of range; an integer is at most {} and a \
+         number with a fraction or exponent at most about 1.8e308",
+        key.escape_debug(), raw.escape_debug(), i64::MAX
+    )]
+    OutOfRange { key: String, raw: String },
 }
 
 /// Builds the parameter table from `KEY=VALUE` items.
@@ -31,9 +39,19 @@ pub fn settings_table(settings: &[String]) -> Result<toml::Table, SettingError> 
         if key.is_empty() {
             return Err(SettingError::EmptyKey { item: item.clone() });
         }
-        if table
-            .insert(key.to_owned(), toml_value(raw.trim()))
-            .is_some()
+        let raw = raw.trim();
+        let value = toml_value(raw);
+        let numeric = raw
+            .chars()
+            .all(|c| c.is_ascii_digit() || "+-._eE".contains(c))
+            && raw.chars().any(|c| c.is_ascii_digit());
+        if matches!(&value, toml::Value::String(_)) && numeric && raw.parse::<f64>().is_ok() {
+            return Err(SettingError::OutOfRange {
+                key: key.to_owned(),
+                raw: raw.to_owned(),
+            });
+        }
+        if table.insert(key.to_owned(), value).is_some()
         {
             return Err(SettingError::Duplicate {
                 key: key.to_owned(),
@@ -105,6 +123,18 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("given twice"));
+        // A number TOML cannot hold is named as one, not passed on as a string.
+        for raw in ["18446744073709551616", "1e400", "-9223372036854775809"] {
+            let e = settings_table(&items(&[&format!("n={raw}")])).unwrap_err();
+            assert_eq!(
+                e,
+                SettingError::OutOfRange {
+                    key: "n".into(),
+                    raw: raw.into()
+                }
+            );
+            assert!(e.to_string().contains("out of range"), "{e}");
+        }
         // Line breaks in an item stay escaped: the CLI prints errors on one line.
         assert_eq!(
             settings_table(&items(&["n\n2"])).unwrap_err().to_string(),

@@ -110,6 +110,15 @@ fn run_one(
     } else {
         run_experiment(spec, &setup, opts)?
     };
+    let mut out = out;
+    // A file of one's own whose id is a shipped experiment's but whose settings
+    // differ: its summary says so, and REPORT.md marks the result (not refused: the
+    // evidence files reuse the figures' ids for their trials' seeds).
+    let differs = emrl::experiment::spec::shipped_spec(&spec.id).is_ok_and(|s| &s != spec);
+    if differs {
+        out.summary.not_shipped_from = Some(file.to_string());
+        out.summary.write(&out.dir.join("summary.json"))?;
+    }
     emrl::plot::plot_results(&out.dir)
         .with_context(|| format!("plotting {}", out.dir.display()))?;
     let s = &out.summary;
@@ -128,8 +137,12 @@ fn run_one(
     } else {
         String::new()
     };
+    let mark = s
+        .not_shipped_note()
+        .map(|n| format!(" {n}"))
+        .unwrap_or_default();
     eprintln!(
-        "{}: {} trials x {} episodes {} {:.1} s{resumed}; final {}: {}{verdict} -> {}",
+        "{}{mark}: {} trials x {} episodes {} {:.1} s{resumed}; final {}: {}{verdict} -> {}",
         s.experiment,
         s.trials,
         s.episodes,
@@ -224,7 +237,7 @@ fn run_shards(specs: &[(ExperimentSpec, String)], shard: Shard, opts: &RunOption
             Err(e @ ExperimentError::Locked { .. }) => return Err(e.into()),
             Err(e) => {
                 failures += 1;
-                eprintln!("{}: shard {shard}: failed: {e:#}", spec.id);
+                eprintln!("{}", failed(&spec.id, &format!("shard {shard}: failed"), &e));
             }
         }
     }
@@ -288,7 +301,7 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
             let r = run_one(spec, file, &opts, merge);
             if let Err(e) = &r {
                 if !is_locked(e) {
-                    eprintln!("{}: failed: {e:#}", spec.id);
+                    eprintln!("{}", failed(&spec.id, "failed", e));
                 }
             }
             r
@@ -315,6 +328,21 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
     Ok(())
 }
 
+/// `<id>: <what>: <error>`, the id left out when the error begins by naming the
+/// experiment already (`experiment <id>, method …`), so it is not said twice.
+fn failed(id: &str, what: &str, e: &dyn std::fmt::Display) -> String {
+    let text = format!("{e:#}");
+    let named = text
+        .strip_prefix("experiment ")
+        .and_then(|rest| rest.strip_prefix(id))
+        .is_some_and(|rest| rest.starts_with([',', ':']));
+    if named {
+        format!("{what}: {text}")
+    } else {
+        format!("{id}: {what}: {text}")
+    }
+}
+
 /// Another run holds the experiment's folder.
 fn is_locked(e: &anyhow::Error) -> bool {
     matches!(
@@ -336,6 +364,13 @@ pub struct ReportArgs {
 /// first, with the shards' settings; if trials are missing they are named and the
 /// command fails (after writing the report of the rest).
 pub fn report(args: ReportArgs) -> Result<()> {
+    if !args.out.is_dir() {
+        anyhow::bail!(
+            "--out {}: no such folder; give the results folder that `emrl reproduce` or \
+             `emrl run` wrote into (default: results)",
+            args.out.display()
+        );
+    }
     let mut entries = Vec::new();
     let mut total = 0.0;
     let mut quick = false;
@@ -356,7 +391,7 @@ pub fn report(args: ReportArgs) -> Result<()> {
                 .map_err(anyhow::Error::from)
                 .and_then(|spec| run_one(&spec, &format!("experiments/{id}.toml"), &opts, true));
             if let Err(e) = merged {
-                eprintln!("{id}: {e:#}");
+                eprintln!("{}", failed(id, "failed", &e));
                 failures.push(id);
                 entries.push(Entry::Failed {
                     id: id.to_string(),

@@ -60,6 +60,22 @@ pub fn run(args: RolloutArgs) -> Result<()> {
     let spec = DomainSpec::from_table(&args.env, &table)?;
     let mut env = spec.build()?;
     let records = rollout(env.as_mut(), args.seed, start.as_deref(), &actions)?;
+    // The episode ended before the list did: the rest is not run, and said so
+    // (a warning, not an error: the trajectory up to the end is the answer).
+    if records.len() < actions.len() {
+        let last = records.last().map_or(0, |r| r.t + 1);
+        let how = if records.last().is_some_and(|r| r.terminated) {
+            "terminated"
+        } else {
+            "was truncated"
+        };
+        eprintln!(
+            "emrl: warning: --actions: the episode {how} after action {last} of {}; the {} \
+             action(s) after it were not run",
+            actions.len(),
+            actions.len() - records.len()
+        );
+    }
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let written = (|| -> std::io::Result<()> {

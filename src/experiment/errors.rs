@@ -157,6 +157,17 @@ pub enum ExperimentError {
     Internal(&'static str),
 }
 
+/// `episode 3, step 7: non-finite Q` — the trial's episode (from 1) only, not also
+/// the agent's count from 0.
+fn agent_message(episode: usize, error: &AgentError) -> String {
+    match error {
+        AgentError::NonFinite { quantity, step, .. } => {
+            format!("episode {episode}, step {step}: non-finite {quantity}")
+        }
+        other => format!("episode {episode}: {other}"),
+    }
+}
+
 fn missing_message(experiment: &str, missing: &[(String, Vec<usize>)], why: &str) -> String {
     let n: usize = missing.iter().map(|(_, t)| t.len()).sum();
     let parts: Vec<String> = missing
@@ -266,8 +277,9 @@ pub enum TrialError {
         step: usize,
         error: EnvError,
     },
-    /// The agent failed (a non-finite value, a wrong observation).
-    #[error("episode {episode}: {error}")]
+    /// The agent failed (a non-finite value, a wrong observation). `episode` counts
+    /// from 1, as the records do; the agent's own episode count (from 0) is not shown.
+    #[error("{}", agent_message(*episode, error))]
     Agent { episode: usize, error: AgentError },
     /// An episode's return is not finite.
     #[error("episode {episode}: non-finite return {ret}")]
@@ -275,4 +287,24 @@ pub enum TrialError {
     /// A value estimate's RMSE is not finite.
     #[error("episode {episode}: non-finite value estimate (RMSE {rmse})")]
     NonFiniteRmse { episode: usize, rmse: f64 },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// #26: `episode 1: non-finite Q at episode 0, step 3` gave two episode numbers.
+    #[test]
+    fn an_agent_failure_names_the_trial_episode_once() {
+        let e = TrialError::Agent {
+            episode: 1,
+            error: AgentError::non_finite("Q", 0, 3),
+        };
+        assert_eq!(e.to_string(), "episode 1, step 3: non-finite Q");
+        let e = TrialError::Agent {
+            episode: 2,
+            error: AgentError::NotInEpisode,
+        };
+        assert!(e.to_string().starts_with("episode 2: step called"), "{e}");
+    }
 }

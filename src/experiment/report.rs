@@ -161,7 +161,15 @@ pub fn render(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> 
                     Some(c) => (format!("{} vs {}", c.better, c.than), verdict_cell(c)),
                     None => ("—".into(), "—".into()),
                 };
-                let _ = writeln!(s, "| [{}](#{}) | {c} | {v} |", sm.experiment, sm.experiment);
+                let mark = sm
+                    .not_shipped_note()
+                    .map(|n| format!(" {}", n.replace('|', "\\|")))
+                    .unwrap_or_default();
+                let _ = writeln!(
+                    s,
+                    "| [{}](#{}){mark} | {c} | {v} |",
+                    sm.experiment, sm.experiment
+                );
                 if let Some(b) = baseline_check(sm) {
                     let _ = writeln!(
                         s,
@@ -204,6 +212,16 @@ pub fn render(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> 
 
 fn section(s: &mut String, sm: &Summary, out: &Path) {
     let _ = writeln!(s, "## {}\n\n{}\n", sm.experiment, sm.title);
+    if let Some(file) = &sm.not_shipped_from {
+        let _ = writeln!(
+            s,
+            "**Not the shipped experiment {id}.** This result comes from {}, whose id is \
+             `{id}` but whose settings differ from `experiments/{id}.toml`: it is not a \
+             reproduction of the shipped experiment.\n",
+            file.escape_debug(),
+            id = sm.experiment
+        );
+    }
     if !sm.claim.is_empty() {
         let _ = writeln!(s, "**Paper's claim.** {}\n", sm.claim);
     }
@@ -445,7 +463,28 @@ mod tests {
                 paired_final: None,
             }),
             wall_s: 2.5,
+            not_shipped_from: None,
         }
+    }
+
+    #[test]
+    fn report_marks_a_result_whose_id_poses_as_a_shipped_experiment() {
+        let plain = render(Path::new("r"), &[Entry::Done(Box::new(summary()))], 1.0, false);
+        assert!(!plain.contains("not the shipped"), "{plain}");
+        let mut sm = summary();
+        sm.experiment = "fig4-puddle".into();
+        sm.not_shipped_from = Some("mine/x|y.toml".into());
+        let r = render(Path::new("r"), &[Entry::Done(Box::new(sm))], 1.0, false);
+        assert!(
+            r.contains(
+                "| [fig4-puddle](#fig4-puddle) (from mine/x\\|y.toml — not the shipped experiment fig4-puddle: settings differ) |"
+            ),
+            "{r}"
+        );
+        assert!(
+            r.contains("**Not the shipped experiment fig4-puddle.** This result comes from mine/x|y.toml"),
+            "{r}"
+        );
     }
 
     #[test]

@@ -488,9 +488,27 @@ pub struct Summary {
     pub check: Option<CheckResult>,
     /// Wall time of the whole run.
     pub wall_s: f64,
+    /// The experiment file, when the experiment's id is a shipped experiment's but
+    /// its settings differ from it (`emrl run` of a file of one's own): REPORT.md
+    /// marks the result as not the shipped experiment's. Absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub not_shipped_from: Option<String>,
 }
 
 impl Summary {
+    /// The mark of a result whose id is a shipped experiment's but whose settings
+    /// differ ([`Summary::not_shipped_from`]): `(from x.toml — not the shipped
+    /// experiment fig4-puddle: settings differ)`.
+    pub fn not_shipped_note(&self) -> Option<String> {
+        self.not_shipped_from.as_ref().map(|file| {
+            format!(
+                "(from {} — not the shipped experiment {}: settings differ)",
+                file.escape_debug(),
+                self.experiment
+            )
+        })
+    }
+
     pub fn write(&self, path: &Path) -> Result<(), ExperimentError> {
         let text =
             serde_json::to_string_pretty(self).map_err(|e| ExperimentError::json(path, e))?;

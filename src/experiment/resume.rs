@@ -176,8 +176,19 @@ pub(super) fn manifest_key(label: &str, trial: usize) -> String {
 }
 
 /// Reads the manifest of an earlier run (an empty one for a fresh run; an
-/// unreadable one is reported, and every trial is then rerun).
-pub(super) fn read_manifest(path: &Path, id: &str, run: &str) -> Result<Manifest, ExperimentError> {
+/// unreadable one is reported, and every trial is then rerun — or, for a `merge`,
+/// which runs none, counted as not finished).
+pub(super) fn read_manifest(
+    path: &Path,
+    id: &str,
+    run: &str,
+    merge: bool,
+) -> Result<Manifest, ExperimentError> {
+    let then = if merge {
+        "no trial it lists counts as finished (a merge runs no trials: rerun the shards, then merge)"
+    } else {
+        "every trial is rerun"
+    };
     let fresh = Manifest {
         run: run.to_string(),
         trials: BTreeMap::new(),
@@ -187,14 +198,14 @@ pub(super) fn read_manifest(path: &Path, id: &str, run: &str) -> Result<Manifest
             Ok(m) if m.run == run => m,
             Ok(_) => {
                 eprintln!(
-                    "{id}: {}: written for another run record than run.json; every trial is rerun",
+                    "{id}: {}: written for another run record than run.json; {then}",
                     path.display()
                 );
                 fresh
             }
             Err(e) => {
                 eprintln!(
-                    "{id}: {}: not a manifest written by emrl ({e}); every trial is rerun",
+                    "{id}: {}: not a manifest written by emrl ({e}); {then}",
                     path.display()
                 );
                 fresh

@@ -246,7 +246,12 @@ fn execute(
         let _g = shared_files()?;
         check_fingerprint(&dir, &fingerprint)?;
         check_plan(&dir, &plan, sharded)?;
-        read_manifest(&manifest_path, &spec.id, &fingerprint.digest())?
+        read_manifest(
+            &manifest_path,
+            &spec.id,
+            &fingerprint.digest(),
+            matches!(mode, Mode::Merge),
+        )?
     };
     for entry in &spec.methods {
         let d = tdir.join(entry.label());
@@ -280,7 +285,7 @@ fn execute(
         digest.records = files::digest(&records.1);
         let mut m = manifest.lock().unwrap_or_else(|p| p.into_inner());
         if sharded {
-            *m = read_manifest(&manifest_path, &spec.id, &fp_digest)?;
+            *m = read_manifest(&manifest_path, &spec.id, &fp_digest, false)?;
         }
         m.trials.insert(key, digest);
         write_manifest(&manifest_path, &m)
@@ -472,6 +477,7 @@ fn execute(
         methods,
         check,
         wall_s,
+        not_shipped_from: None,
     };
     summary.write(&dir.join("summary.json"))?;
     Ok(Executed::Assembled(Box::new(RunOutcome {

@@ -16,6 +16,8 @@ mod fuzz_small;
 mod limits;
 mod lstd_chain;
 mod map_errors;
+#[cfg(feature = "cli")]
+mod messages;
 mod numerical_guards;
 mod online_em_agent;
 mod online_em_evaluation;

@@ -340,7 +340,7 @@ fn hostile_input_exits_non_zero_with_one_line_and_no_panic() {
                 "--actions",
                 "0",
             ],
-            vec!["boyan-chain.n"],
+            vec!["--set n=18446744073709551616", "out of range"],
         ),
         (
             vec![
@@ -387,7 +387,7 @@ fn hostile_input_exits_non_zero_with_one_line_and_no_panic() {
         ),
         (
             vec!["--env", "robot-nav", "--set", &map_set, "--actions", "0"],
-            vec!["unknown key `mdoe`", "did you mean `mode`"],
+            vec!["an unknown key (4 characters, not shown)", "did you mean `mode`"],
         ),
         (
             vec![

@@ -499,14 +499,35 @@ impl OnlineEmParams {
         let solve_every = check_at_least("solve_every", self.solve_every, 1)?;
         let refactor_every = check_at_least("refactor_every", self.refactor_every, 1)?;
         let check_every = check_at_least("check_every", self.check_every, 1)?;
-        let var = |v: Vec<f64>| {
+        // A fraction of the range, as a variance; named by the value given when the
+        // variance overflows or underflows (`sigma0 = 1e308` is not "found inf").
+        let var = |name: &str, v: Vec<f64>| -> Result<Vec<f64>, ParamError> {
             v.iter()
                 .zip(&range)
-                .map(|(f, r)| (f * r) * (f * r))
-                .collect::<Vec<_>>()
+                .map(|(f, r)| {
+                    let s = (f * r) * (f * r);
+                    if s.is_finite() && s > 0.0 {
+                        Ok(s)
+                    } else {
+                        let shown = if f.abs() >= 1e6 || f.abs() < 1e-4 {
+                            format!("{f:e}")
+                        } else {
+                            f.to_string()
+                        };
+                        Err(ParamError::new(
+                            name,
+                            shown,
+                            format!(
+                                "a fraction of the state range (here {r}) whose variance \
+                                 ({name} × range)² is a finite number > 0"
+                            ),
+                        ))
+                    }
+                })
+                .collect()
         };
-        let sigma0 = var(self.sigma0.resolve("sigma0", dim)?);
-        let floor = var(self.floor.resolve("floor", dim)?);
+        let sigma0 = var("sigma0", self.sigma0.resolve("sigma0", dim)?)?;
+        let floor = var("floor", self.floor.resolve("floor", dim)?)?;
         let mixture = MixtureParams {
             dim,
             num_actions,
