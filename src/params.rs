@@ -158,11 +158,7 @@ pub fn with_suggestion(message: &str) -> String {
         };
         let name = &message[name_start..name_start + len];
         let after = name_start + len + 1;
-        let allowed: Vec<&str> = message[after..]
-            .split('`')
-            .skip(1)
-            .step_by(2)
-            .collect();
+        let allowed: Vec<&str> = message[after..].split('`').skip(1).step_by(2).collect();
         if let Some(best) = did_you_mean(name, &allowed) {
             return format!(
                 "{} (did you mean `{best}`?){}",

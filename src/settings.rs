@@ -51,8 +51,7 @@ pub fn settings_table(settings: &[String]) -> Result<toml::Table, SettingError> 
                 raw: raw.to_owned(),
             });
         }
-        if table.insert(key.to_owned(), value).is_some()
-        {
+        if table.insert(key.to_owned(), value).is_some() {
             return Err(SettingError::Duplicate {
                 key: key.to_owned(),
             });

@@ -159,7 +159,14 @@ impl SavedAgent {
         domain.make_paths_absolute();
         let inputs = domain
             .load(None)
-            .map_err(|e| field("(unsaved agent)", "domain", e, "a domain this build can make"))?
+            .map_err(|e| {
+                field(
+                    "(unsaved agent)",
+                    "domain",
+                    e,
+                    "a domain this build can make",
+                )
+            })?
             .input_files();
         Ok(SavedAgent {
             format: FORMAT.into(),
@@ -480,7 +487,11 @@ impl SavedAgent {
                     return Err(field(
                         &self.source,
                         "domain",
-                        format!("{}, which reads no {}", self.domain.env_name(), trained.role),
+                        format!(
+                            "{}, which reads no {}",
+                            self.domain.env_name(),
+                            trained.role
+                        ),
                         format!(
                             "the domain the agent was trained on (its {} {})",
                             trained.role,

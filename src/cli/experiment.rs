@@ -237,7 +237,10 @@ fn run_shards(specs: &[(ExperimentSpec, String)], shard: Shard, opts: &RunOption
             Err(e @ ExperimentError::Locked { .. }) => return Err(e.into()),
             Err(e) => {
                 failures += 1;
-                eprintln!("{}", failed(&spec.id, &format!("shard {shard}: failed"), &e));
+                eprintln!(
+                    "{}",
+                    failed(&spec.id, &format!("shard {shard}: failed"), &e)
+                );
             }
         }
     }

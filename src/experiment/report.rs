@@ -469,7 +469,12 @@ mod tests {
 
     #[test]
     fn report_marks_a_result_whose_id_poses_as_a_shipped_experiment() {
-        let plain = render(Path::new("r"), &[Entry::Done(Box::new(summary()))], 1.0, false);
+        let plain = render(
+            Path::new("r"),
+            &[Entry::Done(Box::new(summary()))],
+            1.0,
+            false,
+        );
         assert!(!plain.contains("not the shipped"), "{plain}");
         let mut sm = summary();
         sm.experiment = "fig4-puddle".into();
@@ -482,7 +487,9 @@ mod tests {
             "{r}"
         );
         assert!(
-            r.contains("**Not the shipped experiment fig4-puddle.** This result comes from mine/x|y.toml"),
+            r.contains(
+                "**Not the shipped experiment fig4-puddle.** This result comes from mine/x|y.toml"
+            ),
             "{r}"
         );
     }

@@ -90,7 +90,10 @@ fn unknown_keys_are_refused_with_a_suggestion() {
     let msg = e.to_string();
     assert!(
         msg.contains("typo.yaml")
-            && msg.contains(&format!("line {}: an unknown key (4 characters, not shown)", GOOD.lines().count() + 1))
+            && msg.contains(&format!(
+                "line {}: an unknown key (4 characters, not shown)",
+                GOOD.lines().count() + 1
+            ))
             && msg.contains("did you mean `mode`")
             && msg.contains("occupied_thresh"),
         "{msg}"
@@ -612,7 +615,10 @@ fn yaml_keys_and_pgm_header_bytes_are_not_quoted() {
     // Unknown key: its line and length, not its text.
     let (_, e) = d.load("unk", &format!("{GOOD}secretkey: 1\n"));
     let msg = e.to_string();
-    assert!(msg.contains("an unknown key (9 characters, not shown)"), "{msg}");
+    assert!(
+        msg.contains("an unknown key (9 characters, not shown)"),
+        "{msg}"
+    );
     assert!(!msg.contains("secretkey"), "{msg}");
     // PGM header fields that are not numbers: their length, not their bytes.
     for (name, bytes) in [

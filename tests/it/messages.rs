@@ -52,7 +52,8 @@ fn a_misspelt_key_gets_a_did_you_mean() {
     let err = stderr(&o);
     assert!(!o.status.success());
     assert!(
-        err.contains("a.toml: line") && err.contains("unknown field `trails` (did you mean `trials`?)"),
+        err.contains("a.toml: line")
+            && err.contains("unknown field `trails` (did you mean `trials`?)"),
         "{err}"
     );
     // A method parameter, in a file and on the command line.
@@ -68,8 +69,17 @@ fn a_misspelt_key_gets_a_did_you_mean() {
     let err = stderr(&emrl(
         d,
         &[
-            "train", "--env", "puddle-world", "--method", "online-em", "--param", "gama=1",
-            "--episodes", "1", "--save", "x.json",
+            "train",
+            "--env",
+            "puddle-world",
+            "--method",
+            "online-em",
+            "--param",
+            "gama=1",
+            "--episodes",
+            "1",
+            "--save",
+            "x.json",
         ],
     ));
     assert!(err.contains("(did you mean `gamma`?)"), "{err}");
@@ -101,7 +111,15 @@ fn a_number_out_of_range_is_named_as_one() {
     let d = dir.path();
     let o = emrl(
         d,
-        &["rollout", "--env", "boyan-chain", "--set", "n=18446744073709551616", "--actions", "0"],
+        &[
+            "rollout",
+            "--env",
+            "boyan-chain",
+            "--set",
+            "n=18446744073709551616",
+            "--actions",
+            "0",
+        ],
     );
     let err = stderr(&o);
     assert!(!o.status.success());
@@ -113,11 +131,25 @@ fn a_number_out_of_range_is_named_as_one() {
     let err = stderr(&emrl(
         d,
         &[
-            "train", "--env", "boyan-chain", "--policy", "uniform-random", "--method", "lstd",
-            "--param", "gamma=1e400", "--episodes", "1", "--save", "x.json",
+            "train",
+            "--env",
+            "boyan-chain",
+            "--policy",
+            "uniform-random",
+            "--method",
+            "lstd",
+            "--param",
+            "gamma=1e400",
+            "--episodes",
+            "1",
+            "--save",
+            "x.json",
         ],
     ));
-    assert!(err.contains("--param gamma=1e400: the number is out of range"), "{err}");
+    assert!(
+        err.contains("--param gamma=1e400: the number is out of range"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -126,13 +158,25 @@ fn a_huge_sigma0_is_named_by_its_value_not_as_inf() {
     let o = emrl(
         dir.path(),
         &[
-            "train", "--env", "puddle-world", "--method", "online-em", "--param", "sigma0=1e308",
-            "--episodes", "1", "--save", "x.json",
+            "train",
+            "--env",
+            "puddle-world",
+            "--method",
+            "online-em",
+            "--param",
+            "sigma0=1e308",
+            "--episodes",
+            "1",
+            "--save",
+            "x.json",
         ],
     );
     let err = stderr(&o);
     assert!(!o.status.success());
-    assert!(err.contains("sigma0: found 1e308") && err.contains("finite"), "{err}");
+    assert!(
+        err.contains("sigma0: found 1e308") && err.contains("finite"),
+        "{err}"
+    );
     assert!(!err.contains("found inf"), "{err}");
 }
 
@@ -151,7 +195,14 @@ fn a_failed_write_names_the_path_not_the_temporary_file() {
     let dir = tempfile::tempdir().unwrap();
     let o = emrl(
         dir.path(),
-        &["slurm", "fig3-eval-13", "--shards", "2", "--write", "nofolder/x.sh"],
+        &[
+            "slurm",
+            "fig3-eval-13",
+            "--shards",
+            "2",
+            "--write",
+            "nofolder/x.sh",
+        ],
     );
     let err = stderr(&o);
     assert!(!o.status.success());
@@ -166,7 +217,15 @@ fn rollout_says_when_actions_are_left_after_the_episode_ends() {
     let actions = vec!["0"; 20].join(",");
     let o = emrl(
         dir.path(),
-        &["rollout", "--env", "boyan-chain", "--seed", "1", "--actions", &actions],
+        &[
+            "rollout",
+            "--env",
+            "boyan-chain",
+            "--seed",
+            "1",
+            "--actions",
+            &actions,
+        ],
     );
     let err = stderr(&o);
     assert!(o.status.success(), "{err}");
@@ -182,7 +241,15 @@ fn rollout_says_when_actions_are_left_after_the_episode_ends() {
     // All actions used: nothing said.
     let few = emrl(
         dir.path(),
-        &["rollout", "--env", "boyan-chain", "--seed", "1", "--actions", "0"],
+        &[
+            "rollout",
+            "--env",
+            "boyan-chain",
+            "--seed",
+            "1",
+            "--actions",
+            "0",
+        ],
     );
     assert!(stderr(&few).is_empty(), "{}", stderr(&few));
 }
@@ -195,13 +262,28 @@ fn a_merge_says_what_it_does_and_names_the_experiment_once() {
     let d = dir.path();
     let o = emrl(
         d,
-        &["reproduce", "fig3-eval-13", "--quick", "--shard", "0/2", "--out", "o"],
+        &[
+            "reproduce",
+            "fig3-eval-13",
+            "--quick",
+            "--shard",
+            "0/2",
+            "--out",
+            "o",
+        ],
     );
     assert!(o.status.success(), "{}", stderr(&o));
     std::fs::write(d.join("o/fig3-eval-13/manifest.json"), "{").unwrap();
     let o = emrl(
         d,
-        &["reproduce", "fig3-eval-13", "--quick", "--merge", "--out", "o"],
+        &[
+            "reproduce",
+            "fig3-eval-13",
+            "--quick",
+            "--merge",
+            "--out",
+            "o",
+        ],
     );
     let err = stderr(&o);
     assert!(!o.status.success());
@@ -264,7 +346,11 @@ fn a_file_posing_as_a_shipped_experiment_is_marked_in_the_report() {
     .unwrap();
     assert!(shipped.contains("seed = 3\n"));
     std::fs::create_dir(d.join("mine")).unwrap();
-    std::fs::write(d.join("mine/x.toml"), shipped.replace("seed = 3\n", "seed = 4\n")).unwrap();
+    std::fs::write(
+        d.join("mine/x.toml"),
+        shipped.replace("seed = 3\n", "seed = 4\n"),
+    )
+    .unwrap();
     let o = emrl(d, &["run", "mine/x.toml", "--quick", "--out", "o"]);
     let err = stderr(&o);
     assert!(o.status.success(), "{err}");
@@ -278,11 +364,16 @@ fn a_file_posing_as_a_shipped_experiment_is_marked_in_the_report() {
         "{report}"
     );
     assert!(
-        report.contains("**Not the shipped experiment fig3-eval-13.** This result comes from mine/x.toml"),
+        report.contains(
+            "**Not the shipped experiment fig3-eval-13.** This result comes from mine/x.toml"
+        ),
         "{report}"
     );
     let summary = std::fs::read_to_string(d.join("o/fig3-eval-13/summary.json")).unwrap();
-    assert!(summary.contains("\"not_shipped_from\": \"mine/x.toml\""), "{summary}");
+    assert!(
+        summary.contains("\"not_shipped_from\": \"mine/x.toml\""),
+        "{summary}"
+    );
 
     // The shipped file itself, copied elsewhere and run by path, is the shipped
     // experiment: no mark.

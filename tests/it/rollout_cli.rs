@@ -387,7 +387,10 @@ fn hostile_input_exits_non_zero_with_one_line_and_no_panic() {
         ),
         (
             vec!["--env", "robot-nav", "--set", &map_set, "--actions", "0"],
-            vec!["an unknown key (4 characters, not shown)", "did you mean `mode`"],
+            vec![
+                "an unknown key (4 characters, not shown)",
+                "did you mean `mode`",
+            ],
         ),
         (
             vec![

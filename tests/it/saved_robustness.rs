@@ -289,8 +289,17 @@ fn a_saved_agent_refuses_a_changed_map_and_names_the_file() {
     let (ok, _, err) = emrl_in(
         &a,
         &[
-            "train", "--env", "robot-nav", "--set", "map=m3/s1.yaml", "--method", "sarsa-lambda",
-            "--episodes", "2", "--save", "agent.json",
+            "train",
+            "--env",
+            "robot-nav",
+            "--set",
+            "map=m3/s1.yaml",
+            "--method",
+            "sarsa-lambda",
+            "--episodes",
+            "2",
+            "--save",
+            "agent.json",
         ],
     );
     assert!(ok, "{err}");
@@ -298,7 +307,11 @@ fn a_saved_agent_refuses_a_changed_map_and_names_the_file() {
     let saved: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&agent).unwrap()).unwrap();
     let yaml_abs = std::path::absolute(a.join("m3/s1.yaml")).unwrap();
-    assert_eq!(saved["domain"]["map"], yaml_abs.to_str().unwrap(), "{saved}");
+    assert_eq!(
+        saved["domain"]["map"],
+        yaml_abs.to_str().unwrap(),
+        "{saved}"
+    );
     assert_eq!(saved["inputs"][0]["role"], "map YAML");
     assert_eq!(saved["inputs"][1]["role"], "map image");
     let agent_s = agent.to_str().unwrap();
@@ -332,7 +345,13 @@ fn a_saved_agent_refuses_a_changed_map_and_names_the_file() {
     let png = dir.path().join("p.png");
     let (ok, _, err) = emrl_in(
         &b,
-        &["policy-map", "--agent", agent_s, "--out", png.to_str().unwrap()],
+        &[
+            "policy-map",
+            "--agent",
+            agent_s,
+            "--out",
+            png.to_str().unwrap(),
+        ],
     );
     assert!(!ok && err.contains("the map image"), "{err}");
 
@@ -353,7 +372,13 @@ fn a_saved_agent_refuses_a_changed_map_and_names_the_file() {
     moved["domain"]["map"] = b.join("m3/s1.yaml").to_str().unwrap().into();
     let moved_path = dir.path().join("moved.json");
     std::fs::write(&moved_path, moved.to_string()).unwrap();
-    let moved_eval = ["evaluate", "--agent", moved_path.to_str().unwrap(), "--episodes", "1"];
+    let moved_eval = [
+        "evaluate",
+        "--agent",
+        moved_path.to_str().unwrap(),
+        "--episodes",
+        "1",
+    ];
     let (ok, _, err) = emrl_in(&a, &moved_eval);
     assert!(ok, "{err}");
     std::fs::write(b.join("m3/s1.pgm"), &bytes).unwrap();
@@ -361,7 +386,12 @@ fn a_saved_agent_refuses_a_changed_map_and_names_the_file() {
     assert!(!ok, "another folder's map was evaluated");
     assert!(
         err.contains("is not the file the agent was trained on")
-            && err.contains(std::path::absolute(b.join("m3/s1.pgm")).unwrap().to_str().unwrap())
+            && err.contains(
+                std::path::absolute(b.join("m3/s1.pgm"))
+                    .unwrap()
+                    .to_str()
+                    .unwrap()
+            )
             && err.contains(pgm_abs.to_str().unwrap()),
         "{err}"
     );
@@ -374,7 +404,13 @@ fn a_saved_agent_refuses_a_changed_map_and_names_the_file() {
     std::fs::write(&old_path, old.to_string()).unwrap();
     let (ok, _, err) = emrl_in(
         &b,
-        &["evaluate", "--agent", old_path.to_str().unwrap(), "--episodes", "1"],
+        &[
+            "evaluate",
+            "--agent",
+            old_path.to_str().unwrap(),
+            "--episodes",
+            "1",
+        ],
     );
     assert!(ok, "{err}");
     assert!(err.contains("not checked"), "{err}");

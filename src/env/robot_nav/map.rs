@@ -173,7 +173,12 @@ fn yaml_message(e: &serde_yaml_ng::Error, yaml: &str) -> String {
         let mut seen = std::collections::HashSet::new();
         let line = yaml.lines().position(|l| {
             let top = !l.starts_with([' ', '\t', '#', '-']);
-            let key = l.split(':').next().unwrap_or("").trim().trim_matches(['"', '\'']);
+            let key = l
+                .split(':')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .trim_matches(['"', '\'']);
             top && l.contains(':') && !key.is_empty() && !seen.insert(key.to_string())
         });
         let at = line.map_or(at, |i| format!("line {}: ", i + 1));
@@ -600,7 +605,10 @@ pub struct Map {
 /// SHA-256 of `bytes`, lower-case hex.
 fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::{Digest, Sha256};
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
 /// A built-in map, its files named `s1 (built in)` and `s1.pgm (built in)`.
