@@ -400,8 +400,12 @@ mod tests {
     #[test]
     fn bad_magic() {
         assert!(matches!(err(b""), PgmError::BadMagic { found } if found.contains("empty")));
+        // The bytes found are not quoted (#26: the path may name any file).
         assert!(
-            matches!(err(b"P6\n1 1\n255\n\0\0\0"), PgmError::BadMagic { found } if found == "\"P6\"")
+            matches!(err(b"P6\n1 1\n255\n\0\0\0"), PgmError::BadMagic { found } if found == "other bytes (not shown)")
+        );
+        assert!(
+            matches!(err(b"P5x 1 1 255\n\0"), PgmError::BadMagic { found } if !found.contains('x'))
         );
         assert!(matches!(err(b"P"), PgmError::BadMagic { .. }));
         assert!(matches!(err(b"P55 1 1 255\n\0"), PgmError::BadMagic { .. }));
