@@ -360,7 +360,7 @@ fn a_file_posing_as_a_shipped_experiment_is_marked_in_the_report() {
     assert!(o.status.success(), "{}", stderr(&o));
     let report = std::fs::read_to_string(d.join("o/REPORT.md")).unwrap();
     assert!(
-        report.contains(&format!("| [fig3-eval-13](#fig3-eval-13) (from mine/x.toml — not the shipped experiment fig3-eval-13: settings differ) |")),
+        report.contains("| [fig3-eval-13](#fig3-eval-13) (from mine/x.toml — not the shipped experiment fig3-eval-13: settings differ) |"),
         "{report}"
     );
     assert!(
