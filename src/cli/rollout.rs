@@ -60,9 +60,19 @@ pub fn run(args: RolloutArgs) -> Result<()> {
     let spec = DomainSpec::from_table(&args.env, &table)?;
     let mut env = spec.build()?;
     let records = rollout(env.as_mut(), args.seed, start.as_deref(), &actions)?;
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let written = (|| -> std::io::Result<()> {
+        for r in &records {
+            serde_json::to_writer(&mut out, r)?;
+            out.write_all(b"\n")?;
+        }
+        out.flush()
+    })();
     // The episode ended before the list did: the rest is not run, and said so
-    // (a warning, not an error: the trajectory up to the end is the answer).
-    if records.len() < actions.len() {
+    // (a warning, not an error: the trajectory up to the end is the answer), once
+    // the trajectory is written (not when the reader stopped reading it).
+    if written.is_ok() && records.len() < actions.len() {
         let last = records.last().map_or(0, |r| r.t + 1);
         let how = if records.last().is_some_and(|r| r.terminated) {
             "terminated"
@@ -76,15 +86,6 @@ pub fn run(args: RolloutArgs) -> Result<()> {
             actions.len() - records.len()
         );
     }
-    let stdout = std::io::stdout();
-    let mut out = std::io::BufWriter::new(stdout.lock());
-    let written = (|| -> std::io::Result<()> {
-        for r in &records {
-            serde_json::to_writer(&mut out, r)?;
-            out.write_all(b"\n")?;
-        }
-        out.flush()
-    })();
     match written {
         // The reader stopped reading (e.g. `| head`): that is not an error.
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
