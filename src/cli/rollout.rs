@@ -69,6 +69,23 @@ pub fn run(args: RolloutArgs) -> Result<()> {
         }
         out.flush()
     })();
+    // The episode ended before the list did: the rest is not run, and said so
+    // (a warning, not an error: the trajectory up to the end is the answer), once
+    // the trajectory is written (not when the reader stopped reading it).
+    if written.is_ok() && records.len() < actions.len() {
+        let last = records.last().map_or(0, |r| r.t + 1);
+        let how = if records.last().is_some_and(|r| r.terminated) {
+            "terminated"
+        } else {
+            "was truncated"
+        };
+        eprintln!(
+            "emrl: warning: --actions: the episode {how} after action {last} of {}; the {} \
+             action(s) after it were not run",
+            actions.len(),
+            actions.len() - records.len()
+        );
+    }
     match written {
         // The reader stopped reading (e.g. `| head`): that is not an error.
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),

@@ -17,6 +17,8 @@ mod gymnasium_domains;
 mod limits;
 mod lstd_chain;
 mod map_errors;
+#[cfg(feature = "cli")]
+mod messages;
 mod numerical_guards;
 mod online_em_agent;
 mod online_em_evaluation;
