@@ -31,6 +31,29 @@ pub enum EpisodeError {
     },
 }
 
+/// `episode 3, step 7: non-finite Q`: an agent's failure in the caller's `episode`
+/// (counted from 1, as records are), without the agent's own count from 0.
+pub fn agent_failure(episode: usize, error: &AgentError) -> String {
+    match error {
+        AgentError::NonFinite { quantity, step, .. } => {
+            format!("episode {episode}, step {step}: non-finite {quantity}")
+        }
+        other => format!("episode {episode}: {other}"),
+    }
+}
+
+impl EpisodeError {
+    /// One sentence for this failure in the caller's `episode` (from 1).
+    pub fn describe(&self, episode: usize) -> String {
+        match self {
+            EpisodeError::Agent(e) => agent_failure(episode, e),
+            EpisodeError::Env { step, source } => {
+                format!("episode {episode}, step {step}: {source}")
+            }
+        }
+    }
+}
+
 /// Runs one episode of `agent` on `env` (reset with `seed`, or continuing the
 /// stream with `None`) until the environment terminates or truncates it. An
 /// environment without a time limit of its own runs as long as the agent does:
@@ -64,5 +87,20 @@ pub fn run_episode(
                 return Ok(res);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod describe_tests {
+    use super::*;
+
+    /// #26: `training episode 0: non-finite Q at episode 0, step 3` gave two
+    /// episode numbers; the caller's (from 1) is the one said.
+    #[test]
+    fn a_failure_names_the_callers_episode_once() {
+        let e = EpisodeError::Agent(AgentError::non_finite("Q", 0, 3));
+        assert_eq!(e.describe(1), "episode 1, step 3: non-finite Q");
+        let e = EpisodeError::Agent(AgentError::NotInEpisode);
+        assert!(e.describe(2).starts_with("episode 2: step called outside"));
     }
 }

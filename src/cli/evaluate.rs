@@ -38,7 +38,11 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
     let (mut returns, mut steps, mut goals) = (Vec::new(), Vec::new(), 0usize);
     for ep in 0..args.episodes {
         let r = run_episode(&mut agent, &mut env, (ep == 0).then_some(env_seed)).map_err(|e| {
-            anyhow::anyhow!("{}: evaluation episode {ep}: {e}", args.agent.display())
+            anyhow::anyhow!(
+                "{}: evaluation: {}",
+                args.agent.display(),
+                e.describe(ep + 1)
+            )
         })?;
         returns.push(r.ret);
         steps.push(r.steps as f64);

@@ -115,7 +115,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     for ep in 0..args.episodes {
         let seed = (ep == 0).then_some(env_seed);
         let r = run_episode(agent.as_mut(), &mut env, seed)
-            .map_err(|e| anyhow::anyhow!("training episode {ep}: {e}"))?;
+            .map_err(|e| anyhow::anyhow!("training: {}", e.describe(ep + 1)))?;
         if tail.len() == 10 {
             tail.pop_front();
         }

@@ -160,12 +160,7 @@ pub enum ExperimentError {
 /// `episode 3, step 7: non-finite Q` — the trial's episode (from 1) only, not also
 /// the agent's count from 0.
 fn agent_message(episode: usize, error: &AgentError) -> String {
-    match error {
-        AgentError::NonFinite { quantity, step, .. } => {
-            format!("episode {episode}, step {step}: non-finite {quantity}")
-        }
-        other => format!("episode {episode}: {other}"),
-    }
+    crate::agent::episode::agent_failure(episode, error)
 }
 
 fn missing_message(experiment: &str, missing: &[(String, Vec<usize>)], why: &str) -> String {
