@@ -31,7 +31,7 @@
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, PerDim};
 use emrl::agent::Agent;
-use emrl::cluster::evaluation::Solver;
+use emrl::cluster::evaluation::WeightsSolver;
 use emrl::cluster::mixture::Search;
 use emrl::cluster::values::ValueMethod;
 use emrl::env::puddle_world::{PuddleWorld, PuddleWorldParams};
@@ -167,14 +167,17 @@ fn bench(c: &mut Criterion) {
                         ValueMethod::Sweep
                     } else {
                         ValueMethod::Factored
-                    });
+                    })
+                    .expect("a values agent");
                     (a, pos_values)
                 }
                 "values-nobonus" => (warm_values0.clone(), pos_values0),
                 _ => (warm.clone(), pos),
             };
             if name == "dense" {
-                agent.set_solver(Solver::Dense);
+                agent
+                    .set_solver(WeightsSolver::Dense)
+                    .expect("an Eq. 24 agent");
             }
             if name == "dense" {
                 group
@@ -191,7 +194,11 @@ fn bench(c: &mut Criterion) {
                 stream: &stream,
                 pos,
             };
-            let before = *agent.learner().eval().stats();
+            let before = agent
+                .learner()
+                .eval()
+                .map(|e| *e.stats())
+                .unwrap_or_default();
             let vbefore = agent
                 .learner()
                 .values()
@@ -226,7 +233,7 @@ fn bench(c: &mut Criterion) {
                 );
                 continue;
             }
-            let after = *agent.learner().eval().stats();
+            let after = *agent.learner().eval().expect("an Eq. 24 agent").stats();
             eprintln!(
                 "  [{name} k{k}_a{actions}] measured {steps} steps: solves {}, refactors {}, refinements {}, rejected {}",
                 after.solves - before.solves,
@@ -311,11 +318,11 @@ fn bench_synthetic(c: &mut Criterion) {
             let id = BenchmarkId::new(name, format!("k{k}_a{actions}"));
             let mut agent = warm.clone();
             agent.set_search(search);
-            agent.set_value_method(method);
+            agent.set_value_method(method).expect("a values agent");
             if let Some(b) = budget {
                 // prioritized sweeping with a budget: at most b backups per step,
                 // the rest left for later steps
-                agent.set_max_backups(b);
+                agent.set_max_backups(b).expect("a values agent");
             }
             // readout: Q(s, ·) at the stream's next states (no learning)
             let mut group = c.benchmark_group("synthetic_readout");

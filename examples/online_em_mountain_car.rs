@@ -43,7 +43,11 @@ fn main() {
         if e % 10 == 9 || e + 1 == episodes {
             let d = agent.diagnostics();
             let t = agent.timing();
-            let st = agent.learner().eval().stats();
+            let st = agent
+                .learner()
+                .eval()
+                .expect("the paper preset solves Eq. 24")
+                .stats();
             println!(
                 "episode {:4}: return {ret:7.1}, mean of last 10 {:7.1}, k = {}, max|Q| {:.1}, residual {:.1e}, mean step {:.1} µs, refactors {}, bellman residual {:.3}",
                 e + 1,
@@ -53,7 +57,7 @@ fn main() {
                 d.residual.unwrap_or(0.0),
                 t.mean_seconds() * 1e6,
                 st.refactors,
-                agent.learner().eval().bellman_residual()
+                agent.learner().eval().expect("the paper preset solves Eq. 24").bellman_residual()
             );
         }
     }

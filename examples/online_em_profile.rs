@@ -54,7 +54,13 @@ fn main() {
             let dt = t.elapsed().as_secs_f64();
             if agent.num_clusters() >= k {
                 if stats0.is_none() {
-                    stats0 = Some(*agent.learner().eval().stats());
+                    stats0 = Some(
+                        *agent
+                            .learner()
+                            .eval()
+                            .expect("the paper preset solves Eq. 24")
+                            .stats(),
+                    );
                     cpu0 = thread_cpu_seconds();
                     wall0 = Some(Instant::now());
                 }
@@ -80,7 +86,11 @@ fn main() {
     times.sort_by(f64::total_cmp);
     let q = |f: f64| times[((times.len() - 1) as f64 * f) as usize] * 1e6;
     let s0 = stats0.unwrap();
-    let s1 = agent.learner().eval().stats();
+    let s1 = agent
+        .learner()
+        .eval()
+        .expect("the paper preset solves Eq. 24")
+        .stats();
     println!(
         "k = {k}, actions = {actions}: per step median {:.1} µs, p10 {:.1}, p90 {:.1}, p99 {:.1}, max {:.1}, mean {:.1}; in the window: solves {}, refactors {}, refinements {}, rejected {}",
         q(0.5), q(0.1), q(0.9), q(0.99), q(1.0),

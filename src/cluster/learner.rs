@@ -2,77 +2,142 @@
 //! the order of Algorithm 1 (lines 6–15): cluster the sample, update the
 //! transition statistics, recompute the weights. The agent adds action selection.
 //!
-//! The evaluation is either Eq. 24's weights ([`Evaluation`], `solver =
+//! The evaluation is an [`Evaluator`]: Eq. 24's weights ([`Evaluation`], `solver =
 //! "incremental"` or `"dense"`) or the cluster values of Eq. 21 by a sparse solve
-//! ([`ClusterValues`], `solver = "values"`); the other one stays empty.
+//! ([`ClusterValues`], `solver = "values"`).
 
-use super::evaluation::{EvalConfig, Evaluation, NonFiniteWeights, Solver};
+use super::evaluation::{EvalConfig, Evaluation, NonFiniteWeights, WeightsSolver};
 use super::mixture::{ClusterStep, Mixture, MixtureConfig, Search};
-use super::model::{ClusterModel, Next};
-use super::values::ClusterValues;
+use super::model::{ClusterModel, ModelConfig, Next};
+use super::values::{ClusterValues, ValueMethod, ValuesConfig};
+
+/// How the learner evaluates the clusters (checked).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EvaluatorConfig {
+    /// Eq. 24's weights.
+    Weights(EvalConfig),
+    /// The cluster values of Eq. 21 by a sparse solve.
+    Values(ValuesConfig),
+}
+
+impl EvaluatorConfig {
+    /// The name of the variant as the `solver` key spells it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            EvaluatorConfig::Weights(e) => match e.solver() {
+                WeightsSolver::Incremental => "incremental",
+                WeightsSolver::Dense => "dense",
+            },
+            EvaluatorConfig::Values(_) => "values",
+        }
+    }
+}
+
+/// The evaluation a learner keeps.
+#[derive(Debug, Clone)]
+pub enum Evaluator {
+    /// Eq. 24's weights and their solver.
+    Weights(Evaluation),
+    /// The cluster values of Eq. 21 and their sparse solver.
+    Values(ClusterValues),
+}
+
+/// A setting asked of a learner whose evaluator does not have it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("`{setting}` is a setting of the {has_it} evaluator; this learner evaluates by {this}")]
+pub struct NotThisEvaluator {
+    pub setting: &'static str,
+    pub has_it: &'static str,
+    pub this: &'static str,
+}
 
 /// Mixture + cluster model + evaluation.
 #[derive(Debug, Clone)]
 pub struct ClusterLearner {
     mixture: Mixture,
     model: ClusterModel,
-    /// Eq. 24's weights (empty when `values` is in use).
-    eval: Evaluation,
-    /// The cluster values by a sparse solve, with `solver = "values"`.
-    values: Option<ClusterValues>,
+    evaluator: Evaluator,
+    /// Solve every this many steps (Eq. 24's `solve_every`; the values solver: 1).
     solve_every: usize,
     since_solve: usize,
 }
 
 impl ClusterLearner {
-    pub fn new(
-        mix: MixtureConfig,
-        gamma: f64,
-        every_step: bool,
-        eval: EvalConfig,
-        solve_every: usize,
-    ) -> Self {
+    pub fn new(mix: MixtureConfig, model: ModelConfig, evaluator: EvaluatorConfig) -> Self {
+        let (evaluator, solve_every) = match evaluator {
+            EvaluatorConfig::Weights(e) => {
+                (Evaluator::Weights(Evaluation::new(e)), e.solve_every())
+            }
+            EvaluatorConfig::Values(v) => (Evaluator::Values(ClusterValues::from_config(&v)), 1),
+        };
         ClusterLearner {
             mixture: Mixture::new(mix),
-            model: ClusterModel::new(gamma, every_step),
-            values: (eval.solver() == Solver::Values).then(|| {
-                ClusterValues::new(
-                    eval.tolerance(),
-                    eval.max_backups(),
-                    eval.check_every(),
-                    eval.bonus(),
-                )
-            }),
-            eval: Evaluation::new(eval),
+            model: ClusterModel::from_config(&model),
+            evaluator,
             solve_every: solve_every.max(1),
             since_solve: 0,
         }
     }
 
-    /// The transition model's cut of long stays (`ClusterModel::with_max_stay`).
-    pub fn with_max_stay(mut self, max_stay: u32) -> Self {
-        self.model = self.model.with_max_stay(max_stay);
-        self
+    fn this(&self) -> &'static str {
+        match self.evaluator {
+            Evaluator::Weights(_) => "weights (Eq. 24)",
+            Evaluator::Values(_) => "values (Eq. 21)",
+        }
     }
 
-    /// How the values solver keeps `v` (no effect with Eq. 24's solvers).
-    pub fn with_value_method(mut self, method: crate::cluster::values::ValueMethod) -> Self {
-        self.set_value_method(method);
-        self
+    fn values_mut(
+        &mut self,
+        setting: &'static str,
+    ) -> Result<&mut ClusterValues, NotThisEvaluator> {
+        let this = self.this();
+        match &mut self.evaluator {
+            Evaluator::Values(v) => Ok(v),
+            Evaluator::Weights(_) => Err(NotThisEvaluator {
+                setting,
+                has_it: "values (Eq. 21)",
+                this,
+            }),
+        }
     }
+
+    fn eval_mut(&mut self, setting: &'static str) -> Result<&mut Evaluation, NotThisEvaluator> {
+        let this = self.this();
+        match &mut self.evaluator {
+            Evaluator::Weights(e) => Ok(e),
+            Evaluator::Values(_) => Err(NotThisEvaluator {
+                setting,
+                has_it: "weights (Eq. 24)",
+                this,
+            }),
+        }
+    }
+
     /// Switches how the values solver keeps `v`; a factored solve factorises the
     /// current H at its first solve.
-    pub fn set_value_method(&mut self, method: crate::cluster::values::ValueMethod) {
-        if let Some(v) = &mut self.values {
-            v.set_method(method);
-        }
+    pub fn set_value_method(&mut self, method: ValueMethod) -> Result<(), NotThisEvaluator> {
+        self.values_mut("value_method")?.set_method(method);
+        Ok(())
     }
 
     /// Sets the values solver's cap of backups per solve.
-    pub fn set_max_backups(&mut self, max_backups: usize) {
-        if let Some(v) = &mut self.values {
-            v.set_max_backups(max_backups);
-        }
+    pub fn set_max_backups(&mut self, max_backups: usize) -> Result<(), NotThisEvaluator> {
+        self.values_mut("max_backups")?.set_max_backups(max_backups);
+        Ok(())
+    }
+
+    /// Switches between Eq. 24's solvers (`incremental` / `dense`, e.g. to compare
+    /// with a dense re-solve).
+    pub fn set_solver(&mut self, solver: WeightsSolver) -> Result<(), NotThisEvaluator> {
+        self.eval_mut("solver")?.set_solver(solver);
+        Ok(())
+    }
+
+    /// Makes the Eq. 24 evaluation use the portable kernels (tests compare them
+    /// with the fused ones).
+    pub fn use_portable_kernels(&mut self) -> Result<(), NotThisEvaluator> {
+        self.eval_mut("portable kernels")?.use_portable_kernels();
+        Ok(())
     }
 
     /// The on-line mixture.
@@ -83,18 +148,30 @@ impl ClusterLearner {
     pub fn model(&self) -> &ClusterModel {
         &self.model
     }
-    /// Eq. 24's weights and their solver (empty with `solver = "values"`).
-    pub fn eval(&self) -> &Evaluation {
-        &self.eval
+    /// The evaluation.
+    pub fn evaluator(&self) -> &Evaluator {
+        &self.evaluator
+    }
+    /// Eq. 24's weights and their solver, `None` with `solver = "values"`.
+    pub fn eval(&self) -> Option<&Evaluation> {
+        match &self.evaluator {
+            Evaluator::Weights(e) => Some(e),
+            Evaluator::Values(_) => None,
+        }
     }
     /// The cluster values by the sparse solve (`solver = "values"`), else `None`.
     pub fn values(&self) -> Option<&ClusterValues> {
-        self.values.as_ref()
+        match &self.evaluator {
+            Evaluator::Values(v) => Some(v),
+            Evaluator::Weights(_) => None,
+        }
     }
-    /// Makes the Eq. 24 evaluation use the portable kernels (tests compare them
-    /// with the fused ones).
-    pub fn use_portable_kernels(&mut self) {
-        self.eval.use_portable_kernels();
+    /// The weights of Eq. 24 (empty with `solver = "values"`).
+    pub fn weights(&self) -> &[f64] {
+        match &self.evaluator {
+            Evaluator::Weights(e) => e.weights(),
+            Evaluator::Values(_) => &[],
+        }
     }
     /// Switches the mixture's search (full scan or index, `docs/method.md` §2.6).
     pub fn set_search(&mut self, search: Search) {
@@ -115,9 +192,9 @@ impl ClusterLearner {
         let step = self.mixture.observe(s, a, lambda);
         if step.created {
             self.model.add_cluster();
-            match &mut self.values {
-                Some(v) => v.grow(),
-                None => self.eval.grow(),
+            match &mut self.evaluator {
+                Evaluator::Values(v) => v.grow(),
+                Evaluator::Weights(e) => e.grow(),
             }
         }
         match reward {
@@ -129,29 +206,29 @@ impl ClusterLearner {
             }
         }
         // the values of Eq. 21 do not depend on μ, Σ, ρ; Φ (Eq. 23) does
-        if self.values.is_none() {
+        if let Evaluator::Weights(e) = &mut self.evaluator {
             for &c in self.mixture.changed() {
-                self.eval.cluster_changed(c, &self.mixture);
+                e.cluster_changed(c, &self.mixture);
             }
         }
         step
     }
 
     fn row_changed(&mut self, p: usize) {
-        match &mut self.values {
-            Some(v) => v.h_row_changed(p, &self.model),
-            None => self.eval.h_row_changed(p, &self.model),
+        match &mut self.evaluator {
+            Evaluator::Values(v) => v.h_row_changed(p, &self.model),
+            Evaluator::Weights(e) => e.h_row_changed(p, &self.model),
         }
     }
 
     /// The clusters' values: `v` of Eq. 21 (`solver = "values"`) or `(Φw)_j` (Eq. 24).
     pub fn cluster_values(&self, out: &mut Vec<f64>) {
-        match &self.values {
-            Some(v) => {
+        match &self.evaluator {
+            Evaluator::Values(v) => {
                 out.clear();
                 out.extend_from_slice(v.values());
             }
-            None => self.eval.cluster_values(out),
+            Evaluator::Weights(e) => e.cluster_values(out),
         }
     }
 
@@ -204,24 +281,15 @@ impl ClusterLearner {
     }
 
     fn solve(&mut self) -> Result<(), NonFiniteWeights> {
-        match &mut self.values {
-            Some(v) => {
+        match &mut self.evaluator {
+            Evaluator::Values(v) => {
                 if v.solve() {
                     Ok(())
                 } else {
                     Err(NonFiniteWeights { k: v.len() })
                 }
             }
-            None => self.eval.solve(),
-        }
-    }
-
-    /// Switches between Eq. 24's solvers (`incremental` / `dense`, e.g. to compare
-    /// with a dense re-solve). A learner built with `values` keeps it: the Eq. 24
-    /// system was never formed.
-    pub fn set_solver(&mut self, solver: Solver) {
-        if self.values.is_none() && solver != Solver::Values {
-            self.eval.set_solver(solver);
+            Evaluator::Weights(e) => e.solve(),
         }
     }
 

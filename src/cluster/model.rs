@@ -58,7 +58,24 @@ pub struct ClusterModel {
     disc: f64,
 }
 
+/// The transition model's configuration (`docs/method.md` §3): the discount, the
+/// transition rule and the cut of long stays.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelConfig {
+    /// γ, discounting within a segment.
+    pub gamma: f64,
+    /// Every step is a transition (self-loops included) instead of the segment rule.
+    pub every_step: bool,
+    /// A stay of this many steps is recorded as `c → c` (0: never cut).
+    pub max_stay: u32,
+}
+
 impl ClusterModel {
+    /// The model `cfg` describes.
+    pub fn from_config(cfg: &ModelConfig) -> Self {
+        ClusterModel::new(cfg.gamma, cfg.every_step).with_max_stay(cfg.max_stay)
+    }
+
     /// `gamma` discounts within a segment; `every_step` counts every step as a
     /// transition (self-loops included) instead of the semi-MDP segment rule.
     pub fn new(gamma: f64, every_step: bool) -> Self {

@@ -30,42 +30,54 @@ pub enum Readout {
     Optimistic,
 }
 
-/// How the readout turns cluster values into Q (checked).
+/// How the readout turns cluster values into Q (checked), each variant with the
+/// fields it reads.
 ///
 /// Built by the online-EM parameters' check
-/// ([`OnlineEmParams::check`](crate::agent::online_em::OnlineEmParams::check));
-/// the fields are read through the accessors.
+/// ([`OnlineEmParams::check`](crate::agent::online_em::OnlineEmParams::check)).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ReadoutConfig {
-    readout: Readout,
-    /// `m` of the optimistic readout.
+pub enum ReadoutConfig {
+    /// Eq. 25 on the weights of Eq. 24.
+    Kernel,
+    /// The kernel-weighted average of the clusters' values.
+    Normalised,
+    /// Optimism where the model knows too little.
+    Optimistic(Optimism),
+}
+
+/// The optimistic readout's `m` and `V_opt` (checked: `m > 0`, `V_opt` finite).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Optimism {
     known_count: f64,
-    /// `V_opt` of the optimistic readout.
     optimistic_value: f64,
 }
 
-impl ReadoutConfig {
+impl Optimism {
     /// The caller has checked `known_count > 0` and `optimistic_value` finite.
-    pub(crate) fn new(readout: Readout, known_count: f64, optimistic_value: f64) -> Self {
-        ReadoutConfig {
-            readout,
+    pub(crate) fn new(known_count: f64, optimistic_value: f64) -> Self {
+        Optimism {
             known_count,
             optimistic_value,
         }
     }
-
-    pub fn readout(&self) -> Readout {
-        self.readout
-    }
-
-    /// `m` of the optimistic readout.
+    /// `m`: the known-ness at which an action counts as known.
     pub fn known_count(&self) -> f64 {
         self.known_count
     }
-
-    /// `V_opt` of the optimistic readout.
+    /// `V_opt`: the value of an unknown action.
     pub fn optimistic_value(&self) -> f64 {
         self.optimistic_value
+    }
+}
+
+impl ReadoutConfig {
+    /// Which readout this is.
+    pub fn readout(&self) -> Readout {
+        match self {
+            ReadoutConfig::Kernel => Readout::Kernel,
+            ReadoutConfig::Normalised => Readout::Normalised,
+            ReadoutConfig::Optimistic(_) => Readout::Optimistic,
+        }
     }
 }
 
@@ -243,15 +255,15 @@ pub fn cluster_readout(
     out: &mut [f64],
     known: Option<&mut [f64]>,
 ) {
-    match cfg.readout {
-        Readout::Kernel => cluster_q(mix, w, num_actions, s, out),
-        Readout::Normalised => cluster_q_normalised(mix, v, num_actions, s, out),
-        Readout::Optimistic => cluster_q_optimistic(
+    match cfg {
+        ReadoutConfig::Kernel => cluster_q(mix, w, num_actions, s, out),
+        ReadoutConfig::Normalised => cluster_q_normalised(mix, v, num_actions, s, out),
+        ReadoutConfig::Optimistic(o) => cluster_q_optimistic(
             mix,
             v,
             num_actions,
-            cfg.known_count,
-            cfg.optimistic_value,
+            o.known_count,
+            o.optimistic_value,
             s,
             out,
             known,

@@ -58,7 +58,7 @@ fn run<E: Environment>(
 
 fn cond(agent: &OnlineEmAgent) -> f64 {
     let l = agent.learner();
-    let (a, _) = dense_system(l.mixture(), l.model(), agent.beta_in_use());
+    let (a, _) = dense_system(l.mixture(), l.model(), agent.beta_in_use().unwrap());
     let sv = a.singular_values().unwrap();
     sv.iter().cloned().fold(0.0, f64::max) / sv.iter().cloned().fold(f64::INFINITY, f64::min)
 }
@@ -71,13 +71,13 @@ fn dense_check<'a>(
     let _ = every_cond;
     move |agent: &OnlineEmAgent, t: usize| {
         let l = agent.learner();
-        let w_ref = dense_reference(l.mixture(), l.model(), agent.beta_in_use());
+        let w_ref = dense_reference(l.mixture(), l.model(), agent.beta_in_use().unwrap());
         let d = rel_diff(agent.weights(), &w_ref);
         assert!(
             d <= 1e-8,
             "step {t}: k = {}, relative difference {d:e}, {:?}",
             agent.num_clusters(),
-            l.eval().stats()
+            l.eval().unwrap().stats()
         );
         *worst = worst.max(d);
         if t % every_cond == 0 && t > 0 {
@@ -99,7 +99,7 @@ fn puddle_world_weights_match_a_dense_solve_at_every_step() {
         100,
         dense_check(&mut worst, &mut worst_cond, 200),
     );
-    let st = agent.learner().eval().stats();
+    let st = agent.learner().eval().unwrap().stats();
     eprintln!("puddle world: k = {}, worst relative difference {worst:e}, largest cond(A) {worst_cond:e}, {st:?}", agent.num_clusters());
     assert!(
         agent.num_clusters() > 40,
@@ -140,7 +140,7 @@ fn chain_98_weights_match_a_dense_solve_at_every_step() {
         200,
         dense_check(&mut worst, &mut worst_cond, 200),
     );
-    let st = agent.learner().eval().stats();
+    let st = agent.learner().eval().unwrap().stats();
     eprintln!("chain 98: k = {}, worst relative difference {worst:e}, largest cond(A) {worst_cond:e}, {st:?}", agent.num_clusters());
     // (0.05·N gives clusters of about 4 states here: k ≈ 20, above the always-dense size)
     assert!(agent.num_clusters() > 14, "k = {}", agent.num_clusters());

@@ -3,8 +3,9 @@
 //! system, at every step: relative difference ≤ 1e-8.
 
 use emrl::cluster::evaluation::{dense_reference, dense_system, EvalConfig, EvalParams};
-use emrl::cluster::learner::ClusterLearner;
+use emrl::cluster::learner::{ClusterLearner, EvaluatorConfig};
 use emrl::cluster::mixture::{MixtureParams, Search, UpdateMode};
+use emrl::cluster::model::ModelConfig;
 use emrl::seed::rng_from_seed;
 use rand::Rng;
 
@@ -27,9 +28,18 @@ fn mix_cfg(dim: usize, m: usize, floor: f64) -> MixtureParams {
     }
 }
 
+/// The transition model with discount `gamma`, the segment rule and no cut of stays.
+fn model(gamma: f64) -> ModelConfig {
+    ModelConfig {
+        gamma,
+        every_step: false,
+        max_stay: 0,
+    }
+}
+
 /// 2-norm condition number from the singular values.
 fn cond(l: &ClusterLearner) -> f64 {
-    let (a, _) = dense_system(l.mixture(), l.model(), l.eval().beta_in_use());
+    let (a, _) = dense_system(l.mixture(), l.model(), l.eval().unwrap().beta_in_use());
     let sv = a.singular_values().unwrap();
     sv.iter().cloned().fold(0.0, f64::max) / sv.iter().cloned().fold(f64::INFINITY, f64::min)
 }
@@ -49,7 +59,11 @@ fn run_synthetic_with(
 ) -> (usize, f64, f64) {
     let mut cfg = mix_cfg(2, 4, 0.1f64.powi(2));
     cfg.update = mode;
-    let mut l = ClusterLearner::new(cfg.check().unwrap(), gamma, false, eval, 1);
+    let mut l = ClusterLearner::new(
+        cfg.check().unwrap(),
+        model(gamma),
+        EvaluatorConfig::Weights(eval),
+    );
     let mut rng = rng_from_seed(seed);
     let mut worst: f64 = 0.0;
     let mut worst_cond: f64 = 0.0;
@@ -75,8 +89,8 @@ fn run_synthetic_with(
             } else {
                 l.next(r, &s, rng.gen_range(0..4), 0.09).unwrap();
             }
-            let w_ref = dense_reference(l.mixture(), l.model(), l.eval().beta_in_use());
-            let d = rel_diff(l.eval().weights(), &w_ref);
+            let w_ref = dense_reference(l.mixture(), l.model(), l.eval().unwrap().beta_in_use());
+            let d = rel_diff(l.eval().unwrap().weights(), &w_ref);
             if d > 1e-8 {
                 // Two backward-stable solves of one system may differ by up to about
                 // cond(A) × their backward errors: on these stress streams cond(A)
@@ -89,7 +103,7 @@ fn run_synthetic_with(
                     d <= limit,
                     "{mode:?} step {t}: k = {}, relative difference {d:e} above 1e-8 and above the conditioning limit {limit:e} (cond {c:e}), stats {:?}",
                     l.mixture().len(),
-                    l.eval().stats()
+                    l.eval().unwrap().stats()
                 );
                 beyond += 1;
             }
@@ -105,7 +119,7 @@ fn run_synthetic_with(
     eprintln!(
         "{mode:?} γ={gamma}: k = {}, worst relative difference {worst:e}, steps above 1e-8 (within the conditioning limit) {beyond}, largest cond(A) {worst_cond:e}, stats {:?}",
         l.mixture().len(),
-        l.eval().stats()
+        l.eval().unwrap().stats()
     );
     assert!(
         beyond * 100 <= steps,
@@ -150,12 +164,16 @@ fn incremental_matches_dense_with_soft_and_stepwise_updates() {
 /// Woodbury update, and the weights then agree with the dense solve again.
 #[test]
 fn solve_every_four_steps_catches_up_with_the_dense_solve() {
+    let eval = EvalParams {
+        solve_every: 4,
+        ..EvalParams::default()
+    }
+    .check()
+    .unwrap();
     let mut l = ClusterLearner::new(
         mix_cfg(2, 4, 0.1f64.powi(2)).check().unwrap(),
-        0.99,
-        false,
-        EvalConfig::default(),
-        4,
+        model(0.99),
+        EvaluatorConfig::Weights(eval),
     );
     let mut rng = rng_from_seed(21);
     let mut checked = 0;
@@ -177,8 +195,9 @@ fn solve_every_four_steps_catches_up_with_the_dense_solve() {
             }
             calls += 1;
             if calls % 4 == 0 {
-                let w_ref = dense_reference(l.mixture(), l.model(), l.eval().beta_in_use());
-                let d = rel_diff(l.eval().weights(), &w_ref);
+                let w_ref =
+                    dense_reference(l.mixture(), l.model(), l.eval().unwrap().beta_in_use());
+                let d = rel_diff(l.eval().unwrap().weights(), &w_ref);
                 assert!(d <= 1e-8, "call {calls}: relative difference {d:e}");
                 checked += 1;
             }
@@ -202,11 +221,12 @@ fn portable_and_fused_kernels_agree() {
     let mut cfg = mix_cfg(2, 4, 0.1f64.powi(2));
     cfg.update = UpdateMode::Winner;
     let cfg = cfg.check().unwrap();
-    let mut fused = ClusterLearner::new(cfg.clone(), 0.99, false, EvalConfig::default(), 1);
-    let mut plain = ClusterLearner::new(cfg, 0.99, false, EvalConfig::default(), 1);
-    plain.use_portable_kernels();
-    assert!(!plain.eval().uses_fused_kernels());
-    if !fused.eval().uses_fused_kernels() {
+    let weights = EvaluatorConfig::Weights(EvalConfig::default());
+    let mut fused = ClusterLearner::new(cfg.clone(), model(0.99), weights);
+    let mut plain = ClusterLearner::new(cfg, model(0.99), weights);
+    plain.use_portable_kernels().unwrap();
+    assert!(!plain.eval().unwrap().uses_fused_kernels());
+    if !fused.eval().unwrap().uses_fused_kernels() {
         eprintln!(
             "no AVX2 + FMA here (or EMRL_NO_SIMD is set): both learners run the portable kernels"
         );
@@ -234,7 +254,10 @@ fn portable_and_fused_kernels_agree() {
                 plain.next(-1.0, &s, b, 0.09).unwrap();
             }
             assert_eq!(fused.mixture().len(), plain.mixture().len());
-            worst = worst.max(rel_diff(fused.eval().weights(), plain.eval().weights()));
+            worst = worst.max(rel_diff(
+                fused.eval().unwrap().weights(),
+                plain.eval().unwrap().weights(),
+            ));
             if terminal || len == 300 || t >= 1500 {
                 break;
             }

@@ -2,9 +2,11 @@
 //! Eq. 21's solution through Eq. 24 against dynamic programming on a small
 //! known semi-MDP built directly as clusters.
 
-use emrl::cluster::evaluation::{EvalParams, Solver};
+use emrl::cluster::evaluation::{EvalParams, WeightsSolver};
 use emrl::cluster::learner::ClusterLearner;
+use emrl::cluster::learner::EvaluatorConfig;
 use emrl::cluster::mixture::{MixtureParams, Search, UpdateMode};
+use emrl::cluster::model::ModelConfig;
 use emrl::cluster::model::{ClusterModel, Next, TERMINAL};
 
 fn close(a: f64, b: f64) -> bool {
@@ -95,7 +97,7 @@ fn eq21_solution_equals_dynamic_programming() {
     }
     .check()
     .unwrap();
-    for solver in [Solver::Dense, Solver::Incremental] {
+    for solver in [WeightsSolver::Dense, WeightsSolver::Incremental] {
         let eval = EvalParams {
             beta: 1e-13,
             solver,
@@ -103,7 +105,12 @@ fn eq21_solution_equals_dynamic_programming() {
         }
         .check()
         .unwrap();
-        let mut l = ClusterLearner::new(mix.clone(), gamma, false, eval, 1);
+        let model = ModelConfig {
+            gamma,
+            every_step: false,
+            max_stay: 0,
+        };
+        let mut l = ClusterLearner::new(mix.clone(), model, EvaluatorConfig::Weights(eval));
         // (states, rewards after each state); every episode terminates
         let (a, b, c) = (0.0, 10.0, 20.0);
         let episodes: Vec<(Vec<f64>, Vec<f64>)> = vec![
@@ -133,7 +140,7 @@ fn eq21_solution_equals_dynamic_programming() {
             v = [va, vb, vc];
         }
         // Q at the cluster centres: (Φ w)_j with Φ = I here (far apart, M = 1)
-        let w = l.eval().weights();
+        let w = l.weights();
         for (j, &centre) in [a, b, c].iter().enumerate() {
             let q: f64 = (0..3)
                 .map(|i| l.mixture().kernel(&[centre], 0, i) * w[i])

@@ -2,9 +2,9 @@
 //! against a dense solve of the same `H v = R̄` at every step of real runs; and the
 //! readouts on the values (normalised, optimistic).
 
+use emrl::agent::online_em::Solver;
 use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, Readout};
 use emrl::agent::Agent;
-use emrl::cluster::evaluation::Solver;
 use emrl::cluster::values::{dense_values, ValueMethod, ValueStats};
 use emrl::env::mountain_car::{MountainCar, MountainCarParams};
 use emrl::env::puddle_world::{PuddleWorld, PuddleWorldParams};
@@ -406,14 +406,13 @@ fn the_kernel_readout_needs_the_weights_of_eq_24() {
     let p = values_params(Readout::Kernel, 1e-6);
     let e = OnlineEmAgent::new(&p, &Bounds::new(vec![0.0], vec![1.0]), 2, 0).unwrap_err();
     assert_eq!(e.field, "readout");
-    let p = OnlineEmParams {
-        solver: Solver::Incremental,
-        readout: Readout::Kernel,
-        bonus: 1.0,
-        ..OnlineEmParams::default()
-    };
-    let e = OnlineEmAgent::new(&p, &Bounds::new(vec![0.0], vec![1.0]), 2, 0).unwrap_err();
-    assert_eq!(e.field, "bonus");
+    // the bonus enters Eq. 21's values only: a file that sets it with Eq. 24's
+    // solvers is refused, naming the key and the solver that reads it
+    let table: toml::Table =
+        toml::from_str("solver = \"incremental\"\nreadout = \"kernel\"\nbonus = 1.0").unwrap();
+    let e = OnlineEmParams::from_table(&table).unwrap_err();
+    assert_eq!(e.path, "bonus");
+    assert!(e.message.contains("solver = \"values\""), "{e}");
 }
 
 /// The exploration bonus in closed form on a tiny chain (docs/method.md §5.1):

@@ -12,15 +12,15 @@
 
 mod params;
 
-pub use params::{CheckedOnlineEm, OnlineEmParams, PerDim, Transitions, PRESETS, REMOVED};
+pub use params::{CheckedOnlineEm, OnlineEmParams, PerDim, Solver, Transitions, PRESETS, REMOVED};
 
 use super::{Agent, AgentError, Diagnostics};
-use crate::cluster::evaluation::Solver;
-use crate::cluster::learner::ClusterLearner;
+use crate::cluster::evaluation::WeightsSolver;
+use crate::cluster::learner::{ClusterLearner, Evaluator, NotThisEvaluator};
 use crate::cluster::mixture::Search;
 pub use crate::cluster::readout::{
-    cluster_q, cluster_q_normalised, cluster_q_optimistic, cluster_readout, Readout, ReadoutConfig,
-    MAX_READOUT_ACTIONS,
+    cluster_q, cluster_q_normalised, cluster_q_optimistic, cluster_readout, Optimism, Readout,
+    ReadoutConfig, MAX_READOUT_ACTIONS,
 };
 use crate::env::Bounds;
 use crate::params::ParamError;
@@ -97,15 +97,7 @@ impl OnlineEmAgent {
         seed: u64,
     ) -> Result<OnlineEmAgent, ParamError> {
         let p = params.check(bounds, num_actions)?;
-        let learner = ClusterLearner::new(
-            p.mixture.clone(),
-            p.gamma,
-            p.every_step,
-            p.eval,
-            p.solve_every,
-        )
-        .with_max_stay(p.max_stay)
-        .with_value_method(p.value_method);
+        let learner = ClusterLearner::new(p.mixture.clone(), p.model, p.evaluator);
         Ok(OnlineEmAgent {
             lambda_now: p.lambda.at(0),
             p,
@@ -131,18 +123,19 @@ impl OnlineEmAgent {
     pub fn learner(&self) -> &ClusterLearner {
         &self.learner
     }
-    /// The weights of Eq. 24.
+    /// The weights of Eq. 24 (empty with `solver = "values"`).
     pub fn weights(&self) -> &[f64] {
-        self.learner.eval().weights()
+        self.learner.weights()
     }
-    /// The ridge β in use (for a dense reference solve of the same system).
-    pub fn beta_in_use(&self) -> f64 {
-        self.learner.eval().beta_in_use()
+    /// The ridge β in use (for a dense reference solve of the same system), `None`
+    /// with `solver = "values"`.
+    pub fn beta_in_use(&self) -> Option<f64> {
+        self.learner.eval().map(|e| e.beta_in_use())
     }
     /// Switches the solver of Eq. 24 (`incremental` / `dense`), e.g. to time a
     /// dense re-solve from the same state.
-    pub fn set_solver(&mut self, solver: Solver) {
-        self.learner.set_solver(solver);
+    pub fn set_solver(&mut self, solver: WeightsSolver) -> Result<(), NotThisEvaluator> {
+        self.learner.set_solver(solver)
     }
     /// Switches the mixture's search (full scan or the spatial index,
     /// `docs/method.md` §2.6), e.g. to time the two from the same state.
@@ -150,14 +143,17 @@ impl OnlineEmAgent {
         self.learner.set_search(search);
     }
     /// Switches how the values solver keeps `v` (sweeping or factored), e.g. to
-    /// time the two from the same state; no effect with Eq. 24's solvers.
-    pub fn set_value_method(&mut self, method: crate::cluster::values::ValueMethod) {
-        self.learner.set_value_method(method);
+    /// time the two from the same state.
+    pub fn set_value_method(
+        &mut self,
+        method: crate::cluster::values::ValueMethod,
+    ) -> Result<(), NotThisEvaluator> {
+        self.learner.set_value_method(method)
     }
     /// Sets the values solver's cap of backups per step (`max_backups`), e.g. to
-    /// time a budget from the same state; no effect with Eq. 24's solvers.
-    pub fn set_max_backups(&mut self, max_backups: usize) {
-        self.learner.set_max_backups(max_backups);
+    /// time a budget from the same state.
+    pub fn set_max_backups(&mut self, max_backups: usize) -> Result<(), NotThisEvaluator> {
+        self.learner.set_max_backups(max_backups)
     }
     /// Number of clusters.
     pub fn num_clusters(&self) -> usize {
@@ -176,7 +172,7 @@ impl OnlineEmAgent {
     /// The clusters (μ, Σ, ρ, π, counts, departures, weight) for plots.
     pub fn clusters(&self) -> Vec<ClusterSnapshot> {
         let mix = self.learner.mixture();
-        let w = self.learner.eval().weights();
+        let w = self.learner.weights();
         let pi = mix.pi();
         (0..mix.len())
             .map(|j| ClusterSnapshot {
@@ -203,7 +199,7 @@ impl OnlineEmAgent {
     fn q_known_into(&self, s: &[f64], out: &mut [f64], known: Option<&mut [f64]>) {
         cluster_readout(
             self.learner.mixture(),
-            self.learner.eval().weights(),
+            self.learner.weights(),
             self.values_for_readout(),
             &self.p.readout,
             self.num_actions,
@@ -240,8 +236,10 @@ impl OnlineEmAgent {
 
     /// After the learner moved: refresh what the readout needs.
     fn refresh_readout(&mut self) {
-        if self.p.readout.readout() != Readout::Kernel && self.learner.values().is_none() {
-            self.learner.eval().cluster_values(&mut self.cluster_values);
+        if self.p.readout != ReadoutConfig::Kernel {
+            if let Some(e) = self.learner.eval() {
+                e.cluster_values(&mut self.cluster_values);
+            }
         }
     }
 
@@ -262,7 +260,11 @@ impl OnlineEmAgent {
     fn choose(&mut self, s: &[f64]) -> Result<usize, AgentError> {
         let mut q = std::mem::take(&mut self.q);
         let mut known = std::mem::take(&mut self.known);
-        let optimistic = self.p.readout.readout() == Readout::Optimistic;
+        let optimism = match self.p.readout {
+            ReadoutConfig::Optimistic(o) => Some(o),
+            ReadoutConfig::Kernel | ReadoutConfig::Normalised => None,
+        };
+        let optimistic = optimism.is_some();
         // the E-step of (s, a) follows on the same clusters: compute the distances once
         self.learner.prepare_query(s);
         self.q_known_into(s, &mut q, optimistic.then_some(&mut known[..]));
@@ -277,7 +279,7 @@ impl OnlineEmAgent {
         if !choice.explored {
             self.max_abs_q = self.max_abs_q.max(q[a].abs());
             self.episode_choices += 1;
-            if optimistic && self.known[a] < self.p.readout.known_count() {
+            if optimism.is_some_and(|o| self.known[a] < o.known_count()) {
                 self.episode_unknown += 1;
             }
         }
@@ -374,14 +376,14 @@ impl Agent for OnlineEmAgent {
     }
 
     fn diagnostics(&self) -> Diagnostics {
-        let (solves, residual, ill) = match self.learner.values() {
-            Some(v) => (
+        let (solves, residual, ill) = match self.learner.evaluator() {
+            Evaluator::Values(v) => (
                 v.stats().solves,
                 v.stats().residual,
                 v.stats().capped + v.stats().singular_rows,
             ),
-            None => {
-                let st = self.learner.eval().stats();
+            Evaluator::Weights(e) => {
+                let st = e.stats();
                 (st.solves, st.residual, st.ill_conditioned)
             }
         };
@@ -403,7 +405,7 @@ impl Agent for OnlineEmAgent {
     fn saved_state(&self) -> Option<super::learned::LearnedState> {
         let mix = self.learner.mixture();
         let k = mix.len();
-        let mut weights = self.learner.eval().weights().to_vec();
+        let mut weights = self.learner.weights().to_vec();
         weights.resize(k, 0.0);
         Some(super::learned::LearnedState::Clusters(
             super::learned::ClusterState {
@@ -505,10 +507,110 @@ mod tests {
         assert_eq!(bad(|p| p.k_min = 0.0), "k_min");
         assert_eq!(bad(|p| p.floor = PerDim::Each(vec![0.1])), "floor");
         assert_eq!(bad(|p| p.sigma0 = PerDim::All(-1.0)), "sigma0");
-        assert_eq!(bad(|p| p.solve_every = 0), "solve_every");
-        assert_eq!(bad(|p| p.beta = f64::NAN), "beta");
         assert_eq!(bad(|p| p.epsilon.decay = 2.0), "epsilon.decay");
         assert_eq!(bad(|p| p.max_clusters = Some(0)), "max_clusters");
+        assert_eq!(bad(|p| p.value_tolerance = 0.0), "value_tolerance");
+        assert_eq!(bad(|p| p.bonus = -1.0), "bonus");
+        assert_eq!(bad(|p| p.known_count = 0.0), "known_count");
+        let bad_paper = |f: fn(&mut OnlineEmParams)| {
+            let mut p = OnlineEmParams::paper();
+            f(&mut p);
+            OnlineEmAgent::new(&p, &b, 4, 0).unwrap_err().field
+        };
+        assert_eq!(bad_paper(|p| p.solve_every = 0), "solve_every");
+        assert_eq!(bad_paper(|p| p.beta = f64::NAN), "beta");
+        assert_eq!(bad_paper(|p| p.refactor_every = 0), "refactor_every");
+    }
+
+    /// The check reads only the chosen variants' fields: the presets become the
+    /// evaluator and readout they name, each with its own fields, and a field of
+    /// another variant is not read.
+    #[test]
+    fn check_builds_the_chosen_variants_with_their_fields() {
+        use crate::cluster::learner::EvaluatorConfig;
+        use crate::cluster::values::ValueMethod;
+        let c = OnlineEmParams::default().check(&unit_box(), 4).unwrap();
+        match c.evaluator() {
+            EvaluatorConfig::Values(v) => {
+                assert_eq!(v.tolerance(), 1e-5);
+                assert_eq!(v.bonus(), 1.0);
+                assert_eq!(v.method(), ValueMethod::Hybrid);
+            }
+            other => panic!("the default evaluates by values, got {other:?}"),
+        }
+        match c.readout() {
+            ReadoutConfig::Optimistic(o) => assert_eq!(o.known_count(), 5.0),
+            other => panic!("the default reads out optimistically, got {other:?}"),
+        }
+        let c = OnlineEmParams::paper().check(&unit_box(), 4).unwrap();
+        match c.evaluator() {
+            EvaluatorConfig::Weights(e) => {
+                assert_eq!(e.tolerance(), 1e-15);
+                assert_eq!(e.refactor_every(), 2000);
+            }
+            other => panic!("the paper preset solves Eq. 24, got {other:?}"),
+        }
+        assert_eq!(*c.readout(), ReadoutConfig::Kernel);
+        // the values solver's fields are not read by Eq. 24's solver
+        let p = OnlineEmParams {
+            bonus: f64::NAN,
+            max_backups: 0,
+            known_count: -1.0,
+            ..OnlineEmParams::paper()
+        };
+        assert_eq!(p.check(&unit_box(), 4).unwrap(), c);
+    }
+
+    /// A key of one variant set in a table that chose another is refused with the
+    /// key and the variants that read it; the same key for its own variant loads.
+    #[test]
+    fn a_key_of_another_variant_is_refused_with_the_variant_that_reads_it() {
+        let table = |text: &str| -> toml::Table { toml::from_str(text).unwrap() };
+        for (text, key, reader) in [
+            (
+                "refactor_every = 100",
+                "refactor_every",
+                "solver = \"incremental\" or \"dense\"",
+            ),
+            (
+                "solve_every = 2",
+                "solve_every",
+                "solver = \"incremental\" or \"dense\"",
+            ),
+            (
+                "preset = \"paper\"\nbonus = 1.0",
+                "bonus",
+                "solver = \"values\"",
+            ),
+            (
+                "preset = \"paper\"\nvalue_method = \"factored\"",
+                "value_method",
+                "solver = \"values\"",
+            ),
+            (
+                "readout = \"normalised\"\nknown_count = 3",
+                "known_count",
+                "readout = \"optimistic\"",
+            ),
+            (
+                "soft_threshold = 0.01",
+                "soft_threshold",
+                "update = \"soft\" or \"stepwise\"",
+            ),
+        ] {
+            let e = OnlineEmParams::from_table(&table(text)).unwrap_err();
+            assert_eq!(e.path, key, "{text}: {e}");
+            assert!(e.message.contains(reader), "{text}: {e}");
+        }
+        for text in [
+            "preset = \"paper\"\nrefactor_every = 100",
+            "solver = \"dense\"\nbeta = 1e-5",
+            "bonus = 2.0\nvalue_method = \"sweep\"",
+            "readout = \"optimistic\"\nknown_count = 3",
+            "update = \"soft\"\nsoft_threshold = 0.01",
+        ] {
+            OnlineEmParams::from_table(&table(text)).unwrap();
+        }
     }
 
     /// The normalised readout (`docs/method.md` §4) at hand-computed sums: a

@@ -1,11 +1,19 @@
 //! Online-EM's parameters: [`OnlineEmParams`] (serde, the presets "default" and
 //! "paper") and their checked form [`CheckedOnlineEm`], validated once by
 //! [`OnlineEmParams::check`] so that an invalid configuration cannot start running.
+//!
+//! The keys are flat (every experiment file and saved agent spells them so); the
+//! checked form groups them by what they configure — clustering, model, evaluator
+//! (`weights` of Eq. 24 | `values` of Eq. 21), readout, exploration — as enums whose
+//! variants carry their own fields. A key that only one variant reads
+//! (`read_only_by`) is refused in an experiment table that chose another.
 
-use crate::cluster::evaluation::{EvalConfig, EvalParams, Solver};
+use crate::cluster::evaluation::{EvalParams, WeightsSolver};
+use crate::cluster::learner::EvaluatorConfig;
 use crate::cluster::mixture::{MixtureConfig, MixtureParams, Search, UpdateMode};
-use crate::cluster::readout::{Readout, ReadoutConfig, MAX_READOUT_ACTIONS};
-use crate::cluster::values::ValueMethod;
+use crate::cluster::model::ModelConfig;
+use crate::cluster::readout::{Optimism, Readout, ReadoutConfig, MAX_READOUT_ACTIONS};
+use crate::cluster::values::{ValueMethod, ValuesConfig};
 use crate::env::Bounds;
 use crate::params::{check_at_least, check_positive, check_range, ParamError};
 use crate::schedule::Geometric;
@@ -37,6 +45,18 @@ impl PerDim {
         }
         Ok(v)
     }
+}
+
+/// The `solver` key: which evaluator the learner keeps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Solver {
+    /// Eq. 24's weights by Woodbury updates of an explicit inverse.
+    Incremental,
+    /// Eq. 24's weights by a dense refactorisation at every solve (the reference).
+    Dense,
+    /// No weights: the cluster values of Eq. 21 by a sparse solve.
+    Values,
 }
 
 /// How transitions between clusters are counted (`docs/method.md` §3).
@@ -104,7 +124,8 @@ pub struct OnlineEmParams {
     /// Discount γ, default 0.99 (control; the chain evaluation sets 1).
     /// Set by: both presets (0.99); `fig3-*` 1, `gamma-puddle` 0.995 and 0.999.
     pub gamma: f64,
-    /// Solve Eq. 24 every this many steps (default 1: every step).
+    /// Solve Eq. 24 every this many steps (default 1: every step; the values
+    /// solver solves every step).
     /// Set by: both presets (1); no experiment.
     pub solve_every: usize,
     /// `values` (the default: Eq. 21 by a sparse solve, `docs/method.md` §4.3),
@@ -256,7 +277,50 @@ impl OnlineEmParams {
         if let Some((key, finding)) = REMOVED.iter().find(|(k, _)| table.contains_key(*k)) {
             return Err(removed(key, finding));
         }
-        Self::from_checked_table(table)
+        let p = Self::from_checked_table(table)?;
+        for key in table.keys() {
+            if let Some((choice, readers)) = read_only_by(key) {
+                let chosen = p.chosen(choice);
+                if !readers.contains(&chosen) {
+                    return Err(crate::params::TableError {
+                        path: key.clone(),
+                        message: format!(
+                            "read only with {choice} = {}, and this table has {choice} = \"{chosen}\" \
+                             (delete `{key}`, or choose that {choice})",
+                            readers
+                                .iter()
+                                .map(|r| format!("\"{r}\""))
+                                .collect::<Vec<_>>()
+                                .join(" or ")
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(p)
+    }
+
+    /// The variant chosen for `choice` (`solver`, `readout` or `update`), as the
+    /// key spells it.
+    fn chosen(&self, choice: &str) -> &'static str {
+        match choice {
+            "solver" => match self.solver {
+                Solver::Incremental => "incremental",
+                Solver::Dense => "dense",
+                Solver::Values => "values",
+            },
+            "readout" => match self.readout {
+                Readout::Kernel => "kernel",
+                Readout::Normalised => "normalised",
+                Readout::Optimistic => "optimistic",
+            },
+            "update" => match self.update {
+                UpdateMode::Winner => "winner",
+                UpdateMode::Soft => "soft",
+                UpdateMode::Stepwise => "stepwise",
+            },
+            _ => unreachable!("read_only_by names solver, readout and update"),
+        }
     }
 
     /// Parses the params table of a saved agent: as [`from_table`](Self::from_table),
@@ -305,6 +369,23 @@ impl OnlineEmParams {
             full.insert(k, v);
         }
         crate::params::from_table(&full)
+    }
+}
+
+/// The keys that one variant of a choice reads and the others do not: the choice
+/// (`solver`, `readout`, `update`) and the variants that read the key. A key set
+/// in an experiment file for a variant that does not read it is refused.
+fn read_only_by(key: &str) -> Option<(&'static str, &'static [&'static str])> {
+    match key {
+        "beta" | "solve_every" | "refactor_every" | "tolerance" => {
+            Some(("solver", &["incremental", "dense"]))
+        }
+        "value_tolerance" | "max_backups" | "bonus" | "value_method" => {
+            Some(("solver", &["values"]))
+        }
+        "known_count" | "optimistic_value" => Some(("readout", &["optimistic"])),
+        "soft_threshold" => Some(("update", &["soft", "stepwise"])),
+        _ => None,
     }
 }
 
@@ -369,20 +450,22 @@ fn removed(key: &str, finding: &str) -> crate::params::TableError {
     }
 }
 
-/// Validated parameters for one environment (bounds and action count resolved);
-/// made only by [`OnlineEmParams::check`].
+/// Validated parameters for one environment (bounds and action count resolved),
+/// grouped by what they configure; made only by [`OnlineEmParams::check`]. Each
+/// choice is an enum whose variants carry the fields they read.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CheckedOnlineEm {
+    /// The clustering (Eqs. 14–20): the mixture and its step size λ per episode.
     pub(super) mixture: MixtureConfig,
-    pub(super) eval: EvalConfig,
     pub(super) lambda: Geometric,
-    pub(super) epsilon: Geometric,
-    pub(super) gamma: f64,
-    pub(super) every_step: bool,
-    pub(super) max_stay: u32,
-    pub(super) value_method: ValueMethod,
-    pub(super) solve_every: usize,
+    /// The transition model (`docs/method.md` §3).
+    pub(super) model: ModelConfig,
+    /// Eq. 24's weights or Eq. 21's values.
+    pub(super) evaluator: EvaluatorConfig,
+    /// Q from the clusters.
     pub(super) readout: ReadoutConfig,
+    /// Exploration: ε per step.
+    pub(super) epsilon: Geometric,
 }
 
 impl CheckedOnlineEm {
@@ -390,9 +473,13 @@ impl CheckedOnlineEm {
     pub fn mixture(&self) -> &MixtureConfig {
         &self.mixture
     }
-    /// The least-squares evaluation's configuration.
-    pub fn eval(&self) -> &EvalConfig {
-        &self.eval
+    /// The transition model's configuration.
+    pub fn model(&self) -> &ModelConfig {
+        &self.model
+    }
+    /// The evaluation's configuration.
+    pub fn evaluator(&self) -> &EvaluatorConfig {
+        &self.evaluator
     }
     /// The readout of Q from the clusters.
     pub fn readout(&self) -> &ReadoutConfig {
@@ -400,12 +487,15 @@ impl CheckedOnlineEm {
     }
     /// The discount γ.
     pub fn gamma(&self) -> f64 {
-        self.gamma
+        self.model.gamma
     }
 }
 
 impl OnlineEmParams {
-    /// Validates the parameters against the environment's bounds and actions.
+    /// Validates the parameters against the environment's bounds and actions. Only
+    /// the fields of the chosen `solver`, `readout` and `update` are read (an
+    /// experiment file that sets another variant's key is refused by
+    /// [`from_table`](Self::from_table)).
     pub fn check(
         &self,
         bounds: &Bounds,
@@ -432,53 +522,21 @@ impl OnlineEmParams {
             range.push(r);
         }
         check_at_least("num_actions", num_actions, 1)?;
-        if self.readout != Readout::Kernel && num_actions > MAX_READOUT_ACTIONS {
-            return Err(ParamError::new(
-                "readout",
-                format!("{:?} with {num_actions} actions", self.readout).to_lowercase(),
-                format!("at most {MAX_READOUT_ACTIONS} actions for the normalised and optimistic readouts"),
-            ));
-        }
-        if self.readout == Readout::Kernel && self.solver == Solver::Values {
+        let readout = self.check_readout(num_actions)?;
+        let evaluator = self.check_evaluator()?;
+        let values = matches!(evaluator, EvaluatorConfig::Values(_));
+        if readout == ReadoutConfig::Kernel && values {
             return Err(ParamError::new(
                 "readout",
                 "kernel with solver = \"values\"",
                 "normalised or optimistic (Eq. 25's kernel readout needs the weights of Eq. 24: solver = \"incremental\" or \"dense\")",
             ));
         }
-        let known_count = check_positive("known_count", self.known_count)?;
-        if !self.optimistic_value.is_finite() {
-            return Err(ParamError::new(
-                "optimistic_value",
-                self.optimistic_value,
-                "a finite number",
-            ));
-        }
-        let value_tolerance = check_positive("value_tolerance", self.value_tolerance)?;
-        let max_backups = check_at_least("max_backups", self.max_backups, 1)?;
-        if !(self.bonus.is_finite() && self.bonus >= 0.0) {
-            return Err(ParamError::new("bonus", self.bonus, "a finite number >= 0"));
-        }
-        if self.bonus > 0.0 && self.solver != Solver::Values {
-            return Err(ParamError::new(
-                "bonus",
-                self.bonus,
-                "0 unless solver = \"values\" (the bonus enters the values of Eq. 21)",
-            ));
-        }
-        if self.search == Search::Index && self.solver != Solver::Values {
+        if self.search == Search::Index && !values {
             return Err(ParamError::new(
                 "search",
                 "\"index\"",
                 "\"full-scan\" unless solver = \"values\" (Eq. 24's solvers use every kernel)",
-            ));
-        }
-        // (the default "hybrid" is ignored by Eq. 24's solvers, as "sweep" is)
-        if self.value_method == ValueMethod::Factored && self.solver != Solver::Values {
-            return Err(ParamError::new(
-                "value_method",
-                "\"factored\"",
-                "\"sweep\" or \"hybrid\" unless solver = \"values\"",
             ));
         }
         let lambda = self.lambda.check("lambda")?;
@@ -494,11 +552,6 @@ impl OnlineEmParams {
         if gamma == 0.0 {
             return Err(ParamError::new("gamma", gamma, "a number in (0, 1]"));
         }
-        let beta = check_positive("beta", self.beta)?;
-        let tolerance = check_positive("tolerance", self.tolerance)?;
-        let solve_every = check_at_least("solve_every", self.solve_every, 1)?;
-        let refactor_every = check_at_least("refactor_every", self.refactor_every, 1)?;
-        let check_every = check_at_least("check_every", self.check_every, 1)?;
         let var = |v: Vec<f64>| {
             v.iter()
                 .zip(&range)
@@ -522,33 +575,76 @@ impl OnlineEmParams {
             search: self.search,
         }
         .check()?;
-        // Every field was checked above under its own name (`value_tolerance` for
-        // the values solver's tolerance), so this check cannot fail.
-        let eval = EvalParams {
-            beta,
-            solver: self.solver,
-            refactor_every,
-            tolerance: if self.solver == Solver::Values {
-                value_tolerance
-            } else {
-                tolerance
-            },
-            check_every,
-            max_backups,
-            bonus: self.bonus,
-        }
-        .check()?;
         Ok(CheckedOnlineEm {
             mixture,
-            eval,
             lambda,
+            model: ModelConfig {
+                gamma,
+                every_step: self.transitions == Transitions::EveryStep,
+                max_stay: self.max_stay,
+            },
+            evaluator,
+            readout,
             epsilon,
-            gamma,
-            every_step: self.transitions == Transitions::EveryStep,
-            max_stay: self.max_stay,
-            value_method: self.value_method,
-            solve_every,
-            readout: ReadoutConfig::new(self.readout, known_count, self.optimistic_value),
         })
+    }
+
+    /// The chosen readout with its fields.
+    fn check_readout(&self, num_actions: usize) -> Result<ReadoutConfig, ParamError> {
+        if self.readout != Readout::Kernel && num_actions > MAX_READOUT_ACTIONS {
+            return Err(ParamError::new(
+                "readout",
+                format!("{:?} with {num_actions} actions", self.readout).to_lowercase(),
+                format!("at most {MAX_READOUT_ACTIONS} actions for the normalised and optimistic readouts"),
+            ));
+        }
+        Ok(match self.readout {
+            Readout::Kernel => ReadoutConfig::Kernel,
+            Readout::Normalised => ReadoutConfig::Normalised,
+            Readout::Optimistic => {
+                let known_count = check_positive("known_count", self.known_count)?;
+                if !self.optimistic_value.is_finite() {
+                    return Err(ParamError::new(
+                        "optimistic_value",
+                        self.optimistic_value,
+                        "a finite number",
+                    ));
+                }
+                ReadoutConfig::Optimistic(Optimism::new(known_count, self.optimistic_value))
+            }
+        })
+    }
+
+    /// The chosen evaluator with its fields.
+    fn check_evaluator(&self) -> Result<EvaluatorConfig, ParamError> {
+        let check_every = check_at_least("check_every", self.check_every, 1)?;
+        let solver = match self.solver {
+            Solver::Incremental => WeightsSolver::Incremental,
+            Solver::Dense => WeightsSolver::Dense,
+            Solver::Values => {
+                let value_tolerance = check_positive("value_tolerance", self.value_tolerance)?;
+                let max_backups = check_at_least("max_backups", self.max_backups, 1)?;
+                if !(self.bonus.is_finite() && self.bonus >= 0.0) {
+                    return Err(ParamError::new("bonus", self.bonus, "a finite number >= 0"));
+                }
+                return Ok(EvaluatorConfig::Values(ValuesConfig::new(
+                    value_tolerance,
+                    max_backups,
+                    check_every,
+                    self.bonus,
+                    self.value_method,
+                )));
+            }
+        };
+        let eval = EvalParams {
+            beta: self.beta,
+            solver,
+            solve_every: self.solve_every,
+            refactor_every: self.refactor_every,
+            tolerance: self.tolerance,
+            check_every,
+        }
+        .check()?;
+        Ok(EvaluatorConfig::Weights(eval))
     }
 }

@@ -58,75 +58,67 @@ use kernels::{cross, invert_small, rows_axpy, simd_available, Fused, Madd, Plain
 
 use super::mixture::Mixture;
 use super::model::ClusterModel;
-use crate::params::{check_at_least, check_non_negative, check_positive, ParamError};
+use crate::params::{check_at_least, check_positive, ParamError};
 use faer::linalg::solvers::{DenseSolveCore, Solve};
 use faer::{Accum, Mat, Par};
 
-/// How the weights are computed.
+/// How the weights of Eq. 24 are solved.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
-pub enum Solver {
+pub enum WeightsSolver {
     /// Woodbury updates of an explicit inverse, with residual checks (default).
     Incremental,
     /// A dense refactorisation at every solve (the reference; O(k³) per step).
     Dense,
-    /// No weights: the cluster values of Eq. 21 by prioritized sweeping on the
-    /// sparse H ([`super::values::ClusterValues`]), read out on `v`.
-    Values,
 }
 
-/// The parameters of the evaluation as given (unchecked); [`EvalParams::check`]
-/// turns them into an [`EvalConfig`]. The defaults are the agent's.
+/// The parameters of Eq. 24's evaluation as given (unchecked); [`EvalParams::check`]
+/// turns them into an [`EvalConfig`]. The defaults are the paper preset's.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EvalParams {
     /// Ridge β relative to the mean absolute diagonal of ΦᵀHΦ (default 1e-6).
     pub beta: f64,
-    pub solver: Solver,
+    pub solver: WeightsSolver,
+    /// Solve every this many steps (1: every step).
+    pub solve_every: usize,
     /// Incremental solves between forced dense refactorisations.
     pub refactor_every: usize,
-    /// Normwise backward error `‖b−Aw‖/(‖A‖_F‖w‖+‖b‖)` above which a solve is refined
-    /// (`values`: the tolerance of the sweeps, relative to `max |R̄|`).
+    /// Normwise backward error `‖b−Aw‖/(‖A‖_F‖w‖+‖b‖)` above which a solve is refined.
     pub tolerance: f64,
     /// At most this many incremental solves between residual checks against the
     /// true system (every solve is checked while solves need refining).
     pub check_every: usize,
-    /// `values` only: backups per solve at most.
-    pub max_backups: usize,
-    /// `values` only: the exploration bonus b (0: none).
-    pub bonus: f64,
 }
 
 impl Default for EvalParams {
     fn default() -> Self {
         EvalParams {
             beta: 1e-6,
-            solver: Solver::Incremental,
+            solver: WeightsSolver::Incremental,
+            solve_every: 1,
             refactor_every: 2000,
             tolerance: 1e-15,
             check_every: 4,
-            max_backups: 100_000,
-            bonus: 0.0,
         }
     }
 }
 
 impl EvalParams {
-    /// Validates each field: `beta` and `tolerance` finite and > 0, `refactor_every`,
-    /// `check_every` and `max_backups` at least 1, `bonus` finite and ≥ 0. The error
-    /// names the field as `OnlineEmParams` does.
+    /// Validates each field: `beta` and `tolerance` finite and > 0, `solve_every`,
+    /// `refactor_every` and `check_every` at least 1. The error names the field as
+    /// `OnlineEmParams` does.
     pub fn check(self) -> Result<EvalConfig, ParamError> {
         check_positive("beta", self.beta)?;
         check_positive("tolerance", self.tolerance)?;
+        check_at_least("solve_every", self.solve_every, 1)?;
         check_at_least("refactor_every", self.refactor_every, 1)?;
         check_at_least("check_every", self.check_every, 1)?;
-        check_at_least("max_backups", self.max_backups, 1)?;
-        check_non_negative("bonus", self.bonus)?;
         Ok(EvalConfig(self))
     }
 }
 
-/// Checked configuration of the evaluation (built by [`EvalParams::check`]; the
-/// default is [`EvalParams::default`], checked).
+/// Checked configuration of Eq. 24's evaluation (built by [`EvalParams::check`];
+/// the default is [`EvalParams::default`], checked).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct EvalConfig(EvalParams);
 
@@ -136,7 +128,7 @@ impl EvalConfig {
         &self.0
     }
     /// The same configuration with another solver (every solver is valid).
-    pub fn with_solver(mut self, solver: Solver) -> Self {
+    pub fn with_solver(mut self, solver: WeightsSolver) -> Self {
         self.0.solver = solver;
         self
     }
@@ -144,28 +136,24 @@ impl EvalConfig {
     pub fn beta(&self) -> f64 {
         self.0.beta
     }
-    pub fn solver(&self) -> Solver {
+    pub fn solver(&self) -> WeightsSolver {
         self.0.solver
+    }
+    /// Solve every this many steps.
+    pub fn solve_every(&self) -> usize {
+        self.0.solve_every
     }
     /// Incremental solves between forced dense refactorisations.
     pub fn refactor_every(&self) -> usize {
         self.0.refactor_every
     }
-    /// Backward error above which a solve is refined (`values`: the sweeps' tolerance).
+    /// Backward error above which a solve is refined.
     pub fn tolerance(&self) -> f64 {
         self.0.tolerance
     }
     /// At most this many incremental solves between residual checks.
     pub fn check_every(&self) -> usize {
         self.0.check_every
-    }
-    /// `values` only: backups per solve at most.
-    pub fn max_backups(&self) -> usize {
-        self.0.max_backups
-    }
-    /// `values` only: the exploration bonus b.
-    pub fn bonus(&self) -> f64 {
-        self.0.bonus
     }
 }
 
@@ -366,7 +354,7 @@ impl Evaluation {
         &self.cfg
     }
     /// Switches the solver (the next solve refactorises densely).
-    pub fn set_solver(&mut self, solver: Solver) {
+    pub fn set_solver(&mut self, solver: WeightsSolver) {
         if solver != self.cfg.solver() {
             self.cfg = self.cfg.with_solver(solver);
             self.need_refactor = true;
@@ -499,7 +487,7 @@ impl Evaluation {
     }
 
     fn pairs_enabled(&self) -> bool {
-        self.cfg.solver() == Solver::Incremental && !self.need_refactor
+        self.cfg.solver() == WeightsSolver::Incremental && !self.need_refactor
     }
 
     /// Appends a Woodbury pair from the scratch buffers `u`, `v` (length k).
@@ -754,21 +742,20 @@ mod tests {
         );
         let d = EvalParams::default;
         type Spoil = fn(&mut EvalParams);
-        let bad: [(Spoil, &str); 6] = [
+        let bad: [(Spoil, &str); 5] = [
             (|p| p.beta = 0.0, "beta"),
             (|p| p.tolerance = f64::NAN, "tolerance"),
+            (|p| p.solve_every = 0, "solve_every"),
             (|p| p.refactor_every = 0, "refactor_every"),
             (|p| p.check_every = 0, "check_every"),
-            (|p| p.max_backups = 0, "max_backups"),
-            (|p| p.bonus = -1.0, "bonus"),
         ];
         for (spoil, field) in bad {
             let mut p = d();
             spoil(&mut p);
             assert_eq!(p.check().unwrap_err().field, field);
         }
-        let c = EvalConfig::default().with_solver(Solver::Dense);
-        assert_eq!(c.solver(), Solver::Dense);
+        let c = EvalConfig::default().with_solver(WeightsSolver::Dense);
+        assert_eq!(c.solver(), WeightsSolver::Dense);
         assert_eq!(c.params().beta, EvalParams::default().beta);
     }
 }

@@ -10,7 +10,7 @@ impl Evaluation {
             return Ok(());
         }
         self.stats.solves += 1;
-        let forced = self.cfg.solver() == Solver::Dense
+        let forced = self.cfg.solver() == WeightsSolver::Dense
             || self.need_refactor
             || self.k <= SMALL_K
             || self.since_refactor >= self.cfg.refactor_every();
@@ -467,7 +467,7 @@ impl Evaluation {
                 .fold(f64::INFINITY, f64::min)
                 <= 10.0 * self.beta_in_use
         };
-        if self.cfg.solver() == Solver::Incremental {
+        if self.cfg.solver() == WeightsSolver::Incremental {
             let inv = lu.inverse();
             for i in 0..k {
                 for j in 0..k {
@@ -482,7 +482,7 @@ impl Evaluation {
         }
         let mut bwd = self.residual::<Plain>();
         let mut sweeps = 0;
-        while self.cfg.solver() == Solver::Incremental
+        while self.cfg.solver() == WeightsSolver::Incremental
             && bwd > self.cfg.tolerance()
             && sweeps < 1
             && bwd.is_finite()

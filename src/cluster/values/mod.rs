@@ -81,6 +81,57 @@ pub enum ValueMethod {
     Hybrid,
 }
 
+/// Checked configuration of the values solver (Eq. 21 by a sparse solve), built by
+/// the online-EM parameters' check; read through the accessors.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ValuesConfig {
+    tolerance: f64,
+    max_backups: usize,
+    check_every: usize,
+    bonus: f64,
+    method: ValueMethod,
+}
+
+impl ValuesConfig {
+    /// The caller has checked `tolerance` > 0, `max_backups` and `check_every` ≥ 1
+    /// and `bonus` finite and ≥ 0.
+    pub(crate) fn new(
+        tolerance: f64,
+        max_backups: usize,
+        check_every: usize,
+        bonus: f64,
+        method: ValueMethod,
+    ) -> Self {
+        ValuesConfig {
+            tolerance,
+            max_backups,
+            check_every,
+            bonus,
+            method,
+        }
+    }
+    /// The sweeps' tolerance, relative to `max |R̄|` (`value_tolerance`).
+    pub fn tolerance(&self) -> f64 {
+        self.tolerance
+    }
+    /// Backups per solve at most.
+    pub fn max_backups(&self) -> usize {
+        self.max_backups
+    }
+    /// At most this many solves between exact residuals.
+    pub fn check_every(&self) -> usize {
+        self.check_every
+    }
+    /// The exploration bonus b (0: none).
+    pub fn bonus(&self) -> f64 {
+        self.bonus
+    }
+    /// How `v` is kept.
+    pub fn method(&self) -> ValueMethod {
+        self.method
+    }
+}
+
 /// Changed rows of H between two factorisations (`value_method = "factored"`).
 pub const FACTORED_UPDATES: usize = 32;
 
@@ -174,6 +225,13 @@ impl ClusterValues {
             factored: None,
             hybrid: false,
         }
+    }
+
+    /// The solver `cfg` describes.
+    pub fn from_config(cfg: &ValuesConfig) -> Self {
+        let mut v = ClusterValues::new(cfg.tolerance, cfg.max_backups, cfg.check_every, cfg.bonus);
+        v.set_method(cfg.method);
+        v
     }
 
     /// Solves directly (`value_method = "factored"`): a sparse LU of H, refactorised
