@@ -86,3 +86,28 @@ fn every_control_figure_runs_sarsa_lambda_then_cluster_rmax_and_mountain_car_til
         }
     }
 }
+
+/// The runnable files of `docs/evidence/` parse and build every method, as the
+/// shipped experiments do (an online-EM key a file's solver or readout does not
+/// read would be refused here).
+#[test]
+fn every_evidence_file_parses_and_builds_its_methods() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/evidence");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() > 40, "{} evidence files", files.len());
+    for f in files {
+        let name = f.to_str().unwrap();
+        let spec = emrl::experiment::spec::ExperimentSpec::parse(
+            name,
+            &std::fs::read_to_string(&f).unwrap(),
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        let setup = emrl::experiment::registry::validate(&spec, name);
+        assert!(setup.is_ok(), "{name}: {}", setup.err().unwrap());
+    }
+}
