@@ -36,10 +36,11 @@ impl EvaluatorConfig {
 /// The evaluation a learner keeps.
 #[derive(Debug, Clone)]
 pub enum Evaluator {
-    /// Eq. 24's weights and their solver.
-    Weights(Evaluation),
+    /// Eq. 24's weights and their solver (boxed, as the other: its scratch is
+    /// about 5 KB).
+    Weights(Box<Evaluation>),
     /// The cluster values of Eq. 21 and their sparse solver.
-    Values(ClusterValues),
+    Values(Box<ClusterValues>),
 }
 
 /// A setting asked of a learner whose evaluator does not have it.
@@ -65,10 +66,14 @@ pub struct ClusterLearner {
 impl ClusterLearner {
     pub fn new(mix: MixtureConfig, model: ModelConfig, evaluator: EvaluatorConfig) -> Self {
         let (evaluator, solve_every) = match evaluator {
-            EvaluatorConfig::Weights(e) => {
-                (Evaluator::Weights(Evaluation::new(e)), e.solve_every())
-            }
-            EvaluatorConfig::Values(v) => (Evaluator::Values(ClusterValues::from_config(&v)), 1),
+            EvaluatorConfig::Weights(e) => (
+                Evaluator::Weights(Box::new(Evaluation::new(e))),
+                e.solve_every(),
+            ),
+            EvaluatorConfig::Values(v) => (
+                Evaluator::Values(Box::new(ClusterValues::from_config(&v))),
+                1,
+            ),
         };
         ClusterLearner {
             mixture: Mixture::new(mix),
@@ -92,7 +97,7 @@ impl ClusterLearner {
     ) -> Result<&mut ClusterValues, NotThisEvaluator> {
         let this = self.this();
         match &mut self.evaluator {
-            Evaluator::Values(v) => Ok(v),
+            Evaluator::Values(v) => Ok(&mut **v),
             Evaluator::Weights(_) => Err(NotThisEvaluator {
                 setting,
                 has_it: "values (Eq. 21)",
@@ -104,7 +109,7 @@ impl ClusterLearner {
     fn eval_mut(&mut self, setting: &'static str) -> Result<&mut Evaluation, NotThisEvaluator> {
         let this = self.this();
         match &mut self.evaluator {
-            Evaluator::Weights(e) => Ok(e),
+            Evaluator::Weights(e) => Ok(&mut **e),
             Evaluator::Values(_) => Err(NotThisEvaluator {
                 setting,
                 has_it: "weights (Eq. 24)",
@@ -155,14 +160,14 @@ impl ClusterLearner {
     /// Eq. 24's weights and their solver, `None` with `solver = "values"`.
     pub fn eval(&self) -> Option<&Evaluation> {
         match &self.evaluator {
-            Evaluator::Weights(e) => Some(e),
+            Evaluator::Weights(e) => Some(&**e),
             Evaluator::Values(_) => None,
         }
     }
     /// The cluster values by the sparse solve (`solver = "values"`), else `None`.
     pub fn values(&self) -> Option<&ClusterValues> {
         match &self.evaluator {
-            Evaluator::Values(v) => Some(v),
+            Evaluator::Values(v) => Some(&**v),
             Evaluator::Weights(_) => None,
         }
     }

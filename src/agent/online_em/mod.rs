@@ -561,6 +561,35 @@ mod tests {
         assert_eq!(p.check(&unit_box(), 4).unwrap(), c);
     }
 
+    /// A setting of one evaluator asked of a learner with the other is an error
+    /// naming the setting, not a silent no-op.
+    #[test]
+    fn a_setting_of_the_other_evaluator_is_an_error() {
+        use crate::cluster::values::ValueMethod;
+        let mut values = OnlineEmAgent::new(&OnlineEmParams::default(), &unit_box(), 4, 0).unwrap();
+        let mut weights = OnlineEmAgent::new(&OnlineEmParams::paper(), &unit_box(), 4, 0).unwrap();
+        assert_eq!(
+            values.set_solver(WeightsSolver::Dense).unwrap_err().setting,
+            "solver"
+        );
+        assert_eq!(
+            weights
+                .set_value_method(ValueMethod::Sweep)
+                .unwrap_err()
+                .setting,
+            "value_method"
+        );
+        assert_eq!(
+            weights.set_max_backups(10).unwrap_err().setting,
+            "max_backups"
+        );
+        values.set_value_method(ValueMethod::Sweep).unwrap();
+        values.set_max_backups(10).unwrap();
+        weights.set_solver(WeightsSolver::Dense).unwrap();
+        assert_eq!(values.beta_in_use(), None);
+        assert!(weights.beta_in_use().is_some());
+    }
+
     /// A key of one variant set in a table that chose another is refused with the
     /// key and the variants that read it; the same key for its own variant loads.
     #[test]
