@@ -10,7 +10,7 @@
 Keyword arguments are the domain's parameters, checked by emrl as ``--set`` is. The
 dynamics, rewards, time limits and random streams are emrl's (Rust); the episode's
 time limit is the domain's own (``truncated``), so no TimeLimit wrapper is added.
-The 2-D domains draw an RGB frame with ``render_mode="rgb_array"``.
+Every domain but the chain draws an RGB frame with ``render_mode="rgb_array"``.
 """
 
 import gymnasium as gym

@@ -247,7 +247,7 @@ impl DomainSpec {
         let loaded = self.load(None).map_err(|e| e.to_string())?;
         loaded.frame(state, w, h).ok_or_else(|| {
             format!(
-                "{} has no picture (render is for the 2-D domains)",
+                "{} has no picture (every domain but the chain has one)",
                 self.env_name()
             )
         })
