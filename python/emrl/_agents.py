@@ -49,21 +49,29 @@ def _spaces(observation_space, action_space, bounds=None):
                 raise ValueError(
                     f"bounds: {name} has {len(b)} numbers, the observation space {d}"
                 )
-        bad = [i for i in range(d) if not (np.isfinite(low[i]) and np.isfinite(high[i]))]
-        if bad:
-            raise ValueError(f"bounds: dimension {bad[0]} is not finite; all must be")
+        bad = _first_unbounded(low, high)
+        if bad is not None:
+            raise ValueError(f"bounds: dimension {bad} is not finite; all must be")
         return low, high, n
     low, high = _bounds(observation_space.low), _bounds(observation_space.high)
-    bad = [i for i in range(d) if not (np.isfinite(low[i]) and np.isfinite(high[i]))]
-    if bad:
+    bad = _first_unbounded(low, high)
+    if bad is not None:
         raise ValueError(
-            f"observation_space: dimension {bad[0]} is unbounded "
-            f"({low[bad[0]]} .. {high[bad[0]]}); pass bounds=(low, high), the box the "
+            f"observation_space: dimension {bad} is unbounded "
+            f"({low[bad]} .. {high[bad]}); pass bounds=(low, high), the box the "
             "agent scales its features by (an observation may leave it), e.g. "
             "bounds=emrl.scaling_bounds(env), which knows emrl's domains and "
             "Gymnasium's CartPole-v1"
         )
     return low, high, n
+
+
+def _first_unbounded(low, high):
+    """The first dimension whose low or high bound is not finite, or None."""
+    for i, (lo, hi) in enumerate(zip(low, high)):
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            return i
+    return None
 
 
 def _bounds(a):

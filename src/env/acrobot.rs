@@ -114,7 +114,7 @@ fn wrap(mut x: f64, m: f64, big_m: f64) -> f64 {
 /// step over `[0, DT]` (Gymnasium's `rk4` with `t = [0, dt]`), then the angles
 /// wrapped and the velocities clipped.
 pub fn physics(s: &[f64; 4], torque: f64) -> [f64; 4] {
-    let dt = DT - 0.0;
+    let dt = DT;
     let dt2 = dt / 2.0;
     let add = |y: &[f64; 4], h: f64, k: &[f64; 4]| -> [f64; 4] {
         std::array::from_fn(|i| y[i] + h * k[i])

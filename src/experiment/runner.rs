@@ -417,8 +417,9 @@ fn execute(
     let mut methods = BTreeMap::new();
     let mut policies = Vec::new();
     let mut per_job = per_job.into_iter();
+    // What the domain's episodes are for decides which trials count as stuck.
+    let goal = DomainSpec::info_of_table(&spec.domain).map_or(Goal::Reach, |d| d.goal);
     for (m, entry) in spec.methods.iter().enumerate() {
-        let goal = DomainSpec::info_of_table(&spec.domain).map_or(Goal::Reach, |d| d.goal);
         let mut per_trial = Vec::with_capacity(trials);
         for _ in 0..trials {
             let Some(JobOut::Done(r, p)) = per_job.next() else {
