@@ -4,4 +4,4 @@ pub mod rbf;
 pub mod tiles;
 
 pub use rbf::{RbfGrid, RbfGridParams, SparseVec};
-pub use tiles::{TileCoding, TileCodingParams};
+pub use tiles::{TileCoding, TileCodingParams, TilingGroupParams};

@@ -9,21 +9,39 @@
 //! without the `mod T`; that only relabels tiles by whole tile widths, so the partition
 //! of the state space — and hence learning — is the same, and here every index stays in
 //! a small dense range.) Sutton recommends `T` a power of two and `T ≥ 4d`; then the
-//! offsets are distinct in every dimension.
+//! offsets are distinct in every dimension (when `T` shares a factor with `2d+1`,
+//! dimension `d` takes fewer distinct displacements).
+//!
+//! **Tilings of subsets** (Sutton 1996, the Acrobot learner). Besides the `T` tilings of
+//! every input dimension, `groups` adds tilings of subsets of the dimensions — `dims =
+//! [0, 2]` one subset, `subsets = 2` every 2-element subset in lexicographic order — each
+//! with its own count, offsets as above over the subset's own dimensions (`d` counted
+//! within the subset) and the same `n_d`, `low_d`, `high_d`. A state has one active tile
+//! per tiling, in all `T + Σ groups` of them.
+//!
+//! **Angles.** `angles = [[c, s], …]` reads observation dimensions `c`, `s` as `cos θ`,
+//! `sin θ` and tiles `θ = atan2(s, c) ∈ [−π, π]` in their place (at `c`'s position; `s` is
+//! dropped), so Acrobot's `(cos θ₁, sin θ₁, cos θ₂, sin θ₂, θ̇₁, θ̇₂)` is tiled as
+//! `(θ₁, θ₂, θ̇₁, θ̇₂)`, the variables Sutton tiled. `tiles`, `low`, `high` and the
+//! dimensions of `groups` count these *input* dimensions; an angle's default box is
+//! `[−π, π]`.
 //!
 //! **Sizes.** A displaced tiling needs one tile more per dimension to cover the box, so a
-//! tiling has `(n_1 + 1) × … × (n_d + 1)` tiles when `T > 1` (`n_1 × … × n_d` when `T = 1`,
-//! where the last tile is closed at `high`). States outside the box are clamped to it
-//! (they share the edge tiles); no hashing is needed at these sizes.
+//! tiling has `(n_1 + 1) × … × (n_d + 1)` tiles when its group has more than one tiling
+//! (`n_1 × … × n_d` otherwise, where the last tile is closed at `high`). States outside
+//! the box are clamped to it (they share the edge tiles); no hashing is needed at these
+//! sizes.
 //!
-//! **Layout.** Feature `a · block_len + t · tiling_len + Σ_d i_d · stride_d` is tile
-//! `(i_1, …, i_d)` (row-major, dimension 0 slowest) of tiling `t` for action `a`;
-//! `tiling_len = Π_d (tiles per dimension)`, `block_len = T · tiling_len`. A state has
-//! exactly `T` active features per action, one per tiling, all of value 1.
+//! **Layout.** An action block holds the `T` tilings of every dimension first, then each
+//! group's in order. Feature `a · block_len + start_t + Σ_d i_d · stride_d` is tile
+//! `(i_1, …, i_d)` (row-major over the tiling's dimensions, the first slowest) of tiling
+//! `t` for action `a`; `block_len` is the sum of the tilings' lengths. A state has exactly
+//! `tilings()` active features per action, one per tiling, all of value 1.
 
 use crate::env::Bounds;
 use crate::params::{check_at_least, ParamError};
 use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
 
 /// The largest number of state dimensions a tile coding supports.
 pub const MAX_DIM: usize = 8;
@@ -37,19 +55,40 @@ pub const MAX_FEATURES: usize = 1 << 24;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TileCodingParams {
-    /// `T`, the number of tilings (default 8).
+    /// `T`, the number of tilings of every input dimension (default 8).
     #[serde(default = "default_tilings")]
     pub tilings: usize,
-    /// Tiles per dimension `n_d` of one tiling: one value for every dimension, or one per
-    /// dimension (default 8).
+    /// Tiles per input dimension `n_d` of one tiling: one value for every dimension, or
+    /// one per dimension (default 8).
     #[serde(default = "default_tiles")]
     pub tiles: Vec<usize>,
-    /// Lower corner of the tiled box; by default the domain's bounds.
+    /// Lower corner of the tiled box; by default the domain's bounds (`−π` for an angle).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub low: Option<Vec<f64>>,
-    /// Upper corner of the tiled box; by default the domain's bounds.
+    /// Upper corner of the tiled box; by default the domain's bounds (`π` for an angle).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub high: Option<Vec<f64>>,
+    /// Observation dimensions `[cos, sin]` tiled as one angle (default none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub angles: Vec<[usize; 2]>,
+    /// Further tilings over subsets of the input dimensions (default none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub groups: Vec<TilingGroupParams>,
+}
+
+/// Tilings over a subset of the input dimensions: exactly one of `dims` (one subset) and
+/// `subsets` (every subset of that many dimensions).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TilingGroupParams {
+    /// The input dimensions of the subset, increasing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dims: Option<Vec<usize>>,
+    /// One group for every subset of this many input dimensions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub subsets: Option<usize>,
+    /// Tilings of each subset.
+    pub tilings: usize,
 }
 
 fn default_tilings() -> usize {
@@ -66,48 +105,78 @@ impl Default for TileCodingParams {
             tiles: default_tiles(),
             low: None,
             high: None,
+            angles: Vec::new(),
+            groups: Vec::new(),
         }
     }
+}
+
+/// The tilings of one subset of the input dimensions (all of them for the first).
+#[derive(Debug, Clone, PartialEq)]
+struct Group {
+    /// Input dimensions, increasing.
+    dims: Vec<usize>,
+    tilings: usize,
+    /// Tiles per dimension in one tiling (`n_d + 1` when `tilings > 1`).
+    sizes: Vec<usize>,
+    strides: Vec<usize>,
+    /// `n_d · T_g / (high_d − low_d)`: state → units of `1/T_g` tile.
+    scale: Vec<f64>,
+    /// `n_d · T_g`, the largest `q_d`.
+    qmax: Vec<f64>,
+    /// `k_{t,d}`, row-major `T_g × d`.
+    offsets: Vec<usize>,
+    tiling_len: usize,
+    /// Index of the group's first feature in an action block.
+    start: usize,
+    /// Index of the group's first tiling among all tilings.
+    first_tiling: usize,
 }
 
 /// A validated tile coding over `num_actions` blocks.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TileCoding {
-    tilings: usize,
-    /// `n_d`.
+    /// Observation dimensions.
+    obs_dim: usize,
+    /// `(cos, sin)` observation dimensions read as one angle, by input dimension.
+    inputs: Vec<Input>,
+    /// `n_d` per input dimension.
     tiles: Vec<usize>,
-    /// Tiles per dimension in one tiling (`n_d + 1` when `T > 1`).
-    sizes: Vec<usize>,
-    strides: Vec<usize>,
     low: Vec<f64>,
     high: Vec<f64>,
-    /// `n_d · T / (high_d − low_d)`: state → units of `1/T` tile.
-    scale: Vec<f64>,
-    /// `n_d · T`, the largest `q_d`.
-    qmax: Vec<f64>,
-    /// `k_{t,d}`, row-major `T × d`.
-    offsets: Vec<usize>,
-    tiling_len: usize,
+    groups: Vec<Group>,
+    tilings: usize,
+    block_len: usize,
     num_actions: usize,
+}
+
+/// Where an input dimension comes from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Input {
+    Observation(usize),
+    Angle { cos: usize, sin: usize },
 }
 
 impl TileCoding {
     /// Validates `params` against the domain's `bounds` (the default box) for `num_actions`
-    /// blocks. Errors name the field (`tilings`, `tiles`, `tiles[d]`, `low`, `high`).
+    /// blocks. Errors name the field (`tilings`, `tiles`, `tiles[d]`, `low`, `high`,
+    /// `angles`, `groups[i]`).
     pub fn new(
         params: &TileCodingParams,
         bounds: &Bounds,
         num_actions: usize,
     ) -> Result<TileCoding, ParamError> {
-        let dim = bounds.dim();
-        if dim == 0 || dim > MAX_DIM {
+        let obs_dim = bounds.dim();
+        if obs_dim == 0 || obs_dim > MAX_DIM {
             return Err(ParamError::new(
                 "bounds",
-                format!("{dim} dimensions"),
+                format!("{obs_dim} dimensions"),
                 format!("1 to {MAX_DIM} dimensions"),
             ));
         }
         check_at_least("num_actions", num_actions, 1)?;
+        let inputs = check_angles(&params.angles, obs_dim)?;
+        let dim = inputs.len();
         let tilings = check_at_least("tilings", params.tilings, 1)?;
         if tilings > MAX_TILINGS {
             return Err(ParamError::new(
@@ -123,7 +192,7 @@ impl TileCoding {
                 return Err(ParamError::new(
                     "tiles",
                     format!("{n} values"),
-                    format!("one value, or one per state dimension ({dim})"),
+                    format!("one value, or one per input dimension ({dim})"),
                 ))
             }
         };
@@ -136,13 +205,21 @@ impl TileCoding {
                 ));
             }
         }
-        let corner = |name: &str, given: &Option<Vec<f64>>, default: &[f64]| {
-            let v = given.clone().unwrap_or_else(|| default.to_vec());
+        let corner = |name: &str, given: &Option<Vec<f64>>, angle: f64, domain: &[f64]| {
+            let v = given.clone().unwrap_or_else(|| {
+                inputs
+                    .iter()
+                    .map(|i| match *i {
+                        Input::Observation(o) => domain[o],
+                        Input::Angle { .. } => angle,
+                    })
+                    .collect()
+            });
             if v.len() != dim {
                 return Err(ParamError::new(
                     name,
                     format!("{} values", v.len()),
-                    format!("one value per state dimension ({dim})"),
+                    format!("one value per input dimension ({dim})"),
                 ));
             }
             if let Some(x) = v.iter().find(|x| !x.is_finite()) {
@@ -154,8 +231,8 @@ impl TileCoding {
             }
             Ok(v)
         };
-        let low = corner("low", &params.low, &bounds.low)?;
-        let high = corner("high", &params.high, &bounds.high)?;
+        let low = corner("low", &params.low, -PI, &bounds.low)?;
+        let high = corner("high", &params.high, PI, &bounds.high)?;
         for d in 0..dim {
             if !(high[d] > low[d]) {
                 return Err(ParamError::new(
@@ -165,72 +242,77 @@ impl TileCoding {
                 ));
             }
         }
-        let sizes: Vec<usize> = tiles
-            .iter()
-            .map(|&n| if tilings > 1 { n + 1 } else { n })
-            .collect();
+        let mut subsets = vec![((0..dim).collect::<Vec<_>>(), tilings)];
+        for (g, group) in params.groups.iter().enumerate() {
+            subsets
+                .extend(expand_group(group, dim).map_err(|e| e.within(&format!("groups[{g}]")))?);
+        }
         let too_many = || {
             ParamError::new(
                 "tiles",
-                format!("{tiles:?} × {tilings} tilings × {num_actions} actions"),
+                format!(
+                    "{tiles:?} × {} tilings × {num_actions} actions",
+                    subsets.iter().map(|s| s.1).sum::<usize>()
+                ),
                 format!("at most {MAX_FEATURES} features in all (fewer tiles or tilings)"),
             )
         };
-        let mut tiling_len = 1usize;
-        for &s in &sizes {
-            tiling_len = tiling_len.checked_mul(s).ok_or_else(too_many)?;
+        let mut groups = Vec::with_capacity(subsets.len());
+        let (mut block_len, mut first_tiling) = (0usize, 0usize);
+        for (dims, t_g) in &subsets {
+            let group = Group::new(dims, *t_g, &tiles, &low, &high, block_len, first_tiling)
+                .ok_or_else(too_many)?;
+            block_len = group
+                .tiling_len
+                .checked_mul(group.tilings)
+                .and_then(|n| n.checked_add(block_len))
+                .ok_or_else(too_many)?;
+            first_tiling += t_g;
+            groups.push(group);
         }
-        let total = tiling_len
-            .checked_mul(tilings)
-            .and_then(|b| b.checked_mul(num_actions))
-            .ok_or_else(too_many)?;
+        if first_tiling > MAX_TILINGS {
+            return Err(ParamError::new(
+                "groups",
+                format!("{first_tiling} tilings in all"),
+                format!("at most {MAX_TILINGS}"),
+            ));
+        }
+        let total = block_len.checked_mul(num_actions).ok_or_else(too_many)?;
         if total > MAX_FEATURES {
             return Err(too_many());
         }
-        let mut strides = vec![1usize; dim];
-        for d in (0..dim.saturating_sub(1)).rev() {
-            strides[d] = strides[d + 1] * sizes[d + 1];
-        }
-        let scale = (0..dim)
-            .map(|d| (tiles[d] * tilings) as f64 / (high[d] - low[d]))
-            .collect();
-        let qmax = (0..dim).map(|d| (tiles[d] * tilings) as f64).collect();
-        let mut offsets = Vec::with_capacity(tilings * dim);
-        for t in 0..tilings {
-            for d in 0..dim {
-                offsets.push((t * (2 * d + 1)) % tilings);
-            }
-        }
         Ok(TileCoding {
-            tilings,
+            obs_dim,
+            inputs,
             tiles,
-            sizes,
-            strides,
             low,
             high,
-            scale,
-            qmax,
-            offsets,
-            tiling_len,
+            groups,
+            tilings: first_tiling,
+            block_len,
             num_actions,
         })
     }
 
-    /// State dimensions.
+    /// Observation dimensions.
     pub fn dim(&self) -> usize {
-        self.tiles.len()
+        self.obs_dim
     }
-    /// `T`.
+    /// Input dimensions (the observation's, with each angle pair as one).
+    pub fn input_dim(&self) -> usize {
+        self.inputs.len()
+    }
+    /// All tilings: `T` plus the groups'.
     pub fn tilings(&self) -> usize {
         self.tilings
     }
-    /// `n_d` per dimension.
+    /// `n_d` per input dimension.
     pub fn tiles(&self) -> &[usize] {
         &self.tiles
     }
-    /// Tiles per dimension of one tiling (`n_d + 1` when `T > 1`).
+    /// Tiles per dimension of one tiling of every dimension (`n_d + 1` when `T > 1`).
     pub fn sizes(&self) -> &[usize] {
-        &self.sizes
+        &self.groups[0].sizes
     }
     /// The tiled box's lower corner.
     pub fn low(&self) -> &[f64] {
@@ -240,13 +322,13 @@ impl TileCoding {
     pub fn high(&self) -> &[f64] {
         &self.high
     }
-    /// Features per tiling.
+    /// Features per tiling of every dimension.
     pub fn tiling_len(&self) -> usize {
-        self.tiling_len
+        self.groups[0].tiling_len
     }
-    /// Features per action block (`T · tiling_len`).
+    /// Features per action block (the sum over all tilings).
     pub fn block_len(&self) -> usize {
-        self.tilings * self.tiling_len
+        self.block_len
     }
     /// Number of action blocks.
     pub fn num_actions(&self) -> usize {
@@ -256,44 +338,34 @@ impl TileCoding {
     pub fn num_features(&self) -> usize {
         self.num_actions * self.block_len()
     }
-    /// The displacement of tiling `t` in dimension `d`, in tile widths: `k_{t,d}/T`.
+    /// The displacement of tiling `t` (of every dimension, `t < T`) in dimension `d`, in
+    /// tile widths: `k_{t,d}/T`.
     pub fn offset(&self, t: usize, d: usize) -> f64 {
-        self.offsets[t * self.dim() + d] as f64 / self.tilings as f64
+        let g = &self.groups[0];
+        g.offsets[t * g.dims.len() + d] as f64 / g.tilings as f64
     }
 
-    /// Calls `f(index)` for the `T` active features of `φ(s, action)`, tiling by tiling
-    /// (indices increasing). Does not allocate. `s` must have `dim()` finite entries
-    /// (checked by the callers); entries outside the box are clamped to it.
+    /// Calls `f(index)` for the `tilings()` active features of `φ(s, action)`, tiling by
+    /// tiling (indices increasing). Does not allocate. `s` must have `dim()` finite
+    /// entries (checked by the callers); entries outside the box are clamped to it.
     #[inline]
     pub fn for_each_active(&self, s: &[f64], action: usize, mut f: impl FnMut(usize)) {
         debug_assert_eq!(s.len(), self.dim());
         debug_assert!(action < self.num_actions);
-        let dim = self.dim();
-        let t_count = self.tilings;
-        // q_d = ⌊(s_d − low_d) · n_d T / range_d⌋ = base_d · T + rem_d.
-        let mut base = [0usize; MAX_DIM];
-        let mut rem = [0usize; MAX_DIM];
-        for d in 0..dim {
-            let x = ((s[d] - self.low[d]) * self.scale[d]).clamp(0.0, self.qmax[d]);
-            let q = x as usize; // x ≥ 0: truncation is the floor
-            base[d] = q / t_count;
-            rem[d] = q % t_count;
+        let mut x = [0.0f64; MAX_DIM];
+        for (xd, input) in x.iter_mut().zip(&self.inputs) {
+            *xd = match *input {
+                Input::Observation(o) => s[o],
+                Input::Angle { cos, sin } => s[sin].atan2(s[cos]),
+            };
         }
-        let mut start = action * self.block_len();
-        for t in 0..t_count {
-            let k = &self.offsets[t * dim..(t + 1) * dim];
-            let mut idx = start;
-            for d in 0..dim {
-                // ⌊(q_d + k)/T⌋ = base_d + [rem_d + k ≥ T], k < T.
-                let i = base[d] + usize::from(rem[d] + k[d] >= t_count);
-                idx += i.min(self.sizes[d] - 1) * self.strides[d];
-            }
-            f(idx);
-            start += self.tiling_len;
+        let block = action * self.block_len;
+        for g in &self.groups {
+            g.for_each_active(&x, &self.low, block, &mut f);
         }
     }
 
-    /// The `T` active features of `φ(s, action)` written to `out[..T]` (see
+    /// The active features of `φ(s, action)` written to `out[..tilings()]` (see
     /// [`TileCoding::for_each_active`]). `out` must hold at least `tilings()` entries.
     #[inline]
     pub fn active(&self, s: &[f64], action: usize, out: &mut [usize]) {
@@ -304,17 +376,192 @@ impl TileCoding {
         });
     }
 
-    /// The tile coordinates `(i_1, …, i_d)` of feature `index` (in its tiling), its
-    /// tiling and its action block.
+    /// The tile coordinates of feature `index` over its tiling's input dimensions, its
+    /// tiling (counted over all tilings) and its action block.
     pub fn decode(&self, index: usize) -> (usize, usize, Vec<usize>) {
-        let action = index / self.block_len();
-        let r = index % self.block_len();
-        let tiling = r / self.tiling_len;
-        let r = r % self.tiling_len;
-        let coords = (0..self.dim())
-            .map(|d| (r / self.strides[d]) % self.sizes[d])
+        let action = index / self.block_len;
+        let r = index % self.block_len;
+        let g = self
+            .groups
+            .iter()
+            .rev()
+            .find(|g| g.start <= r)
+            .expect("the first group starts at 0");
+        let r = r - g.start;
+        let tiling = g.first_tiling + r / g.tiling_len;
+        let r = r % g.tiling_len;
+        let coords = (0..g.dims.len())
+            .map(|d| (r / g.strides[d]) % g.sizes[d])
             .collect();
         (action, tiling, coords)
+    }
+}
+
+impl Group {
+    /// `None` when the tiling's length overflows.
+    fn new(
+        dims: &[usize],
+        tilings: usize,
+        tiles: &[usize],
+        low: &[f64],
+        high: &[f64],
+        start: usize,
+        first_tiling: usize,
+    ) -> Option<Group> {
+        let sizes: Vec<usize> = dims
+            .iter()
+            .map(|&d| if tilings > 1 { tiles[d] + 1 } else { tiles[d] })
+            .collect();
+        let mut tiling_len = 1usize;
+        for &s in &sizes {
+            tiling_len = tiling_len.checked_mul(s)?;
+        }
+        let n = dims.len();
+        let mut strides = vec![1usize; n];
+        for d in (0..n.saturating_sub(1)).rev() {
+            strides[d] = strides[d + 1] * sizes[d + 1];
+        }
+        let scale = dims
+            .iter()
+            .map(|&d| (tiles[d] * tilings) as f64 / (high[d] - low[d]))
+            .collect();
+        let qmax = dims.iter().map(|&d| (tiles[d] * tilings) as f64).collect();
+        let mut offsets = Vec::with_capacity(tilings * n);
+        for t in 0..tilings {
+            for d in 0..n {
+                offsets.push((t * (2 * d + 1)) % tilings);
+            }
+        }
+        Some(Group {
+            dims: dims.to_vec(),
+            tilings,
+            sizes,
+            strides,
+            scale,
+            qmax,
+            offsets,
+            tiling_len,
+            start,
+            first_tiling,
+        })
+    }
+
+    #[inline]
+    fn for_each_active(&self, x: &[f64], low: &[f64], block: usize, f: &mut impl FnMut(usize)) {
+        let n = self.dims.len();
+        let t_count = self.tilings;
+        // q_d = ⌊(x_d − low_d) · n_d T / range_d⌋ = base_d · T + rem_d.
+        let mut base = [0usize; MAX_DIM];
+        let mut rem = [0usize; MAX_DIM];
+        for (j, &d) in self.dims.iter().enumerate() {
+            let v = ((x[d] - low[d]) * self.scale[j]).clamp(0.0, self.qmax[j]);
+            let q = v as usize; // v ≥ 0: truncation is the floor
+            base[j] = q / t_count;
+            rem[j] = q % t_count;
+        }
+        let mut start = block + self.start;
+        for t in 0..t_count {
+            let k = &self.offsets[t * n..(t + 1) * n];
+            let mut idx = start;
+            for j in 0..n {
+                // ⌊(q_j + k)/T⌋ = base_j + [rem_j + k ≥ T], k < T.
+                let i = base[j] + usize::from(rem[j] + k[j] >= t_count);
+                idx += i.min(self.sizes[j] - 1) * self.strides[j];
+            }
+            f(idx);
+            start += self.tiling_len;
+        }
+    }
+}
+
+/// The input dimensions: the observation's in order, each `[cos, sin]` pair as one angle
+/// at `cos`'s position.
+fn check_angles(angles: &[[usize; 2]], obs_dim: usize) -> Result<Vec<Input>, ParamError> {
+    let mut used = vec![false; obs_dim];
+    let mut sin_of = vec![None; obs_dim];
+    for (i, &[c, s]) in angles.iter().enumerate() {
+        for o in [c, s] {
+            if o >= obs_dim {
+                return Err(ParamError::new(
+                    format!("angles[{i}]"),
+                    format!("[{c}, {s}]"),
+                    format!("observation dimensions below {obs_dim}"),
+                ));
+            }
+            if used[o] {
+                return Err(ParamError::new(
+                    format!("angles[{i}]"),
+                    format!("[{c}, {s}]"),
+                    format!("two distinct dimensions in no other pair (dimension {o} repeats)"),
+                ));
+            }
+            used[o] = true;
+        }
+        sin_of[c] = Some(s);
+    }
+    let sines: Vec<usize> = angles.iter().map(|p| p[1]).collect();
+    Ok((0..obs_dim)
+        .filter(|o| !sines.contains(o))
+        .map(|o| match sin_of[o] {
+            Some(sin) => Input::Angle { cos: o, sin },
+            None => Input::Observation(o),
+        })
+        .collect())
+}
+
+/// The subsets of one `groups` entry, each with its tilings.
+fn expand_group(
+    group: &TilingGroupParams,
+    dim: usize,
+) -> Result<Vec<(Vec<usize>, usize)>, ParamError> {
+    let tilings = check_at_least("tilings", group.tilings, 1)?;
+    let subsets = match (&group.dims, group.subsets) {
+        (Some(dims), None) => {
+            let increasing = dims.windows(2).all(|w| w[0] < w[1]);
+            if dims.is_empty() || !increasing || dims.iter().any(|&d| d >= dim) {
+                return Err(ParamError::new(
+                    "dims",
+                    format!("{dims:?}"),
+                    format!("input dimensions below {dim}, increasing, at least one"),
+                ));
+            }
+            vec![dims.clone()]
+        }
+        (None, Some(n)) => {
+            if n == 0 || n > dim {
+                return Err(ParamError::new(
+                    "subsets",
+                    n,
+                    format!("a subset size in [1, {dim}] (the input dimensions)"),
+                ));
+            }
+            combinations(dim, n)
+        }
+        _ => {
+            return Err(ParamError::new(
+                "dims",
+                "both or neither of dims and subsets",
+                "exactly one of dims = [..] (one subset) and subsets = n (every n-subset)",
+            ))
+        }
+    };
+    Ok(subsets.into_iter().map(|s| (s, tilings)).collect())
+}
+
+/// Every `k`-element subset of `0..n`, increasing, in lexicographic order.
+fn combinations(n: usize, k: usize) -> Vec<Vec<usize>> {
+    let mut out = Vec::new();
+    let mut c: Vec<usize> = (0..k).collect();
+    loop {
+        out.push(c.clone());
+        // The rightmost entry that can still move right.
+        let Some(i) = (0..k).rev().find(|&i| c[i] < n - k + i) else {
+            return out;
+        };
+        c[i] += 1;
+        for j in i + 1..k {
+            c[j] = c[j - 1] + 1;
+        }
     }
 }
 
@@ -366,6 +613,7 @@ mod tests {
                 tiles: vec![14],
                 low: Some(vec![-0.5]),
                 high: Some(vec![13.5]),
+                ..Default::default()
             },
             &Bounds::new(vec![0.0], vec![13.0]),
             2,
@@ -513,5 +761,209 @@ mod tests {
         let p: TileCodingParams = toml::from_str("tiles = [10, 5]").unwrap();
         assert_eq!((p.tilings, p.tiles.clone()), (8, vec![10, 5]));
         assert!(toml::from_str::<TileCodingParams>("tilngs = 4").is_err());
+    }
+
+    /// Sutton's (1996) Acrobot coding: 6 intervals per variable, 12 tilings of all four,
+    /// 3 of each triple, 2 of each pair, 3 of each single variable (48 in all).
+    fn sutton_acrobot() -> TileCoding {
+        let p: TileCodingParams = toml::from_str(
+            "tilings = 12\ntiles = [6]\nangles = [[0, 1], [2, 3]]\ngroups = [\
+             { subsets = 3, tilings = 3 }, { subsets = 2, tilings = 2 }, \
+             { subsets = 1, tilings = 3 }]",
+        )
+        .unwrap();
+        let pi = std::f64::consts::PI;
+        let b = Bounds::new(
+            vec![-1.0, -1.0, -1.0, -1.0, -4.0 * pi, -9.0 * pi],
+            vec![1.0, 1.0, 1.0, 1.0, 4.0 * pi, 9.0 * pi],
+        );
+        TileCoding::new(&p, &b, 3).unwrap()
+    }
+
+    #[test]
+    fn subsets_are_lexicographic() {
+        assert_eq!(
+            combinations(4, 2),
+            vec![
+                vec![0, 1],
+                vec![0, 2],
+                vec![0, 3],
+                vec![1, 2],
+                vec![1, 3],
+                vec![2, 3]
+            ]
+        );
+        assert_eq!(combinations(3, 3), vec![vec![0, 1, 2]]);
+        assert_eq!(combinations(3, 1), vec![vec![0], vec![1], vec![2]]);
+    }
+
+    #[test]
+    fn sutton_acrobot_coding_has_48_tilings_of_subsets() {
+        let c = sutton_acrobot();
+        assert_eq!((c.dim(), c.input_dim(), c.tilings()), (6, 4, 48));
+        // 12·7⁴ + 4·3·7³ + 6·2·7² + 4·3·7 features per action.
+        assert_eq!(c.block_len(), 28_812 + 4_116 + 588 + 84);
+        assert_eq!(c.num_features(), 3 * 33_600);
+        let pi = std::f64::consts::PI;
+        assert_eq!(c.low(), &[-pi, -pi, -4.0 * pi, -9.0 * pi]);
+        // One active feature per tiling, increasing, inside the action's block; decode
+        // names the tiling and its group's coordinates.
+        let (t1, t2) = (2.0f64, -0.7f64);
+        let obs = [t1.cos(), t1.sin(), t2.cos(), t2.sin(), 1.0, -3.0];
+        let a = active(&c, &obs, 1);
+        assert_eq!(a.len(), 48);
+        assert!(a.windows(2).all(|w| w[0] < w[1]));
+        assert!(a.iter().all(|&i| (33_600..2 * 33_600).contains(&i)));
+        let dims_of_tiling = |t: usize| c.decode(a[t]).2.len();
+        assert_eq!(
+            (0..48).map(|t| c.decode(a[t]).1).collect::<Vec<_>>(),
+            (0..48).collect::<Vec<_>>()
+        );
+        assert_eq!(dims_of_tiling(11), 4);
+        assert_eq!(dims_of_tiling(12), 3);
+        assert_eq!(dims_of_tiling(24), 2);
+        assert_eq!(dims_of_tiling(47), 1);
+    }
+
+    #[test]
+    fn an_angle_pair_is_tiled_as_its_angle() {
+        // (cos θ, sin θ, v) with angles [[0, 1]] tiles exactly as (θ, v) over [−π, π].
+        let pi = std::f64::consts::PI;
+        let by_angle = TileCoding::new(
+            &TileCodingParams {
+                angles: vec![[0, 1]],
+                tiles: vec![6, 5],
+                ..Default::default()
+            },
+            &Bounds::new(vec![-1.0, -1.0, -2.0], vec![1.0, 1.0, 2.0]),
+            2,
+        )
+        .unwrap();
+        let plain = TileCoding::new(
+            &TileCodingParams {
+                tiles: vec![6, 5],
+                ..Default::default()
+            },
+            &Bounds::new(vec![-pi, -2.0], vec![pi, 2.0]),
+            2,
+        )
+        .unwrap();
+        assert_eq!(by_angle.num_features(), plain.num_features());
+        for k in 0..200 {
+            let theta = -pi + 2.0 * pi * (k as f64 + 0.37) / 200.0;
+            let v = -2.0 + 4.0 * ((k * 7) % 200) as f64 / 200.0;
+            assert_eq!(
+                active(&by_angle, &[theta.cos(), theta.sin(), v], 1),
+                active(&plain, &[theta, v], 1),
+                "θ = {theta}"
+            );
+        }
+        // The sine may come first in the observation: the angle sits at the cosine's place.
+        let swapped = TileCoding::new(
+            &TileCodingParams {
+                angles: vec![[2, 0]],
+                tiles: vec![5, 6],
+                ..Default::default()
+            },
+            &Bounds::new(vec![-1.0, -2.0, -1.0], vec![1.0, 2.0, 1.0]),
+            1,
+        )
+        .unwrap();
+        assert_eq!(swapped.low(), &[-2.0, -pi]);
+    }
+
+    #[test]
+    fn a_group_tiles_its_subset_as_a_coding_of_that_subset_alone() {
+        let b = Bounds::new(vec![0.0, -1.0, 2.0], vec![1.0, 1.0, 5.0]);
+        let c = TileCoding::new(
+            &TileCodingParams {
+                tilings: 4,
+                tiles: vec![3, 4, 5],
+                groups: vec![TilingGroupParams {
+                    dims: Some(vec![0, 2]),
+                    subsets: None,
+                    tilings: 2,
+                }],
+                ..Default::default()
+            },
+            &b,
+            2,
+        )
+        .unwrap();
+        let full = TileCoding::new(
+            &TileCodingParams {
+                tilings: 4,
+                tiles: vec![3, 4, 5],
+                ..Default::default()
+            },
+            &b,
+            2,
+        )
+        .unwrap();
+        let sub = TileCoding::new(
+            &TileCodingParams {
+                tilings: 2,
+                tiles: vec![3, 5],
+                ..Default::default()
+            },
+            &Bounds::new(vec![0.0, 2.0], vec![1.0, 5.0]),
+            2,
+        )
+        .unwrap();
+        assert_eq!(c.block_len(), full.block_len() + sub.block_len());
+        assert_eq!(c.tilings(), 6);
+        for k in 0..100 {
+            let s = [
+                (k as f64 * 0.013) % 1.0,
+                -1.0 + (k as f64 * 0.037) % 2.0,
+                2.0 + (k as f64 * 0.071) % 3.0,
+            ];
+            let got = active(&c, &s, 1);
+            // The block of action 1 holds the full tilings, then the group's.
+            let want_full: Vec<usize> = active(&full, &s, 1)
+                .iter()
+                .map(|i| i - full.block_len() + c.block_len())
+                .collect();
+            let want_sub: Vec<usize> = active(&sub, &[s[0], s[2]], 1)
+                .iter()
+                .map(|i| i - sub.block_len() + c.block_len() + full.block_len())
+                .collect();
+            assert_eq!(&got[..4], &want_full[..]);
+            assert_eq!(&got[4..], &want_sub[..]);
+        }
+    }
+
+    #[test]
+    fn angles_and_groups_are_checked_and_named() {
+        let b = Bounds::new(vec![-1.0; 4], vec![1.0; 4]);
+        let err = |toml_text: &str| {
+            let p: TileCodingParams = toml::from_str(toml_text).unwrap();
+            TileCoding::new(&p, &b, 2).unwrap_err().field
+        };
+        assert_eq!(err("angles = [[0, 4]]"), "angles[0]");
+        assert_eq!(err("angles = [[0, 1], [1, 2]]"), "angles[1]");
+        assert_eq!(err("angles = [[0, 0]]"), "angles[0]");
+        assert_eq!(
+            err("groups = [{ subsets = 5, tilings = 2 }]"),
+            "groups[0].subsets"
+        );
+        assert_eq!(err("groups = [{ tilings = 2 }]"), "groups[0].dims");
+        assert_eq!(
+            err("groups = [{ dims = [1], subsets = 1, tilings = 2 }]"),
+            "groups[0].dims"
+        );
+        assert_eq!(
+            err("groups = [{ dims = [2, 1], tilings = 2 }]"),
+            "groups[0].dims"
+        );
+        assert_eq!(
+            err("groups = [{ dims = [0], tilings = 0 }]"),
+            "groups[0].tilings"
+        );
+        // With an angle the input has 3 dimensions: `tiles` counts those.
+        assert_eq!(err("angles = [[0, 1]]\ntiles = [2, 2, 2, 2]"), "tiles");
+        assert!(
+            toml::from_str::<TileCodingParams>("groups = [{ dim = [0], tilings = 1 }]").is_err()
+        );
     }
 }
