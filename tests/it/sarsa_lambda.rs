@@ -17,8 +17,7 @@ fn two_states(num_actions: usize) -> SarsaLambdaAgent {
         tiles: TileCodingParams {
             tilings: 1,
             tiles: vec![2],
-            low: None,
-            high: None,
+            ..Default::default()
         },
         alpha: 0.5,
         lambda: 0.5,
