@@ -10,7 +10,7 @@
 //! check it against Sarsa(λ) and against the online-EM default on the mean over
 //! episodes, the sample efficiency it is built for ([`planner_checks`]).
 
-use super::results::{check_claim, CheckResult, Summary, Verdict};
+use super::results::{check_claim, CheckResult, MethodSummary, Summary, Verdict};
 use super::spec::ExperimentError;
 use super::spec::{CheckOn, ClaimCheck};
 use std::fmt::Write as _;
@@ -121,6 +121,15 @@ fn verdict_cell(c: &CheckResult) -> String {
     format!("{} ({}){other}", c.verdict.text(), on_text(c.on))
 }
 
+/// The method's wall time per step, µs (summed over trials; "—" for summaries of
+/// versions that did not count the steps).
+fn per_step(m: &MethodSummary) -> String {
+    if m.total_steps == 0 {
+        return "—".into();
+    }
+    format!("{:.1}", 1e6 * m.wall_s / m.total_steps as f64)
+}
+
 fn ci(c: Option<[f64; 2]>) -> String {
     c.map(|[lo, hi]| format!("[{lo:.3}, {hi:.3}]"))
         .unwrap_or_else(|| "n/a (one trial)".into())
@@ -170,7 +179,13 @@ pub fn render(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> 
                     "| [{}](#{}){mark} | {c} | {v} |",
                     sm.experiment, sm.experiment
                 );
-                if let Some(b) = baseline_check(sm) {
+                // A line that repeats the claim check (same two methods) is left out.
+                let repeats = |better: &str, than: &str| {
+                    sm.check
+                        .as_ref()
+                        .is_some_and(|c| c.better == better && c.than == than)
+                };
+                if let Some(b) = baseline_check(sm).filter(|b| !repeats(&b.better, &b.than)) {
                     let _ = writeln!(
                         s,
                         "| ↳ beside Sarsa(λ) | {} vs {} | {} |",
@@ -179,7 +194,10 @@ pub fn render(out: &Path, entries: &[Entry], total_wall_s: f64, quick: bool) -> 
                         verdict_cell(&b)
                     );
                 }
-                for p in planner_checks(sm) {
+                for p in planner_checks(sm)
+                    .into_iter()
+                    .filter(|p| !repeats(&p.better, &p.than))
+                {
                     let _ = writeln!(
                         s,
                         "| ↳ the planner | {} vs {} | {} |",
@@ -223,7 +241,13 @@ fn section(s: &mut String, sm: &Summary, out: &Path) {
         );
     }
     if !sm.claim.is_empty() {
-        let _ = writeln!(s, "**Paper's claim.** {}\n", sm.claim);
+        // The figures' claims are the paper's; the experiments beyond it state their own.
+        let whose = if sm.experiment.starts_with("beyond-") {
+            "Claim (beyond the paper)"
+        } else {
+            "Paper's claim"
+        };
+        let _ = writeln!(s, "**{whose}.** {}\n", sm.claim);
     }
     if let Some(c) = &sm.check {
         let word = match c.verdict {
@@ -257,7 +281,13 @@ fn section(s: &mut String, sm: &Summary, out: &Path) {
             c.better, c.than, c.explanation
         );
     }
-    if let Some(b) = baseline_check(sm) {
+    // A line that repeats the claim check (same two methods) is left out.
+    let repeats = |better: &str, than: &str| {
+        sm.check
+            .as_ref()
+            .is_some_and(|c| c.better == better && c.than == than)
+    };
+    if let Some(b) = baseline_check(sm).filter(|b| !repeats(&b.better, &b.than)) {
         let other = match b.other {
             Some((CheckOn::Final, v)) => format!(" On the final value instead: {}.", v.text()),
             Some((CheckOn::Mean, v)) => {
@@ -275,7 +305,10 @@ fn section(s: &mut String, sm: &Summary, out: &Path) {
             b.explanation
         );
     }
-    for p in planner_checks(sm) {
+    for p in planner_checks(sm)
+        .into_iter()
+        .filter(|p| !repeats(&p.better, &p.than))
+    {
         let other = match p.other {
             Some((o, v)) => format!(" On the {} instead: {}.", on_text(o), v.text()),
             None => String::new(),
@@ -304,15 +337,15 @@ fn section(s: &mut String, sm: &Summary, out: &Path) {
     }
     let _ = writeln!(
         s,
-        "| method | final {} (mean) | 95% CI | median | stuck trials | mean over episodes | 95% CI | basis size | terminated | steps (last) | wall s |",
+        "| method | final {} (mean) | 95% CI | median | stuck trials | mean over episodes | 95% CI | basis size | terminated | steps (last) | wall s | µs/step |",
         sm.measure.label()
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for l in &sm.method_order {
         if let Some(m) = sm.methods.get(l) {
             let _ = writeln!(
                 s,
-                "| {l} ({}) | {:.3} | {} | {:.3} | {}/{} | {:.3} | {} | {:.1} | {:.0}% | {:.1} | {:.1} |",
+                "| {l} ({}) | {:.3} | {} | {:.3} | {}/{} | {:.3} | {} | {:.1} | {:.0}% | {:.1} | {:.1} | {} |",
                 m.method,
                 m.final_mean,
                 ci(m.final_ci95),
@@ -324,7 +357,8 @@ fn section(s: &mut String, sm: &Summary, out: &Path) {
                 m.mean_basis_size,
                 100.0 * m.terminated_fraction,
                 m.mean_steps_last,
-                m.wall_s
+                m.wall_s,
+                per_step(m)
             );
         }
     }
@@ -431,6 +465,7 @@ mod tests {
             terminated_fraction: 0.5,
             mean_steps_last: 10.0,
             wall_s: 1.0,
+            total_steps: 50_000,
             final_median: mean,
             stuck_trials: 1,
             trial_finals: vec![mean; 3],

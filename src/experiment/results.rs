@@ -278,6 +278,9 @@ pub struct MethodSummary {
     pub mean_steps_last: f64,
     /// Total wall time of the method's trials (summed over trials).
     pub wall_s: f64,
+    /// Steps of all the method's trials (with `wall_s`, the time per step).
+    #[serde(default)]
+    pub total_steps: u64,
     /// The median over trials of the final measure (a mean hides a bimodal result).
     #[serde(default)]
     pub final_median: f64,
@@ -578,6 +581,10 @@ pub fn summarise_method(
         terminated_fraction: term as f64 / all.max(1) as f64,
         mean_steps_last: stat(&steps).mean,
         wall_s: trials.iter().flat_map(|t| t.iter().map(|r| r.wall_s)).sum(),
+        total_steps: trials
+            .iter()
+            .flat_map(|t| t.iter().map(|r| r.steps as u64))
+            .sum(),
         final_median: median(&finals),
         stuck_trials: trials.iter().filter(|t| is_stuck(t, last_n, goal)).count(),
         trial_finals: finals,
@@ -658,6 +665,7 @@ mod tests {
             terminated_fraction: 1.0,
             mean_steps_last: 1.0,
             wall_s: 0.0,
+            total_steps: 30,
             final_median: m,
             stuck_trials: 0,
             trial_finals: vec![m],
