@@ -363,7 +363,8 @@ pub struct ReportArgs {
 
 /// Rewrites `<out>/REPORT.md` and every plot from the results already on disk
 /// (experiments run one by one, or an interrupted `reproduce all`); missing experiments
-/// are listed as not run. An experiment written by shards (`shards.json`) is merged
+/// are listed as not run; the experiments run by id only (`beyond-acrobot`) are added when
+/// their results are there. An experiment written by shards (`shards.json`) is merged
 /// first, with the shards' settings; if trials are missing they are named and the
 /// command fails (after writing the report of the rest).
 pub fn report(args: ReportArgs) -> Result<()> {
@@ -378,7 +379,11 @@ pub fn report(args: ReportArgs) -> Result<()> {
     let mut total = 0.0;
     let mut quick = false;
     let mut failures = Vec::new();
-    for id in emrl::experiment::spec::all_ids() {
+    let by_id = emrl::experiment::spec::by_id_only()
+        .iter()
+        .copied()
+        .filter(|id| args.out.join(id).join("summary.json").exists());
+    for id in emrl::experiment::spec::all_ids().into_iter().chain(by_id) {
         let dir = args.out.join(id);
         if let Some(plan) = read_shard_plan(&dir)? {
             let opts = RunOptions {

@@ -453,11 +453,18 @@ pub fn shipped() -> &'static [(&'static str, &'static str)] {
         "compare-width-puddle",
         "compare-width-mountain-car",
         "validate-sarsa-mountain-car",
+        "beyond-cart-pole",
+        "beyond-acrobot",
     )
 }
 
-/// The ids `reproduce all` runs, in order: the figures (3–7) and the Sarsa(λ)
-/// validation. The evidence behind the settings is shipped too and run by id: the
+/// Shipped experiments beyond the figures that `reproduce all` leaves out for their run
+/// time, run by id: `beyond-acrobot` (online-EM in 6-D, ~30 minutes on 2 cores).
+const BY_ID_ONLY: &[&str] = &["beyond-acrobot"];
+
+/// The ids `reproduce all` runs, in order: the figures (3–7), the Sarsa(λ) validation
+/// and `beyond-cart-pole`. The evidence behind the settings is shipped too and run by
+/// id, as is `beyond-acrobot` ([`BY_ID_ONLY`]): the
 /// `compare-*` experiments (online-EM's defaults; with their Eq. 24 variants at the
 /// figures' scale they alone take ~15 minutes) and the `sweep-*` experiments (online
 /// LSPI's RBF width, ~3.5 minutes), e.g. `emrl reproduce sweep-lspi-width-puddle`.
@@ -465,8 +472,16 @@ pub fn all_ids() -> Vec<&'static str> {
     shipped()
         .iter()
         .map(|(id, _)| *id)
-        .filter(|id| !id.starts_with("compare-") && !id.starts_with("sweep-"))
+        .filter(|id| {
+            !id.starts_with("compare-") && !id.starts_with("sweep-") && !BY_ID_ONLY.contains(id)
+        })
         .collect()
+}
+
+/// The shipped experiments beyond the figures that run by id only; `emrl report` adds
+/// each whose results are on disk after [`all_ids`].
+pub fn by_id_only() -> &'static [&'static str] {
+    BY_ID_ONLY
 }
 
 /// Every shipped id: `all_ids()` and the evidence run by id.
