@@ -11,7 +11,9 @@
 //! - `cluster_rmax_synthetic`: the synthetic 2-D walk of `benches/online_em_step.rs`
 //!   (episodes of a noisy walk to a goal corner, reward −1 per step), replayed open loop
 //!   with the kernel width `b = 0.8 / √k` (fine enough for k centres to fit) and the cap `max_clusters = k`, for
-//!   k = 400 … 10⁴ (`EMRL_BENCH_KS=400,10000` chooses), 4 actions; warmed up to the cap.
+//!   k = 400 … 10⁴ (`EMRL_BENCH_KS=400,10000` chooses), 4 actions; warmed up to the cap;
+//!   and the same walk in the 4-D unit cube (`step_4d`, width `0.8 k^{−1/4}`; issue #28:
+//!   ≤ 100 µs at k = 10⁴; `EMRL_BENCH_DIMS=2,4` chooses).
 //!
 //! The time is the measuring thread's CPU time (`clock_gettime(CLOCK_THREAD_CPUTIME_ID)`;
 //! wall time elsewhere, or with `EMRL_BENCH_WALL=1`), so that other processes on a shared
@@ -26,7 +28,7 @@ use std::time::{Duration, Instant};
 
 #[path = "common/synthetic_walk.rs"]
 mod synthetic_walk;
-use synthetic_walk::{synthetic_stream, Entry};
+use synthetic_walk::{synthetic_stream, synthetic_stream_in, Entry};
 
 /// CPU time this thread has run (`CLOCK_THREAD_CPUTIME_ID`, to the nanosecond: a step
 /// here is a few µs, finer than `/proc/thread-self/schedstat` updates), or `None`.
@@ -162,43 +164,56 @@ fn replay(stream: &[Entry], pos: &mut usize, agent: &mut ClusterRmaxAgent) {
 }
 
 fn bench_synthetic(c: &mut Criterion) {
-    let ks: Vec<usize> = match std::env::var("EMRL_BENCH_KS") {
+    let list = |var: &str, default: Vec<usize>| match std::env::var(var) {
         Ok(v) => v.split(',').filter_map(|x| x.trim().parse().ok()).collect(),
-        Err(_) => vec![400, 10_000],
+        Err(_) => default,
     };
-    let bounds = Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0]);
-    for &k in &ks {
-        let width = 0.8 / (k as f64).sqrt();
-        let p = ClusterRmaxParams {
-            width,
-            act_width: width * 2.0 / 3.0,
-            max_clusters: k,
-            ..ClusterRmaxParams::default()
-        };
-        let mut agent = ClusterRmaxAgent::new(&p, &bounds, 4, 1).unwrap();
-        let stream = synthetic_stream(k, 60 * k + 100_000);
-        let mut pos = 0;
-        let mut extra = 0;
-        while extra < 2000 {
-            replay(&stream, &mut pos, &mut agent);
-            if agent.mdp().len() >= k {
-                extra += 1;
+    let ks = list("EMRL_BENCH_KS", vec![400, 10_000]);
+    for dim in list("EMRL_BENCH_DIMS", vec![2, 4]) {
+        let bounds = Bounds::new(vec![0.0; dim], vec![1.0; dim]);
+        for &k in &ks {
+            // the spacing of k centres filling the cube, as 0.8/√k in 2-D
+            let width = 0.8 * (k as f64).powf(-1.0 / dim as f64);
+            let p = ClusterRmaxParams {
+                width,
+                act_width: width * 2.0 / 3.0,
+                max_clusters: k,
+                ..ClusterRmaxParams::default()
+            };
+            let mut agent = ClusterRmaxAgent::new(&p, &bounds, 4, 1).unwrap();
+            let stream = if dim == 2 {
+                synthetic_stream(k, 60 * k + 100_000)
+            } else {
+                synthetic_stream_in(k, 60 * k + 100_000, dim)
+            };
+            let mut pos = 0;
+            let mut extra = 0;
+            while extra < 2000 {
+                replay(&stream, &mut pos, &mut agent);
+                if agent.mdp().len() >= k {
+                    extra += 1;
+                }
+                assert!(pos != 0, "stream too short to reach k = {k} in {dim}-D");
             }
-            assert!(pos != 0, "stream too short to reach k = {k}");
+            while !stream[pos].4 {
+                replay(&stream, &mut pos, &mut agent);
+            }
+            let mut group = c.benchmark_group("cluster_rmax_synthetic");
+            let name = if dim == 2 {
+                "step".to_string()
+            } else {
+                format!("step_{dim}d")
+            };
+            group.bench_function(BenchmarkId::new(name, k), |b| {
+                b.iter_custom(|iters| cpu_timed(iters, || replay(&stream, &mut pos, &mut agent)))
+            });
+            group.finish();
+            println!(
+                "cluster_rmax_synthetic: {dim}-D, k = {}, known share {:.2}",
+                agent.mdp().len(),
+                agent.mdp().known_share()
+            );
         }
-        while !stream[pos].4 {
-            replay(&stream, &mut pos, &mut agent);
-        }
-        let mut group = c.benchmark_group("cluster_rmax_synthetic");
-        group.bench_function(BenchmarkId::new("step", k), |b| {
-            b.iter_custom(|iters| cpu_timed(iters, || replay(&stream, &mut pos, &mut agent)))
-        });
-        group.finish();
-        println!(
-            "cluster_rmax_synthetic: k = {}, known share {:.2}",
-            agent.mdp().len(),
-            agent.mdp().known_share()
-        );
     }
 }
 

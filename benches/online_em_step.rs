@@ -27,6 +27,10 @@
 //! `/proc/thread-self/schedstat`; wall time where that is unavailable), so that
 //! other processes on a shared machine do not inflate it; set
 //! `EMRL_BENCH_WALL=1` for wall time.
+//!
+//! `synthetic_step_dims`: the default agent's whole step on the same walk in the 4-D
+//! unit cube at k = 10⁴ (issue #28: ≤ 100 µs); `EMRL_BENCH_DIMS=4,6` and
+//! `EMRL_BENCH_KS` choose, `EMRL_BENCH_DIMS_ONLY=1` runs only these.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use emrl::agent::online_em::{OnlineEmAgent, OnlineEmParams, PerDim};
@@ -137,7 +141,9 @@ fn warmed(
 }
 
 fn bench(c: &mut Criterion) {
-    if std::env::var_os("EMRL_BENCH_SYNTHETIC_ONLY").is_some() {
+    if std::env::var_os("EMRL_BENCH_SYNTHETIC_ONLY").is_some()
+        || std::env::var_os("EMRL_BENCH_DIMS_ONLY").is_some()
+    {
         return;
     }
     let stream = record(200_000);
@@ -254,14 +260,26 @@ fn synthetic(k: usize, n: usize) -> Stream {
 }
 
 fn synthetic_warmed(stream: &Stream, k: usize, actions: usize) -> (OnlineEmAgent, usize) {
-    let w = 1.0 / (k as f64).sqrt();
+    synthetic_warmed_in(stream, k, actions, 2)
+}
+
+/// A default agent (σ₀ = floor = the spacing `k^{−1/dim}` of k centres filling the
+/// cube, at most k clusters) fed the stream until it has held k clusters for 2 000
+/// steps, then to the next episode start.
+fn synthetic_warmed_in(
+    stream: &Stream,
+    k: usize,
+    actions: usize,
+    dim: usize,
+) -> (OnlineEmAgent, usize) {
+    let w = (k as f64).powf(-1.0 / dim as f64);
     let p = OnlineEmParams {
         sigma0: PerDim::All(w),
         floor: PerDim::All(w),
         max_clusters: Some(k),
         ..OnlineEmParams::default()
     };
-    let bounds = Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0]);
+    let bounds = Bounds::new(vec![0.0; dim], vec![1.0; dim]);
     let mut agent = OnlineEmAgent::new(&p, &bounds, actions, 1).unwrap();
     let mut replay = Replay { stream, pos: 0 };
     let mut extra = 0;
@@ -295,6 +313,9 @@ fn cpu_timed(iters: u64, mut f: impl FnMut()) -> Duration {
 }
 
 fn bench_synthetic(c: &mut Criterion) {
+    if std::env::var_os("EMRL_BENCH_DIMS_ONLY").is_some() {
+        return;
+    }
     let actions = 8;
     let ks: Vec<usize> = match std::env::var("EMRL_BENCH_KS") {
         Ok(v) => v.split(',').filter_map(|x| x.trim().parse().ok()).collect(),
@@ -399,5 +420,42 @@ fn bench_synthetic(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench, bench_synthetic);
+/// The default agent's whole step on the synthetic walk in more dimensions
+/// (`EMRL_BENCH_DIMS`, default 4; `EMRL_BENCH_KS`, default 10⁴): issue #28 asks
+/// ≤ 100 µs per step at k = 10⁴ in 4-D.
+fn bench_synthetic_dims(c: &mut Criterion) {
+    let list = |var: &str, default: Vec<usize>| match std::env::var(var) {
+        Ok(v) => v.split(',').filter_map(|x| x.trim().parse().ok()).collect(),
+        Err(_) => default,
+    };
+    let actions = 8;
+    for dim in list("EMRL_BENCH_DIMS", vec![4]) {
+        for k in list("EMRL_BENCH_KS", vec![10_000]) {
+            let stream = Stream {
+                steps: synthetic_walk::synthetic_stream_in(k, 100 * k + 100_000, dim),
+            };
+            let (mut agent, pos) = synthetic_warmed_in(&stream, k, actions, dim);
+            let mut group = c.benchmark_group("synthetic_step_dims");
+            group
+                .sample_size(20)
+                .warm_up_time(Duration::from_millis(500))
+                .measurement_time(Duration::from_secs(6));
+            let mut replay = Replay {
+                stream: &stream,
+                pos,
+            };
+            group.bench_function(
+                BenchmarkId::new(format!("{dim}d"), format!("k{k}_a{actions}")),
+                |b| b.iter_custom(|iters| cpu_timed(iters, || replay.step(&mut agent))),
+            );
+            group.finish();
+            eprintln!(
+                "  [synthetic {dim}-D k{k}_a{actions}] {} clusters",
+                agent.num_clusters()
+            );
+        }
+    }
+}
+
+criterion_group!(benches, bench, bench_synthetic, bench_synthetic_dims);
 criterion_main!(benches);

@@ -41,3 +41,44 @@ pub fn synthetic_stream(k: usize, n: usize) -> Vec<Entry> {
     }
     steps
 }
+
+/// The walk of [`walk_step`] in the unit cube of `s.len()` dimensions: `s` moves by
+/// `0.5 w` towards the corner (1, …, 1) plus noise `0.4 w` per coordinate, clamped;
+/// true when it is then within 0.05 of the corner.
+#[allow(dead_code)]
+pub fn walk_step_in(s: &mut [f64], w: f64, rng: &mut impl Rng) -> bool {
+    let norm = s
+        .iter()
+        .map(|x| (1.0 - x) * (1.0 - x))
+        .sum::<f64>()
+        .sqrt()
+        .max(1e-12);
+    for x in s.iter_mut() {
+        let pull = 0.5 * w * (1.0 - *x) / norm;
+        *x = (*x + pull + 0.4 * w * (2.0 * rng.gen::<f64>() - 1.0)).clamp(0.0, 1.0);
+    }
+    s.iter().map(|x| (1.0 - x) * (1.0 - x)).sum::<f64>().sqrt() < 0.05
+}
+
+/// The synthetic stream in `dim` dimensions: as [`synthetic_stream`] with the step
+/// `w = k^(−1/dim)` (the spacing of k centres filling the cube) and episodes of at most
+/// `4 √dim / w` steps; at least `n` entries, seeded by k and dim.
+#[allow(dead_code)]
+pub fn synthetic_stream_in(k: usize, n: usize, dim: usize) -> Vec<Entry> {
+    let w = (k as f64).powf(-1.0 / dim as f64);
+    let mut rng = emrl::seed::rng_from_seed((k as u64) << 8 | dim as u64);
+    let mut steps = Vec::with_capacity(n);
+    let limit = (4.0 * (dim as f64).sqrt() / w) as usize;
+    while steps.len() < n {
+        let mut s: Vec<f64> = (0..dim).map(|_| rng.gen::<f64>()).collect();
+        steps.push((s.clone(), 0.0, false, false, true));
+        for t in 1..=limit {
+            let goal = walk_step_in(&mut s, w, &mut rng);
+            steps.push((s.clone(), -1.0, goal, !goal && t == limit, false));
+            if goal {
+                break;
+            }
+        }
+    }
+    steps
+}
