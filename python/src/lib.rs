@@ -1,14 +1,14 @@
 //! `emrl._emrl`: the Python binding of emrl, a thin shell over the library.
 //!
-//! * [`agent::PyAgent`] — one of emrl's agents (built through the experiments' method
+//! * `agent::PyAgent` — one of emrl's agents (built through the experiments' method
 //!   registry, [`emrl::experiment::build_agent`], so parameters get the same checks
 //!   and messages as an experiment file's `[methods.params]`), or a loaded one;
-//! * [`env::PyEnv`] — one of emrl's domains (built through [`emrl::env::DomainSpec`]);
-//! * [`experiment::reproduce`] — a shipped experiment, through the library's runner.
+//! * `env::PyEnv` — one of emrl's domains (built through [`emrl::env::DomainSpec`]);
+//! * `experiment::reproduce` — a shipped experiment, through the library's runner.
 //!
 //! The Gymnasium-facing parts (spaces, `gymnasium.Env` subclasses, `train`) are
 //! Python, in `emrl/`. Every Rust error is a value here and becomes a Python
-//! exception carrying the Rust message ([`convert`]): `ValueError` for bad input,
+//! exception carrying the Rust message (`convert`): `ValueError` for bad input,
 //! `RuntimeError` for a call out of order, `OSError` for files.
 
 use pyo3::prelude::*;

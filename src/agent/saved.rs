@@ -20,8 +20,8 @@
 //! Errors name the file, the field, what was found and what is expected.
 
 //!
-//! The parts: [`file`] writes and reads the JSON file, [`rebuild`] rebuilds the Q
-//! function from each kind of state, [`policy`] is the loaded agent.
+//! The parts: `file` writes and reads the JSON file, `rebuild` rebuilds the Q
+//! function from each kind of state, `policy` is the loaded agent.
 
 mod file;
 mod policy;

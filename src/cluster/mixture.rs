@@ -19,8 +19,8 @@
 //! clusters changed their (μ, Σ, ρ) — the evaluation uses that to update the
 //! kernel design matrix incrementally.
 //!
-//! The parts: [`config`] holds the parameters, [`estep`] the E-step and the
-//! kernels, [`mstep`] the updates and the floor, [`state`] saving and restoring.
+//! The parts: `config` holds the parameters, `estep` the E-step and the
+//! kernels, `mstep` the updates and the floor, `state` saving and restoring.
 
 use super::gauss::{self, FloorScratch};
 use super::index::GridIndex;

@@ -28,10 +28,9 @@
 //! value is a [`MapError`] naming the file and the field; files larger than
 //! [`MAX_YAML_BYTES`] / [`MAX_IMAGE_BYTES`] and maps of more than [`MAX_CELLS`]
 //! cells are refused before they are read or decoded.
-
 //!
-//! The parts: [`yaml`] reads the YAML's keys, [`raster`] decodes the image and
-//! classifies its pixels, [`grid`] holds the loaded grid's geometry; this module
+//! The parts: `yaml` reads the YAML's keys, `raster` decodes the image and
+//! classifies its pixels, `grid` holds the loaded grid's geometry; this module
 //! checks the values and puts them together.
 
 mod grid;

@@ -59,7 +59,7 @@ pub struct OccupancyGrid {
 impl OccupancyGrid {
     /// A grid from cell values (`blocked[iy * width + ix]`, `iy = 0` at the bottom).
     /// Panics if the sizes disagree or the resolution is not positive (a
-    /// programming error; maps from files go through [`load_map`]).
+    /// programming error; maps from files go through [`load_map`](super::load_map)).
     pub fn from_cells(
         width: usize,
         height: usize,
