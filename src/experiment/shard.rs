@@ -9,7 +9,7 @@
 //! **Expected cost.** Each unit is weighted by [`expected_cost`]: episodes × expected
 //! steps per episode ([`expected_steps`], the domain's own figure) × the method's cost
 //! per step ([`step_cost`], µs on one core, fitted to the measured full run in
-//! `docs/reproduction-report.md`: online-EM 50; LSTD and online LSPI 2 + 10⁻⁴·F² for F
+//! `evidence/reproduction/REPORT.md`: online-EM 50; LSTD and online LSPI 2 + 10⁻⁴·F² for F
 //! RBF features, which fits their dense F × F updates from the chain's 196 features to
 //! Puddle World's 1600; Sarsa(λ) 1; random 0.1). It only balances the shards; results
 //! never depend on it.

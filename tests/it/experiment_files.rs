@@ -87,12 +87,12 @@ fn every_control_figure_runs_sarsa_lambda_then_cluster_rmax_and_mountain_car_til
     }
 }
 
-/// The runnable files of `docs/evidence/` parse and build every method, as the
+/// The runnable files of `evidence/` parse and build every method, as the
 /// shipped experiments do (an online-EM key a file's solver or readout does not
 /// read would be refused here).
 #[test]
 fn every_evidence_file_parses_and_builds_its_methods() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/evidence");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("evidence");
     let mut files: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 /// Parameters of the cluster planner. Every width is in units of the state normalised
 /// to `[0, 1]^d` by the domain's bounds. The defaults are the setting fixed before the
-/// figures' seeds were run (`docs/method.md` §7; evidence in `docs/evidence/cluster-rmax-*`).
+/// figures' seeds were run (`docs/method.md` §7; evidence in `evidence/cluster-rmax-*`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ClusterRmaxParams {

@@ -72,7 +72,7 @@ pub enum Transitions {
 /// Parameters of the online-EM agent (the `[online_em]` table of an experiment file).
 ///
 /// Each field's last line says who sets it: the default, the paper preset, or a
-/// shipped experiment (`experiments/`, the runnable files of `docs/evidence/`).
+/// shipped experiment (`experiments/`, the runnable files of `evidence/`).
 /// Options measured and not kept were removed in #27 ([`REMOVED`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -199,24 +199,24 @@ impl Default for OnlineEmParams {
     /// the sparse solver, the optimistic readout, the exploration bonus b = 1 and no
     /// ε-greedy dithering (ε = 0: exploration comes from the optimism of the readout
     /// and the bonus) — chosen by the 30-trial paired comparisons of
-    /// `docs/evidence/default-*.toml` (`docs/evidence/compare-default.md`) after those of
+    /// `evidence/default-*.toml` (`evidence/compare-default.md`) after those of
     /// `compare-exploration-*` — and clusters of width Σ₀ = floor = 0.07 of each state
     /// range (0.1 in the paper preset), chosen by `compare-width-mountain-car`,
-    /// `-puddle` and the robot maps (`docs/evidence/compare-width.md`).
+    /// `-puddle` and the robot maps (`evidence/compare-width.md`).
     fn default() -> Self {
         OnlineEmParams {
             solver: Solver::Values,
             readout: Readout::Optimistic,
             bonus: 1.0,
             // 0 (never cut) before 2026-12-19; 50 ends Mountain Car's whole-episode stays
-            // in one cluster and is no worse elsewhere (docs/evidence/max-stay-*.toml)
+            // in one cluster and is no worse elsewhere (evidence/max-stay-*.toml)
             max_stay: 50,
             // sweep before 2026-12-20; the hybrid learns the same at about half the
             // time per step on Mountain Car and Puddle World and the same on the
-            // robot maps (docs/evidence/value-method-hybrid-*.toml)
+            // robot maps (evidence/value-method-hybrid-*.toml)
             value_method: ValueMethod::Hybrid,
             // 1e-6 before 2026-12-18; 1e-5 learns as well on all four figure
-            // domains at 1.6–2.6× less time per step (docs/evidence/value-tolerance-*.toml)
+            // domains at 1.6–2.6× less time per step (evidence/value-tolerance-*.toml)
             value_tolerance: 1e-5,
             epsilon: Geometric {
                 initial: 0.0,
@@ -391,7 +391,7 @@ fn read_only_by(key: &str) -> Option<(&'static str, &'static [&'static str])> {
 }
 
 /// Online-EM options measured, not kept and removed in #27, each with its finding
-/// (the measurements are in `docs/method.md` and `docs/evidence/compare-default.md`).
+/// (the measurements are in `docs/method.md` and `evidence/compare-default.md`).
 /// An experiment file that names one is refused with the finding.
 pub const REMOVED: &[(&str, &str)] = &[
     (
