@@ -29,7 +29,8 @@
 //! `EMRL_BENCH_WALL=1` for wall time.
 //!
 //! `synthetic_step_dims`: the default agent's whole step on the same walk in the 4-D
-//! unit cube at k = 10⁴ (issue #28: ≤ 100 µs); `EMRL_BENCH_DIMS=4,6` and
+//! unit cube at k = 10⁴ (issue #28: ≤ 100 µs), with the full scan, the index and
+//! the index's kernel cut (`EMRL_BENCH_CUT`, default 1e-3); `EMRL_BENCH_DIMS=4,6` and
 //! `EMRL_BENCH_KS` choose, `EMRL_BENCH_DIMS_ONLY=1` runs only these.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
@@ -260,7 +261,7 @@ fn synthetic(k: usize, n: usize) -> Stream {
 }
 
 fn synthetic_warmed(stream: &Stream, k: usize, actions: usize) -> (OnlineEmAgent, usize) {
-    synthetic_warmed_in(stream, k, actions, 2)
+    synthetic_warmed_in(stream, k, actions, 2, Search::FullScan, None)
 }
 
 /// A default agent (σ₀ = floor = the spacing `k^{−1/dim}` of k centres filling the
@@ -271,12 +272,16 @@ fn synthetic_warmed_in(
     k: usize,
     actions: usize,
     dim: usize,
+    search: Search,
+    kernel_cut: Option<f64>,
 ) -> (OnlineEmAgent, usize) {
     let w = (k as f64).powf(-1.0 / dim as f64);
     let p = OnlineEmParams {
         sigma0: PerDim::All(w),
         floor: PerDim::All(w),
         max_clusters: Some(k),
+        search,
+        kernel_cut,
         ..OnlineEmParams::default()
     };
     let bounds = Bounds::new(vec![0.0; dim], vec![1.0; dim]);
@@ -429,30 +434,44 @@ fn bench_synthetic_dims(c: &mut Criterion) {
         Err(_) => default,
     };
     let actions = 8;
+    // the default (full scan), the index with its exact bound, the index with the
+    // kernel cut of `evidence/kernel-cut.md` (`EMRL_BENCH_CUT`, default 1e-3)
+    let cut: f64 = std::env::var("EMRL_BENCH_CUT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1e-3);
+    let rows = [
+        ("", Search::FullScan, None),
+        ("-index", Search::Index, None),
+        ("-cut", Search::Index, Some(cut)),
+    ];
     for dim in list("EMRL_BENCH_DIMS", vec![4]) {
         for k in list("EMRL_BENCH_KS", vec![10_000]) {
             let stream = Stream {
                 steps: synthetic_walk::synthetic_stream_in(k, 100 * k + 100_000, dim),
             };
-            let (mut agent, pos) = synthetic_warmed_in(&stream, k, actions, dim);
-            let mut group = c.benchmark_group("synthetic_step_dims");
-            group
-                .sample_size(20)
-                .warm_up_time(Duration::from_millis(500))
-                .measurement_time(Duration::from_secs(6));
-            let mut replay = Replay {
-                stream: &stream,
-                pos,
-            };
-            group.bench_function(
-                BenchmarkId::new(format!("{dim}d"), format!("k{k}_a{actions}")),
-                |b| b.iter_custom(|iters| cpu_timed(iters, || replay.step(&mut agent))),
-            );
-            group.finish();
-            eprintln!(
-                "  [synthetic {dim}-D k{k}_a{actions}] {} clusters",
-                agent.num_clusters()
-            );
+            for (suffix, search, kernel_cut) in rows {
+                let (mut agent, pos) =
+                    synthetic_warmed_in(&stream, k, actions, dim, search, kernel_cut);
+                let mut group = c.benchmark_group("synthetic_step_dims");
+                group
+                    .sample_size(20)
+                    .warm_up_time(Duration::from_millis(500))
+                    .measurement_time(Duration::from_secs(6));
+                let mut replay = Replay {
+                    stream: &stream,
+                    pos,
+                };
+                group.bench_function(
+                    BenchmarkId::new(format!("{dim}d{suffix}"), format!("k{k}_a{actions}")),
+                    |b| b.iter_custom(|iters| cpu_timed(iters, || replay.step(&mut agent))),
+                );
+                group.finish();
+                eprintln!(
+                    "  [synthetic {dim}-D{suffix} k{k}_a{actions}] {} clusters",
+                    agent.num_clusters()
+                );
+            }
         }
     }
 }

@@ -187,6 +187,10 @@ impl Mixture {
             Search::FullScan
         }
     }
+    /// The kernel cut of the index's queries, when the index is in use.
+    pub fn kernel_cut(&self) -> Option<f64> {
+        self.cfg.kernel_cut().filter(|_| self.index.is_some())
+    }
     /// Switches between the full scan and the index (e.g. to compare them on one
     /// state); the clusters are unchanged.
     pub fn set_search(&mut self, search: Search) {

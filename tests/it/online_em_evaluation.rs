@@ -25,6 +25,7 @@ fn mix_cfg(dim: usize, m: usize, floor: f64) -> MixtureParams {
         soft_threshold: 1e-3,
         estep_uses_pi: false,
         search: Search::FullScan,
+        kernel_cut: None,
     }
 }
 

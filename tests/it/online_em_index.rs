@@ -227,3 +227,76 @@ fn a_restored_mixture_reads_bit_for_bit() {
     }
     assert!(skipped > 0, "k = {}: the index was not used", mix.len());
 }
+
+/// A kernel cut κ (`kernel_cut`): at every step of a 4-D stream the winner and
+/// the creation test are those of the full scan on the same mixture, and the
+/// optimistic readout sums exactly the kernels at or above κ (checked against the
+/// full scan's kernels).
+#[test]
+fn a_kernel_cut_keeps_the_winner_and_drops_only_kernels_below_it() {
+    let (dim, m, cut, known) = (4usize, 3usize, 1e-3, 5.0);
+    let mut p = MixtureParams::new(dim, m, vec![0.05f64 * 0.05; dim]);
+    p.search = Search::Index;
+    p.kernel_cut = Some(cut);
+    let mut mix = Mixture::new(p.check().unwrap());
+    let mut rng = rng_from_seed(77);
+    let mut s = vec![0.5; dim];
+    let (mut cut_something, mut created) = (0, 0);
+    for t in 0..3000 {
+        if t % 40 == 0 {
+            s.iter_mut().for_each(|x| *x = rng.gen());
+        }
+        for x in s.iter_mut() {
+            *x = (*x + rng.gen_range(-0.04..0.04f64)).clamp(0.0, 1.0);
+        }
+        let a = rng.gen_range(0..m);
+        if !mix.is_empty() {
+            let (w, c, _) = full_scan_of(&mix, &s, a);
+            let st = mix.clone().assign(&s, a);
+            assert_eq!((st.winner, st.created), (w, c), "step {t}");
+        }
+        if !mix.is_empty() && t % 5 == 0 {
+            let mut full = mix.clone();
+            full.set_search(Search::FullScan);
+            assert_eq!(full.kernel_cut(), None, "the cut belongs to the index");
+            let v: Vec<f64> = (0..mix.len()).map(|_| -100.0 * rng.gen::<f64>()).collect();
+            let (mut q, mut w) = (vec![0.0; m], vec![0.0; m]);
+            cluster_q_optimistic(&mix, &v, m, known, 0.0, &s, &mut q, Some(&mut w));
+            let (mut q_ref, mut w_ref) = (vec![0.0; m], vec![0.0; m]);
+            let mut below = 0;
+            full.for_each_kernel(&s, 0.0, |j, g| {
+                if g < cut {
+                    below += 1;
+                    return;
+                }
+                for b in 0..m {
+                    let c = g * full.counts(j)[b].min(known);
+                    q_ref[b] += c * v[j];
+                    w_ref[b] += c;
+                }
+            });
+            if below > 0 {
+                cut_something += 1;
+            }
+            for b in 0..m {
+                let q_ref = q_ref[b] / w_ref[b].max(known); // V_opt = 0
+                assert!(
+                    (w[b] - w_ref[b]).abs() <= 1e-12 * (1.0 + w_ref[b]),
+                    "step {t}"
+                );
+                assert!(
+                    (q[b] - q_ref).abs() <= 1e-9 * (1.0 + q_ref.abs()),
+                    "step {t}"
+                );
+            }
+        }
+        if mix.observe(&s, a, 0.09).created {
+            created += 1;
+        }
+    }
+    assert!(
+        created > 100,
+        "{created} clusters: the stream must spread out"
+    );
+    assert!(cut_something > 0, "the cut never dropped a kernel");
+}

@@ -94,6 +94,7 @@ fn eq21_solution_equals_dynamic_programming() {
         soft_threshold: 1e-3,
         estep_uses_pi: false,
         search: Search::FullScan,
+        kernel_cut: None,
     }
     .check()
     .unwrap();

@@ -413,6 +413,16 @@ fn the_kernel_readout_needs_the_weights_of_eq_24() {
     let e = OnlineEmParams::from_table(&table).unwrap_err();
     assert_eq!(e.path, "bonus");
     assert!(e.message.contains("solver = \"values\""), "{e}");
+    // the kernel cut belongs to the index's queries
+    let table: toml::Table = toml::from_str("kernel_cut = 1e-3").unwrap();
+    let e = OnlineEmParams::from_table(&table).unwrap_err();
+    assert_eq!(e.path, "kernel_cut");
+    assert!(e.message.contains("search = \"index\""), "{e}");
+    let table: toml::Table = toml::from_str("search = \"index\"\nkernel_cut = 1e-3").unwrap();
+    assert_eq!(
+        OnlineEmParams::from_table(&table).unwrap().kernel_cut,
+        Some(1e-3)
+    );
 }
 
 /// The exploration bonus in closed form on a tiny chain (docs/method.md §5.1):

@@ -189,6 +189,15 @@ pub struct OnlineEmParams {
     /// Set by: both presets (`full-scan`); `index` by no experiment (benches,
     /// `examples/synthetic_profile.rs` and tests).
     pub search: Search,
+    /// With `search = "index"`: a kernel below this fraction of its peak counts as 0
+    /// in the readout (in the E-step, a likelihood below this fraction of the
+    /// winner's: the winner is unchanged), so a query visits only the ball where
+    /// kernels reach it (`docs/method.md` §2.6). Default none: the skipped kernels
+    /// are bounded in sum by `INDEX_TOLERANCE` (1e-9).
+    /// Set by: no preset (it changed Puddle World's learning at every κ tried);
+    /// `kernel-cut-tune-*` (1e-6 … 1e-2, `evidence/kernel-cut.md`) and the 4-D bench.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kernel_cut: Option<f64>,
 }
 
 /// The named parameter sets of `preset = "…"` in an experiment file's online-em table.
@@ -208,15 +217,15 @@ impl Default for OnlineEmParams {
             solver: Solver::Values,
             readout: Readout::Optimistic,
             bonus: 1.0,
-            // 0 (never cut) before 2026-12-19; 50 ends Mountain Car's whole-episode stays
-            // in one cluster and is no worse elsewhere (evidence/max-stay-*.toml)
+            // 50 ends Mountain Car's whole-episode stays in one cluster and is no
+            // worse elsewhere than 0, never cut (evidence/max-stay-*.toml)
             max_stay: 50,
-            // sweep before 2026-12-20; the hybrid learns the same at about half the
-            // time per step on Mountain Car and Puddle World and the same on the
-            // robot maps (evidence/value-method-hybrid-*.toml)
+            // the hybrid learns as sweeping does at about half the time per step on
+            // Mountain Car and Puddle World and the same on the robot maps
+            // (evidence/value-method-hybrid-*.toml)
             value_method: ValueMethod::Hybrid,
-            // 1e-6 before 2026-12-18; 1e-5 learns as well on all four figure
-            // domains at 1.6–2.6× less time per step (evidence/value-tolerance-*.toml)
+            // 1e-5 learns as well as 1e-6 on all four figure domains at 1.6–2.6×
+            // less time per step (evidence/value-tolerance-*.toml)
             value_tolerance: 1e-5,
             epsilon: Geometric {
                 initial: 0.0,
@@ -268,6 +277,7 @@ impl OnlineEmParams {
             value_method: ValueMethod::Sweep,
             check_every: 4,
             search: Search::FullScan,
+            kernel_cut: None,
         }
     }
 
@@ -301,7 +311,7 @@ impl OnlineEmParams {
         Ok(p)
     }
 
-    /// The variant chosen for `choice` (`solver`, `readout` or `update`), as the
+    /// The variant chosen for `choice` (`solver`, `readout`, `update` or `search`), as the
     /// key spells it.
     fn chosen(&self, choice: &str) -> &'static str {
         match choice {
@@ -320,7 +330,11 @@ impl OnlineEmParams {
                 UpdateMode::Soft => "soft",
                 UpdateMode::Stepwise => "stepwise",
             },
-            _ => unreachable!("read_only_by names solver, readout and update"),
+            "search" => match self.search {
+                Search::FullScan => "full-scan",
+                Search::Index => "index",
+            },
+            _ => unreachable!("read_only_by names solver, readout, update and search"),
         }
     }
 
@@ -374,7 +388,7 @@ impl OnlineEmParams {
 }
 
 /// The keys that one variant of a choice reads and the others do not: the choice
-/// (`solver`, `readout`, `update`) and the variants that read the key. A key set
+/// (`solver`, `readout`, `update`, `search`) and the variants that read the key. A key set
 /// in an experiment file for a variant that does not read it is refused.
 fn read_only_by(key: &str) -> Option<(&'static str, &'static [&'static str])> {
     match key {
@@ -386,6 +400,7 @@ fn read_only_by(key: &str) -> Option<(&'static str, &'static [&'static str])> {
         }
         "known_count" | "optimistic_value" => Some(("readout", &["optimistic"])),
         "soft_threshold" => Some(("update", &["soft", "stepwise"])),
+        "kernel_cut" => Some(("search", &["index"])),
         _ => None,
     }
 }
@@ -595,6 +610,7 @@ impl OnlineEmParams {
             soft_threshold: self.soft_threshold,
             estep_uses_pi: self.estep_uses_pi,
             search: self.search,
+            kernel_cut: self.kernel_cut,
         }
         .check()?;
         Ok(CheckedOnlineEm {

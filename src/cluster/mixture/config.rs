@@ -62,6 +62,11 @@ pub struct MixtureParams {
     pub estep_uses_pi: bool,
     /// Full scan or spatial index.
     pub search: Search,
+    /// With the index: a kernel below this fraction of its peak counts as 0 (in the
+    /// E-step, a likelihood below this fraction of the winner's), so a query visits
+    /// only the ball where kernels reach it. `None` (default): the skipped clusters
+    /// are bounded in sum by [`INDEX_TOLERANCE`](crate::cluster::index::INDEX_TOLERANCE).
+    pub kernel_cut: Option<f64>,
 }
 
 impl MixtureParams {
@@ -81,6 +86,7 @@ impl MixtureParams {
             soft_threshold: 1e-3,
             estep_uses_pi: false,
             search: Search::FullScan,
+            kernel_cut: None,
         }
     }
 
@@ -143,6 +149,18 @@ impl MixtureParams {
                 "a number in [0, 1)",
             ));
         }
+        if let Some(cut) = self.kernel_cut {
+            if self.search != Search::Index {
+                return Err(ParamError::new(
+                    "kernel_cut",
+                    cut,
+                    "no kernel_cut with search = \"full-scan\" (it cuts the index's queries)",
+                ));
+            }
+            if !(cut.is_finite() && cut > 0.0 && cut < 1.0) {
+                return Err(ParamError::new("kernel_cut", cut, "a number in (0, 1)"));
+            }
+        }
         Ok(MixtureConfig(self))
     }
 }
@@ -194,6 +212,10 @@ impl MixtureConfig {
     pub fn search(&self) -> Search {
         self.0.search
     }
+    /// The index's kernel cut, if any (see [`MixtureParams::kernel_cut`]).
+    pub fn kernel_cut(&self) -> Option<f64> {
+        self.0.kernel_cut
+    }
 }
 
 #[cfg(test)]
@@ -217,5 +239,14 @@ mod tests {
             .unwrap_err();
         assert_eq!(e.field, "dim");
         assert!(e.allowed.contains("1 to 16"), "{e}");
+        let mut c = p();
+        c.kernel_cut = Some(1e-3);
+        assert_eq!(c.check().unwrap_err().field, "kernel_cut");
+        let mut c = p();
+        c.search = Search::Index;
+        c.kernel_cut = Some(1.0);
+        assert_eq!(c.clone().check().unwrap_err().field, "kernel_cut");
+        c.kernel_cut = Some(1e-3);
+        assert!(c.check().is_ok());
     }
 }

@@ -135,7 +135,9 @@ impl Mixture {
     /// cluster j has `ln N(s; μ_j, Σ_j) + ln ρ_{j,a} (+ ln π_j) < ℓ_out` with
     /// `ℓ_out = −½ (r²/Λ + ln det F + d ln 2π)`; the radius is enlarged until
     /// `(skipped) · exp(ℓ_out − ℓ_best) ≤ INDEX_TOLERANCE`, so the winner is the
-    /// full scan's and the skipped posteriors sum to less than the tolerance.
+    /// full scan's and the skipped posteriors sum to less than the tolerance; with
+    /// a kernel cut κ, until `exp(ℓ_out − ℓ_best) ≤ κ` (each skipped posterior
+    /// below κ times the winner's, the winner still the full scan's).
     fn estep_indexed(&mut self, s: &[f64], a: usize) -> Option<usize> {
         let idx = self.index.as_ref()?;
         let k = self.k;
@@ -144,7 +146,15 @@ impl Mixture {
         // the unvisited bound, less a margin for rounding in ln det Σ_j ≥ ln det F
         let base = self.log_det_floor - 1e-9 * (1.0 + self.log_det_floor.abs())
             + self.cfg.dim() as f64 * LN_2PI;
-        let mut r2 = lam * (2.0 * (k as f64 / INDEX_TOLERANCE).ln() + FIRST_PASS_MARGIN);
+        // Without a cut the skipped posteriors must sum below INDEX_TOLERANCE; with
+        // a cut κ each skipped likelihood must be below κ times the winner's (κ < 1,
+        // so the winner is still the full scan's).
+        let cut = self.kernel_cut();
+        let ln_ratio = |skipped: f64| match cut {
+            Some(c) => -c.ln(),
+            None => (skipped / INDEX_TOLERANCE).ln(),
+        };
+        let mut r2 = lam * (2.0 * ln_ratio(k as f64) + FIRST_PASS_MARGIN);
         let mut cand = std::mem::take(&mut self.cand);
         let mut found = None;
         for _pass in 0..2 {
@@ -169,12 +179,16 @@ impl Mixture {
             }
             let skipped = (k - visited) as f64;
             let out = -0.5 * (r2 / lam + base);
-            if skipped == 0.0 || skipped * (out - best_lp).exp() <= INDEX_TOLERANCE {
+            let bounded = match cut {
+                Some(c) => (out - best_lp).exp() <= c,
+                None => skipped * (out - best_lp).exp() <= INDEX_TOLERANCE,
+            };
+            if skipped == 0.0 || bounded {
                 found = Some((best, best_lp));
                 break;
             }
             // the radius at which the bound holds for this best (it can only rise)
-            let need = 2.0 * (skipped / INDEX_TOLERANCE).ln() - 2.0 * best_lp - base;
+            let need = 2.0 * ln_ratio(skipped) - 2.0 * best_lp - base;
             r2 = lam * need * (1.0 + 1e-12) + 1e-12;
         }
         let Some((best, best_lp)) = found else {
