@@ -78,7 +78,8 @@ fn strip_wall(v: serde_json::Value) -> serde_json::Value {
 }
 
 /// A file's content without what depends on the wall clock: the last column (`wall_s`)
-/// of records, the `wall_s` fields of summaries, run times and the wall s column of REPORT.md.
+/// of records, the `wall_s` fields of summaries, run times and the wall s and µs/step
+/// columns of REPORT.md.
 fn normalised(rel: &Path, bytes: &[u8]) -> Vec<u8> {
     let name = rel.file_name().unwrap().to_string_lossy().to_string();
     let text = || String::from_utf8_lossy(bytes).to_string();
@@ -103,13 +104,18 @@ fn normalised(rel: &Path, bytes: &[u8]) -> Vec<u8> {
             .lines()
             .map(|l| {
                 let l = l.split("run time").next().unwrap();
-                match l
-                    .trim_end()
-                    .strip_suffix('|')
-                    .and_then(|r| r.rsplit_once('|'))
+                // a method row ends in "| wall s | µs/step |" (µs/step "—" without steps)
+                let cells: Vec<&str> = l.trim_end().split('|').collect();
+                let n = cells.len();
+                let number = |c: &str| c.trim().parse::<f64>().is_ok();
+                if n >= 4
+                    && cells[n - 1].is_empty()
+                    && number(cells[n - 3])
+                    && (number(cells[n - 2]) || cells[n - 2].trim() == "—")
                 {
-                    Some((head, last)) if last.trim().parse::<f64>().is_ok() => head.to_string(),
-                    _ => l.to_string(),
+                    cells[..n - 3].join("|")
+                } else {
+                    l.to_string()
                 }
             })
             .collect::<Vec<_>>()
