@@ -17,6 +17,7 @@
 //! are kept. Non-finite weights, rewards or observations stop the trial with
 //! [`AgentError::NonFinite`] naming the episode and step.
 
+use crate::agent::clock::EpisodeClock;
 use crate::agent::linalg::DenseLu;
 use crate::agent::{Agent, AgentError, Diagnostics};
 use crate::env::Bounds;
@@ -105,12 +106,9 @@ pub struct LstdAgent {
     w: Vec<f64>,
     cur: SparseVec,
     nxt: SparseVec,
-    in_episode: bool,
+    clock: EpisodeClock,
     lu: DenseLu,
     scratch: Vec<f64>,
-    episode: usize,
-    step_in_episode: usize,
-    total_steps: u64,
     residual: Option<f64>,
     ill_conditioned: u64,
     rbf: RbfGridParams,
@@ -142,12 +140,9 @@ impl LstdAgent {
             w: vec![0.0; n],
             cur: SparseVec::with_capacity(n),
             nxt: SparseVec::with_capacity(n),
-            in_episode: false,
+            clock: EpisodeClock::default(),
             lu: DenseLu::default(),
             scratch: vec![0.0; n],
-            episode: 0,
-            step_in_episode: 0,
-            total_steps: 0,
             residual: None,
             ill_conditioned: 0,
             rbf: params.rbf.clone(),
@@ -168,14 +163,6 @@ impl LstdAgent {
         let mut v = 0.0;
         self.grid.for_each_active(s, 0, |i, x| v += x * self.w[i]);
         v
-    }
-
-    fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
-        crate::agent::check_observation(obs, self.grid.dim(), self.episode, self.step_in_episode)
-    }
-
-    fn non_finite(&self, quantity: &str) -> AgentError {
-        AgentError::non_finite(quantity, self.episode, self.step_in_episode)
     }
 
     /// Recomputes `w = (A + δI)⁻¹ b` (Eq. 10 with the ridge).
@@ -227,7 +214,7 @@ impl LstdAgent {
         if w.iter().any(|v| !v.is_finite()) {
             self.w = w;
             self.scratch = m;
-            return Err(self.non_finite("weights"));
+            return Err(self.clock.non_finite("weights"));
         }
         // Relative residual ‖(A + δI) w − b‖ / ‖b‖.
         let (mut r2, mut b2) = (0.0, 0.0);
@@ -254,15 +241,8 @@ impl Agent for LstdAgent {
     }
 
     fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
-        if self.in_episode {
-            // the previous episode was abandoned (e.g. after an error): count it
-            self.episode += 1;
-            self.in_episode = false;
-        }
-        self.step_in_episode = 0;
-        self.check_obs(observation)?;
+        self.clock.begin(observation, self.grid.dim())?;
         self.grid.eval_sparse(observation, 0, &mut self.cur);
-        self.in_episode = true;
         Ok(0)
     }
 
@@ -273,14 +253,7 @@ impl Agent for LstdAgent {
         terminated: bool,
         truncated: bool,
     ) -> Result<Option<usize>, AgentError> {
-        if !self.in_episode {
-            return Err(AgentError::NotInEpisode);
-        }
-        self.step_in_episode += 1;
-        self.check_obs(observation)?;
-        if !reward.is_finite() {
-            return Err(self.non_finite("reward"));
-        }
+        self.clock.step(reward, observation, self.grid.dim())?;
         if terminated {
             self.nxt.clear(); // φ of the terminal state is 0
         } else {
@@ -298,15 +271,14 @@ impl Agent for LstdAgent {
             }
             self.b[i] += ui * reward;
         }
-        self.total_steps += 1;
+        self.clock.count_step();
         std::mem::swap(&mut self.cur, &mut self.nxt);
         let done = terminated || truncated;
         if self.solve_every == SolveEvery::Step || done {
             self.solve()?;
         }
         if done {
-            self.in_episode = false;
-            self.episode += 1;
+            self.clock.end();
             Ok(None)
         } else {
             Ok(Some(0))
@@ -331,7 +303,7 @@ impl Agent for LstdAgent {
             residual: self.residual,
             max_abs_q: None,
             ill_conditioned_solves: self.ill_conditioned,
-            total_steps: self.total_steps,
+            total_steps: self.clock.total_steps(),
             ..Diagnostics::default()
         }
     }

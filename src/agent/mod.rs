@@ -20,6 +20,7 @@ pub mod saved;
 
 use thiserror::Error;
 
+mod clock;
 mod linalg;
 pub mod lstd;
 pub mod online_lspi;
@@ -167,26 +168,6 @@ impl Optimism {
             )
         })
     }
-}
-
-/// Checks an observation's dimension and that every entry is finite; a bad entry
-/// is [`AgentError::NonFinite`] at `episode` / `step`. Shared by every agent.
-pub(crate) fn check_observation(
-    obs: &[f64],
-    expected: usize,
-    episode: usize,
-    step: usize,
-) -> Result<(), AgentError> {
-    if obs.len() != expected {
-        return Err(AgentError::ObservationDim {
-            found: obs.len(),
-            expected,
-        });
-    }
-    if obs.iter().any(|x| !x.is_finite()) {
-        return Err(AgentError::non_finite("observation", episode, step));
-    }
-    Ok(())
 }
 
 /// Index of the largest value, ties broken uniformly at random from `rng` (one draw,

@@ -5,6 +5,7 @@
 //! single-action environment, it simply follows the folded-in policy). Its only
 //! parameter set is empty; its stream is seeded at construction.
 
+use super::clock::{check_dim, EpisodeClock};
 use super::{Agent, AgentError, Diagnostics};
 use crate::env::Bounds;
 use crate::seed::{rng_from_seed, Rng};
@@ -22,8 +23,7 @@ pub struct RandomAgent {
     num_actions: usize,
     dim: usize,
     rng: Rng,
-    in_episode: bool,
-    total_steps: u64,
+    clock: EpisodeClock,
 }
 
 impl RandomAgent {
@@ -34,19 +34,8 @@ impl RandomAgent {
             num_actions: num_actions.max(1),
             dim: bounds.dim(),
             rng: rng_from_seed(seed),
-            in_episode: false,
-            total_steps: 0,
+            clock: EpisodeClock::default(),
         }
-    }
-
-    fn check_obs(&self, observation: &[f64]) -> Result<(), AgentError> {
-        if observation.len() != self.dim {
-            return Err(AgentError::ObservationDim {
-                found: observation.len(),
-                expected: self.dim,
-            });
-        }
-        Ok(())
     }
 
     fn draw(&mut self) -> usize {
@@ -60,8 +49,10 @@ impl Agent for RandomAgent {
     }
 
     fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
-        self.check_obs(observation)?;
-        self.in_episode = true;
+        // the dimension only: a random policy acts on any values
+        self.clock.restart();
+        check_dim(observation, self.dim)?;
+        self.clock.open();
         Ok(self.draw())
     }
 
@@ -72,13 +63,11 @@ impl Agent for RandomAgent {
         terminated: bool,
         truncated: bool,
     ) -> Result<Option<usize>, AgentError> {
-        if !self.in_episode {
-            return Err(AgentError::NotInEpisode);
-        }
-        self.check_obs(observation)?;
-        self.total_steps += 1;
+        self.clock.next_step()?;
+        check_dim(observation, self.dim)?;
+        self.clock.count_step();
         if terminated || truncated {
-            self.in_episode = false;
+            self.clock.end();
             return Ok(None);
         }
         Ok(Some(self.draw()))
@@ -95,7 +84,7 @@ impl Agent for RandomAgent {
     fn diagnostics(&self) -> Diagnostics {
         Diagnostics {
             basis_size: 0,
-            total_steps: self.total_steps,
+            total_steps: self.clock.total_steps(),
             ..Diagnostics::default()
         }
     }

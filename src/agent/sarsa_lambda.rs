@@ -28,6 +28,7 @@
 //! Non-finite rewards, observations, Q values or TD errors stop the trial with
 //! [`AgentError::NonFinite`] naming the episode and step.
 
+use crate::agent::clock::EpisodeClock;
 use crate::agent::{Agent, AgentError, Diagnostics};
 use crate::env::Bounds;
 use crate::features::{TileCoding, TileCodingParams};
@@ -198,10 +199,7 @@ pub struct SarsaLambdaAgent {
     action: usize,
     q: Vec<f64>,
     rng: Rng,
-    in_episode: bool,
-    episode: usize,
-    step_in_episode: usize,
-    total_steps: u64,
+    clock: EpisodeClock,
     max_abs_q: f64,
     tiles: TileCodingParams,
     bounds: Bounds,
@@ -248,10 +246,7 @@ impl SarsaLambdaAgent {
             action: 0,
             q: vec![0.0; num_actions],
             rng: rng_from_seed(seed),
-            in_episode: false,
-            episode: 0,
-            step_in_episode: 0,
-            total_steps: 0,
+            clock: EpisodeClock::default(),
             max_abs_q: 0.0,
             tiles: params.tiles.clone(),
             bounds: bounds.clone(),
@@ -281,15 +276,7 @@ impl SarsaLambdaAgent {
     }
     /// The current exploration probability.
     pub fn epsilon(&self) -> f64 {
-        self.epsilon.at(self.total_steps)
-    }
-
-    fn non_finite(&self, quantity: &str) -> AgentError {
-        AgentError::non_finite(quantity, self.episode, self.step_in_episode)
-    }
-
-    fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
-        crate::agent::check_observation(obs, self.coding.dim(), self.episode, self.step_in_episode)
+        self.epsilon.at(self.clock.total_steps())
     }
 
     /// Zeroes the live traces (the dense vector is touched only where it is non-zero).
@@ -310,9 +297,9 @@ impl SarsaLambdaAgent {
             }
         }
         if self.q.iter().any(|q| !q.is_finite()) {
-            return Err(self.non_finite("Q"));
+            return Err(self.clock.non_finite("Q"));
         }
-        let eps = self.epsilon.at(self.total_steps);
+        let eps = self.epsilon.at(self.clock.total_steps());
         let choice = crate::agent::epsilon_greedy(&self.q, eps, &mut self.rng);
         if !choice.explored {
             self.max_abs_q = self.max_abs_q.max(self.q[choice.action].abs());
@@ -327,16 +314,9 @@ impl Agent for SarsaLambdaAgent {
     }
 
     fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
-        if self.in_episode {
-            // the previous episode was abandoned (e.g. after an error): count it
-            self.episode += 1;
-            self.in_episode = false;
-        }
-        self.step_in_episode = 0;
         self.clear_traces();
-        self.check_obs(observation)?;
+        self.clock.begin(observation, self.coding.dim())?;
         self.coding.active(observation, 0, &mut self.cur);
-        self.in_episode = true;
         self.action = self.behaviour(true)?;
         Ok(self.action)
     }
@@ -348,14 +328,7 @@ impl Agent for SarsaLambdaAgent {
         terminated: bool,
         truncated: bool,
     ) -> Result<Option<usize>, AgentError> {
-        if !self.in_episode {
-            return Err(AgentError::NotInEpisode);
-        }
-        self.step_in_episode += 1;
-        self.check_obs(observation)?;
-        if !reward.is_finite() {
-            return Err(self.non_finite("reward"));
-        }
+        self.clock.step(reward, observation, self.coding.dim())?;
         // δ = R − Q(S, A); replacing traces on F(S, A).
         let off = self.action * self.block;
         let mut delta = reward;
@@ -376,7 +349,7 @@ impl Agent for SarsaLambdaAgent {
             next = Some(a);
         }
         if !delta.is_finite() {
-            return Err(self.non_finite("TD error"));
+            return Err(self.clock.non_finite("TD error"));
         }
         // w += α δ z; z ← γλ z, dropping traces below trace_min.
         let sd = self.step * delta;
@@ -392,7 +365,7 @@ impl Agent for SarsaLambdaAgent {
                 false
             }
         });
-        self.total_steps += 1;
+        self.clock.count_step();
         match next {
             Some(a) if !truncated => {
                 std::mem::swap(&mut self.cur, &mut self.nxt);
@@ -401,8 +374,7 @@ impl Agent for SarsaLambdaAgent {
             }
             _ => {
                 self.clear_traces();
-                self.in_episode = false;
-                self.episode += 1;
+                self.clock.end();
                 Ok(None)
             }
         }
@@ -426,7 +398,7 @@ impl Agent for SarsaLambdaAgent {
             residual: None,
             max_abs_q: Some(self.max_abs_q),
             ill_conditioned_solves: 0,
-            total_steps: self.total_steps,
+            total_steps: self.clock.total_steps(),
             ..Diagnostics::default()
         }
     }

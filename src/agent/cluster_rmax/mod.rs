@@ -24,6 +24,7 @@ pub mod spread;
 pub use model::{blend_q, near_by_scan, ClusterMdp};
 pub use params::{CheckedClusterRmax, ClusterRmaxParams};
 
+use crate::agent::clock::EpisodeClock;
 use crate::agent::{Agent, AgentError, Diagnostics};
 use crate::env::Bounds;
 use crate::params::ParamError;
@@ -140,10 +141,7 @@ pub struct ClusterRmaxAgent {
     near_next: Vec<(u32, f64)>,
     action: usize,
     q: Vec<f64>,
-    in_episode: bool,
-    episode: usize,
-    step_in_episode: usize,
-    total_steps: u64,
+    clock: EpisodeClock,
     max_abs_q: f64,
     greedy_choices: u64,
     unknown_choices: u64,
@@ -170,10 +168,7 @@ impl ClusterRmaxAgent {
             near_next: Vec::new(),
             action: 0,
             q: vec![0.0; num_actions],
-            in_episode: false,
-            episode: 0,
-            step_in_episode: 0,
-            total_steps: 0,
+            clock: EpisodeClock::default(),
             max_abs_q: 0.0,
             greedy_choices: 0,
             unknown_choices: 0,
@@ -195,10 +190,6 @@ impl ClusterRmaxAgent {
         &self.bounds
     }
 
-    fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
-        crate::agent::check_observation(obs, self.dim, self.episode, self.step_in_episode)
-    }
-
     /// Greedy in Q at the state held in `x_next`/`near_next` (`next`) or `x`/`near`.
     fn choose(&mut self, next: bool) -> Result<usize, AgentError> {
         let (x, near) = if next {
@@ -208,11 +199,7 @@ impl ClusterRmaxAgent {
         };
         self.mdp.q_at(x, near, &mut self.q);
         if self.q.iter().any(|q| !q.is_finite()) {
-            return Err(AgentError::non_finite(
-                "Q",
-                self.episode,
-                self.step_in_episode,
-            ));
+            return Err(self.clock.non_finite("Q"));
         }
         let a = crate::agent::argmax_random_ties(&self.q, &mut self.rng);
         self.greedy_choices += 1;
@@ -234,8 +221,7 @@ impl ClusterRmaxAgent {
 
     fn end_episode(&mut self) {
         self.mdp.plan();
-        self.in_episode = false;
-        self.episode += 1;
+        self.clock.end();
     }
 }
 
@@ -245,19 +231,13 @@ impl Agent for ClusterRmaxAgent {
     }
 
     fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
-        if self.in_episode {
-            self.episode += 1;
-            self.in_episode = false;
-        }
-        self.step_in_episode = 0;
         self.greedy_choices = 0;
         self.unknown_choices = 0;
-        self.check_obs(observation)?;
+        self.clock.begin(observation, self.dim)?;
         let mut x = std::mem::take(&mut self.x);
         self.mdp.normalise(observation, &mut x);
         self.mdp.observe(&x, &mut self.near);
         self.x = x;
-        self.in_episode = true;
         self.action = self.choose(false)?;
         Ok(self.action)
     }
@@ -269,18 +249,7 @@ impl Agent for ClusterRmaxAgent {
         terminated: bool,
         truncated: bool,
     ) -> Result<Option<usize>, AgentError> {
-        if !self.in_episode {
-            return Err(AgentError::NotInEpisode);
-        }
-        self.step_in_episode += 1;
-        self.check_obs(observation)?;
-        if !reward.is_finite() {
-            return Err(AgentError::non_finite(
-                "reward",
-                self.episode,
-                self.step_in_episode,
-            ));
-        }
+        self.clock.step(reward, observation, self.dim)?;
         let mut x2 = std::mem::take(&mut self.x_next);
         self.mdp.normalise(observation, &mut x2);
         if !terminated {
@@ -289,12 +258,12 @@ impl Agent for ClusterRmaxAgent {
         self.mdp
             .record(&self.near, &self.x, self.action, reward, &x2, terminated);
         self.x_next = x2;
-        self.total_steps += 1;
+        self.clock.count_step();
         if terminated || truncated {
             self.end_episode();
             return Ok(None);
         }
-        if self.step_in_episode % self.params.plan_every == 0 {
+        if self.clock.step_in_episode() % self.params.plan_every == 0 {
             self.mdp.plan();
         }
         let a = self.choose(true)?;
@@ -337,7 +306,7 @@ impl Agent for ClusterRmaxAgent {
             residual: None,
             max_abs_q: Some(self.max_abs_q),
             ill_conditioned_solves: 0,
-            total_steps: self.total_steps,
+            total_steps: self.clock.total_steps(),
             value_p10: pct(0.1),
             value_p90: pct(0.9),
             unknown_share: (self.greedy_choices > 0)

@@ -14,6 +14,7 @@ mod params;
 
 pub use params::{CheckedOnlineEm, OnlineEmParams, PerDim, Solver, Transitions, PRESETS, REMOVED};
 
+use super::clock::EpisodeClock;
 use super::{Agent, AgentError, Diagnostics};
 use crate::cluster::evaluation::WeightsSolver;
 use crate::cluster::learner::{ClusterLearner, Evaluator, NotThisEvaluator};
@@ -68,10 +69,7 @@ pub struct OnlineEmAgent {
     learner: ClusterLearner,
     num_actions: usize,
     rng: Rng,
-    episode: usize,
-    step_in_episode: usize,
-    total_steps: u64,
-    in_episode: bool,
+    clock: EpisodeClock,
     lambda_now: f64,
     q: Vec<f64>,
     /// `(Φw)_j`, the clusters' values, kept for the readouts on values when the
@@ -104,10 +102,7 @@ impl OnlineEmAgent {
             learner,
             num_actions,
             rng: rng_from_seed(seed),
-            episode: 0,
-            step_in_episode: 0,
-            total_steps: 0,
-            in_episode: false,
+            clock: EpisodeClock::default(),
             q: vec![0.0; num_actions],
             cluster_values: Vec::new(),
             known: vec![0.0; num_actions],
@@ -243,19 +238,6 @@ impl OnlineEmAgent {
         }
     }
 
-    fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
-        crate::agent::check_observation(
-            obs,
-            self.p.mixture.dim(),
-            self.episode,
-            self.step_in_episode,
-        )
-    }
-
-    fn non_finite(&self, quantity: &str) -> AgentError {
-        AgentError::non_finite(quantity, self.episode, self.step_in_episode)
-    }
-
     /// ε-greedy argmax of Q(s, ·), ties broken at random.
     fn choose(&mut self, s: &[f64]) -> Result<usize, AgentError> {
         let mut q = std::mem::take(&mut self.q);
@@ -271,9 +253,9 @@ impl OnlineEmAgent {
         self.known = known;
         if q.iter().any(|x| !x.is_finite()) {
             self.q = q;
-            return Err(self.non_finite("Q"));
+            return Err(self.clock.non_finite("Q"));
         }
-        let eps = self.p.epsilon.at(self.total_steps);
+        let eps = self.p.epsilon.at(self.clock.total_steps());
         let choice = crate::agent::epsilon_greedy(&q, eps, &mut self.rng);
         let a = choice.action;
         if !choice.explored {
@@ -296,7 +278,7 @@ impl OnlineEmAgent {
     }
 
     fn weights_error(&self) -> AgentError {
-        self.non_finite("weights")
+        self.clock.non_finite("weights")
     }
 }
 
@@ -307,22 +289,19 @@ impl Agent for OnlineEmAgent {
 
     fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
         let start = Instant::now();
-        if self.in_episode {
-            // the previous episode was abandoned: its open segment is dropped
-            self.episode += 1;
-            self.in_episode = false;
-        }
-        self.step_in_episode = 0;
+        // an abandoned episode's open segment is dropped; the new one opens only once
+        // its first action is chosen and learned from
+        self.clock.restart();
         self.episode_choices = 0;
         self.episode_unknown = 0;
-        self.check_obs(observation)?;
-        self.lambda_now = self.p.lambda.at(self.episode as u64);
+        self.clock.check(observation, self.p.mixture.dim())?;
+        self.lambda_now = self.p.lambda.at(self.clock.episode() as u64);
         let a = self.choose(observation)?;
         self.learner
             .begin(observation, a, self.lambda_now)
             .map_err(|_| self.weights_error())?;
         self.refresh_readout();
-        self.in_episode = true;
+        self.clock.open();
         self.record_time(start);
         Ok(a)
     }
@@ -334,26 +313,23 @@ impl Agent for OnlineEmAgent {
         terminated: bool,
         truncated: bool,
     ) -> Result<Option<usize>, AgentError> {
-        if !self.in_episode {
-            return Err(AgentError::NotInEpisode);
-        }
+        self.clock.next_step()?;
         let start = Instant::now();
-        self.step_in_episode += 1;
         if !reward.is_finite() {
-            return Err(self.non_finite("reward"));
+            return Err(self.clock.non_finite("reward"));
         }
-        self.total_steps += 1;
+        self.clock.count_step();
+        // the observation after an episode's last step is not looked at
         if terminated || truncated {
             self.learner
                 .end(reward, terminated)
                 .map_err(|_| self.weights_error())?;
             self.refresh_readout();
-            self.in_episode = false;
-            self.episode += 1;
+            self.clock.end();
             self.record_time(start);
             return Ok(None);
         }
-        self.check_obs(observation)?;
+        self.clock.check(observation, self.p.mixture.dim())?;
         let a = self.choose(observation)?;
         self.learner
             .next(reward, observation, a, self.lambda_now)
@@ -404,7 +380,7 @@ impl Agent for OnlineEmAgent {
             residual: (solves > 0).then_some(residual),
             max_abs_q: Some(self.max_abs_q),
             ill_conditioned_solves: ill,
-            total_steps: self.total_steps,
+            total_steps: self.clock.total_steps(),
             value_p10: values.map(|v| v.0),
             value_p90: values.map(|v| v.1),
             unknown_share: (self.p.readout.readout() == Readout::Optimistic

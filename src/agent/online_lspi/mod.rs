@@ -46,6 +46,7 @@ mod woodbury;
 
 use woodbury::{SolverState, Woodbury, PROBES, PROBE_ACCEPT, SINGULAR_RESIDUAL};
 
+use crate::agent::clock::EpisodeClock;
 use crate::agent::linalg::DenseLu;
 use crate::agent::{argmax_first, Agent, AgentError, Diagnostics};
 use crate::env::Bounds;
@@ -212,10 +213,7 @@ pub struct OnlineLspiAgent {
     u: SparseVec,
     v: SparseVec,
     q: Vec<f64>,
-    in_episode: bool,
-    episode: usize,
-    step_in_episode: usize,
-    total_steps: u64,
+    clock: EpisodeClock,
     solves: u64,
     residual: Option<f64>,
     max_abs_q: f64,
@@ -302,10 +300,7 @@ impl OnlineLspiAgent {
             u: SparseVec::with_capacity(block),
             v: SparseVec::with_capacity(2 * block),
             q: vec![0.0; num_actions],
-            in_episode: false,
-            episode: 0,
-            step_in_episode: 0,
-            total_steps: 0,
+            clock: EpisodeClock::default(),
             solves: 0,
             residual: None,
             max_abs_q: 0.0,
@@ -344,7 +339,7 @@ impl OnlineLspiAgent {
     }
     /// Steps taken so far.
     pub fn total_steps(&self) -> u64 {
-        self.total_steps
+        self.clock.total_steps()
     }
     /// Solves done so far.
     pub fn solves(&self) -> u64 {
@@ -352,15 +347,7 @@ impl OnlineLspiAgent {
     }
     /// The current exploration probability.
     pub fn epsilon(&self) -> f64 {
-        self.epsilon.at(self.total_steps)
-    }
-
-    fn non_finite(&self, quantity: &str) -> AgentError {
-        AgentError::non_finite(quantity, self.episode, self.step_in_episode)
-    }
-
-    fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
-        crate::agent::check_observation(obs, self.grid.dim(), self.episode, self.step_in_episode)
+        self.epsilon.at(self.clock.total_steps())
     }
 
     /// `Q(s, b)` for every `b` from the kernels at `s` (block-0 indices), into `q`.
@@ -375,7 +362,7 @@ impl OnlineLspiAgent {
     fn behaviour(&mut self, use_cur: bool) -> usize {
         let kernels = if use_cur { &self.cur } else { &self.nxt };
         Self::fill_q(&self.theta, kernels, self.block, &mut self.q);
-        let eps = self.epsilon.at(self.total_steps);
+        let eps = self.epsilon.at(self.clock.total_steps());
         let choice = crate::agent::epsilon_greedy(&self.q, eps, &mut self.rng);
         if !choice.explored {
             self.max_abs_q = self.max_abs_q.max(self.q[choice.action].abs());
@@ -513,7 +500,7 @@ impl OnlineLspiAgent {
 
     fn check_theta(&self) -> Result<(), AgentError> {
         if self.theta.iter().any(|v| !v.is_finite()) {
-            return Err(self.non_finite("theta"));
+            return Err(self.clock.non_finite("theta"));
         }
         Ok(())
     }
@@ -538,18 +525,11 @@ impl Agent for OnlineLspiAgent {
     }
 
     fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
-        if self.in_episode {
-            // the previous episode was abandoned (e.g. after an error): count it
-            self.episode += 1;
-            self.in_episode = false;
-        }
-        self.step_in_episode = 0;
-        self.check_obs(observation)?;
+        self.clock.begin(observation, self.grid.dim())?;
         self.grid.eval_sparse(observation, 0, &mut self.cur);
-        self.in_episode = true;
         self.action = self.behaviour(true);
         if self.q.iter().any(|q| !q.is_finite()) {
-            return Err(self.non_finite("Q"));
+            return Err(self.clock.non_finite("Q"));
         }
         Ok(self.action)
     }
@@ -561,14 +541,7 @@ impl Agent for OnlineLspiAgent {
         terminated: bool,
         truncated: bool,
     ) -> Result<Option<usize>, AgentError> {
-        if !self.in_episode {
-            return Err(AgentError::NotInEpisode);
-        }
-        self.step_in_episode += 1;
-        self.check_obs(observation)?;
-        if !reward.is_finite() {
-            return Err(self.non_finite("reward"));
-        }
+        self.clock.step(reward, observation, self.grid.dim())?;
         // u = φ(s, a).
         let off_a = self.action * self.block;
         self.u.clear();
@@ -584,7 +557,7 @@ impl Agent for OnlineLspiAgent {
             self.grid.eval_sparse(observation, 0, &mut self.nxt);
             Self::fill_q(&self.theta, &self.nxt, self.block, &mut self.q);
             if self.q.iter().any(|q| !q.is_finite()) {
-                return Err(self.non_finite("Q"));
+                return Err(self.clock.non_finite("Q"));
             }
             let h = argmax_first(&self.q);
             let off_h = h * self.block;
@@ -628,19 +601,18 @@ impl Agent for OnlineLspiAgent {
             }
         }
         self.accumulate(reward);
-        self.total_steps += 1;
-        if self.total_steps % self.update_every as u64 == 0 {
+        self.clock.count_step();
+        if self.clock.total_steps() % self.update_every as u64 == 0 {
             self.solve()?;
         }
         if terminated || truncated {
-            self.in_episode = false;
-            self.episode += 1;
+            self.clock.end();
             return Ok(None);
         }
         std::mem::swap(&mut self.cur, &mut self.nxt);
         self.action = self.behaviour(true);
         if self.q.iter().any(|q| !q.is_finite()) {
-            return Err(self.non_finite("Q"));
+            return Err(self.clock.non_finite("Q"));
         }
         Ok(Some(self.action))
     }
@@ -663,7 +635,7 @@ impl Agent for OnlineLspiAgent {
             residual: self.residual,
             max_abs_q: Some(self.max_abs_q),
             ill_conditioned_solves: self.ill_conditioned,
-            total_steps: self.total_steps,
+            total_steps: self.clock.total_steps(),
             ..Diagnostics::default()
         }
     }

@@ -2,6 +2,7 @@
 //! trained agents' own code (so the values agree exactly), acting greedily with
 //! learning disabled.
 
+use crate::agent::clock::EpisodeClock;
 use crate::agent::cluster_rmax::PlannerReadout;
 use crate::agent::online_em::{cluster_q, cluster_readout};
 use crate::agent::online_lspi::linear_q;
@@ -42,10 +43,7 @@ pub struct SavedPolicy {
     q: SavedQ,
     dim: usize,
     num_actions: usize,
-    in_episode: bool,
-    total_steps: u64,
-    episode: usize,
-    step_in_episode: usize,
+    clock: EpisodeClock,
 }
 
 impl SavedPolicy {
@@ -64,23 +62,14 @@ impl SavedPolicy {
             q,
             dim,
             num_actions,
-            in_episode: false,
-            total_steps: 0,
-            episode: 0,
-            step_in_episode: 0,
+            clock: EpisodeClock::default(),
         }
-    }
-    fn check_obs(&self, obs: &[f64]) -> Result<(), AgentError> {
-        crate::agent::check_observation(obs, self.dim, self.episode, self.step_in_episode)
-    }
-    fn non_finite(&self, quantity: &str) -> AgentError {
-        AgentError::non_finite(quantity, self.episode, self.step_in_episode)
     }
     fn act(&self, obs: &[f64]) -> Result<usize, AgentError> {
         let mut q = vec![0.0; self.num_actions];
         self.q_values(obs, &mut q);
         if q.iter().any(|x| !x.is_finite()) {
-            return Err(self.non_finite("Q"));
+            return Err(self.clock.non_finite("Q"));
         }
         Ok(argmax_first(&q))
     }
@@ -91,13 +80,7 @@ impl Agent for SavedPolicy {
         &self.method
     }
     fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
-        if self.in_episode {
-            self.episode += 1;
-            self.in_episode = false;
-        }
-        self.step_in_episode = 0;
-        self.check_obs(observation)?;
-        self.in_episode = true;
+        self.clock.begin(observation, self.dim)?;
         self.act(observation)
     }
     fn step(
@@ -107,20 +90,18 @@ impl Agent for SavedPolicy {
         terminated: bool,
         truncated: bool,
     ) -> Result<Option<usize>, AgentError> {
-        if !self.in_episode {
-            return Err(AgentError::NotInEpisode);
-        }
-        self.step_in_episode += 1;
-        self.total_steps += 1;
+        // the step counts before the reward is checked; the observation after an
+        // episode's last step is not looked at
+        self.clock.next_step()?;
+        self.clock.count_step();
         if !reward.is_finite() {
-            return Err(self.non_finite("reward"));
+            return Err(self.clock.non_finite("reward"));
         }
         if terminated || truncated {
-            self.in_episode = false;
-            self.episode += 1;
+            self.clock.end();
             return Ok(None);
         }
-        self.check_obs(observation)?;
+        self.clock.check(observation, self.dim)?;
         self.act(observation).map(Some)
     }
     fn q_values(&self, observation: &[f64], out: &mut [f64]) {
@@ -157,7 +138,7 @@ impl Agent for SavedPolicy {
         };
         Diagnostics {
             basis_size,
-            total_steps: self.total_steps,
+            total_steps: self.clock.total_steps(),
             ..Default::default()
         }
     }
