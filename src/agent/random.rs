@@ -49,9 +49,10 @@ impl Agent for RandomAgent {
     }
 
     fn begin_episode(&mut self, observation: &[f64]) -> Result<usize, AgentError> {
-        // the dimension only: a random policy acts on any values
-        self.clock.restart();
+        // the dimension only (a random policy acts on any values), checked before the
+        // clock moves: a refused observation leaves an open episode open
         check_dim(observation, self.dim)?;
+        self.clock.restart();
         self.clock.open();
         Ok(self.draw())
     }
@@ -139,5 +140,14 @@ mod tests {
         a.q_values(&[0.0], &mut q);
         assert_eq!(q, [0.0; 3]);
         assert_eq!(a.diagnostics().total_steps, 3001);
+    }
+
+    #[test]
+    fn a_refused_begin_leaves_the_open_episode_open() {
+        let bounds = Bounds::new(vec![0.0], vec![1.0]);
+        let mut a = RandomAgent::new(&RandomParams::default(), &bounds, 2, 1);
+        a.begin_episode(&[0.0]).unwrap();
+        assert!(a.begin_episode(&[0.0, 1.0]).is_err());
+        assert!(a.step(0.0, &[f64::NAN], false, false).unwrap().is_some());
     }
 }
