@@ -186,8 +186,9 @@ pub struct OnlineEmParams {
     /// How the E-step and the readouts on values find the clusters near a state:
     /// `full-scan` (default) or `index` (a grid over the centres, values solver
     /// only; `docs/method.md` §2.6). The winner and the creation test are the same.
-    /// Set by: both presets (`full-scan`); `index` by no experiment (benches,
-    /// `examples/synthetic_profile.rs` and tests).
+    /// Set by: both presets (`full-scan`); `index` by `kernel-cut-tune-*` (level with
+    /// the full scan on the four figure domains), the benches,
+    /// `examples/synthetic_profile.rs` and tests.
     pub search: Search,
     /// With `search = "index"`: a kernel below this fraction of its peak counts as 0
     /// in the readout (in the E-step, a likelihood below this fraction of the
