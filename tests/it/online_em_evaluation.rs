@@ -4,7 +4,7 @@
 
 use emrl::cluster::evaluation::{dense_reference, dense_system, EvalConfig, EvalParams};
 use emrl::cluster::learner::{ClusterLearner, EvaluatorConfig};
-use emrl::cluster::mixture::{MixtureParams, Search, UpdateMode};
+use emrl::cluster::mixture::{MixtureParams, UpdateMode};
 use emrl::cluster::model::ModelConfig;
 use emrl::seed::rng_from_seed;
 use rand::Rng;
@@ -12,21 +12,8 @@ use rand::Rng;
 use crate::common::rel_diff;
 
 fn mix_cfg(dim: usize, m: usize, floor: f64) -> MixtureParams {
-    MixtureParams {
-        dim,
-        num_actions: m,
-        k_min: 0.7,
-        xi: 0.9,
-        pseudo_count: 1.0,
-        sigma0: vec![floor; dim],
-        floor: vec![floor; dim],
-        max_clusters: None,
-        update: UpdateMode::Winner,
-        soft_threshold: 1e-3,
-        estep_uses_pi: false,
-        search: Search::FullScan,
-        kernel_cut: None,
-    }
+    // the spec's defaults: K_min 0.7, ξ 0.9, c₀ 1, Σ₀ = floor, winner, full scan
+    MixtureParams::new(dim, m, vec![floor; dim])
 }
 
 /// The transition model with discount `gamma`, the segment rule and no cut of stays.

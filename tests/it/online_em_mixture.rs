@@ -2,26 +2,13 @@
 //! samples, the creation rule at the K_min boundary, the new cluster's Σ and ρ,
 //! M = 1, and kernels / Φ entries against hand-computed values.
 
-use emrl::cluster::mixture::{Mixture, MixtureParams, Search, UpdateMode};
+use emrl::cluster::mixture::{Mixture, MixtureParams, UpdateMode};
 use emrl::seed::rng_from_seed;
 use rand::Rng;
 
 fn cfg(dim: usize, m: usize, floor: f64) -> MixtureParams {
-    MixtureParams {
-        dim,
-        num_actions: m,
-        k_min: 0.7,
-        xi: 0.9,
-        pseudo_count: 1.0,
-        sigma0: vec![floor; dim],
-        floor: vec![floor; dim],
-        max_clusters: None,
-        update: UpdateMode::Winner,
-        soft_threshold: 1e-3,
-        estep_uses_pi: false,
-        search: Search::FullScan,
-        kernel_cut: None,
-    }
+    // the spec's defaults: K_min 0.7, ξ 0.9, c₀ 1, Σ₀ = floor, winner, full scan
+    MixtureParams::new(dim, m, vec![floor; dim])
 }
 
 /// Σ − F is positive semi-definite (2×2), Σ symmetric positive definite.

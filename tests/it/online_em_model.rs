@@ -5,7 +5,7 @@
 use emrl::cluster::evaluation::{EvalParams, WeightsSolver};
 use emrl::cluster::learner::ClusterLearner;
 use emrl::cluster::learner::EvaluatorConfig;
-use emrl::cluster::mixture::{MixtureParams, Search, UpdateMode};
+use emrl::cluster::mixture::MixtureParams;
 use emrl::cluster::model::ModelConfig;
 use emrl::cluster::model::{ClusterModel, Next, TERMINAL};
 
@@ -81,23 +81,7 @@ fn every_step_option_counts_self_loops() {
 #[test]
 fn eq21_solution_equals_dynamic_programming() {
     let gamma: f64 = 0.9;
-    let mix = MixtureParams {
-        dim: 1,
-        num_actions: 1,
-        k_min: 0.7,
-        xi: 0.9,
-        pseudo_count: 1.0,
-        sigma0: vec![0.01],
-        floor: vec![0.01],
-        max_clusters: None,
-        update: UpdateMode::Winner,
-        soft_threshold: 1e-3,
-        estep_uses_pi: false,
-        search: Search::FullScan,
-        kernel_cut: None,
-    }
-    .check()
-    .unwrap();
+    let mix = MixtureParams::new(1, 1, vec![0.01]).check().unwrap();
     for solver in [WeightsSolver::Dense, WeightsSolver::Incremental] {
         let eval = EvalParams {
             beta: 1e-13,
