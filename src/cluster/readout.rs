@@ -114,7 +114,8 @@ pub fn cluster_q(mix: &Mixture, w: &[f64], num_actions: usize, s: &[f64], out: &
 /// With the mixture's index (`docs/method.md` §2.6) the clusters skipped have
 /// `Σ_skipped g_j ≤ INDEX_TOLERANCE · min_a Σ_j K_j` (the radius is enlarged
 /// once if needed, else the full scan), so `|Q − Q_full| ≤ 2 · INDEX_TOLERANCE ·
-/// max_j |c_j|`. With a kernel cut κ the kernels below κ count as 0.
+/// max_j |c_j|`. With a kernel cut κ the kernels below κ count as 0
+/// ([`Mixture::for_each_kernel`]).
 pub fn cluster_q_normalised(
     mix: &Mixture,
     c: &[f64],
@@ -125,15 +126,11 @@ pub fn cluster_q_normalised(
     let m = num_actions.min(out.len()).min(MAX_READOUT_ACTIONS);
     let mut den = [0.0f64; MAX_READOUT_ACTIONS];
     let mut g_out = INDEX_TOLERANCE / mix.len().max(1) as f64;
-    let cut = mix.kernel_cut();
     for _pass in 0..3 {
         out.iter_mut().for_each(|x| *x = 0.0);
         den[..m].iter_mut().for_each(|x| *x = 0.0);
-        let skipped = mix.for_each_kernel(s, cut.unwrap_or(g_out), |j, g| {
+        let skipped = mix.for_each_kernel(s, g_out, |j, g| {
             let Some(&cj) = c.get(j) else { return };
-            if cut.is_some_and(|cut| g < cut) {
-                return; // below the cut: counts as 0
-            }
             let rho = mix.rho(j);
             for a in 0..m {
                 let k = g * rho[a];
@@ -141,7 +138,7 @@ pub fn cluster_q_normalised(
                 den[a] += k;
             }
         });
-        if skipped == 0 || cut.is_some() {
+        if skipped == 0 {
             break;
         }
         let min_den = den[..m].iter().cloned().fold(f64::INFINITY, f64::min);
@@ -168,7 +165,7 @@ pub fn cluster_q_normalised(
 /// `g_j < INDEX_TOLERANCE / k` each, so their known-ness sums to less than
 /// `INDEX_TOLERANCE · m` and `|Q − Q_full| ≤ 2 · INDEX_TOLERANCE · max(max_j |v_j|, |V_opt|)`,
 /// `|W_a − W_a,full| ≤ INDEX_TOLERANCE · m`. With a kernel cut κ the kernels below
-/// κ count as 0.
+/// κ count as 0 ([`Mixture::for_each_kernel`]).
 #[allow(clippy::too_many_arguments)]
 pub fn cluster_q_optimistic(
     mix: &Mixture,
@@ -193,7 +190,8 @@ pub fn cluster_q_optimistic(
         5 => optimistic_sums::<5>(mix, v, known_count, s, out, &mut w),
         8 => optimistic_sums::<8>(mix, v, known_count, s, out, &mut w),
         _ => {
-            optimistic_kernels(mix, s, |j, g| {
+            let g_out = INDEX_TOLERANCE / mix.len().max(1) as f64;
+            mix.for_each_kernel(s, g_out, |j, g| {
                 let Some(&vj) = v.get(j) else { return };
                 let n = mix.counts(j);
                 for a in 0..m {
@@ -230,7 +228,8 @@ fn optimistic_sums<const M: usize>(
 ) {
     let mut o = [0.0f64; M];
     let mut ws = [0.0f64; M];
-    optimistic_kernels(mix, s, |j, g| {
+    let g_out = INDEX_TOLERANCE / mix.len().max(1) as f64;
+    mix.for_each_kernel(s, g_out, |j, g| {
         let Some(&vj) = v.get(j) else { return };
         let n: &[f64; M] = mix.counts(j).try_into().expect("M counts per cluster");
         for a in 0..M {
@@ -243,25 +242,6 @@ fn optimistic_sums<const M: usize>(
     });
     out[..M].copy_from_slice(&o);
     w[..M].copy_from_slice(&ws);
-}
-
-/// The kernels the optimistic readout sums: with the index, every cluster with
-/// `g_j ≥ INDEX_TOLERANCE / k` (the rest bounded in sum), or with a kernel cut κ
-/// exactly the clusters with `g_j ≥ κ` (the rest count as 0).
-#[inline]
-fn optimistic_kernels(mix: &Mixture, s: &[f64], mut f: impl FnMut(usize, f64)) {
-    match mix.kernel_cut() {
-        Some(cut) => {
-            mix.for_each_kernel(s, cut, |j, g| {
-                if g >= cut {
-                    f(j, g)
-                }
-            });
-        }
-        None => {
-            mix.for_each_kernel(s, INDEX_TOLERANCE / mix.len().max(1) as f64, f);
-        }
-    }
 }
 
 /// Q(s, ·) by any readout: Eq. 25 on the weights `w`, or a readout on the

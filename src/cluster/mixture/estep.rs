@@ -11,8 +11,26 @@ impl Mixture {
     /// calls `f(j, g_j)` for every cluster with `g_j > 0` (full scan, index order)
     /// or, with the index, for the clusters near s such that every cluster it
     /// skips has `g_j < g_out`. Returns the number of clusters skipped (0 after a
-    /// full scan). `g_out ≤ 0` forces the full scan.
+    /// full scan). `g_out ≤ 0` forces the full scan. With a kernel cut κ
+    /// ([`Mixture::kernel_cut`]) a kernel below κ counts as 0: `f` sees exactly the
+    /// clusters with `g_j ≥ κ`, `g_out` is not read, and nothing that counts is
+    /// skipped (0).
     pub fn for_each_kernel(&self, s: &[f64], g_out: f64, mut f: impl FnMut(usize, f64)) -> usize {
+        match self.kernel_cut() {
+            Some(cut) => {
+                self.kernels_above(s, cut, |j, g| {
+                    if g >= cut {
+                        f(j, g)
+                    }
+                });
+                0
+            }
+            None => self.kernels_above(s, g_out, f),
+        }
+    }
+
+    /// [`for_each_kernel`](Self::for_each_kernel) without the cut.
+    fn kernels_above(&self, s: &[f64], g_out: f64, mut f: impl FnMut(usize, f64)) -> usize {
         if let (Some(idx), true) = (&self.index, g_out > 0.0 && g_out < 1.0) {
             // g_j ≤ exp(−½ ‖u − ν_j‖² / Λ) < g_out outside the radius
             let r2 = -2.0 * g_out.ln() * idx.spectral_bound();
