@@ -172,7 +172,8 @@ grep -Eq "all: [0-9]+ experiments in .* \(0 failed\)" "$out/slurm-logs/merge.out
 
 # Compare every file but the lock files, the manifests (digests of files with wall_s)
 # and the shards' own files; episodes.csv and trial files without wall_s (the last
-# column), summary.json without its wall_s fields, REPORT.md without run times.
+# column), summary.json without its wall_s fields, REPORT.md without run times
+# and its wall s and µs/step columns.
 python3 - "$whole" "$out" <<'EOF'
 import json, os, re, sys
 whole, sharded = sys.argv[1], sys.argv[2]
@@ -192,7 +193,8 @@ def norm(path, data):
         t = data.decode()
         t = re.sub(r"total run time [0-9.]+ s", "total run time T", t)
         t = re.sub(r"run time [0-9.]+ s", "run time T", t)
-        t = re.sub(r"\| [0-9.]+ \|\n", "| W |\n", t)
+        # a method row ends in "| wall s | µs/step |" (µs/step "—" without steps)
+        t = re.sub(r"\| [0-9.]+ \| (?:[0-9.]+|—) \|\n", "| W | U |\n", t)
         return t.encode()
     return data
 n, bad = 0, []
