@@ -22,7 +22,7 @@ pub mod params;
 pub mod spread;
 
 pub use model::{blend_q, near_by_scan, ClusterMdp};
-pub use params::{ActRule, CheckedClusterRmax, ClusterRmaxParams};
+pub use params::{CheckedClusterRmax, ClusterRmaxParams};
 
 use crate::agent::clock::EpisodeClock;
 use crate::agent::{Agent, AgentError, Diagnostics};
@@ -145,11 +145,6 @@ pub struct ClusterRmaxAgent {
     max_abs_q: f64,
     greedy_choices: u64,
     unknown_choices: u64,
-    /// Scratch of the lookahead rule.
-    cand: Vec<(f64, u32)>,
-    y: Vec<f64>,
-    scratch: model::SpreadScratch,
-    weights: Vec<f64>,
 }
 
 impl ClusterRmaxAgent {
@@ -177,10 +172,6 @@ impl ClusterRmaxAgent {
             max_abs_q: 0.0,
             greedy_choices: 0,
             unknown_choices: 0,
-            cand: Vec::new(),
-            y: Vec::new(),
-            scratch: Default::default(),
-            weights: Vec::new(),
         })
     }
 
@@ -206,21 +197,7 @@ impl ClusterRmaxAgent {
         } else {
             (&self.x, &self.near)
         };
-        match self.params.act {
-            ActRule::Blend => self.mdp.q_at(x, near, &mut self.q),
-            ActRule::Lookahead => {
-                self.mdp
-                    .q_lookahead(x, near, &mut self.cand, &mut self.y, None, &mut self.q)
-            }
-            ActRule::LookaheadSpread => self.mdp.q_lookahead(
-                x,
-                near,
-                &mut self.cand,
-                &mut self.y,
-                Some((&mut self.scratch, &mut self.weights)),
-                &mut self.q,
-            ),
-        };
+        self.mdp.q_at(x, near, &mut self.q);
         if self.q.iter().any(|q| !q.is_finite()) {
             return Err(self.clock.non_finite("Q"));
         }
@@ -279,8 +256,6 @@ impl Agent for ClusterRmaxAgent {
             self.mdp.observe(&x2, &mut self.near_next);
         }
         self.mdp
-            .split_if_surprised(&self.near, &self.x, self.action, terminated);
-        self.mdp
             .record(&self.near, &self.x, self.action, reward, &x2, terminated);
         self.x_next = x2;
         self.clock.count_step();
@@ -306,23 +281,8 @@ impl Agent for ClusterRmaxAgent {
         let mut x = Vec::with_capacity(self.dim);
         self.mdp.normalise(observation, &mut x);
         let mut near = Vec::new();
-        let mut cand = Vec::new();
-        self.mdp.near_with(&x, &mut cand, &mut near);
-        match self.params.act {
-            ActRule::Blend => self.mdp.q_at(&x, &near, out),
-            ActRule::Lookahead => {
-                self.mdp
-                    .q_lookahead(&x, &near, &mut cand, &mut Vec::new(), None, out)
-            }
-            ActRule::LookaheadSpread => self.mdp.q_lookahead(
-                &x,
-                &near,
-                &mut cand,
-                &mut Vec::new(),
-                Some((&mut model::SpreadScratch::default(), &mut Vec::new())),
-                out,
-            ),
-        };
+        self.mdp.near_with(&x, &mut Vec::new(), &mut near);
+        self.mdp.q_at(&x, &near, out);
     }
 
     fn num_actions(&self) -> usize {

@@ -25,7 +25,7 @@
 //! is replanned.
 
 use super::params::CheckedClusterRmax;
-pub use super::spread::{least_spread_weights_of, SpreadScratch};
+use super::spread::{least_spread_weights_of, SpreadScratch};
 use crate::cluster::index::GridIndex;
 use std::collections::VecDeque;
 
@@ -338,39 +338,6 @@ impl ClusterMdp {
             }
         }
         self.cand = cand;
-    }
-
-    /// Whether a transition from x (assignment `near_s`) by a with this termination
-    /// contradicts the known prediction of x's nearest cluster while x is farther from
-    /// it than `split_below` in kernel value; then a cluster is put at x.
-    pub fn split_if_surprised(
-        &mut self,
-        near_s: &[(u32, f64)],
-        x: &[f64],
-        a: usize,
-        terminal: bool,
-    ) {
-        let below = self.cfg.params.split_below;
-        if !(below > 0.0) || self.len() >= self.cfg.params.max_clusters {
-            return;
-        }
-        let Some(&(c, k)) = near_s
-            .iter()
-            .fold(None::<&(u32, f64)>, |best, e| match best {
-                Some(b) if b.1 >= e.1 => Some(b),
-                _ => Some(e),
-            })
-        else {
-            return;
-        };
-        let ca = c as usize * self.na + a;
-        if k >= below || self.density[ca] < self.cfg.params.known {
-            return;
-        }
-        let predicts_end = self.t_sum[ca] / self.w[ca] >= 0.5;
-        if predicts_end != terminal {
-            self.create(x);
-        }
     }
 
     fn mark(&mut self, ca: usize) {
@@ -710,101 +677,6 @@ impl ClusterMdp {
             near,
             out,
         )
-    }
-
-    /// Q at the normalised state x by a one-step lookahead from x itself: for an action
-    /// known at the nearest cluster c, `R̄(c, a) + γ (1 − T̄(c, a)) V(y)` with
-    /// `y = clip(x + D̄(c, a))` and V(y) the blend of V at `act_width` over the clusters
-    /// in reach of y (`V_max` if none: an unexplored successor); `V_max` for an unknown
-    /// action. Where [`ClusterMdp::q_at`] gives every state near c the cluster's own
-    /// prediction, this moves from the state, so two neighbouring states that the
-    /// clusters' means send to each other are told apart. Returns whether any cluster
-    /// was in reach of x.
-    pub fn q_lookahead(
-        &self,
-        x: &[f64],
-        near: &[(u32, f64)],
-        cand: &mut Vec<(f64, u32)>,
-        y: &mut Vec<f64>,
-        spread: Option<(&mut SpreadScratch, &mut Vec<f64>)>,
-        out: &mut [f64],
-    ) -> bool {
-        let mut spread = spread;
-        let (na, d) = (self.na, self.d);
-        out.fill(self.cfg.v_max);
-        let Some(&(nearest, _)) = near.iter().fold(None::<&(u32, f64)>, |best, e| match best {
-            Some(b) if b.1 >= e.1 => Some(b),
-            _ => Some(e),
-        }) else {
-            return false;
-        };
-        let c = nearest as usize;
-        let m = self.cfg.params.known;
-        let ba2 = self.cfg.params.act_width * self.cfg.params.act_width;
-        for (a, o) in out.iter_mut().enumerate() {
-            let ca = c * na + a;
-            if self.density[ca] < m {
-                continue;
-            }
-            let w = self.w[ca];
-            let r_bar = self.r_sum[ca] / w;
-            if !(self.w_nt[ca] > 0.0) {
-                *o = r_bar;
-                continue;
-            }
-            let cont = self.cfg.params.gamma * (1.0 - self.t_sum[ca] / w).max(0.0);
-            y.clear();
-            y.extend(
-                (0..d).map(|p| (x[p] + self.d_sum[ca * d + p] / self.w_nt[ca]).clamp(0.0, 1.0)),
-            );
-            self.for_each_within(y, self.cfg.reach2.sqrt(), cand);
-            if let Some((scratch, weights)) = spread.as_mut() {
-                keep_nearest(cand, self.cfg.params.neighbours);
-                let mu = &self.mu;
-                least_spread_weights_of(
-                    y,
-                    cand.len(),
-                    |i| {
-                        let c = cand[i].1 as usize;
-                        &mu[c * d..(c + 1) * d]
-                    },
-                    self.cfg.params.width,
-                    self.cfg.params.rho,
-                    scratch,
-                    weights,
-                );
-                let future = if cand.is_empty() {
-                    self.cfg.v_max
-                } else {
-                    cand.iter()
-                        .zip(weights.iter())
-                        .map(|(&(_, c2), &w)| w * self.v[c2 as usize])
-                        .sum()
-                };
-                *o = r_bar + cont * future;
-                continue;
-            }
-            let (mut total, mut acc) = (0.0, 0.0);
-            for &(d2, c2) in cand.iter() {
-                let g = (-d2 / ba2).exp();
-                total += g;
-                acc += g * self.v[c2 as usize];
-            }
-            let future = if cand.is_empty() {
-                self.cfg.v_max
-            } else if total > 0.0 {
-                acc / total
-            } else {
-                // every centre in reach is far beyond the acting width: the nearest one
-                let &(_, c2) = cand
-                    .iter()
-                    .min_by(|a, b| a.0.total_cmp(&b.0))
-                    .expect("non-empty");
-                self.v[c2 as usize]
-            };
-            *o = r_bar + cont * future;
-        }
-        true
     }
 
     /// What a saved agent needs to act as this one: the centres, Q and the known pairs.

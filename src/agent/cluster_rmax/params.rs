@@ -65,31 +65,6 @@ pub struct ClusterRmaxParams {
     /// No cluster is created beyond this many (default 100 000).
     #[serde(default = "default_max_clusters")]
     pub max_clusters: usize,
-    /// How the agent acts: `"blend"` (default), greedy in the blend of Q(c, a) at
-    /// `act_width`; or `"lookahead"`, greedy in a one-step lookahead from the state
-    /// itself, `R̄(c, a) + γ (1 − T̄(c, a)) V(x + D̄(c, a))` with c the nearest cluster
-    /// and V the blend at `act_width` there.
-    #[serde(default)]
-    pub act: ActRule,
-    /// A transition whose termination contradicts its nearest cluster's known
-    /// prediction (T̄ on the other side of ½) puts a cluster at its state, if that
-    /// state's largest kernel value is below this (default 0: off).
-    #[serde(default)]
-    pub split_below: f64,
-}
-
-/// The acting rule of `cluster-rmax` ([`ClusterRmaxParams::act`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ActRule {
-    /// Greedy in the blend of Q(c, a) over the clusters in reach.
-    #[default]
-    Blend,
-    /// Greedy in a one-step lookahead from the state by the nearest cluster's model.
-    Lookahead,
-    /// As `Lookahead`, V at the predicted point by the least-spread weights.
-    #[serde(rename = "lookahead-spread")]
-    LookaheadSpread,
 }
 
 fn default_width() -> f64 {
@@ -149,8 +124,6 @@ impl Default for ClusterRmaxParams {
             plan_every: default_plan_every(),
             respread: default_respread(),
             max_clusters: default_max_clusters(),
-            act: ActRule::Blend,
-            split_below: 0.0,
         }
     }
 }
