@@ -219,32 +219,6 @@ impl ClusterRmaxAgent {
         Ok(a)
     }
 
-    /// Whether the transition from `x` by `action` to x2 falls short of the nearest
-    /// cluster's Q by more than `split_error` while x is not at a centre.
-    fn surprised(&mut self, reward: f64, x2: &[f64], terminated: bool) -> bool {
-        let Some(&(c, k)) = self.near.iter().fold(None::<&(u32, f64)>, |b, e| match b {
-            Some(b) if b.1 >= e.1 => Some(b),
-            _ => Some(e),
-        }) else {
-            return false;
-        };
-        let c = c as usize;
-        if k >= self.params.split_below || !self.mdp.known(c, self.action) {
-            return false;
-        }
-        let q = self.mdp.q_table()[c * self.mdp.num_actions() + self.action];
-        let future = if terminated {
-            0.0
-        } else {
-            let mut tmp = std::mem::take(&mut self.q);
-            self.mdp.q_at(x2, &self.near_next, &mut tmp);
-            let m = tmp.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            self.q = tmp;
-            m
-        };
-        q - (reward + self.params.gamma * future) > self.params.split_error
-    }
-
     fn end_episode(&mut self) {
         self.mdp.plan();
         self.clock.end();
@@ -281,12 +255,8 @@ impl Agent for ClusterRmaxAgent {
         if !terminated {
             self.mdp.observe(&x2, &mut self.near_next);
         }
-        let split = self.params.split_error > 0.0 && self.surprised(reward, &x2, terminated);
         self.mdp
             .record(&self.near, &self.x, self.action, reward, &x2, terminated);
-        if split {
-            self.mdp.split_at(&self.x);
-        }
         self.x_next = x2;
         self.clock.count_step();
         if terminated || truncated {

@@ -340,13 +340,6 @@ impl ClusterMdp {
         self.cand = cand;
     }
 
-    /// Puts a cluster at x (if the cap allows): see `split_error`.
-    pub fn split_at(&mut self, x: &[f64]) {
-        if self.len() < self.cfg.params.max_clusters {
-            self.create(x);
-        }
-    }
-
     fn mark(&mut self, ca: usize) {
         if !self.is_dirty[ca] {
             self.is_dirty[ca] = true;

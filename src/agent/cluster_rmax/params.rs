@@ -65,18 +65,6 @@ pub struct ClusterRmaxParams {
     /// No cluster is created beyond this many (default 100 000).
     #[serde(default = "default_max_clusters")]
     pub max_clusters: usize,
-    /// A transition whose one-step target `r + γ max_a Q(s′, a)` falls short of its
-    /// nearest cluster's Q(c, a) by more than this puts a cluster at its state (if that
-    /// state's largest kernel value is below `split_below`); 0: off (default).
-    #[serde(default)]
-    pub split_error: f64,
-    /// See `split_error` (default 0.8).
-    #[serde(default = "default_split_below")]
-    pub split_below: f64,
-}
-
-fn default_split_below() -> f64 {
-    0.8
 }
 
 fn default_width() -> f64 {
@@ -136,8 +124,6 @@ impl Default for ClusterRmaxParams {
             plan_every: default_plan_every(),
             respread: default_respread(),
             max_clusters: default_max_clusters(),
-            split_error: 0.0,
-            split_below: default_split_below(),
         }
     }
 }
