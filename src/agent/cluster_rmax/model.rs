@@ -24,7 +24,7 @@
 //! `‖V − V*‖∞ ≤ τ / (1 − γ)` for the current model (γ-contraction). Only what changed
 //! is replanned.
 
-use super::params::{CheckedClusterRmax, SuccessorModel};
+use super::params::CheckedClusterRmax;
 use super::spread::{least_spread_weights_of, SpreadScratch};
 use crate::cluster::index::GridIndex;
 use std::collections::VecDeque;
@@ -65,9 +65,8 @@ pub struct ClusterMdp {
     /// γ (1 − T̄) for a known pair, 0 otherwise: the coefficient of the successor values.
     cont: Vec<f64>,
     q: Vec<f64>,
-    /// With `successor = "samples"`: per pair, the sum of `g_c(s) w(s′)` over its
-    /// non-terminal samples, `w(s′)` the spreading weights of s′ (by cluster index).
-    succ_acc: Vec<Vec<(u32, f64)>>,
+    /// With `linked`: per cluster, the clusters linked to it (sorted).
+    links: Vec<Vec<u32>>,
     /// Per cluster.
     v: Vec<f64>,
     /// `preds[c′]`: the pairs whose successor weights include c′, with the weight.
@@ -112,11 +111,11 @@ impl ClusterMdp {
             density: Vec::new(),
             succ: Vec::new(),
             succ_y: Vec::new(),
-            succ_acc: Vec::new(),
             spread_done: Vec::new(),
             cont: Vec::new(),
             q: Vec::new(),
             v: Vec::new(),
+            links: Vec::new(),
             preds: Vec::new(),
             self_w: Vec::new(),
             dirty: Vec::new(),
@@ -309,9 +308,6 @@ impl ClusterMdp {
         self.d_sum.resize((c + 1) * na * self.d, 0.0);
         self.succ_y.resize((c + 1) * na * self.d, 0.0);
         self.succ.resize((c + 1) * na, Vec::new());
-        if self.cfg.params.successor == SuccessorModel::Samples {
-            self.succ_acc.resize((c + 1) * na, Vec::new());
-        }
         for flags in [
             &mut self.spread_done,
             &mut self.is_dirty,
@@ -320,6 +316,7 @@ impl ClusterMdp {
             flags.resize((c + 1) * na, false);
         }
         self.v.push(vmax);
+        self.links.push(Vec::new());
         self.preds.push(Vec::new());
         self.queued.push(false);
         // Pairs whose successor point is within reach of the new centre spread again.
@@ -347,6 +344,36 @@ impl ClusterMdp {
         self.cand = cand;
     }
 
+    /// Links the nearest clusters of a transition's state (`near_s`) and successor
+    /// (`near_s2`) when they differ (with `linked`); the pairs of both are spread again.
+    pub fn link(&mut self, near_s: &[(u32, f64)], near_s2: &[(u32, f64)]) {
+        if !self.cfg.params.linked {
+            return;
+        }
+        let (Some(c1), Some(c2)) = (nearest_of(near_s), nearest_of(near_s2)) else {
+            return;
+        };
+        if c1 == c2 {
+            return;
+        }
+        for (a, b) in [(c1, c2), (c2, c1)] {
+            let l = &mut self.links[a as usize];
+            match l.binary_search(&b) {
+                Ok(_) => return,
+                Err(i) => l.insert(i, b),
+            }
+        }
+        for c in [c1, c2] {
+            for a in 0..self.na {
+                let ca = c as usize * self.na + a;
+                if self.spread_done[ca] {
+                    self.respread[ca] = true;
+                    self.mark(ca);
+                }
+            }
+        }
+    }
+
     fn mark(&mut self, ca: usize) {
         if !self.is_dirty[ca] {
             self.is_dirty[ca] = true;
@@ -370,23 +397,8 @@ impl ClusterMdp {
             return;
         }
         let d = self.d;
-        let samples = self.cfg.params.successor == SuccessorModel::Samples;
-        let mut spread_x2: Vec<(u32, f64)> = Vec::new();
-        if samples && !terminal {
-            self.spread_point(x2, &mut spread_x2);
-        }
         for &(c, k) in near_s {
             let ca = c as usize * self.na + a;
-            if samples && !terminal {
-                let g = k / total;
-                let acc = &mut self.succ_acc[ca];
-                for &(c2, w2) in &spread_x2 {
-                    match acc.binary_search_by_key(&c2, |e| e.0) {
-                        Ok(i) => acc[i].1 += g * w2,
-                        Err(i) => acc.insert(i, (c2, g * w2)),
-                    }
-                }
-            }
             let g = k / total;
             self.density[ca] += k;
             self.w[ca] += g;
@@ -427,18 +439,7 @@ impl ClusterMdp {
         let known = self.density[ca] >= self.cfg.params.known;
         // An unknown pair is worth V_max whatever its successor: it is spread once known
         // (its density only grows, and every change of it marks the pair).
-        if known && self.w_nt[ca] > 0.0 && self.cfg.params.successor == SuccessorModel::Samples {
-            let acc = std::mem::take(&mut self.succ_acc[ca]);
-            let total: f64 = acc.iter().map(|e| e.1).sum();
-            let new: Vec<(u32, f64)> = if total > 0.0 {
-                acc.iter().map(|&(c2, w)| (c2, w / total)).collect()
-            } else {
-                Vec::new()
-            };
-            self.succ_acc[ca] = acc;
-            self.set_successors(ca, &new);
-            self.spread_done[ca] = true;
-        } else if known && self.w_nt[ca] > 0.0 {
+        if known && self.w_nt[ca] > 0.0 {
             let mut y = [0.0f64; 16];
             let mut yv;
             let y: &mut [f64] = if d <= 16 {
@@ -497,6 +498,11 @@ impl ClusterMdp {
         self.spread_done[ca] = true;
         let mut cand = std::mem::take(&mut self.cand);
         self.for_each_within(y, self.cfg.reach2.sqrt(), &mut cand);
+        if self.cfg.params.linked {
+            let c = (ca / self.na) as u32;
+            let links = &self.links[c as usize];
+            cand.retain(|&(_, c2)| c2 == c || links.binary_search(&c2).is_ok());
+        }
         keep_nearest(&mut cand, self.cfg.params.neighbours);
         let mut weights = std::mem::take(&mut self.weights);
         let mu = &self.mu;
@@ -521,37 +527,6 @@ impl ClusterMdp {
         self.weights = weights;
         self.cand = cand;
         self.set_successors(ca, &new);
-    }
-
-    /// The least-spread weights of the point y over its nearest centres in reach.
-    fn spread_point(&mut self, y: &[f64], out: &mut Vec<(u32, f64)>) {
-        let d = self.d;
-        let mut cand = std::mem::take(&mut self.cand);
-        self.for_each_within(y, self.cfg.reach2.sqrt(), &mut cand);
-        keep_nearest(&mut cand, self.cfg.params.neighbours);
-        let mut weights = std::mem::take(&mut self.weights);
-        let mu = &self.mu;
-        least_spread_weights_of(
-            y,
-            cand.len(),
-            |i| {
-                let c = cand[i].1 as usize;
-                &mu[c * d..(c + 1) * d]
-            },
-            self.cfg.params.width,
-            self.cfg.params.rho,
-            &mut self.spread_scratch,
-            &mut weights,
-        );
-        out.clear();
-        out.extend(
-            cand.iter()
-                .zip(&weights)
-                .filter(|(_, &w)| w > 0.0)
-                .map(|(&(_, c), &w)| (c, w)),
-        );
-        self.weights = weights;
-        self.cand = cand;
     }
 
     fn set_successors(&mut self, ca: usize, new: &[(u32, f64)]) {
@@ -761,6 +736,16 @@ impl ClusterMdp {
         let m = self.cfg.params.known;
         self.density.iter().filter(|&&n| n >= m).count() as f64 / self.density.len() as f64
     }
+}
+
+/// The cluster of largest kernel value in an assignment (ties to the first).
+fn nearest_of(near: &[(u32, f64)]) -> Option<u32> {
+    near.iter()
+        .fold(None::<(u32, f64)>, |b, &e| match b {
+            Some(b) if b.1 >= e.1 => Some(b),
+            _ => Some(e),
+        })
+        .map(|(c, _)| c)
 }
 
 /// Keeps the `n` nearest of the candidates `(‖x − μ_c‖², c)` (ties to the lower index),

@@ -65,22 +65,12 @@ pub struct ClusterRmaxParams {
     /// No cluster is created beyond this many (default 100 000).
     #[serde(default = "default_max_clusters")]
     pub max_clusters: usize,
-    /// The successor model of (c, a): `"displacement"` (default), the centre moved by
-    /// the mean displacement and spread onto nearby centres; or `"samples"`, the mean
-    /// over (c, a)'s samples of each successor state's own spreading weights.
+    /// Spread a successor of c only onto c and the clusters linked to it, two clusters
+    /// being linked once a transition went from one (the nearest cluster of its state)
+    /// to the other (of its successor): a topology learned from the moves, so that a
+    /// value does not pass through a wall no move crossed (default false).
     #[serde(default)]
-    pub successor: SuccessorModel,
-}
-
-/// The successor model of `cluster-rmax` ([`ClusterRmaxParams::successor`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum SuccessorModel {
-    /// `μ_c + D̄(c, a)`, spread.
-    #[default]
-    Displacement,
-    /// The average of the samples' spread successors.
-    Samples,
+    pub linked: bool,
 }
 
 fn default_width() -> f64 {
@@ -140,7 +130,7 @@ impl Default for ClusterRmaxParams {
             plan_every: default_plan_every(),
             respread: default_respread(),
             max_clusters: default_max_clusters(),
-            successor: SuccessorModel::Displacement,
+            linked: false,
         }
     }
 }
