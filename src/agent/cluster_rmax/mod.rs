@@ -257,9 +257,6 @@ impl Agent for ClusterRmaxAgent {
         }
         self.mdp
             .record(&self.near, &self.x, self.action, reward, &x2, terminated);
-        if !terminated {
-            self.mdp.link(&self.near, &self.near_next);
-        }
         self.x_next = x2;
         self.clock.count_step();
         if terminated || truncated {

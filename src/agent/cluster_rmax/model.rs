@@ -65,8 +65,6 @@ pub struct ClusterMdp {
     /// γ (1 − T̄) for a known pair, 0 otherwise: the coefficient of the successor values.
     cont: Vec<f64>,
     q: Vec<f64>,
-    /// With `linked`: per cluster, the clusters linked to it (sorted).
-    links: Vec<Vec<u32>>,
     /// Per cluster.
     v: Vec<f64>,
     /// `preds[c′]`: the pairs whose successor weights include c′, with the weight.
@@ -115,7 +113,6 @@ impl ClusterMdp {
             cont: Vec::new(),
             q: Vec::new(),
             v: Vec::new(),
-            links: Vec::new(),
             preds: Vec::new(),
             self_w: Vec::new(),
             dirty: Vec::new(),
@@ -316,7 +313,6 @@ impl ClusterMdp {
             flags.resize((c + 1) * na, false);
         }
         self.v.push(vmax);
-        self.links.push(Vec::new());
         self.preds.push(Vec::new());
         self.queued.push(false);
         // Pairs whose successor point is within reach of the new centre spread again.
@@ -342,36 +338,6 @@ impl ClusterMdp {
             }
         }
         self.cand = cand;
-    }
-
-    /// Links the nearest clusters of a transition's state (`near_s`) and successor
-    /// (`near_s2`) when they differ (with `linked`); the pairs of both are spread again.
-    pub fn link(&mut self, near_s: &[(u32, f64)], near_s2: &[(u32, f64)]) {
-        if !self.cfg.params.linked {
-            return;
-        }
-        let (Some(c1), Some(c2)) = (nearest_of(near_s), nearest_of(near_s2)) else {
-            return;
-        };
-        if c1 == c2 {
-            return;
-        }
-        for (a, b) in [(c1, c2), (c2, c1)] {
-            let l = &mut self.links[a as usize];
-            match l.binary_search(&b) {
-                Ok(_) => return,
-                Err(i) => l.insert(i, b),
-            }
-        }
-        for c in [c1, c2] {
-            for a in 0..self.na {
-                let ca = c as usize * self.na + a;
-                if self.spread_done[ca] {
-                    self.respread[ca] = true;
-                    self.mark(ca);
-                }
-            }
-        }
     }
 
     fn mark(&mut self, ca: usize) {
@@ -498,11 +464,6 @@ impl ClusterMdp {
         self.spread_done[ca] = true;
         let mut cand = std::mem::take(&mut self.cand);
         self.for_each_within(y, self.cfg.reach2.sqrt(), &mut cand);
-        if self.cfg.params.linked {
-            let c = (ca / self.na) as u32;
-            let links = &self.links[c as usize];
-            cand.retain(|&(_, c2)| c2 == c || links.binary_search(&c2).is_ok());
-        }
         keep_nearest(&mut cand, self.cfg.params.neighbours);
         let mut weights = std::mem::take(&mut self.weights);
         let mu = &self.mu;
@@ -736,16 +697,6 @@ impl ClusterMdp {
         let m = self.cfg.params.known;
         self.density.iter().filter(|&&n| n >= m).count() as f64 / self.density.len() as f64
     }
-}
-
-/// The cluster of largest kernel value in an assignment (ties to the first).
-fn nearest_of(near: &[(u32, f64)]) -> Option<u32> {
-    near.iter()
-        .fold(None::<(u32, f64)>, |b, &e| match b {
-            Some(b) if b.1 >= e.1 => Some(b),
-            _ => Some(e),
-        })
-        .map(|(c, _)| c)
 }
 
 /// Keeps the `n` nearest of the candidates `(‖x − μ_c‖², c)` (ties to the lower index),

@@ -65,12 +65,6 @@ pub struct ClusterRmaxParams {
     /// No cluster is created beyond this many (default 100 000).
     #[serde(default = "default_max_clusters")]
     pub max_clusters: usize,
-    /// Spread a successor of c only onto c and the clusters linked to it, two clusters
-    /// being linked once a transition went from one (the nearest cluster of its state)
-    /// to the other (of its successor): a topology learned from the moves, so that a
-    /// value does not pass through a wall no move crossed (default false).
-    #[serde(default)]
-    pub linked: bool,
 }
 
 fn default_width() -> f64 {
@@ -130,7 +124,6 @@ impl Default for ClusterRmaxParams {
             plan_every: default_plan_every(),
             respread: default_respread(),
             max_clusters: default_max_clusters(),
-            linked: false,
         }
     }
 }
