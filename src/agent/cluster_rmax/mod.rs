@@ -201,22 +201,7 @@ impl ClusterRmaxAgent {
         if self.q.iter().any(|q| !q.is_finite()) {
             return Err(self.clock.non_finite("Q"));
         }
-        let a = if self.params.tie_within > 0.0 {
-            use rand::Rng as _;
-            let best = self.q.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let lo = best - self.params.tie_within;
-            let n = self.q.iter().filter(|&&v| v >= lo).count();
-            let pick = self.rng.gen_range(0..n);
-            self.q
-                .iter()
-                .enumerate()
-                .filter(|&(_, &v)| v >= lo)
-                .nth(pick)
-                .map(|(a, _)| a)
-                .unwrap_or(0)
-        } else {
-            crate::agent::argmax_random_ties(&self.q, &mut self.rng)
-        };
+        let a = crate::agent::argmax_random_ties(&self.q, &mut self.rng);
         self.greedy_choices += 1;
         let nearest = near
             .iter()

@@ -65,10 +65,6 @@ pub struct ClusterRmaxParams {
     /// No cluster is created beyond this many (default 100 000).
     #[serde(default = "default_max_clusters")]
     pub max_clusters: usize,
-    /// Actions within this of the best acting Q are ties, chosen among at random
-    /// (default 0: exact ties only).
-    #[serde(default)]
-    pub tie_within: f64,
 }
 
 fn default_width() -> f64 {
@@ -128,7 +124,6 @@ impl Default for ClusterRmaxParams {
             plan_every: default_plan_every(),
             respread: default_respread(),
             max_clusters: default_max_clusters(),
-            tie_within: 0.0,
         }
     }
 }
