@@ -134,6 +134,24 @@ fn nnls_normal(n: usize, s: &mut SpreadScratch) {
     s.grad.resize(n, 0.0);
     s.free.clear();
     s.free.resize(n, false);
+    // Most spreads keep every neighbour (the least-spread term spreads the weights):
+    // the solve with every variable free is then the optimum, and the one the active
+    // set below ends with (its last solve is this one, on the same free set), found
+    // without the n smaller solves that lead there. Weights near 0 go the long way, so
+    // that the active set decides them (a point at a centre keeps weight exactly 1).
+    s.free.iter_mut().for_each(|f| *f = true);
+    solve_free(n, s);
+    if s.z.iter().all(|&z| z > 1e-9) {
+        s.w.copy_from_slice(&s.z);
+        return;
+    }
+    s.free.iter_mut().for_each(|f| *f = false);
+    s.z.iter_mut().for_each(|z| *z = 0.0);
+    active_set(n, s);
+}
+
+/// The active-set iterations of [`nnls_normal`] from `w = 0`, every variable bound.
+fn active_set(n: usize, s: &mut SpreadScratch) {
     let scale = s.g.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1.0);
     let tol = 1e-12 * scale;
     let max_outer = 3 * n + 3;
