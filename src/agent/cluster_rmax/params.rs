@@ -48,9 +48,10 @@ pub struct ClusterRmaxParams {
     /// The weight ρ of the spreading's two constraints (default 30).
     #[serde(default = "default_rho")]
     pub rho: f64,
-    /// The planner stops once every Bellman residual is ≤ this (τ, default 0.01), so
-    /// ‖V − V*‖ ≤ τ / (1 − γ) for the current model (1, one step's reward, at γ = 0.99;
-    /// τ = 1e-3 learned the same on the tuning seeds at twice the time).
+    /// The planner stops once every Bellman residual is ≤ this (τ, default 0.3), so
+    /// ‖V − V*‖ ≤ τ / (1 − γ) for the current model (30 steps' reward at γ = 0.99: the
+    /// greedy action needs the order of the Q values, not their level; τ = 0.01 and
+    /// 1e-3 learned the same on the tuning seeds at 1.3–1.5× and 3× the time).
     #[serde(default = "default_tolerance")]
     pub tolerance: f64,
     /// Plan every this many steps and at the end of every episode (default 1).
@@ -92,7 +93,7 @@ fn default_rho() -> f64 {
     30.0
 }
 fn default_tolerance() -> f64 {
-    0.01
+    0.3
 }
 fn default_plan_every() -> usize {
     1
