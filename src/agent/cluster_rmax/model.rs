@@ -256,6 +256,7 @@ impl ClusterMdp {
         // `observe` has just queried x at the reach: `self.cand` holds its answer.
         let mut cand = std::mem::take(&mut self.cand);
         keep_nearest(&mut cand, self.cfg.params.neighbours);
+        self.spread_scratch.warm.clear();
         let mut weights = std::mem::take(&mut self.weights);
         let outside = {
             let mu = &self.mu;
@@ -465,6 +466,13 @@ impl ClusterMdp {
         let mut cand = std::mem::take(&mut self.cand);
         self.for_each_within(y, self.cfg.reach2.sqrt(), &mut cand);
         keep_nearest(&mut cand, self.cfg.params.neighbours);
+        // the previous successors as the guess of the support (both sorted by cluster)
+        let old = &self.succ[ca];
+        self.spread_scratch.warm.clear();
+        self.spread_scratch.warm.extend(
+            cand.iter()
+                .map(|&(_, c)| old.binary_search_by_key(&c, |e| e.0).is_ok()),
+        );
         let mut weights = std::mem::take(&mut self.weights);
         let mu = &self.mu;
         least_spread_weights_of(

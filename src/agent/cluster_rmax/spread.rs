@@ -38,6 +38,9 @@ pub struct SpreadScratch {
     chol: Vec<f64>,
     sub: Vec<usize>,
     rhs: Vec<f64>,
+    /// A guess of which neighbours keep a weight (a pair's previous successors), set by
+    /// the caller before a call (empty: none); see [`nnls_normal`].
+    pub warm: Vec<bool>,
 }
 
 /// The least-spread weights of `y` over the neighbour centres `centres` (each a slice of
@@ -134,6 +137,31 @@ fn nnls_normal(n: usize, s: &mut SpreadScratch) {
     s.grad.resize(n, 0.0);
     s.free.clear();
     s.free.resize(n, false);
+    // A pair spread again mostly keeps the support it had: the solve on that set is
+    // the optimum when its weights are positive and no other neighbour would enter (the
+    // active set's own stopping test), and it is then the active set's last solve too.
+    if s.warm.len() == n && s.warm.iter().any(|&f| f) && !s.warm.iter().all(|&f| f) {
+        s.free.copy_from_slice(&s.warm);
+        solve_free(n, s);
+        if (0..n).all(|i| !s.free[i] || s.z[i] > 1e-9) {
+            let scale = s.g.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1.0);
+            let tol = 1e-12 * scale;
+            // every other neighbour's gradient clearly negative: then the active set
+            // cannot end with one of them at a tiny weight (its solve would make that
+            // weight negative and drop it), so its answer is this one bit for bit
+            let enters = (0..n).filter(|&i| !s.free[i]).any(|i| {
+                let mut v = s.h[i];
+                for j in 0..n {
+                    v -= s.g[i * n + j] * s.z[j];
+                }
+                v > -1e3 * tol
+            });
+            if !enters {
+                s.w.copy_from_slice(&s.z);
+                return;
+            }
+        }
+    }
     // Most spreads keep every neighbour (the least-spread term spreads the weights):
     // the solve with every variable free is then the optimum, and the one the active
     // set below ends with (its last solve is this one, on the same free set), found
