@@ -290,6 +290,78 @@ fn solve_free(n: usize, s: &mut SpreadScratch) {
 mod tests {
     use super::*;
 
+    /// The shortcuts (every neighbour free; a guess of the support) give the active
+    /// set's own answer bit for bit, on random neighbourhoods and at a centre.
+    #[test]
+    fn the_shortcuts_give_the_active_sets_answer_bit_for_bit() {
+        use rand::Rng as _;
+        let mut rng = crate::seed::rng_from_seed(11);
+        // how often each shortcut's case came up: every weight positive; some zero
+        let (mut all_free, mut some_zero) = (0, 0);
+        for trial in 0..2000 {
+            // centres as the planner has them: about a width apart around the point
+            let n = rng.gen_range(2..=8);
+            let c: Vec<Vec<f64>> = (0..n)
+                .map(|i| {
+                    let (gx, gy) = ((i % 3) as f64 - 1.0, (i / 3) as f64 - 1.0);
+                    vec![
+                        0.5 + 0.06 * gx + rng.gen_range(-0.02..0.02),
+                        0.5 + 0.06 * gy + rng.gen_range(-0.02..0.02),
+                    ]
+                })
+                .collect();
+            // a point at a centre one time in five (a pair whose mean displacement is 0),
+            let y = if trial % 5 == 0 {
+                c[rng.gen_range(0..n)].clone()
+            } else if trial % 5 == 1 {
+                // or all but at one, where the active set keeps tiny weights by its path
+                let k = rng.gen_range(0..n);
+                vec![c[k][0] + rng.gen_range(-1e-9..1e-9), c[k][1]]
+            } else {
+                vec![rng.gen_range(0.45..0.55), rng.gen_range(0.45..0.55)]
+            };
+            let refs: Vec<&[f64]> = c.iter().map(|v| v.as_slice()).collect();
+            let mut s = SpreadScratch::default();
+            let mut out = Vec::new();
+            least_spread_weights(&y, &refs, 0.06, 30.0, &mut s, &mut out);
+            // the active set alone on the same normal equations (left in the scratch)
+            let solve = |s: &mut SpreadScratch| {
+                s.w.iter_mut().for_each(|w| *w = 0.0);
+                s.z.iter_mut().for_each(|z| *z = 0.0);
+                s.free.iter_mut().for_each(|f| *f = false);
+                active_set(n, s);
+                let sum: f64 = s.w.iter().sum();
+                s.w.iter().map(|w| w / sum).collect::<Vec<f64>>()
+            };
+            let reference = solve(&mut s);
+            assert_eq!(out, reference, "trial {trial}: y {y:?}, centres {c:?}");
+            if reference.iter().all(|&w| w > 1e-9) {
+                all_free += 1;
+            }
+            if reference.iter().any(|&w| w == 0.0) {
+                some_zero += 1;
+            }
+            // with the support as the guess, the largest weight alone (a pair's support
+            // before its point came near a centre), and a wrong guess
+            let top = (0..n)
+                .max_by(|&i, &j| reference[i].total_cmp(&reference[j]))
+                .unwrap();
+            for guess in [
+                reference.iter().map(|&w| w > 0.0).collect::<Vec<bool>>(),
+                (0..n).map(|i| i == top).collect(),
+                (0..n).map(|i| i % 2 == 0).collect(),
+            ] {
+                let mut s = SpreadScratch {
+                    warm: guess,
+                    ..SpreadScratch::default()
+                };
+                least_spread_weights(&y, &refs, 0.06, 30.0, &mut s, &mut out);
+                assert_eq!(out, reference, "trial {trial} with a guess: y {y:?}");
+            }
+        }
+        assert!(all_free > 100 && some_zero > 100, "{all_free} {some_zero}");
+    }
+
     fn weights(y: &[f64], c: &[Vec<f64>]) -> Vec<f64> {
         let refs: Vec<&[f64]> = c.iter().map(|v| v.as_slice()).collect();
         let mut out = Vec::new();
