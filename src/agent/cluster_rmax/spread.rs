@@ -338,7 +338,7 @@ mod tests {
             if reference.iter().all(|&w| w > 1e-9) {
                 all_free += 1;
             }
-            if reference.iter().any(|&w| w == 0.0) {
+            if reference.contains(&0.0) {
                 some_zero += 1;
             }
             // with the support as the guess, the largest weight alone (a pair's support
