@@ -137,6 +137,7 @@ fn nnls_normal(n: usize, s: &mut SpreadScratch) {
     s.grad.resize(n, 0.0);
     s.free.clear();
     s.free.resize(n, false);
+    let tol = stopping_tolerance(s);
     // A pair spread again mostly keeps the support it had: the solve on that set is
     // the optimum when its weights are positive and no other neighbour would enter (the
     // active set's own stopping test), and it is then the active set's last solve too.
@@ -144,18 +145,12 @@ fn nnls_normal(n: usize, s: &mut SpreadScratch) {
         s.free.copy_from_slice(&s.warm);
         solve_free(n, s);
         if (0..n).all(|i| !s.free[i] || s.z[i] > 1e-9) {
-            let scale = s.g.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1.0);
-            let tol = 1e-12 * scale;
             // every other neighbour's gradient clearly negative: then the active set
             // cannot end with one of them at a tiny weight (its solve would make that
             // weight negative and drop it), so its answer is this one bit for bit
-            let enters = (0..n).filter(|&i| !s.free[i]).any(|i| {
-                let mut v = s.h[i];
-                for j in 0..n {
-                    v -= s.g[i * n + j] * s.z[j];
-                }
-                v > -1e3 * tol
-            });
+            let enters = (0..n)
+                .filter(|&i| !s.free[i])
+                .any(|i| neg_gradient(n, &s.g, &s.h, &s.z, i) > -1e3 * tol);
             if !enters {
                 s.w.copy_from_slice(&s.z);
                 return;
@@ -174,23 +169,31 @@ fn nnls_normal(n: usize, s: &mut SpreadScratch) {
         return;
     }
     s.free.iter_mut().for_each(|f| *f = false);
-    s.z.iter_mut().for_each(|z| *z = 0.0);
-    active_set(n, s);
+    active_set(n, s, tol);
 }
 
-/// The active-set iterations of [`nnls_normal`] from `w = 0`, every variable bound.
-fn active_set(n: usize, s: &mut SpreadScratch) {
-    let scale = s.g.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1.0);
-    let tol = 1e-12 * scale;
+/// The active set stops once no bound variable's negative gradient exceeds this.
+fn stopping_tolerance(s: &SpreadScratch) -> f64 {
+    1e-12 * s.g.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1.0)
+}
+
+/// Component i of the negative gradient `h − G w` (the same sum, in the same order,
+/// wherever the active set's stopping test is read).
+fn neg_gradient(n: usize, g: &[f64], h: &[f64], w: &[f64], i: usize) -> f64 {
+    let mut v = h[i];
+    for j in 0..n {
+        v -= g[i * n + j] * w[j];
+    }
+    v
+}
+
+/// The active-set iterations of [`nnls_normal`] from `w = 0`, every variable bound,
+/// stopping at `tol` ([`stopping_tolerance`]).
+fn active_set(n: usize, s: &mut SpreadScratch, tol: f64) {
     let max_outer = 3 * n + 3;
     for _ in 0..max_outer {
-        // Negative gradient h − G w.
         for i in 0..n {
-            let mut v = s.h[i];
-            for j in 0..n {
-                v -= s.g[i * n + j] * s.w[j];
-            }
-            s.grad[i] = v;
+            s.grad[i] = neg_gradient(n, &s.g, &s.h, &s.w, i);
         }
         let enter = (0..n)
             .filter(|&i| !s.free[i])
@@ -329,7 +332,8 @@ mod tests {
                 s.w.iter_mut().for_each(|w| *w = 0.0);
                 s.z.iter_mut().for_each(|z| *z = 0.0);
                 s.free.iter_mut().for_each(|f| *f = false);
-                active_set(n, s);
+                let tol = stopping_tolerance(s);
+                active_set(n, s, tol);
                 let sum: f64 = s.w.iter().sum();
                 s.w.iter().map(|w| w / sum).collect::<Vec<f64>>()
             };
