@@ -24,6 +24,9 @@
 /// At most this many neighbours take part in one spreading.
 pub const MAX_NEIGHBOURS: usize = 16;
 
+/// At most this many solves on a shrinking support before the active set.
+const SHRINKS: usize = 3;
+
 /// Scratch memory of [`least_spread_weights`] (no allocation per call after the first).
 #[derive(Debug, Clone, Default)]
 pub struct SpreadScratch {
@@ -41,6 +44,19 @@ pub struct SpreadScratch {
     /// A guess of which neighbours keep a weight (a pair's previous successors), set by
     /// the caller before a call (empty: none); see [`nnls_normal`].
     pub warm: Vec<bool>,
+    /// Which way the last call found its answer (for the tests).
+    path: Path,
+}
+
+/// The ways [`nnls_normal`] finds its answer.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+enum Path {
+    #[default]
+    Trivial,
+    Warm,
+    AllFree,
+    Shrunk,
+    ActiveSet,
 }
 
 /// The least-spread weights of `y` over the neighbour centres `centres` (each a slice of
@@ -71,6 +87,7 @@ pub fn least_spread_weights_of<'a>(
 ) {
     out.clear();
     out.resize(n, 0.0);
+    scratch.path = Path::Trivial;
     if n == 0 {
         return;
     }
@@ -143,18 +160,9 @@ fn nnls_normal(n: usize, s: &mut SpreadScratch) {
     // active set's own stopping test), and it is then the active set's last solve too.
     if s.warm.len() == n && s.warm.iter().any(|&f| f) && !s.warm.iter().all(|&f| f) {
         s.free.copy_from_slice(&s.warm);
-        solve_free(n, s);
-        if (0..n).all(|i| !s.free[i] || s.z[i] > 1e-9) {
-            // every other neighbour's gradient clearly negative: then the active set
-            // cannot end with one of them at a tiny weight (its solve would make that
-            // weight negative and drop it), so its answer is this one bit for bit
-            let enters = (0..n)
-                .filter(|&i| !s.free[i])
-                .any(|i| neg_gradient(n, &s.g, &s.h, &s.z, i) > -1e3 * tol);
-            if !enters {
-                s.w.copy_from_slice(&s.z);
-                return;
-            }
+        if solve_on_guess(n, s, tol) == Guess::Optimal {
+            s.path = Path::Warm;
+            return;
         }
     }
     // Most spreads keep every neighbour (the least-spread term spreads the weights):
@@ -166,10 +174,67 @@ fn nnls_normal(n: usize, s: &mut SpreadScratch) {
     solve_free(n, s);
     if s.z.iter().all(|&z| z > 1e-9) {
         s.w.copy_from_slice(&s.z);
+        s.path = Path::AllFree;
         return;
     }
+    // Otherwise the neighbours the solve gave a weight ≤ 1e-9 are mostly the ones the
+    // optimum leaves out: drop them and solve again, a few times while the set shrinks
+    // (the active set's n growing solves are taken for one point in eight without this,
+    // one in a hundred with it, on Puddle World).
+    for _ in 0..SHRINKS {
+        let mut shrank = false;
+        for i in 0..n {
+            if s.free[i] && !(s.z[i] > 1e-9) {
+                s.free[i] = false;
+                shrank = true;
+            }
+        }
+        if !shrank || !s.free.iter().any(|&f| f) {
+            break;
+        }
+        match solve_on_guess(n, s, tol) {
+            Guess::Optimal => {
+                s.path = Path::Shrunk;
+                return;
+            }
+            Guess::Enters => break,
+            Guess::Infeasible => {}
+        }
+    }
     s.free.iter_mut().for_each(|f| *f = false);
+    s.path = Path::ActiveSet;
     active_set(n, s, tol);
+}
+
+/// What a solve on a guessed support found.
+#[derive(Debug, PartialEq)]
+enum Guess {
+    /// The optimum: its answer is in `s.w`.
+    Optimal,
+    /// Some weight on the support is ≤ 1e-9.
+    Infeasible,
+    /// Feasible, but a neighbour off the support would enter.
+    Enters,
+}
+
+/// Solves on the free set `s.free` and takes the answer when it is the optimum beyond
+/// doubt: every weight on the set above 1e-9 and every other neighbour's gradient below
+/// −1e3 of the stopping tolerance. Then the active set cannot end with another support
+/// either (its solve would make such a weight negative and drop it), so its last solve
+/// is this one and its answer this one, bit for bit.
+fn solve_on_guess(n: usize, s: &mut SpreadScratch, tol: f64) -> Guess {
+    solve_free(n, s);
+    if !(0..n).all(|i| !s.free[i] || s.z[i] > 1e-9) {
+        return Guess::Infeasible;
+    }
+    let enters = (0..n)
+        .filter(|&i| !s.free[i])
+        .any(|i| neg_gradient(n, &s.g, &s.h, &s.z, i) > -1e3 * tol);
+    if enters {
+        return Guess::Enters;
+    }
+    s.w.copy_from_slice(&s.z);
+    Guess::Optimal
 }
 
 /// The active set stops once no bound variable's negative gradient exceeds this.
@@ -301,6 +366,7 @@ mod tests {
         let mut rng = crate::seed::rng_from_seed(11);
         // how often each shortcut's case came up: every weight positive; some zero
         let (mut all_free, mut some_zero) = (0, 0);
+        let mut paths = std::collections::HashMap::new();
         for trial in 0..2000 {
             // centres as the planner has them: about a width apart around the point
             let n = rng.gen_range(2..=8);
@@ -320,6 +386,9 @@ mod tests {
                 // or all but at one, where the active set keeps tiny weights by its path
                 let k = rng.gen_range(0..n);
                 vec![c[k][0] + rng.gen_range(-1e-9..1e-9), c[k][1]]
+            } else if trial % 5 == 2 {
+                // or out to beyond the centres' hull (the hull test's points)
+                vec![rng.gen_range(0.35..0.65), rng.gen_range(0.35..0.65)]
             } else {
                 vec![rng.gen_range(0.45..0.55), rng.gen_range(0.45..0.55)]
             };
@@ -327,6 +396,7 @@ mod tests {
             let mut s = SpreadScratch::default();
             let mut out = Vec::new();
             least_spread_weights(&y, &refs, 0.06, 30.0, &mut s, &mut out);
+            *paths.entry(format!("{:?}", s.path)).or_insert(0) += 1;
             // the active set alone on the same normal equations (left in the scratch)
             let solve = |s: &mut SpreadScratch| {
                 s.w.iter_mut().for_each(|w| *w = 0.0);
@@ -361,9 +431,14 @@ mod tests {
                 };
                 least_spread_weights(&y, &refs, 0.06, 30.0, &mut s, &mut out);
                 assert_eq!(out, reference, "trial {trial} with a guess: y {y:?}");
+                *paths.entry(format!("{:?}", s.path)).or_insert(0) += 1;
             }
         }
         assert!(all_free > 100 && some_zero > 100, "{all_free} {some_zero}");
+        // every way to the answer was taken often
+        for path in ["Warm", "AllFree", "Shrunk", "ActiveSet"] {
+            assert!(paths.get(path).copied().unwrap_or(0) > 50, "{paths:?}");
+        }
     }
 
     fn weights(y: &[f64], c: &[Vec<f64>]) -> Vec<f64> {
