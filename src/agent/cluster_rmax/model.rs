@@ -184,9 +184,16 @@ impl ClusterMdp {
             .sum()
     }
 
-    /// Calls `f(c, ‖x − μ_c‖²)` for every cluster within `radius` of x (and possibly a
-    /// few more), in increasing order of c.
+    /// The clusters within `radius` of x as `(‖x − μ_c‖², c)`, in increasing order of c.
     fn for_each_within(&self, x: &[f64], radius: f64, out: &mut Vec<(f64, u32)>) {
+        if self.within_unsorted(x, radius, out) {
+            out.sort_unstable_by_key(|&(_, c)| c);
+        }
+    }
+
+    /// [`ClusterMdp::for_each_within`] in the order the grid gives them (for a caller
+    /// that sorts anyway); returns whether that order may differ from c's.
+    fn within_unsorted(&self, x: &[f64], radius: f64, out: &mut Vec<(f64, u32)>) -> bool {
         out.clear();
         let r2 = radius * radius;
         let k = self.len();
@@ -202,9 +209,7 @@ impl ClusterMdp {
         } else {
             false
         };
-        if scanned {
-            out.sort_unstable_by_key(|&(_, c)| c);
-        } else {
+        if !scanned {
             for c in 0..k {
                 let d2 = self.dist2(c, x);
                 if d2 <= r2 {
@@ -212,6 +217,7 @@ impl ClusterMdp {
                 }
             }
         }
+        scanned
     }
 
     /// The clusters in reach of x with their kernel values `K(x, μ_c)`, by index.
@@ -464,7 +470,8 @@ impl ClusterMdp {
         self.succ_y[ca * d..(ca + 1) * d].copy_from_slice(y);
         self.spread_done[ca] = true;
         let mut cand = std::mem::take(&mut self.cand);
-        self.for_each_within(y, self.cfg.reach2.sqrt(), &mut cand);
+        // keep_nearest's order does not depend on the candidates' (ties go to the lower c)
+        self.within_unsorted(y, self.cfg.reach2.sqrt(), &mut cand);
         keep_nearest(&mut cand, self.cfg.params.neighbours);
         // the previous successors as the guess of the support (both sorted by cluster)
         let old = &self.succ[ca];
@@ -695,6 +702,11 @@ impl ClusterMdp {
             self.q.clone(),
             self.density.iter().map(|&n| n >= m).collect(),
         )
+    }
+
+    /// The work done so far: plans, spreadings (successor weights computed) and backups.
+    pub fn work(&self) -> (u64, u64, u64) {
+        (self.plans, self.spreads, self.backups)
     }
 
     /// The share of pairs that are known.
