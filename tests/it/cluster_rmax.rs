@@ -173,6 +173,25 @@ fn every_residual_is_within_tolerance_after_every_step_on_mountain_car() {
 }
 
 #[test]
+fn a_new_centre_spreads_again_every_successor_it_changes() {
+    // respread 0: every stored weight must then be a fresh spreading's at its point
+    let params = ClusterRmaxParams {
+        respread: 0.0,
+        ..ClusterRmaxParams::default()
+    };
+    let env = PuddleWorld::new(&PuddleWorldParams::default()).unwrap();
+    let mut env = TimeLimit::new(env, 300);
+    let mut agent = ClusterRmaxAgent::new(&params, env.bounds(), 4, 3).unwrap();
+    for ep in 0..6 {
+        episode(&mut agent, &mut env, ep, |_| {});
+        assert_eq!(agent.mdp().stale_successors(), 0, "after episode {ep}");
+    }
+    let (_, spreads, _) = agent.mdp().work();
+    assert!(agent.mdp().len() > 100, "{} clusters", agent.mdp().len());
+    assert!(spreads > 1000, "{spreads} spreadings");
+}
+
+#[test]
 fn bad_parameters_are_refused_with_the_field() {
     let env = MountainCar::new(&MountainCarParams::default()).unwrap();
     for (params, field) in [

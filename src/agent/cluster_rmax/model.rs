@@ -24,7 +24,7 @@
 //! `‖V − V*‖∞ ≤ τ / (1 − γ)` for the current model (γ-contraction). Only what changed
 //! is replanned.
 
-use super::params::CheckedClusterRmax;
+use super::params::{CheckedClusterRmax, RespreadNew};
 use super::spread::{least_spread_weights_of, SpreadScratch};
 use crate::cluster::index::GridIndex;
 use std::collections::VecDeque;
@@ -61,6 +61,9 @@ pub struct ClusterMdp {
     succ: Vec<Vec<(u32, f64)>>,
     /// The successor point the weights were computed for (`k·na × d`), and whether they were.
     succ_y: Vec<f64>,
+    /// The largest ‖y − μ‖² among the centres the spreading kept, `∞` if it kept fewer
+    /// than `neighbours`: a new centre farther than this cannot change the weights.
+    succ_far2: Vec<f64>,
     spread_done: Vec<bool>,
     /// γ (1 − T̄) for a known pair, 0 otherwise: the coefficient of the successor values.
     cont: Vec<f64>,
@@ -109,6 +112,7 @@ impl ClusterMdp {
             density: Vec::new(),
             succ: Vec::new(),
             succ_y: Vec::new(),
+            succ_far2: Vec::new(),
             spread_done: Vec::new(),
             cont: Vec::new(),
             q: Vec::new(),
@@ -311,6 +315,7 @@ impl ClusterMdp {
         self.q.resize((c + 1) * na, vmax);
         self.d_sum.resize((c + 1) * na * self.d, 0.0);
         self.succ_y.resize((c + 1) * na * self.d, 0.0);
+        self.succ_far2.resize((c + 1) * na, f64::INFINITY);
         self.succ.resize((c + 1) * na, Vec::new());
         for flags in [
             &mut self.spread_done,
@@ -338,8 +343,15 @@ impl ClusterMdp {
                 }
                 let y = &self.succ_y[ca * self.d..(ca + 1) * self.d];
                 let d2: f64 = y.iter().zip(x).map(|(p, q)| (p - q) * (p - q)).sum();
+                // With `nearest`, only a pair whose nearest centres the new one joins
+                // spreads again: the others keep the weights they have, as they do while
+                // their point moves by less than `respread`. Each is refreshed either way.
                 if d2 <= self.cfg.reach2 {
-                    self.respread[ca] = true;
+                    if d2 <= self.succ_far2[ca]
+                        || self.cfg.params.respread_new == RespreadNew::Reach
+                    {
+                        self.respread[ca] = true;
+                    }
                     self.mark(ca);
                 }
             }
@@ -473,6 +485,11 @@ impl ClusterMdp {
         // keep_nearest's order does not depend on the candidates' (ties go to the lower c)
         self.within_unsorted(y, self.cfg.reach2.sqrt(), &mut cand);
         keep_nearest(&mut cand, self.cfg.params.neighbours);
+        self.succ_far2[ca] = if cand.len() < self.cfg.params.neighbours {
+            f64::INFINITY
+        } else {
+            cand.iter().map(|&(d2, _)| d2).fold(0.0, f64::max)
+        };
         // the previous successors as the guess of the support (both sorted by cluster)
         let old = &self.succ[ca];
         self.spread_scratch.warm.clear();
@@ -623,6 +640,38 @@ impl ClusterMdp {
             worst = worst.max((best - self.v[c]).abs());
         }
         worst
+    }
+
+    /// The number of pairs whose successor weights are not those a fresh spreading at
+    /// their point would give over the current centres (tests check it is 0: a new
+    /// centre spreads again every pair it would change).
+    pub fn stale_successors(&self) -> usize {
+        let d = self.d;
+        let (mut cand, mut weights) = (Vec::new(), Vec::new());
+        let mut scratch = SpreadScratch::default();
+        (0..self.succ.len())
+            .filter(|&ca| self.spread_done[ca])
+            .filter(|&ca| {
+                let y = &self.succ_y[ca * d..(ca + 1) * d];
+                self.for_each_within(y, self.cfg.reach2.sqrt(), &mut cand);
+                keep_nearest(&mut cand, self.cfg.params.neighbours);
+                least_spread_weights_of(
+                    y,
+                    cand.len(),
+                    |i| self.centre(cand[i].1 as usize),
+                    self.cfg.params.width,
+                    self.cfg.params.rho,
+                    &mut scratch,
+                    &mut weights,
+                );
+                let fresh = cand
+                    .iter()
+                    .zip(&weights)
+                    .filter(|(_, &w)| w > 0.0)
+                    .map(|(&(_, c), &w)| (c, w));
+                !fresh.eq(self.succ[ca].iter().copied())
+            })
+            .count()
     }
 
     /// Q(c, a) from the statistics, the successor weights and V (no kept state).

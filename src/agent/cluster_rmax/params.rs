@@ -59,10 +59,16 @@ pub struct ClusterRmaxParams {
     pub plan_every: usize,
     /// A successor is spread again when its point moved by more than this in any
     /// coordinate (default 0.002, a thirtieth of the default width; 5e-4 learned the same
-    /// on the tuning seeds at 1.2–1.4× the time), or when a cluster was created within
-    /// reach of it.
+    /// on the tuning seeds at 1.2–1.4× the time), or when a new cluster calls for it
+    /// (`respread_new`).
     #[serde(default = "default_respread")]
     pub respread: f64,
+    /// Which successors a new cluster spreads again: `nearest` (default), those whose
+    /// nearest centres it joins (the others would keep their weights), or `reach`, every
+    /// one whose point it is in reach of (the rule before 2026-12-25; learning level on
+    /// the tuning seeds, 1.1× the time).
+    #[serde(default)]
+    pub respread_new: RespreadNew,
     /// No cluster is created beyond this many (default 100 000).
     #[serde(default = "default_max_clusters")]
     pub max_clusters: usize,
@@ -124,9 +130,21 @@ impl Default for ClusterRmaxParams {
             tolerance: default_tolerance(),
             plan_every: default_plan_every(),
             respread: default_respread(),
+            respread_new: RespreadNew::default(),
             max_clusters: default_max_clusters(),
         }
     }
+}
+
+/// The `respread_new` key: which successors a new cluster spreads again.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RespreadNew {
+    /// Those whose nearest `neighbours` centres the new one joins.
+    #[default]
+    Nearest,
+    /// Every one whose point the new centre is in reach of.
+    Reach,
 }
 
 /// Validated parameters for one environment. Built only by [`ClusterRmaxParams::check`].
