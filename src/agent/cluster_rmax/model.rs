@@ -264,6 +264,16 @@ impl ClusterMdp {
         }
         let d = self.d;
         // `observe` has just queried x at the reach: `self.cand` holds its answer.
+        if inside_a_simplex(
+            x,
+            &self.cand,
+            &self.mu,
+            self.cfg.params.width,
+            self.cfg.params.rho,
+            tol,
+        ) {
+            return false;
+        }
         let mut cand = std::mem::take(&mut self.cand);
         keep_nearest(&mut cand, self.cfg.params.neighbours);
         self.spread_scratch.warm.clear();
@@ -768,6 +778,111 @@ impl ClusterMdp {
     }
 }
 
+/// Whether x is certainly not outside the hull by [`ClusterMdp::outside_hull`]'s test,
+/// found without its solve: x inside the simplex of `d + 1` of its `d + 2` nearest
+/// centres (barycentric weights w′ ≥ 0). The least-spread objective J (module docs of
+/// [`super::spread`]) is then at most `J′ = Σ w′_i² ‖e_i‖²` (w′ reproduces x and sums to
+/// 1), and its optimum w* has `ρ‖Σ w*_i e_i‖ ≤ √J′` and `ρ|Σ w*_i − 1| ≤ √J′`, so the
+/// normalised weights miss x by at most `t / (1 − t)` widths, `t = √J′ / ρ`. Taken when
+/// that is below half the test's tolerance, so the solve would have answered the same.
+fn inside_a_simplex(
+    x: &[f64],
+    cand: &[(f64, u32)],
+    mu: &[f64],
+    width: f64,
+    rho: f64,
+    tol: f64,
+) -> bool {
+    let d = x.len();
+    let m = d + 2;
+    if d == 0 || d > 3 || cand.len() < d + 1 {
+        return false;
+    }
+    // the m nearest, by (distance, index) as keep_nearest orders them
+    let mut near: [(f64, u32); 5] = [(f64::INFINITY, u32::MAX); 5];
+    let mut len = 0;
+    for &e in cand {
+        let mut i = len.min(m);
+        if i == m && !(e.0 < near[m - 1].0) {
+            continue;
+        }
+        if i == m {
+            i = m - 1;
+        } else {
+            len += 1;
+        }
+        while i > 0 && e.0 < near[i - 1].0 {
+            near[i] = near[i - 1];
+            i -= 1;
+        }
+        near[i] = e;
+    }
+    let b2 = width * width;
+    // the simplices of the nearest but one, the farthest left out first
+    let tries = if len > d + 1 { len } else { 1 };
+    for t in 0..tries {
+        let skip = len - 1 - t;
+        let mut idx = [0usize; 4];
+        let mut k = 0;
+        for (i, e) in near.iter().enumerate().take(len) {
+            if (i != skip || len == d + 1) && k < d + 1 {
+                idx[k] = e.1 as usize;
+                k += 1;
+            }
+        }
+        // barycentric weights: Σ w_i (μ_i − x) = 0, Σ w_i = 1, by elimination
+        let mut a = [[0.0f64; 5]; 4];
+        for (r, row) in a.iter_mut().enumerate().take(d + 1) {
+            for (cidx, &c) in idx.iter().enumerate().take(d + 1) {
+                row[cidx] = if r < d { mu[c * d + r] - x[r] } else { 1.0 };
+            }
+            row[d + 1] = if r < d { 0.0 } else { 1.0 };
+        }
+        let n = d + 1;
+        let mut ok = true;
+        for col in 0..n {
+            let piv = (col..n)
+                .max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))
+                .unwrap_or(col);
+            if !(a[piv][col].abs() > 1e-12 * width) {
+                ok = false;
+                break;
+            }
+            a.swap(col, piv);
+            for r in 0..n {
+                if r != col {
+                    let f = a[r][col] / a[col][col];
+                    for cc in col..=n {
+                        a[r][cc] -= f * a[col][cc];
+                    }
+                }
+            }
+        }
+        if !ok {
+            continue;
+        }
+        let mut j2 = 0.0;
+        let mut inside = true;
+        for i in 0..n {
+            let w = a[i][n] / a[i][i];
+            if !(w >= 0.0) {
+                inside = false;
+                break;
+            }
+            let c = idx[i];
+            let e2: f64 = (0..d).map(|p| (mu[c * d + p] - x[p]).powi(2)).sum::<f64>() / b2;
+            j2 += w * w * e2;
+        }
+        if inside {
+            let t = j2.sqrt() / rho;
+            if t < 1.0 && t / (1.0 - t) <= 0.5 * tol {
+                return true;
+            }
+        }
+    }
+    false
+}
+
 /// Keeps the `n` nearest of the candidates `(‖x − μ_c‖², c)` (ties to the lower index),
 /// in increasing order of c.
 fn keep_nearest(cand: &mut Vec<(f64, u32)>, n: usize) {
@@ -849,5 +964,68 @@ pub fn near_by_scan(mu: &[f64], x: &[f64], width: f64, reach2: f64, out: &mut Ve
         if d2 <= reach2 {
             out.push((c as u32, (-d2 / b2).exp()));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng as _;
+
+    /// Where the simplex test says "inside", the least-spread solve misses x by at most
+    /// half the hull test's tolerance (so the hull test would say the same), and it
+    /// says so for most points among the centres.
+    #[test]
+    fn inside_a_simplex_implies_the_solve_reproduces_the_point() {
+        let mut rng = crate::seed::rng_from_seed(5);
+        let (width, rho, tol) = (0.06, 30.0, 0.25);
+        let mut taken = 0;
+        for trial in 0..2000 {
+            let n = rng.gen_range(3..=12);
+            let mu: Vec<f64> = (0..2 * n).map(|_| rng.gen_range(0.4..0.6)).collect();
+            // among the centres, or half the time also beyond them
+            let r = if trial % 2 == 0 { 0.08 } else { 0.2 };
+            let x = [
+                rng.gen_range(0.5 - r..0.5 + r),
+                rng.gen_range(0.5 - r..0.5 + r),
+            ];
+            let cand: Vec<(f64, u32)> = (0..n)
+                .map(|c| {
+                    let d2 = (mu[2 * c] - x[0]).powi(2) + (mu[2 * c + 1] - x[1]).powi(2);
+                    (d2, c as u32)
+                })
+                .collect();
+            if !inside_a_simplex(&x, &cand, &mu, width, rho, tol) {
+                continue;
+            }
+            taken += 1;
+            let mut kept = cand.clone();
+            keep_nearest(&mut kept, 8);
+            let mut scratch = SpreadScratch::default();
+            let mut w = Vec::new();
+            least_spread_weights_of(
+                &x,
+                kept.len(),
+                |i| {
+                    let c = kept[i].1 as usize;
+                    &mu[2 * c..2 * c + 2]
+                },
+                width,
+                rho,
+                &mut scratch,
+                &mut w,
+            );
+            let miss: f64 = (0..2)
+                .map(|p| {
+                    let m: f64 = (0..kept.len())
+                        .map(|i| w[i] * mu[2 * kept[i].1 as usize + p])
+                        .sum();
+                    (m - x[p]).powi(2)
+                })
+                .sum::<f64>()
+                .sqrt();
+            assert!(miss <= 0.5 * tol * width, "miss {miss} at {x:?}");
+        }
+        assert!(taken > 250, "taken {taken} of 2000");
     }
 }
