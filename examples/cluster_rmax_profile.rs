@@ -1,7 +1,7 @@
 //! Runs cluster-rmax's own learning on Puddle World or Mountain Car (the fig4 setting:
 //! default parameters, the figures' episode count) and prints the CPU time per step and
 //! the planner's work per step (for profiling).
-//! `cargo run --release --example cluster_rmax_profile -- [puddle-world|mountain-car] [trials]`
+//! `cargo run --release --example cluster_rmax_profile -- [puddle-world|mountain-car] [trials] [episodes]`
 
 use emrl::agent::cluster_rmax::{ClusterRmaxAgent, ClusterRmaxParams};
 use emrl::agent::Agent;
@@ -19,7 +19,10 @@ fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let env_name = args.get(1).map_or("puddle-world", |s| s.as_str());
     let trials: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(10);
-    let episodes = if env_name == "mountain-car" { 150 } else { 100 };
+    let episodes: u64 = args
+        .get(3)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(if env_name == "mountain-car" { 150 } else { 100 });
     let mut table = toml::Table::new();
     table.insert("env".into(), toml::Value::String(env_name.into()));
     let spec = DomainSpec::from_domain_table(&table)?;
