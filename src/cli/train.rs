@@ -105,7 +105,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     }
     if agent.saved_state().is_none() {
         bail!(
-            "--method {}: this method cannot be saved (online-em, lstd, online-lspi, sarsa-lambda and cluster-rmax can)",
+            "--method {}: this method cannot be saved (online-em, lstd, online-lspi, sarsa-lambda and cluster-rmax can; cluster-rmax not with greedy_point = act or both)",
             args.method
         );
     }

@@ -2,7 +2,7 @@
 //! closed forms and a dense value iteration of its own model, R-MAX optimism, and the
 //! stopping bound (every Bellman residual ≤ τ) after every step of a Mountain Car run.
 
-use emrl::agent::cluster_rmax::{ClusterRmaxAgent, ClusterRmaxParams};
+use emrl::agent::cluster_rmax::{ClusterRmaxAgent, ClusterRmaxParams, GreedyPoint};
 use emrl::agent::Agent;
 use emrl::env::boyan_chain::{BoyanChain, BoyanChainParams};
 use emrl::env::mountain_car::{MountainCar, MountainCarParams};
@@ -46,6 +46,17 @@ fn chain_optimal_discounted(n: usize, gamma: f64) -> Vec<f64> {
 
 #[test]
 fn on_the_chain_the_planned_values_are_the_optimal_values() {
+    chain_values_are_optimal(GreedyPoint::Off);
+}
+
+/// The same with the successor valued as the greedy value of the interpolated Q (at a
+/// centre, the interpolation is that centre's Q, so the fixed point is the same).
+#[test]
+fn on_the_chain_greedy_point_planning_finds_the_optimal_values_too() {
+    chain_values_are_optimal(GreedyPoint::Plan);
+}
+
+fn chain_values_are_optimal(greedy_point: GreedyPoint) {
     // Clusters one state wide and out of each other's reach (width 0.02 of the range,
     // states 1/13 apart), so the model is the chain itself: the planner's V must be
     // V*_γ, within the stopping bound τ / (1 − γ) = 1e-6 / 0.01.
@@ -61,6 +72,7 @@ fn on_the_chain_the_planned_values_are_the_optimal_values() {
         act_width: 0.01,
         gamma,
         tolerance: tol,
+        greedy_point,
         ..ClusterRmaxParams::default()
     };
     let mut agent = ClusterRmaxAgent::new(&params, env.bounds(), 2, 3).unwrap();

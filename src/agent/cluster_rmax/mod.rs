@@ -22,7 +22,7 @@ pub mod params;
 pub mod spread;
 
 pub use model::{blend_q, near_by_scan, ClusterMdp};
-pub use params::{CheckedClusterRmax, ClusterRmaxParams, RespreadNew};
+pub use params::{CheckedClusterRmax, ClusterRmaxParams, GreedyPoint, RespreadNew};
 
 use crate::agent::clock::EpisodeClock;
 use crate::agent::{Agent, AgentError, Diagnostics};
@@ -315,6 +315,13 @@ impl Agent for ClusterRmaxAgent {
     }
 
     fn saved_state(&self) -> Option<crate::agent::learned::LearnedState> {
+        // a saved agent acts by the blend; the interpolation (greedy_point act) it lacks
+        if matches!(
+            self.params.greedy_point,
+            GreedyPoint::Act | GreedyPoint::Both
+        ) {
+            return None;
+        }
         let (centres, q, known) = self.mdp.readout();
         Some(crate::agent::learned::LearnedState::Planner(
             crate::agent::learned::PlannerState {

@@ -24,7 +24,7 @@
 //! `‖V − V*‖∞ ≤ τ / (1 − γ)` for the current model (γ-contraction). Only what changed
 //! is replanned.
 
-use super::params::{CheckedClusterRmax, RespreadNew};
+use super::params::{CheckedClusterRmax, GreedyPoint, RespreadNew};
 use super::spread::{least_spread_weights_of, SpreadScratch};
 use crate::cluster::index::GridIndex;
 use std::collections::VecDeque;
@@ -424,7 +424,65 @@ impl ClusterMdp {
         }
         self.dirty = dirty;
         self.dirty.clear();
+        if matches!(
+            self.cfg.params.greedy_point,
+            GreedyPoint::Plan | GreedyPoint::Both
+        ) {
+            self.queue.clear();
+            self.queued.iter_mut().for_each(|q| *q = false);
+            self.sweep_point();
+            return;
+        }
         self.sweep();
+    }
+
+    /// Q(c, a) with the successor worth `max_a′ Σ w_c′ Q(c′, a′)` (greedy_point).
+    fn q_point(&self, ca: usize) -> f64 {
+        let na = self.na;
+        if self.density[ca] < self.cfg.params.known {
+            return self.cfg.v_max;
+        }
+        let w = self.w[ca];
+        if !(self.w_nt[ca] > 0.0) {
+            return self.r_sum[ca] / w;
+        }
+        let cont = self.cfg.params.gamma * (1.0 - self.t_sum[ca] / w).max(0.0);
+        let future = if self.succ[ca].is_empty() {
+            self.cfg.v_max
+        } else {
+            (0..na)
+                .map(|a| {
+                    self.succ[ca]
+                        .iter()
+                        .map(|&(c2, wt)| wt * self.q[c2 as usize * na + a])
+                        .sum::<f64>()
+                })
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        self.r_sum[ca] / w + cont * future
+    }
+
+    /// Gauss–Seidel sweeps over every pair until no Q changes by more than τ.
+    fn sweep_point(&mut self) {
+        let (na, tol) = (self.na, self.cfg.params.tolerance);
+        for _ in 0..100_000 {
+            let mut worst: f64 = 0.0;
+            for ca in 0..self.q.len() {
+                let t = self.q_point(ca);
+                worst = worst.max((t - self.q[ca]).abs());
+                self.q[ca] = t;
+                self.backups += 1;
+            }
+            if worst <= tol {
+                break;
+            }
+        }
+        for c in 0..self.len() {
+            self.v[c] = self.q[c * na..(c + 1) * na]
+                .iter()
+                .copied()
+                .fold(f64::NEG_INFINITY, f64::max);
+        }
     }
 
     /// Recomputes (c, a)'s successor weights if needed, its coefficient and its Q exactly.
@@ -741,6 +799,12 @@ impl ClusterMdp {
     /// nearest cluster does not know. Returns whether any cluster was in reach.
     pub fn q_at(&self, x: &[f64], near: &[(u32, f64)], out: &mut [f64]) -> bool {
         let m = self.cfg.params.known;
+        if matches!(
+            self.cfg.params.greedy_point,
+            GreedyPoint::Act | GreedyPoint::Both
+        ) {
+            return self.q_at_point(x, near, out);
+        }
         blend_q(
             &self.mu,
             &self.q,
@@ -751,6 +815,45 @@ impl ClusterMdp {
             near,
             out,
         )
+    }
+
+    /// Q at x by the least-spread interpolation of Q(c, a) (greedy_point).
+    fn q_at_point(&self, x: &[f64], near: &[(u32, f64)], out: &mut [f64]) -> bool {
+        let na = out.len();
+        out.fill(self.cfg.v_max);
+        let Some(&(nearest, _)) = near.iter().fold(None::<&(u32, f64)>, |best, e| match best {
+            Some(b) if b.1 >= e.1 => Some(b),
+            _ => Some(e),
+        }) else {
+            return false;
+        };
+        let mut cand: Vec<(f64, u32)> = near
+            .iter()
+            .map(|&(c, _)| (self.dist2(c as usize, x), c))
+            .collect();
+        keep_nearest(&mut cand, self.cfg.params.neighbours);
+        let mut scratch = SpreadScratch::default();
+        let mut w = Vec::new();
+        least_spread_weights_of(
+            x,
+            cand.len(),
+            |i| self.centre(cand[i].1 as usize),
+            self.cfg.params.width,
+            self.cfg.params.rho,
+            &mut scratch,
+            &mut w,
+        );
+        let m = self.cfg.params.known;
+        for a in 0..na {
+            if self.density[nearest as usize * na + a] >= m {
+                out[a] = cand
+                    .iter()
+                    .zip(&w)
+                    .map(|(&(_, c), &wt)| wt * self.q[c as usize * na + a])
+                    .sum();
+            }
+        }
+        true
     }
 
     /// What a saved agent needs to act as this one: the centres, Q and the known pairs.

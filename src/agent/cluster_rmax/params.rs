@@ -72,6 +72,12 @@ pub struct ClusterRmaxParams {
     /// No cluster is created beyond this many (default 100 000).
     #[serde(default = "default_max_clusters")]
     pub max_clusters: usize,
+    /// To measure (evidence/cluster-rmax.md, the eighth try): `plan` values a successor
+    /// point as `max_a Σ w_c′ Q(c′, a)` (the greedy value of the interpolated Q) instead
+    /// of `Σ w_c′ V(c′)`, by plain Gauss–Seidel sweeps over every pair; `act` acts by that
+    /// interpolation of Q at the state instead of the blend; `both`; `off` (default).
+    #[serde(default)]
+    pub greedy_point: GreedyPoint,
 }
 
 fn default_width() -> f64 {
@@ -132,8 +138,20 @@ impl Default for ClusterRmaxParams {
             respread: default_respread(),
             respread_new: RespreadNew::default(),
             max_clusters: default_max_clusters(),
+            greedy_point: GreedyPoint::Off,
         }
     }
+}
+
+/// The `greedy_point` key (to measure).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GreedyPoint {
+    #[default]
+    Off,
+    Plan,
+    Act,
+    Both,
 }
 
 /// The `respread_new` key: which successors a new cluster spreads again.
