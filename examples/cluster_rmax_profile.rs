@@ -15,7 +15,7 @@ fn thread_cpu_seconds() -> f64 {
         .map_or(f64::NAN, |ns| ns * 1e-9)
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
     let env_name = args.get(1).map_or("puddle-world", |s| s.as_str());
     let trials: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(10);
