@@ -438,28 +438,16 @@ impl ClusterMdp {
 
     /// Q(c, a) with the successor worth `max_a′ Σ w_c′ Q(c′, a′)` (greedy_point).
     fn q_point(&self, ca: usize) -> f64 {
-        let na = self.na;
-        if self.density[ca] < self.cfg.params.known {
-            return self.cfg.v_max;
-        }
-        let w = self.w[ca];
-        if !(self.w_nt[ca] > 0.0) {
-            return self.r_sum[ca] / w;
-        }
-        let cont = self.cfg.params.gamma * (1.0 - self.t_sum[ca] / w).max(0.0);
-        let future = if self.succ[ca].is_empty() {
-            self.cfg.v_max
-        } else {
+        let (na, q) = (self.na, &self.q);
+        self.q_from(ca, |succ| {
             (0..na)
                 .map(|a| {
-                    self.succ[ca]
-                        .iter()
-                        .map(|&(c2, wt)| wt * self.q[c2 as usize * na + a])
+                    succ.iter()
+                        .map(|&(c2, wt)| wt * q[c2 as usize * na + a])
                         .sum::<f64>()
                 })
                 .fold(f64::NEG_INFINITY, f64::max)
-        };
-        self.r_sum[ca] / w + cont * future
+        })
     }
 
     /// Gauss–Seidel sweeps over every pair until no Q changes by more than τ.
@@ -710,6 +698,25 @@ impl ClusterMdp {
         worst
     }
 
+    /// The least-spread weights of y over the candidates' centres (a fresh spreading).
+    fn weights_over(
+        &self,
+        y: &[f64],
+        cand: &[(f64, u32)],
+        scratch: &mut SpreadScratch,
+        out: &mut Vec<f64>,
+    ) {
+        least_spread_weights_of(
+            y,
+            cand.len(),
+            |i| self.centre(cand[i].1 as usize),
+            self.cfg.params.width,
+            self.cfg.params.rho,
+            scratch,
+            out,
+        );
+    }
+
     /// The number of pairs whose successor weights are not those a fresh spreading at
     /// their point would give over the current centres (tests check it is 0: a new
     /// centre spreads again every pair it would change).
@@ -723,15 +730,7 @@ impl ClusterMdp {
                 let y = &self.succ_y[ca * d..(ca + 1) * d];
                 self.for_each_within(y, self.cfg.reach2.sqrt(), &mut cand);
                 keep_nearest(&mut cand, self.cfg.params.neighbours);
-                least_spread_weights_of(
-                    y,
-                    cand.len(),
-                    |i| self.centre(cand[i].1 as usize),
-                    self.cfg.params.width,
-                    self.cfg.params.rho,
-                    &mut scratch,
-                    &mut weights,
-                );
+                self.weights_over(y, &cand, &mut scratch, &mut weights);
                 let fresh = cand
                     .iter()
                     .zip(&weights)
@@ -749,6 +748,14 @@ impl ClusterMdp {
 
     /// Q(c, a) from the statistics and the successor weights for the values `v`.
     fn q_with(&self, ca: usize, v: &[f64]) -> f64 {
+        self.q_from(ca, |succ| {
+            succ.iter().map(|&(c2, wt)| wt * v[c2 as usize]).sum()
+        })
+    }
+
+    /// Q(c, a) from the statistics, with `future(successors)` the successors' value:
+    /// `V_max` for an unknown pair or the optimistic sink, `R̄` after a termination.
+    fn q_from(&self, ca: usize, future: impl Fn(&[(u32, f64)]) -> f64) -> f64 {
         if self.density[ca] < self.cfg.params.known {
             return self.cfg.v_max;
         }
@@ -760,10 +767,7 @@ impl ClusterMdp {
         let future = if self.succ[ca].is_empty() {
             self.cfg.v_max
         } else {
-            self.succ[ca]
-                .iter()
-                .map(|&(c2, wt)| wt * v[c2 as usize])
-                .sum()
+            future(&self.succ[ca])
         };
         self.r_sum[ca] / w + cont * future
     }
@@ -832,17 +836,8 @@ impl ClusterMdp {
             .map(|&(c, _)| (self.dist2(c as usize, x), c))
             .collect();
         keep_nearest(&mut cand, self.cfg.params.neighbours);
-        let mut scratch = SpreadScratch::default();
         let mut w = Vec::new();
-        least_spread_weights_of(
-            x,
-            cand.len(),
-            |i| self.centre(cand[i].1 as usize),
-            self.cfg.params.width,
-            self.cfg.params.rho,
-            &mut scratch,
-            &mut w,
-        );
+        self.weights_over(x, &cand, &mut SpreadScratch::default(), &mut w);
         let m = self.cfg.params.known;
         for a in 0..na {
             if self.density[nearest as usize * na + a] >= m {
