@@ -26,6 +26,7 @@
 
 use super::params::{CheckedClusterRmax, GreedyPoint, RespreadNew};
 use super::spread::{least_spread_weights_of, SpreadScratch};
+use crate::agent::linalg::DenseLu;
 use crate::cluster::index::GridIndex;
 use std::collections::VecDeque;
 
@@ -88,6 +89,9 @@ pub struct ClusterMdp {
     cand: Vec<(f64, u32)>,
     spread_scratch: SpreadScratch,
     weights: Vec<f64>,
+    simplex_near: Vec<(f64, u32)>,
+    simplex_lu: DenseLu,
+    simplex_a: Vec<f64>,
     // Counters.
     pub(super) backups: u64,
     pub(super) spreads: u64,
@@ -128,6 +132,9 @@ impl ClusterMdp {
             cand: Vec::new(),
             spread_scratch: SpreadScratch::default(),
             weights: Vec::new(),
+            simplex_near: Vec::new(),
+            simplex_lu: DenseLu::default(),
+            simplex_a: Vec::new(),
             backups: 0,
             spreads: 0,
             plans: 0,
@@ -264,15 +271,24 @@ impl ClusterMdp {
         }
         let d = self.d;
         // `observe` has just queried x at the reach: `self.cand` holds its answer.
-        if inside_a_simplex(
-            x,
-            &self.cand,
-            &self.mu,
-            self.cfg.params.width,
-            self.cfg.params.rho,
-            tol,
-        ) {
-            return false;
+        if d <= 3 {
+            let mut near = std::mem::take(&mut self.simplex_near);
+            near.clear();
+            near.extend_from_slice(&self.cand);
+            keep_nearest(&mut near, d + 2);
+            let p = &self.cfg.params;
+            let inside = inside_a_simplex(
+                x,
+                &near,
+                &self.mu,
+                (p.width, p.rho, tol),
+                &mut self.simplex_lu,
+                &mut self.simplex_a,
+            );
+            self.simplex_near = near;
+            if inside {
+                return false;
+            }
         }
         let mut cand = std::mem::take(&mut self.cand);
         keep_nearest(&mut cand, self.cfg.params.neighbours);
@@ -878,104 +894,73 @@ impl ClusterMdp {
 
 /// Whether x is certainly not outside the hull by [`ClusterMdp::outside_hull`]'s test,
 /// found without its solve: x inside the simplex of `d + 1` of its `d + 2` nearest
-/// centres (barycentric weights w′ ≥ 0). The least-spread objective J (module docs of
-/// [`super::spread`]) is then at most `J′ = Σ w′_i² ‖e_i‖²` (w′ reproduces x and sums to
-/// 1), and its optimum w* has `ρ‖Σ w*_i e_i‖ ≤ √J′` and `ρ|Σ w*_i − 1| ≤ √J′`, so the
-/// normalised weights miss x by at most `t / (1 − t)` widths, `t = √J′ / ρ`. Taken when
-/// that is below half the test's tolerance, so the solve would have answered the same.
+/// centres `near` (barycentric weights w′ ≥ 0; d ≤ 3). The least-spread objective J
+/// (module docs of [`super::spread`]) at its optimum w* is at most J′ = J(w′), so
+/// `ρ‖Σ w*_i e_i‖ ≤ √J′` and `ρ|Σ w*_i − 1| ≤ √J′`, and the normalised weights miss x
+/// by at most `t / (1 − t)` widths, `t = √J′ / ρ`. Taken when that is below half the
+/// test's tolerance, so the solve would have answered the same. J′ is J evaluated at
+/// the w′ the LU gives, so the bound holds however accurate that solve was.
 fn inside_a_simplex(
     x: &[f64],
-    cand: &[(f64, u32)],
+    near: &[(f64, u32)],
     mu: &[f64],
-    width: f64,
-    rho: f64,
-    tol: f64,
+    (width, rho, tol): (f64, f64, f64),
+    lu: &mut DenseLu,
+    a: &mut Vec<f64>,
 ) -> bool {
     let d = x.len();
-    let m = d + 2;
-    if d == 0 || d > 3 || cand.len() < d + 1 {
+    let n = d + 1;
+    if d == 0 || d > 3 || near.len() < n {
         return false;
     }
-    // the m nearest, by (distance, index) as keep_nearest orders them
-    let mut near: [(f64, u32); 5] = [(f64::INFINITY, u32::MAX); 5];
-    let mut len = 0;
-    for &e in cand {
-        let mut i = len.min(m);
-        if i == m && !(e.0 < near[m - 1].0) {
+    let centre = |c: u32| &mu[c as usize * d..(c as usize + 1) * d];
+    // leave each one out in turn (none when there are only d + 1)
+    let skips = if near.len() > n {
+        0..near.len()
+    } else {
+        near.len()..near.len() + 1
+    };
+    for skip in skips {
+        let mut idx = [0u32; 4];
+        let simplex = near.iter().enumerate().filter(|&(i, _)| i != skip);
+        for (slot, (_, &(_, c))) in idx.iter_mut().zip(simplex) {
+            *slot = c;
+        }
+        // Σ w_i (μ_i − x) = 0 and Σ w_i = 1: row p < d for coordinate p, row d the sum
+        a.clear();
+        for p in 0..n {
+            a.extend(
+                idx[..n]
+                    .iter()
+                    .map(|&c| if p < d { centre(c)[p] - x[p] } else { 1.0 }),
+            );
+        }
+        if !lu.factor(a, n) {
             continue;
         }
-        if i == m {
-            i = m - 1;
-        } else {
-            len += 1;
-        }
-        while i > 0 && e.0 < near[i - 1].0 {
-            near[i] = near[i - 1];
-            i -= 1;
-        }
-        near[i] = e;
-    }
-    let b2 = width * width;
-    // the simplices of the nearest but one, the farthest left out first
-    let tries = if len > d + 1 { len } else { 1 };
-    for t in 0..tries {
-        let skip = len - 1 - t;
-        let mut idx = [0usize; 4];
-        let mut k = 0;
-        for (i, e) in near.iter().enumerate().take(len) {
-            if (i != skip || len == d + 1) && k < d + 1 {
-                idx[k] = e.1 as usize;
-                k += 1;
-            }
-        }
-        // barycentric weights: Σ w_i (μ_i − x) = 0, Σ w_i = 1, by elimination
-        let mut a = [[0.0f64; 5]; 4];
-        for (r, row) in a.iter_mut().enumerate().take(d + 1) {
-            for (cidx, &c) in idx.iter().enumerate().take(d + 1) {
-                row[cidx] = if r < d { mu[c * d + r] - x[r] } else { 1.0 };
-            }
-            row[d + 1] = if r < d { 0.0 } else { 1.0 };
-        }
-        let n = d + 1;
-        let mut ok = true;
-        for col in 0..n {
-            let piv = (col..n)
-                .max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))
-                .unwrap_or(col);
-            if !(a[piv][col].abs() > 1e-12 * width) {
-                ok = false;
-                break;
-            }
-            a.swap(col, piv);
-            for r in 0..n {
-                if r != col {
-                    let f = a[r][col] / a[col][col];
-                    for cc in col..=n {
-                        a[r][cc] -= f * a[col][cc];
-                    }
-                }
-            }
-        }
-        if !ok {
+        let mut w = [0.0f64; 4];
+        w[d] = 1.0;
+        lu.solve(&mut w[..n]);
+        if !w[..n].iter().all(|&v| v >= 0.0 && v.is_finite()) {
             continue;
         }
-        let mut j2 = 0.0;
-        let mut inside = true;
-        for i in 0..n {
-            let w = a[i][n] / a[i][i];
-            if !(w >= 0.0) {
-                inside = false;
-                break;
+        // J(w′) = ρ²‖Σ w e‖² + ρ²(Σ w − 1)² + Σ w² ‖e‖², e_i = (μ_i − x) / b
+        let (mut miss, mut spread) = ([0.0f64; 3], 0.0);
+        for (&c, &wi) in idx[..n].iter().zip(&w[..n]) {
+            let mut e2 = 0.0;
+            for p in 0..d {
+                let e = (centre(c)[p] - x[p]) / width;
+                miss[p] += wi * e;
+                e2 += e * e;
             }
-            let c = idx[i];
-            let e2: f64 = (0..d).map(|p| (mu[c * d + p] - x[p]).powi(2)).sum::<f64>() / b2;
-            j2 += w * w * e2;
+            spread += wi * wi * e2;
         }
-        if inside {
-            let t = j2.sqrt() / rho;
-            if t < 1.0 && t / (1.0 - t) <= 0.5 * tol {
-                return true;
-            }
+        let sum: f64 = w[..n].iter().sum();
+        let j = rho * rho * (miss[..d].iter().map(|m| m * m).sum::<f64>() + (sum - 1.0).powi(2))
+            + spread;
+        let t = j.sqrt() / rho;
+        if t < 1.0 && t / (1.0 - t) <= 0.5 * tol {
+            return true;
         }
     }
     false
@@ -1093,7 +1078,10 @@ mod tests {
                     (d2, c as u32)
                 })
                 .collect();
-            if !inside_a_simplex(&x, &cand, &mu, width, rho, tol) {
+            let mut near = cand.clone();
+            keep_nearest(&mut near, 4);
+            let (mut lu, mut a) = (DenseLu::default(), Vec::new());
+            if !inside_a_simplex(&x, &near, &mu, (width, rho, tol), &mut lu, &mut a) {
                 continue;
             }
             taken += 1;
