@@ -1,9 +1,10 @@
 //! Runs cluster-rmax's own learning on Puddle World or Mountain Car (the fig4 setting:
 //! default parameters, the figures' episode count) and prints the CPU time per step and
 //! the planner's work per step (for profiling).
-//! `cargo run --release --example cluster_rmax_profile -- [puddle-world|mountain-car] [trials] [episodes]`
+//! `cargo run --release --example cluster_rmax_profile -- [puddle-world|mountain-car] [trials] [episodes] [off|plan]`
+//! (the last: `greedy_point`, default `off`).
 
-use emrl::agent::cluster_rmax::{ClusterRmaxAgent, ClusterRmaxParams};
+use emrl::agent::cluster_rmax::{ClusterRmaxAgent, ClusterRmaxParams, GreedyPoint};
 use emrl::agent::Agent;
 use emrl::env::{DomainSpec, Environment};
 
@@ -23,18 +24,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .get(3)
         .and_then(|s| s.parse().ok())
         .unwrap_or(if env_name == "mountain-car" { 150 } else { 100 });
+    let greedy_point = match args.get(4).map_or("off", |s| s.as_str()) {
+        "off" => GreedyPoint::Off,
+        "plan" => GreedyPoint::Plan,
+        other => return Err(format!("greedy_point: {other:?}, expected off or plan").into()),
+    };
+    let params = ClusterRmaxParams {
+        greedy_point,
+        ..ClusterRmaxParams::default()
+    };
     let mut table = toml::Table::new();
     table.insert("env".into(), toml::Value::String(env_name.into()));
     let spec = DomainSpec::from_domain_table(&table)?;
     let (mut steps, mut work, mut cpu) = (0u64, (0u64, 0u64, 0u64), 0.0);
     for trial in 0..trials {
         let mut env = spec.build()?;
-        let mut agent = ClusterRmaxAgent::new(
-            &ClusterRmaxParams::default(),
-            env.bounds(),
-            env.num_actions(),
-            trial,
-        )?;
+        let mut agent = ClusterRmaxAgent::new(&params, env.bounds(), env.num_actions(), trial)?;
         let t0 = thread_cpu_seconds();
         for ep in 0..episodes {
             let obs = env.reset(Some(trial * 1000 + ep));

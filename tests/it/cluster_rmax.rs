@@ -151,9 +151,23 @@ fn an_untried_action_is_worth_r_max_over_one_minus_gamma() {
 
 #[test]
 fn every_residual_is_within_tolerance_after_every_step_on_mountain_car() {
+    residuals_within_tolerance_on_mountain_car(GreedyPoint::Off);
+}
+
+/// The same for greedy_point's incremental plan: its residuals are per pair, and its Q
+/// within τ / (1 − γ) of the Q* that plain sweeps over every pair find.
+#[test]
+fn greedy_point_planning_keeps_every_residual_within_tolerance_too() {
+    residuals_within_tolerance_on_mountain_car(GreedyPoint::Plan);
+}
+
+fn residuals_within_tolerance_on_mountain_car(greedy_point: GreedyPoint) {
     let env = MountainCar::new(&MountainCarParams::default()).unwrap();
     let mut env = TimeLimit::new(env, 400);
-    let params = ClusterRmaxParams::default();
+    let params = ClusterRmaxParams {
+        greedy_point,
+        ..ClusterRmaxParams::default()
+    };
     let tol = params.tolerance;
     let mut agent = ClusterRmaxAgent::new(&params, env.bounds(), 3, 7).unwrap();
     let mut steps = 0;
@@ -172,10 +186,12 @@ fn every_residual_is_within_tolerance_after_every_step_on_mountain_car() {
     // And the values are within τ / (1 − γ) of the model's own V* (dense iteration).
     let mdp = agent.mdp();
     assert!(mdp.len() > 50, "{} clusters", mdp.len());
-    let reference = mdp.reference_values(1e-10);
     let bound = tol / (1.0 - params.gamma) + 1e-6;
-    let gap = mdp
-        .values()
+    let (ours, reference) = match greedy_point {
+        GreedyPoint::Off => (mdp.values().to_vec(), mdp.reference_values(1e-10)),
+        _ => (mdp.q_table().to_vec(), mdp.reference_point_q(1e-10)),
+    };
+    let gap = ours
         .iter()
         .zip(&reference)
         .map(|(v, r)| (v - r).abs())

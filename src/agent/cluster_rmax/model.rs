@@ -23,6 +23,12 @@
 //! clusters until the queue is empty: every residual is then ≤ τ, so
 //! `‖V − V*‖∞ ≤ τ / (1 − γ)` for the current model (γ-contraction). Only what changed
 //! is replanned.
+//!
+//! **greedy_point `plan`** backs up `Q(c, a) = R̄ + γ (1 − T̄) max_a′ Σ_c′ w_c′ Q(c′, a′)`
+//! instead: the successor point worth the greedy value of the interpolated Q. The same
+//! scheme one level down: per pair the sums `Σ w_c′ Q(c′, a′)` for every a′ are kept
+//! exact, a change of Q(c′, a′) moves them, and a queued cluster's pairs are solved
+//! together; every pair's residual ≤ τ gives `‖Q − Q*‖∞ ≤ τ / (1 − γ)`.
 
 use super::params::{CheckedClusterRmax, GreedyPoint, RespreadNew};
 use super::spread::{least_spread_weights_of, SpreadScratch};
@@ -71,6 +77,15 @@ pub struct ClusterMdp {
     q: Vec<f64>,
     /// Per cluster.
     v: Vec<f64>,
+    /// greedy_point planning only, per pair: `pq[ca·na + a′] = Σ_c′ w_c′ Q(c′, a′)` over
+    /// (c, a)'s successors, kept exact for the current Q as V's sums are; and `base`,
+    /// the part of the backup that does not depend on Q (`R̄`, `V_max` for an unknown
+    /// pair, `R̄ + γ (1 − T̄) V_max` for the optimistic sink, whose `cont` is then 0).
+    pq: Vec<f64>,
+    base: Vec<f64>,
+    /// greedy_point scratch: a cluster's Q row during its local solve, and the changes.
+    row: Vec<f64>,
+    moved: Vec<(usize, f64)>,
     /// `preds[c′]`: the pairs whose successor weights include c′, with the weight.
     preds: Vec<Vec<Pred>>,
     /// Per pair, its successor weight on its own cluster (0 if none).
@@ -121,6 +136,10 @@ impl ClusterMdp {
             cont: Vec::new(),
             q: Vec::new(),
             v: Vec::new(),
+            pq: Vec::new(),
+            base: Vec::new(),
+            row: Vec::new(),
+            moved: Vec::new(),
             preds: Vec::new(),
             self_w: Vec::new(),
             dirty: Vec::new(),
@@ -339,6 +358,10 @@ impl ClusterMdp {
             v.resize((c + 1) * na, 0.0);
         }
         self.q.resize((c + 1) * na, vmax);
+        if self.point_mode() {
+            self.pq.resize((c + 1) * na * na, 0.0);
+            self.base.resize((c + 1) * na, vmax);
+        }
         self.d_sum.resize((c + 1) * na * self.d, 0.0);
         self.succ_y.resize((c + 1) * na * self.d, 0.0);
         self.succ_far2.resize((c + 1) * na, f64::INFINITY);
@@ -435,26 +458,35 @@ impl ClusterMdp {
             self.is_dirty[ca] = false;
             self.refresh_pair(ca);
         }
+        if self.point_mode() {
+            for &ca in &dirty {
+                self.enqueue_if_stale_point(ca as usize / self.na);
+            }
+            self.dirty = dirty;
+            self.dirty.clear();
+            self.sweep_point();
+            return;
+        }
         for &ca in &dirty {
             self.enqueue_if_stale(ca as usize / self.na);
         }
         self.dirty = dirty;
         self.dirty.clear();
-        if matches!(
-            self.cfg.params.greedy_point,
-            GreedyPoint::Plan | GreedyPoint::Both
-        ) {
-            self.queue.clear();
-            self.queued.iter_mut().for_each(|q| *q = false);
-            self.sweep_point();
-            return;
-        }
         self.sweep();
     }
 
-    /// Q(c, a) with the successor worth `max_a′ Σ w_c′ Q(c′, a′)` (greedy_point).
-    fn q_point(&self, ca: usize) -> f64 {
-        let (na, q) = (self.na, &self.q);
+    /// Whether the plan backs up with the greedy value of the interpolated Q.
+    fn point_mode(&self) -> bool {
+        matches!(
+            self.cfg.params.greedy_point,
+            GreedyPoint::Plan | GreedyPoint::Both
+        )
+    }
+
+    /// Q(c, a) with the successor worth `max_a′ Σ w_c′ Q(c′, a′)` (greedy_point), from
+    /// the statistics, the successor weights and `q` (no kept state).
+    fn q_point_with(&self, ca: usize, q: &[f64]) -> f64 {
+        let na = self.na;
         self.q_from(ca, |succ| {
             (0..na)
                 .map(|a| {
@@ -466,27 +498,158 @@ impl ClusterMdp {
         })
     }
 
-    /// Gauss–Seidel sweeps over every pair until no Q changes by more than τ.
+    /// Q* of the current model under greedy_point's backup, by plain Gauss–Seidel
+    /// sweeps over every pair from `V_max` until no Q changes by more than `eps`: the
+    /// reference the incremental sweep is tested against. O(k·A·A·n) per sweep.
+    pub fn reference_point_q(&self, eps: f64) -> Vec<f64> {
+        let mut q = vec![self.cfg.v_max; self.q.len()];
+        loop {
+            let mut change: f64 = 0.0;
+            for ca in 0..q.len() {
+                let t = self.q_point_with(ca, &q);
+                change = change.max((t - q[ca]).abs());
+                q[ca] = t;
+            }
+            if !(change > eps) {
+                return q;
+            }
+        }
+    }
+
+    /// The greedy_point backup of (c, a) from the kept sums: `base + cont · max_a′ pq`.
+    fn point_target(&self, ca: usize) -> f64 {
+        let cont = self.cont[ca];
+        if cont == 0.0 {
+            return self.base[ca];
+        }
+        let na = self.na;
+        self.base[ca] + cont * top(&self.pq[ca * na..(ca + 1) * na])
+    }
+
+    /// The largest residual `|target − Q|` over c's pairs (greedy_point).
+    fn point_residual(&self, c: usize) -> f64 {
+        (c * self.na..(c + 1) * self.na)
+            .map(|ca| (self.point_target(ca) - self.q[ca]).abs())
+            .fold(0.0, f64::max)
+    }
+
+    fn enqueue_if_stale_point(&mut self, c: usize) {
+        if !self.queued[c] && self.point_residual(c) > self.cfg.params.tolerance {
+            self.queued[c] = true;
+            self.queue.push_back(c as u32);
+        }
+    }
+
+    /// Backs up queued clusters until every pair's residual is ≤ τ (greedy_point): the
+    /// backup is a γ-contraction in Q (the weights are ≥ 0 and sum to 1), so then
+    /// `‖Q − Q*‖∞ ≤ τ / (1 − γ)`. A cluster's pairs are solved together with the other
+    /// clusters' Q held: a pair's weight on its own cluster, `w_cc`, couples its Q to the
+    /// cluster's whole row. Then each change δ(c, a) moves `pq[(c″, a″), a]` by `w_c δ`
+    /// for every pair (c″, a″) that leads to c, as V's changes move Q in the plain plan.
     fn sweep_point(&mut self) {
         let (na, tol) = (self.na, self.cfg.params.tolerance);
-        for _ in 0..100_000 {
-            let mut worst: f64 = 0.0;
-            for ca in 0..self.q.len() {
-                let t = self.q_point(ca);
-                worst = worst.max((t - self.q[ca]).abs());
-                self.q[ca] = t;
-                self.backups += 1;
+        let mut row = std::mem::take(&mut self.row);
+        while let Some(c) = self.queue.pop_front() {
+            let c = c as usize;
+            self.queued[c] = false;
+            if self.point_residual(c) <= tol {
+                continue;
             }
-            if worst <= tol {
-                break;
+            self.backups += 1;
+            row.clear();
+            row.extend_from_slice(&self.q[c * na..(c + 1) * na]);
+            let converged = self.solve_cluster_row(c, &mut row);
+            let preds = &self.preds[c];
+            let (q, pq, cont, base, queued) = (
+                &mut self.q,
+                &mut self.pq,
+                &self.cont,
+                &self.base,
+                &mut self.queued,
+            );
+            // Only the changes beyond τ / 4 are written: a pair left as it was keeps a
+            // residual ≤ τ unless c's other changes move it, and then c is queued again.
+            let mut moved = std::mem::take(&mut self.moved);
+            moved.clear();
+            for a in 0..na {
+                let delta = row[a] - q[c * na + a];
+                if delta.abs() > tol / 4.0 {
+                    moved.push((a, delta));
+                    q[c * na + a] = row[a];
+                }
+            }
+            self.v[c] = top(&q[c * na..(c + 1) * na]);
+            for p in preds {
+                if moved.is_empty() {
+                    break;
+                }
+                let (ca, cp) = (p.ca as usize, p.c as usize);
+                let prow = &mut pq[ca * na..(ca + 1) * na];
+                for &(a, delta) in &moved {
+                    prow[a] += p.w * delta;
+                }
+                let coef = cont[ca];
+                if coef != 0.0 && !queued[cp] && (base[ca] + coef * top(prow) - q[ca]).abs() > tol {
+                    queued[cp] = true;
+                    self.queue.push_back(cp as u32);
+                }
+            }
+            self.moved = moved;
+            // Each of c's pairs is now within τ of its backup: `x_a` is within τ / 16 of
+            // its backup at the solved row x, the written row differs from x by ≤ τ / 4
+            // (moving a backup by ≤ γ τ / 4), and an unwritten Q by ≤ τ / 4 from x_a.
+            // Unless the solve hit its cap.
+            if !converged {
+                self.enqueue_if_stale_point(c);
             }
         }
-        for c in 0..self.len() {
-            self.v[c] = self.q[c * na..(c + 1) * na]
-                .iter()
-                .copied()
-                .fold(f64::NEG_INFINITY, f64::max);
+        self.row = row;
+    }
+
+    /// Solves c's pairs together, the other clusters' Q held: `x` starts as c's Q row
+    /// and ends at the row's fixed point within τ / 16 (at most 100 Gauss–Seidel passes).
+    /// With `s = w_cc`, `P(a′) = pq[ca, a′] + s (x_a′ − Q(c, a′))` is the sum at the row
+    /// x; the pair's own entry is affine in x_a, `P(a) = B + s x_a`, so its backup
+    /// `x_a = base + cont · max(M, B + s x_a)`, `M = max_{a′≠a} P(a′)`, has the fixed
+    /// point `max(base + cont M, (base + cont B) / (1 − cont s))` (both pieces are
+    /// increasing with slope < 1).
+    fn solve_cluster_row(&self, c: usize, x: &mut [f64]) -> bool {
+        let (na, tol) = (self.na, self.cfg.params.tolerance);
+        for _ in 0..100 {
+            let mut change: f64 = 0.0;
+            for a in 0..na {
+                let ca = c * na + a;
+                let cont = self.cont[ca];
+                let new = if cont == 0.0 {
+                    self.base[ca]
+                } else {
+                    let s = self.self_w[ca];
+                    let prow = &self.pq[ca * na..(ca + 1) * na];
+                    let qrow = &self.q[c * na..(c + 1) * na];
+                    let mut m = f64::NEG_INFINITY;
+                    for b in 0..na {
+                        let pb = prow[b] + s * (x[b] - qrow[b]);
+                        if b != a && pb > m {
+                            m = pb;
+                        }
+                    }
+                    let own = prow[a] - s * qrow[a];
+                    let x1 = (self.base[ca] + cont * own) / (1.0 - cont * s);
+                    let x2 = self.base[ca] + cont * m;
+                    if x2 > x1 {
+                        x2
+                    } else {
+                        x1
+                    }
+                };
+                change = change.max((new - x[a]).abs());
+                x[a] = new;
+            }
+            if change <= tol / 16.0 {
+                return true;
+            }
         }
+        false
     }
 
     /// Recomputes (c, a)'s successor weights if needed, its coefficient and its Q exactly.
@@ -522,6 +685,10 @@ impl ClusterMdp {
             }
         }
         self.respread[ca] = false;
+        if self.point_mode() {
+            self.refresh_point(ca, known);
+            return;
+        }
         let q = if known {
             let w = self.w[ca];
             let t_bar = self.t_sum[ca] / w;
@@ -545,6 +712,41 @@ impl ClusterMdp {
             self.cfg.v_max
         };
         self.q[ca] = q;
+    }
+
+    /// greedy_point: (c, a)'s `cont`, `base` and sums from scratch; Q is left as it is
+    /// (the sweep backs it up if its residual now exceeds τ).
+    fn refresh_point(&mut self, ca: usize, known: bool) {
+        let na = self.na;
+        let (mut cont, base) = if !known {
+            (0.0, self.cfg.v_max)
+        } else {
+            let w = self.w[ca];
+            let r_bar = self.r_sum[ca] / w;
+            if !(self.w_nt[ca] > 0.0) {
+                (0.0, r_bar)
+            } else {
+                let cont = self.cfg.params.gamma * (1.0 - self.t_sum[ca] / w).max(0.0);
+                if self.succ[ca].is_empty() {
+                    (0.0, r_bar + cont * self.cfg.v_max)
+                } else {
+                    (cont, r_bar)
+                }
+            }
+        };
+        if self.succ[ca].is_empty() {
+            cont = 0.0;
+        }
+        self.cont[ca] = cont;
+        self.base[ca] = base;
+        let row = &mut self.pq[ca * na..(ca + 1) * na];
+        row.fill(0.0);
+        for &(c2, wt) in &self.succ[ca] {
+            let qc = &self.q[c2 as usize * na..(c2 as usize + 1) * na];
+            for (p, &qa) in row.iter_mut().zip(qc) {
+                *p += wt * qa;
+            }
+        }
     }
 
     /// The least-spread weights of y over its nearest centres in reach.
@@ -701,8 +903,14 @@ impl ClusterMdp {
     }
 
     /// The largest Bellman residual `|max_a Q̂(c, a) − V(c)|` with Q̂ recomputed from
-    /// scratch for the current model and V (tests check it against τ after a plan).
+    /// scratch for the current model and V (tests check it against τ after a plan); with
+    /// greedy_point `plan`, the largest `|Q̂(c, a) − Q(c, a)|`, Q̂ its backup of Q.
     pub fn exact_residual(&self) -> f64 {
+        if self.point_mode() {
+            return (0..self.q.len())
+                .map(|ca| (self.q_point_with(ca, &self.q) - self.q[ca]).abs())
+                .fold(0.0, f64::max);
+        }
         let mut worst: f64 = 0.0;
         for c in 0..self.len() {
             let mut best = f64::NEG_INFINITY;
@@ -968,6 +1176,18 @@ fn inside_a_simplex(
 
 /// Keeps the `n` nearest of the candidates `(‖x − μ_c‖², c)` (ties to the lower index),
 /// in increasing order of c.
+/// The largest entry of a non-empty row of finite values (plain comparisons: cheaper
+/// than `f64::max`'s NaN handling in the planner's inner loops).
+fn top(row: &[f64]) -> f64 {
+    let mut t = row[0];
+    for &x in &row[1..] {
+        if x > t {
+            t = x;
+        }
+    }
+    t
+}
+
 fn keep_nearest(cand: &mut Vec<(f64, u32)>, n: usize) {
     if cand.len() > n {
         cand.select_nth_unstable_by(n - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));

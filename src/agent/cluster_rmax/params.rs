@@ -74,8 +74,9 @@ pub struct ClusterRmaxParams {
     pub max_clusters: usize,
     /// To measure (evidence/cluster-rmax.md, the eighth try): `plan` values a successor
     /// point as `max_a Σ w_c′ Q(c′, a)` (the greedy value of the interpolated Q) instead
-    /// of `Σ w_c′ V(c′)`, by plain Gauss–Seidel sweeps over every pair; `act` acts by that
-    /// interpolation of Q at the state instead of the blend; `both`; `off` (default).
+    /// of `Σ w_c′ V(c′)`, planned incrementally as the plain plan is (module docs of
+    /// `model`); `act` acts by that interpolation of Q at the state instead of the blend;
+    /// `both`; `off` (default).
     #[serde(default)]
     pub greedy_point: GreedyPoint,
 }
