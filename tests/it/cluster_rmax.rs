@@ -2,7 +2,7 @@
 //! closed forms and a dense value iteration of its own model, R-MAX optimism, and the
 //! stopping bound (every Bellman residual ≤ τ) after every step of a Mountain Car run.
 
-use emrl::agent::cluster_rmax::{ClusterRmaxAgent, ClusterRmaxParams, GreedyPoint, PointUnknown};
+use emrl::agent::cluster_rmax::{ClusterRmaxAgent, ClusterRmaxParams, GreedyPoint};
 use emrl::agent::Agent;
 use emrl::env::boyan_chain::{BoyanChain, BoyanChainParams};
 use emrl::env::mountain_car::{MountainCar, MountainCarParams};
@@ -151,32 +151,21 @@ fn an_untried_action_is_worth_r_max_over_one_minus_gamma() {
 
 #[test]
 fn every_residual_is_within_tolerance_after_every_step_on_mountain_car() {
-    residuals_within_tolerance_on_mountain_car(GreedyPoint::Off, PointUnknown::Interpolate);
+    residuals_within_tolerance_on_mountain_car(GreedyPoint::Off);
 }
 
 /// The same for greedy_point's incremental plan: its residuals are per pair, and its Q
 /// within τ / (1 − γ) of the Q* that plain sweeps over every pair find.
 #[test]
 fn greedy_point_planning_keeps_every_residual_within_tolerance_too() {
-    residuals_within_tolerance_on_mountain_car(GreedyPoint::Plan, PointUnknown::Interpolate);
+    residuals_within_tolerance_on_mountain_car(GreedyPoint::Plan);
 }
 
-/// And with a successor point worth `V_max` while its nearest centre lacks an action:
-/// each pair must be backed up again when that centre comes to know its last action.
-#[test]
-fn greedy_point_planning_with_the_nearest_centres_optimism_too() {
-    residuals_within_tolerance_on_mountain_car(GreedyPoint::Plan, PointUnknown::Nearest);
-}
-
-fn residuals_within_tolerance_on_mountain_car(
-    greedy_point: GreedyPoint,
-    point_unknown: PointUnknown,
-) {
+fn residuals_within_tolerance_on_mountain_car(greedy_point: GreedyPoint) {
     let env = MountainCar::new(&MountainCarParams::default()).unwrap();
     let mut env = TimeLimit::new(env, 400);
     let params = ClusterRmaxParams {
         greedy_point,
-        point_unknown,
         ..ClusterRmaxParams::default()
     };
     let tol = params.tolerance;

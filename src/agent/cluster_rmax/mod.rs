@@ -22,7 +22,7 @@ pub mod params;
 pub mod spread;
 
 pub use model::{blend_q, near_by_scan, ClusterMdp};
-pub use params::{CheckedClusterRmax, ClusterRmaxParams, GreedyPoint, PointUnknown, RespreadNew};
+pub use params::{CheckedClusterRmax, ClusterRmaxParams, GreedyPoint, RespreadNew};
 
 use crate::agent::clock::EpisodeClock;
 use crate::agent::{Agent, AgentError, Diagnostics};

@@ -30,7 +30,7 @@
 //! exact, a change of Q(c′, a′) moves them, and a queued cluster's pairs are solved
 //! together; every pair's residual ≤ τ gives `‖Q − Q*‖∞ ≤ τ / (1 − γ)`.
 
-use super::params::{CheckedClusterRmax, GreedyPoint, PointUnknown, RespreadNew};
+use super::params::{CheckedClusterRmax, GreedyPoint, RespreadNew};
 use super::spread::{least_spread_weights_of, SpreadScratch};
 use crate::agent::linalg::DenseLu;
 use crate::cluster::index::GridIndex;
@@ -83,12 +83,6 @@ pub struct ClusterMdp {
     /// pair, `R̄ + γ (1 − T̄) V_max` for the optimistic sink, whose `cont` is then 0).
     pq: Vec<f64>,
     base: Vec<f64>,
-    /// point_unknown `nearest` only: per pair the centre nearest its successor point
-    /// (`u32::MAX`: none), per cluster the pairs it is nearest for, and its count of
-    /// unknown actions.
-    succ_near: Vec<u32>,
-    near_preds: Vec<Vec<u32>>,
-    unknown_n: Vec<u32>,
     /// greedy_point scratch: a cluster's Q row during its local solve, and the changes.
     row: Vec<f64>,
     moved: Vec<(usize, f64)>,
@@ -146,9 +140,6 @@ impl ClusterMdp {
             base: Vec::new(),
             row: Vec::new(),
             moved: Vec::new(),
-            succ_near: Vec::new(),
-            near_preds: Vec::new(),
-            unknown_n: Vec::new(),
             preds: Vec::new(),
             self_w: Vec::new(),
             dirty: Vec::new(),
@@ -371,11 +362,6 @@ impl ClusterMdp {
             self.pq.resize((c + 1) * na * na, 0.0);
             self.base.resize((c + 1) * na, vmax);
         }
-        if self.near_mode() {
-            self.succ_near.resize((c + 1) * na, u32::MAX);
-            self.near_preds.push(Vec::new());
-            self.unknown_n.push(na as u32);
-        }
         self.d_sum.resize((c + 1) * na * self.d, 0.0);
         self.succ_y.resize((c + 1) * na * self.d, 0.0);
         self.succ_far2.resize((c + 1) * na, f64::INFINITY);
@@ -448,17 +434,7 @@ impl ClusterMdp {
         for &(c, k) in near_s {
             let ca = c as usize * self.na + a;
             let g = k / total;
-            let was_known = self.density[ca] >= self.cfg.params.known;
             self.density[ca] += k;
-            if !was_known && self.density[ca] >= self.cfg.params.known && self.near_mode() {
-                // c knows every action now: the pairs it is nearest for are worth less
-                self.unknown_n[c as usize] -= 1;
-                if self.unknown_n[c as usize] == 0 {
-                    for i in 0..self.near_preds[c as usize].len() {
-                        self.mark(self.near_preds[c as usize][i] as usize);
-                    }
-                }
-            }
             self.w[ca] += g;
             self.r_sum[ca] += g * r;
             if terminal {
@@ -507,28 +483,11 @@ impl ClusterMdp {
         )
     }
 
-    /// Whether, in planning, a successor point is worth `V_max` while its nearest centre
-    /// does not know every action.
-    fn near_mode(&self) -> bool {
-        self.point_mode() && self.cfg.params.point_unknown == PointUnknown::Nearest
-    }
-
-    /// Whether (c, a)'s successor point is worth `V_max` by point_unknown `nearest`.
-    fn near_unknown(&self, ca: usize) -> bool {
-        self.near_mode()
-            && self.succ_near[ca] != u32::MAX
-            && self.unknown_n[self.succ_near[ca] as usize] > 0
-    }
-
     /// Q(c, a) with the successor worth `max_a′ Σ w_c′ Q(c′, a′)` (greedy_point), from
     /// the statistics, the successor weights and `q` (no kept state).
     fn q_point_with(&self, ca: usize, q: &[f64]) -> f64 {
         let na = self.na;
-        let optimistic = self.near_unknown(ca);
         self.q_from(ca, |succ| {
-            if optimistic {
-                return self.cfg.v_max;
-            }
             (0..na)
                 .map(|a| {
                     succ.iter()
@@ -768,7 +727,7 @@ impl ClusterMdp {
                 (0.0, r_bar)
             } else {
                 let cont = self.cfg.params.gamma * (1.0 - self.t_sum[ca] / w).max(0.0);
-                if self.succ[ca].is_empty() || self.near_unknown(ca) {
+                if self.succ[ca].is_empty() {
                     (0.0, r_bar + cont * self.cfg.v_max)
                 } else {
                     (cont, r_bar)
@@ -800,25 +759,6 @@ impl ClusterMdp {
         // keep_nearest's order does not depend on the candidates' (ties go to the lower c)
         self.within_unsorted(y, self.cfg.reach2.sqrt(), &mut cand);
         keep_nearest(&mut cand, self.cfg.params.neighbours);
-        if self.near_mode() {
-            let near = cand
-                .iter()
-                .min_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)))
-                .map_or(u32::MAX, |&(_, c)| c);
-            let old = self.succ_near[ca];
-            if near != old {
-                if old != u32::MAX {
-                    let p = &mut self.near_preds[old as usize];
-                    if let Some(i) = p.iter().position(|&x| x as usize == ca) {
-                        p.swap_remove(i);
-                    }
-                }
-                if near != u32::MAX {
-                    self.near_preds[near as usize].push(ca as u32);
-                }
-                self.succ_near[ca] = near;
-            }
-        }
         self.succ_far2[ca] = if cand.len() < self.cfg.params.neighbours {
             f64::INFINITY
         } else {

@@ -79,13 +79,6 @@ pub struct ClusterRmaxParams {
     /// `both`; `off` (default).
     #[serde(default)]
     pub greedy_point: GreedyPoint,
-    /// To measure, with greedy_point `plan` or `both`: what an unknown action at the
-    /// successor point is worth. `interpolate` (default): its Q, `V_max` at a centre
-    /// that does not know it, interpolated with the others'; `nearest`: the point is
-    /// worth `V_max` while its nearest centre does not know every action, as the actor
-    /// reads it there.
-    #[serde(default)]
-    pub point_unknown: PointUnknown,
 }
 
 fn default_width() -> f64 {
@@ -147,7 +140,6 @@ impl Default for ClusterRmaxParams {
             respread_new: RespreadNew::default(),
             max_clusters: default_max_clusters(),
             greedy_point: GreedyPoint::Off,
-            point_unknown: PointUnknown::Interpolate,
         }
     }
 }
@@ -161,15 +153,6 @@ pub enum GreedyPoint {
     Plan,
     Act,
     Both,
-}
-
-/// The `point_unknown` key (to measure).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum PointUnknown {
-    #[default]
-    Interpolate,
-    Nearest,
 }
 
 /// The `respread_new` key: which successors a new cluster spreads again.
