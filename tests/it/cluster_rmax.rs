@@ -219,30 +219,6 @@ fn a_new_centre_spreads_again_every_successor_it_changes() {
     assert!(spreads > 1000, "{spreads} spreadings");
 }
 
-/// With `succ_outside`, a successor point outside its centres' hull is unexplored: after
-/// every episode the stored successors are exactly a fresh spreading's under that rule
-/// (none where it misses the point), and the rule has made some pairs optimistic.
-#[test]
-fn a_successor_point_outside_the_hull_is_unexplored() {
-    let params = ClusterRmaxParams {
-        respread: 0.0,
-        succ_outside: 0.25,
-        ..ClusterRmaxParams::default()
-    };
-    let env = MountainCar::new(&MountainCarParams::default()).unwrap();
-    let mut env = TimeLimit::new(env, 400);
-    let mut agent = ClusterRmaxAgent::new(&params, env.bounds(), 3, 5).unwrap();
-    let mut outside = 0;
-    for ep in 0..4 {
-        episode(&mut agent, &mut env, ep, |ag| {
-            outside = outside.max(ag.mdp().successors_outside());
-        });
-        assert_eq!(agent.mdp().stale_successors(), 0, "after episode {ep}");
-        assert!(agent.mdp().exact_residual() <= params.tolerance * (1.0 + 1e-9));
-    }
-    assert!(outside > 0, "no successor point was outside the hull");
-}
-
 #[test]
 fn bad_parameters_are_refused_with_the_field() {
     let env = MountainCar::new(&MountainCarParams::default()).unwrap();
@@ -274,13 +250,6 @@ fn bad_parameters_are_refused_with_the_field() {
                 ..ClusterRmaxParams::default()
             },
             "plan_every",
-        ),
-        (
-            ClusterRmaxParams {
-                succ_outside: -0.5,
-                ..ClusterRmaxParams::default()
-            },
-            "succ_outside",
         ),
     ] {
         let e = ClusterRmaxAgent::new(&params, env.bounds(), 3, 0).unwrap_err();

@@ -785,15 +785,12 @@ impl ClusterMdp {
             &mut self.spread_scratch,
             &mut weights,
         );
-        let new: Vec<(u32, f64)> = if self.misses_hull(y, &cand, &weights) {
-            Vec::new()
-        } else {
-            cand.iter()
-                .zip(&weights)
-                .filter(|(_, &w)| w > 0.0)
-                .map(|(&(_, c), &w)| (c, w))
-                .collect()
-        };
+        let new: Vec<(u32, f64)> = cand
+            .iter()
+            .zip(&weights)
+            .filter(|(_, &w)| w > 0.0)
+            .map(|(&(_, c), &w)| (c, w))
+            .collect();
         self.weights = weights;
         self.cand = cand;
         self.set_successors(ca, &new);
@@ -944,44 +941,6 @@ impl ClusterMdp {
         );
     }
 
-    /// Whether the spreading `weights` over `cand` miss y by more than `succ_outside`
-    /// widths (then y lies outside its centres' hull: an unexplored successor).
-    fn misses_hull(&self, y: &[f64], cand: &[(f64, u32)], weights: &[f64]) -> bool {
-        let tol = self.cfg.params.succ_outside;
-        if !(tol > 0.0) || cand.is_empty() {
-            return false;
-        }
-        let d = self.d;
-        let mut e2 = 0.0;
-        for p in 0..d {
-            let m: f64 = cand
-                .iter()
-                .zip(weights)
-                .map(|(&(_, c), &w)| w * self.mu[c as usize * d + p])
-                .sum();
-            e2 += (m - y[p]) * (m - y[p]);
-        }
-        e2.sqrt() > tol * self.cfg.params.width
-    }
-
-    /// The known pairs whose successor point has centres in reach but is worth `V_max`
-    /// for lying outside their hull (`succ_outside`).
-    pub fn successors_outside(&self) -> usize {
-        let d = self.d;
-        let mut cand = Vec::new();
-        (0..self.succ.len())
-            .filter(|&ca| self.spread_done[ca] && self.succ[ca].is_empty())
-            .filter(|&ca| {
-                self.for_each_within(
-                    &self.succ_y[ca * d..(ca + 1) * d],
-                    self.cfg.reach2.sqrt(),
-                    &mut cand,
-                );
-                !cand.is_empty()
-            })
-            .count()
-    }
-
     /// The number of pairs whose successor weights are not those a fresh spreading at
     /// their point would give over the current centres (tests check it is 0: a new
     /// centre spreads again every pair it would change).
@@ -996,11 +955,10 @@ impl ClusterMdp {
                 self.for_each_within(y, self.cfg.reach2.sqrt(), &mut cand);
                 keep_nearest(&mut cand, self.cfg.params.neighbours);
                 self.weights_over(y, &cand, &mut scratch, &mut weights);
-                let outside = self.misses_hull(y, &cand, &weights);
                 let fresh = cand
                     .iter()
                     .zip(&weights)
-                    .filter(|(_, &w)| w > 0.0 && !outside)
+                    .filter(|(_, &w)| w > 0.0)
                     .map(|(&(_, c), &w)| (c, w));
                 !fresh.eq(self.succ[ca].iter().copied())
             })

@@ -79,11 +79,6 @@ pub struct ClusterRmaxParams {
     /// `both`; `off` (default).
     #[serde(default)]
     pub greedy_point: GreedyPoint,
-    /// To measure: a successor point that lies outside the hull of its nearest centres by
-    /// more than this many widths b is an unexplored successor, worth `V_max` as one out
-    /// of every centre's reach is (0, the default: off).
-    #[serde(default)]
-    pub succ_outside: f64,
 }
 
 fn default_width() -> f64 {
@@ -145,7 +140,6 @@ impl Default for ClusterRmaxParams {
             respread_new: RespreadNew::default(),
             max_clusters: default_max_clusters(),
             greedy_point: GreedyPoint::Off,
-            succ_outside: 0.0,
         }
     }
 }
@@ -247,7 +241,6 @@ impl ClusterRmaxParams {
             ));
         }
         crate::params::check_non_negative("create_outside", p.create_outside)?;
-        crate::params::check_non_negative("succ_outside", p.succ_outside)?;
         check_positive("known", p.known)?;
         check_positive("act_width", p.act_width)?;
         if !(p.gamma.is_finite() && (0.0..1.0).contains(&p.gamma)) {
