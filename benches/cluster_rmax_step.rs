@@ -15,12 +15,15 @@
 //!   and the same walk in the 4-D unit cube (`step_4d`, width `0.8 k^{−1/4}`; issue #28:
 //!   ≤ 100 µs at k = 10⁴; `EMRL_BENCH_DIMS=2,4` chooses).
 //!
+//! `EMRL_BENCH_GREEDY_POINT=plan` runs them all with `greedy_point = "plan"` (the robot
+//! figures' setting) instead of the default `off`.
+//!
 //! The time is the measuring thread's CPU time (`clock_gettime(CLOCK_THREAD_CPUTIME_ID)`;
 //! wall time elsewhere, or with `EMRL_BENCH_WALL=1`), so that other processes on a shared
 //! machine do not inflate it.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use emrl::agent::cluster_rmax::{ClusterRmaxAgent, ClusterRmaxParams};
+use emrl::agent::cluster_rmax::{ClusterRmaxAgent, ClusterRmaxParams, GreedyPoint};
 use emrl::agent::Agent;
 use emrl::env::mountain_car::{MountainCar, MountainCarParams};
 use emrl::env::{Bounds, Environment};
@@ -29,6 +32,19 @@ use std::time::{Duration, Instant};
 #[path = "common/synthetic_walk.rs"]
 mod synthetic_walk;
 use synthetic_walk::{synthetic_stream, synthetic_stream_in, Entry};
+
+/// The default parameters, with `greedy_point` from `EMRL_BENCH_GREEDY_POINT` (`off`
+/// unless it says `plan`).
+fn base_params() -> ClusterRmaxParams {
+    let greedy_point = match std::env::var("EMRL_BENCH_GREEDY_POINT").as_deref() {
+        Ok("plan") => GreedyPoint::Plan,
+        _ => GreedyPoint::Off,
+    };
+    ClusterRmaxParams {
+        greedy_point,
+        ..ClusterRmaxParams::default()
+    }
+}
 
 /// CPU time this thread has run (`CLOCK_THREAD_CPUTIME_ID`, to the nanosecond: a step
 /// here is a few µs, finer than `/proc/thread-self/schedstat` updates), or `None`.
@@ -108,9 +124,7 @@ fn bench_mountain_car_learning(c: &mut Criterion) {
             let mut total = Duration::ZERO;
             for i in 0..iters {
                 let env = MountainCar::new(&MountainCarParams::default()).unwrap();
-                let agent =
-                    ClusterRmaxAgent::new(&ClusterRmaxParams::default(), env.bounds(), 3, i)
-                        .unwrap();
+                let agent = ClusterRmaxAgent::new(&base_params(), env.bounds(), 3, i).unwrap();
                 let mut run = ClosedLoop {
                     env,
                     agent,
@@ -129,7 +143,7 @@ fn bench_mountain_car_learning(c: &mut Criterion) {
 
 fn bench_mountain_car(c: &mut Criterion) {
     let env = MountainCar::new(&MountainCarParams::default()).unwrap();
-    let agent = ClusterRmaxAgent::new(&ClusterRmaxParams::default(), env.bounds(), 3, 1).unwrap();
+    let agent = ClusterRmaxAgent::new(&base_params(), env.bounds(), 3, 1).unwrap();
     let mut run = ClosedLoop {
         env,
         agent,
@@ -178,7 +192,7 @@ fn bench_synthetic(c: &mut Criterion) {
                 width,
                 act_width: width * 2.0 / 3.0,
                 max_clusters: k,
-                ..ClusterRmaxParams::default()
+                ..base_params()
             };
             let mut agent = ClusterRmaxAgent::new(&p, &bounds, 4, 1).unwrap();
             let stream = if dim == 2 {
