@@ -316,10 +316,7 @@ impl Agent for ClusterRmaxAgent {
 
     fn saved_state(&self) -> Option<crate::agent::learned::LearnedState> {
         // a saved agent acts by the blend; the interpolation (greedy_point act) it lacks
-        if matches!(
-            self.params.greedy_point,
-            GreedyPoint::Act | GreedyPoint::Both
-        ) {
+        if self.params.greedy_point.acts() {
             return None;
         }
         let (centres, q, known) = self.mdp.readout();

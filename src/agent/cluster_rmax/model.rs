@@ -30,7 +30,7 @@
 //! exact, a change of Q(c′, a′) moves them, and a queued cluster's pairs are solved
 //! together; every pair's residual ≤ τ gives `‖Q − Q*‖∞ ≤ τ / (1 − γ)`.
 
-use super::params::{CheckedClusterRmax, GreedyPoint, RespreadNew};
+use super::params::{CheckedClusterRmax, RespreadNew};
 use super::spread::{least_spread_weights_of, SpreadScratch};
 use crate::agent::linalg::DenseLu;
 use crate::cluster::index::GridIndex;
@@ -458,29 +458,27 @@ impl ClusterMdp {
             self.is_dirty[ca] = false;
             self.refresh_pair(ca);
         }
-        if self.point_mode() {
-            for &ca in &dirty {
-                self.enqueue_if_stale_point(ca as usize / self.na);
-            }
-            self.dirty = dirty;
-            self.dirty.clear();
-            self.sweep_point();
-            return;
-        }
+        let point = self.point_mode();
         for &ca in &dirty {
-            self.enqueue_if_stale(ca as usize / self.na);
+            let c = ca as usize / self.na;
+            if point {
+                self.enqueue_if_stale_point(c);
+            } else {
+                self.enqueue_if_stale(c);
+            }
         }
         self.dirty = dirty;
         self.dirty.clear();
-        self.sweep();
+        if point {
+            self.sweep_point();
+        } else {
+            self.sweep();
+        }
     }
 
     /// Whether the plan backs up with the greedy value of the interpolated Q.
     fn point_mode(&self) -> bool {
-        matches!(
-            self.cfg.params.greedy_point,
-            GreedyPoint::Plan | GreedyPoint::Both
-        )
+        self.cfg.params.greedy_point.plans()
     }
 
     /// Q(c, a) with the successor worth `max_a′ Σ w_c′ Q(c′, a′)` (greedy_point), from
@@ -518,12 +516,12 @@ impl ClusterMdp {
 
     /// The greedy_point backup of (c, a) from the kept sums: `base + cont · max_a′ pq`.
     fn point_target(&self, ca: usize) -> f64 {
-        let cont = self.cont[ca];
-        if cont == 0.0 {
-            return self.base[ca];
-        }
         let na = self.na;
-        self.base[ca] + cont * top(&self.pq[ca * na..(ca + 1) * na])
+        point_backup(
+            self.base[ca],
+            self.cont[ca],
+            &self.pq[ca * na..(ca + 1) * na],
+        )
     }
 
     /// The largest residual `|target − Q|` over c's pairs (greedy_point).
@@ -588,8 +586,11 @@ impl ClusterMdp {
                 for &(a, delta) in &moved {
                     prow[a] += p.w * delta;
                 }
-                let coef = cont[ca];
-                if coef != 0.0 && !queued[cp] && (base[ca] + coef * top(prow) - q[ca]).abs() > tol {
+                // a pair with cont 0 does not read the sums: its target did not move
+                if cont[ca] != 0.0
+                    && !queued[cp]
+                    && (point_backup(base[ca], cont[ca], prow) - q[ca]).abs() > tol
+                {
                     queued[cp] = true;
                     self.queue.push_back(cp as u32);
                 }
@@ -718,7 +719,8 @@ impl ClusterMdp {
     /// (the sweep backs it up if its residual now exceeds τ).
     fn refresh_point(&mut self, ca: usize, known: bool) {
         let na = self.na;
-        let (mut cont, base) = if !known {
+        // cont is 0 where the sums are not read: unknown, terminal only, or the sink
+        let (cont, base) = if !known {
             (0.0, self.cfg.v_max)
         } else {
             let w = self.w[ca];
@@ -734,9 +736,6 @@ impl ClusterMdp {
                 }
             }
         };
-        if self.succ[ca].is_empty() {
-            cont = 0.0;
-        }
         self.cont[ca] = cont;
         self.base[ca] = base;
         let row = &mut self.pq[ca * na..(ca + 1) * na];
@@ -1027,10 +1026,7 @@ impl ClusterMdp {
     /// nearest cluster does not know. Returns whether any cluster was in reach.
     pub fn q_at(&self, x: &[f64], near: &[(u32, f64)], out: &mut [f64]) -> bool {
         let m = self.cfg.params.known;
-        if matches!(
-            self.cfg.params.greedy_point,
-            GreedyPoint::Act | GreedyPoint::Both
-        ) {
+        if self.cfg.params.greedy_point.acts() {
             return self.q_at_point(x, near, out);
         }
         blend_q(
@@ -1174,8 +1170,6 @@ fn inside_a_simplex(
     false
 }
 
-/// Keeps the `n` nearest of the candidates `(‖x − μ_c‖², c)` (ties to the lower index),
-/// in increasing order of c.
 /// The largest entry of a non-empty row of finite values (plain comparisons: cheaper
 /// than `f64::max`'s NaN handling in the planner's inner loops).
 fn top(row: &[f64]) -> f64 {
@@ -1188,6 +1182,17 @@ fn top(row: &[f64]) -> f64 {
     t
 }
 
+/// greedy_point's backup of a pair from its kept sums: `base + cont · max_a′ sums`.
+fn point_backup(base: f64, cont: f64, sums: &[f64]) -> f64 {
+    if cont == 0.0 {
+        base
+    } else {
+        base + cont * top(sums)
+    }
+}
+
+/// Keeps the `n` nearest of the candidates `(‖x − μ_c‖², c)` (ties to the lower index),
+/// in increasing order of c.
 fn keep_nearest(cand: &mut Vec<(f64, u32)>, n: usize) {
     if cand.len() > n {
         cand.select_nth_unstable_by(n - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));

@@ -155,6 +155,18 @@ pub enum GreedyPoint {
     Both,
 }
 
+impl GreedyPoint {
+    /// Whether the plan values a successor point by the interpolated Q (`plan`, `both`).
+    pub fn plans(self) -> bool {
+        matches!(self, GreedyPoint::Plan | GreedyPoint::Both)
+    }
+
+    /// Whether the agent acts by the interpolated Q (`act`, `both`).
+    pub fn acts(self) -> bool {
+        matches!(self, GreedyPoint::Act | GreedyPoint::Both)
+    }
+}
+
 /// The `respread_new` key: which successors a new cluster spreads again.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
