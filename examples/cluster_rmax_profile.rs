@@ -19,11 +19,19 @@ fn thread_cpu_seconds() -> f64 {
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
     let env_name = args.get(1).map_or("puddle-world", |s| s.as_str());
-    let trials: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(10);
-    let episodes: u64 = args
-        .get(3)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(if env_name == "mountain-car" { 150 } else { 100 });
+    // a count given must parse: a typo does not silently profile the default
+    let count = |i: usize, name: &str, default: u64| -> Result<u64, String> {
+        args.get(i).map_or(Ok(default), |s| {
+            s.parse()
+                .map_err(|_| format!("{name}: {s:?}, expected a whole number"))
+        })
+    };
+    let trials = count(2, "trials", 10)?;
+    let episodes = count(
+        3,
+        "episodes",
+        if env_name == "mountain-car" { 150 } else { 100 },
+    )?;
     let greedy_point = match args.get(4).map_or("off", |s| s.as_str()) {
         "off" => GreedyPoint::Off,
         "plan" => GreedyPoint::Plan,
