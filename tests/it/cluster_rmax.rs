@@ -251,8 +251,62 @@ fn bad_parameters_are_refused_with_the_field() {
             },
             "plan_every",
         ),
+        (
+            ClusterRmaxParams {
+                revisit: -0.1,
+                ..ClusterRmaxParams::default()
+            },
+            "revisit",
+        ),
     ] {
         let e = ClusterRmaxAgent::new(&params, env.bounds(), 3, 0).unwrap_err();
         assert_eq!(e.field, field, "{e}");
     }
+}
+
+/// Walks the agent through `path` (unit-square states, reward −1, never terminal) as
+/// one episode cut by the time limit at its last state; the cluster count after each.
+fn walk(agent: &mut ClusterRmaxAgent, path: &[[f64; 2]]) -> Vec<usize> {
+    let mut counts = vec![];
+    agent.begin_episode(&path[0]).unwrap();
+    counts.push(agent.mdp().len());
+    for (t, s) in path.iter().enumerate().skip(1) {
+        let truncated = t + 1 == path.len();
+        agent.step(-1.0, s, false, truncated).unwrap();
+        counts.push(agent.mdp().len());
+    }
+    counts
+}
+
+#[test]
+fn a_loop_gets_a_centre_at_its_third_visit_and_only_with_revisit_on() {
+    // A = (0.2, 0.5) becomes a centre; B, 0.5 b away, is within κ of it (no centre by
+    // `create_below`) but farther than revisit · b = 0.3 b: the third visit of B splits
+    // it off, at B exactly, and nothing else does
+    let (a, b) = ([0.2, 0.5], [0.25, 0.5]);
+    let cycle = [a, b, a, b, a, b, a, b];
+    let unit = emrl::env::Bounds::new(vec![0.0, 0.0], vec![1.0, 1.0]);
+    let params = |revisit: f64| ClusterRmaxParams {
+        width: 0.1,
+        create_outside: 0.0,
+        revisit,
+        ..ClusterRmaxParams::default()
+    };
+    let mut off = ClusterRmaxAgent::new(&params(0.0), &unit, 4, 1).unwrap();
+    assert_eq!(walk(&mut off, &cycle), vec![1; 8]);
+    let mut on = ClusterRmaxAgent::new(&params(0.3), &unit, 4, 1).unwrap();
+    assert_eq!(walk(&mut on, &cycle), vec![1, 1, 1, 1, 1, 2, 2, 2]);
+    assert_eq!(on.revisit_splits(), 1);
+    assert_eq!(on.mdp().centre(1), &b[..]);
+    // visits do not carry over from one episode to the next: C, farther than 0.3 b
+    // from both centres, visited twice in one episode and once in the next, stays
+    // without a centre; three times in one episode, it gets one
+    let c = [0.2, 0.54];
+    assert_eq!(walk(&mut on, &[c, a, c]), vec![2, 2, 2]);
+    assert_eq!(walk(&mut on, &[a, c, a]), vec![2, 2, 2]);
+    assert_eq!(walk(&mut on, &[c, a, c, a, c]), vec![2, 2, 2, 2, 3]);
+    assert_eq!(on.mdp().centre(2), &c[..]);
+    // at a radius beyond B's distance to A's centre, A's centre already covers B
+    let mut wide = ClusterRmaxAgent::new(&params(0.6), &unit, 4, 1).unwrap();
+    assert_eq!(walk(&mut wide, &cycle), vec![1; 8]);
 }

@@ -126,6 +126,12 @@ impl PlannerReadout {
     }
 }
 
+/// With `revisit` on, a state is split off when the episode has been within reach of it
+/// this many times before: a loop, not a single step back (which exploration takes
+/// often). On S2, tuning trials, splitting at the second visit made about 3× the splits
+/// and looped more than at the third (`evidence/cluster-rmax.md`, "Loops").
+const REVISIT_VISITS: usize = 2;
+
 /// The cluster planner; method name `cluster-rmax`.
 #[derive(Debug, Clone)]
 pub struct ClusterRmaxAgent {
@@ -145,6 +151,10 @@ pub struct ClusterRmaxAgent {
     max_abs_q: f64,
     greedy_choices: u64,
     unknown_choices: u64,
+    /// The episode's states so far (normalised, `t × d`), with `revisit` on.
+    path: Vec<f64>,
+    /// Clusters created at a revisited state.
+    revisit_splits: u64,
 }
 
 impl ClusterRmaxAgent {
@@ -172,6 +182,8 @@ impl ClusterRmaxAgent {
             max_abs_q: 0.0,
             greedy_choices: 0,
             unknown_choices: 0,
+            path: Vec::new(),
+            revisit_splits: 0,
         })
     }
 
@@ -219,6 +231,24 @@ impl ClusterRmaxAgent {
         Ok(a)
     }
 
+    /// Whether x is a third visit: it lies within `revisit · b` of at least
+    /// [`REVISIT_VISITS`] states of the episode so far.
+    fn revisits(&self, x: &[f64]) -> bool {
+        let r = self.params.revisit * self.params.width;
+        let r2 = r * r;
+        self.path
+            .chunks_exact(self.dim)
+            .filter(|p| p.iter().zip(x).map(|(a, b)| (a - b) * (a - b)).sum::<f64>() <= r2)
+            .take(REVISIT_VISITS)
+            .count()
+            >= REVISIT_VISITS
+    }
+
+    /// Clusters created at a revisited state (`revisit`), over the agent's life.
+    pub fn revisit_splits(&self) -> u64 {
+        self.revisit_splits
+    }
+
     fn end_episode(&mut self) {
         self.mdp.plan();
         self.clock.end();
@@ -237,6 +267,10 @@ impl Agent for ClusterRmaxAgent {
         let mut x = std::mem::take(&mut self.x);
         self.mdp.normalise(observation, &mut x);
         self.mdp.observe(&x, &mut self.near);
+        self.path.clear();
+        if self.params.revisit > 0.0 {
+            self.path.extend_from_slice(&x);
+        }
         self.x = x;
         self.action = self.choose(false)?;
         Ok(self.action)
@@ -254,6 +288,12 @@ impl Agent for ClusterRmaxAgent {
         self.mdp.normalise(observation, &mut x2);
         if !terminated {
             self.mdp.observe(&x2, &mut self.near_next);
+            if self.params.revisit > 0.0 {
+                if self.revisits(&x2) && self.mdp.split_revisit(&x2, &mut self.near_next) {
+                    self.revisit_splits += 1;
+                }
+                self.path.extend_from_slice(&x2);
+            }
         }
         self.mdp
             .record(&self.near, &self.x, self.action, reward, &x2, terminated);

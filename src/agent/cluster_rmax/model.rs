@@ -280,6 +280,24 @@ impl ClusterMdp {
         }
     }
 
+    /// After [`ClusterMdp::observe`] at x (whose answer `out` holds): creates a cluster at
+    /// x if no centre lies within `revisit · b` (and the cap allows); the caller has seen
+    /// that x revisits its episode. True if it created one.
+    pub fn split_revisit(&mut self, x: &[f64], out: &mut Vec<(u32, f64)>) -> bool {
+        let r = self.cfg.params.revisit;
+        if !(r > 0.0) || self.len() >= self.cfg.params.max_clusters {
+            return false;
+        }
+        // K = exp(−‖x − μ‖² / b²) > exp(−r²) ⇔ ‖x − μ‖ < r b
+        let best = out.iter().map(|&(_, k)| k).fold(0.0, f64::max);
+        if best > (-r * r).exp() {
+            return false;
+        }
+        self.create(x);
+        self.near(x, out);
+        true
+    }
+
     /// Whether x is farther than `create_outside · b` from the least-spread mean of its
     /// nearest centres, i.e. outside their hull: a state beyond the clusters' edge.
     /// Called right after [`ClusterMdp::near`] at x, whose candidates it reuses.

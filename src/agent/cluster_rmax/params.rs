@@ -23,6 +23,13 @@ pub struct ClusterRmaxParams {
     /// explored region is not folded back onto it.
     #[serde(default = "default_create_outside")]
     pub create_outside: f64,
+    /// A new cluster is also put at an observed state that lies within this many widths
+    /// b of a state seen earlier in the same episode, if no centre is that close (default
+    /// 0: off). A loop of a deterministic domain whose interpolated values hide it (the
+    /// successors' values borrowed from centres across a wall) then gets centres of its
+    /// own, at which the model sees the loop.
+    #[serde(default)]
+    pub revisit: f64,
     /// Kernel values below this are dropped (default 0.01: a radius of 2.15 b).
     #[serde(default = "default_cut")]
     pub cut: f64,
@@ -127,6 +134,7 @@ impl Default for ClusterRmaxParams {
             width: default_width(),
             create_below: default_create_below(),
             create_outside: default_create_outside(),
+            revisit: 0.0,
             cut: default_cut(),
             known: default_known(),
             act_width: default_act_width(),
@@ -253,6 +261,7 @@ impl ClusterRmaxParams {
             ));
         }
         crate::params::check_non_negative("create_outside", p.create_outside)?;
+        crate::params::check_non_negative("revisit", p.revisit)?;
         check_positive("known", p.known)?;
         check_positive("act_width", p.act_width)?;
         if !(p.gamma.is_finite() && (0.0..1.0).contains(&p.gamma)) {
