@@ -41,11 +41,21 @@ fn readout_time(agent: &OnlineEmAgent, dim: usize, when: &str) {
     let visited: usize = (0..2000)
         .map(|i| mix.len() - mix.for_each_kernel(&point(i), g_out, |_, _| {}))
         .sum();
+    // the kernels any readout exact to the tolerance must compute: those at or above
+    // g_out (a full scan counts them)
+    let above: usize = (0..2000)
+        .map(|i| {
+            let mut n = 0;
+            mix.for_each_kernel(&point(i), 0.0, |_, g| n += usize::from(g >= g_out));
+            n
+        })
+        .sum();
     eprintln!(
-        "readout {when}: {:.1} us per query, {:.0} of {} kernels visited",
+        "readout {when}: {:.1} us per query, {:.0} of {} kernels visited, {:.0} at or above the tolerance's {g_out:.1e}",
         dt / 2000.0 * 1e6,
         visited as f64 / 2000.0,
-        mix.len()
+        mix.len(),
+        above as f64 / 2000.0
     );
 }
 
