@@ -126,9 +126,9 @@ impl PlannerReadout {
     }
 }
 
-/// With `revisit` on, a state is split off when the episode has been within reach of it
-/// this many times before: a loop, not a single step back (which exploration takes
-/// often). On S2 (`examples/robot_loops.rs`, its own seeds) splitting at the second
+/// With `revisit` on, a state is split off when the episode has been within
+/// `revisit · b` of it this many times before: a loop, not a single step back (which
+/// exploration takes often). On S2 (`examples/robot_loops.rs`, its own seeds) splitting at the second
 /// visit made 2.3–2.4× the splits of the third for no fewer failed episodes
 /// (`evidence/cluster-rmax.md`, "Loops").
 const REVISIT_VISITS: usize = 2;

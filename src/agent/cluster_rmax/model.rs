@@ -2,7 +2,8 @@
 //!
 //! **Clusters.** Fixed-width prototypes over the state normalised to `[0, 1]^d`:
 //! `K(x, μ) = exp(−‖x − μ‖² / b²)`, cut below `cut`; a centre is created at an observed
-//! state whose largest kernel value is below κ, and never moves. A state's soft
+//! state whose largest kernel value is below κ (or outside its neighbours' hull, or, with
+//! `revisit`, passed a third time in its episode), and never moves. A state's soft
 //! assignment is `g_c(x) = K(x, μ_c) / Σ_c′ K(x, μ_c′)` over the clusters in reach.
 //!
 //! **Model** (per (c, a), from a transition (s, a, r, s′, terminal)):

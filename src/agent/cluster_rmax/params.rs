@@ -23,11 +23,11 @@ pub struct ClusterRmaxParams {
     /// explored region is not folded back onto it.
     #[serde(default = "default_create_outside")]
     pub create_outside: f64,
-    /// A new cluster is also put at an observed state that lies within this many widths
-    /// b of a state seen earlier in the same episode, if no centre is that close (default
-    /// 0: off). A loop of a deterministic domain whose interpolated values hide it (the
-    /// successors' values borrowed from centres across a wall) then gets centres of its
-    /// own, at which the model sees the loop.
+    /// A new cluster is also put at an observed state that its episode passes a third
+    /// time, within this many widths b of two of its earlier states, if no centre is that
+    /// close (default 0: off; 0.4 on the robot figures). A loop of a deterministic domain
+    /// whose interpolated values hide it (the successors' values borrowed from centres
+    /// across a wall) then gets centres of its own, at which the model sees the loop.
     #[serde(default)]
     pub revisit: f64,
     /// Kernel values below this are dropped (default 0.01: a radius of 2.15 b).
