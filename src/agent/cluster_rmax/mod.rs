@@ -133,6 +133,16 @@ impl PlannerReadout {
 /// (`evidence/cluster-rmax.md`, "Loops").
 const REVISIT_VISITS: usize = 2;
 
+/// Whether x is a third visit: it lies within `r` of at least [`REVISIT_VISITS`] of the
+/// episode's states so far (`path`, `t × dim`).
+fn passes_again(path: &[f64], dim: usize, x: &[f64], r: f64) -> bool {
+    path.chunks_exact(dim)
+        .filter(|p| p.iter().zip(x).map(|(a, b)| (a - b) * (a - b)).sum::<f64>() <= r * r)
+        .take(REVISIT_VISITS)
+        .count()
+        >= REVISIT_VISITS
+}
+
 /// The cluster planner; method name `cluster-rmax`.
 #[derive(Debug, Clone)]
 pub struct ClusterRmaxAgent {
@@ -232,19 +242,6 @@ impl ClusterRmaxAgent {
         Ok(a)
     }
 
-    /// Whether x is a third visit: it lies within `revisit · b` of at least
-    /// [`REVISIT_VISITS`] states of the episode so far.
-    fn revisits(&self, x: &[f64]) -> bool {
-        let r = self.params.revisit * self.params.width;
-        let r2 = r * r;
-        self.path
-            .chunks_exact(self.dim)
-            .filter(|p| p.iter().zip(x).map(|(a, b)| (a - b) * (a - b)).sum::<f64>() <= r2)
-            .take(REVISIT_VISITS)
-            .count()
-            >= REVISIT_VISITS
-    }
-
     /// Clusters created at a revisited state (`revisit`), over the agent's life.
     pub fn revisit_splits(&self) -> u64 {
         self.revisit_splits
@@ -290,7 +287,10 @@ impl Agent for ClusterRmaxAgent {
         if !terminated {
             self.mdp.observe(&x2, &mut self.near_next);
             if self.params.revisit > 0.0 {
-                if self.revisits(&x2) && self.mdp.split_revisit(&x2, &mut self.near_next) {
+                let r = self.params.revisit * self.params.width;
+                let (path, dim) = (&self.path, self.dim);
+                let again = || passes_again(path, dim, &x2, r);
+                if self.mdp.split_revisit(&x2, &mut self.near_next, again) {
                     self.revisit_splits += 1;
                 }
                 self.path.extend_from_slice(&x2);

@@ -282,16 +282,22 @@ impl ClusterMdp {
     }
 
     /// After [`ClusterMdp::observe`] at x (whose answer `out` holds): creates a cluster at
-    /// x if no centre lies within `revisit · b` (and the cap allows); the caller has seen
-    /// that x revisits its episode. True if it created one.
-    pub fn split_revisit(&mut self, x: &[f64], out: &mut Vec<(u32, f64)>) -> bool {
+    /// x if no centre lies within `revisit · b`, the cap allows, and `passes_again()` (the
+    /// caller's scan of its episode, asked last: it is the costly test). True if it
+    /// created one.
+    pub fn split_revisit(
+        &mut self,
+        x: &[f64],
+        out: &mut Vec<(u32, f64)>,
+        passes_again: impl FnOnce() -> bool,
+    ) -> bool {
         let r = self.cfg.params.revisit;
         if !(r > 0.0) || self.len() >= self.cfg.params.max_clusters {
             return false;
         }
         // K = exp(−‖x − μ‖² / b²) > exp(−r²) ⇔ ‖x − μ‖ < r b
         let best = out.iter().map(|&(_, k)| k).fold(0.0, f64::max);
-        if best > (-r * r).exp() {
+        if best > (-r * r).exp() || !passes_again() {
             return false;
         }
         self.create(x);
